@@ -1,0 +1,201 @@
+//! The parameters of pre-training, sampling and deployment (thesis §5.2.2),
+//! exactly as the grid files under `configs/` spell them.
+
+use serde::{Deserialize, Serialize};
+
+/// Capability estimation strategy (thesis §4.3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Estimator {
+    /// EST-Action, eq. (4.3).
+    Action,
+    /// EST-State-Policy, eq. (4.6).
+    StatePolicy,
+    /// EST-Policy, eq. (4.10).
+    Policy,
+}
+
+/// Exploration strategy (thesis §4.5.6, Algorithm 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Exploration {
+    /// Plain ε-greedy, "RL (normal)".
+    Rl,
+    /// Capability-guided: explore among enabled actions with probability κ.
+    Rlc,
+    /// RLC plus the pre-trained policy of the current estimate.
+    RlcPolicy,
+}
+
+macro_rules! names {
+    ($t:ty { $($v:ident => $s:literal),* $(,)? }) => {
+        impl $t {
+            /// Every value, in grid order.
+            pub const ALL: &'static [$t] = &[$(<$t>::$v),*];
+            /// The name used in grid files, results and output.
+            pub fn name(self) -> &'static str {
+                match self { $(<$t>::$v => $s),* }
+            }
+            /// Parses a name; the error lists the valid ones.
+            pub fn parse(s: &str) -> Result<Self, String> {
+                match s {
+                    $($s => Ok(<$t>::$v),)*
+                    _ => Err(format!("unknown {} `{s}` (valid: {})", stringify!($t).to_lowercase(),
+                                     [$($s),*].join(", "))),
+                }
+            }
+        }
+    };
+}
+names!(Estimator { Action => "action", StatePolicy => "state_policy", Policy => "policy" });
+names!(Exploration { Rl => "rl", Rlc => "rlc", RlcPolicy => "rlc_policy" });
+
+/// The initial policy of deployment: a copy of one pre-trained Q-table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum InitPolicy {
+    /// The policy pre-trained for capability combination `k` (a mask).
+    Combination(u32),
+    /// The policy pre-trained with capabilities redrawn every episode.
+    Random,
+}
+
+impl InitPolicy {
+    /// Index of the Q-table in [`crate::TablesView::q`]: `k`, or `2^n` for
+    /// `random`.
+    pub fn table_index(self, n_combinations: usize) -> usize {
+        match self {
+            InitPolicy::Combination(k) => k as usize,
+            InitPolicy::Random => n_combinations,
+        }
+    }
+}
+
+/// How a binary estimate is drawn from the marginal beliefs (thesis §4.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BeliefPolicy {
+    /// `c_i = 1` iff `P(c_i=1|τ) ≥ d_i`, eq. (4.11).
+    Deterministic,
+    /// `c_i = 1` iff `P(c_i=1|τ) ≥ rand()`, eq. (4.12).
+    Stochastic,
+}
+
+/// Optional decay of κ with the episode number (`decay(n)`, Algorithm 3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum KappaDecay {
+    /// κ stays constant (the thesis's experiments).
+    None,
+    /// κ falls linearly to `end` at the last episode.
+    Linear {
+        /// κ at the last episode.
+        end: f64,
+    },
+    /// κ·`rate`^n.
+    Exponential {
+        /// Factor per episode.
+        rate: f64,
+    },
+}
+
+impl KappaDecay {
+    /// κ at episode `n` of `episodes`.
+    pub fn kappa(self, kappa: f64, n: usize, episodes: usize) -> f64 {
+        match self {
+            KappaDecay::None => kappa,
+            KappaDecay::Linear { end } => {
+                let f = n as f64 / (episodes.max(2) - 1) as f64;
+                kappa + (end - kappa) * f
+            }
+            KappaDecay::Exponential { rate } => kappa * rate.powi(n as i32),
+        }
+    }
+}
+
+/// Tabular pre-training (thesis §4.5.2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PretrainParams {
+    /// Episodes per policy (800,000 for navigation).
+    pub episodes: u64,
+    /// Learning rate α.
+    pub alpha: f32,
+    /// Discount γ.
+    pub gamma: f32,
+    /// ε at the first episode (linear decay).
+    pub epsilon_start: f64,
+    /// ε at the last episode.
+    pub epsilon_end: f64,
+}
+
+/// Sampling of `P(a|k)` and `P(s|k)` (thesis §4.5.3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SamplingParams {
+    /// Episodes `w` per combination.
+    pub episodes: u64,
+    /// Softmax temperature of the behaviour policy.
+    pub tau: f64,
+    /// Laplace smoothing α (eq. 2.21).
+    pub laplace: f64,
+}
+
+/// Online learning with capability estimation (thesis §5.2.2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeployParams {
+    /// Episodes per trial.
+    pub episodes: usize,
+    /// Learning rate α.
+    pub alpha: f32,
+    /// Discount γ.
+    pub gamma: f32,
+    /// ε at the first episode (linear decay over the trial).
+    pub epsilon_start: f64,
+    /// ε at the last episode.
+    pub epsilon_end: f64,
+    /// κ of Algorithm 3.
+    pub kappa: f64,
+    /// κ_pre of Algorithm 3.
+    pub kappa_pre: f64,
+    /// Optional decay of κ.
+    pub kappa_decay: KappaDecay,
+    /// Softmax temperature τ of `π*` (eq. 2.16).
+    pub tau: f64,
+    /// Batch length `l` of Algorithm 2.
+    pub batch_len: usize,
+    /// Thresholds `d_i`, one per capability (eq. 4.11).
+    pub thresholds: Vec<f64>,
+    /// Deterministic (4.11) or stochastic (4.12) estimates.
+    pub belief: BeliefPolicy,
+    /// Mask exploitation by the estimates (default off).
+    pub mask_exploitation: bool,
+    /// Learning-progress intervals of the metrics (20).
+    pub intervals: usize,
+}
+
+/// Everything one deployment configuration needs (seed aside).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialSpec {
+    /// Estimation strategy.
+    pub estimator: Estimator,
+    /// Exploration strategy.
+    pub exploration: Exploration,
+    /// Initial policy.
+    pub init_policy: InitPolicy,
+    /// The collaborator's true capabilities (a mask).
+    pub true_capabilities: u32,
+    /// Prior `Pr(k)` over the `2^n` combinations, indexed by mask.
+    pub prior: Vec<f64>,
+    /// Deployment parameters.
+    pub deploy: DeployParams,
+}
+
+/// ε (or any linearly decayed quantity) at episode `n` of `episodes`.
+#[inline]
+pub fn linear(start: f64, end: f64, n: usize, episodes: usize) -> f64 {
+    if episodes <= 1 {
+        return start;
+    }
+    start + (end - start) * (n as f64 / (episodes - 1) as f64)
+}

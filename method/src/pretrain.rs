@@ -1,0 +1,158 @@
+//! Pre-training (thesis §4.5.2) and sampling (§4.5.3).
+//!
+//! Pre-training learns one Q-table per capability combination `k` (the
+//! simulated human has exactly `k`) plus one, `random`, whose human draws
+//! every capability uniformly at random at the start of each episode.
+//! Exploration is ε-greedy over all actions, so the human's capabilities
+//! shape the rewards, never the action set (log π* stays finite).
+//!
+//! Sampling runs each pre-trained agent `w` episodes with the softmax
+//! behaviour policy and no exploration, and counts actions and states:
+//! `P(a|k)` (eq. 4.4) and `P(s|k)` (eq. 4.7) with Laplace smoothing
+//! (eq. 2.21). The 2^n + 1 pre-trainings, and the samplings, run in
+//! parallel with rayon.
+
+use crate::params::{linear, PretrainParams, SamplingParams};
+use crate::qlearning::{self, log_policy_table, log_softmax};
+use crate::seed::stream;
+use crate::tables::{PolicyTables, TableDims};
+use capfarm_tasks::Env;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use rayon::prelude::*;
+
+/// Pre-trains policy `index` (`k < 2^n`: combination `k`; `2^n`: random).
+pub fn pretrain_one<E: Env>(env: &mut E, p: &PretrainParams, index: usize, seed: u64) -> (Vec<f32>, u64) {
+    let (ns, na, n_comb) = (env.n_states(), env.n_actions(), env.n_combinations());
+    let mut q = vec![0f32; ns * na];
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 200 + index as u64));
+    let episodes = p.episodes as usize;
+    let mut env_steps = 0u64;
+    for ep in 0..episodes {
+        let caps = if index < n_comb { index as u32 } else { rng.random_range(0..n_comb as u32) };
+        env.set_capabilities(caps);
+        let mut s = env.reset((ep == 0).then(|| stream(seed, 100 + index as u64)));
+        let eps = linear(p.epsilon_start, p.epsilon_end, ep, episodes);
+        loop {
+            let a = if rng.random_bool(eps) {
+                rng.random_range(0..na)
+            } else {
+                qlearning::argmax(&q[s * na..(s + 1) * na])
+            };
+            let st = env.step(a);
+            qlearning::update(&mut q, na, s, a, st.reward, st.obs, st.terminated, p.alpha, p.gamma);
+            env_steps += 1;
+            s = st.obs;
+            if st.terminated || st.truncated {
+                break;
+            }
+        }
+    }
+    (q, env_steps)
+}
+
+/// Counts of the sampling stage: `actions[k][a]`, `states[k][s]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleCounts {
+    /// `[K][A]` action counts.
+    pub actions: Vec<u64>,
+    /// `[K][S]` state counts (the state in which each action was taken).
+    pub states: Vec<u64>,
+}
+
+/// Runs combination `k`'s pre-trained agent `w` episodes with the softmax
+/// behaviour policy (no exploration) and counts actions and states.
+pub fn sample_one<E: Env>(env: &mut E, q_k: &[f32], p: &SamplingParams, k: usize, seed: u64) -> (Vec<u64>, Vec<u64>) {
+    let (ns, na) = (env.n_states(), env.n_actions());
+    // Cumulative behaviour distribution per state, computed once.
+    let mut cdf = vec![0f64; ns * na];
+    let mut buf = vec![0f64; na];
+    for s in 0..ns {
+        log_softmax(&q_k[s * na..(s + 1) * na], p.tau, &mut buf);
+        let mut c = 0.0;
+        for a in 0..na {
+            c += buf[a].exp();
+            cdf[s * na + a] = c;
+        }
+    }
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 400 + k as u64));
+    let (mut actions, mut states) = (vec![0u64; na], vec![0u64; ns]);
+    env.set_capabilities(k as u32);
+    for ep in 0..p.episodes {
+        let mut s = env.reset((ep == 0).then(|| stream(seed, 300 + k as u64)));
+        loop {
+            let u: f64 = rng.random();
+            let row = &cdf[s * na..(s + 1) * na];
+            let a = row.iter().position(|&c| u < c).unwrap_or(na - 1);
+            actions[a] += 1;
+            states[s] += 1;
+            let st = env.step(a);
+            s = st.obs;
+            if st.terminated || st.truncated {
+                break;
+            }
+        }
+    }
+    (actions, states)
+}
+
+/// Laplace-smoothed log distribution `log ((c + α) / (N + α·|X|))`
+/// (eqs. 4.4, 4.7 with eq. 2.21), written with stride `k` at offset `c`.
+fn smoothed_log(counts: &[u64], alpha: f64, out: &mut [f32], c: usize, k: usize) {
+    let total: f64 = counts.iter().sum::<u64>() as f64 + alpha * counts.len() as f64;
+    for (i, &n) in counts.iter().enumerate() {
+        out[i * k + c] = ((n as f64 + alpha) / total).ln() as f32;
+    }
+}
+
+/// The pre-trained Q-tables of every policy, `[K+1][S][A]`, in parallel.
+pub fn pretrain_all<E: Env + Send>(make_env: impl Fn() -> E + Sync, p: &PretrainParams, seed: u64) -> (Vec<f32>, u64) {
+    let n_comb = make_env().n_combinations();
+    let parts: Vec<(Vec<f32>, u64)> =
+        (0..=n_comb).into_par_iter().map(|i| pretrain_one(&mut make_env(), p, i, seed)).collect();
+    let steps = parts.iter().map(|p| p.1).sum();
+    (parts.into_iter().flat_map(|p| p.0).collect(), steps)
+}
+
+/// Samples every combination in parallel.
+pub fn sample_all<E: Env + Send>(make_env: impl Fn() -> E + Sync, q: &[f32], p: &SamplingParams, seed: u64) -> SampleCounts {
+    let env = make_env();
+    let (n_comb, len) = (env.n_combinations(), env.n_states() * env.n_actions());
+    let parts: Vec<(Vec<u64>, Vec<u64>)> = (0..n_comb)
+        .into_par_iter()
+        .map(|k| sample_one(&mut make_env(), &q[k * len..(k + 1) * len], p, k, seed))
+        .collect();
+    SampleCounts {
+        actions: parts.iter().flat_map(|p| p.0.iter().copied()).collect(),
+        states: parts.iter().flat_map(|p| p.1.iter().copied()).collect(),
+    }
+}
+
+/// Assembles the deployment tables from the pre-trained Q-tables, the
+/// sampling counts, the Laplace α and the deployment τ.
+pub fn build_tables(dims: TableDims, q: &[f32], counts: &SampleCounts, laplace: f64, tau: f64) -> PolicyTables {
+    let (ns, na, k) = (dims.n_states, dims.n_actions, dims.n_combinations());
+    let log_policy = log_policy_table(q, ns, na, k, tau);
+    let mut la = vec![0f32; na * k];
+    let mut ls = vec![0f32; ns * k];
+    for c in 0..k {
+        smoothed_log(&counts.actions[c * na..(c + 1) * na], laplace, &mut la, c, k);
+        smoothed_log(&counts.states[c * ns..(c + 1) * ns], laplace, &mut ls, c, k);
+    }
+    PolicyTables::from_parts(dims, q, &log_policy, &la, &ls).expect("parts built for dims")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn laplace_smoothing_matches_eq_2_21() {
+        let mut out = vec![0f32; 3];
+        smoothed_log(&[2, 0, 8], 1.0, &mut out, 0, 1);
+        let want = [3.0 / 13.0, 1.0 / 13.0, 9.0 / 13.0];
+        for (o, w) in out.iter().zip(want) {
+            assert!((o.exp() as f64 - w).abs() < 1e-6);
+        }
+    }
+}

@@ -1,0 +1,126 @@
+//! One deployment trial (thesis Fig. 4.6, green): online Q-learning from a
+//! pre-trained initial policy, with a new collaborator of fixed true
+//! capabilities, capability estimation (Algorithm 2) and capability-guided
+//! exploration (Algorithm 3). Reads top to bottom.
+
+use crate::estimation::{binary_estimate, CapabilityEstimate};
+use crate::exploration::{choose_action, Decision, EnabledActions};
+use crate::metrics::{interval_means, label_metrics};
+use crate::params::{linear, TrialSpec};
+use crate::qlearning;
+use crate::seed::stream;
+use crate::tables::TablesView;
+use capfarm_tasks::Env;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+/// Everything a trial reports, per episode and per interval.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TrialOutput {
+    /// Undiscounted return of each episode.
+    pub returns: Vec<f32>,
+    /// Steps of each episode.
+    pub steps: Vec<u32>,
+    /// Marginal beliefs at each episode's end, `[episodes][n_caps]`.
+    pub beliefs: Vec<f32>,
+    /// Accuracy per interval (eq. 5.1).
+    pub accuracy: Vec<f32>,
+    /// Precision per interval (eq. 5.2, standard denominator).
+    pub precision: Vec<f32>,
+    /// Recall per interval (eq. 5.3, standard denominator).
+    pub recall: Vec<f32>,
+    /// Hamming loss per interval (eq. 5.4).
+    pub hamming: Vec<f32>,
+    /// Environment steps in total.
+    pub env_steps: u64,
+    /// Completed estimation batches.
+    pub estimator_updates: u64,
+    /// Steps that went into the estimation trajectory.
+    pub estimated_steps: u64,
+}
+
+impl TrialOutput {
+    /// Final marginal beliefs.
+    pub fn final_beliefs(&self, n_caps: usize) -> &[f32] {
+        &self.beliefs[self.beliefs.len() - n_caps..]
+    }
+}
+
+/// Runs one trial of `spec` on `env` with the pre-trained `tables`. All
+/// randomness comes from `seed`: stream 1 drives the environment, stream 2
+/// the agent.
+pub fn run_trial<E: Env>(env: &mut E, tables: &TablesView<'_>, spec: &TrialSpec, seed: u64) -> TrialOutput {
+    let p = &spec.deploy;
+    let dims = tables.dims;
+    let (n_actions, n_caps, n_comb) = (dims.n_actions, dims.n_caps, dims.n_combinations());
+    assert_eq!(env.n_states(), dims.n_states, "tables were made for another task definition");
+    assert_eq!(env.n_actions(), n_actions);
+
+    // The agent: a copy of one pre-trained Q (§4.5.4).
+    let mut q = tables.q_table(spec.init_policy.table_index(n_comb)).to_vec();
+    let required: Vec<u32> = (0..n_actions).map(|a| env.required_capabilities(a)).collect();
+    let enabled = EnabledActions::new(&required, n_caps);
+    let mut estimate = CapabilityEstimate::new(spec.estimator, &spec.prior, p.batch_len);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 2));
+    env.set_capabilities(spec.true_capabilities);
+
+    let mut out = TrialOutput {
+        returns: Vec::with_capacity(p.episodes),
+        steps: Vec::with_capacity(p.episodes),
+        beliefs: Vec::with_capacity(p.episodes * n_caps),
+        ..Default::default()
+    };
+    let mut per_episode = [const { Vec::new() }; 4];
+    let mut c_est = binary_estimate(estimate.marginals(), p.belief, &p.thresholds, || rng.random());
+
+    for episode in 0..p.episodes {
+        let decision_base = Decision {
+            epsilon: linear(p.epsilon_start, p.epsilon_end, episode, p.episodes),
+            kappa: p.kappa_decay.kappa(p.kappa, episode, p.episodes),
+            kappa_pre: p.kappa_pre,
+            estimate: 0,
+            mask_exploitation: p.mask_exploitation,
+        };
+        let mut s = env.reset((episode == 0).then(|| stream(seed, 1)));
+        let (mut ret, mut steps) = (0f32, 0u32);
+        loop {
+            if p.belief == crate::BeliefPolicy::Stochastic {
+                c_est = binary_estimate(estimate.marginals(), p.belief, &p.thresholds, || rng.random());
+            }
+            let d = Decision { estimate: c_est, ..decision_base };
+            let row = &q[s * n_actions..(s + 1) * n_actions];
+            let (a, explored) = choose_action(spec.exploration, row, s, &d, &enabled, tables, &mut rng);
+            let step = env.step(a);
+            qlearning::update(&mut q, n_actions, s, a, step.reward, step.obs, step.terminated, p.alpha, p.gamma);
+            if !explored {
+                out.estimated_steps += 1;
+                if estimate.observe(tables, s, a) && p.belief == crate::BeliefPolicy::Deterministic {
+                    c_est = binary_estimate(estimate.marginals(), p.belief, &p.thresholds, || 0.0);
+                }
+            }
+            ret += step.reward;
+            steps += 1;
+            s = step.obs;
+            if step.terminated || step.truncated {
+                break;
+            }
+        }
+        out.env_steps += steps as u64;
+        out.returns.push(ret);
+        out.steps.push(steps);
+        let beliefs = estimate.marginals();
+        out.beliefs.extend(beliefs.iter().map(|&b| b as f32));
+        let predicted = binary_estimate(beliefs, crate::BeliefPolicy::Deterministic, &p.thresholds, || 0.0);
+        let m = label_metrics(predicted, spec.true_capabilities, n_caps);
+        for (v, x) in per_episode.iter_mut().zip([m.accuracy, m.precision, m.recall, m.hamming]) {
+            v.push(x);
+        }
+    }
+    let [acc, prec, rec, ham] = per_episode;
+    out.accuracy = interval_means(&acc, p.intervals);
+    out.precision = interval_means(&prec, p.intervals);
+    out.recall = interval_means(&rec, p.intervals);
+    out.hamming = interval_means(&ham, p.intervals);
+    out.estimator_updates = estimate.updates();
+    out
+}

@@ -1,0 +1,50 @@
+//! The task contract shared by every task (Gymnasium style).
+
+/// The outcome of one [`Env::step`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// The next observation (a state index for tabular tasks).
+    pub obs: usize,
+    /// The immediate reward `r_{t+1}`.
+    pub reward: f32,
+    /// The episode reached a terminal state (e.g. the goal).
+    pub terminated: bool,
+    /// The episode was cut by the step limit.
+    pub truncated: bool,
+}
+
+/// A collaborative task with a simulated human of known (to the simulator)
+/// capabilities.
+///
+/// The environment owns its random number generator: `reset(Some(seed))`
+/// reseeds it, `reset(None)` continues the stream (as in Gymnasium), so a
+/// trial seeds once and every later episode follows deterministically.
+pub trait Env {
+    /// Number of discrete states `|S|`.
+    fn n_states(&self) -> usize;
+    /// Number of actions `|A|`.
+    fn n_actions(&self) -> usize;
+    /// The task's capability names, in order (bit `i` of a mask).
+    fn capability_names(&self) -> &[&'static str];
+    /// Action names, in action-index order.
+    fn action_names(&self) -> &[&'static str];
+    /// `C(a)` as a capability bit mask: the capabilities action `a` requires.
+    fn required_capabilities(&self, action: usize) -> u32;
+    /// Sets the simulated human's true capabilities (a mask).
+    fn set_capabilities(&mut self, mask: u32);
+    /// The simulated human's current capabilities.
+    fn capabilities(&self) -> u32;
+    /// Starts an episode; `Some(seed)` reseeds the environment's generator.
+    fn reset(&mut self, seed: Option<u64>) -> usize;
+    /// Applies action `a` and advances the simulation by one step.
+    fn step(&mut self, action: usize) -> Step;
+
+    /// Number of capabilities `n`.
+    fn n_capabilities(&self) -> usize {
+        self.capability_names().len()
+    }
+    /// Number of capability combinations `2^n`.
+    fn n_combinations(&self) -> usize {
+        1 << self.n_capabilities()
+    }
+}

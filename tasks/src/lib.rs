@@ -1,0 +1,14 @@
+//! The collaborative tasks of the thesis (ch. 5), each behind one contract.
+//!
+//! Every task speaks Gymnasium's `reset(seed)` / `step(action)` and returns
+//! an observation, a reward, and the `terminated` / `truncated` flags. The
+//! observation of a tabular task is a state index in `0..n_states()`.
+//!
+//! Capabilities are bit masks: bit `i` of a mask is capability `i` in the
+//! order of [`Env::capability_names`]. A capability *combination* `k` (the
+//! Label Powerset class of thesis §4.4) is such a mask, `0..2^n`.
+
+pub mod env;
+pub mod navigation;
+
+pub use env::{Env, Step};

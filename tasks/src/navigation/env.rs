@@ -1,0 +1,235 @@
+//! The navigation environment: robot, simulated follower, doors.
+
+use super::map::{Direction, NavigationMap};
+use super::params::{NavigationParams, Rewards};
+use crate::env::{Env, Step};
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+/// Capability names, in bit order: `c_fast` is bit 0, `c_open` bit 1.
+pub const CAPABILITY_NAMES: [&str; 2] = ["c_fast", "c_open"];
+const C_FAST: u32 = 1;
+const C_OPEN: u32 = 2;
+
+/// Action names, in action-index order: {up, down, left, right} × {slow,
+/// fast}, then `open_door`.
+pub const ACTION_NAMES: [&str; 9] = [
+    "up_slow", "down_slow", "left_slow", "right_slow", "up_fast", "down_fast", "left_fast",
+    "right_fast", "open_door",
+];
+/// Index of `open_door`.
+pub const OPEN_DOOR: usize = 8;
+
+/// The robot's perceived human–robot distance, discretised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DistanceStatus {
+    /// Perceived distance below `close_below`.
+    Close = 0,
+    /// In between.
+    Safe = 1,
+    /// Perceived distance above `far_above` (more than 1 unit apart).
+    Far = 2,
+}
+
+/// The navigation task as an [`Env`].
+///
+/// State index: `((node * 3 + status) << n_doors) | doors_open`, so
+/// `|S| = nodes × 3 × 2^doors`.
+#[derive(Debug, Clone)]
+pub struct NavigationEnv {
+    map: NavigationMap,
+    p: NavigationParams,
+    rewards: Rewards,
+    required: [u32; 9],
+    caps: u32,
+    rng: Xoshiro256PlusPlus,
+    // Episode state.
+    node: usize,
+    /// Units of path the human is behind the robot.
+    lag: u32,
+    open: u32,
+    status: DistanceStatus,
+    steps: u32,
+}
+
+impl NavigationEnv {
+    /// Builds the task; fails when the action table does not cover exactly
+    /// the nine actions or names an unknown capability.
+    pub fn new(map: NavigationMap, params: NavigationParams) -> Result<Self, String> {
+        let mut required = [0u32; 9];
+        for name in params.actions.keys() {
+            if !ACTION_NAMES.contains(&name.as_str()) {
+                return Err(format!(
+                    "task.actions: unknown action `{name}`; the navigation actions are {}",
+                    ACTION_NAMES.join(", ")
+                ));
+            }
+        }
+        for (a, name) in ACTION_NAMES.iter().enumerate() {
+            let caps = params.actions.get(*name).ok_or_else(|| {
+                format!(
+                    "task.actions must list all 9 actions; `{name}` is missing (valid: {})",
+                    ACTION_NAMES.join(", ")
+                )
+            })?;
+            for c in caps {
+                let bit = CAPABILITY_NAMES.iter().position(|n| n == c).ok_or_else(|| {
+                    format!(
+                        "task.actions.{name}: unknown capability `{c}` (valid: {})",
+                        CAPABILITY_NAMES.join(", ")
+                    )
+                })?;
+                required[a] |= 1 << bit;
+            }
+        }
+        if !(params.close_below < params.far_above) {
+            return Err("task: close_below must be smaller than far_above".into());
+        }
+        Ok(NavigationEnv {
+            rewards: params.rewards.clone(),
+            map,
+            p: params,
+            required,
+            caps: 0,
+            rng: Xoshiro256PlusPlus::seed_from_u64(0),
+            node: 0,
+            lag: 0,
+            open: 0,
+            status: DistanceStatus::Close,
+            steps: 0,
+        })
+    }
+
+    /// The map.
+    pub fn map(&self) -> &NavigationMap {
+        &self.map
+    }
+
+    /// The robot's node.
+    pub fn node(&self) -> usize {
+        self.node
+    }
+
+    /// Doors open now (bit mask).
+    pub fn open_doors(&self) -> u32 {
+        self.open
+    }
+
+    /// The current distance status.
+    pub fn status(&self) -> DistanceStatus {
+        self.status
+    }
+
+    /// Puts the episode in a given situation (for tests and examples).
+    pub fn place(&mut self, node: usize, lag: u32, open: u32) -> usize {
+        self.node = node;
+        self.lag = lag;
+        self.open = open;
+        self.status = self.perceive();
+        self.obs()
+    }
+
+    #[inline]
+    fn obs(&self) -> usize {
+        ((self.node * 3 + self.status as usize) << self.map.n_doors()) | self.open as usize
+    }
+
+    #[inline]
+    fn perceive(&mut self) -> DistanceStatus {
+        let noise: f64 = self.rng.sample(StandardNormal);
+        let d = self.lag as f64 + self.p.distance_noise_sigma * noise;
+        if d < self.p.close_below {
+            DistanceStatus::Close
+        } else if d > self.p.far_above {
+            DistanceStatus::Far
+        } else {
+            DistanceStatus::Safe
+        }
+    }
+}
+
+impl Env for NavigationEnv {
+    fn n_states(&self) -> usize {
+        (self.map.nodes().len() * 3) << self.map.n_doors()
+    }
+    fn n_actions(&self) -> usize {
+        ACTION_NAMES.len()
+    }
+    fn capability_names(&self) -> &[&'static str] {
+        &CAPABILITY_NAMES
+    }
+    fn action_names(&self) -> &[&'static str] {
+        &ACTION_NAMES
+    }
+    fn required_capabilities(&self, action: usize) -> u32 {
+        self.required[action]
+    }
+    fn set_capabilities(&mut self, mask: u32) {
+        self.caps = mask;
+    }
+    fn capabilities(&self) -> u32 {
+        self.caps
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> usize {
+        if let Some(s) = seed {
+            self.rng = Xoshiro256PlusPlus::seed_from_u64(s);
+        }
+        self.open = 0;
+        for d in 0..self.map.n_doors() {
+            if self.rng.random_bool(self.p.door_open_prob) {
+                self.open |= 1 << d;
+            }
+        }
+        self.node = self.map.start();
+        self.lag = 0;
+        self.steps = 0;
+        self.status = self.perceive();
+        self.obs()
+    }
+
+    fn step(&mut self, action: usize) -> Step {
+        let mut moved = 0u32;
+        if action == OPEN_DOOR {
+            // Only the collaborator can open doors, and only those adjacent
+            // to the robot; without a closed adjacent door this is a no-op.
+            if self.caps & C_OPEN != 0 {
+                self.open |= self.map.adjacent_doors(self.node);
+            }
+        } else {
+            let dir = Direction::ACTION_ORDER[action % 4];
+            let units = if action >= 4 { 2 } else { 1 };
+            for _ in 0..units {
+                match self.map.neighbour(self.node, dir) {
+                    Some(n) if self.map.passable(n, self.open) => {
+                        self.node = n;
+                        moved += 1;
+                    }
+                    _ => break,
+                }
+            }
+        }
+        // The human catches up fully if capable of moving fast (but makes a
+        // slow step with probability `human_slow_step_prob`), else 1 unit.
+        let fast = self.caps & C_FAST != 0 && !self.rng.random_bool(self.p.human_slow_step_prob);
+        self.lag = if fast { 0 } else { (self.lag + moved).saturating_sub(1) };
+        self.status = self.perceive();
+        self.steps += 1;
+
+        let mut reward = self.rewards.step;
+        let terminated = self.node == self.map.goal();
+        if terminated {
+            reward += self.rewards.goal;
+        }
+        if self.status == DistanceStatus::Far {
+            reward += self.rewards.far;
+        }
+        Step {
+            obs: self.obs(),
+            reward,
+            terminated,
+            truncated: !terminated && self.steps >= self.p.max_steps,
+        }
+    }
+}
