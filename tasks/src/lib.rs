@@ -10,5 +10,7 @@
 
 pub mod env;
 pub mod navigation;
+pub mod task_def;
 
 pub use env::{Env, Step};
+pub use task_def::TaskDef;
