@@ -1,0 +1,27 @@
+//! Errors of the plan cache; every message is one line and never holds a
+//! password.
+
+/// Why a plan cache could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum CacheError {
+    /// The `--plan-cache` URL is not a Redis URL.
+    #[error("plan cache: bad Redis URL `{url}`: {reason} (expected redis://[user:password@]host:port/db)")]
+    BadUrl {
+        /// The URL, password redacted.
+        url: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// No Redis answered at the URL.
+    #[error(
+        "plan cache: cannot reach Redis at {url}: {reason}; start one (e.g. `redis-server --port <port> --save '' \
+         --appendonly no`, or `bash scripts/redis-test-server.sh start`), or leave out --plan-cache to use the \
+         default in-process cache"
+    )]
+    Unreachable {
+        /// The URL, password redacted.
+        url: String,
+        /// What went wrong (password scrubbed).
+        reason: String,
+    },
+}
