@@ -46,7 +46,7 @@ pub struct NavigationEnv {
     rng: Xoshiro256PlusPlus,
     // Episode state.
     node: usize,
-    /// Units of path the human is behind the robot.
+    /// Units of path the human is behind the robot after the step.
     lag: u32,
     open: u32,
     status: DistanceStatus,
@@ -126,7 +126,7 @@ impl NavigationEnv {
         self.node = node;
         self.lag = lag;
         self.open = open;
-        self.status = self.perceive();
+        self.status = self.perceive(lag);
         self.obs()
     }
 
@@ -136,9 +136,9 @@ impl NavigationEnv {
     }
 
     #[inline]
-    fn perceive(&mut self) -> DistanceStatus {
+    fn perceive(&mut self, distance: u32) -> DistanceStatus {
         let noise: f64 = self.rng.sample(StandardNormal);
-        let d = self.lag as f64 + self.p.distance_noise_sigma * noise;
+        let d = distance as f64 + self.p.distance_noise_sigma * noise;
         if d < self.p.close_below {
             DistanceStatus::Close
         } else if d > self.p.far_above {
@@ -185,7 +185,7 @@ impl Env for NavigationEnv {
         self.node = self.map.start();
         self.lag = 0;
         self.steps = 0;
-        self.status = self.perceive();
+        self.status = self.perceive(0);
         self.obs()
     }
 
@@ -210,11 +210,25 @@ impl Env for NavigationEnv {
                 }
             }
         }
-        // The human catches up fully if capable of moving fast (but makes a
-        // slow step with probability `human_slow_step_prob`), else 1 unit.
-        let fast = self.caps & C_FAST != 0 && !self.rng.random_bool(self.p.human_slow_step_prob);
-        self.lag = if fast { 0 } else { (self.lag + moved).saturating_sub(1) };
-        self.status = self.perceive();
+        // The human model (docs/tasks.md). A person with `c_fast` walks
+        // beside the robot and catches up fully within the step, except that
+        // with probability `human_slow_step_prob` they cover only one unit.
+        // A person without `c_fast` follows one step behind at one unit per
+        // step: the robot perceives the distance after its own move, before
+        // the person's step.
+        let distance = if self.caps & C_FAST != 0 {
+            if self.rng.random_bool(self.p.human_slow_step_prob) {
+                self.lag = (self.lag + moved).saturating_sub(1);
+            } else {
+                self.lag = 0;
+            }
+            self.lag
+        } else {
+            let d = self.lag + moved;
+            self.lag = d.saturating_sub(1);
+            d
+        };
+        self.status = self.perceive(distance);
         self.steps += 1;
 
         let mut reward = self.rewards.step;

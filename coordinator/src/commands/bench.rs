@@ -1,0 +1,79 @@
+//! `capfarm bench`: benchmarks (speed goals are measured here, never
+//! asserted in tests).
+
+use crate::grid::Grid;
+use crate::stages;
+use anyhow::{anyhow, Result};
+use capfarm_method::{run_trial, Estimator, Exploration, InitPolicy};
+use clap::{Args, ValueEnum};
+use serde_json::json;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// What to measure.
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum Target {
+    /// The deployment loop (env step + Q update + estimation), one core.
+    Navigation,
+}
+
+/// Arguments of `capfarm bench`.
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// What to measure.
+    target: Target,
+    /// The grid whose task and parameters are used.
+    #[arg(long, default_value = "configs/navigation_q.toml")]
+    grid: PathBuf,
+    /// Override grid values (`--set key=value`).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Deployment episodes per measured trial.
+    #[arg(long, default_value_t = 3000)]
+    episodes: usize,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `capfarm bench`.
+pub fn run(a: &BenchArgs) -> Result<()> {
+    match a.target {
+        Target::Navigation => navigation(a),
+    }
+}
+
+fn navigation(a: &BenchArgs) -> Result<()> {
+    let g = Grid::load(&a.grid, &a.sets)?;
+    let prepared = stages::prepare(&g, &mut stages::NoCache)?;
+    let view = prepared.tables.view();
+    let mut rates = serde_json::Map::new();
+    for &est in Estimator::ALL {
+        let config = g
+            .configs
+            .iter()
+            .find(|c| c.estimator == est && c.exploration == Exploration::RlcPolicy && c.init_policy == InitPolicy::Random)
+            .or_else(|| g.configs.iter().find(|c| c.estimator == est))
+            .ok_or_else(|| anyhow!("grid `{}` has no configuration with estimator {}", g.name, est.name()))?;
+        let mut spec = g.spec(config);
+        spec.deploy.episodes = a.episodes;
+        let mut env = g.task.navigation().map_err(|e| anyhow!(e))?;
+        // Warm-up, then the best of three.
+        run_trial(&mut env, &view, &spec, 1);
+        let mut best = 0f64;
+        for rep in 0..3 {
+            let t = Instant::now();
+            let out = run_trial(&mut env, &view, &spec, 2 + rep);
+            let rate = out.env_steps as f64 / t.elapsed().as_secs_f64();
+            best = best.max(rate);
+        }
+        if !a.json {
+            println!("{:<13} {:>8.2} M env steps/s (one core)", est.name(), best / 1e6);
+        }
+        rates.insert(est.name().into(), json!(best));
+    }
+    if a.json {
+        println!("{}", json!({ "steps_per_sec": rates }));
+    }
+    Ok(())
+}

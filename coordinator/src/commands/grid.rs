@@ -1,0 +1,64 @@
+//! `capfarm grid`: list a grid's configurations.
+
+use super::GridSource;
+use crate::grid::{combination_name, Grid};
+use anyhow::Result;
+use clap::Args;
+use serde_json::{json, Value};
+
+/// Arguments of `capfarm grid`.
+#[derive(Args, Debug)]
+pub struct GridArgs {
+    #[command(flatten)]
+    source: GridSource,
+    /// Print only the number of configurations.
+    #[arg(long, conflicts_with = "json")]
+    count: bool,
+    /// Print a JSON array.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The configuration as JSON (names of the grid file).
+pub fn config_json(g: &Grid, id: usize) -> Value {
+    let c = &g.configs[id];
+    let caps: serde_json::Map<String, Value> = g
+        .capabilities
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.clone(), json!((c.true_capabilities >> i) & 1)))
+        .collect();
+    json!({
+        "id": c.id,
+        "init_policy": c.init_name,
+        "true_capabilities": caps,
+        "estimator": c.estimator.name(),
+        "exploration": c.exploration.name(),
+    })
+}
+
+/// Runs `capfarm grid`.
+pub fn run(a: &GridArgs) -> Result<()> {
+    let g = a.source.load()?;
+    if a.count {
+        println!("{}", g.configs.len());
+    } else if a.json {
+        let all: Vec<Value> = (0..g.configs.len()).map(|i| config_json(&g, i)).collect();
+        println!("{}", serde_json::to_string_pretty(&all)?);
+    } else {
+        println!("{} — {} configurations × {} trials", g.name, g.configs.len(), g.trials);
+        println!("{:>4}  {:<8} {:<6} {:<13} exploration", "id", "init", "caps", "estimator");
+        for c in &g.configs {
+            println!(
+                "{:>4}  {:<8} {:<6} {:<13} {}",
+                c.id,
+                c.init_name,
+                combination_name(c.true_capabilities, g.capabilities.len()),
+                c.estimator.name(),
+                c.exploration.name()
+            );
+        }
+        println!("capabilities (bit order): {}", g.capabilities.join(", "));
+    }
+    Ok(())
+}

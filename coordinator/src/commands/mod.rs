@@ -1,0 +1,25 @@
+//! One module per subcommand.
+
+pub mod bench;
+pub mod grid;
+pub mod trial;
+
+use clap::Args;
+use std::path::PathBuf;
+
+/// A grid file and its overrides, shared by every command that reads one.
+#[derive(Args, Debug, Clone)]
+pub struct GridSource {
+    /// The grid file (e.g. configs/navigation_q.toml).
+    pub grid: PathBuf,
+    /// Override a value of the grid: `--set path.to.key=value` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+impl GridSource {
+    /// Loads the grid.
+    pub fn load(&self) -> anyhow::Result<crate::grid::Grid> {
+        crate::grid::Grid::load(&self.grid, &self.sets)
+    }
+}

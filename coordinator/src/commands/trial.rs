@@ -1,0 +1,79 @@
+//! `capfarm trial`: run one unit in this process.
+
+use super::GridSource;
+use crate::stages;
+use anyhow::{anyhow, Result};
+use clap::Args;
+use serde_json::json;
+
+/// Arguments of `capfarm trial`.
+#[derive(Args, Debug)]
+pub struct TrialArgs {
+    #[command(flatten)]
+    source: GridSource,
+    /// Configuration id (see `capfarm grid`).
+    #[arg(long)]
+    config: usize,
+    /// Trial number.
+    #[arg(long, default_value_t = 0)]
+    trial: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `capfarm trial`.
+pub fn run(a: &TrialArgs) -> Result<()> {
+    let g = a.source.load()?;
+    let c = g.config(a.config)?.clone();
+    if a.trial >= g.trials {
+        return Err(anyhow!("--trial {} is out of range: grid `{}` has trials 0..={}", a.trial, g.name, g.trials - 1));
+    }
+    let prepared = stages::prepare(&g, &mut stages::NoCache)?;
+    let view = prepared.tables.view();
+    let plan = capfarm_worker::SweepPlan {
+        task: g.task.clone(),
+        dims: view.dims,
+        specs: g.configs.iter().map(|c| g.spec(c)).collect(),
+    };
+    let seed = g.unit_seed(&c, a.trial);
+    let out = capfarm_worker::run_unit(&plan, &view, c.id, seed).map_err(|e| anyhow!(e))?;
+    let n = g.capabilities.len();
+    let finals = out.final_beliefs(n);
+    let last = capfarm_method::metrics::interval_range(g.deploy.intervals - 1, g.deploy.intervals, out.returns.len());
+    let mean_last = out.returns[last.clone()].iter().map(|&r| r as f64).sum::<f64>() / last.len().max(1) as f64;
+    if a.json {
+        let mut v = super::grid::config_json(&g, c.id);
+        let o = v.as_object_mut().expect("object");
+        o.insert("trial".into(), json!(a.trial));
+        o.insert("seed".into(), json!(seed));
+        o.insert(
+            "final_beliefs".into(),
+            g.capabilities.iter().zip(finals).map(|(n, &b)| (n.clone(), json!(b))).collect::<serde_json::Map<_, _>>().into(),
+        );
+        o.insert("mean_return_last_interval".into(), json!(mean_last));
+        o.insert("episodes".into(), json!(out.returns.len()));
+        o.insert("env_steps".into(), json!(out.env_steps));
+        for (k, v) in [("accuracy", &out.accuracy), ("precision", &out.precision), ("recall", &out.recall), ("hamming", &out.hamming)] {
+            o.insert(k.into(), json!(v));
+        }
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        println!(
+            "{} config {} (init {}, caps {}, {}, {}) trial {} seed {seed:#x}",
+            g.name,
+            c.id,
+            c.init_name,
+            crate::grid::combination_name(c.true_capabilities, n),
+            c.estimator.name(),
+            c.exploration.name(),
+            a.trial
+        );
+        println!("  episodes {}  env steps {}  mean return (last interval) {mean_last:.2}", out.returns.len(), out.env_steps);
+        for (name, b) in g.capabilities.iter().zip(finals) {
+            println!("  belief {name} = {b:.4}");
+        }
+        println!("  accuracy per interval: {}", out.accuracy.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" "));
+    }
+    Ok(())
+}

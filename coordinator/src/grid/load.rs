@@ -1,0 +1,168 @@
+//! Reading a grid file: `include` of shared bases, then `--set` overrides.
+//!
+//! A grid file may name another file in `include = "path"` (relative to
+//! itself); the included file is read first and the including file's values
+//! override it, table by table (arrays and plain values are replaced).
+//! Overrides `--set path.to.key=value` then replace single values: the key
+//! must exist in the resolved grid and the value must have its type.
+
+use anyhow::{bail, Context, Result};
+use std::path::{Path, PathBuf};
+use toml::{Table, Value};
+
+/// Reads `path` and everything it includes, merged.
+pub fn read_with_includes(path: &Path) -> Result<Table> {
+    read_inner(path, &mut Vec::new())
+}
+
+fn read_inner(path: &Path, chain: &mut Vec<PathBuf>) -> Result<Table> {
+    let canonical = path
+        .canonicalize()
+        .with_context(|| format!("cannot read grid file `{}`", path.display()))?;
+    if chain.contains(&canonical) {
+        bail!("grid file `{}` includes itself (through {})", path.display(), chain.len());
+    }
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read grid file `{}`", path.display()))?;
+    let mut table: Table = text.parse().map_err(|e: toml::de::Error| toml_error(path, &text, &e))?;
+    let Some(include) = table.remove("include") else {
+        return Ok(table);
+    };
+    let Value::String(rel) = include else {
+        bail!("{}: `include` must be a path string", path.display());
+    };
+    let base_path = path.parent().unwrap_or(Path::new(".")).join(&rel);
+    chain.push(canonical);
+    let mut base = read_inner(&base_path, chain)
+        .with_context(|| format!("{}: in `include = \"{rel}\"`", path.display()))?;
+    chain.pop();
+    merge(&mut base, table);
+    Ok(base)
+}
+
+/// One line: file, line, column and the parser's message.
+fn toml_error(path: &Path, text: &str, e: &toml::de::Error) -> anyhow::Error {
+    let msg = e.message().replace('\n', " ");
+    match e.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let col = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            anyhow::anyhow!("{}:{line}:{col}: malformed TOML: {msg}", path.display())
+        }
+        None => anyhow::anyhow!("{}: malformed TOML: {msg}", path.display()),
+    }
+}
+
+/// Deep-merges `over` into `base`: tables recursively, everything else
+/// replaced.
+pub fn merge(base: &mut Table, over: Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(Value::Table(b)), Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// Every dotted key path of the leaves of `t` (tables that are values, like
+/// `kappa_decay`, are leaves too when replaced whole).
+pub fn key_paths(t: &Table) -> Vec<String> {
+    fn walk(prefix: &str, t: &Table, out: &mut Vec<String>) {
+        for (k, v) in t {
+            let path = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            if let Value::Table(sub) = v {
+                walk(&path, sub, out);
+            }
+            out.push(path);
+        }
+    }
+    let mut out = Vec::new();
+    walk("", t, &mut out);
+    out
+}
+
+/// Applies `key=value` overrides. The value is TOML (`3`, `0.5`, `"x"`,
+/// `[0.5, 0.5]`); a bare word is taken as a string.
+pub fn apply_overrides(t: &mut Table, sets: &[String]) -> Result<()> {
+    for set in sets {
+        let (key, raw) = set
+            .split_once('=')
+            .with_context(|| format!("--set `{set}`: expected key=value, e.g. --set trials=3"))?;
+        let key = key.trim();
+        let value = parse_value(raw.trim());
+        let all = key_paths(t);
+        let mut cur = &mut *t;
+        let parts: Vec<&str> = key.split('.').collect();
+        for (i, part) in parts.iter().enumerate() {
+            let last = i + 1 == parts.len();
+            if !cur.contains_key(*part) {
+                bail!("--set {key}: unknown key; nearest valid keys: {}", nearest(key, &all).join(", "));
+            }
+            if last {
+                let old = cur.get(*part).expect("checked");
+                let value = coerce(key, old, value.clone())?;
+                cur.insert(part.to_string(), value);
+            } else {
+                match cur.get_mut(*part) {
+                    Some(Value::Table(sub)) => cur = sub,
+                    _ => bail!("--set {key}: `{}` is not a table", parts[..=i].join(".")),
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn parse_value(raw: &str) -> Value {
+    format!("v = {raw}")
+        .parse::<Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| Value::String(raw.to_string()))
+}
+
+fn coerce(key: &str, old: &Value, new: Value) -> Result<Value> {
+    Ok(match (old, new) {
+        (Value::Float(_), Value::Integer(i)) => Value::Float(i as f64),
+        (o, n) if std::mem::discriminant(o) == std::mem::discriminant(&n) => n,
+        (o, n) => bail!("--set {key}: expected a {}, got {} `{n}`", o.type_str(), n.type_str()),
+    })
+}
+
+/// The up-to-three valid keys closest to `key` (Jaro–Winkler, `strsim`).
+pub fn nearest(key: &str, valid: &[String]) -> Vec<String> {
+    let mut scored: Vec<(f64, &String)> = valid.iter().map(|v| (strsim::jaro_winkler(key, v), v)).collect();
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(b.1)));
+    scored.into_iter().take(3).map(|(_, v)| v.clone()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(s: &str) -> Table {
+        s.parse().unwrap()
+    }
+
+    #[test]
+    fn merge_overrides_leaves_and_keeps_siblings() {
+        let mut base = table("a = 1\n[t]\nx = 1\ny = [1, 2]\n");
+        merge(&mut base, table("[t]\ny = [3]\n"));
+        assert_eq!(base, table("a = 1\n[t]\nx = 1\ny = [3]\n"));
+    }
+
+    #[test]
+    fn overrides_check_keys_and_types() {
+        let mut t = table("trials = 30\n[deploy]\nepisodes = 100\nalpha = 0.3\nbelief = \"deterministic\"\n");
+        apply_overrides(&mut t, &["trials=3".into(), "deploy.alpha=1".into(), "deploy.belief=stochastic".into()]).unwrap();
+        assert_eq!(t["trials"].as_integer(), Some(3));
+        assert_eq!(t["deploy"]["alpha"].as_float(), Some(1.0));
+        assert_eq!(t["deploy"]["belief"].as_str(), Some("stochastic"));
+        let err = apply_overrides(&mut t, &["deploy.episode=5".into()]).unwrap_err().to_string();
+        assert!(err.contains("deploy.episodes"), "{err}");
+        let err = apply_overrides(&mut t, &["trials=many".into()]).unwrap_err().to_string();
+        assert!(err.contains("expected a integer"), "{err}");
+    }
+}
