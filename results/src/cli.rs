@@ -1,0 +1,111 @@
+//! Command-line arguments of `capfarm report`, `capfarm plot` and
+//! `capfarm compare` (clap `Args`, to be mounted as subcommands by the
+//! `capfarm` binary). Every error is one line.
+
+use crate::plot::{self, ImageFormat};
+use crate::report::{self, compare, format::Format, Options};
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+/// `capfarm report FILE`: per configuration or group, metric and interval:
+/// n, mean and 95 % CI (Student t), plus IQM and probability of
+/// improvement (rliable).
+#[derive(Args, Clone, Debug)]
+pub struct ReportArgs {
+    /// The results file (`runs/<grid>.h5`).
+    pub file: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "md")]
+    pub format: Format,
+    /// Group by these factors (comma-separated: task, algorithm,
+    /// init_policy, true_capabilities, estimator, exploration), averaging
+    /// over the others; default: one row per configuration.
+    #[arg(long)]
+    pub by: Option<String>,
+    /// Bootstrap resamples of the IQM and probability-of-improvement
+    /// intervals (0: leave those statistics out).
+    #[arg(long, default_value_t = 2000)]
+    pub bootstrap: usize,
+    /// Seed of the bootstrap.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write to this file instead of standard output.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+impl ReportArgs {
+    /// Run the command.
+    pub fn run(&self) -> Result<(), String> {
+        let by = self.by.as_deref().map(report::parse_by).transpose()?;
+        let sweep = report::load(&self.file)?;
+        let r = report::build(&sweep, &Options { by, bootstrap: self.bootstrap, seed: self.seed });
+        emit(&report::format::render(&r, self.format), self.out.as_deref())
+    }
+}
+
+/// `capfarm plot FILE --out DIR`: the thesis's figure families as PNG and
+/// SVG.
+#[derive(Args, Clone, Debug)]
+pub struct PlotArgs {
+    /// The results file (`runs/<grid>.h5`).
+    pub file: PathBuf,
+    /// Directory for the figures (created if missing).
+    #[arg(long, default_value = "figures")]
+    pub out: PathBuf,
+    /// Image formats.
+    #[arg(long, value_enum, value_delimiter = ',', default_values = ["png", "svg"])]
+    pub format: Vec<ImageFormat>,
+}
+
+impl PlotArgs {
+    /// Run the command; prints the files written, one a line.
+    pub fn run(&self) -> Result<(), String> {
+        let sweep = report::load(&self.file)?;
+        let files = plot::plot_all(&sweep, &self.out, &self.format)?;
+        for f in files {
+            println!("{}", f.display());
+        }
+        Ok(())
+    }
+}
+
+/// `capfarm compare A B`: per configuration in both files (matched by its
+/// factors) and metric, `mean(B) − mean(A)` with its 95 % Welch CI.
+#[derive(Args, Clone, Debug)]
+pub struct CompareArgs {
+    /// The baseline results file.
+    pub a: PathBuf,
+    /// The results file compared with it.
+    pub b: PathBuf,
+    /// Output format (Markdown shows the final interval).
+    #[arg(long, value_enum, default_value = "md")]
+    pub format: Format,
+    /// Write to this file instead of standard output.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+impl CompareArgs {
+    /// Run the command.
+    pub fn run(&self) -> Result<(), String> {
+        let a = report::load(&self.a)?;
+        let b = report::load(&self.b)?;
+        let rows = compare::compare(&a, &b)?;
+        emit(&compare::render(&rows, &a, &b, self.format), self.out.as_deref())
+    }
+}
+
+/// Write `text` to `out` (or standard output), one-line errors.
+fn emit(text: &str, out: Option<&Path>) -> Result<(), String> {
+    match out {
+        Some(p) => std::fs::write(p, text).map_err(|e| format!("cannot write {}: {e}", p.display())),
+        None => {
+            use std::io::Write;
+            let mut so = std::io::stdout().lock();
+            so.write_all(text.as_bytes())
+                .and_then(|_| so.flush())
+                .map_err(|e| format!("cannot write to standard output: {e}"))
+        }
+    }
+}

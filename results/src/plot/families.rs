@@ -1,0 +1,241 @@
+//! The four figure families of the thesis, one file per figure:
+//!
+//! * `precision_recall_<estimator>` (Figs. 5.4–5.6): rows = initial
+//!   policies, columns = Precision, Recall; lines RLC vs RLC-Policy;
+//! * `accuracy_hamming_<estimator>` (5.7–5.9): likewise;
+//! * `beliefs_<estimator>_<init>` (5.10–5.15): RLC-Policy, one panel per
+//!   true capability combination, one line per capability's belief;
+//! * `return_steps_<estimator>` (5.16–5.19): rows = initial policies,
+//!   columns = Return, Steps; lines RL / RLC / RLC-Policy.
+//!
+//! Each curve averages over the factors the figure does not name (as the
+//! thesis does, e.g. over the four true combinations): per trial across
+//! configurations, then mean and 95 % t interval across trials.
+
+use super::panel::{Figure, Panel, Series};
+use crate::report::factor::pretty;
+use crate::report::table::{unit_curve, Unit};
+use crate::report::{Sweep, INTERVALS};
+use plotters::style::RGBColor;
+
+const BLACK: RGBColor = RGBColor(0, 0, 0);
+const RED: RGBColor = RGBColor(210, 30, 30);
+const BLUE: RGBColor = RGBColor(30, 80, 210);
+const GREEN: RGBColor = RGBColor(20, 140, 60);
+const ORANGE: RGBColor = RGBColor(230, 130, 0);
+const PALETTE: [RGBColor; 5] = [BLACK, RED, BLUE, GREEN, ORANGE];
+
+/// Distinct values of `factor`, in order of first appearance.
+fn values(sweep: &Sweep, factor: &str) -> Vec<String> {
+    let mut v: Vec<String> = Vec::new();
+    for c in &sweep.configs {
+        let x = c.attrs.factor(factor);
+        if !v.contains(&x) {
+            v.push(x);
+        }
+    }
+    v
+}
+
+/// The configurations with the given factor values, as one unit.
+fn select(sweep: &Sweep, fixed: &[(&str, &str)]) -> Option<Unit> {
+    let configs: Vec<usize> = sweep
+        .configs
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| fixed.iter().all(|(f, v)| c.attrs.factor(f) == *v))
+        .map(|(i, _)| i)
+        .collect();
+    if configs.is_empty() {
+        return None;
+    }
+    Some(Unit {
+        key: String::new(),
+        label: String::new(),
+        group: Vec::new(),
+        trials: configs.iter().map(|&i| sweep.configs[i].trials()).max().unwrap_or(0),
+        complete: configs.iter().all(|&i| sweep.configs[i].is_complete()),
+        configs,
+    })
+}
+
+/// The x of the 20 points: interval index, or the interval's middle
+/// episode.
+fn xs(sweep: &Sweep, unit: &Unit, episodes: bool) -> Vec<f64> {
+    let e = unit
+        .configs
+        .iter()
+        .flat_map(|&c| {
+            let cfg = &sweep.configs[c];
+            cfg.episodes.iter().zip(&cfg.done).filter(|(_, d)| **d).map(|(e, _)| *e)
+        })
+        .max()
+        .unwrap_or(INTERVALS) as f64;
+    (0..INTERVALS)
+        .map(|i| if episodes { (i as f64 + 0.5) * e / INTERVALS as f64 } else { i as f64 })
+        .collect()
+}
+
+fn series(sweep: &Sweep, unit: &Unit, metric: &str, label: String, color: RGBColor, episodes: bool) -> Series {
+    let points = unit_curve(sweep, unit, metric);
+    let min_n = points.iter().map(|p| p.n).min().unwrap_or(0);
+    let label = if min_n < unit.trials || !unit.complete {
+        format!("{label} (n={min_n}/{})", unit.trials)
+    } else {
+        label
+    };
+    Series { label, color, x: xs(sweep, unit, episodes), points }
+}
+
+fn letter(i: usize) -> char {
+    (b'a' + (i % 26) as u8) as char
+}
+
+fn title_of(metric: &str) -> &str {
+    match metric {
+        "precision" => "Precision",
+        "recall" => "Recall",
+        "accuracy" => "Accuracy",
+        "hamming" => "Hamming loss",
+        "return" => "Return",
+        "steps" => "Steps per episode",
+        m => m,
+    }
+}
+
+fn interrupted(sweep: &Sweep, fixed: &[(&str, &str)]) -> &'static str {
+    match select(sweep, fixed) {
+        Some(u) if !u.complete => "   [interrupted sweep: n in legends]",
+        _ => "",
+    }
+}
+
+/// Rows = initial policies, columns = `metrics`, lines = `explorations`.
+fn by_init_figure(
+    sweep: &Sweep,
+    est: &str,
+    name: &str,
+    metrics: [&str; 2],
+    explorations: &[(String, RGBColor)],
+    episodes: bool,
+) -> Option<Figure> {
+    let (task, alg) = (values(sweep, "task").join("+"), values(sweep, "algorithm").join("+"));
+    let mut panels = Vec::new();
+    for init in values(sweep, "init_policy") {
+        for m in metrics {
+            let lines: Vec<Series> = explorations
+                .iter()
+                .filter_map(|(ex, color)| {
+                    let u = select(sweep, &[("estimator", est), ("init_policy", &init), ("exploration", ex)])?;
+                    Some(series(sweep, &u, m, pretty("exploration", ex), *color, episodes))
+                })
+                .collect();
+            if lines.is_empty() {
+                continue;
+            }
+            let i = panels.len();
+            panels.push(Panel {
+                title: format!("({}) {} — initial {}", letter(i), title_of(m), pretty("init_policy", &init)),
+                x_label: if episodes { "Episode".into() } else { "Learning progress (interval, 5 % each)".into() },
+                y_label: title_of(m).into(),
+                y_range: None,
+                series: lines,
+            });
+        }
+    }
+    if panels.is_empty() {
+        return None;
+    }
+    Some(Figure {
+        name: format!("{name}_{est}"),
+        title: format!(
+            "{} and {} — {task} ({alg}), {}{}",
+            title_of(metrics[0]),
+            title_of(metrics[1]),
+            pretty("estimator", est),
+            interrupted(sweep, &[("estimator", est)])
+        ),
+        cols: 2,
+        panels,
+    })
+}
+
+fn beliefs_figure(sweep: &Sweep, est: &str, init: &str) -> Option<Figure> {
+    let expls = values(sweep, "exploration");
+    let ex = if expls.iter().any(|e| e == "rlc_policy") { "rlc_policy".to_owned() } else { expls.first()?.clone() };
+    let fixed = [("estimator", est), ("init_policy", init), ("exploration", ex.as_str())];
+    let mut panels = Vec::new();
+    for caps in values(sweep, "true_capabilities") {
+        let Some(u) = select(sweep, &[fixed[0], fixed[1], fixed[2], ("true_capabilities", &caps)]) else {
+            continue;
+        };
+        let lines: Vec<Series> = sweep
+            .capabilities
+            .iter()
+            .enumerate()
+            .map(|(j, c)| series(sweep, &u, &format!("belief_{c}"), format!("P({c} = 1)"), PALETTE[j % PALETTE.len()], true))
+            .collect();
+        let truth: Vec<String> = sweep
+            .capabilities
+            .iter()
+            .zip(caps.chars())
+            .map(|(c, b)| format!("{c}={b}"))
+            .collect();
+        let i = panels.len();
+        panels.push(Panel {
+            title: format!("({}) true {{{}}}", letter(i), truth.join(", ")),
+            x_label: "Episode".into(),
+            y_label: "Belief".into(),
+            y_range: Some((-0.02, 1.02)),
+            series: lines,
+        });
+    }
+    if panels.is_empty() {
+        return None;
+    }
+    let (task, alg) = (values(sweep, "task").join("+"), values(sweep, "algorithm").join("+"));
+    Some(Figure {
+        name: format!("beliefs_{est}_{init}"),
+        title: format!(
+            "Capability estimates — {task} ({alg}), {}, {}, initial {}{}",
+            pretty("estimator", est),
+            pretty("exploration", &ex),
+            pretty("init_policy", init),
+            interrupted(sweep, &fixed)
+        ),
+        cols: 2,
+        panels,
+    })
+}
+
+/// Every figure of the sweep.
+pub fn all(sweep: &Sweep) -> Vec<Figure> {
+    let expls = values(sweep, "exploration");
+    let colored = |pairs: &[(&str, RGBColor)]| -> Vec<(String, RGBColor)> {
+        pairs
+            .iter()
+            .filter(|(e, _)| expls.iter().any(|x| x == e))
+            .map(|(e, c)| (e.to_string(), *c))
+            .collect()
+    };
+    let mut est_lines = colored(&[("rlc", BLACK), ("rlc_policy", RED)]);
+    if est_lines.is_empty() {
+        est_lines = expls.iter().enumerate().map(|(i, e)| (e.clone(), PALETTE[i % PALETTE.len()])).collect();
+    }
+    let mut rl_lines = colored(&[("rl", BLACK), ("rlc", RED), ("rlc_policy", BLUE)]);
+    for (i, e) in expls.iter().enumerate() {
+        if !rl_lines.iter().any(|(x, _)| x == e) {
+            rl_lines.push((e.clone(), PALETTE[(i + 3) % PALETTE.len()]));
+        }
+    }
+    let mut figs = Vec::new();
+    for est in values(sweep, "estimator") {
+        figs.extend(by_init_figure(sweep, &est, "precision_recall", ["precision", "recall"], &est_lines, false));
+        figs.extend(by_init_figure(sweep, &est, "accuracy_hamming", ["accuracy", "hamming"], &est_lines, false));
+        for init in values(sweep, "init_policy") {
+            figs.extend(beliefs_figure(sweep, &est, &init));
+        }
+        figs.extend(by_init_figure(sweep, &est, "return_steps", ["return", "steps"], &rl_lines, true));
+    }
+    figs
+}

@@ -1,0 +1,53 @@
+//! `capfarm plot`: the thesis's figure families (Figs. 5.4–5.19 and their
+//! manipulation counterparts) as PNG and SVG, drawn with plotters and the
+//! embedded DejaVu Sans font (no system font needed).
+
+pub mod families;
+pub mod font;
+pub mod panel;
+
+use crate::report::Sweep;
+use std::path::{Path, PathBuf};
+
+/// An image format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ImageFormat {
+    /// Portable Network Graphics (raster).
+    Png,
+    /// Scalable Vector Graphics (text as `<text>`).
+    Svg,
+}
+
+impl ImageFormat {
+    /// The file extension.
+    pub fn ext(self) -> &'static str {
+        match self {
+            ImageFormat::Png => "png",
+            ImageFormat::Svg => "svg",
+        }
+    }
+}
+
+/// Draw every figure of `sweep` into `dir` (created if missing) in each
+/// of `formats`; the files written, in order.
+pub fn plot_all(sweep: &Sweep, dir: &Path, formats: &[ImageFormat]) -> Result<Vec<PathBuf>, String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let probe = dir.join(".capfarm-write-test");
+    std::fs::write(&probe, b"").map_err(|e| format!("cannot write into {}: {e}", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    let figures = families::all(sweep);
+    if figures.is_empty() {
+        return Err(format!("{}: nothing to plot", sweep.path.display()));
+    }
+    let jobs: Vec<(usize, ImageFormat)> = (0..figures.len())
+        .flat_map(|i| formats.iter().map(move |f| (i, *f)))
+        .collect();
+    use rayon::prelude::*;
+    jobs.par_iter()
+        .map(|&(i, f)| {
+            let path = dir.join(format!("{}.{}", figures[i].name, f.ext()));
+            panel::render(&figures[i], &path, f)?;
+            Ok(path)
+        })
+        .collect()
+}

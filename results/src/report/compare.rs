@@ -1,0 +1,143 @@
+//! `capfarm compare a.h5 b.h5`: per configuration present in both files
+//! (matched by its attributes, not its id) and per metric and interval,
+//! `mean(b) − mean(a)` with its 95 % Welch interval.
+
+use super::format::{num, Format};
+use super::load::Sweep;
+use super::table::Interval;
+use crate::stats::{welch_diff, Difference, LEVEL};
+use serde_json::{json, Value};
+use std::fmt::Write;
+
+/// One difference.
+#[derive(Clone, Debug)]
+pub struct CompareRow {
+    /// The configuration's factors, e.g. `navigation/q init=11 …`.
+    pub config: String,
+    /// Its id in `a`.
+    pub id_a: String,
+    /// Its id in `b`.
+    pub id_b: String,
+    /// Metric.
+    pub metric: String,
+    /// Interval.
+    pub interval: Interval,
+    /// Both configurations have every trial done.
+    pub complete: bool,
+    /// The difference and its interval.
+    pub diff: Difference,
+}
+
+/// Compare two sweeps; an error where they share no configuration.
+pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, String> {
+    let metrics: Vec<String> = a
+        .metric_names()
+        .into_iter()
+        .filter(|m| b.metric_names().contains(m))
+        .collect();
+    let mut rows = Vec::new();
+    for ca in &a.configs {
+        let Some(cb) = b.configs.iter().find(|cb| cb.attrs == ca.attrs) else {
+            continue;
+        };
+        for m in &metrics {
+            let (Some(ma), Some(mb)) = (ca.metric(m), cb.metric(m)) else {
+                continue;
+            };
+            for interval in Interval::all() {
+                let i = interval.index();
+                rows.push(CompareRow {
+                    config: ca.attrs.describe(),
+                    id_a: ca.key(),
+                    id_b: cb.key(),
+                    metric: m.clone(),
+                    interval,
+                    complete: ca.is_complete() && cb.is_complete(),
+                    diff: welch_diff(&ma.column(i), &mb.column(i), LEVEL),
+                });
+            }
+        }
+    }
+    if rows.is_empty() {
+        return Err(format!(
+            "{} and {} share no configuration (matched by task, algorithm, init_policy, true_capabilities, estimator, exploration)",
+            a.path.display(),
+            b.path.display()
+        ));
+    }
+    Ok(rows)
+}
+
+fn jn(v: Option<f64>) -> Value {
+    v.filter(|x| x.is_finite()).map(Value::from).unwrap_or(Value::Null)
+}
+
+fn cn(v: Option<f64>) -> String {
+    v.filter(|x| x.is_finite()).map(|x| x.to_string()).unwrap_or_default()
+}
+
+/// The comparison in `format` (Markdown shows the final interval; CSV and
+/// JSON every interval).
+pub fn render(rows: &[CompareRow], a: &Sweep, b: &Sweep, format: Format) -> String {
+    match format {
+        Format::Json => {
+            let v: Vec<Value> = rows
+                .iter()
+                .map(|r| {
+                    json!({
+                        "config": r.config, "id_a": r.id_a, "id_b": r.id_b,
+                        "metric": r.metric, "interval": r.interval.to_json(),
+                        "complete": r.complete,
+                        "n_a": r.diff.n_a, "n_b": r.diff.n_b,
+                        "mean_a": jn(r.diff.mean_a), "mean_b": jn(r.diff.mean_b),
+                        "diff": jn(r.diff.diff), "ci_low": jn(r.diff.ci_low),
+                        "ci_high": jn(r.diff.ci_high), "dof": jn(r.diff.dof),
+                    })
+                })
+                .collect();
+            serde_json::to_string_pretty(&v).unwrap_or_default() + "\n"
+        }
+        Format::Csv => {
+            let mut s = String::from("config,id_a,id_b,metric,interval,complete,n_a,n_b,mean_a,mean_b,diff,ci_low,ci_high,dof\n");
+            for r in rows {
+                let d = &r.diff;
+                let _ = writeln!(
+                    s,
+                    "\"{}\",{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                    r.config, r.id_a, r.id_b, r.metric, r.interval, r.complete, d.n_a, d.n_b,
+                    cn(d.mean_a), cn(d.mean_b), cn(d.diff), cn(d.ci_low), cn(d.ci_high), cn(d.dof)
+                );
+            }
+            s
+        }
+        Format::Md => {
+            let mut s = format!(
+                "# Compare\n\na = {}, b = {}. Per shared configuration (matched by its factors): mean(b) − mean(a) in the final interval, 95 % Welch CI. `*` = a side has trials not done; `—` = undefined (n < 2).\n\n",
+                a.path.display(),
+                b.path.display()
+            );
+            s.push_str("| configuration (ids a/b) | metric | n a/b | mean a | mean b | b − a | 95 % CI |\n|---|---|---|---|---|---|---|\n");
+            for r in rows.iter().filter(|r| r.interval == Interval::Final) {
+                let d = &r.diff;
+                let o = |v: Option<f64>| v.map(num).unwrap_or_else(|| "—".into());
+                let _ = writeln!(
+                    s,
+                    "| {} ({}/{}){} | {} | {}/{} | {} | {} | {} | [{}, {}] |",
+                    r.config,
+                    r.id_a,
+                    r.id_b,
+                    if r.complete { "" } else { " *" },
+                    r.metric,
+                    d.n_a,
+                    d.n_b,
+                    o(d.mean_a),
+                    o(d.mean_b),
+                    o(d.diff),
+                    o(d.ci_low),
+                    o(d.ci_high)
+                );
+            }
+            s
+        }
+    }
+}
