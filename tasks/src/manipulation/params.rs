@@ -1,0 +1,39 @@
+//! Parameters of the manipulation task, read from the grid file's `[task]`.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Reward terms of the manipulation task (thesis §5.3.2 (i)–(vi)).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rewards {
+    /// (i) every `place_*` (−1).
+    pub place: f32,
+    /// (ii) an `ask_swap_*` the human answered (−0.1).
+    pub ask_swap_answered: f32,
+    /// (iii) every robot `swap_*` (−2).
+    pub swap: f32,
+    /// (iv) added when the robot's command leaves `L_e` unchanged (−10).
+    pub no_change: f32,
+    /// (v) added when the human is left with nothing to do (−5).
+    pub human_idle: f32,
+    /// (vi) added when the step ends in a goal layout (+50).
+    pub goal: f32,
+}
+
+/// Everything that defines the manipulation task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ManipulationParams {
+    /// Step limit of an episode (10); the episode is truncated there.
+    pub max_steps: u32,
+    /// At most this many slots are empty at the start (4).
+    pub max_empty_slots: u32,
+    /// Probability that a human move is the greedy one (0.9); otherwise it
+    /// is a mistake with `ΔL_e ≥ 0` (thesis §5.3.5).
+    pub human_improve_prob: f64,
+    /// Reward terms.
+    pub rewards: Rewards,
+    /// The action table: every action's required capabilities `C(a)`.
+    pub actions: BTreeMap<String, Vec<String>>,
+}
