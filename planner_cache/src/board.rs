@@ -122,7 +122,8 @@ pub fn goal_layouts() -> &'static [Layout] {
 fn perceived_goals(p: Perception) -> &'static [Layout] {
     static SEEN: OnceLock<[Vec<Layout>; 2]> = OnceLock::new();
     let all = SEEN.get_or_init(|| {
-        [Perception::Full, Perception::RedOrangeAlike].map(|p| goal_layouts().iter().map(|g| p.see_layout(g)).collect())
+        [Perception::Full, Perception::RedOrangeAlike]
+            .map(|p| goal_layouts().iter().map(|g| p.see_layout(g)).collect())
     });
     &all[p as usize]
 }
@@ -152,14 +153,19 @@ pub fn on_table(l: &Layout, p: Perception, c: Cell) -> u8 {
 /// Whether a layout is physically possible: cells in `0..=3`, at most two
 /// objects of each colour.
 pub fn is_valid(l: &Layout) -> bool {
-    l.iter().all(|&c| c <= BLUE) && COLOURS.iter().all(|&c| l.iter().filter(|&&x| x == c).count() <= PER_COLOUR as usize)
+    l.iter().all(|&c| c <= BLUE)
+        && COLOURS
+            .iter()
+            .all(|&c| l.iter().filter(|&&x| x == c).count() <= PER_COLOUR as usize)
 }
 
 /// The state index of a layout: the base-4 number `Σ l_i · 4^i` (slot 0 is
 /// the least significant digit), `0..4096`.
 #[inline]
 pub fn index(l: &Layout) -> usize {
-    l.iter().rev().fold(0usize, |acc, &c| acc * 4 + (c & 3) as usize)
+    l.iter()
+        .rev()
+        .fold(0usize, |acc, &c| acc * 4 + (c & 3) as usize)
 }
 
 /// The layout of a state index (inverse of [`index`]).
@@ -179,7 +185,10 @@ mod tests {
 
     #[test]
     fn seven_adjacent_pairs() {
-        assert_eq!(adjacent_pairs(), vec![(0, 1), (0, 3), (1, 2), (1, 4), (2, 5), (3, 4), (4, 5)]);
+        assert_eq!(
+            adjacent_pairs(),
+            vec![(0, 1), (0, 3), (1, 2), (1, 4), (2, 5), (3, 4), (4, 5)]
+        );
     }
 
     #[test]
@@ -194,7 +203,10 @@ mod tests {
     #[test]
     fn colour_blind_sees_orange_as_red() {
         let l = [RED, ORANGE, BLUE, EMPTY, ORANGE, RED];
-        assert_eq!(Perception::RedOrangeAlike.see_layout(&l), [RED, RED, BLUE, EMPTY, RED, RED]);
+        assert_eq!(
+            Perception::RedOrangeAlike.see_layout(&l),
+            [RED, RED, BLUE, EMPTY, RED, RED]
+        );
         assert_eq!(on_table(&l, Perception::RedOrangeAlike, RED), 0);
         assert_eq!(on_table(&l, Perception::Full, BLUE), 1);
     }

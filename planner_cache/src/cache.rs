@@ -107,7 +107,9 @@ impl PlanCache {
 
     /// The Redis URL with its password redacted, if there is a Redis tier.
     pub fn redis_url(&self) -> Option<String> {
-        self.redis.as_ref().map(|r| lock(r).redacted_url().to_string())
+        self.redis
+            .as_ref()
+            .map(|r| lock(r).redacted_url().to_string())
     }
 
     /// The statistics so far.
@@ -139,33 +141,34 @@ impl PlanCache {
             return c;
         }
         let found = match &self.redis {
-            Some(r) => self.from_redis(&mut lock(r), q),
+            Some(r) => self.lookup_redis(&mut lock(r), q),
             None => None,
         };
-        let c = found.unwrap_or_else(|| {
+        found.unwrap_or_else(|| {
             self.counters.misses.fetch_add(1, Relaxed);
             let c: Candidates = compute(q).into();
             self.local_put(code, c.clone());
             c
-        });
-        c
+        })
     }
 
     /// Looks `q`'s family up in Redis, fills the local tier, repairs what is
     /// missing or bad; `None` when `q` itself was not a valid hit.
-    fn from_redis(&self, r: &mut RedisTier, q: &Query) -> Option<Candidates> {
+    fn lookup_redis(&self, r: &mut RedisTier, q: &Query) -> Option<Candidates> {
         let family = q.family();
         let codes: Vec<u32> = family.iter().map(Query::code).collect();
         let values = r.get_many(&codes)?;
         let mut writes = Vec::new();
         let mut hit = None;
         for ((fq, &code), value) in family.iter().zip(&codes).zip(values) {
-            let valid = value.and_then(|bytes| match codec::decode(&bytes).and_then(|p| validate(fq, &p).map(|_| p)) {
-                Ok(plans) => Some(plans),
-                Err(why) => {
-                    self.counters.rejected.fetch_add(1, Relaxed);
-                    tracing::debug!(code, why, "plan cache: rejected a Redis entry");
-                    None
+            let valid = value.and_then(|bytes| {
+                match codec::decode(&bytes).and_then(|p| validate(fq, &p).map(|_| p)) {
+                    Ok(plans) => Some(plans),
+                    Err(why) => {
+                        self.counters.rejected.fetch_add(1, Relaxed);
+                        tracing::debug!(code, why, "plan cache: rejected a Redis entry");
+                        None
+                    }
                 }
             });
             let is_q = code == q.code();
@@ -235,12 +238,24 @@ mod tests {
     #[test]
     fn in_process_counts_hits_and_misses() {
         let cache = PlanCache::in_process(1024);
-        let q = Query::new(&[RED, 0, 0, BLUE, 0, 0], Perception::Full, Command::Place(RED), Intent::Improve);
+        let q = Query::new(
+            &[RED, 0, 0, BLUE, 0, 0],
+            Perception::Full,
+            Command::Place(RED),
+            Intent::Improve,
+        );
         let a = cache.candidates(&q);
         let b = cache.candidates(&q);
         assert_eq!(a, b);
         assert_eq!(*a, *compute(&q));
-        assert_eq!(cache.stats(), CacheStats { local_hits: 1, misses: 1, ..Default::default() });
+        assert_eq!(
+            cache.stats(),
+            CacheStats {
+                local_hits: 1,
+                misses: 1,
+                ..Default::default()
+            }
+        );
     }
 
     #[test]
@@ -248,12 +263,22 @@ mod tests {
         let cache = PlanCache::in_process(16);
         for code in 0..4096 {
             let l = crate::board::decode_index(code);
-            cache.candidates(&Query::new(&l, Perception::Full, Command::Place(RED), Intent::Improve));
+            cache.candidates(&Query::new(
+                &l,
+                Perception::Full,
+                Command::Place(RED),
+                Intent::Improve,
+            ));
         }
         let held: usize = cache.shards.iter().map(|s| lock(s).len()).sum();
         assert!(held <= 16, "{held}");
         let off = PlanCache::in_process(0);
-        let q = Query::new(&[0; 6], Perception::Full, Command::Place(RED), Intent::Improve);
+        let q = Query::new(
+            &[0; 6],
+            Perception::Full,
+            Command::Place(RED),
+            Intent::Improve,
+        );
         off.candidates(&q);
         off.candidates(&q);
         assert_eq!(off.stats().misses, 2);

@@ -39,7 +39,11 @@ pub fn decode(bytes: &[u8]) -> Result<Vec<Plan>, String> {
         .map(|c| {
             let (m, e) = (c[0], c[1]);
             let (x, y) = ((m >> 4) & 7, m & 15);
-            let mv = if m >> 7 == 0 { Move::Place { slot: x, colour: y } } else { Move::Swap { a: x, b: y } };
+            let mv = if m >> 7 == 0 {
+                Move::Place { slot: x, colour: y }
+            } else {
+                Move::Swap { a: x, b: y }
+            };
             Plan { mv, l_e_after: e }
         })
         .collect())
@@ -52,8 +56,14 @@ mod tests {
     #[test]
     fn round_trip() {
         let plans = vec![
-            Plan { mv: Move::Place { slot: 5, colour: 3 }, l_e_after: 2 },
-            Plan { mv: Move::Swap { a: 0, b: 5 }, l_e_after: 2 },
+            Plan {
+                mv: Move::Place { slot: 5, colour: 3 },
+                l_e_after: 2,
+            },
+            Plan {
+                mv: Move::Swap { a: 0, b: 5 },
+                l_e_after: 2,
+            },
         ];
         let bytes = encode(&plans);
         assert_eq!(bytes.len(), 6);

@@ -29,5 +29,8 @@ pub use url::redact as redact_url;
 /// The Redis key under which `q`'s candidates are stored for task
 /// `namespace` (for tools and tests that inspect the shared tier).
 pub fn redis_key(namespace: &str, q: &Query) -> String {
-    format!("capfarm:plan:v{PLANNER_VERSION}:{namespace}:{:08x}", q.code())
+    format!(
+        "capfarm:plan:v{PLANNER_VERSION}:{namespace}:{:08x}",
+        q.code()
+    )
 }

@@ -94,7 +94,12 @@ impl Query {
             Command::Swap(c) => Command::Swap(p.see(c & 3)),
             any => any,
         };
-        Query { layout: p.see_layout(&l.map(|c| c & 3)), perception: p, command, intent }
+        Query {
+            layout: p.see_layout(&l.map(|c| c & 3)),
+            perception: p,
+            command,
+            intent,
+        }
     }
 
     /// The perceived layout.
@@ -211,14 +216,23 @@ pub fn compute(q: &Query) -> Vec<Plan> {
     let before = l_e(&q.layout, q.perception);
     let plans: Vec<Plan> = legal_moves(q)
         .into_iter()
-        .map(|mv| Plan { mv, l_e_after: l_e(&mv.apply(&q.layout), q.perception) })
+        .map(|mv| Plan {
+            mv,
+            l_e_after: l_e(&mv.apply(&q.layout), q.perception),
+        })
         .collect();
     match q.intent {
         Intent::Improve => {
             let best = plans.iter().map(|p| p.l_e_after).min();
-            plans.into_iter().filter(|p| Some(p.l_e_after) == best).collect()
+            plans
+                .into_iter()
+                .filter(|p| Some(p.l_e_after) == best)
+                .collect()
         }
-        Intent::Worsen => plans.into_iter().filter(|p| p.l_e_after >= before).collect(),
+        Intent::Worsen => plans
+            .into_iter()
+            .filter(|p| p.l_e_after >= before)
+            .collect(),
     }
 }
 
@@ -230,7 +244,10 @@ pub fn validate(q: &Query, plans: &[Plan]) -> Result<(), String> {
     let before = l_e(&q.layout, q.perception);
     for (i, p) in plans.iter().enumerate() {
         if !is_legal(q, p.mv) {
-            return Err(format!("plan {i} ({:?}) is illegal for this layout and command", p.mv));
+            return Err(format!(
+                "plan {i} ({:?}) is illegal for this layout and command",
+                p.mv
+            ));
         }
         if l_e(&p.mv.apply(&q.layout), q.perception) != p.l_e_after {
             return Err(format!("plan {i} records a wrong L_e"));
@@ -270,10 +287,20 @@ mod tests {
 
     #[test]
     fn colour_blind_family_merges_red_and_orange() {
-        let q = Query::new(&[0; 6], Perception::RedOrangeAlike, Command::Place(ORANGE), Intent::Improve);
+        let q = Query::new(
+            &[0; 6],
+            Perception::RedOrangeAlike,
+            Command::Place(ORANGE),
+            Intent::Improve,
+        );
         assert_eq!(q.command(), Command::Place(RED));
         assert_eq!(q.family().len(), 12);
-        let full = Query::new(&[0; 6], Perception::Full, Command::Place(ORANGE), Intent::Improve);
+        let full = Query::new(
+            &[0; 6],
+            Perception::Full,
+            Command::Place(ORANGE),
+            Intent::Improve,
+        );
         assert_eq!(full.family().len(), 16);
     }
 }

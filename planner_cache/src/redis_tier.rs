@@ -30,10 +30,15 @@ impl RedisTier {
     pub(crate) fn connect(url: &str, namespace: &str) -> Result<Self, CacheError> {
         let redacted = redact(url);
         if !url.starts_with("redis://") {
-            return Err(CacheError::BadUrl { url: redacted, reason: "the scheme must be redis://".into() });
+            return Err(CacheError::BadUrl {
+                url: redacted,
+                reason: "the scheme must be redis://".into(),
+            });
         }
-        let client = redis::Client::open(url)
-            .map_err(|e| CacheError::BadUrl { url: redacted.clone(), reason: scrub(&e.to_string(), url) })?;
+        let client = redis::Client::open(url).map_err(|e| CacheError::BadUrl {
+            url: redacted.clone(),
+            reason: scrub(&e.to_string(), url),
+        })?;
         let mut tier = RedisTier {
             client,
             conn: None,
@@ -44,7 +49,10 @@ impl RedisTier {
             next_try: Instant::now(),
             warned: false,
         };
-        tier.open().map_err(|reason| CacheError::Unreachable { url: tier.redacted.clone(), reason })?;
+        tier.open().map_err(|reason| CacheError::Unreachable {
+            url: tier.redacted.clone(),
+            reason,
+        })?;
         Ok(tier)
     }
 
@@ -111,7 +119,10 @@ impl RedisTier {
     pub(crate) fn get_many(&mut self, codes: &[u32]) -> Option<Vec<Option<Vec<u8>>>> {
         let keys: Vec<String> = codes.iter().map(|&c| self.key(c)).collect();
         let conn = self.conn()?;
-        match redis::cmd("MGET").arg(&keys).query::<Vec<Option<Vec<u8>>>>(conn) {
+        match redis::cmd("MGET")
+            .arg(&keys)
+            .query::<Vec<Option<Vec<u8>>>>(conn)
+        {
             Ok(v) if v.len() == keys.len() => Some(v),
             Ok(_) => None,
             Err(e) => {
@@ -129,9 +140,14 @@ impl RedisTier {
         }
         let mut pipe = redis::pipe();
         for (code, value) in entries {
-            pipe.cmd("SET").arg(self.key(*code)).arg(value.as_slice()).ignore();
+            pipe.cmd("SET")
+                .arg(self.key(*code))
+                .arg(value.as_slice())
+                .ignore();
         }
-        let Some(conn) = self.conn() else { return false };
+        let Some(conn) = self.conn() else {
+            return false;
+        };
         match pipe.query::<()>(conn) {
             Ok(()) => true,
             Err(e) => {

@@ -10,7 +10,9 @@ pub fn redact(url: &str) -> String {
 
 /// The password exactly as written in the URL, if there is one.
 pub fn password(url: &str) -> Option<&str> {
-    password_span(url).map(|(s, e)| &url[s..e]).filter(|p| !p.is_empty())
+    password_span(url)
+        .map(|(s, e)| &url[s..e])
+        .filter(|p| !p.is_empty())
 }
 
 /// Byte range of the password in `scheme://user:password@host…`.
@@ -43,7 +45,10 @@ fn percent_decode(s: &str) -> String {
     let mut i = 0;
     while i < b.len() {
         if b[i] == b'%' && i + 2 < b.len() {
-            if let Some(v) = std::str::from_utf8(&b[i + 1..i + 3]).ok().and_then(|h| u8::from_str_radix(h, 16).ok()) {
+            if let Some(v) = std::str::from_utf8(&b[i + 1..i + 3])
+                .ok()
+                .and_then(|h| u8::from_str_radix(h, 16).ok())
+            {
                 out.push(v);
                 i += 3;
                 continue;
@@ -61,8 +66,14 @@ mod tests {
 
     #[test]
     fn redacts_only_the_password() {
-        assert_eq!(redact("redis://bob:hunter2@127.0.0.1:6379/0"), "redis://bob:***@127.0.0.1:6379/0");
-        assert_eq!(redact("redis://127.0.0.1:6379/0"), "redis://127.0.0.1:6379/0");
+        assert_eq!(
+            redact("redis://bob:hunter2@127.0.0.1:6379/0"),
+            "redis://bob:***@127.0.0.1:6379/0"
+        );
+        assert_eq!(
+            redact("redis://127.0.0.1:6379/0"),
+            "redis://127.0.0.1:6379/0"
+        );
         assert_eq!(redact("redis://bob@h:1/0"), "redis://bob@h:1/0");
         assert_eq!(redact("redis://:p%40ss@h:1/2"), "redis://:***@h:1/2");
     }
@@ -70,6 +81,9 @@ mod tests {
     #[test]
     fn scrubs_decoded_passwords() {
         let url = "redis://u:p%40ss@h:1/0";
-        assert_eq!(scrub("auth p@ss failed for p%40ss", url), "auth *** failed for ***");
+        assert_eq!(
+            scrub("auth p@ss failed for p%40ss", url),
+            "auth *** failed for ***"
+        );
     }
 }

@@ -51,11 +51,17 @@ fn candidates_are_legal_and_equally_good_and_greedy() {
                     assert!(legal.contains(&plan.mv));
                     assert_eq!(Some(plan.l_e_after), best, "{l:?} {cmd:?} {plan:?}");
                 }
-                let n_best = legal.iter().filter(|m| Some(l_e(&m.apply(q.layout()), p)) == best).count();
+                let n_best = legal
+                    .iter()
+                    .filter(|m| Some(l_e(&m.apply(q.layout()), p)) == best)
+                    .count();
                 assert_eq!(c.len(), n_best, "every equally good plan is offered");
                 let w = compute(&Query::new(&l, p, cmd, Intent::Worsen));
                 let before = l_e(q.layout(), p);
-                let n_worse = legal.iter().filter(|m| l_e(&m.apply(q.layout()), p) >= before).count();
+                let n_worse = legal
+                    .iter()
+                    .filter(|m| l_e(&m.apply(q.layout()), p) >= before)
+                    .count();
                 assert_eq!(w.len(), n_worse);
                 checked += 1;
             }
@@ -68,13 +74,36 @@ fn candidates_are_legal_and_equally_good_and_greedy() {
 fn place_rules_follow_the_table() {
     // Both blue objects on the board: no blue left on the table.
     let l = [BLUE, BLUE, EMPTY, EMPTY, EMPTY, EMPTY];
-    assert!(compute(&Query::new(&l, Perception::Full, Command::Place(BLUE), Intent::Improve)).is_empty());
+    assert!(compute(&Query::new(
+        &l,
+        Perception::Full,
+        Command::Place(BLUE),
+        Intent::Improve
+    ))
+    .is_empty());
     // Greedy placement next to the red already there (L_e 5 → 4).
     let l = [RED, EMPTY, EMPTY, EMPTY, EMPTY, EMPTY];
-    let c = compute(&Query::new(&l, Perception::Full, Command::Place(RED), Intent::Improve));
+    let c = compute(&Query::new(
+        &l,
+        Perception::Full,
+        Command::Place(RED),
+        Intent::Improve,
+    ));
     assert_eq!(l_e(&l, Perception::Full), 5);
     let slots: Vec<Move> = c.iter().map(|p| p.mv).collect();
-    assert_eq!(slots, vec![Move::Place { slot: 1, colour: RED }, Move::Place { slot: 3, colour: RED }]);
+    assert_eq!(
+        slots,
+        vec![
+            Move::Place {
+                slot: 1,
+                colour: RED
+            },
+            Move::Place {
+                slot: 3,
+                colour: RED
+            }
+        ]
+    );
     assert!(c.iter().all(|p| p.l_e_after == 4));
 }
 
@@ -83,14 +112,30 @@ fn colour_blind_swap_never_pairs_red_with_orange() {
     // Red and orange are misplaced against each other; a colour-blind party
     // cannot see that and can only swap red/orange with blue.
     let l = [RED, ORANGE, BLUE, ORANGE, RED, BLUE];
-    let seen = compute(&Query::new(&l, Perception::RedOrangeAlike, Command::Swap(RED), Intent::Improve));
+    let seen = compute(&Query::new(
+        &l,
+        Perception::RedOrangeAlike,
+        Command::Swap(RED),
+        Intent::Improve,
+    ));
     for p in &seen {
-        let Move::Swap { a, b } = p.mv else { panic!("{p:?}") };
+        let Move::Swap { a, b } = p.mv else {
+            panic!("{p:?}")
+        };
         assert!(l[a as usize] == BLUE || l[b as usize] == BLUE, "{p:?}");
     }
-    let full = compute(&Query::new(&l, Perception::Full, Command::Swap(RED), Intent::Improve));
+    let full = compute(&Query::new(
+        &l,
+        Perception::Full,
+        Command::Swap(RED),
+        Intent::Improve,
+    ));
     assert!(full.iter().all(|p| p.l_e_after < l_e(&l, Perception::Full)));
-    assert_eq!(l_e(&l, Perception::RedOrangeAlike), 0, "the mix-up is invisible without c_green");
+    assert_eq!(
+        l_e(&l, Perception::RedOrangeAlike),
+        0,
+        "the mix-up is invisible without c_green"
+    );
 }
 
 #[test]

@@ -5,7 +5,8 @@
 use capfarm_planner::board::{decode_index, is_valid, BLUE, EMPTY, ORANGE, RED};
 use capfarm_planner::plan::compute;
 use capfarm_planner::{
-    encode_value, redis_key, CacheError, CacheSettings, Command, Intent, Move, Perception, Plan, PlanCache, Query,
+    encode_value, redis_key, CacheError, CacheSettings, Command, Intent, Move, Perception, Plan,
+    PlanCache, Query,
 };
 use std::process::{Child, Command as Proc, Stdio};
 use std::time::{Duration, Instant};
@@ -27,12 +28,18 @@ fn admin(url: &str) -> redis::Connection {
 
 /// A namespace of our own, so that parallel tests never share keys.
 fn ns(test: &str) -> String {
-    let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos();
     format!("test-{test}-{}-{t}", std::process::id())
 }
 
 fn settings(url: &str, local_capacity: usize) -> CacheSettings {
-    CacheSettings { redis_url: Some(url.to_string()), local_capacity }
+    CacheSettings {
+        redis_url: Some(url.to_string()),
+        local_capacity,
+    }
 }
 
 fn q(l: [u8; 6], cmd: Command) -> Query {
@@ -42,31 +49,63 @@ fn q(l: [u8; 6], cmd: Command) -> Query {
 #[test]
 fn hits_and_misses_are_counted_per_tier() {
     let (url, ns) = (url(), ns("hits"));
-    let q1 = q([RED, EMPTY, BLUE, EMPTY, EMPTY, ORANGE], Command::Place(BLUE));
+    let q1 = q(
+        [RED, EMPTY, BLUE, EMPTY, EMPTY, ORANGE],
+        Command::Place(BLUE),
+    );
     let q2 = q([RED, EMPTY, BLUE, EMPTY, EMPTY, ORANGE], Command::Swap(RED));
     let a = PlanCache::connect(&settings(&url, 1024), &ns).unwrap();
     assert_eq!(*a.candidates(&q1), *compute(&q1));
     assert_eq!(*a.candidates(&q1), *compute(&q1));
     let s = a.stats();
-    assert_eq!((s.misses, s.local_hits, s.redis_hits, s.rejected), (1, 1, 0, 0), "{s:?}");
+    assert_eq!(
+        (s.misses, s.local_hits, s.redis_hits, s.rejected),
+        (1, 1, 0, 0),
+        "{s:?}"
+    );
 
     let b = PlanCache::connect(&settings(&url, 1024), &ns).unwrap();
     assert_eq!(*b.candidates(&q1), *compute(&q1));
-    assert_eq!(*b.candidates(&q2), *compute(&q2), "prefetched with q1's family");
+    assert_eq!(
+        *b.candidates(&q2),
+        *compute(&q2),
+        "prefetched with q1's family"
+    );
     let s = b.stats();
-    assert_eq!((s.misses, s.local_hits, s.redis_hits, s.rejected), (0, 1, 1, 0), "{s:?}");
+    assert_eq!(
+        (s.misses, s.local_hits, s.redis_hits, s.rejected),
+        (0, 1, 1, 0),
+        "{s:?}"
+    );
 }
 
 #[test]
 fn poisoned_entries_are_rejected_counted_and_overwritten() {
     let (url, ns) = (url(), ns("poison"));
     let garbage = q([RED, RED, EMPTY, EMPTY, EMPTY, EMPTY], Command::Place(BLUE));
-    let illegal = q([BLUE, EMPTY, EMPTY, EMPTY, EMPTY, RED], Command::Place(ORANGE));
+    let illegal = q(
+        [BLUE, EMPTY, EMPTY, EMPTY, EMPTY, RED],
+        Command::Place(ORANGE),
+    );
     // Well-formed, but it places into an occupied slot.
-    let bad_plan = vec![Plan { mv: Move::Place { slot: 0, colour: ORANGE }, l_e_after: 4 }];
+    let bad_plan = vec![Plan {
+        mv: Move::Place {
+            slot: 0,
+            colour: ORANGE,
+        },
+        l_e_after: 4,
+    }];
     let mut con = admin(&url);
-    let _: () = redis::cmd("SET").arg(redis_key(&ns, &garbage)).arg(b"\x07not a plan list".as_slice()).query(&mut con).unwrap();
-    let _: () = redis::cmd("SET").arg(redis_key(&ns, &illegal)).arg(encode_value(&bad_plan)).query(&mut con).unwrap();
+    let _: () = redis::cmd("SET")
+        .arg(redis_key(&ns, &garbage))
+        .arg(b"\x07not a plan list".as_slice())
+        .query(&mut con)
+        .unwrap();
+    let _: () = redis::cmd("SET")
+        .arg(redis_key(&ns, &illegal))
+        .arg(encode_value(&bad_plan))
+        .query(&mut con)
+        .unwrap();
 
     let cache = PlanCache::connect(&settings(&url, 1024), &ns).unwrap();
     assert_eq!(*cache.candidates(&garbage), *compute(&garbage));
@@ -74,8 +113,15 @@ fn poisoned_entries_are_rejected_counted_and_overwritten() {
     let s = cache.stats();
     assert_eq!((s.rejected, s.misses, s.redis_hits), (2, 2, 0), "{s:?}");
     for query in [garbage, illegal] {
-        let stored: Vec<u8> = redis::cmd("GET").arg(redis_key(&ns, &query)).query(&mut con).unwrap();
-        assert_eq!(stored, encode_value(&compute(&query)), "overwritten with the right list");
+        let stored: Vec<u8> = redis::cmd("GET")
+            .arg(redis_key(&ns, &query))
+            .query(&mut con)
+            .unwrap();
+        assert_eq!(
+            stored,
+            encode_value(&compute(&query)),
+            "overwritten with the right list"
+        );
     }
     let again = PlanCache::connect(&settings(&url, 1024), &ns).unwrap();
     again.candidates(&garbage);
@@ -87,15 +133,31 @@ struct Server(Child, u16);
 
 impl Server {
     fn start() -> Server {
-        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
         let child = Proc::new("redis-server")
-            .args(["--port", &port.to_string(), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no"])
+            .args([
+                "--port",
+                &port.to_string(),
+                "--bind",
+                "127.0.0.1",
+                "--save",
+                "",
+                "--appendonly",
+                "no",
+            ])
             .stdout(Stdio::null())
             .spawn()
             .expect("redis-server must be installed");
         let deadline = Instant::now() + Duration::from_secs(5);
         while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(Instant::now() < deadline, "private redis-server did not start");
+            assert!(
+                Instant::now() < deadline,
+                "private redis-server did not start"
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
         Server(child, port)
@@ -116,7 +178,11 @@ fn redis_killed_mid_run_changes_nothing() {
     let private = format!("redis://127.0.0.1:{}/0", server.1);
     // No in-process tier: every lookup goes to Redis while it lives.
     let cache = PlanCache::connect(&settings(&private, 0), "kill").unwrap();
-    let layouts: Vec<_> = (0..4096).map(decode_index).filter(is_valid).step_by(5).collect();
+    let layouts: Vec<_> = (0..4096)
+        .map(decode_index)
+        .filter(is_valid)
+        .step_by(5)
+        .collect();
     let (first, second) = layouts.split_at(layouts.len() / 2);
     for l in first {
         let query = q(*l, Command::AnyMove { swaps: true });
@@ -130,8 +196,14 @@ fn redis_killed_mid_run_changes_nothing() {
     }
     let after = cache.stats();
     assert_eq!(after.lookups(), (first.len() * 2 + second.len()) as u64);
-    assert_eq!(after.redis_hits, before.redis_hits, "nothing can come from a dead Redis");
-    assert_eq!(after.misses - before.misses, (first.len() + second.len()) as u64);
+    assert_eq!(
+        after.redis_hits, before.redis_hits,
+        "nothing can come from a dead Redis"
+    );
+    assert_eq!(
+        after.misses - before.misses,
+        (first.len() + second.len()) as u64
+    );
 }
 
 #[test]
@@ -141,13 +213,29 @@ fn acl_user_works_and_the_password_never_shows() {
     let user = format!("capfarm_t{}", std::process::id());
     let password = "Sup3r-Secret-pw";
     let _: () = redis::cmd("ACL")
-        .arg(&["SETUSER", &user, "reset", "on", &format!(">{password}"), "~capfarm:*", "+@all"][..])
+        .arg(
+            &[
+                "SETUSER",
+                &user,
+                "reset",
+                "on",
+                &format!(">{password}"),
+                "~capfarm:*",
+                "+@all",
+            ][..],
+        )
         .query(&mut con)
         .unwrap();
-    let hostport = url.trim_start_matches("redis://").trim_end_matches("/0").to_string();
+    let hostport = url
+        .trim_start_matches("redis://")
+        .trim_end_matches("/0")
+        .to_string();
     let good = format!("redis://{user}:{password}@{hostport}/0");
     let ns = ns("acl");
-    let query = q([EMPTY, BLUE, EMPTY, RED, EMPTY, EMPTY], Command::Place(BLUE));
+    let query = q(
+        [EMPTY, BLUE, EMPTY, RED, EMPTY, EMPTY],
+        Command::Place(BLUE),
+    );
     {
         let a = PlanCache::connect(&settings(&good, 64), &ns).unwrap();
         a.candidates(&query);
@@ -155,46 +243,92 @@ fn acl_user_works_and_the_password_never_shows() {
         assert_eq!(*b.candidates(&query), *compute(&query));
         assert_eq!(b.stats().redis_hits, 1);
         let shown = format!("{:?} {:?}", b, b.redis_url());
-        assert!(!shown.contains(password) && shown.contains("***"), "{shown}");
+        assert!(
+            !shown.contains(password) && shown.contains("***"),
+            "{shown}"
+        );
     }
     let wrong = "Wr0ng-Passw0rd-xyz";
-    let err = PlanCache::connect(&settings(&format!("redis://{user}:{wrong}@{hostport}/0"), 64), &ns).unwrap_err();
+    let err = PlanCache::connect(
+        &settings(&format!("redis://{user}:{wrong}@{hostport}/0"), 64),
+        &ns,
+    )
+    .unwrap_err();
     let msg = err.to_string();
     assert!(matches!(err, CacheError::Unreachable { .. }), "{msg}");
     assert!(!msg.contains(wrong) && !msg.contains(password), "{msg}");
-    assert!(msg.contains(&format!("redis://{user}:***@{hostport}/0")), "{msg}");
-    let _: () = redis::cmd("ACL").arg(&["DELUSER", &user][..]).query(&mut con).unwrap();
+    assert!(
+        msg.contains(&format!("redis://{user}:***@{hostport}/0")),
+        "{msg}"
+    );
+    let _: () = redis::cmd("ACL")
+        .arg(&["DELUSER", &user][..])
+        .query(&mut con)
+        .unwrap();
 }
 
 #[test]
 fn unreachable_redis_is_one_clear_error() {
     url();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let bad = format!("redis://someone:pa55word@127.0.0.1:{port}/0");
-    let msg = PlanCache::connect(&settings(&bad, 64), "x").unwrap_err().to_string();
-    assert!(msg.contains(&format!("redis://someone:***@127.0.0.1:{port}/0")), "{msg}");
-    assert!(msg.contains("redis-server") && msg.contains("in-process"), "{msg}");
+    let msg = PlanCache::connect(&settings(&bad, 64), "x")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains(&format!("redis://someone:***@127.0.0.1:{port}/0")),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("redis-server") && msg.contains("in-process"),
+        "{msg}"
+    );
     assert!(!msg.contains("pa55word") && !msg.contains('\n'), "{msg}");
     let not_redis = PlanCache::connect(&settings("http://127.0.0.1:1/0", 64), "x").unwrap_err();
-    assert!(matches!(not_redis, CacheError::BadUrl { .. }), "{not_redis}");
+    assert!(
+        matches!(not_redis, CacheError::BadUrl { .. }),
+        "{not_redis}"
+    );
 }
 
 #[test]
 fn two_processes_share_one_redis() {
     let (url, ns) = (url(), ns("procs"));
     let probe = |from: &str, to: &str| {
-        let out = Proc::new(env!("CARGO_BIN_EXE_capfarm-plan-probe")).args([&url, &ns, from, to]).output().unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let out = Proc::new(env!("CARGO_BIN_EXE_capfarm-plan-probe"))
+            .args([&url, &ns, from, to])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let line = String::from_utf8(out.stdout).unwrap();
         let field = |k: &str| -> String {
-            line.split_whitespace().find_map(|f| f.strip_prefix(&format!("{k}="))).unwrap().to_string()
+            line.split_whitespace()
+                .find_map(|f| f.strip_prefix(&format!("{k}=")))
+                .unwrap()
+                .to_string()
         };
-        (field("redis_hits").parse::<u64>().unwrap(), field("misses").parse::<u64>().unwrap(), field("digest"))
+        (
+            field("redis_hits").parse::<u64>().unwrap(),
+            field("misses").parse::<u64>().unwrap(),
+            field("digest"),
+        )
     };
     let (hits1, misses1, digest1) = probe("0", "300");
     assert_eq!(hits1, 0);
     assert!(misses1 > 0);
     let (hits2, misses2, digest2) = probe("0", "300");
-    assert_eq!((hits2, misses2), (misses1, 0), "the second process finds the first one's entries");
+    assert_eq!(
+        (hits2, misses2),
+        (misses1, 0),
+        "the second process finds the first one's entries"
+    );
     assert_eq!(digest1, digest2);
 }

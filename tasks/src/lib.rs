@@ -9,6 +9,7 @@
 //! Label Powerset class of thesis §4.4) is such a mask, `0..2^n`.
 
 pub mod env;
+pub mod manipulation;
 pub mod navigation;
 pub mod task_def;
 

@@ -17,7 +17,10 @@ fn main() {
         eprintln!("capfarm-plan-probe: FROM and TO must be layout indices 0..=4096");
         std::process::exit(2);
     };
-    let settings = CacheSettings { redis_url: Some(args[0].clone()), local_capacity: 1 << 17 };
+    let settings = CacheSettings {
+        redis_url: Some(args[0].clone()),
+        local_capacity: 1 << 17,
+    };
     let cache = match PlanCache::connect(&settings, &args[1]) {
         Ok(c) => c,
         Err(e) => {
@@ -27,7 +30,12 @@ fn main() {
     };
     let mut h = std::collections::hash_map::DefaultHasher::new();
     for code in from..to.min(4096) {
-        let q = Query::new(&decode_index(code), Perception::Full, Command::Place(1), Intent::Improve);
+        let q = Query::new(
+            &decode_index(code),
+            Perception::Full,
+            Command::Place(1),
+            Intent::Improve,
+        );
         for fq in q.family() {
             cache.candidates(&fq).hash(&mut h);
         }

@@ -2,7 +2,9 @@
 
 use super::params::{ManipulationParams, Rewards};
 use crate::env::{Env, Step};
-use capfarm_planner::board::{index, l_e, on_table, Cell, Layout, BLUE, COLOURS, EMPTY, ORANGE, RED, SLOTS};
+use capfarm_planner::board::{
+    index, l_e, on_table, Cell, Layout, BLUE, COLOURS, EMPTY, ORANGE, RED, SLOTS,
+};
 use capfarm_planner::{Command, Intent, Move, Perception, PlanCache, Query};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -84,20 +86,35 @@ impl ManipulationEnv {
         let mut required = [0u32; 9];
         for (a, name) in ACTION_NAMES.iter().enumerate() {
             let caps = params.actions.get(*name).ok_or_else(|| {
-                format!("task.actions must list all 9 actions; `{name}` is missing (valid: {})", ACTION_NAMES.join(", "))
+                format!(
+                    "task.actions must list all 9 actions; `{name}` is missing (valid: {})",
+                    ACTION_NAMES.join(", ")
+                )
             })?;
             for c in caps {
-                let bit = CAPABILITY_NAMES.iter().position(|n| n == c).ok_or_else(|| {
-                    format!("task.actions.{name}: unknown capability `{c}` (valid: {})", CAPABILITY_NAMES.join(", "))
-                })?;
+                let bit = CAPABILITY_NAMES
+                    .iter()
+                    .position(|n| n == c)
+                    .ok_or_else(|| {
+                        format!(
+                            "task.actions.{name}: unknown capability `{c}` (valid: {})",
+                            CAPABILITY_NAMES.join(", ")
+                        )
+                    })?;
                 required[a] |= 1 << bit;
             }
         }
         if params.max_empty_slots as usize > SLOTS {
-            return Err(format!("task.max_empty_slots = {} exceeds the {SLOTS} slots", params.max_empty_slots));
+            return Err(format!(
+                "task.max_empty_slots = {} exceeds the {SLOTS} slots",
+                params.max_empty_slots
+            ));
         }
         if !(0.0..=1.0).contains(&params.human_improve_prob) {
-            return Err(format!("task.human_improve_prob = {} is not a probability", params.human_improve_prob));
+            return Err(format!(
+                "task.human_improve_prob = {} is not a probability",
+                params.human_improve_prob
+            ));
         }
         if params.max_steps == 0 {
             return Err("task.max_steps must be at least 1".into());
@@ -144,7 +161,12 @@ impl ManipulationEnv {
     /// The robot executes `cmd` with one of the planner's equally good
     /// plans (it sees every colour).
     fn robot_move(&mut self, cmd: Command) {
-        let c = self.cache.candidates(&Query::new(&self.layout, Perception::Full, cmd, Intent::Improve));
+        let c = self.cache.candidates(&Query::new(
+            &self.layout,
+            Perception::Full,
+            cmd,
+            Intent::Improve,
+        ));
         if !c.is_empty() {
             let plan = c[self.rng.random_range(0..c.len())];
             self.layout = plan.mv.apply(&self.layout);
@@ -156,10 +178,18 @@ impl ManipulationEnv {
     /// greedy set when no such move exists). Returns whether it moved.
     fn human_move(&mut self, cmd: Command) -> bool {
         let view = self.human_view();
-        let intent = if self.rng.random_bool(self.p.human_improve_prob) { Intent::Improve } else { Intent::Worsen };
-        let mut c = self.cache.candidates(&Query::new(&self.layout, view, cmd, intent));
+        let intent = if self.rng.random_bool(self.p.human_improve_prob) {
+            Intent::Improve
+        } else {
+            Intent::Worsen
+        };
+        let mut c = self
+            .cache
+            .candidates(&Query::new(&self.layout, view, cmd, intent));
         if c.is_empty() && intent == Intent::Worsen {
-            c = self.cache.candidates(&Query::new(&self.layout, view, cmd, Intent::Improve));
+            c = self
+                .cache
+                .candidates(&Query::new(&self.layout, view, cmd, Intent::Improve));
         }
         if c.is_empty() {
             return false;
@@ -171,7 +201,11 @@ impl ManipulationEnv {
             Move::Place { slot, colour: RED } if view == Perception::RedOrangeAlike => {
                 let reds = on_table(&self.layout, Perception::Full, RED);
                 let oranges = on_table(&self.layout, Perception::Full, ORANGE);
-                let real = if self.rng.random_range(0..reds + oranges) < reds { RED } else { ORANGE };
+                let real = if self.rng.random_range(0..reds + oranges) < reds {
+                    RED
+                } else {
+                    ORANGE
+                };
                 Move::Place { slot, colour: real }.apply(&self.layout)
             }
             mv => mv.apply(&self.layout),

@@ -10,6 +10,9 @@
 mod env;
 mod params;
 
-pub use capfarm_planner::board::{goal_layouts, index as layout_index, l_e, Layout, BLUE, EMPTY, ORANGE, RED};
+pub use capfarm_planner::board::{
+    goal_layouts, index as layout_index, l_e, Layout, BLUE, EMPTY, ORANGE, RED,
+};
+pub use capfarm_planner::{CacheSettings, CacheStats, Perception, PlanCache};
 pub use env::{ActionKind, ManipulationEnv, ACTION_NAMES, CAPABILITY_NAMES, C_GREEN, C_SWAP};
 pub use params::{ManipulationParams, Rewards};
