@@ -1,0 +1,220 @@
+//! The coordinator's pool of worker processes.
+//!
+//! [`WorkerPool::start`] publishes the plan and tables once, creates each
+//! worker's channels and spawns the processes; [`WorkerPool::run`] hands
+//! out units (at most [`PoolOptions::max_in_flight`] per worker), sends
+//! every result to the caller as a [`PoolEvent`] over a crossbeam channel,
+//! re-queues the units of a worker that dies and respawns it, and stops
+//! when the caller's flag is set. Dropping the pool shuts the workers down,
+//! reaps them and releases the shared memory. The protocol and the fault
+//! model are in `docs/farm.md`.
+//!
+//! A pool lives on one thread (iceoryx2 `ipc` ports are not `Send`): create
+//! and run it on the IPC thread, consume the events on another.
+
+mod run;
+mod slot;
+
+use capfarm_method::TrialOutput;
+use capfarm_shm::{cleanup_dead_nodes, new_sweep_id, CoordinatorNode, TablePublisher, UnitMsg};
+use slot::Slot;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// How to run the pool.
+#[derive(Debug, Clone)]
+pub struct PoolOptions {
+    /// Number of worker processes (≥ 1).
+    pub workers: usize,
+    /// Services are named `<service_prefix>/<sweep id>/...`.
+    pub service_prefix: String,
+    /// The sweep id; `None` draws a fresh one (`<pid>-<random>`).
+    pub sweep_id: Option<String>,
+    /// The executable to spawn.
+    pub exe: PathBuf,
+    /// Arguments before `--service NAME --index I` (e.g. `["worker"]` for
+    /// `capfarm worker`).
+    pub args_before: Vec<String>,
+    /// Arguments after them (e.g. `["--prefault"]`).
+    pub extra_args: Vec<String>,
+    /// Units in flight per worker (2 hides the round trip).
+    pub max_in_flight: usize,
+    /// Respawn a worker that dies (otherwise go on with fewer).
+    pub respawn: bool,
+    /// A worker that is not ready this long after its start is killed.
+    pub start_timeout: Duration,
+    /// On stop, how long in-flight units may take before their workers are
+    /// killed and the units dropped.
+    pub stop_grace: Duration,
+}
+
+impl PoolOptions {
+    /// Defaults for `workers` processes of `exe`.
+    pub fn new(workers: usize, exe: impl Into<PathBuf>) -> Self {
+        PoolOptions {
+            workers,
+            service_prefix: "capfarm".into(),
+            sweep_id: None,
+            exe: exe.into(),
+            args_before: Vec::new(),
+            extra_args: Vec::new(),
+            max_in_flight: 2,
+            respawn: true,
+            start_timeout: Duration::from_secs(60),
+            stop_grace: Duration::from_secs(30),
+        }
+    }
+}
+
+/// What the pool reports while it runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PoolEvent {
+    /// A unit finished.
+    Done(UnitMsg, TrialOutput),
+    /// A unit failed in a way that would repeat anywhere (its message), or
+    /// it killed two workers.
+    Failed(UnitMsg, String),
+    /// Worker `index` (process `pid`) died; `units` were in flight on it
+    /// and are re-queued (or failed, after their second death).
+    WorkerDied {
+        /// Logical worker index.
+        index: usize,
+        /// Its process id.
+        pid: u32,
+        /// How it ended.
+        status: String,
+        /// The units it had in flight.
+        units: Vec<u64>,
+    },
+}
+
+/// What a [`WorkerPool::run`] did.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RunSummary {
+    /// Units with a result.
+    pub done: usize,
+    /// Units failed.
+    pub failed: usize,
+    /// Worker deaths.
+    pub deaths: usize,
+    /// Units re-queued after a death.
+    pub requeued: usize,
+    /// Units not run because of a stop (never started, or dropped).
+    pub not_run: usize,
+    /// Whether the run ended on the stop flag.
+    pub stopped: bool,
+}
+
+/// The worker pool (see the module docs).
+pub struct WorkerPool {
+    opts: PoolOptions,
+    base: String,
+    slots: Vec<Slot>,
+    next_slot: usize,
+    respawns_left: usize,
+    node: CoordinatorNode,
+    tables: TablePublisher,
+}
+
+/// Most readers of the table segment at once beyond the workers (respawns
+/// before the dead are cleaned up).
+const SPARE_READERS: usize = 8;
+
+impl WorkerPool {
+    /// Cleans up what dead iceoryx2 processes left, publishes `plan_json`
+    /// and `block`, and spawns the workers.
+    pub fn start(opts: PoolOptions, plan_json: &[u8], block: &[f32]) -> Result<Self, String> {
+        if opts.workers == 0 {
+            return Err("--workers must be at least 1".into());
+        }
+        cleanup_dead_nodes().map_err(|e| e.to_string())?;
+        let id = opts.sweep_id.clone().unwrap_or_else(new_sweep_id);
+        let base = format!("{}/{id}", opts.service_prefix);
+        let tables = TablePublisher::publish(&base, plan_json, block, opts.workers + SPARE_READERS)
+            .map_err(|e| e.to_string())?;
+        let node = CoordinatorNode::new().map_err(|e| e.to_string())?;
+        let respawns_left = if opts.respawn {
+            3 * opts.workers + 2
+        } else {
+            0
+        };
+        let mut pool = WorkerPool {
+            opts,
+            base,
+            slots: Vec::new(),
+            next_slot: 0,
+            respawns_left,
+            node,
+            tables,
+        };
+        for index in 0..pool.opts.workers {
+            pool.spawn(index)?;
+        }
+        Ok(pool)
+    }
+
+    fn spawn(&mut self, index: usize) -> Result<(), String> {
+        let slot = Slot::spawn(&self.node, &self.base, index, self.next_slot, &self.opts)?;
+        self.next_slot += 1;
+        self.slots.push(slot);
+        Ok(())
+    }
+
+    /// The service base name the workers are given (`--service`).
+    pub fn service(&self) -> &str {
+        &self.base
+    }
+
+    /// `(logical index, pid)` of every live worker.
+    pub fn worker_pids(&self) -> Vec<(usize, u32)> {
+        self.slots.iter().map(|s| (s.index, s.pid())).collect()
+    }
+
+    /// Waits until every worker is ready (attached); mostly for tests and
+    /// measurements, [`WorkerPool::run`] does not need it.
+    pub fn wait_ready(&mut self, timeout: Duration) -> Result<(), String> {
+        let deadline = std::time::Instant::now() + timeout;
+        while self.slots.iter().any(|s| !s.ready) {
+            if std::time::Instant::now() > deadline {
+                return Err("workers were not ready in time".into());
+            }
+            self.tables
+                .update_connections()
+                .map_err(|e| e.to_string())?;
+            for s in &mut self.slots {
+                while let Some(m) = s.link.try_recv().map_err(|e| e.to_string())? {
+                    if matches!(m, capfarm_shm::FromWorker::Ready { .. }) {
+                        s.ready = true;
+                    }
+                }
+                if let Some(st) = s.exited() {
+                    return Err(format!(
+                        "worker {} exited before it was ready ({st})",
+                        s.index
+                    ));
+                }
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        Ok(())
+    }
+
+    /// Tells every worker to finish, waits for them (killing those that
+    /// take longer than `grace`) and reaps them.
+    pub fn shutdown(&mut self, grace: Duration) {
+        for s in &mut self.slots {
+            s.shutdown();
+        }
+        for s in &mut self.slots {
+            s.reap(grace);
+        }
+        self.slots.clear();
+    }
+}
+
+impl Drop for WorkerPool {
+    fn drop(&mut self) {
+        self.shutdown(Duration::from_secs(5));
+        let _ = cleanup_dead_nodes();
+    }
+}

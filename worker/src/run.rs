@@ -1,0 +1,152 @@
+//! The worker process loop.
+
+use crate::plan::{run_unit, SweepPlan};
+use crate::wire;
+use capfarm_method::TablesView;
+use capfarm_shm::{FromWorker, TableSubscriber, ToWorker, WorkerLink};
+use capfarm_tasks::Env;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// How long a worker waits for the coordinator's services to appear.
+const ATTACH_TIMEOUT: Duration = Duration::from_secs(60);
+/// How often an idle worker checks that the coordinator is alive.
+const LIVENESS_EVERY: Duration = Duration::from_millis(100);
+
+/// Options of a worker process beyond its service and slot.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct WorkerOptions {
+    /// Read every page of the table block once after attaching, so the
+    /// first units pay no page faults (and memory figures show the whole
+    /// mapping).
+    pub prefault: bool,
+}
+
+/// Runs worker slot `index` of the sweep whose services live under
+/// `service`: attaches the shared tables, then runs units until the
+/// coordinator says shutdown or is gone. Errors are one line.
+pub fn worker_main(service: &str, index: usize) -> Result<(), String> {
+    worker_main_with(service, index, &WorkerOptions::default())
+}
+
+/// [`worker_main`] with options.
+pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Result<(), String> {
+    let tables = TableSubscriber::attach(service, ATTACH_TIMEOUT).map_err(|e| e.to_string())?;
+    let plan: SweepPlan = serde_json::from_slice(tables.header())
+        .map_err(|e| format!("worker {index}: the shared plan does not decode: {e}"))?;
+    let view =
+        TablesView::new(plan.dims, tables.block()).map_err(|e| format!("worker {index}: {e}"))?;
+    check_dims(&plan)?;
+    if opts.prefault {
+        prefault(tables.block());
+    }
+    let coordinator = Liveness::new(tables.publisher_pid());
+    let mut link = WorkerLink::open(service, index, ATTACH_TIMEOUT).map_err(|e| e.to_string())?;
+    link.send(&FromWorker::Ready {
+        pid: std::process::id(),
+    })
+    .map_err(|e| e.to_string())?;
+
+    let mut idle = 0u32;
+    let mut last_check = Instant::now();
+    loop {
+        match link.try_recv().map_err(|e| e.to_string())? {
+            Some(ToWorker::Unit(u)) => {
+                idle = 0;
+                let result = catch_unwind(AssertUnwindSafe(|| {
+                    run_unit(&plan, &view, u.config as usize, u.seed)
+                }))
+                .unwrap_or_else(|p| Err(panic_message(&p)));
+                let msg = match result {
+                    Ok(out) => FromWorker::Done {
+                        unit: u.unit,
+                        payload: wire::encode(&out),
+                    },
+                    Err(message) => FromWorker::Failed {
+                        unit: u.unit,
+                        message,
+                    },
+                };
+                link.send(&msg).map_err(|e| e.to_string())?;
+            }
+            Some(ToWorker::Shutdown) => return Ok(()),
+            None => {
+                idle = idle.saturating_add(1);
+                if last_check.elapsed() >= LIVENESS_EVERY {
+                    last_check = Instant::now();
+                    if !coordinator.alive() {
+                        return Ok(());
+                    }
+                }
+                idle_wait(idle);
+            }
+        }
+    }
+}
+
+/// Short polls first, then sleeps growing from 50 µs to 800 µs.
+pub(crate) fn idle_wait(idle: u32) {
+    if idle < 8 {
+        std::thread::yield_now();
+    } else {
+        std::thread::sleep(Duration::from_micros(50 << ((idle - 8) / 64).min(4)));
+    }
+}
+
+fn check_dims(plan: &SweepPlan) -> Result<(), String> {
+    // Other tasks are checked by `run_unit` itself.
+    let Ok(env) = plan.task.navigation() else {
+        return Ok(());
+    };
+    if env.n_states() != plan.dims.n_states || env.n_actions() != plan.dims.n_actions {
+        return Err(format!(
+            "the shared tables were made for {} states × {} actions, the plan's task has {} × {}",
+            plan.dims.n_states,
+            plan.dims.n_actions,
+            env.n_states(),
+            env.n_actions()
+        ));
+    }
+    Ok(())
+}
+
+fn prefault(block: &[f32]) {
+    let mut acc = 0u32;
+    for v in block.iter().step_by(1024) {
+        acc ^= v.to_bits();
+    }
+    std::hint::black_box(acc);
+}
+
+fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    let what = p
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into());
+    format!("the unit panicked: {what}")
+}
+
+/// Whether the coordinator still runs: our parent while it spawned us,
+/// otherwise its `/proc` entry.
+struct Liveness {
+    pid: u32,
+    is_parent: bool,
+}
+
+impl Liveness {
+    fn new(pid: u32) -> Self {
+        Liveness {
+            pid,
+            is_parent: std::os::unix::process::parent_id() == pid,
+        }
+    }
+    fn alive(&self) -> bool {
+        if self.is_parent {
+            std::os::unix::process::parent_id() == self.pid
+        } else {
+            Path::new(&format!("/proc/{}", self.pid)).exists()
+        }
+    }
+}

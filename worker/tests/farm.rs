@@ -1,0 +1,218 @@
+//! Real worker processes over real iceoryx2 shared memory: results equal
+//! the in-process ones bit for bit, a killed worker's unit is re-run, the
+//! stop flag stops cleanly.
+
+mod common;
+
+use capfarm_worker::pool::{PoolEvent, WorkerPool};
+use common::*;
+use crossbeam_channel::unbounded;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+fn check_all_equal(events: &[PoolEvent], reference: &[capfarm_method::TrialOutput], n: usize) {
+    let mut seen = HashMap::new();
+    for e in events {
+        if let PoolEvent::Done(u, out) = e {
+            assert!(
+                seen.insert(u.unit, ()).is_none(),
+                "unit {} reported twice",
+                u.unit
+            );
+            assert_eq!(
+                bits(out),
+                bits(&reference[u.unit as usize]),
+                "unit {} differs from the in-process run",
+                u.unit
+            );
+        }
+        if let PoolEvent::Failed(u, m) = e {
+            panic!("unit {} failed: {m}", u.unit);
+        }
+    }
+    assert_eq!(seen.len(), n, "every unit has a result");
+}
+
+#[test]
+fn two_workers_match_the_in_process_results_bit_for_bit() {
+    let plan = small_plan(12);
+    let block = random_tables(plan.dims, 7);
+    let units = units(&plan, 3);
+    let reference = reference(&plan, &block, &units);
+    let json = serde_json::to_vec(&plan).unwrap();
+    let mut pool = WorkerPool::start(pool_options(2), &json, &block).unwrap();
+    let (tx, rx) = unbounded();
+    let summary = pool
+        .run(units.clone(), &tx, &AtomicBool::new(false))
+        .unwrap();
+    let events: Vec<PoolEvent> = rx.try_iter().collect();
+    check_all_equal(&events, &reference, units.len());
+    assert_eq!(
+        (summary.done, summary.failed, summary.deaths),
+        (units.len(), 0, 0)
+    );
+    // Both workers took part.
+    let pids = pool.worker_pids();
+    assert_eq!(pids.len(), 2);
+    // A second run on the same pool works too.
+    let again = pool
+        .run(units[..4].to_vec(), &tx, &AtomicBool::new(false))
+        .unwrap();
+    assert_eq!(again.done, 4);
+    drop(pool);
+    for (_, pid) in pids {
+        assert!(!process_exists(pid), "worker {pid} was reaped");
+    }
+}
+
+#[test]
+fn a_killed_worker_has_its_unit_rerun_elsewhere() {
+    let plan = small_plan(150);
+    let block = random_tables(plan.dims, 11);
+    let units = units(&plan, 2);
+    let reference = reference(&plan, &block, &units);
+    let json = serde_json::to_vec(&plan).unwrap();
+    let mut opts = pool_options(2);
+    opts.respawn = false;
+    let mut pool = WorkerPool::start(opts, &json, &block).unwrap();
+    pool.wait_ready(Duration::from_secs(30)).unwrap();
+    let victim = pool.worker_pids()[0].1;
+    let (tx, rx) = unbounded();
+    // Kill worker 0 once the first result is in: it is mid-unit then.
+    let watcher = std::thread::spawn(move || {
+        let mut events = Vec::new();
+        let mut killed = false;
+        for e in rx.iter() {
+            if !killed && matches!(e, PoolEvent::Done(..)) {
+                std::process::Command::new("kill")
+                    .args(["-9", &victim.to_string()])
+                    .status()
+                    .unwrap();
+                killed = true;
+            }
+            events.push(e);
+        }
+        events
+    });
+    let summary = pool
+        .run(units.clone(), &tx, &AtomicBool::new(false))
+        .unwrap();
+    drop(tx);
+    let events = watcher.join().unwrap();
+    let deaths: Vec<_> = events
+        .iter()
+        .filter(|e| matches!(e, PoolEvent::WorkerDied { .. }))
+        .collect();
+    assert_eq!(deaths.len(), 1, "the death is reported: {events:?}");
+    match deaths[0] {
+        PoolEvent::WorkerDied {
+            index,
+            pid,
+            units,
+            status,
+        } => {
+            assert_eq!((*index, *pid), (0, victim));
+            assert!(status.contains("signal"), "{status}");
+            assert!(!units.is_empty(), "it died mid-unit");
+        }
+        _ => unreachable!(),
+    }
+    check_all_equal(&events, &reference, units.len());
+    assert_eq!(summary.deaths, 1);
+    assert!(summary.requeued >= 1);
+    assert_eq!(pool.worker_pids().len(), 1, "went on with fewer workers");
+}
+
+#[test]
+fn a_killed_worker_is_respawned() {
+    let plan = small_plan(100);
+    let block = random_tables(plan.dims, 5);
+    let units = units(&plan, 2);
+    let reference = reference(&plan, &block, &units);
+    let json = serde_json::to_vec(&plan).unwrap();
+    let mut pool = WorkerPool::start(pool_options(2), &json, &block).unwrap();
+    pool.wait_ready(Duration::from_secs(30)).unwrap();
+    let victim = pool.worker_pids()[1].1;
+    std::process::Command::new("kill")
+        .args(["-9", &victim.to_string()])
+        .status()
+        .unwrap();
+    let (tx, rx) = unbounded();
+    let summary = pool
+        .run(units.clone(), &tx, &AtomicBool::new(false))
+        .unwrap();
+    let events: Vec<PoolEvent> = rx.try_iter().collect();
+    check_all_equal(&events, &reference, units.len());
+    assert_eq!(summary.deaths, 1);
+    let pids = pool.worker_pids();
+    assert_eq!(pids.len(), 2, "respawned");
+    assert!(pids.iter().all(|&(_, p)| p != victim));
+}
+
+#[test]
+fn the_stop_flag_stops_cleanly() {
+    let plan = small_plan(60);
+    let block = random_tables(plan.dims, 3);
+    let units = units(&plan, 4);
+    let reference = reference(&plan, &block, &units);
+    let json = serde_json::to_vec(&plan).unwrap();
+    let mut pool = WorkerPool::start(pool_options(2), &json, &block).unwrap();
+    let pids = pool.worker_pids();
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = unbounded();
+    let flag = stop.clone();
+    let watcher = std::thread::spawn(move || {
+        let mut events = Vec::new();
+        for e in rx.iter() {
+            if events.len() == 2 {
+                flag.store(true, Ordering::Relaxed);
+            }
+            events.push(e);
+        }
+        events
+    });
+    let summary = pool.run(units.clone(), &tx, &stop).unwrap();
+    drop(tx);
+    let events = watcher.join().unwrap();
+    assert!(summary.stopped);
+    assert!(
+        summary.done >= 2 && summary.done < units.len(),
+        "{summary:?}"
+    );
+    assert_eq!(summary.done + summary.not_run, units.len(), "{summary:?}");
+    // What finished is right.
+    for e in &events {
+        if let PoolEvent::Done(u, out) = e {
+            assert_eq!(bits(out), bits(&reference[u.unit as usize]));
+        }
+    }
+    // Workers exited and were reaped (no zombies) before run returned.
+    for (_, pid) in pids {
+        assert!(!process_exists(pid), "worker {pid} is gone");
+    }
+    assert!(pool.worker_pids().is_empty());
+}
+
+#[test]
+fn bad_arguments_give_one_line() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_capfarm-worker"))
+        .args(["--index", "x"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("--index"), "{err}");
+}
+
+#[test]
+fn zero_workers_is_refused() {
+    let plan = small_plan(1);
+    let block = random_tables(plan.dims, 1);
+    let err = WorkerPool::start(pool_options(0), b"{}", &block)
+        .err()
+        .unwrap();
+    assert!(err.contains("at least 1"), "{err}");
+}
