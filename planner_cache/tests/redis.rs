@@ -129,6 +129,27 @@ fn poisoned_entries_are_rejected_counted_and_overwritten() {
     assert_eq!((again.stats().rejected, again.stats().redis_hits), (0, 2));
 }
 
+/// Captured log output.
+#[derive(Clone, Default)]
+struct Log(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+impl std::io::Write for Log {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(b);
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for Log {
+    type Writer = Log;
+    fn make_writer(&'a self) -> Log {
+        self.clone()
+    }
+}
+
 struct Server(Child, u16);
 
 impl Server {
@@ -190,10 +211,24 @@ fn redis_killed_mid_run_changes_nothing() {
     }
     let before = cache.stats();
     drop(server);
-    for l in second.iter().chain(first) {
-        let query = q(*l, Command::AnyMove { swaps: true });
-        assert_eq!(*cache.candidates(&query), *compute(&query));
-    }
+    let log = Log::default();
+    let subscriber = tracing_subscriber::fmt()
+        .with_writer(log.clone())
+        .with_ansi(false)
+        .finish();
+    tracing::subscriber::with_default(subscriber, || {
+        for l in second.iter().chain(first) {
+            let query = q(*l, Command::AnyMove { swaps: true });
+            assert_eq!(*cache.candidates(&query), *compute(&query));
+        }
+    });
+    let text = String::from_utf8(log.0.lock().unwrap().clone()).unwrap();
+    assert_eq!(
+        text.matches("lost Redis").count(),
+        1,
+        "warned exactly once: {text}"
+    );
+    assert!(text.contains("WARN"), "{text}");
     let after = cache.stats();
     assert_eq!(after.lookups(), (first.len() * 2 + second.len()) as u64);
     assert_eq!(
