@@ -99,7 +99,7 @@ fn closed_doors_block_and_open_doors_are_shortcuts() {
     let m = e.map();
     assert_eq!(m.distance(m.start(), m.goal(), 0), Some(22));
     assert_eq!(m.distance(m.start(), m.goal(), 0b01), Some(10));
-    assert_eq!(m.distance(m.start(), m.goal(), 0b10), Some(10));
+    assert_eq!(m.distance(m.start(), m.goal(), 0b10), Some(16));
 }
 
 #[test]

@@ -83,7 +83,7 @@ impl NavigationEnv {
                 required[a] |= 1 << bit;
             }
         }
-        if !(params.close_below < params.far_above) {
+        if params.close_below >= params.far_above || params.close_below.is_nan() || params.far_above.is_nan() {
             return Err("task: close_below must be smaller than far_above".into());
         }
         Ok(NavigationEnv {
