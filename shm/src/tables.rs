@@ -102,7 +102,7 @@ impl TablePublisher {
             ShmError::new(
                 format!(
                     "loaning {} MiB of shared memory for the tables",
-                    block.len() * 4 >> 20
+                    (block.len() * 4) >> 20
                 ),
                 e,
             )
@@ -177,8 +177,10 @@ impl TableSubscriber {
             header,
             block,
             publisher_pid,
-            _subs: (header_sub, block_sub),
-            _services: (header_service, block_service),
+            _header_sub: header_sub,
+            _block_sub: block_sub,
+            _header_service: header_service,
+            _block_service: block_service,
             _node: node,
         })
     }
@@ -234,14 +236,10 @@ pub struct AttachedTables {
     header: Sample<ipc::Service, [u8], ()>,
     block: Sample<ipc::Service, [f32], ()>,
     publisher_pid: u32,
-    _subs: (
-        Subscriber<ipc::Service, [u8], ()>,
-        Subscriber<ipc::Service, [f32], ()>,
-    ),
-    _services: (
-        PortFactory<ipc::Service, [u8], ()>,
-        PortFactory<ipc::Service, [f32], ()>,
-    ),
+    _header_sub: Subscriber<ipc::Service, [u8], ()>,
+    _block_sub: Subscriber<ipc::Service, [f32], ()>,
+    _header_service: PortFactory<ipc::Service, [u8], ()>,
+    _block_service: PortFactory<ipc::Service, [f32], ()>,
     _node: Node<ipc::Service>,
 }
 

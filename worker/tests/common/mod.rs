@@ -159,7 +159,7 @@ pub fn random_tables(dims: TableDims, seed: u64) -> Vec<f32> {
     let mut block: Vec<f32> = (0..dims.block_len()).map(|_| rng.next() + 0.01).collect();
     let q = (k + 1) * s * a;
     for v in &mut block[..q] {
-        *v = -10.0 * *v;
+        *v *= -10.0;
     }
     let lp = &mut block[q..q + s * a * k];
     for si in 0..s {
