@@ -39,8 +39,18 @@ impl ReportArgs {
     pub fn run(&self) -> Result<(), String> {
         let by = self.by.as_deref().map(report::parse_by).transpose()?;
         let sweep = report::load(&self.file)?;
-        let r = report::build(&sweep, &Options { by, bootstrap: self.bootstrap, seed: self.seed });
-        emit(&report::format::render(&r, self.format), self.out.as_deref())
+        let r = report::build(
+            &sweep,
+            &Options {
+                by,
+                bootstrap: self.bootstrap,
+                seed: self.seed,
+            },
+        );
+        emit(
+            &report::format::render(&r, self.format),
+            self.out.as_deref(),
+        )
     }
 }
 
@@ -92,14 +102,19 @@ impl CompareArgs {
         let a = report::load(&self.a)?;
         let b = report::load(&self.b)?;
         let rows = compare::compare(&a, &b)?;
-        emit(&compare::render(&rows, &a, &b, self.format), self.out.as_deref())
+        emit(
+            &compare::render(&rows, &a, &b, self.format),
+            self.out.as_deref(),
+        )
     }
 }
 
 /// Write `text` to `out` (or standard output), one-line errors.
 fn emit(text: &str, out: Option<&Path>) -> Result<(), String> {
     match out {
-        Some(p) => std::fs::write(p, text).map_err(|e| format!("cannot write {}: {e}", p.display())),
+        Some(p) => {
+            std::fs::write(p, text).map_err(|e| format!("cannot write {}: {e}", p.display()))
+        }
         None => {
             use std::io::Write;
             let mut so = std::io::stdout().lock();

@@ -5,7 +5,9 @@
 //! zero variance.
 
 use capfarm_results::stats::bootstrap::{percentile, stratified_bootstrap};
-use capfarm_results::stats::{iqm, mean_ci, per_trial_group_means, probability_of_improvement, t_quantile, welch_diff, LEVEL};
+use capfarm_results::stats::{
+    iqm, mean_ci, per_trial_group_means, probability_of_improvement, t_quantile, welch_diff, LEVEL,
+};
 
 fn close(a: f64, b: f64, tol: f64) {
     assert!((a - b).abs() <= tol, "{a} vs {b}");
@@ -46,7 +48,11 @@ fn t_interval_n30() {
     let e = mean_ci(&xs, LEVEL);
     assert_eq!(e.n, 30);
     close(e.mean.unwrap(), 15.5, 1e-12);
-    close(e.half_width().unwrap(), 2.0452 * (77.5f64 / 30.0).sqrt(), 2e-4);
+    close(
+        e.half_width().unwrap(),
+        2.0452 * (77.5f64 / 30.0).sqrt(),
+        2e-4,
+    );
 }
 
 #[test]
@@ -71,7 +77,11 @@ fn zero_variance_gives_a_point_interval() {
 #[test]
 fn welch_equal_variances_has_pooled_dof() {
     // Equal n and variances: ν = n_a + n_b − 2 = 8, se = 1: 2 ± 2.3060.
-    let d = welch_diff(&[1.0, 2.0, 3.0, 4.0, 5.0], &[3.0, 4.0, 5.0, 6.0, 7.0], LEVEL);
+    let d = welch_diff(
+        &[1.0, 2.0, 3.0, 4.0, 5.0],
+        &[3.0, 4.0, 5.0, 6.0, 7.0],
+        LEVEL,
+    );
     close(d.diff.unwrap(), 2.0, 1e-12);
     close(d.dof.unwrap(), 8.0, 1e-9);
     close(d.ci_low.unwrap(), 2.0 - 2.3060, 1e-4);
@@ -92,7 +102,10 @@ fn welch_unequal_dof_by_hand() {
 #[test]
 fn welch_degenerate_cases() {
     let d = welch_diff(&[1.0, 1.0], &[3.0, 3.0, 3.0], LEVEL);
-    assert_eq!((d.diff, d.ci_low, d.ci_high, d.dof), (Some(2.0), Some(2.0), Some(2.0), None));
+    assert_eq!(
+        (d.diff, d.ci_low, d.ci_high, d.dof),
+        (Some(2.0), Some(2.0), Some(2.0), None)
+    );
     let one = welch_diff(&[1.0], &[3.0, 4.0], LEVEL);
     assert_eq!(one.diff, Some(2.5));
     assert_eq!(one.ci_low, None);
@@ -124,12 +137,19 @@ fn pooled_iqm(s: &[Vec<f64>]) -> Option<f64> {
 
 #[test]
 fn bootstrap_is_deterministic_for_a_seed() {
-    let strata = vec![(0..30).map(|i| (i * 7 % 13) as f64).collect::<Vec<f64>>(), vec![1.0, 5.0, 2.0, 9.0]];
+    let strata = vec![
+        (0..30).map(|i| (i * 7 % 13) as f64).collect::<Vec<f64>>(),
+        vec![1.0, 5.0, 2.0, 9.0],
+    ];
     let a = stratified_bootstrap(&strata, 2000, 42, LEVEL, pooled_iqm).unwrap();
     let b = stratified_bootstrap(&strata, 2000, 42, LEVEL, pooled_iqm).unwrap();
     assert_eq!(a, b);
-    let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let c = one_thread.install(|| stratified_bootstrap(&strata, 2000, 42, LEVEL, pooled_iqm).unwrap());
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let c =
+        one_thread.install(|| stratified_bootstrap(&strata, 2000, 42, LEVEL, pooled_iqm).unwrap());
     assert_eq!(a, c);
     let d = stratified_bootstrap(&strata, 2000, 43, LEVEL, pooled_iqm).unwrap();
     assert_ne!((a.ci_low, a.ci_high), (d.ci_low, d.ci_high));
@@ -140,7 +160,8 @@ fn bootstrap_is_deterministic_for_a_seed() {
 
 #[test]
 fn bootstrap_of_constant_data_is_a_point() {
-    let c = stratified_bootstrap(&[vec![2.5; 10], vec![2.5; 3]], 500, 1, LEVEL, pooled_iqm).unwrap();
+    let c =
+        stratified_bootstrap(&[vec![2.5; 10], vec![2.5; 3]], 500, 1, LEVEL, pooled_iqm).unwrap();
     assert_eq!((c.value, c.ci_low, c.ci_high), (2.5, 2.5, 2.5));
     assert!(stratified_bootstrap(&[vec![]], 10, 1, LEVEL, pooled_iqm).is_none());
 }
@@ -165,6 +186,9 @@ fn group_means_per_trial_then_across_trials() {
     // se = s/√2 = (√0.5)/√2 = 0.5: 2.5 ± 12.7062·0.5.
     close(e.half_width().unwrap(), 12.7062 * 0.5, 1e-4);
     // Unequal trial counts: the shorter configuration bounds the trials.
-    assert_eq!(per_trial_group_means(&[&[1.0, 1.0, 1.0], &[3.0]]), vec![2.0]);
+    assert_eq!(
+        per_trial_group_means(&[&[1.0, 1.0, 1.0], &[3.0]]),
+        vec![2.0]
+    );
     assert!(per_trial_group_means(&[]).is_empty());
 }

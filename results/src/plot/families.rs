@@ -53,7 +53,11 @@ fn select(sweep: &Sweep, fixed: &[(&str, &str)]) -> Option<Unit> {
         key: String::new(),
         label: String::new(),
         group: Vec::new(),
-        trials: configs.iter().map(|&i| sweep.configs[i].trials()).max().unwrap_or(0),
+        trials: configs
+            .iter()
+            .map(|&i| sweep.configs[i].trials())
+            .max()
+            .unwrap_or(0),
         complete: configs.iter().all(|&i| sweep.configs[i].is_complete()),
         configs,
     })
@@ -67,16 +71,33 @@ fn xs(sweep: &Sweep, unit: &Unit, episodes: bool) -> Vec<f64> {
         .iter()
         .flat_map(|&c| {
             let cfg = &sweep.configs[c];
-            cfg.episodes.iter().zip(&cfg.done).filter(|(_, d)| **d).map(|(e, _)| *e)
+            cfg.episodes
+                .iter()
+                .zip(&cfg.done)
+                .filter(|(_, d)| **d)
+                .map(|(e, _)| *e)
         })
         .max()
         .unwrap_or(INTERVALS) as f64;
     (0..INTERVALS)
-        .map(|i| if episodes { (i as f64 + 0.5) * e / INTERVALS as f64 } else { i as f64 })
+        .map(|i| {
+            if episodes {
+                (i as f64 + 0.5) * e / INTERVALS as f64
+            } else {
+                i as f64
+            }
+        })
         .collect()
 }
 
-fn series(sweep: &Sweep, unit: &Unit, metric: &str, label: String, color: RGBColor, episodes: bool) -> Series {
+fn series(
+    sweep: &Sweep,
+    unit: &Unit,
+    metric: &str,
+    label: String,
+    color: RGBColor,
+    episodes: bool,
+) -> Series {
     let points = unit_curve(sweep, unit, metric);
     let min_n = points.iter().map(|p| p.n).min().unwrap_or(0);
     let label = if min_n < unit.trials || !unit.complete {
@@ -84,7 +105,12 @@ fn series(sweep: &Sweep, unit: &Unit, metric: &str, label: String, color: RGBCol
     } else {
         label
     };
-    Series { label, color, x: xs(sweep, unit, episodes), points }
+    Series {
+        label,
+        color,
+        x: xs(sweep, unit, episodes),
+        points,
+    }
 }
 
 fn letter(i: usize) -> char {
@@ -119,15 +145,32 @@ fn by_init_figure(
     explorations: &[(String, RGBColor)],
     episodes: bool,
 ) -> Option<Figure> {
-    let (task, alg) = (values(sweep, "task").join("+"), values(sweep, "algorithm").join("+"));
+    let (task, alg) = (
+        values(sweep, "task").join("+"),
+        values(sweep, "algorithm").join("+"),
+    );
     let mut panels = Vec::new();
     for init in values(sweep, "init_policy") {
         for m in metrics {
             let lines: Vec<Series> = explorations
                 .iter()
                 .filter_map(|(ex, color)| {
-                    let u = select(sweep, &[("estimator", est), ("init_policy", &init), ("exploration", ex)])?;
-                    Some(series(sweep, &u, m, pretty("exploration", ex), *color, episodes))
+                    let u = select(
+                        sweep,
+                        &[
+                            ("estimator", est),
+                            ("init_policy", &init),
+                            ("exploration", ex),
+                        ],
+                    )?;
+                    Some(series(
+                        sweep,
+                        &u,
+                        m,
+                        pretty("exploration", ex),
+                        *color,
+                        episodes,
+                    ))
                 })
                 .collect();
             if lines.is_empty() {
@@ -135,8 +178,17 @@ fn by_init_figure(
             }
             let i = panels.len();
             panels.push(Panel {
-                title: format!("({}) {} — initial {}", letter(i), title_of(m), pretty("init_policy", &init)),
-                x_label: if episodes { "Episode".into() } else { "Learning progress (interval, 5 % each)".into() },
+                title: format!(
+                    "({}) {} — initial {}",
+                    letter(i),
+                    title_of(m),
+                    pretty("init_policy", &init)
+                ),
+                x_label: if episodes {
+                    "Episode".into()
+                } else {
+                    "Learning progress (interval, 5 % each)".into()
+                },
                 y_label: title_of(m).into(),
                 y_range: None,
                 series: lines,
@@ -162,18 +214,38 @@ fn by_init_figure(
 
 fn beliefs_figure(sweep: &Sweep, est: &str, init: &str) -> Option<Figure> {
     let expls = values(sweep, "exploration");
-    let ex = if expls.iter().any(|e| e == "rlc_policy") { "rlc_policy".to_owned() } else { expls.first()?.clone() };
-    let fixed = [("estimator", est), ("init_policy", init), ("exploration", ex.as_str())];
+    let ex = if expls.iter().any(|e| e == "rlc_policy") {
+        "rlc_policy".to_owned()
+    } else {
+        expls.first()?.clone()
+    };
+    let fixed = [
+        ("estimator", est),
+        ("init_policy", init),
+        ("exploration", ex.as_str()),
+    ];
     let mut panels = Vec::new();
     for caps in values(sweep, "true_capabilities") {
-        let Some(u) = select(sweep, &[fixed[0], fixed[1], fixed[2], ("true_capabilities", &caps)]) else {
+        let Some(u) = select(
+            sweep,
+            &[fixed[0], fixed[1], fixed[2], ("true_capabilities", &caps)],
+        ) else {
             continue;
         };
         let lines: Vec<Series> = sweep
             .capabilities
             .iter()
             .enumerate()
-            .map(|(j, c)| series(sweep, &u, &format!("belief_{c}"), format!("P({c} = 1)"), PALETTE[j % PALETTE.len()], true))
+            .map(|(j, c)| {
+                series(
+                    sweep,
+                    &u,
+                    &format!("belief_{c}"),
+                    format!("P({c} = 1)"),
+                    PALETTE[j % PALETTE.len()],
+                    true,
+                )
+            })
             .collect();
         let truth: Vec<String> = sweep
             .capabilities
@@ -193,7 +265,10 @@ fn beliefs_figure(sweep: &Sweep, est: &str, init: &str) -> Option<Figure> {
     if panels.is_empty() {
         return None;
     }
-    let (task, alg) = (values(sweep, "task").join("+"), values(sweep, "algorithm").join("+"));
+    let (task, alg) = (
+        values(sweep, "task").join("+"),
+        values(sweep, "algorithm").join("+"),
+    );
     Some(Figure {
         name: format!("beliefs_{est}_{init}"),
         title: format!(
@@ -220,7 +295,11 @@ pub fn all(sweep: &Sweep) -> Vec<Figure> {
     };
     let mut est_lines = colored(&[("rlc", BLACK), ("rlc_policy", RED)]);
     if est_lines.is_empty() {
-        est_lines = expls.iter().enumerate().map(|(i, e)| (e.clone(), PALETTE[i % PALETTE.len()])).collect();
+        est_lines = expls
+            .iter()
+            .enumerate()
+            .map(|(i, e)| (e.clone(), PALETTE[i % PALETTE.len()]))
+            .collect();
     }
     let mut rl_lines = colored(&[("rl", BLACK), ("rlc", RED), ("rlc_policy", BLUE)]);
     for (i, e) in expls.iter().enumerate() {
@@ -230,12 +309,33 @@ pub fn all(sweep: &Sweep) -> Vec<Figure> {
     }
     let mut figs = Vec::new();
     for est in values(sweep, "estimator") {
-        figs.extend(by_init_figure(sweep, &est, "precision_recall", ["precision", "recall"], &est_lines, false));
-        figs.extend(by_init_figure(sweep, &est, "accuracy_hamming", ["accuracy", "hamming"], &est_lines, false));
+        figs.extend(by_init_figure(
+            sweep,
+            &est,
+            "precision_recall",
+            ["precision", "recall"],
+            &est_lines,
+            false,
+        ));
+        figs.extend(by_init_figure(
+            sweep,
+            &est,
+            "accuracy_hamming",
+            ["accuracy", "hamming"],
+            &est_lines,
+            false,
+        ));
         for init in values(sweep, "init_policy") {
             figs.extend(beliefs_figure(sweep, &est, &init));
         }
-        figs.extend(by_init_figure(sweep, &est, "return_steps", ["return", "steps"], &rl_lines, true));
+        figs.extend(by_init_figure(
+            sweep,
+            &est,
+            "return_steps",
+            ["return", "steps"],
+            &rl_lines,
+            true,
+        ));
     }
     figs
 }

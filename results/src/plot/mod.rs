@@ -30,7 +30,11 @@ impl ImageFormat {
 
 /// Draw every figure of `sweep` into `dir` (created if missing) in each
 /// of `formats`; the files written, in order.
-pub fn plot_all(sweep: &Sweep, dir: &Path, formats: &[ImageFormat]) -> Result<Vec<PathBuf>, String> {
+pub fn plot_all(
+    sweep: &Sweep,
+    dir: &Path,
+    formats: &[ImageFormat],
+) -> Result<Vec<PathBuf>, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let probe = dir.join(".capfarm-write-test");
     std::fs::write(&probe, b"").map_err(|e| format!("cannot write into {}: {e}", dir.display()))?;

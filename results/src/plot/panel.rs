@@ -75,14 +75,22 @@ pub fn render(fig: &Figure, path: &Path, format: ImageFormat) -> Result<(), Stri
     }
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure, rows: usize, cols: usize) -> Result<(), String> {
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    fig: &Figure,
+    rows: usize,
+    cols: usize,
+) -> Result<(), String> {
     let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(s)?;
     let (top, body) = root.split_vertically(TITLE_H);
     top.draw(&Text::new(
         fig.title.clone(),
         ((PANEL_W * cols as u32 / 2) as i32, (TITLE_H / 2) as i32),
-        (FAMILY, 24).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Center)),
+        (FAMILY, 24)
+            .into_font()
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Center, VPos::Center)),
     ))
     .map_err(s)?;
     let areas = body.split_evenly((rows, cols));
@@ -109,13 +117,19 @@ fn y_bounds(p: &Panel) -> (f64, f64) {
     if !lo.is_finite() || !hi.is_finite() {
         return (0.0, 1.0);
     }
-    let pad = if hi > lo { (hi - lo) * 0.08 } else { lo.abs().max(1.0) * 0.05 };
+    let pad = if hi > lo {
+        (hi - lo) * 0.08
+    } else {
+        lo.abs().max(1.0) * 0.05
+    };
     (lo - pad, hi + pad)
 }
 
 fn x_bounds(p: &Panel) -> (f64, f64) {
     let xs = p.series.iter().flat_map(|s| s.x.iter().copied());
-    let (lo, hi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+    let (lo, hi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+        (a.min(x), b.max(x))
+    });
     if lo.is_finite() && hi > lo {
         (lo, hi)
     } else {
@@ -141,34 +155,40 @@ fn draw_panel<DB: DrawingBackend>(
         .y_desc(&p.y_label)
         .label_style((FAMILY, 14))
         .axis_desc_style((FAMILY, 16))
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(215, 215, 215))
+        .light_line_style(RGBColor(244, 244, 244))
+        .bold_line_style(RGBColor(218, 218, 218))
+        .max_light_lines(1)
         .x_labels(8)
         .y_labels(8)
+        .x_label_formatter(&|v| tick(*v, x1 - x0))
+        .y_label_formatter(&|v| tick(*v, y1 - y0))
         .draw()?;
     for s in &p.series {
-        let band: Vec<(f64, f64, f64)> = s
-            .x
-            .iter()
-            .zip(&s.points)
-            .filter_map(|(&x, e)| Some((x, e.ci_low?, e.ci_high?)))
-            .collect();
+        let band: Vec<(f64, f64, f64)> =
+            s.x.iter()
+                .zip(&s.points)
+                .filter_map(|(&x, e)| Some((x, e.ci_low?, e.ci_high?)))
+                .collect();
         if band.len() >= 2 {
             let mut poly: Vec<(f64, f64)> = band.iter().map(|&(x, lo, _)| (x, lo)).collect();
             poly.extend(band.iter().rev().map(|&(x, _, hi)| (x, hi)));
-            chart.draw_series(std::iter::once(Polygon::new(poly, s.color.mix(0.18).filled())))?;
+            chart.draw_series(std::iter::once(Polygon::new(
+                poly,
+                s.color.mix(0.18).filled(),
+            )))?;
         }
-        let line: Vec<(f64, f64)> = s
-            .x
-            .iter()
-            .zip(&s.points)
-            .filter_map(|(&x, e)| Some((x, e.mean?)))
-            .collect();
+        let line: Vec<(f64, f64)> =
+            s.x.iter()
+                .zip(&s.points)
+                .filter_map(|(&x, e)| Some((x, e.mean?)))
+                .collect();
         let color = s.color;
         chart
             .draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))?
             .label(&s.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3))
+            });
         if line.len() == 1 {
             chart.draw_series(line.iter().map(|&pt| Circle::new(pt, 3, color.filled())))?;
         }
@@ -178,7 +198,74 @@ fn draw_panel<DB: DrawingBackend>(
         .background_style(WHITE.mix(0.85))
         .border_style(RGBColor(160, 160, 160))
         .label_font((FAMILY, 14))
-        .position(SeriesLabelPosition::LowerRight)
+        .position(legend_corner(p, (x0, x1), (y0, y1)))
         .draw()?;
     Ok(())
+}
+
+/// A tick label with as many decimals as the axis range needs.
+fn tick(v: f64, range: f64) -> String {
+    let dec = if range >= 10.0 {
+        0
+    } else if range >= 2.0 {
+        1
+    } else if range >= 0.2 {
+        2
+    } else {
+        3
+    };
+    format!("{v:.dec$}")
+}
+
+/// The corner of the panel the legend covers the fewest points in.
+fn legend_corner(p: &Panel, (x0, x1): (f64, f64), (y0, y1): (f64, f64)) -> SeriesLabelPosition {
+    // (position, right side, vertical band of the panel as fractions)
+    let corners = [
+        (SeriesLabelPosition::LowerRight, true, (0.0, 0.28)),
+        (SeriesLabelPosition::UpperRight, true, (0.72, 1.0)),
+        (SeriesLabelPosition::MiddleRight, true, (0.36, 0.64)),
+        (SeriesLabelPosition::LowerLeft, false, (0.0, 0.28)),
+        (SeriesLabelPosition::UpperLeft, false, (0.72, 1.0)),
+        (SeriesLabelPosition::MiddleLeft, false, (0.36, 0.64)),
+    ];
+    let (w, h) = (
+        (x1 - x0).max(f64::MIN_POSITIVE),
+        (y1 - y0).max(f64::MIN_POSITIVE),
+    );
+    let mut best = (usize::MAX, SeriesLabelPosition::LowerRight);
+    // Points along every line and band edge, 8 per segment.
+    let mut pts: Vec<(f64, f64)> = Vec::new();
+    for s in &p.series {
+        for pick in [0usize, 1, 2] {
+            let line: Vec<(f64, f64)> =
+                s.x.iter()
+                    .zip(&s.points)
+                    .filter_map(|(&x, e)| Some((x, [e.mean, e.ci_low, e.ci_high][pick]?)))
+                    .collect();
+            for w in line.windows(2) {
+                for k in 0..8 {
+                    let f = k as f64 / 8.0;
+                    pts.push((
+                        w[0].0 + (w[1].0 - w[0].0) * f,
+                        w[0].1 + (w[1].1 - w[0].1) * f,
+                    ));
+                }
+            }
+            pts.extend(line.last());
+        }
+    }
+    for (pos, right, (lo, hi)) in corners {
+        let hits = pts
+            .iter()
+            .filter(|&&(x, y)| {
+                let fx = (x - x0) / w;
+                let fy = (y - y0) / h;
+                (if right { fx > 0.6 } else { fx < 0.4 }) && fy >= lo && fy <= hi
+            })
+            .count();
+        if hits < best.0 {
+            best = (hits, pos);
+        }
+    }
+    best.1
 }

@@ -69,11 +69,15 @@ pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, String> {
 }
 
 fn jn(v: Option<f64>) -> Value {
-    v.filter(|x| x.is_finite()).map(Value::from).unwrap_or(Value::Null)
+    v.filter(|x| x.is_finite())
+        .map(Value::from)
+        .unwrap_or(Value::Null)
 }
 
 fn cn(v: Option<f64>) -> String {
-    v.filter(|x| x.is_finite()).map(|x| x.to_string()).unwrap_or_default()
+    v.filter(|x| x.is_finite())
+        .map(|x| x.to_string())
+        .unwrap_or_default()
 }
 
 /// The comparison in `format` (Markdown shows the final interval; CSV and
@@ -104,8 +108,20 @@ pub fn render(rows: &[CompareRow], a: &Sweep, b: &Sweep, format: Format) -> Stri
                 let _ = writeln!(
                     s,
                     "\"{}\",{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                    r.config, r.id_a, r.id_b, r.metric, r.interval, r.complete, d.n_a, d.n_b,
-                    cn(d.mean_a), cn(d.mean_b), cn(d.diff), cn(d.ci_low), cn(d.ci_high), cn(d.dof)
+                    r.config,
+                    r.id_a,
+                    r.id_b,
+                    r.metric,
+                    r.interval,
+                    r.complete,
+                    d.n_a,
+                    d.n_b,
+                    cn(d.mean_a),
+                    cn(d.mean_b),
+                    cn(d.diff),
+                    cn(d.ci_low),
+                    cn(d.ci_high),
+                    cn(d.dof)
                 );
             }
             s

@@ -111,7 +111,10 @@ pub fn parse_by(by: &str) -> Result<Vec<String>, String> {
         }
     }
     if out.is_empty() {
-        return Err(format!("--by needs at least one factor; valid factors: {}", FACTORS.join(", ")));
+        return Err(format!(
+            "--by needs at least one factor; valid factors: {}",
+            FACTORS.join(", ")
+        ));
     }
     Ok(out)
 }
@@ -125,7 +128,14 @@ pub fn pretty(factor: &str, value: &str) -> String {
         ("exploration", "rl") => "RL".into(),
         ("exploration", "rlc") => "RLC".into(),
         ("exploration", "rlc_policy") => "RLC-Policy".into(),
-        ("init_policy", v) => format!("π*(a|s, {})", if v == "random" { v.to_string() } else { braces(v) }),
+        ("init_policy", v) => format!(
+            "π*(a|s, {})",
+            if v == "random" {
+                v.to_string()
+            } else {
+                braces(v)
+            }
+        ),
         _ => value.to_owned(),
     }
 }

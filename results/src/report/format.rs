@@ -22,7 +22,11 @@ pub fn num(v: f64) -> String {
     if !v.is_finite() {
         return "—".into();
     }
-    let mag = if v == 0.0 { 0 } else { v.abs().log10().floor() as i32 };
+    let mag = if v == 0.0 {
+        0
+    } else {
+        v.abs().log10().floor() as i32
+    };
     let dec = (3 - mag).clamp(0, 4) as usize;
     format!("{v:.dec$}")
 }
@@ -105,7 +109,9 @@ fn rliable_json(row: &RliableRow) -> Value {
 }
 
 fn csv(r: &Report) -> String {
-    let mut s = String::from("statistic,config,metric,interval,versus,n,trials,complete,mean,value,ci_low,ci_high\n");
+    let mut s = String::from(
+        "statistic,config,metric,interval,versus,n,trials,complete,mean,value,ci_low,ci_high\n",
+    );
     for row in &r.rows {
         let _ = writeln!(
             s,
@@ -155,13 +161,20 @@ fn markdown(r: &Report) -> String {
             );
         }
         None => {
-            let _ = writeln!(s, "Per configuration: mean and 95 % CI (Student t, n − 1 d.o.f.) over trials.\n");
+            let _ = writeln!(
+                s,
+                "Per configuration: mean and 95 % CI (Student t, n − 1 d.o.f.) over trials.\n"
+            );
         }
     }
     if r.incomplete.is_empty() {
         let _ = writeln!(s, "All trials done.\n");
     } else {
-        let list: Vec<String> = r.incomplete.iter().map(|(k, d, t)| format!("{k} ({d}/{t})")).collect();
+        let list: Vec<String> = r
+            .incomplete
+            .iter()
+            .map(|(k, d, t)| format!("{k} ({d}/{t})"))
+            .collect();
         let _ = writeln!(
             s,
             "**Interrupted sweep**: {} configuration(s) incomplete (trials done/total): {}. Rows marked `*` include them; n counts only done trials.\n",
@@ -189,13 +202,25 @@ fn markdown(r: &Report) -> String {
         let _ = writeln!(s, "{head}");
         let _ = writeln!(s, "|{}", "---|".repeat(MD_INTERVALS.len() + 4));
         for u in &r.units {
-            let find = |iv: Interval| r.rows.iter().find(|x| x.config == u.key && x.metric == m && x.interval == iv);
-            let Some(fin) = find(Interval::Final) else { continue };
+            let find = |iv: Interval| {
+                r.rows
+                    .iter()
+                    .find(|x| x.config == u.key && x.metric == m && x.interval == iv)
+            };
+            let Some(fin) = find(Interval::Final) else {
+                continue;
+            };
             let mark = if u.complete { "" } else { " *" };
-            let label = if u.group.is_empty() { format!("{} {}", u.key, u.label) } else { u.key.clone() };
+            let label = if u.group.is_empty() {
+                format!("{} {}", u.key, u.label)
+            } else {
+                u.key.clone()
+            };
             let _ = write!(s, "| {label}{mark} | {}/{} |", fin.est.n, fin.trials);
             for i in MD_INTERVALS {
-                let cell = find(Interval::At(i)).map(|x| pm(&x.est)).unwrap_or_default();
+                let cell = find(Interval::At(i))
+                    .map(|x| pm(&x.est))
+                    .unwrap_or_default();
                 let _ = write!(s, " {cell} |");
             }
             let _ = writeln!(
@@ -229,11 +254,18 @@ fn rliable_md(r: &Report, s: &mut String) {
             s,
             "## Interquartile mean, final interval\n\nIQM over all done trials of the unit's configurations (each configuration a stratum); 95 % stratified-bootstrap percentile CI, {n} resamples, seed {seed} (Agarwal et al., NeurIPS 2021).\n"
         );
-        let _ = writeln!(s, "| unit | metric | scores | IQM | 95 % CI |\n|---|---|---|---|---|");
+        let _ = writeln!(
+            s,
+            "| unit | metric | scores | IQM | 95 % CI |\n|---|---|---|---|---|"
+        );
         for x in iqm {
             let mark = if x.complete { "" } else { " *" };
             let (v, lo, hi) = ci3(x);
-            let _ = writeln!(s, "| {}{mark} | {} | {} | {v} | [{lo}, {hi}] |", x.config, x.metric, x.n);
+            let _ = writeln!(
+                s,
+                "| {}{mark} | {} | {} | {v} | [{lo}, {hi}] |",
+                x.config, x.metric, x.n
+            );
         }
         s.push('\n');
     }

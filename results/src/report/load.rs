@@ -128,19 +128,23 @@ pub fn load_with(path: &Path, block_bytes: usize) -> Result<Sweep, String> {
         .open(path)
         .map_err(|_| format!("{shown}: not an HDF5 file"))?;
     let not_ours = |what: &str| format!("{shown}: not a capfarm results file ({what})");
-    let capfarm_version =
-        attrs::string(&file, "capfarm_version", "root").map_err(|_| not_ours("no `capfarm_version` attribute"))?;
-    let configs_group = file.group("configs").map_err(|_| not_ours("no `/configs` group"))?;
+    let capfarm_version = attrs::string(&file, "capfarm_version", "root")
+        .map_err(|_| not_ours("no `capfarm_version` attribute"))?;
+    let configs_group = file
+        .group("configs")
+        .map_err(|_| not_ours("no `/configs` group"))?;
     let grid = attrs::string(&file, "grid", "root").unwrap_or_default();
     let grid_hash = attrs::string(&file, "grid_hash", "root").unwrap_or_default();
-    let capabilities = attrs::string_list(&file, "capabilities", "root")
-        .map_err(|e| format!("{shown}: {e}"))?;
+    let capabilities =
+        attrs::string_list(&file, "capabilities", "root").map_err(|e| format!("{shown}: {e}"))?;
     let mut names = configs_group
         .member_names()
         .map_err(|e| format!("{shown}: /configs: {e}"))?;
     names.sort();
     if names.is_empty() {
-        return Err(format!("{shown}: empty sweep (no configuration in /configs)"));
+        return Err(format!(
+            "{shown}: empty sweep (no configuration in /configs)"
+        ));
     }
     let configs = names
         .par_iter()
@@ -161,7 +165,12 @@ pub fn load_with(path: &Path, block_bytes: usize) -> Result<Sweep, String> {
     Ok(sweep)
 }
 
-fn read_config(parent: &Group, name: &str, caps: &[String], block_bytes: usize) -> Result<Config, String> {
+fn read_config(
+    parent: &Group,
+    name: &str,
+    caps: &[String],
+    block_bytes: usize,
+) -> Result<Config, String> {
     let n_caps = caps.len();
     let where_ = format!("/configs/{name}");
     let id: u32 = name
@@ -187,18 +196,32 @@ fn read_config(parent: &Group, name: &str, caps: &[String], block_bytes: usize) 
     if !done.iter().any(|d| *d) {
         let nan = vec![[f64::NAN; INTERVALS]; trials];
         for m in LABEL_METRICS.iter().copied().chain(["return", "steps"]) {
-            metrics.push(Metric { name: m.into(), values: nan.clone() });
+            metrics.push(Metric {
+                name: m.into(),
+                values: nan.clone(),
+            });
         }
         for c in caps {
-            metrics.push(Metric { name: format!("belief_{c}"), values: nan.clone() });
+            metrics.push(Metric {
+                name: format!("belief_{c}"),
+                values: nan.clone(),
+            });
         }
-        return Ok(Config { id, attrs, done, episodes: vec![0; trials], metrics });
+        return Ok(Config {
+            id,
+            attrs,
+            done,
+            episodes: vec![0; trials],
+            metrics,
+        });
     }
     for m in LABEL_METRICS {
         let ds = dataset(&g, m, &where_)?;
         let shape = ds.shape();
         if shape.len() != 2 || shape[0] != trials || shape[1] != INTERVALS {
-            return Err(format!("{where_}/{m}: shape {shape:?}, expected [{trials}, {INTERVALS}]"));
+            return Err(format!(
+                "{where_}/{m}: shape {shape:?}, expected [{trials}, {INTERVALS}]"
+            ));
         }
         let raw = ds.read_raw::<f32>().map_err(h5)?;
         let values = (0..trials)
@@ -212,12 +235,17 @@ fn read_config(parent: &Group, name: &str, caps: &[String], block_bytes: usize) 
                 row
             })
             .collect();
-        metrics.push(Metric { name: m.into(), values });
+        metrics.push(Metric {
+            name: m.into(),
+            values,
+        });
     }
     let ret = dataset(&g, "return", &where_)?;
     let shape = ret.shape();
     if shape.len() != 2 || shape[0] != trials {
-        return Err(format!("{where_}/return: shape {shape:?}, expected [{trials}, episodes]"));
+        return Err(format!(
+            "{where_}/return: shape {shape:?}, expected [{trials}, episodes]"
+        ));
     }
     let max_eps = shape[1];
     let episodes: Vec<usize> = if g.link_exists("episodes") {
@@ -231,32 +259,64 @@ fn read_config(parent: &Group, name: &str, caps: &[String], block_bytes: usize) 
         vec![max_eps; trials]
     };
     if episodes.len() != trials {
-        return Err(format!("{where_}/episodes: {} entries for {trials} trials", episodes.len()));
+        return Err(format!(
+            "{where_}/episodes: {} entries for {trials} trials",
+            episodes.len()
+        ));
     }
-    let plan = Plan { done: &done, episodes: &episodes, block_bytes };
-    let r = plan.reduce(&ret, 1).map_err(|e| format!("{where_}/return: {e}"))?;
-    metrics.push(Metric { name: "return".into(), values: r.into_iter().next().unwrap_or_default() });
+    let plan = Plan {
+        done: &done,
+        episodes: &episodes,
+        block_bytes,
+    };
+    let r = plan
+        .reduce(&ret, 1)
+        .map_err(|e| format!("{where_}/return: {e}"))?;
+    metrics.push(Metric {
+        name: "return".into(),
+        values: r.into_iter().next().unwrap_or_default(),
+    });
     let steps = dataset(&g, "steps", &where_)?;
     check_shape(&steps, &[trials, max_eps], &where_)?;
-    let s = plan.reduce(&steps, 1).map_err(|e| format!("{where_}/steps: {e}"))?;
-    metrics.push(Metric { name: "steps".into(), values: s.into_iter().next().unwrap_or_default() });
+    let s = plan
+        .reduce(&steps, 1)
+        .map_err(|e| format!("{where_}/steps: {e}"))?;
+    metrics.push(Metric {
+        name: "steps".into(),
+        values: s.into_iter().next().unwrap_or_default(),
+    });
     let belief = dataset(&g, "belief", &where_)?;
     check_shape(&belief, &[trials, max_eps, n_caps], &where_)?;
-    let b = plan.reduce(&belief, n_caps).map_err(|e| format!("{where_}/belief: {e}"))?;
+    let b = plan
+        .reduce(&belief, n_caps)
+        .map_err(|e| format!("{where_}/belief: {e}"))?;
     for (c, values) in caps.iter().zip(b) {
-        metrics.push(Metric { name: format!("belief_{c}"), values });
+        metrics.push(Metric {
+            name: format!("belief_{c}"),
+            values,
+        });
     }
-    Ok(Config { id, attrs, done, episodes, metrics })
+    Ok(Config {
+        id,
+        attrs,
+        done,
+        episodes,
+        metrics,
+    })
 }
 
 fn dataset(g: &Group, name: &str, where_: &str) -> Result<Dataset, String> {
-    g.dataset(name).map_err(|_| format!("{where_}: no dataset `{name}`"))
+    g.dataset(name)
+        .map_err(|_| format!("{where_}: no dataset `{name}`"))
 }
 
 fn check_shape(ds: &Dataset, want: &[usize], where_: &str) -> Result<(), String> {
     let shape = ds.shape();
     if shape != want {
-        return Err(format!("{where_}/{}: shape {shape:?}, expected {want:?}", ds.name().rsplit('/').next().unwrap_or("")));
+        return Err(format!(
+            "{where_}/{}: shape {shape:?}, expected {want:?}",
+            ds.name().rsplit('/').next().unwrap_or("")
+        ));
     }
     Ok(())
 }
@@ -293,7 +353,11 @@ impl Plan<'_> {
             if !self.done[t0..t1].iter().any(|d| *d) {
                 continue;
             }
-            let need = (t0..t1).filter(|&t| self.done[t]).map(|t| self.episodes[t]).max().unwrap_or(0);
+            let need = (t0..t1)
+                .filter(|&t| self.done[t])
+                .map(|t| self.episodes[t])
+                .max()
+                .unwrap_or(0);
             for e0 in (0..need.min(eps)).step_by(be) {
                 let e1 = (e0 + be).min(eps);
                 let block = if cols == 1 && shape.len() == 2 {
@@ -332,7 +396,13 @@ impl Plan<'_> {
                 (0..trials)
                     .map(|t| {
                         let (s, n) = (&sums[t * cols + c], &counts[t * cols + c]);
-                        std::array::from_fn(|i| if n[i] > 0 { s[i] / n[i] as f64 } else { f64::NAN })
+                        std::array::from_fn(|i| {
+                            if n[i] > 0 {
+                                s[i] / n[i] as f64
+                            } else {
+                                f64::NAN
+                            }
+                        })
                     })
                     .collect()
             })

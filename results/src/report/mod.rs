@@ -29,7 +29,11 @@ pub struct Options {
 
 impl Default for Options {
     fn default() -> Self {
-        Self { by: None, bootstrap: 2000, seed: 0 }
+        Self {
+            by: None,
+            bootstrap: 2000,
+            seed: 0,
+        }
     }
 }
 
@@ -61,7 +65,12 @@ pub fn build(sweep: &Sweep, opts: &Options) -> Report {
     let mut rl = Vec::new();
     if opts.bootstrap > 0 {
         rl = rliable::iqm_rows(sweep, &units, opts.bootstrap, opts.seed);
-        rl.extend(rliable::poi_rows(sweep, opts.by.as_deref(), opts.bootstrap, opts.seed));
+        rl.extend(rliable::poi_rows(
+            sweep,
+            opts.by.as_deref(),
+            opts.bootstrap,
+            opts.seed,
+        ));
     }
     Report {
         source: format!(
@@ -69,7 +78,11 @@ pub fn build(sweep: &Sweep, opts: &Options) -> Report {
             sweep.path.display(),
             sweep.grid,
             sweep.capfarm_version,
-            if sweep.grid_hash.is_empty() { "-" } else { &sweep.grid_hash }
+            if sweep.grid_hash.is_empty() {
+                "-"
+            } else {
+                &sweep.grid_hash
+            }
         ),
         grid: sweep.grid.clone(),
         by: opts.by.clone(),

@@ -57,7 +57,12 @@ fn row_seed(seed: u64, parts: &[&str]) -> u64 {
 fn finals(sweep: &Sweep, c: usize, metric: &str) -> Vec<f64> {
     sweep.configs[c]
         .metric(metric)
-        .map(|m| m.column(INTERVALS - 1).into_iter().filter(|v| v.is_finite()).collect())
+        .map(|m| {
+            m.column(INTERVALS - 1)
+                .into_iter()
+                .filter(|v| v.is_finite())
+                .collect()
+        })
         .unwrap_or_default()
 }
 
@@ -81,7 +86,13 @@ pub fn iqm_rows(sweep: &Sweep, units: &[Unit], resamples: usize, seed: u64) -> V
                 .filter(|s| !s.is_empty())
                 .collect();
             let n = strata.iter().map(Vec::len).sum();
-            let ci = stratified_bootstrap(&strata, resamples, row_seed(seed, &["iqm", &u.key, m]), LEVEL, pooled_iqm);
+            let ci = stratified_bootstrap(
+                &strata,
+                resamples,
+                row_seed(seed, &["iqm", &u.key, m]),
+                LEVEL,
+                pooled_iqm,
+            );
             rows.push(RliableRow {
                 statistic: "iqm",
                 config: u.key.clone(),
@@ -102,7 +113,11 @@ pub fn iqm_rows(sweep: &Sweep, units: &[Unit], resamples: usize, seed: u64) -> V
 pub fn poi_factors(by: Option<&[String]>) -> Vec<String> {
     match by {
         Some(b) => b.iter().filter(|f| *f != "exploration").cloned().collect(),
-        None => FACTORS.iter().filter(|f| **f != "exploration").map(|f| f.to_string()).collect(),
+        None => FACTORS
+            .iter()
+            .filter(|f| **f != "exploration")
+            .map(|f| f.to_string())
+            .collect(),
     }
 }
 
@@ -111,11 +126,20 @@ pub fn poi_factors(by: Option<&[String]>) -> Vec<String> {
 /// RLC-Policy configuration with the baseline configuration equal to it
 /// in every other factor (each pair a stratum), with a stratified-bootstrap
 /// interval (both sides resampled within each stratum).
-pub fn poi_rows(sweep: &Sweep, by: Option<&[String]>, resamples: usize, seed: u64) -> Vec<RliableRow> {
+pub fn poi_rows(
+    sweep: &Sweep,
+    by: Option<&[String]>,
+    resamples: usize,
+    seed: u64,
+) -> Vec<RliableRow> {
     let factors = poi_factors(by);
     let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
     for (i, c) in sweep.configs.iter().enumerate() {
-        let key = if factors.is_empty() { "all".to_owned() } else { c.attrs.key(&factors) };
+        let key = if factors.is_empty() {
+            "all".to_owned()
+        } else {
+            c.attrs.key(&factors)
+        };
         match groups.iter_mut().find(|g| g.0 == key) {
             Some(g) => g.1.push(i),
             None => groups.push((key, vec![i])),

@@ -46,7 +46,10 @@ pub fn units(sweep: &Sweep, by: Option<&[String]>) -> Vec<Unit> {
                 } else {
                     out.push(Unit {
                         label: key.clone(),
-                        group: factors.iter().map(|f| (f.clone(), c.attrs.factor(f))).collect(),
+                        group: factors
+                            .iter()
+                            .map(|f| (f.clone(), c.attrs.factor(f)))
+                            .collect(),
                         key,
                         configs: vec![i],
                         trials: c.trials(),
@@ -71,7 +74,9 @@ pub enum Interval {
 impl Interval {
     /// The 20 intervals, then `Final`.
     pub fn all() -> impl Iterator<Item = Interval> {
-        (0..INTERVALS).map(Interval::At).chain(std::iter::once(Interval::Final))
+        (0..INTERVALS)
+            .map(Interval::At)
+            .chain(std::iter::once(Interval::Final))
     }
     /// The interval's index in the data.
     pub fn index(self) -> usize {

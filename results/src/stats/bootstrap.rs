@@ -54,7 +54,11 @@ where
             let mut rng = Xoshiro256PlusPlus::seed_from_u64(resample_seed(seed, r));
             let sample: Vec<Vec<f64>> = strata
                 .iter()
-                .map(|s| (0..s.len()).map(|_| s[rng.random_range(0..s.len())]).collect())
+                .map(|s| {
+                    (0..s.len())
+                        .map(|_| s[rng.random_range(0..s.len())])
+                        .collect()
+                })
                 .collect();
             stat(&sample).unwrap_or(f64::NAN)
         })

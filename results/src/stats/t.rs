@@ -35,9 +35,7 @@ pub fn t_quantile(p: f64, dof: f64) -> Option<f64> {
     if !(p > 0.0 && p < 1.0) {
         return None;
     }
-    StudentsT::new(0.0, 1.0, dof)
-        .ok()
-        .map(|t| t.inverse_cdf(p))
+    StudentsT::new(0.0, 1.0, dof).ok().map(|t| t.inverse_cdf(p))
 }
 
 /// Mean and two-sided `level` interval (e.g. 0.95) of the finite values of
@@ -60,7 +58,14 @@ pub fn mean_ci(xs: &[f64], level: f64) -> Estimate {
     let var = vals.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
     let half = match t_quantile(0.5 + level / 2.0, (n - 1) as f64) {
         Some(q) => q * (var / n as f64).sqrt(),
-        None => return Estimate { n, mean: Some(mean), ci_low: None, ci_high: None },
+        None => {
+            return Estimate {
+                n,
+                mean: Some(mean),
+                ci_low: None,
+                ci_high: None,
+            }
+        }
     };
     Estimate {
         n,

@@ -1,0 +1,690 @@
+//! End to end: a results file written here with the hdf5 crate in the
+//! layout of `docs/results.md` → `ReportArgs::run` (JSON) → every number
+//! equals a direct computation from the datasets done in this test; the
+//! same for groups, interrupted sweeps, `compare`, and the one-line
+//! errors on bad input.
+
+use capfarm_results::cli::{CompareArgs, ReportArgs};
+use capfarm_results::report::format::Format;
+use capfarm_results::report::synth::{self, SynthSpec};
+use capfarm_results::report::{load, load::load_with};
+use hdf5::types::VarLenUnicode;
+use serde_json::Value;
+use statrs::distribution::{ContinuousCDF, StudentsT};
+use std::path::{Path, PathBuf};
+
+const T: usize = 4;
+const E: usize = 45;
+const N: usize = 2;
+
+struct Cfg {
+    id: usize,
+    init: &'static str,
+    caps: [u8; 2],
+    expl: &'static str,
+}
+
+/// The fixture's configurations, in id order.
+fn cfgs(reverse: bool) -> Vec<Cfg> {
+    let mut v = Vec::new();
+    for init in ["11", "random"] {
+        for caps in [[1, 1], [0, 1]] {
+            for expl in ["rl", "rlc_policy"] {
+                v.push(Cfg {
+                    id: 0,
+                    init,
+                    caps,
+                    expl,
+                });
+            }
+        }
+    }
+    if reverse {
+        v.reverse();
+    }
+    for (i, c) in v.iter_mut().enumerate() {
+        c.id = i;
+    }
+    v
+}
+
+/// The logical index of a configuration (independent of its id).
+fn logical(c: &Cfg) -> usize {
+    (if c.init == "11" { 0 } else { 4 })
+        + if c.caps == [1, 1] { 0 } else { 2 }
+        + usize::from(c.expl == "rlc_policy")
+}
+
+fn ret(l: usize, t: usize, e: usize) -> f32 {
+    ((l * 7 + t * 13 + e * 3) % 17) as f32 - 5.0 + 0.25 * l as f32
+}
+fn steps(l: usize, t: usize, e: usize) -> u32 {
+    ((l + t * 5 + e) % 9 + 1) as u32
+}
+fn belief(l: usize, t: usize, e: usize, c: usize) -> f32 {
+    ((l + t * 3 + e + 4 * c) % 10) as f32 / 10.0
+}
+fn label(l: usize, t: usize, i: usize, m: usize) -> f32 {
+    ((l * 3 + t * i + m) % 5) as f32 / 4.0
+}
+/// Logical config 1 has trial 3 not done; logical config 2 has episode
+/// counts [45, 30, 45, 40] (NaN padding).
+fn done(l: usize, t: usize) -> bool {
+    !(l == 1 && t == 3)
+}
+fn episodes(l: usize, t: usize) -> usize {
+    if l == 2 {
+        [45, 30, 45, 40][t]
+    } else {
+        E
+    }
+}
+
+fn put(loc: &hdf5::Location, k: &str, v: &str) {
+    let v: VarLenUnicode = v.parse().unwrap();
+    loc.new_attr::<VarLenUnicode>()
+        .shape(())
+        .create(k)
+        .unwrap()
+        .write_scalar(&v)
+        .unwrap();
+}
+
+fn write_fixture(path: &Path, reverse: bool, return_offset: f32) {
+    let f = hdf5::File::create(path).unwrap();
+    put(&f, "capfarm_version", "0.1.0");
+    put(&f, "grid", "fixture");
+    put(&f, "grid_hash", "abc123");
+    put(&f, "grid_toml", "trials = 4\n");
+    let caps: Vec<VarLenUnicode> = ["c_fast", "c_open"]
+        .iter()
+        .map(|s| s.parse().unwrap())
+        .collect();
+    f.new_attr_builder()
+        .with_data(caps.as_slice())
+        .create("capabilities")
+        .unwrap();
+    f.create_group("configs").unwrap();
+    for c in cfgs(reverse) {
+        let l = logical(&c);
+        let g = f.create_group(&format!("configs/{:04}", c.id)).unwrap();
+        for (k, v) in [
+            ("task", "navigation"),
+            ("algorithm", "q"),
+            ("init_policy", c.init),
+            ("estimator", "policy"),
+            ("exploration", c.expl),
+        ] {
+            put(&g, k, v);
+        }
+        g.new_attr_builder()
+            .with_data(&c.caps[..])
+            .create("true_capabilities")
+            .unwrap();
+        let mut r = vec![f32::NAN; T * E];
+        let mut s = vec![0u32; T * E];
+        let mut b = vec![f32::NAN; T * E * N];
+        for t in (0..T).filter(|&t| done(l, t)) {
+            for e in 0..episodes(l, t) {
+                r[t * E + e] = ret(l, t, e) + return_offset;
+                s[t * E + e] = steps(l, t, e);
+                for k in 0..N {
+                    b[(t * E + e) * N + k] = belief(l, t, e, k);
+                }
+            }
+        }
+        g.new_dataset::<f32>()
+            .shape([T, E])
+            .chunk([1, 16])
+            .deflate(4)
+            .create("return")
+            .unwrap()
+            .write_raw(&r)
+            .unwrap();
+        g.new_dataset::<u32>()
+            .shape([T, E])
+            .create("steps")
+            .unwrap()
+            .write_raw(&s)
+            .unwrap();
+        g.new_dataset::<f32>()
+            .shape([T, E, N])
+            .chunk([2, 7, 2])
+            .create("belief")
+            .unwrap()
+            .write_raw(&b)
+            .unwrap();
+        for (m, name) in ["accuracy", "precision", "recall", "hamming"]
+            .iter()
+            .enumerate()
+        {
+            let v: Vec<f32> = (0..T * 20)
+                .map(|k| {
+                    if done(l, k / 20) {
+                        label(l, k / 20, k % 20, m)
+                    } else {
+                        f32::NAN
+                    }
+                })
+                .collect();
+            g.new_dataset::<f32>()
+                .shape([T, 20])
+                .create(*name)
+                .unwrap()
+                .write_raw(&v)
+                .unwrap();
+        }
+        let eps: Vec<u32> = (0..T)
+            .map(|t| if done(l, t) { episodes(l, t) as u32 } else { 0 })
+            .collect();
+        g.new_dataset::<u32>()
+            .shape([T])
+            .create("episodes")
+            .unwrap()
+            .write_raw(&eps)
+            .unwrap();
+        let d: Vec<u8> = (0..T).map(|t| u8::from(done(l, t))).collect();
+        g.new_dataset::<u8>()
+            .shape([T])
+            .create("done")
+            .unwrap()
+            .write_raw(&d)
+            .unwrap();
+    }
+}
+
+/// Direct computation: per trial, interval means of the raw datasets.
+/// `values[config id][metric][trial]` = 20 means, `None` if not done.
+/// Per trial: the 20 interval means, `None` where the trial is not done.
+type PerTrial = Vec<Option<[f64; 20]>>;
+
+fn direct(path: &Path) -> Vec<Vec<(String, PerTrial)>> {
+    let f = hdf5::File::open(path).unwrap();
+    let mut out = Vec::new();
+    for id in 0..8 {
+        let g = f.group(&format!("configs/{id:04}")).unwrap();
+        let done: Vec<u8> = g.dataset("done").unwrap().read_raw().unwrap();
+        let eps: Vec<u32> = g.dataset("episodes").unwrap().read_raw().unwrap();
+        let mut metrics = Vec::new();
+        for m in ["accuracy", "precision", "recall", "hamming"] {
+            let v: Vec<f32> = g.dataset(m).unwrap().read_raw().unwrap();
+            let rows = (0..T)
+                .map(|t| (done[t] == 1).then(|| std::array::from_fn(|i| v[t * 20 + i] as f64)))
+                .collect();
+            metrics.push((m.to_string(), rows));
+        }
+        let per_episode = |raw: Vec<f64>, cols: usize, col: usize| -> Vec<Option<[f64; 20]>> {
+            (0..T)
+                .map(|t| {
+                    (done[t] == 1).then(|| {
+                        let n = eps[t] as usize;
+                        std::array::from_fn(|i| {
+                            let (a, b) = (i * n / 20, (i + 1) * n / 20);
+                            (a..b).map(|e| raw[(t * E + e) * cols + col]).sum::<f64>()
+                                / (b - a) as f64
+                        })
+                    })
+                })
+                .collect()
+        };
+        let r: Vec<f32> = g.dataset("return").unwrap().read_raw().unwrap();
+        metrics.push((
+            "return".into(),
+            per_episode(r.iter().map(|&x| x as f64).collect(), 1, 0),
+        ));
+        let s: Vec<u32> = g.dataset("steps").unwrap().read_raw().unwrap();
+        metrics.push((
+            "steps".into(),
+            per_episode(s.iter().map(|&x| x as f64).collect(), 1, 0),
+        ));
+        let b: Vec<f32> = g.dataset("belief").unwrap().read_raw().unwrap();
+        for (k, c) in ["c_fast", "c_open"].iter().enumerate() {
+            metrics.push((
+                format!("belief_{c}"),
+                per_episode(b.iter().map(|&x| x as f64).collect(), N, k),
+            ));
+        }
+        out.push(metrics);
+    }
+    out
+}
+
+/// mean, ci_low, ci_high by hand (t from statrs).
+fn t_ci(xs: &[f64]) -> (usize, f64, Option<(f64, f64)>) {
+    let n = xs.len();
+    let mean = xs.iter().sum::<f64>() / n as f64;
+    if n < 2 {
+        return (n, mean, None);
+    }
+    let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+    let q = StudentsT::new(0.0, 1.0, (n - 1) as f64)
+        .unwrap()
+        .inverse_cdf(0.975);
+    let h = q * sd / (n as f64).sqrt();
+    (n, mean, Some((mean - h, mean + h)))
+}
+
+fn run_report(file: &Path, by: Option<&str>, out: &Path) -> Vec<Value> {
+    ReportArgs {
+        file: file.into(),
+        format: Format::Json,
+        by: by.map(str::to_owned),
+        bootstrap: 200,
+        seed: 7,
+        out: Some(out.into()),
+    }
+    .run()
+    .unwrap();
+    serde_json::from_str::<Value>(&std::fs::read_to_string(out).unwrap())
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .clone()
+}
+
+fn find<'a>(rows: &'a [Value], config: &str, metric: &str, interval: &Value) -> &'a Value {
+    rows.iter()
+        .find(|r| {
+            r["statistic"] == "mean"
+                && r["config"] == config
+                && r["metric"] == metric
+                && &r["interval"] == interval
+        })
+        .unwrap_or_else(|| panic!("no row {config} {metric} {interval}"))
+}
+
+fn check(row: &Value, n: usize, mean: f64, ci: Option<(f64, f64)>) {
+    assert_eq!(row["n"].as_u64().unwrap() as usize, n, "{row}");
+    assert!(
+        (row["mean"].as_f64().unwrap() - mean).abs() < 1e-9,
+        "{row} vs {mean}"
+    );
+    match ci {
+        Some((lo, hi)) => {
+            assert!((row["ci_low"].as_f64().unwrap() - lo).abs() < 1e-9, "{row}");
+            assert!(
+                (row["ci_high"].as_f64().unwrap() - hi).abs() < 1e-9,
+                "{row}"
+            );
+        }
+        None => assert!(row["ci_low"].is_null() && row["ci_high"].is_null(), "{row}"),
+    }
+}
+
+fn intervals() -> Vec<(usize, Value)> {
+    let mut v: Vec<(usize, Value)> = (0..20).map(|i| (i, Value::from(i))).collect();
+    v.push((19, Value::from("final")));
+    v
+}
+
+fn fixture(name: &str, reverse: bool, offset: f32) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join(name);
+    write_fixture(&p, reverse, offset);
+    (dir, p)
+}
+
+#[test]
+fn per_config_json_equals_direct_computation() {
+    let (dir, h5) = fixture("fx.h5", false, 0.0);
+    let rows = run_report(&h5, None, &dir.path().join("r.json"));
+    let data = direct(&h5);
+    let mut checked = 0;
+    for (id, metrics) in data.iter().enumerate() {
+        for (m, per_trial) in metrics {
+            for (i, iv) in intervals() {
+                let xs: Vec<f64> = per_trial.iter().flatten().map(|r| r[i]).collect();
+                let (n, mean, ci) = t_ci(&xs);
+                let row = find(&rows, &format!("{id:04}"), m, &iv);
+                check(row, n, mean, ci);
+                assert_eq!(row["complete"], Value::from(id != 1));
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 8 * 8 * 21);
+    // The interrupted configuration reports n = 3 of 4.
+    assert_eq!(find(&rows, "0001", "return", &Value::from("final"))["n"], 3);
+    // IQM of the final return of config 0: scipy trim_mean(x, 0.25) by hand.
+    let mut fin: Vec<f64> = data[0][4].1.iter().flatten().map(|r| r[19]).collect();
+    fin.sort_by(f64::total_cmp);
+    let want = fin[1..3].iter().sum::<f64>() / 2.0;
+    let iqm = rows
+        .iter()
+        .find(|r| r["statistic"] == "iqm" && r["config"] == "0000" && r["metric"] == "return")
+        .unwrap();
+    assert!(
+        (iqm["value"].as_f64().unwrap() - want).abs() < 1e-9,
+        "{iqm}"
+    );
+    assert!(iqm["ci_low"].as_f64().unwrap() <= want && want <= iqm["ci_high"].as_f64().unwrap());
+}
+
+#[test]
+fn grouped_json_equals_per_trial_then_across_trials() {
+    let (dir, h5) = fixture("fx.h5", false, 0.0);
+    let rows = run_report(
+        &h5,
+        Some("init_policy,exploration"),
+        &dir.path().join("g.json"),
+    );
+    let data = direct(&h5);
+    let cf = cfgs(false);
+    for init in ["11", "random"] {
+        for expl in ["rl", "rlc_policy"] {
+            let members: Vec<usize> = cf
+                .iter()
+                .filter(|c| c.init == init && c.expl == expl)
+                .map(|c| c.id)
+                .collect();
+            assert_eq!(members.len(), 2);
+            let key = format!("init_policy={init},exploration={expl}");
+            #[allow(clippy::needless_range_loop)]
+            for mi in 0..8 {
+                for (i, iv) in intervals() {
+                    // Per trial: mean over the group's configurations (a
+                    // trial counts only where all of them have it).
+                    let xs: Vec<f64> = (0..T)
+                        .filter_map(|t| {
+                            let vals: Option<Vec<f64>> = members
+                                .iter()
+                                .map(|&c| data[c][mi].1[t].map(|r| r[i]))
+                                .collect();
+                            vals.map(|v| v.iter().sum::<f64>() / v.len() as f64)
+                        })
+                        .collect();
+                    let (n, mean, ci) = t_ci(&xs);
+                    check(find(&rows, &key, &data[0][mi].0, &iv), n, mean, ci);
+                }
+            }
+        }
+    }
+    // The group holding the interrupted configuration 0001 (11, rlc_policy).
+    let g = find(
+        &rows,
+        "init_policy=11,exploration=rlc_policy",
+        "return",
+        &Value::from(0),
+    );
+    assert_eq!(
+        (
+            g["n"].as_u64(),
+            g["complete"].as_bool(),
+            g["configs"].as_u64()
+        ),
+        (Some(3), Some(false), Some(2))
+    );
+    // Probability of improvement of RLC-Policy over RL, per init policy
+    // (pairs by true capabilities); no RLC in the grid, so no row for it.
+    let poi: Vec<&Value> = rows.iter().filter(|r| r["statistic"] == "poi").collect();
+    assert_eq!(poi.len(), 2 * 2);
+    assert!(poi.iter().all(|r| r["versus"] == "rl" && r["n"] == 2));
+    // POI by hand for init 11, accuracy: strata = caps 11 and 01.
+    let fin =
+        |c: usize, m: usize| -> Vec<f64> { data[c][m].1.iter().flatten().map(|r| r[19]).collect() };
+    let mut want = 0.0;
+    for caps in [[1, 1], [0, 1]] {
+        let x = cf
+            .iter()
+            .find(|c| c.init == "11" && c.caps == caps && c.expl == "rlc_policy")
+            .unwrap()
+            .id;
+        let y = cf
+            .iter()
+            .find(|c| c.init == "11" && c.caps == caps && c.expl == "rl")
+            .unwrap()
+            .id;
+        let (xs, ys) = (fin(x, 0), fin(y, 0));
+        let s: f64 = xs
+            .iter()
+            .flat_map(|a| {
+                ys.iter().map(move |b| {
+                    if a > b {
+                        1.0
+                    } else if a == b {
+                        0.5
+                    } else {
+                        0.0
+                    }
+                })
+            })
+            .sum();
+        want += s / (xs.len() * ys.len()) as f64 / 2.0;
+    }
+    let row = poi
+        .iter()
+        .find(|r| r["config"] == "init_policy=11" && r["metric"] == "accuracy")
+        .unwrap();
+    assert!(
+        (row["value"].as_f64().unwrap() - want).abs() < 1e-12,
+        "{row} vs {want}"
+    );
+}
+
+#[test]
+fn reading_block_size_does_not_change_the_numbers() {
+    let (_dir, h5) = fixture("fx.h5", false, 0.0);
+    let a = load(&h5).unwrap();
+    let b = load_with(&h5, 1).unwrap();
+    for (ca, cb) in a.configs.iter().zip(&b.configs) {
+        for (ma, mb) in ca.metrics.iter().zip(&cb.metrics) {
+            assert_eq!(ma.name, mb.name);
+            for (ra, rb) in ma.values.iter().zip(&mb.values) {
+                for (x, y) in ra.iter().zip(rb) {
+                    assert!(
+                        x.to_bits() == y.to_bits() || (x - y).abs() < 1e-12,
+                        "{x} {y}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn markdown_and_csv_render_and_mark_incomplete() {
+    let (dir, h5) = fixture("fx.h5", false, 0.0);
+    let md = dir.path().join("r.md");
+    ReportArgs {
+        file: h5.clone(),
+        format: Format::Md,
+        by: None,
+        bootstrap: 100,
+        seed: 1,
+        out: Some(md.clone()),
+    }
+    .run()
+    .unwrap();
+    let text = std::fs::read_to_string(&md).unwrap();
+    assert!(text.contains("## accuracy") && text.contains("## belief_c_open"));
+    assert!(text.contains("Interrupted sweep") && text.contains("0001 (3/4)"));
+    assert!(text.contains("Interquartile mean") && text.contains("Probability of improvement"));
+    let csv = dir.path().join("r.csv");
+    ReportArgs {
+        file: h5,
+        format: Format::Csv,
+        by: Some("exploration".into()),
+        bootstrap: 0,
+        seed: 1,
+        out: Some(csv.clone()),
+    }
+    .run()
+    .unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    // 2 groups × 8 metrics × 21 intervals, no rliable rows with --bootstrap 0.
+    assert_eq!(text.lines().count(), 1 + 2 * 8 * 21);
+    assert!(text
+        .lines()
+        .nth(1)
+        .unwrap()
+        .starts_with("mean,exploration=rl,accuracy,0,"));
+}
+
+#[test]
+fn compare_matches_configs_by_attributes_and_gives_welch_differences() {
+    let (dir, a) = fixture("a.h5", false, 0.0);
+    let b = dir.path().join("b.h5");
+    write_fixture(&b, true, 1.5);
+    let out = dir.path().join("c.json");
+    CompareArgs {
+        a: a.clone(),
+        b: b.clone(),
+        format: Format::Json,
+        out: Some(out.clone()),
+    }
+    .run()
+    .unwrap();
+    let rows: Vec<Value> = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(rows.len(), 8 * 8 * 21);
+    let data = direct(&a);
+    for r in &rows {
+        let (ia, ib) = (r["id_a"].as_str().unwrap(), r["id_b"].as_str().unwrap());
+        assert_eq!(
+            ia.parse::<usize>().unwrap(),
+            7 - ib.parse::<usize>().unwrap(),
+            "matched by attributes, not ids"
+        );
+        let diff = r["diff"].as_f64().unwrap();
+        let want = if r["metric"] == "return" { 1.5 } else { 0.0 };
+        assert!((diff - want).abs() < 1e-5, "{r}");
+    }
+    // The CI by hand: equal samples shifted, so ν = 2n − 2 and se = s·√(2/n).
+    let r = rows
+        .iter()
+        .find(|r| r["id_a"] == "0000" && r["metric"] == "return" && r["interval"] == "final")
+        .unwrap();
+    let xs: Vec<f64> = data[0][4].1.iter().flatten().map(|v| v[19]).collect();
+    let (n, mean, _) = t_ci(&xs);
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    let q = StudentsT::new(0.0, 1.0, (2 * n - 2) as f64)
+        .unwrap()
+        .inverse_cdf(0.975);
+    let half = q * (2.0 * var / n as f64).sqrt();
+    assert!(
+        (r["ci_high"].as_f64().unwrap() - (1.5 + half)).abs() < 1e-4,
+        "{r}"
+    );
+    assert!(
+        (r["dof"].as_f64().unwrap() - (2 * n - 2) as f64).abs() < 1e-6,
+        "{r}"
+    );
+    // Markdown has the final interval only.
+    let md = dir.path().join("c.md");
+    CompareArgs {
+        a,
+        b,
+        format: Format::Md,
+        out: Some(md.clone()),
+    }
+    .run()
+    .unwrap();
+    let text = std::fs::read_to_string(md).unwrap();
+    assert_eq!(
+        text.lines()
+            .filter(|l| l.starts_with("| navigation/q"))
+            .count(),
+        8 * 8
+    );
+}
+
+fn one_line_err(r: Result<(), String>) -> String {
+    let e = r.unwrap_err();
+    assert!(!e.contains('\n') && !e.is_empty(), "{e:?}");
+    e
+}
+
+fn report(file: &Path, by: Option<&str>, out: Option<PathBuf>) -> Result<(), String> {
+    ReportArgs {
+        file: file.into(),
+        format: Format::Md,
+        by: by.map(str::to_owned),
+        bootstrap: 10,
+        seed: 0,
+        out,
+    }
+    .run()
+}
+
+#[test]
+fn bad_input_is_one_clear_line() {
+    let (dir, h5) = fixture("fx.h5", false, 0.0);
+    let text = dir.path().join("notes.h5");
+    std::fs::write(&text, "hello").unwrap();
+    assert!(one_line_err(report(&text, None, None)).contains("not an HDF5 file"));
+    assert!(
+        one_line_err(report(&dir.path().join("missing.h5"), None, None)).contains("no such file")
+    );
+    let foreign = dir.path().join("foreign.h5");
+    hdf5::File::create(&foreign)
+        .unwrap()
+        .create_group("data")
+        .unwrap();
+    assert!(one_line_err(report(&foreign, None, None)).contains("not a capfarm results file"));
+    let e = one_line_err(report(&h5, Some("estimator,colour"), None));
+    assert!(
+        e.contains("colour")
+            && e.contains("init_policy, true_capabilities, estimator, exploration"),
+        "{e}"
+    );
+    let out = dir.path().join("no/such/dir/r.md");
+    assert!(one_line_err(report(&h5, None, Some(out))).starts_with("cannot write"));
+    // An empty sweep: no configuration, or no trial done.
+    let empty = dir.path().join("empty.h5");
+    {
+        let f = hdf5::File::create(&empty).unwrap();
+        put(&f, "capfarm_version", "0.1.0");
+        let caps: Vec<VarLenUnicode> = vec!["c_fast".parse().unwrap()];
+        f.new_attr_builder()
+            .with_data(caps.as_slice())
+            .create("capabilities")
+            .unwrap();
+        f.create_group("configs").unwrap();
+    }
+    assert!(one_line_err(report(&empty, None, None)).contains("empty sweep"));
+    let none_done = dir.path().join("none.h5");
+    {
+        let f = hdf5::File::create(&none_done).unwrap();
+        put(&f, "capfarm_version", "0.1.0");
+        let caps: Vec<VarLenUnicode> = vec!["c_fast".parse().unwrap()];
+        f.new_attr_builder()
+            .with_data(caps.as_slice())
+            .create("capabilities")
+            .unwrap();
+        let g = f.create_group("configs/0000").unwrap();
+        for (k, v) in [
+            ("task", "navigation"),
+            ("algorithm", "q"),
+            ("init_policy", "1"),
+            ("estimator", "policy"),
+            ("exploration", "rl"),
+        ] {
+            put(&g, k, v);
+        }
+        g.new_attr_builder()
+            .with_data(&[1u8][..])
+            .create("true_capabilities")
+            .unwrap();
+        g.new_dataset::<u8>()
+            .shape([3])
+            .create("done")
+            .unwrap()
+            .write_raw(&[0u8, 0, 0])
+            .unwrap();
+    }
+    assert!(one_line_err(report(&none_done, None, None)).contains("empty sweep"));
+    // compare with no shared configuration (other estimators only).
+    let other = dir.path().join("other.h5");
+    let mut spec = SynthSpec::navigation(2, 20);
+    spec.estimators = vec!["action".into()];
+    synth::write(&other, &spec).unwrap();
+    let e = one_line_err(
+        CompareArgs {
+            a: h5,
+            b: other,
+            format: Format::Md,
+            out: None,
+        }
+        .run(),
+    );
+    assert!(e.contains("share no configuration"), "{e}");
+}
