@@ -30,6 +30,8 @@ pub struct CapabilityEstimate {
     acc: Vec<f64>,
     in_batch: usize,
     updates: u64,
+    /// `P(k|τ)`, normalised (kept beside the log to avoid a second `exp`).
+    post: Vec<f64>,
     /// Marginal beliefs `P(c_i = 1|τ)`.
     marginals: Vec<f64>,
 }
@@ -56,6 +58,7 @@ impl CapabilityEstimate {
             acc: vec![0.0; prior.len()],
             in_batch: 0,
             updates: 0,
+            post: vec![0.0; prior.len()],
             marginals: vec![0.0; n_caps],
         };
         e.normalise();
@@ -105,17 +108,24 @@ impl CapabilityEstimate {
         true
     }
 
+    /// Normalises the posterior with log-sum-exp and refreshes the
+    /// marginals, with one `exp` per combination and one `ln`.
     fn normalise(&mut self) {
-        let z = log_sum_exp(&self.log_post);
-        for p in &mut self.log_post {
-            *p -= z;
+        let m = self.log_post.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let mut sum = 0.0;
+        for (p, lp) in self.post.iter_mut().zip(&self.log_post) {
+            *p = (lp - m).exp();
+            sum += *p;
         }
-        self.marginals.iter_mut().for_each(|m| *m = 0.0);
-        for (k, lp) in self.log_post.iter().enumerate() {
-            let p = lp.exp();
-            for (i, m) in self.marginals.iter_mut().enumerate() {
+        let log_z = m + sum.ln();
+        let inv = 1.0 / sum;
+        self.marginals.iter_mut().for_each(|x| *x = 0.0);
+        for (k, (lp, p)) in self.log_post.iter_mut().zip(self.post.iter_mut()).enumerate() {
+            *lp -= log_z;
+            *p *= inv;
+            for (i, x) in self.marginals.iter_mut().enumerate() {
                 if k & (1 << i) != 0 {
-                    *m += p;
+                    *x += *p;
                 }
             }
         }
@@ -123,7 +133,7 @@ impl CapabilityEstimate {
 
     /// The posterior `P(k|τ)` over combinations.
     pub fn posterior(&self) -> Vec<f64> {
-        self.log_post.iter().map(|l| l.exp()).collect()
+        self.post.clone()
     }
 
     /// `log P(k|τ)`.

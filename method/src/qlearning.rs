@@ -34,7 +34,12 @@ pub fn argmax(row: &[f32]) -> usize {
 /// The largest value of `row`.
 #[inline]
 pub fn max(row: &[f32]) -> f32 {
-    row.iter().copied().fold(f32::NEG_INFINITY, f32::max)
+    // A plain comparison (no NaN handling): Q-values are never NaN.
+    let mut m = f32::NEG_INFINITY;
+    for &v in row {
+        m = if v > m { v } else { m };
+    }
+    m
 }
 
 /// One Q-learning update, `Q(s,a) ← Q(s,a) + α [r + γ max_a' Q(s',a') − Q(s,a)]`

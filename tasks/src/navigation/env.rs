@@ -4,8 +4,8 @@ use super::map::{Direction, NavigationMap};
 use super::params::{NavigationParams, Rewards};
 use crate::env::{Env, Step};
 use rand::{Rng, SeedableRng};
-use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
+use statrs::distribution::{ContinuousCDF, Normal};
 
 /// Capability names, in bit order: `c_fast` is bit 0, `c_open` bit 1.
 pub const CAPABILITY_NAMES: [&str; 2] = ["c_fast", "c_open"];
@@ -44,6 +44,11 @@ pub struct NavigationEnv {
     required: [u32; 9],
     caps: u32,
     rng: Xoshiro256PlusPlus,
+    /// `moves[(node << n_doors | open) * 8 + a]`: (node reached, units moved)
+    /// by drive `a` (0–7) with the doors in `open`.
+    moves: Vec<(u32, u32)>,
+    /// `status_cdf[d] = (P(close), P(close or safe))` at true distance `d`.
+    status_cdf: Vec<(f64, f64)>,
     // Episode state.
     node: usize,
     /// Units of path the human is behind the robot after the step.
@@ -86,7 +91,24 @@ impl NavigationEnv {
         if params.close_below >= params.far_above || params.close_below.is_nan() || params.far_above.is_nan() {
             return Err("task: close_below must be smaller than far_above".into());
         }
+        if !(params.distance_noise_sigma >= 0.0) || !params.distance_noise_sigma.is_finite() {
+            return Err("task.distance_noise_sigma must be a non-negative number".into());
+        }
+        let status_cdf = (0..=MAX_TABLED_DISTANCE)
+            .map(|d| status_probabilities(d, &params))
+            .collect();
+        let n_doors = map.n_doors();
+        let mut moves = Vec::with_capacity((map.nodes().len() << n_doors) * 8);
+        for node in 0..map.nodes().len() {
+            for open in 0..1u32 << n_doors {
+                for a in 0..8 {
+                    moves.push(drive(&map, node, open, a));
+                }
+            }
+        }
         Ok(NavigationEnv {
+            moves,
+            status_cdf,
             rewards: params.rewards.clone(),
             map,
             p: params,
@@ -135,18 +157,67 @@ impl NavigationEnv {
         ((self.node * 3 + self.status as usize) << self.map.n_doors()) | self.open as usize
     }
 
+    /// The distance status of a person `distance` units away, perceived
+    /// with Gaussian noise N(0, σ). Only the status is observed, so the
+    /// noise is sampled through its effect: P(status | distance) is computed
+    /// once from the normal CDF, and a uniform draw picks the status (no
+    /// draw at all when the status is certain, as it is on a waypoint graph
+    /// with σ = 0.05).
     #[inline]
     fn perceive(&mut self, distance: u32) -> DistanceStatus {
-        let noise: f64 = self.rng.sample(StandardNormal);
-        let d = distance as f64 + self.p.distance_noise_sigma * noise;
-        if d < self.p.close_below {
+        let (p_close, p_not_far) = match self.status_cdf.get(distance as usize) {
+            Some(&p) => p,
+            None => status_probabilities(distance, &self.p),
+        };
+        if p_close >= 1.0 {
+            return DistanceStatus::Close;
+        }
+        if p_not_far <= 0.0 {
+            return DistanceStatus::Far;
+        }
+        if p_close <= 0.0 && p_not_far >= 1.0 {
+            return DistanceStatus::Safe;
+        }
+        let u: f64 = self.rng.random();
+        if u < p_close {
             DistanceStatus::Close
-        } else if d > self.p.far_above {
-            DistanceStatus::Far
-        } else {
+        } else if u < p_not_far {
             DistanceStatus::Safe
+        } else {
+            DistanceStatus::Far
         }
     }
+}
+
+const MAX_TABLED_DISTANCE: u32 = 16;
+
+/// Drive `a` (0–7) from `node` with the doors in `open`: 1 (slow) or 2
+/// (fast) edges in its direction, stopping early at a missing edge or a
+/// closed door. Returns the node reached and the units moved.
+fn drive(map: &NavigationMap, mut node: usize, open: u32, a: usize) -> (u32, u32) {
+    let dir = Direction::ACTION_ORDER[a % 4];
+    let units = if a >= 4 { 2 } else { 1 };
+    let mut moved = 0;
+    for _ in 0..units {
+        match map.neighbour(node, dir) {
+            Some(n) if map.passable(n, open) => {
+                node = n;
+                moved += 1;
+            }
+            _ => break,
+        }
+    }
+    (node as u32, moved)
+}
+
+/// `(P(d + ε < close_below), P(d + ε <= far_above))` for ε ~ N(0, σ).
+fn status_probabilities(distance: u32, p: &NavigationParams) -> (f64, f64) {
+    let d = distance as f64;
+    if p.distance_noise_sigma == 0.0 {
+        return ((d < p.close_below) as u8 as f64, (d <= p.far_above) as u8 as f64);
+    }
+    let n = Normal::new(d, p.distance_noise_sigma).expect("σ checked positive");
+    (n.cdf(p.close_below), n.cdf(p.far_above))
 }
 
 impl Env for NavigationEnv {
@@ -198,17 +269,10 @@ impl Env for NavigationEnv {
                 self.open |= self.map.adjacent_doors(self.node);
             }
         } else {
-            let dir = Direction::ACTION_ORDER[action % 4];
-            let units = if action >= 4 { 2 } else { 1 };
-            for _ in 0..units {
-                match self.map.neighbour(self.node, dir) {
-                    Some(n) if self.map.passable(n, self.open) => {
-                        self.node = n;
-                        moved += 1;
-                    }
-                    _ => break,
-                }
-            }
+            let i = ((self.node << self.map.n_doors()) | self.open as usize) * 8 + action;
+            let (node, units) = self.moves[i];
+            self.node = node as usize;
+            moved = units;
         }
         // The human model (docs/tasks.md). A person with `c_fast` walks
         // beside the robot and catches up fully within the step, except that
