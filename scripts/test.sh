@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# The test command: installs what is missing, starts a throw-away
+# redis-server on a free loopback port for the plan-cache tests, runs every
+# test of the workspace, and stops the server again.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh --test
+eval "$(bash scripts/redis-test-server.sh start)"
+trap 'bash scripts/redis-test-server.sh stop' EXIT
+echo "redis for tests: $CAPFARM_TEST_REDIS_URL" >&2
+cargo build --release --bin capfarm
+cargo test --workspace --release "$@"
