@@ -69,9 +69,10 @@ fn two_workers_match_the_in_process_results_bit_for_bit() {
 
 #[test]
 fn a_killed_worker_has_its_unit_rerun_elsewhere() {
-    let plan = small_plan(150);
+    let plan = small_plan(80);
     let block = random_tables(plan.dims, 11);
-    let units = units(&plan, 2);
+    // Many units, so worker 0 is surely busy when the first result is in.
+    let units = units(&plan, 6);
     let reference = reference(&plan, &block, &units);
     let json = serde_json::to_vec(&plan).unwrap();
     let mut opts = pool_options(2);

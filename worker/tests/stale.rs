@@ -1,5 +1,5 @@
-//! Shared memory left by a SIGKILLed pool (the whole process group: the
-//! coordinator and its workers) does not block the next pool, even one that
+//! Shared memory left by a SIGKILLed pool (the coordinator's process group
+//! and its workers' groups, all at once) does not block the next pool, even one that
 //! uses the very same service names, and is removed.
 
 mod common;
@@ -36,7 +36,8 @@ fn child_pool_entry() {
     opts.sweep_id = Some(id);
     let mut pool = WorkerPool::start(opts, &serde_json::to_vec(&plan).unwrap(), &block).unwrap();
     pool.wait_ready(Duration::from_secs(30)).unwrap();
-    println!("READY");
+    let pids: Vec<String> = pool.worker_pids().iter().map(|p| p.1.to_string()).collect();
+    println!("READY {}", pids.join(" "));
     std::thread::sleep(Duration::from_secs(120));
 }
 
@@ -59,19 +60,29 @@ fn a_killed_pool_does_not_block_the_next() {
         .unwrap();
     let pgid = child.id();
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    assert!(
-        lines.any(|l| l.is_ok_and(|l| l.contains("READY"))),
-        "the child pool started"
-    );
+    let ready = lines
+        .find_map(|l| {
+            l.ok()
+                .and_then(|l| l.split_once("READY").map(|(_, p)| p.to_string()))
+        })
+        .expect("the child pool started");
+    let workers: Vec<String> = ready.split_whitespace().map(String::from).collect();
+    assert_eq!(workers.len(), 2);
     let during = shm_files();
     let left: BTreeSet<_> = during.difference(&before).cloned().collect();
     assert!(!left.is_empty(), "the child pool made shared memory");
+    // The coordinator's process group and its workers' (each has its own),
+    // all at once.
+    let mut targets = vec![format!("-{pgid}")];
+    targets.extend(workers.iter().map(|w| format!("-{w}")));
     Command::new("kill")
-        .args(["-9", "--", &format!("-{pgid}")])
+        .arg("-9")
+        .arg("--")
+        .args(&targets)
         .status()
         .unwrap();
     child.wait().unwrap();
-    std::thread::sleep(Duration::from_millis(300)); // the workers die too
+    std::thread::sleep(Duration::from_millis(300));
     assert!(
         shm_files().is_superset(&left),
         "SIGKILL left the shared memory behind"

@@ -2,6 +2,7 @@
 
 use super::PoolOptions;
 use capfarm_shm::{CoordinatorLink, CoordinatorNode, ToWorker, UnitMsg};
+use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
@@ -32,7 +33,10 @@ impl Slot {
         cmd.args(&opts.args_before)
             .args(["--service", base, "--index", &slot.to_string()])
             .args(&opts.extra_args)
-            .stdin(Stdio::null());
+            .stdin(Stdio::null())
+            // Own process group: a terminal's Ctrl-C reaches only the
+            // coordinator, which then shuts the workers down cleanly.
+            .process_group(0);
         let child = cmd
             .spawn()
             .map_err(|e| format!("cannot start worker `{}`: {e}", opts.exe.display()))?;
