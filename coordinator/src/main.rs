@@ -2,7 +2,9 @@
 //! lives in `commands/`, the work in the library crates.
 
 mod commands;
+mod farm;
 mod grid;
+mod stage_store;
 mod stages;
 
 use clap::{Parser, Subcommand};
@@ -23,8 +25,31 @@ enum Command {
     Grid(commands::grid::GridArgs),
     /// Run one unit (configuration × trial) in this process.
     Trial(commands::trial::TrialArgs),
+    /// Run every unit of a grid across worker processes into one HDF5 file.
+    Sweep(commands::sweep::SweepArgs),
+    /// Resume an interrupted sweep from its results file.
+    Resume(commands::sweep::ResumeArgs),
+    /// (internal) A worker process of a sweep.
+    #[command(hide = true)]
+    Worker(WorkerArgs),
     /// Measure the deployment loop.
     Bench(commands::bench::BenchArgs),
+    /// Means and 95 % confidence intervals of a results file.
+    Report(capfarm_results::cli::ReportArgs),
+    /// Thesis-style figures of a results file.
+    Plot(capfarm_results::cli::PlotArgs),
+    /// Differences of means between two results files.
+    Compare(capfarm_results::cli::CompareArgs),
+}
+
+#[derive(clap::Args)]
+struct WorkerArgs {
+    #[arg(long)]
+    service: String,
+    #[arg(long)]
+    index: usize,
+    #[arg(long)]
+    prefault: bool,
 }
 
 fn main() -> ExitCode {
@@ -32,7 +57,13 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Grid(a) => commands::grid::run(a),
         Command::Trial(a) => commands::trial::run(a),
+        Command::Sweep(a) => commands::sweep::run(a),
+        Command::Resume(a) => commands::sweep::resume(a),
+        Command::Worker(a) => farm::worker(&a.service, a.index, a.prefault).map_err(anyhow::Error::msg),
         Command::Bench(a) => commands::bench::run(a),
+        Command::Report(a) => a.run().map_err(anyhow::Error::msg),
+        Command::Plot(a) => a.run().map_err(anyhow::Error::msg),
+        Command::Compare(a) => a.run().map_err(anyhow::Error::msg),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,6 +2,8 @@
 
 pub mod bench;
 pub mod grid;
+pub mod progress;
+pub mod sweep;
 pub mod trial;
 
 use clap::Args;

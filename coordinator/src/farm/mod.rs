@@ -12,7 +12,7 @@
 //! and for the subcommand: `capfarm worker --service NAME --index I
 //! [--prefault]` → [`worker`]. Protocol and fault model: `docs/farm.md`.
 
-pub use capfarm_worker::pool::{PoolEvent, PoolOptions, RunSummary, WorkerPool};
+pub use capfarm_worker::pool::{PoolEvent, PoolOptions, WorkerPool};
 pub use capfarm_worker::{SweepPlan, UnitMsg};
 
 /// Pool options whose workers are this executable's `worker` subcommand.

@@ -16,7 +16,7 @@ use capfarm_tasks::{Env, TaskDef};
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use toml::Table;
 
 /// The valid task names.
@@ -44,8 +44,6 @@ pub struct Configuration {
 /// A loaded, validated grid.
 #[derive(Debug, Clone)]
 pub struct Grid {
-    /// The grid file.
-    pub path: PathBuf,
     /// `name` (e.g. `navigation_q`).
     pub name: String,
     /// `algorithm` (`q`).
@@ -116,10 +114,20 @@ impl Grid {
     pub fn load(path: &Path, sets: &[String]) -> Result<Grid> {
         let mut table = load::read_with_includes(path)?;
         apply_overrides(&mut table, sets)?;
-        Self::from_table(path, table)
+        let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        Self::from_table(path, &base_dir, table)
     }
 
-    fn from_table(path: &Path, table: Table) -> Result<Grid> {
+    /// Rebuilds a grid from its resolved TOML (as stored in a results file
+    /// named `origin`); relative paths (the map) are taken from `base_dir`.
+    pub fn from_resolved(origin: &Path, toml_text: &str, base_dir: &Path) -> Result<Grid> {
+        let table: Table = toml_text
+            .parse()
+            .map_err(|e: toml::de::Error| anyhow::anyhow!("{}: the stored grid is not valid TOML: {}", origin.display(), e.message()))?;
+        Self::from_table(origin, base_dir, table)
+    }
+
+    fn from_table(path: &Path, base_dir: &Path, table: Table) -> Result<Grid> {
         let f = path.display();
         for k in table.keys() {
             if !TOP_KEYS.contains(&k.as_str()) {
@@ -146,7 +154,7 @@ impl Grid {
                 let params: NavigationParams = toml::Value::Table(task_table)
                     .try_into()
                     .map_err(|e: toml::de::Error| anyhow::anyhow!("{f}: in `task`: {}", e.message().trim()))?;
-                let map_path = path.parent().unwrap_or(Path::new(".")).join(&params.map);
+                let map_path = base_dir.join(&params.map);
                 let map_text = std::fs::read_to_string(&map_path)
                     .with_context(|| format!("{f}: task.map: cannot read `{}`", map_path.display()))?;
                 TaskDef::Navigation { params, map_text }
@@ -193,7 +201,6 @@ impl Grid {
         };
         let hash = format!("{:016x}", fnv1a(&format!("{resolved_toml}\u{0}{map_text}")));
         Ok(Grid {
-            path: path.to_path_buf(),
             name,
             algorithm,
             seed,

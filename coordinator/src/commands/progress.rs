@@ -1,0 +1,93 @@
+//! Progress of a sweep: an indicatif bar on a terminal, plain periodic
+//! lines otherwise, nothing with `--quiet`.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
+use std::time::{Duration, Instant};
+
+/// Reports units done / total, ETA and aggregate env steps/s.
+pub struct Progress {
+    bar: Option<ProgressBar>,
+    plain: bool,
+    todo: usize,
+    done: usize,
+    failed: usize,
+    env_steps: u64,
+    started: Instant,
+    last_line: Instant,
+}
+
+impl Progress {
+    /// `todo` units to run now, `already` done before.
+    pub fn new(todo: usize, already: usize, quiet: bool) -> Progress {
+        let terminal = std::io::stderr().is_terminal();
+        let bar = (!quiet && terminal).then(|| {
+            let b = ProgressBar::new((todo + already) as u64);
+            b.set_style(
+                ProgressStyle::with_template("{bar:40} {pos}/{len} units  {msg}  ETA {eta}")
+                    .expect("valid template"),
+            );
+            b.set_position(already as u64);
+            b.enable_steady_tick(Duration::from_millis(200));
+            b
+        });
+        Progress {
+            bar,
+            plain: !quiet && !terminal,
+            todo,
+            done: 0,
+            failed: 0,
+            env_steps: 0,
+            started: Instant::now(),
+            last_line: Instant::now(),
+        }
+    }
+
+    fn rate(&self) -> f64 {
+        self.env_steps as f64 / self.started.elapsed().as_secs_f64().max(1e-9) / 1e6
+    }
+
+    /// One unit finished with `env_steps` steps.
+    pub fn unit_done(&mut self, env_steps: u64) {
+        self.done += 1;
+        self.env_steps += env_steps;
+        if let Some(b) = &self.bar {
+            b.inc(1);
+            b.set_message(format!("{:.1} M env steps/s", self.rate()));
+        }
+    }
+
+    /// One unit failed.
+    pub fn unit_failed(&mut self) {
+        self.failed += 1;
+    }
+
+    /// A message above the bar (or a plain line).
+    pub fn note(&self, msg: String) {
+        match &self.bar {
+            Some(b) => b.println(msg),
+            None => eprintln!("{msg}"),
+        }
+    }
+
+    /// Called often; prints a plain line every 10 s when not on a terminal.
+    pub fn tick(&mut self) {
+        if self.plain && self.last_line.elapsed() >= Duration::from_secs(10) {
+            self.last_line = Instant::now();
+            let secs = self.started.elapsed().as_secs_f64();
+            let left = self.todo.saturating_sub(self.done + self.failed);
+            let eta = if self.done > 0 { secs / self.done as f64 * left as f64 } else { f64::NAN };
+            eprintln!(
+                "progress: {}/{} units, {:.1} M env steps/s, ETA {eta:.0} s",
+                self.done, self.todo, self.rate()
+            );
+        }
+    }
+
+    /// Clears the bar.
+    pub fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}

@@ -1,0 +1,550 @@
+//! The HDF5 layout (see `docs/results.md`): creating a file, reading its
+//! header back, writing one unit into it.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::Read;
+use std::path::Path;
+
+use hdf5::types::VarLenUnicode;
+use hdf5::{File, Group, Location};
+use ndarray::ArrayView2;
+
+use super::journal::Unit;
+use super::{ConfigMeta, StoreError, SweepHeader};
+
+/// Value of the root attribute `capfarm_results_format`.
+pub(crate) const FORMAT: u32 = 1;
+/// deflate level of the episode-length datasets.
+const DEFLATE_LEVEL: u8 = 4;
+/// Target elements per chunk of the episode-length datasets.
+const CHUNK_ELEMS: usize = 16_384;
+
+/// HDF5's file signature (capfarm writes no user block, so it is at offset 0).
+const HDF5_SIGNATURE: [u8; 8] = [0x89, b'H', b'D', b'F', b'\r', b'\n', 0x1a, b'\n'];
+
+/// The names of the per-config datasets, as written.
+pub const DATASETS: [&str; 9] = [
+    "return",
+    "steps",
+    "belief",
+    "accuracy",
+    "precision",
+    "recall",
+    "hamming",
+    "episodes",
+    "done",
+];
+
+/// Opens (or creates) an HDF5 file the way the store always does:
+///
+/// * HDF5's own file locking off: the store never writes a file anyone else
+///   reads (it writes a private `<file>.tmp` and renames it), its single
+///   writer is guarded by `<file>.lock`, and libhdf5 opens files without
+///   `O_CLOEXEC`, so a lock taken here would be inherited by any process
+///   spawned meanwhile (a worker) and would then block readers;
+/// * the descriptor marked close-on-exec right after the open, so such a
+///   child does not keep an old version of the file alive either;
+/// * strong close: closing the file closes everything in it.
+pub(crate) fn h5_file(path: &Path, mode: hdf5::OpenMode) -> hdf5::Result<File> {
+    let f = File::with_options()
+        .with_fapl(|p| {
+            p.fclose_degree(hdf5::file::FileCloseDegree::Strong)
+                .file_locking(false)
+        })
+        .open_as(path, mode)?;
+    set_cloexec(path);
+    Ok(f)
+}
+
+/// Marks every descriptor of this process that refers to `path` close-on-exec.
+fn set_cloexec(path: &Path) {
+    #[cfg(target_os = "linux")]
+    {
+        let Ok(target) = fs::canonicalize(path) else {
+            return;
+        };
+        let Ok(dir) = fs::read_dir("/proc/self/fd") else {
+            return;
+        };
+        for entry in dir.flatten() {
+            let Some(fd) = entry
+                .file_name()
+                .to_str()
+                .and_then(|n| n.parse::<i32>().ok())
+            else {
+                continue;
+            };
+            if fs::read_link(entry.path()).is_ok_and(|l| l == target) {
+                // SAFETY: F_GETFD/F_SETFD on a descriptor number only change its flags.
+                unsafe {
+                    let flags = libc::fcntl(fd, libc::F_GETFD);
+                    if flags >= 0 {
+                        libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC);
+                    }
+                }
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = path;
+}
+
+/// `/configs/0007`.
+pub(crate) fn group_name(id: usize) -> String {
+    format!("configs/{id:04}")
+}
+
+fn vlu(s: &str, what: &str) -> Result<VarLenUnicode, StoreError> {
+    s.parse::<VarLenUnicode>()
+        .map_err(|_| StoreError::BadHeader(format!("{what} contains a NUL character")))
+}
+
+fn put_str(loc: &Location, name: &str, v: &str) -> Result<(), StoreError> {
+    let s = vlu(v, name)?;
+    loc.new_attr::<VarLenUnicode>()
+        .shape(())
+        .create(name)
+        .and_then(|a| a.write_scalar(&s))
+        .map_err(|e| StoreError::BadHeader(format!("cannot store attribute `{name}`: {e}")))
+}
+
+fn put_u64(loc: &Location, name: &str, v: u64) -> hdf5::Result<()> {
+    loc.new_attr::<u64>()
+        .shape(())
+        .create(name)?
+        .write_scalar(&v)
+}
+
+/// Checks what the layout needs of a header.
+pub(crate) fn validate_header(h: &SweepHeader) -> Result<(), StoreError> {
+    let bad = |m: String| Err(StoreError::BadHeader(m));
+    if h.trials == 0 || h.episodes == 0 || h.intervals == 0 {
+        return bad(format!(
+            "trials ({}), episodes ({}) and intervals ({}) must all be at least 1",
+            h.trials, h.episodes, h.intervals
+        ));
+    }
+    if h.capabilities.is_empty() {
+        return bad("no capabilities".into());
+    }
+    if h.grid_hash.is_empty() {
+        return bad("empty grid_hash".into());
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for c in &h.configs {
+        if !seen.insert(c.id) {
+            return bad(format!("config id {} appears twice", c.id));
+        }
+        if c.true_capabilities.len() != h.capabilities.len() {
+            return bad(format!(
+                "config {} has {} true_capabilities, the sweep has {} capabilities",
+                c.id,
+                c.true_capabilities.len(),
+                h.capabilities.len()
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Creates (truncating) the complete, empty results file at `path`.
+pub(crate) fn create(path: &Path, h: &SweepHeader, store_id: u64) -> Result<(), StoreError> {
+    let h5 = StoreError::h5;
+    let f = h5_file(path, hdf5::OpenMode::Create).map_err(h5("create", path))?;
+    {
+        let root: &Location = &f;
+        put_u64(root, "store_id", store_id).map_err(h5("write attributes of", path))?;
+        root.new_attr::<u32>()
+            .shape(())
+            .create("capfarm_results_format")
+            .and_then(|a| a.write_scalar(&FORMAT))
+            .map_err(h5("write attributes of", path))?;
+        put_str(root, "capfarm_version", &h.capfarm_version)?;
+        put_str(root, "grid", &h.grid)?;
+        put_str(root, "grid_hash", &h.grid_hash)?;
+        put_str(root, "grid_toml", &h.grid_toml)?;
+        let caps = h
+            .capabilities
+            .iter()
+            .map(|c| vlu(c, "a capability name"))
+            .collect::<Result<Vec<_>, _>>()?;
+        root.new_attr_builder()
+            .with_data(caps.as_slice())
+            .create("capabilities")
+            .map_err(h5("write attributes of", path))?;
+        put_u64(root, "trials", h.trials as u64).map_err(h5("write attributes of", path))?;
+        put_u64(root, "episodes", h.episodes as u64).map_err(h5("write attributes of", path))?;
+        put_u64(root, "intervals", h.intervals as u64).map_err(h5("write attributes of", path))?;
+
+        let configs = f
+            .create_group("configs")
+            .map_err(h5("create /configs in", path))?;
+        drop(configs);
+        for c in &h.configs {
+            create_config(&f, h, c, path)?;
+        }
+    }
+    f.close().map_err(h5("close", path))
+}
+
+fn create_config(f: &File, h: &SweepHeader, c: &ConfigMeta, p: &Path) -> Result<(), StoreError> {
+    let h5 = |op| StoreError::h5(op, p);
+    let g = f
+        .create_group(&group_name(c.id))
+        .map_err(h5("create a config group in"))?;
+    let loc: &Location = &g;
+    put_str(loc, "task", &c.task)?;
+    put_str(loc, "algorithm", &c.algorithm)?;
+    put_str(loc, "init_policy", &c.init_policy)?;
+    put_str(loc, "estimator", &c.estimator)?;
+    put_str(loc, "exploration", &c.exploration)?;
+    loc.new_attr_builder()
+        .with_data(c.true_capabilities.as_slice())
+        .create("true_capabilities")
+        .map_err(h5("write attributes of"))?;
+
+    let (t, e, n, k) = (h.trials, h.episodes, h.capabilities.len(), h.intervals);
+    let ce = e.min(CHUNK_ELEMS);
+    let cb = e.min((CHUNK_ELEMS / n).max(1));
+    let mk = |r: hdf5::Result<hdf5::Dataset>| r.map(drop).map_err(h5("create datasets in"));
+    mk(g.new_dataset::<f32>()
+        .shape([t, e])
+        .chunk([1, ce])
+        .shuffle()
+        .deflate(DEFLATE_LEVEL)
+        .fill_value(f32::NAN)
+        .create("return"))?;
+    mk(g.new_dataset::<u32>()
+        .shape([t, e])
+        .chunk([1, ce])
+        .shuffle()
+        .deflate(DEFLATE_LEVEL)
+        .fill_value(0u32)
+        .create("steps"))?;
+    mk(g.new_dataset::<f32>()
+        .shape([t, e, n])
+        .chunk([1, cb, n])
+        .shuffle()
+        .deflate(DEFLATE_LEVEL)
+        .fill_value(f32::NAN)
+        .create("belief"))?;
+    for name in ["accuracy", "precision", "recall", "hamming"] {
+        mk(g.new_dataset::<f32>()
+            .shape([t, k])
+            .fill_value(f32::NAN)
+            .create(name))?;
+    }
+    mk(g.new_dataset::<u32>()
+        .shape([t])
+        .fill_value(0u32)
+        .create("episodes"))?;
+    mk(g.new_dataset::<u8>()
+        .shape([t])
+        .fill_value(0u8)
+        .create("done"))?;
+    Ok(())
+}
+
+/// What a results file says about itself.
+#[derive(Debug, Clone)]
+pub(crate) struct FileInfo {
+    pub header: SweepHeader,
+    pub store_id: u64,
+    /// Config id → `done` flags, one per trial.
+    pub done: BTreeMap<usize, Vec<u8>>,
+}
+
+/// Opens `path` read-only as a capfarm results file, telling apart "not
+/// HDF5", "not capfarm's" and "damaged". Never modifies the file.
+pub(crate) fn open_existing(path: &Path) -> Result<File, StoreError> {
+    let mut sig = [0u8; 8];
+    let n = fs::File::open(path)
+        .and_then(|mut f| {
+            let mut got = 0;
+            while got < 8 {
+                match f.read(&mut sig[got..])? {
+                    0 => break,
+                    k => got += k,
+                }
+            }
+            Ok(got)
+        })
+        .map_err(StoreError::io("read", path))?;
+    if n < 8 || sig != HDF5_SIGNATURE {
+        return Err(StoreError::NotHdf5 { path: path.into() });
+    }
+    let f = h5_file(path, hdf5::OpenMode::Read).map_err(StoreError::h5("open", path))?;
+    let root: &Location = &f;
+    match root
+        .attr("capfarm_results_format")
+        .and_then(|a| a.read_scalar::<u32>())
+    {
+        Ok(FORMAT) => {}
+        Ok(v) => {
+            return Err(StoreError::NotCapfarm {
+                path: path.into(),
+                what: format!("results format {v}, this capfarm reads format {FORMAT}"),
+            })
+        }
+        Err(_) => {
+            return Err(StoreError::NotCapfarm {
+                path: path.into(),
+                what: "no `capfarm_results_format` attribute".into(),
+            })
+        }
+    }
+    Ok(f)
+}
+
+fn get_str(loc: &Location, name: &str, path: &Path) -> Result<String, StoreError> {
+    loc.attr(name)
+        .and_then(|a| a.read_scalar::<VarLenUnicode>())
+        .map(|s| s.as_str().to_owned())
+        .map_err(|e| StoreError::Layout {
+            path: path.into(),
+            what: format!("attribute `{name}`: {e}"),
+        })
+}
+
+fn get_u64(loc: &Location, name: &str, path: &Path) -> Result<u64, StoreError> {
+    loc.attr(name)
+        .and_then(|a| a.read_scalar::<u64>())
+        .map_err(|e| StoreError::Layout {
+            path: path.into(),
+            what: format!("attribute `{name}`: {e}"),
+        })
+}
+
+fn usize_of(v: u64, name: &str, path: &Path) -> Result<usize, StoreError> {
+    usize::try_from(v).map_err(|_| StoreError::Layout {
+        path: path.into(),
+        what: format!("`{name}` = {v} is too large"),
+    })
+}
+
+/// Reads the header, store id and `done` flags of an open results file, and
+/// checks that every dataset has the shape the header implies.
+pub(crate) fn read_info(f: &File, path: &Path, with_done: bool) -> Result<FileInfo, StoreError> {
+    let layout = |what: String| StoreError::Layout {
+        path: path.into(),
+        what,
+    };
+    let root: &Location = f;
+    let store_id = get_u64(root, "store_id", path)?;
+    let capabilities = root
+        .attr("capabilities")
+        .and_then(|a| a.read_raw::<VarLenUnicode>())
+        .map_err(|e| layout(format!("attribute `capabilities`: {e}")))?
+        .iter()
+        .map(|s| s.as_str().to_owned())
+        .collect::<Vec<_>>();
+    let trials = usize_of(get_u64(root, "trials", path)?, "trials", path)?;
+    let episodes = usize_of(get_u64(root, "episodes", path)?, "episodes", path)?;
+    let intervals = usize_of(get_u64(root, "intervals", path)?, "intervals", path)?;
+    let n = capabilities.len();
+
+    let configs_g = f
+        .group("configs")
+        .map_err(|e| layout(format!("group /configs: {e}")))?;
+    let mut names = configs_g
+        .member_names()
+        .map_err(|e| layout(format!("group /configs: {e}")))?;
+    names.sort();
+    let mut configs = Vec::with_capacity(names.len());
+    let mut done = BTreeMap::new();
+    for name in names {
+        let id: usize = name
+            .parse()
+            .map_err(|_| layout(format!("/configs/{name} is not a zero-padded config id")))?;
+        let g: Group = configs_g
+            .group(&name)
+            .map_err(|e| layout(format!("/configs/{name}: {e}")))?;
+        let loc: &Location = &g;
+        let true_capabilities = loc
+            .attr("true_capabilities")
+            .and_then(|a| a.read_raw::<u8>())
+            .map_err(|e| {
+                layout(format!(
+                    "/configs/{name} attribute `true_capabilities`: {e}"
+                ))
+            })?;
+        configs.push(ConfigMeta {
+            id,
+            task: get_str(loc, "task", path)?,
+            algorithm: get_str(loc, "algorithm", path)?,
+            init_policy: get_str(loc, "init_policy", path)?,
+            true_capabilities,
+            estimator: get_str(loc, "estimator", path)?,
+            exploration: get_str(loc, "exploration", path)?,
+        });
+        let expect: [(&str, Vec<usize>); 9] = [
+            ("return", vec![trials, episodes]),
+            ("steps", vec![trials, episodes]),
+            ("belief", vec![trials, episodes, n]),
+            ("accuracy", vec![trials, intervals]),
+            ("precision", vec![trials, intervals]),
+            ("recall", vec![trials, intervals]),
+            ("hamming", vec![trials, intervals]),
+            ("episodes", vec![trials]),
+            ("done", vec![trials]),
+        ];
+        for (ds, shape) in expect {
+            let d = g
+                .dataset(ds)
+                .map_err(|e| layout(format!("/configs/{name}/{ds}: {e}")))?;
+            if d.shape() != shape {
+                return Err(layout(format!(
+                    "/configs/{name}/{ds} has shape {:?}, the header implies {:?}",
+                    d.shape(),
+                    shape
+                )));
+            }
+            if with_done && ds == "done" {
+                let v = d
+                    .read_raw::<u8>()
+                    .map_err(|e| layout(format!("/configs/{name}/done: {e}")))?;
+                done.insert(id, v);
+            }
+        }
+    }
+    let header = SweepHeader {
+        capfarm_version: get_str(root, "capfarm_version", path)?,
+        grid: get_str(root, "grid", path)?,
+        grid_hash: get_str(root, "grid_hash", path)?,
+        grid_toml: get_str(root, "grid_toml", path)?,
+        capabilities,
+        configs,
+        trials,
+        episodes,
+        intervals,
+    };
+    Ok(FileInfo {
+        header,
+        store_id,
+        done,
+    })
+}
+
+/// The datasets of one configuration, opened once per checkpoint; the small
+/// ones (metrics, `episodes`, `done`) held in memory and written back whole
+/// by [`Merger::finish`].
+struct ConfigSets {
+    ret: hdf5::Dataset,
+    steps: hdf5::Dataset,
+    belief: hdf5::Dataset,
+    metrics: [(hdf5::Dataset, Vec<f32>); 4],
+    episodes: (hdf5::Dataset, Vec<u32>),
+    done: (hdf5::Dataset, Vec<u8>),
+}
+
+const METRICS: [&str; 4] = ["accuracy", "precision", "recall", "hamming"];
+
+/// Writes units into an open (read-write) results file.
+pub(crate) struct Merger<'a> {
+    f: &'a File,
+    h: &'a SweepHeader,
+    open: BTreeMap<usize, ConfigSets>,
+    row: Vec<f32>,
+    srow: Vec<u32>,
+}
+
+impl<'a> Merger<'a> {
+    pub(crate) fn new(f: &'a File, h: &'a SweepHeader) -> Self {
+        Merger {
+            f,
+            h,
+            open: BTreeMap::new(),
+            row: Vec::new(),
+            srow: Vec::new(),
+        }
+    }
+
+    fn sets(&mut self, config: usize) -> hdf5::Result<&mut ConfigSets> {
+        if !self.open.contains_key(&config) {
+            let g = self.f.group(&group_name(config))?;
+            let small = |name: &str| -> hdf5::Result<(hdf5::Dataset, Vec<f32>)> {
+                let d = g.dataset(name)?;
+                let v = d.read_raw::<f32>()?;
+                Ok((d, v))
+            };
+            let metrics = [
+                small(METRICS[0])?,
+                small(METRICS[1])?,
+                small(METRICS[2])?,
+                small(METRICS[3])?,
+            ];
+            let ep = g.dataset("episodes")?;
+            let ep_v = ep.read_raw::<u32>()?;
+            let done = g.dataset("done")?;
+            let done_v = done.read_raw::<u8>()?;
+            let sets = ConfigSets {
+                ret: g.dataset("return")?,
+                steps: g.dataset("steps")?,
+                belief: g.dataset("belief")?,
+                metrics,
+                episodes: (ep, ep_v),
+                done: (done, done_v),
+            };
+            self.open.insert(config, sets);
+        }
+        Ok(self.open.get_mut(&config).expect("just inserted"))
+    }
+
+    /// Writes one unit: its rows of every dataset, NaN/0-padded to
+    /// `episodes`, `episodes[trial]`, and `done[trial] = 1` (the small
+    /// datasets reach the file in [`finish`](Self::finish)).
+    pub(crate) fn write(&mut self, u: &Unit) -> hdf5::Result<()> {
+        let (e, n, k, t) = (
+            self.h.episodes,
+            self.h.capabilities.len(),
+            self.h.intervals,
+            u.trial,
+        );
+        let mut row = std::mem::take(&mut self.row);
+        let mut srow = std::mem::take(&mut self.srow);
+        let result = (|| {
+            let sets = self.sets(u.config)?;
+            row.clear();
+            row.extend_from_slice(&u.returns);
+            row.resize(e, f32::NAN);
+            sets.ret.write_slice(&row, (t, ..))?;
+
+            srow.clear();
+            srow.extend_from_slice(&u.steps);
+            srow.resize(e, 0u32);
+            sets.steps.write_slice(&srow, (t, ..))?;
+
+            row.clear();
+            row.extend_from_slice(&u.beliefs);
+            row.resize(e * n, f32::NAN);
+            let view = ArrayView2::from_shape((e, n), &row).expect("belief row has e·n elements");
+            sets.belief.write_slice(view, (t, .., ..))?;
+
+            for (i, v) in [&u.accuracy, &u.precision, &u.recall, &u.hamming]
+                .into_iter()
+                .enumerate()
+            {
+                sets.metrics[i].1[t * k..(t + 1) * k].copy_from_slice(v);
+            }
+            sets.episodes.1[t] = u.returns.len() as u32;
+            sets.done.1[t] = 1;
+            Ok(())
+        })();
+        self.row = row;
+        self.srow = srow;
+        result
+    }
+
+    /// Writes the small datasets of every configuration touched, `done` last.
+    pub(crate) fn finish(self) -> hdf5::Result<()> {
+        for sets in self.open.values() {
+            for (d, v) in &sets.metrics {
+                d.write_raw(v.as_slice())?;
+            }
+            sets.episodes.0.write_raw(sets.episodes.1.as_slice())?;
+            sets.done.0.write_raw(sets.done.1.as_slice())?;
+        }
+        Ok(())
+    }
+}
