@@ -1,0 +1,54 @@
+//! Helpers for the end-to-end tests: they run the real `capfarm` binary.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The `capfarm` binary under test.
+pub fn capfarm() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_capfarm"));
+    c.current_dir(repo());
+    c
+}
+
+/// The repository root (grid files are under `configs/`).
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// A fresh scratch directory under the target directory.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = repo().join("target").join("test-scratch").join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A small navigation sweep: all 108 configurations, short schedules
+/// (a few seconds on two cores).
+pub const SMALL: &[&str] = &[
+    "--set",
+    "trials=4",
+    "--set",
+    "deploy.episodes=4000",
+    "--set",
+    "pretrain.episodes=30000",
+    "--set",
+    "sampling.episodes=3000",
+];
+
+/// Runs the command and returns its output.
+pub fn run(c: &mut Command) -> Output {
+    c.output().expect("capfarm runs")
+}
+
+/// Asserts a failed command: exit ≠ 0, one line on stderr naming `needle`,
+/// and no panic.
+pub fn assert_one_line_error(out: &Output, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected a failure, got success; stderr: {err}");
+    assert!(!err.contains("panicked"), "panic: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one line expected: {err}");
+    assert!(err.contains(needle), "`{needle}` not in: {err}");
+}
