@@ -163,9 +163,9 @@ fn without_c_swap_requests_go_unanswered_and_the_human_never_swaps() {
         s.reward, -10.0,
         "not answered: no −0.1, no layout change by the robot's command"
     );
-    for i in 0..6 {
-        if l[i] != E {
-            assert_eq!(env.layout()[i], l[i], "nothing swapped");
+    for (i, &cell) in l.iter().enumerate() {
+        if cell != E {
+            assert_eq!(env.layout()[i], cell, "nothing swapped");
         }
     }
     assert_eq!(empties(env.layout()), 1, "the human placed one instead");

@@ -91,7 +91,7 @@ impl NavigationEnv {
         if params.close_below >= params.far_above || params.close_below.is_nan() || params.far_above.is_nan() {
             return Err("task: close_below must be smaller than far_above".into());
         }
-        if !(params.distance_noise_sigma >= 0.0) || !params.distance_noise_sigma.is_finite() {
+        if !(params.distance_noise_sigma.is_finite() && params.distance_noise_sigma >= 0.0) {
             return Err("task.distance_noise_sigma must be a non-negative number".into());
         }
         let status_cdf = (0..=MAX_TABLED_DISTANCE)
