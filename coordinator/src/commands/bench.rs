@@ -15,6 +15,9 @@ use std::time::Instant;
 pub enum Target {
     /// The deployment loop (env step + Q update + estimation), one core.
     Navigation,
+    /// The farm: full sweep, 1 vs 2 workers, PSS on a large map, per-unit
+    /// overhead (`--only` picks parts).
+    Farm,
 }
 
 /// Arguments of `capfarm bench`.
@@ -34,12 +37,15 @@ pub struct BenchArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    farm: super::bench_farm::FarmArgs,
 }
 
 /// Runs `capfarm bench`.
 pub fn run(a: &BenchArgs) -> Result<()> {
     match a.target {
         Target::Navigation => navigation(a),
+        Target::Farm => super::bench_farm::run(&a.grid, &a.sets, a.json, &a.farm),
     }
 }
 

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_farm;
 pub mod grid;
 pub mod progress;
 pub mod sweep;

@@ -237,35 +237,54 @@ fn write_results(
 ) -> Result<Written> {
     let mut w = Written { units: 0, env_steps: 0, failures: Vec::new() };
     let mut last_checkpoint = Instant::now();
+    // Units are journaled in batches: whatever is already waiting in the
+    // channel (up to `BATCH` events) goes in with one fdatasync, so the
+    // writer keeps up with many small units.
+    const BATCH: usize = 512;
+    let mut batch = Vec::new();
     loop {
-        match rx.recv_timeout(Duration::from_millis(500)) {
-            Ok(PoolEvent::Done(u, out)) => {
-                store
-                    .write_unit(&UnitRecord {
-                        config: u.config as usize,
-                        trial: u.trial as usize,
-                        returns: &out.returns,
-                        steps: &out.steps,
-                        beliefs: &out.beliefs,
-                        accuracy: &out.accuracy,
-                        precision: &out.precision,
-                        recall: &out.recall,
-                        hamming: &out.hamming,
-                    })
-                    .map_err(|e| anyhow!("{e}"))?;
+        let mut next = match rx.recv_timeout(Duration::from_millis(500)) {
+            Ok(ev) => Some(ev),
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => None,
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+        };
+        let mut taken = 0;
+        while let Some(ev) = next {
+            taken += 1;
+            match ev {
+                PoolEvent::Done(u, out) => batch.push((u, out)),
+                PoolEvent::Failed(u, msg) => {
+                    w.failures.push(format!("config {} trial {}: {msg}", u.config, u.trial));
+                    progress.unit_failed();
+                }
+                PoolEvent::WorkerDied { index, pid, status, units } => {
+                    progress.note(format!("worker {index} (pid {pid}) died ({status}); its units {units:?} go to another worker"));
+                }
+            }
+            next = if taken < BATCH { rx.try_recv().ok() } else { None };
+        }
+        if !batch.is_empty() {
+            let records: Vec<UnitRecord<'_>> = batch
+                .iter()
+                .map(|(u, out)| UnitRecord {
+                    config: u.config as usize,
+                    trial: u.trial as usize,
+                    returns: &out.returns,
+                    steps: &out.steps,
+                    beliefs: &out.beliefs,
+                    accuracy: &out.accuracy,
+                    precision: &out.precision,
+                    recall: &out.recall,
+                    hamming: &out.hamming,
+                })
+                .collect();
+            store.write_units(&records).map_err(|e| anyhow!("{e}"))?;
+            drop(records);
+            for (_, out) in batch.drain(..) {
                 w.units += 1;
                 w.env_steps += out.env_steps;
                 progress.unit_done(out.env_steps);
             }
-            Ok(PoolEvent::Failed(u, msg)) => {
-                w.failures.push(format!("config {} trial {}: {msg}", u.config, u.trial));
-                progress.unit_failed();
-            }
-            Ok(PoolEvent::WorkerDied { index, pid, status, units }) => {
-                progress.note(format!("worker {index} (pid {pid}) died ({status}); its units {units:?} go to another worker"));
-            }
-            Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
-            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
         }
         progress.tick();
         if last_checkpoint.elapsed() >= checkpoint_every {
