@@ -23,7 +23,12 @@ fn grid_lists_108_configurations() {
     assert_eq!(all[107]["exploration"], "rlc_policy");
     let distinct: std::collections::HashSet<String> = all
         .iter()
-        .map(|c| format!("{}{}{}{}", c["init_policy"], c["true_capabilities"], c["estimator"], c["exploration"]))
+        .map(|c| {
+            format!(
+                "{}{}{}{}",
+                c["init_policy"], c["true_capabilities"], c["estimator"], c["exploration"]
+            )
+        })
         .collect();
     assert_eq!(distinct.len(), 108);
 }
@@ -31,8 +36,19 @@ fn grid_lists_108_configurations() {
 #[test]
 fn trial_json_reports_beliefs_and_is_deterministic() {
     let args = [
-        "trial", "configs/navigation_q.toml", "--config", "80", "--trial", "3", "--json",
-        "--set", "pretrain.episodes=20000", "--set", "sampling.episodes=2000", "--set", "deploy.episodes=400",
+        "trial",
+        "configs/navigation_q.toml",
+        "--config",
+        "80",
+        "--trial",
+        "3",
+        "--json",
+        "--set",
+        "pretrain.episodes=20000",
+        "--set",
+        "sampling.episodes=2000",
+        "--set",
+        "deploy.episodes=400",
     ];
     let a = run(capfarm().args(args));
     assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
@@ -53,14 +69,73 @@ fn trial_json_reports_beliefs_and_is_deterministic() {
 fn bad_input_gets_one_clear_line() {
     let dir = scratch("cli");
     let cases: Vec<(Vec<String>, &str)> = vec![
-        (vec!["grid".into(), "configs/nope.toml".into()], "cannot read grid file"),
-        (vec!["grid".into(), "configs/navigation_q.toml".into(), "--set".into(), "deploy.episode=5".into()], "deploy.episodes"),
-        (vec!["grid".into(), "configs/navigation_q.toml".into(), "--set".into(), "grid.estimators=[\"bayes\"]".into()], "valid: action, state_policy, policy"),
-        (vec!["grid".into(), "configs/navigation_q.toml".into(), "--set".into(), "grid.explorations=[\"greedy\"]".into()], "valid: rl, rlc, rlc_policy"),
-        (vec!["grid".into(), "configs/navigation_q.toml".into(), "--set".into(), "expect_configs=100".into()], "expands to 108"),
-        (vec!["grid".into(), "configs/navigation_q.toml".into(), "--set".into(), "task.name=cooking".into()], "valid: navigation"),
-        (vec!["trial".into(), "configs/navigation_q.toml".into(), "--config".into(), "108".into()], "0..=107"),
-        (vec!["sweep".into(), "configs/navigation_q.toml".into(), "--workers".into(), "0".into()], "--workers 0"),
+        (
+            vec!["grid".into(), "configs/nope.toml".into()],
+            "cannot read grid file",
+        ),
+        (
+            vec![
+                "grid".into(),
+                "configs/navigation_q.toml".into(),
+                "--set".into(),
+                "deploy.episode=5".into(),
+            ],
+            "deploy.episodes",
+        ),
+        (
+            vec![
+                "grid".into(),
+                "configs/navigation_q.toml".into(),
+                "--set".into(),
+                "grid.estimators=[\"bayes\"]".into(),
+            ],
+            "valid: action, state_policy, policy",
+        ),
+        (
+            vec![
+                "grid".into(),
+                "configs/navigation_q.toml".into(),
+                "--set".into(),
+                "grid.explorations=[\"greedy\"]".into(),
+            ],
+            "valid: rl, rlc, rlc_policy",
+        ),
+        (
+            vec![
+                "grid".into(),
+                "configs/navigation_q.toml".into(),
+                "--set".into(),
+                "expect_configs=100".into(),
+            ],
+            "expands to 108",
+        ),
+        (
+            vec![
+                "grid".into(),
+                "configs/navigation_q.toml".into(),
+                "--set".into(),
+                "task.name=cooking".into(),
+            ],
+            "valid: navigation",
+        ),
+        (
+            vec![
+                "trial".into(),
+                "configs/navigation_q.toml".into(),
+                "--config".into(),
+                "108".into(),
+            ],
+            "0..=107",
+        ),
+        (
+            vec![
+                "sweep".into(),
+                "configs/navigation_q.toml".into(),
+                "--workers".into(),
+                "0".into(),
+            ],
+            "--workers 0",
+        ),
     ];
     for (args, needle) in cases {
         let o = run(capfarm().args(&args));
@@ -73,21 +148,44 @@ fn bad_input_gets_one_clear_line() {
     assert_one_line_error(&o, "bad.toml:2:");
     // A map with an unreachable goal.
     let map = std::fs::read_to_string(repo().join("configs/maps/navigation.toml")).unwrap();
-    let broken: String = map.lines().filter(|l| !l.contains("[\"16\", \"17\"") && !l.contains("[\"D2\", \"21\"") && !l.contains("[\"D2\", \"20\"")).collect::<Vec<_>>().join("\n");
+    let broken: String = map
+        .lines()
+        .filter(|l| {
+            !l.contains("[\"16\", \"17\"")
+                && !l.contains("[\"D2\", \"21\"")
+                && !l.contains("[\"D2\", \"20\"")
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
     std::fs::create_dir_all(dir.join("maps")).unwrap();
     std::fs::write(dir.join("maps/navigation.toml"), broken).unwrap();
-    std::fs::write(dir.join("grid.toml"), format!("include = \"{}\"\n", repo().join("configs/navigation_q.toml").display())).unwrap();
+    std::fs::write(
+        dir.join("grid.toml"),
+        format!(
+            "include = \"{}\"\n",
+            repo().join("configs/navigation_q.toml").display()
+        ),
+    )
+    .unwrap();
     let o = run(capfarm().arg("grid").arg(dir.join("grid.toml")));
     assert_one_line_error(&o, "cannot be reached");
     // A results file that is not HDF5 is refused and left as it was.
     let not_h5 = dir.join("notes.h5");
     std::fs::write(&not_h5, "my notes").unwrap();
-    let o = run(capfarm().args(["sweep", "configs/navigation_q.toml", "--quiet", "--out"]).arg(&not_h5));
+    let o = run(capfarm()
+        .args(["sweep", "configs/navigation_q.toml", "--quiet", "--out"])
+        .arg(&not_h5));
     assert!(!o.status.success());
     assert!(!String::from_utf8_lossy(&o.stderr).contains("panicked"));
     assert_eq!(std::fs::read_to_string(&not_h5).unwrap(), "my notes");
     // An unwritable --out.
-    let o = run(capfarm().args(["sweep", "configs/navigation_q.toml", "--quiet", "--out", "/proc/capfarm/x.h5"]));
+    let o = run(capfarm().args([
+        "sweep",
+        "configs/navigation_q.toml",
+        "--quiet",
+        "--out",
+        "/proc/capfarm/x.h5",
+    ]));
     assert!(!o.status.success());
     assert!(!String::from_utf8_lossy(&o.stderr).contains("panicked"));
     // Reports of a file that is not capfarm's.

@@ -11,7 +11,9 @@ fn t_interval(xs: &[f64]) -> (f64, f64, f64) {
     let n = xs.len() as f64;
     let mean = xs.iter().sum::<f64>() / n;
     let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    let t = StudentsT::new(0.0, 1.0, n - 1.0).unwrap().inverse_cdf(0.975);
+    let t = StudentsT::new(0.0, 1.0, n - 1.0)
+        .unwrap()
+        .inverse_cdf(0.975);
     let h = t * (var / n).sqrt();
     (mean, mean - h, mean + h)
 }
@@ -21,8 +23,23 @@ fn report_matches_the_datasets_and_plots_render() {
     let dir = scratch("report");
     let (out, store) = (dir.join("nav.h5"), dir.join("policies.zarr"));
     let o = run(capfarm()
-        .args(["sweep", "configs/navigation_q.toml", "--quiet", "--workers", "2"])
-        .args(["--set", "trials=3", "--set", "deploy.episodes=200", "--set", "pretrain.episodes=20000", "--set", "sampling.episodes=2000"])
+        .args([
+            "sweep",
+            "configs/navigation_q.toml",
+            "--quiet",
+            "--workers",
+            "2",
+        ])
+        .args([
+            "--set",
+            "trials=3",
+            "--set",
+            "deploy.episodes=200",
+            "--set",
+            "pretrain.episodes=20000",
+            "--set",
+            "sampling.episodes=2000",
+        ])
         .arg("--out")
         .arg(&out)
         .arg("--store")
@@ -33,7 +50,12 @@ fn report_matches_the_datasets_and_plots_render() {
     let rows: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
     let find = |config: &str, metric: &str, interval: serde_json::Value| {
         rows.iter()
-            .find(|r| r["statistic"] == "mean" && r["config"].to_string().trim_matches('"') == config && r["metric"] == metric && r["interval"] == interval)
+            .find(|r| {
+                r["statistic"] == "mean"
+                    && r["config"].to_string().trim_matches('"') == config
+                    && r["metric"] == metric
+                    && r["interval"] == interval
+            })
             .unwrap_or_else(|| panic!("no row for {config} {metric} {interval}"))
             .clone()
     };
@@ -43,14 +65,22 @@ fn report_matches_the_datasets_and_plots_render() {
         let acc = f.dataset_f32(config, "accuracy").unwrap();
         let intervals = acc.shape[1];
         for x in [0usize, 7, 19] {
-            let xs: Vec<f64> = (0..3).map(|t| acc.values[t * intervals + x] as f64).collect();
+            let xs: Vec<f64> = (0..3)
+                .map(|t| acc.values[t * intervals + x] as f64)
+                .collect();
             let (m, lo, hi) = t_interval(&xs);
             let r = find(&format!("{config:04}"), "accuracy", serde_json::json!(x));
             assert_eq!(r["n"], 3);
             assert!((r["mean"].as_f64().unwrap() - m).abs() < 1e-9, "{r}");
             if hi > lo {
-                assert!((r["ci_low"].as_f64().unwrap() - lo).abs() < 1e-6, "{r} vs {lo}");
-                assert!((r["ci_high"].as_f64().unwrap() - hi).abs() < 1e-6, "{r} vs {hi}");
+                assert!(
+                    (r["ci_low"].as_f64().unwrap() - lo).abs() < 1e-6,
+                    "{r} vs {lo}"
+                );
+                assert!(
+                    (r["ci_high"].as_f64().unwrap() - hi).abs() < 1e-6,
+                    "{r} vs {hi}"
+                );
             }
         }
         // Return: the mean over the last interval's episodes, per trial.
@@ -58,18 +88,39 @@ fn report_matches_the_datasets_and_plots_render() {
         let episodes = ret.shape[1];
         let last = 19 * episodes / 20..episodes;
         let xs: Vec<f64> = (0..3)
-            .map(|t| ret.values[t * episodes + last.start..t * episodes + last.end].iter().map(|&v| v as f64).sum::<f64>() / last.len() as f64)
+            .map(|t| {
+                ret.values[t * episodes + last.start..t * episodes + last.end]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .sum::<f64>()
+                    / last.len() as f64
+            })
             .collect();
         let (m, _, _) = t_interval(&xs);
-        let r = find(&format!("{config:04}"), "return", serde_json::json!("final"));
-        assert!((r["mean"].as_f64().unwrap() - m).abs() < 1e-6 * m.abs().max(1.0), "{r} vs {m}");
+        let r = find(
+            &format!("{config:04}"),
+            "return",
+            serde_json::json!("final"),
+        );
+        assert!(
+            (r["mean"].as_f64().unwrap() - m).abs() < 1e-6 * m.abs().max(1.0),
+            "{r} vs {m}"
+        );
     }
     let figs = dir.join("figures");
     let o = run(capfarm().arg("plot").arg(&out).arg("--out").arg(&figs));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for family in ["precision_recall_policy", "accuracy_hamming_action", "beliefs_policy_random", "return_steps_state_policy"] {
+    for family in [
+        "precision_recall_policy",
+        "accuracy_hamming_action",
+        "beliefs_policy_random",
+        "return_steps_state_policy",
+    ] {
         let png = std::fs::read(figs.join(format!("{family}.png"))).unwrap();
-        assert!(png.starts_with(b"\x89PNG") && png.len() > 20_000, "{family}.png");
+        assert!(
+            png.starts_with(b"\x89PNG") && png.len() > 20_000,
+            "{family}.png"
+        );
         let svg = std::fs::read_to_string(figs.join(format!("{family}.svg"))).unwrap();
         assert!(svg.matches("<text").count() > 20, "{family}.svg has labels");
     }

@@ -15,8 +15,20 @@ use std::time::{Duration, Instant};
 
 fn sweep(out: &Path, store: &Path) -> Command {
     let mut c = capfarm();
-    c.args(["sweep", "configs/navigation_q.toml", "--workers", "2", "--quiet", "--checkpoint-secs", "1"]);
-    c.args(SMALL).arg("--out").arg(out).arg("--store").arg(store);
+    c.args([
+        "sweep",
+        "configs/navigation_q.toml",
+        "--workers",
+        "2",
+        "--quiet",
+        "--checkpoint-secs",
+        "1",
+    ]);
+    c.args(SMALL)
+        .arg("--out")
+        .arg(out)
+        .arg("--store")
+        .arg(store);
     c
 }
 
@@ -35,7 +47,10 @@ fn reference() -> &'static (PathBuf, PathBuf, Duration) {
         let o = run(&mut sweep(&again, &store));
         let took = t.elapsed();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        assert!(bits(&again) == bits(&out), "cached stages give the same datasets as computed ones");
+        assert!(
+            bits(&again) == bits(&out),
+            "cached stages give the same datasets as computed ones"
+        );
         // Re-running a finished sweep has nothing to do and changes nothing.
         let before = std::fs::read(&out).unwrap();
         let o = run(&mut sweep(&out, &store));
@@ -61,8 +76,12 @@ fn bits(path: &Path) -> Vec<(usize, &'static str, Vec<u32>)> {
 fn children(pid: u32) -> Vec<u32> {
     let mut out = Vec::new();
     for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else { continue };
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
+            continue;
+        };
         let after = &stat[stat.rfind(')').unwrap() + 2..];
         let ppid: u32 = after.split(' ').nth(1).unwrap().parse().unwrap();
         if ppid == pid {
@@ -93,40 +112,66 @@ fn killed_coordinator_resumes_to_bit_identical_datasets() {
     // command each time; then once more by `capfarm resume`.
     let mut interrupted = 0;
     for fraction in [0.25, 0.5, 0.8] {
-        let child = sweep(&out, &store).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+        let child = sweep(&out, &store)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
         std::thread::sleep(took.mul_f64(fraction));
         let pid = child.id();
-        Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap();
+        Command::new("kill")
+            .args(["-9", &pid.to_string()])
+            .status()
+            .unwrap();
         wait(child, Duration::from_secs(30));
         if !out.exists() {
             interrupted += 1;
         } else {
             // The file always opens, and every trial marked done is whole.
             let f = ResultsFile::open(&out).expect("a killed sweep leaves a readable file");
-            let done: usize = (0..f.header().configs.len()).map(|c| f.done(c).unwrap().iter().filter(|&&d| d == 1).count()).sum();
+            let done: usize = (0..f.header().configs.len())
+                .map(|c| f.done(c).unwrap().iter().filter(|&&d| d == 1).count())
+                .sum();
             if done < f.header().configs.len() * f.header().trials {
                 interrupted += 1;
             }
             for c in 0..f.header().configs.len() {
                 let done = f.done(c).unwrap();
                 let got = f.dataset_bits(c, "return").unwrap().values;
-                let reference = &want.iter().find(|(cc, n, _)| *cc == c && *n == "return").unwrap().2;
+                let reference = &want
+                    .iter()
+                    .find(|(cc, n, _)| *cc == c && *n == "return")
+                    .unwrap()
+                    .2;
                 let per_trial = got.len() / done.len();
                 for (t, &d) in done.iter().enumerate() {
                     if d == 1 {
-                        assert_eq!(got[t * per_trial..(t + 1) * per_trial], reference[t * per_trial..(t + 1) * per_trial]);
+                        assert_eq!(
+                            got[t * per_trial..(t + 1) * per_trial],
+                            reference[t * per_trial..(t + 1) * per_trial]
+                        );
                     }
                 }
             }
         }
     }
-    assert!(interrupted >= 2, "the kills should land part-way ({interrupted} of 3 did)");
-    let o = run(capfarm().args(["resume"]).arg(&out).args(["--workers", "2", "--quiet", "--store"]).arg(&store));
+    assert!(
+        interrupted >= 2,
+        "the kills should land part-way ({interrupted} of 3 did)"
+    );
+    let o = run(capfarm()
+        .args(["resume"])
+        .arg(&out)
+        .args(["--workers", "2", "--quiet", "--store"])
+        .arg(&store));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let got = bits(&out);
     assert_eq!(got.len(), want.len());
     for ((c, name, g), (_, _, w)) in got.iter().zip(&want) {
-        assert!(g == w, "config {c} dataset {name} differs after kill and resume");
+        assert!(
+            g == w,
+            "config {c} dataset {name} differs after kill and resume"
+        );
     }
 }
 
@@ -137,7 +182,11 @@ fn killed_worker_has_its_units_rerun() {
     let dir = scratch("worker-kill");
     let out = dir.join("w.h5");
     let (_, _, took) = reference().clone();
-    let child = sweep(&out, &store).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let child = sweep(&out, &store)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     // Wait for the workers, then kill one part-way.
     let t = Instant::now();
     let victim = loop {
@@ -149,14 +198,20 @@ fn killed_worker_has_its_units_rerun() {
         assert!(t.elapsed() < Duration::from_secs(60), "no workers appeared");
         std::thread::sleep(Duration::from_millis(10));
     };
-    Command::new("kill").args(["-9", &victim.to_string()]).status().unwrap();
+    Command::new("kill")
+        .args(["-9", &victim.to_string()])
+        .status()
+        .unwrap();
     let o = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("died"), "the death is reported: {err}");
     let got = bits(&out);
     for ((c, name, g), (_, _, w)) in got.iter().zip(&want) {
-        assert!(g == w, "config {c} dataset {name} differs after a worker was killed");
+        assert!(
+            g == w,
+            "config {c} dataset {name} differs after a worker was killed"
+        );
     }
 }
 
@@ -171,5 +226,9 @@ fn a_results_file_of_another_grid_is_refused_unchanged() {
     c.args(["--set", "seed=7"]);
     let o = run(&mut c);
     assert_one_line_error(&o, "--fresh");
-    assert_eq!(std::fs::read(&out).unwrap(), before, "the existing results are untouched");
+    assert_eq!(
+        std::fs::read(&out).unwrap(),
+        before,
+        "the existing results are untouched"
+    );
 }

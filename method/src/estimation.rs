@@ -111,7 +111,11 @@ impl CapabilityEstimate {
     /// Normalises the posterior with log-sum-exp and refreshes the
     /// marginals, with one `exp` per combination and one `ln`.
     fn normalise(&mut self) {
-        let m = self.log_post.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let m = self
+            .log_post
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
         let mut sum = 0.0;
         for (p, lp) in self.post.iter_mut().zip(&self.log_post) {
             *p = (lp - m).exp();
@@ -120,7 +124,12 @@ impl CapabilityEstimate {
         let log_z = m + sum.ln();
         let inv = 1.0 / sum;
         self.marginals.iter_mut().for_each(|x| *x = 0.0);
-        for (k, (lp, p)) in self.log_post.iter_mut().zip(self.post.iter_mut()).enumerate() {
+        for (k, (lp, p)) in self
+            .log_post
+            .iter_mut()
+            .zip(self.post.iter_mut())
+            .enumerate()
+        {
             *lp -= log_z;
             *p *= inv;
             for (i, x) in self.marginals.iter_mut().enumerate() {
@@ -164,7 +173,12 @@ impl CapabilityEstimate {
 
 /// The binary estimate `c_est` as a mask: eq. (4.11) compares each belief
 /// with its threshold `d_i`; eq. (4.12) with a uniform draw from `uniform`.
-pub fn binary_estimate(marginals: &[f64], policy: BeliefPolicy, thresholds: &[f64], mut uniform: impl FnMut() -> f64) -> u32 {
+pub fn binary_estimate(
+    marginals: &[f64],
+    policy: BeliefPolicy,
+    thresholds: &[f64],
+    mut uniform: impl FnMut() -> f64,
+) -> u32 {
     let mut mask = 0;
     for (i, &b) in marginals.iter().enumerate() {
         let bar = match policy {

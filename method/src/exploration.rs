@@ -30,11 +30,18 @@ impl EnabledActions {
         let mut lists = Vec::with_capacity(1 << n_caps);
         let mut bits = Vec::with_capacity(1 << n_caps);
         for mask in 0..1u32 << n_caps {
-            let list: Vec<u8> = (0..required.len()).filter(|&a| required[a] & !mask == 0).map(|a| a as u8).collect();
+            let list: Vec<u8> = (0..required.len())
+                .filter(|&a| required[a] & !mask == 0)
+                .map(|a| a as u8)
+                .collect();
             bits.push(list.iter().fold(0u32, |b, &a| b | 1 << a));
             lists.push(list);
         }
-        EnabledActions { lists, bits, n_actions: required.len() }
+        EnabledActions {
+            lists,
+            bits,
+            n_actions: required.len(),
+        }
     }
 
     /// The enabled actions under estimate `mask`.

@@ -67,19 +67,34 @@ mod tests {
     fn hand_cases() {
         // Y = {c0}, Z = {c0, c1}.
         let m = label_metrics(0b01, 0b11, 2);
-        assert_eq!((m.accuracy, m.precision, m.recall, m.hamming), (0.5, 1.0, 0.5, 0.5));
+        assert_eq!(
+            (m.accuracy, m.precision, m.recall, m.hamming),
+            (0.5, 1.0, 0.5, 0.5)
+        );
         // Y = {c1}, Z = {c0}: disjoint.
         let m = label_metrics(0b10, 0b01, 2);
-        assert_eq!((m.accuracy, m.precision, m.recall, m.hamming), (0.0, 0.0, 0.0, 1.0));
+        assert_eq!(
+            (m.accuracy, m.precision, m.recall, m.hamming),
+            (0.0, 0.0, 0.0, 1.0)
+        );
         // Both empty: every 0/0 is 1.
         let m = label_metrics(0, 0, 2);
-        assert_eq!((m.accuracy, m.precision, m.recall, m.hamming), (1.0, 1.0, 1.0, 0.0));
+        assert_eq!(
+            (m.accuracy, m.precision, m.recall, m.hamming),
+            (1.0, 1.0, 1.0, 0.0)
+        );
         // Y empty, Z = {c1}: precision 0/0 = 1, recall 0.
         let m = label_metrics(0, 0b10, 2);
-        assert_eq!((m.accuracy, m.precision, m.recall, m.hamming), (0.0, 1.0, 0.0, 0.5));
+        assert_eq!(
+            (m.accuracy, m.precision, m.recall, m.hamming),
+            (0.0, 1.0, 0.0, 0.5)
+        );
         // Y = {c0,c1,c2}, Z = {c2, c3} over 4.
         let m = label_metrics(0b0111, 0b1100, 4);
-        assert_eq!((m.accuracy, m.precision, m.recall, m.hamming), (0.25, 1.0 / 3.0, 0.5, 0.75));
+        assert_eq!(
+            (m.accuracy, m.precision, m.recall, m.hamming),
+            (0.25, 1.0 / 3.0, 0.5, 0.75)
+        );
     }
 
     #[test]

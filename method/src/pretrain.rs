@@ -22,14 +22,23 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 
 /// Pre-trains policy `index` (`k < 2^n`: combination `k`; `2^n`: random).
-pub fn pretrain_one<E: Env>(env: &mut E, p: &PretrainParams, index: usize, seed: u64) -> (Vec<f32>, u64) {
+pub fn pretrain_one<E: Env>(
+    env: &mut E,
+    p: &PretrainParams,
+    index: usize,
+    seed: u64,
+) -> (Vec<f32>, u64) {
     let (ns, na, n_comb) = (env.n_states(), env.n_actions(), env.n_combinations());
     let mut q = vec![0f32; ns * na];
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 200 + index as u64));
     let episodes = p.episodes as usize;
     let mut env_steps = 0u64;
     for ep in 0..episodes {
-        let caps = if index < n_comb { index as u32 } else { rng.random_range(0..n_comb as u32) };
+        let caps = if index < n_comb {
+            index as u32
+        } else {
+            rng.random_range(0..n_comb as u32)
+        };
         env.set_capabilities(caps);
         let mut s = env.reset((ep == 0).then(|| stream(seed, 100 + index as u64)));
         let eps = linear(p.epsilon_start, p.epsilon_end, ep, episodes);
@@ -40,7 +49,17 @@ pub fn pretrain_one<E: Env>(env: &mut E, p: &PretrainParams, index: usize, seed:
                 qlearning::argmax(&q[s * na..(s + 1) * na])
             };
             let st = env.step(a);
-            qlearning::update(&mut q, na, s, a, st.reward, st.obs, st.terminated, p.alpha, p.gamma);
+            qlearning::update(
+                &mut q,
+                na,
+                s,
+                a,
+                st.reward,
+                st.obs,
+                st.terminated,
+                p.alpha,
+                p.gamma,
+            );
             env_steps += 1;
             s = st.obs;
             if st.terminated || st.truncated {
@@ -62,7 +81,13 @@ pub struct SampleCounts {
 
 /// Runs combination `k`'s pre-trained agent `w` episodes with the softmax
 /// behaviour policy (no exploration) and counts actions and states.
-pub fn sample_one<E: Env>(env: &mut E, q_k: &[f32], p: &SamplingParams, k: usize, seed: u64) -> (Vec<u64>, Vec<u64>) {
+pub fn sample_one<E: Env>(
+    env: &mut E,
+    q_k: &[f32],
+    p: &SamplingParams,
+    k: usize,
+    seed: u64,
+) -> (Vec<u64>, Vec<u64>) {
     let (ns, na) = (env.n_states(), env.n_actions());
     // Cumulative behaviour distribution per state, computed once.
     let mut cdf = vec![0f64; ns * na];
@@ -106,16 +131,27 @@ fn smoothed_log(counts: &[u64], alpha: f64, out: &mut [f32], c: usize, k: usize)
 }
 
 /// The pre-trained Q-tables of every policy, `[K+1][S][A]`, in parallel.
-pub fn pretrain_all<E: Env + Send>(make_env: impl Fn() -> E + Sync, p: &PretrainParams, seed: u64) -> (Vec<f32>, u64) {
+pub fn pretrain_all<E: Env + Send>(
+    make_env: impl Fn() -> E + Sync,
+    p: &PretrainParams,
+    seed: u64,
+) -> (Vec<f32>, u64) {
     let n_comb = make_env().n_combinations();
-    let parts: Vec<(Vec<f32>, u64)> =
-        (0..=n_comb).into_par_iter().map(|i| pretrain_one(&mut make_env(), p, i, seed)).collect();
+    let parts: Vec<(Vec<f32>, u64)> = (0..=n_comb)
+        .into_par_iter()
+        .map(|i| pretrain_one(&mut make_env(), p, i, seed))
+        .collect();
     let steps = parts.iter().map(|p| p.1).sum();
     (parts.into_iter().flat_map(|p| p.0).collect(), steps)
 }
 
 /// Samples every combination in parallel.
-pub fn sample_all<E: Env + Send>(make_env: impl Fn() -> E + Sync, q: &[f32], p: &SamplingParams, seed: u64) -> SampleCounts {
+pub fn sample_all<E: Env + Send>(
+    make_env: impl Fn() -> E + Sync,
+    q: &[f32],
+    p: &SamplingParams,
+    seed: u64,
+) -> SampleCounts {
     let env = make_env();
     let (n_comb, len) = (env.n_combinations(), env.n_states() * env.n_actions());
     let parts: Vec<(Vec<u64>, Vec<u64>)> = (0..n_comb)
@@ -130,13 +166,25 @@ pub fn sample_all<E: Env + Send>(make_env: impl Fn() -> E + Sync, q: &[f32], p: 
 
 /// Assembles the deployment tables from the pre-trained Q-tables, the
 /// sampling counts, the Laplace α and the deployment τ.
-pub fn build_tables(dims: TableDims, q: &[f32], counts: &SampleCounts, laplace: f64, tau: f64) -> PolicyTables {
+pub fn build_tables(
+    dims: TableDims,
+    q: &[f32],
+    counts: &SampleCounts,
+    laplace: f64,
+    tau: f64,
+) -> PolicyTables {
     let (ns, na, k) = (dims.n_states, dims.n_actions, dims.n_combinations());
     let log_policy = log_policy_table(q, ns, na, k, tau);
     let mut la = vec![0f32; na * k];
     let mut ls = vec![0f32; ns * k];
     for c in 0..k {
-        smoothed_log(&counts.actions[c * na..(c + 1) * na], laplace, &mut la, c, k);
+        smoothed_log(
+            &counts.actions[c * na..(c + 1) * na],
+            laplace,
+            &mut la,
+            c,
+            k,
+        );
         smoothed_log(&counts.states[c * ns..(c + 1) * ns], laplace, &mut ls, c, k);
     }
     PolicyTables::from_parts(dims, q, &log_policy, &la, &ls).expect("parts built for dims")

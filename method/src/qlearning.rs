@@ -46,8 +46,22 @@ pub fn max(row: &[f32]) -> f32 {
 /// (Watkins; thesis eq. 2.12), with no bootstrap from a terminal state.
 #[inline]
 #[allow(clippy::too_many_arguments)]
-pub fn update(q: &mut [f32], n_actions: usize, s: usize, a: usize, r: f32, s2: usize, terminal: bool, alpha: f32, gamma: f32) {
-    let next = if terminal { 0.0 } else { max(&q[s2 * n_actions..(s2 + 1) * n_actions]) };
+pub fn update(
+    q: &mut [f32],
+    n_actions: usize,
+    s: usize,
+    a: usize,
+    r: f32,
+    s2: usize,
+    terminal: bool,
+    alpha: f32,
+    gamma: f32,
+) {
+    let next = if terminal {
+        0.0
+    } else {
+        max(&q[s2 * n_actions..(s2 + 1) * n_actions])
+    };
     let cell = &mut q[s * n_actions + a];
     *cell += alpha * (r + gamma * next - *cell);
 }
@@ -70,7 +84,13 @@ pub fn log_softmax(row: &[f32], tau: f64, out: &mut [f64]) {
 /// The log-policy table `log π*(a|s,k)`, `[S][A][K]`, from the `K`
 /// combination Q-tables (`q` holds at least `K` tables `[S][A]`), so that
 /// deployment never recomputes a softmax per step.
-pub fn log_policy_table(q: &[f32], n_states: usize, n_actions: usize, k: usize, tau: f64) -> Vec<f32> {
+pub fn log_policy_table(
+    q: &[f32],
+    n_states: usize,
+    n_actions: usize,
+    k: usize,
+    tau: f64,
+) -> Vec<f32> {
     let mut out = vec![0f32; n_states * n_actions * k];
     let mut buf = vec![0f64; n_actions];
     for c in 0..k {

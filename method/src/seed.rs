@@ -12,7 +12,9 @@ pub fn splitmix64(mut z: u64) -> u64 {
 
 /// FNV-1a of a string: a stable (across builds and platforms) hash.
 pub fn fnv1a(text: &str) -> u64 {
-    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
+    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
 /// The seed of one unit. `config_key` names the configuration by content

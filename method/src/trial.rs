@@ -49,16 +49,29 @@ impl TrialOutput {
 /// Runs one trial of `spec` on `env` with the pre-trained `tables`. All
 /// randomness comes from `seed`: stream 1 drives the environment, stream 2
 /// the agent.
-pub fn run_trial<E: Env>(env: &mut E, tables: &TablesView<'_>, spec: &TrialSpec, seed: u64) -> TrialOutput {
+pub fn run_trial<E: Env>(
+    env: &mut E,
+    tables: &TablesView<'_>,
+    spec: &TrialSpec,
+    seed: u64,
+) -> TrialOutput {
     let p = &spec.deploy;
     let dims = tables.dims;
     let (n_actions, n_caps, n_comb) = (dims.n_actions, dims.n_caps, dims.n_combinations());
-    assert_eq!(env.n_states(), dims.n_states, "tables were made for another task definition");
+    assert_eq!(
+        env.n_states(),
+        dims.n_states,
+        "tables were made for another task definition"
+    );
     assert_eq!(env.n_actions(), n_actions);
 
     // The agent: a copy of one pre-trained Q (§4.5.4).
-    let mut q = tables.q_table(spec.init_policy.table_index(n_comb)).to_vec();
-    let required: Vec<u32> = (0..n_actions).map(|a| env.required_capabilities(a)).collect();
+    let mut q = tables
+        .q_table(spec.init_policy.table_index(n_comb))
+        .to_vec();
+    let required: Vec<u32> = (0..n_actions)
+        .map(|a| env.required_capabilities(a))
+        .collect();
     let enabled = EnabledActions::new(&required, n_caps);
     let mut estimate = CapabilityEstimate::new(spec.estimator, &spec.prior, p.batch_len);
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 2));
@@ -71,7 +84,9 @@ pub fn run_trial<E: Env>(env: &mut E, tables: &TablesView<'_>, spec: &TrialSpec,
         ..Default::default()
     };
     let mut per_episode = [const { Vec::new() }; 4];
-    let mut c_est = binary_estimate(estimate.marginals(), p.belief, &p.thresholds, || rng.random());
+    let mut c_est = binary_estimate(estimate.marginals(), p.belief, &p.thresholds, || {
+        rng.random()
+    });
 
     for episode in 0..p.episodes {
         let decision_base = Decision {
@@ -85,16 +100,33 @@ pub fn run_trial<E: Env>(env: &mut E, tables: &TablesView<'_>, spec: &TrialSpec,
         let (mut ret, mut steps) = (0f32, 0u32);
         loop {
             if p.belief == crate::BeliefPolicy::Stochastic {
-                c_est = binary_estimate(estimate.marginals(), p.belief, &p.thresholds, || rng.random());
+                c_est = binary_estimate(estimate.marginals(), p.belief, &p.thresholds, || {
+                    rng.random()
+                });
             }
-            let d = Decision { estimate: c_est, ..decision_base };
+            let d = Decision {
+                estimate: c_est,
+                ..decision_base
+            };
             let row = &q[s * n_actions..(s + 1) * n_actions];
-            let (a, explored) = choose_action(spec.exploration, row, s, &d, &enabled, tables, &mut rng);
+            let (a, explored) =
+                choose_action(spec.exploration, row, s, &d, &enabled, tables, &mut rng);
             let step = env.step(a);
-            qlearning::update(&mut q, n_actions, s, a, step.reward, step.obs, step.terminated, p.alpha, p.gamma);
+            qlearning::update(
+                &mut q,
+                n_actions,
+                s,
+                a,
+                step.reward,
+                step.obs,
+                step.terminated,
+                p.alpha,
+                p.gamma,
+            );
             if !explored {
                 out.estimated_steps += 1;
-                if estimate.observe(tables, s, a) && p.belief == crate::BeliefPolicy::Deterministic {
+                if estimate.observe(tables, s, a) && p.belief == crate::BeliefPolicy::Deterministic
+                {
                     c_est = binary_estimate(estimate.marginals(), p.belief, &p.thresholds, || 0.0);
                 }
             }
@@ -110,9 +142,17 @@ pub fn run_trial<E: Env>(env: &mut E, tables: &TablesView<'_>, spec: &TrialSpec,
         out.steps.push(steps);
         let beliefs = estimate.marginals();
         out.beliefs.extend(beliefs.iter().map(|&b| b as f32));
-        let predicted = binary_estimate(beliefs, crate::BeliefPolicy::Deterministic, &p.thresholds, || 0.0);
+        let predicted = binary_estimate(
+            beliefs,
+            crate::BeliefPolicy::Deterministic,
+            &p.thresholds,
+            || 0.0,
+        );
         let m = label_metrics(predicted, spec.true_capabilities, n_caps);
-        for (v, x) in per_episode.iter_mut().zip([m.accuracy, m.precision, m.recall, m.hamming]) {
+        for (v, x) in per_episode
+            .iter_mut()
+            .zip([m.accuracy, m.precision, m.recall, m.hamming])
+        {
             v.push(x);
         }
     }

@@ -4,7 +4,8 @@
 use capfarm_method::pretrain::{build_tables, pretrain_all, sample_all};
 use capfarm_method::tables::TableDims;
 use capfarm_method::{
-    run_trial, DeployParams, Estimator, Exploration, InitPolicy, PolicyTables, PretrainParams, SamplingParams, TrialSpec,
+    run_trial, DeployParams, Estimator, Exploration, InitPolicy, PolicyTables, PretrainParams,
+    SamplingParams, TrialSpec,
 };
 use capfarm_tasks::navigation::{NavigationEnv, NavigationMap, NavigationParams};
 use capfarm_tasks::Env;
@@ -31,8 +32,15 @@ fn setup() -> &'static Setup {
         let mut task = base["task"].as_table().unwrap().clone();
         task.remove("name");
         let params: NavigationParams = toml::Value::Table(task).try_into().unwrap();
-        let map_text = std::fs::read_to_string(format!("{}/../configs/{}", env!("CARGO_MANIFEST_DIR"), params.map)).unwrap();
-        let make = || NavigationEnv::new(NavigationMap::parse(&map_text).unwrap(), params.clone()).unwrap();
+        let map_text = std::fs::read_to_string(format!(
+            "{}/../configs/{}",
+            env!("CARGO_MANIFEST_DIR"),
+            params.map
+        ))
+        .unwrap();
+        let make = || {
+            NavigationEnv::new(NavigationMap::parse(&map_text).unwrap(), params.clone()).unwrap()
+        };
         // Pre-training at the thesis's 800,000 episodes; sampling shortened
         // (EST-Policy does not use it).
         let pre: PretrainParams = grid["pretrain"].clone().try_into().unwrap();
@@ -40,22 +48,41 @@ fn setup() -> &'static Setup {
         samp.episodes = 20_000;
         let deploy: DeployParams = grid["deploy"].clone().try_into().unwrap();
         let prior_t = grid["prior"].as_table().unwrap();
-        let mut prior: Vec<f64> = ["00", "10", "01", "11"].iter().map(|k| prior_t[*k].as_float().unwrap()).collect();
+        let mut prior: Vec<f64> = ["00", "10", "01", "11"]
+            .iter()
+            .map(|k| prior_t[*k].as_float().unwrap())
+            .collect();
         let z: f64 = prior.iter().sum();
         prior.iter_mut().for_each(|p| *p /= z);
         let env = make();
-        let dims = TableDims { n_states: env.n_states(), n_actions: env.n_actions(), n_caps: 2 };
+        let dims = TableDims {
+            n_states: env.n_states(),
+            n_actions: env.n_actions(),
+            n_caps: 2,
+        };
         let (q, _) = pretrain_all(make, &pre, 2024);
         let counts = sample_all(make, &q, &samp, 2024);
         let tables = build_tables(dims, &q, &counts, samp.laplace, deploy.tau);
-        Setup { env: make(), deploy, prior, tables }
+        Setup {
+            env: make(),
+            deploy,
+            prior,
+            tables,
+        }
     })
 }
 
 fn spec(s: &Setup, est: Estimator, expl: Exploration, truth: u32, episodes: usize) -> TrialSpec {
     let mut deploy = s.deploy.clone();
     deploy.episodes = episodes;
-    TrialSpec { estimator: est, exploration: expl, init_policy: InitPolicy::Random, true_capabilities: truth, prior: s.prior.clone(), deploy }
+    TrialSpec {
+        estimator: est,
+        exploration: expl,
+        init_policy: InitPolicy::Random,
+        true_capabilities: truth,
+        prior: s.prior.clone(),
+        deploy,
+    }
 }
 
 #[test]
@@ -66,9 +93,17 @@ fn beliefs_end_on_the_correct_side_for_every_true_combination() {
         let out = run_trial(&mut s.env.clone(), &s.tables.view(), &sp, 17 + truth as u64);
         for (i, &b) in out.final_beliefs(2).iter().enumerate() {
             let want = truth >> i & 1 == 1;
-            assert_eq!(b >= 0.5, want, "truth {truth:02b}: belief of capability {i} = {b}");
+            assert_eq!(
+                b >= 0.5,
+                want,
+                "truth {truth:02b}: belief of capability {i} = {b}"
+            );
         }
-        assert!(out.accuracy[19] > 0.9, "truth {truth:02b}: accuracy {:?}", out.accuracy);
+        assert!(
+            out.accuracy[19] > 0.9,
+            "truth {truth:02b}: accuracy {:?}",
+            out.accuracy
+        );
     }
 }
 
@@ -102,11 +137,17 @@ fn exploratory_steps_never_enter_the_trajectory() {
     sp.deploy.epsilon_end = 0.0;
     let out = run_trial(&mut s.env.clone(), &s.tables.view(), &sp, 1);
     assert_eq!(out.estimated_steps, out.env_steps);
-    assert_eq!(out.estimator_updates, out.env_steps / sp.deploy.batch_len as u64);
+    assert_eq!(
+        out.estimator_updates,
+        out.env_steps / sp.deploy.batch_len as u64
+    );
     // In between: updates follow the non-exploratory steps only.
     sp.deploy.epsilon_start = 0.5;
     sp.deploy.epsilon_end = 0.5;
     let out = run_trial(&mut s.env.clone(), &s.tables.view(), &sp, 1);
     assert!(out.estimated_steps < out.env_steps);
-    assert_eq!(out.estimator_updates, out.estimated_steps / sp.deploy.batch_len as u64);
+    assert_eq!(
+        out.estimator_updates,
+        out.estimated_steps / sp.deploy.batch_len as u64
+    );
 }

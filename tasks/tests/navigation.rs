@@ -1,6 +1,8 @@
 //! The navigation task on the shipped map (`configs/maps/navigation.toml`).
 
-use capfarm_tasks::navigation::{DistanceStatus, NavigationEnv, NavigationMap, NavigationParams, OPEN_DOOR};
+use capfarm_tasks::navigation::{
+    DistanceStatus, NavigationEnv, NavigationMap, NavigationParams, OPEN_DOOR,
+};
 use capfarm_tasks::Env;
 
 const UP_SLOW: usize = 0;
@@ -13,11 +15,16 @@ const C_OPEN: u32 = 2;
 
 fn env() -> NavigationEnv {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/");
-    let base: toml::Table = std::fs::read_to_string(format!("{root}base/navigation.toml")).unwrap().parse().unwrap();
+    let base: toml::Table = std::fs::read_to_string(format!("{root}base/navigation.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
     let mut task = base["task"].as_table().unwrap().clone();
     task.remove("name");
     let params: NavigationParams = toml::Value::Table(task).try_into().unwrap();
-    let map = NavigationMap::parse(&std::fs::read_to_string(format!("{root}{}", params.map)).unwrap()).unwrap();
+    let map =
+        NavigationMap::parse(&std::fs::read_to_string(format!("{root}{}", params.map)).unwrap())
+            .unwrap();
     NavigationEnv::new(map, params).unwrap()
 }
 
@@ -55,7 +62,10 @@ fn a_capable_human_keeps_up_almost_always() {
             DistanceStatus::Close => {}
         }
     }
-    assert_eq!(far, 0, "one slow step leaves a capable human one unit behind, never far");
+    assert_eq!(
+        far, 0,
+        "one slow step leaves a capable human one unit behind, never far"
+    );
     let p = safe as f64 / n as f64;
     assert!((p - 0.05).abs() < 0.01, "slow-step rate {p}");
 }
@@ -77,7 +87,10 @@ fn open_door_needs_c_open_and_an_adjacent_door() {
     e.reset(Some(3));
     e.place(node(&e, "2"), 0, 0); // no door adjacent
     let st = e.step(OPEN_DOOR);
-    assert_eq!((e.open_doors(), e.node(), st.reward), (0, node(&e, "2"), -1.0));
+    assert_eq!(
+        (e.open_doors(), e.node(), st.reward),
+        (0, node(&e, "2"), -1.0)
+    );
     e.place(node(&e, "1"), 0, 0); // D1 is just below
     e.step(OPEN_DOOR);
     assert_eq!(e.open_doors(), d1);
@@ -141,15 +154,22 @@ fn same_seed_same_episode() {
 #[test]
 fn action_table_must_cover_nine_actions() {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/");
-    let base: toml::Table = std::fs::read_to_string(format!("{root}base/navigation.toml")).unwrap().parse().unwrap();
+    let base: toml::Table = std::fs::read_to_string(format!("{root}base/navigation.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
     let mut task = base["task"].as_table().unwrap().clone();
     task.remove("name");
     let mut params: NavigationParams = toml::Value::Table(task).try_into().unwrap();
-    let map = NavigationMap::parse(&std::fs::read_to_string(format!("{root}{}", params.map)).unwrap()).unwrap();
+    let map =
+        NavigationMap::parse(&std::fs::read_to_string(format!("{root}{}", params.map)).unwrap())
+            .unwrap();
     params.actions.remove("open_door");
     let err = NavigationEnv::new(map.clone(), params.clone()).unwrap_err();
     assert!(err.contains("`open_door` is missing"), "{err}");
-    params.actions.insert("open_door".into(), vec!["c_teleport".into()]);
+    params
+        .actions
+        .insert("open_door".into(), vec!["c_teleport".into()]);
     let err = NavigationEnv::new(map, params).unwrap_err();
     assert!(err.contains("unknown capability `c_teleport`"), "{err}");
 }

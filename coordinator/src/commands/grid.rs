@@ -46,8 +46,16 @@ pub fn run(a: &GridArgs) -> Result<()> {
         let all: Vec<Value> = (0..g.configs.len()).map(|i| config_json(&g, i)).collect();
         println!("{}", serde_json::to_string_pretty(&all)?);
     } else {
-        println!("{} — {} configurations × {} trials", g.name, g.configs.len(), g.trials);
-        println!("{:>4}  {:<8} {:<6} {:<13} exploration", "id", "init", "caps", "estimator");
+        println!(
+            "{} — {} configurations × {} trials",
+            g.name,
+            g.configs.len(),
+            g.trials
+        );
+        println!(
+            "{:>4}  {:<8} {:<6} {:<13} exploration",
+            "id", "init", "caps", "estimator"
+        );
         for c in &g.configs {
             println!(
                 "{:>4}  {:<8} {:<6} {:<13} {}",

@@ -76,10 +76,16 @@ impl Progress {
             self.last_line = Instant::now();
             let secs = self.started.elapsed().as_secs_f64();
             let left = self.todo.saturating_sub(self.done + self.failed);
-            let eta = if self.done > 0 { secs / self.done as f64 * left as f64 } else { f64::NAN };
+            let eta = if self.done > 0 {
+                secs / self.done as f64 * left as f64
+            } else {
+                f64::NAN
+            };
             eprintln!(
                 "progress: {}/{} units, {:.1} M env steps/s, ETA {eta:.0} s",
-                self.done, self.todo, self.rate()
+                self.done,
+                self.todo,
+                self.rate()
             );
         }
     }

@@ -7,7 +7,9 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 /// Random tables with proper (normalised) distributions.
 fn random_tables(rng: &mut impl Rng, dims: TableDims, tau: f64) -> PolicyTables {
     let (s, a, k) = (dims.n_states, dims.n_actions, dims.n_combinations());
-    let q: Vec<f32> = (0..(k + 1) * s * a).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let q: Vec<f32> = (0..(k + 1) * s * a)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
     let log_policy = log_policy_table(&q, s, a, k, tau);
     let dist = |rng: &mut dyn rand::RngCore, n: usize| -> Vec<f64> {
         let w: Vec<f64> = (0..n).map(|_| rng.random_range(0.1..1.0)).collect();
@@ -29,7 +31,13 @@ fn random_tables(rng: &mut impl Rng, dims: TableDims, tau: f64) -> PolicyTables 
 
 /// Brute force: product of the likelihoods of every completed batch over
 /// all combinations (linear space), times the prior, normalised.
-fn brute_force(t: &TablesView<'_>, kind: Estimator, prior: &[f64], traj: &[(usize, usize)], l: usize) -> Vec<f64> {
+fn brute_force(
+    t: &TablesView<'_>,
+    kind: Estimator,
+    prior: &[f64],
+    traj: &[(usize, usize)],
+    l: usize,
+) -> Vec<f64> {
     let k = prior.len();
     let full = traj.len() / l * l;
     let mut w: Vec<f64> = prior.to_vec();
@@ -53,16 +61,24 @@ fn brute_force(t: &TablesView<'_>, kind: Estimator, prior: &[f64], traj: &[(usiz
 fn posterior_equals_brute_force_enumeration() {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(42);
     for n_caps in [1, 2, 4] {
-        let dims = TableDims { n_states: 13, n_actions: 9, n_caps };
+        let dims = TableDims {
+            n_states: 13,
+            n_actions: 9,
+            n_caps,
+        };
         for _ in 0..20 {
             let tables = random_tables(&mut rng, dims, 1.0);
             let t = tables.view();
-            let mut prior: Vec<f64> = (0..1 << n_caps).map(|_| rng.random_range(0.05..1.0)).collect();
+            let mut prior: Vec<f64> = (0..1 << n_caps)
+                .map(|_| rng.random_range(0.05..1.0))
+                .collect();
             let z: f64 = prior.iter().sum();
             prior.iter_mut().for_each(|p| *p /= z);
             let l = rng.random_range(1..6);
             let n = rng.random_range(0..16);
-            let traj: Vec<(usize, usize)> = (0..n).map(|_| (rng.random_range(0..13), rng.random_range(0..9))).collect();
+            let traj: Vec<(usize, usize)> = (0..n)
+                .map(|_| (rng.random_range(0..13), rng.random_range(0..9)))
+                .collect();
             for kind in Estimator::ALL.iter().copied() {
                 let mut e = CapabilityEstimate::new(kind, &prior, l);
                 for &(s, a) in &traj {
@@ -70,11 +86,19 @@ fn posterior_equals_brute_force_enumeration() {
                 }
                 let want = brute_force(&t, kind, &prior, &traj, l);
                 for (got, want) in e.posterior().iter().zip(&want) {
-                    assert!((got - want).abs() <= 1e-9 * want.abs(), "{kind:?} l={l} n={n}: {got} vs {want}");
+                    assert!(
+                        (got - want).abs() <= 1e-9 * want.abs(),
+                        "{kind:?} l={l} n={n}: {got} vs {want}"
+                    );
                 }
                 // Marginals are sums of the posterior.
                 for i in 0..n_caps {
-                    let m: f64 = want.iter().enumerate().filter(|(k, _)| k & (1 << i) != 0).map(|(_, p)| p).sum();
+                    let m: f64 = want
+                        .iter()
+                        .enumerate()
+                        .filter(|(k, _)| k & (1 << i) != 0)
+                        .map(|(_, p)| p)
+                        .sum();
                     assert!((e.marginals()[i] - m).abs() < 1e-9);
                 }
             }
@@ -85,7 +109,11 @@ fn posterior_equals_brute_force_enumeration() {
 #[test]
 fn long_batches_and_tiny_tau_stay_finite() {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
-    let dims = TableDims { n_states: 50, n_actions: 9, n_caps: 2 };
+    let dims = TableDims {
+        n_states: 50,
+        n_actions: 9,
+        n_caps: 2,
+    };
     let tables = random_tables(&mut rng, dims, 1e-4);
     let t = tables.view();
     for kind in Estimator::ALL.iter().copied() {
@@ -94,7 +122,11 @@ fn long_batches_and_tiny_tau_stay_finite() {
             e.observe(&t, rng.random_range(0..50), rng.random_range(0..9));
         }
         assert_eq!(e.updates(), 3);
-        assert!(e.log_posterior().iter().all(|v| !v.is_nan() && *v <= 0.0), "{:?}", e.log_posterior());
+        assert!(
+            e.log_posterior().iter().all(|v| !v.is_nan() && *v <= 0.0),
+            "{:?}",
+            e.log_posterior()
+        );
         let total: f64 = e.posterior().iter().sum();
         assert!((total - 1.0).abs() < 1e-12, "{kind:?}: {total}");
         assert!(e.marginals().iter().all(|m| m.is_finite()));
@@ -104,7 +136,11 @@ fn long_batches_and_tiny_tau_stay_finite() {
 #[test]
 fn batch_updates_after_exactly_l_steps() {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
-    let dims = TableDims { n_states: 5, n_actions: 9, n_caps: 2 };
+    let dims = TableDims {
+        n_states: 5,
+        n_actions: 9,
+        n_caps: 2,
+    };
     let tables = random_tables(&mut rng, dims, 1.0);
     let t = tables.view();
     let mut e = CapabilityEstimate::new(Estimator::Policy, &[0.25; 4], 4);
@@ -122,7 +158,15 @@ fn batch_updates_after_exactly_l_steps() {
 #[test]
 fn binary_estimates() {
     let m = [0.5, 0.49, 0.9];
-    assert_eq!(binary_estimate(&m, BeliefPolicy::Deterministic, &[0.5; 3], || 0.0), 0b101);
+    assert_eq!(
+        binary_estimate(&m, BeliefPolicy::Deterministic, &[0.5; 3], || 0.0),
+        0b101
+    );
     let mut draws = [0.6, 0.4, 0.95].into_iter();
-    assert_eq!(binary_estimate(&m, BeliefPolicy::Stochastic, &[0.5; 3], || draws.next().unwrap()), 0b010);
+    assert_eq!(
+        binary_estimate(&m, BeliefPolicy::Stochastic, &[0.5; 3], || draws
+            .next()
+            .unwrap()),
+        0b010
+    );
 }

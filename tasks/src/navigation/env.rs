@@ -15,8 +15,15 @@ const C_OPEN: u32 = 2;
 /// Action names, in action-index order: {up, down, left, right} × {slow,
 /// fast}, then `open_door`.
 pub const ACTION_NAMES: [&str; 9] = [
-    "up_slow", "down_slow", "left_slow", "right_slow", "up_fast", "down_fast", "left_fast",
-    "right_fast", "open_door",
+    "up_slow",
+    "down_slow",
+    "left_slow",
+    "right_slow",
+    "up_fast",
+    "down_fast",
+    "left_fast",
+    "right_fast",
+    "open_door",
 ];
 /// Index of `open_door`.
 pub const OPEN_DOOR: usize = 8;
@@ -79,16 +86,22 @@ impl NavigationEnv {
                 )
             })?;
             for c in caps {
-                let bit = CAPABILITY_NAMES.iter().position(|n| n == c).ok_or_else(|| {
-                    format!(
-                        "task.actions.{name}: unknown capability `{c}` (valid: {})",
-                        CAPABILITY_NAMES.join(", ")
-                    )
-                })?;
+                let bit = CAPABILITY_NAMES
+                    .iter()
+                    .position(|n| n == c)
+                    .ok_or_else(|| {
+                        format!(
+                            "task.actions.{name}: unknown capability `{c}` (valid: {})",
+                            CAPABILITY_NAMES.join(", ")
+                        )
+                    })?;
                 required[a] |= 1 << bit;
             }
         }
-        if params.close_below >= params.far_above || params.close_below.is_nan() || params.far_above.is_nan() {
+        if params.close_below >= params.far_above
+            || params.close_below.is_nan()
+            || params.far_above.is_nan()
+        {
             return Err("task: close_below must be smaller than far_above".into());
         }
         if !(params.distance_noise_sigma.is_finite() && params.distance_noise_sigma >= 0.0) {
@@ -214,7 +227,10 @@ fn drive(map: &NavigationMap, mut node: usize, open: u32, a: usize) -> (u32, u32
 fn status_probabilities(distance: u32, p: &NavigationParams) -> (f64, f64) {
     let d = distance as f64;
     if p.distance_noise_sigma == 0.0 {
-        return ((d < p.close_below) as u8 as f64, (d <= p.far_above) as u8 as f64);
+        return (
+            (d < p.close_below) as u8 as f64,
+            (d <= p.far_above) as u8 as f64,
+        );
     }
     let n = Normal::new(d, p.distance_noise_sigma).expect("σ checked positive");
     (n.cdf(p.close_below), n.cdf(p.far_above))

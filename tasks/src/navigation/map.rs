@@ -98,15 +98,17 @@ impl NavigationMap {
             }
         }
         let lookup = |name: &str, what: &str| {
-            index
-                .get(name)
-                .copied()
-                .ok_or_else(|| MapError::Invalid(format!("{what} `{name}` is not a node of the map")))
+            index.get(name).copied().ok_or_else(|| {
+                MapError::Invalid(format!("{what} `{name}` is not a node of the map"))
+            })
         };
         let start = lookup(&f.start, "start")?;
         let goal = lookup(&f.goal, "goal")?;
         if f.doors.is_empty() || f.doors.len() > MAX_DOORS {
-            return invalid(format!("a map needs 1 to {MAX_DOORS} doors, this one lists {}", f.doors.len()));
+            return invalid(format!(
+                "a map needs 1 to {MAX_DOORS} doors, this one lists {}",
+                f.doors.len()
+            ));
         }
         let mut door_of = vec![u8::MAX; f.nodes.len()];
         for (d, name) in f.doors.iter().enumerate() {
@@ -148,7 +150,9 @@ impl NavigationMap {
             let has_in = map.adjacent_doors.iter().any(|m| m & (1 << d) != 0);
             let has_out = (0..4).any(|dir| map.next[n * 4 + dir] != NONE);
             if !has_in || !has_out {
-                return invalid(format!("door `{name}` needs neighbours: an edge into it and one out of it"));
+                return invalid(format!(
+                    "door `{name}` needs neighbours: an edge into it and one out of it"
+                ));
             }
         }
         if map.distance(map.start, map.goal, 0).is_none() {
@@ -261,7 +265,8 @@ mod tests {
 
     #[test]
     fn rejects_unknown_node_and_bad_direction() {
-        let err = NavigationMap::parse(&SMALL.replace(r#"goal = "C""#, r#"goal = "Z""#)).unwrap_err();
+        let err =
+            NavigationMap::parse(&SMALL.replace(r#"goal = "C""#, r#"goal = "Z""#)).unwrap_err();
         assert!(err.to_string().contains("`Z`"));
         let err = NavigationMap::parse(&SMALL.replace("\"up\"]", "\"north\"]"));
         assert!(err.is_err());

@@ -9,6 +9,6 @@ mod env;
 mod map;
 mod params;
 
-pub use env::{NavigationEnv, DistanceStatus, ACTION_NAMES, CAPABILITY_NAMES, OPEN_DOOR};
+pub use env::{DistanceStatus, NavigationEnv, ACTION_NAMES, CAPABILITY_NAMES, OPEN_DOOR};
 pub use map::{Direction, MapError, NavigationMap, Node};
 pub use params::{NavigationParams, Rewards};
