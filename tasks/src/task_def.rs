@@ -1,8 +1,15 @@
 //! A task definition as plain data: everything needed to build the
 //! environment in any process (the coordinator ships it to the workers).
+//!
+//! Code that must work with every task's environment type, monomorphised
+//! (no `dyn Env` in hot loops), implements [`WithEnv`] and hands it to
+//! [`TaskDef::with_env`].
 
+use crate::env::Env;
+use crate::manipulation::{ManipulationEnv, ManipulationParams, PlanCache};
 use crate::navigation::{NavigationEnv, NavigationMap, NavigationParams};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// A task and its parameters, self-contained (the map's text included).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -15,6 +22,23 @@ pub enum TaskDef {
         /// The map file's text.
         map_text: String,
     },
+    /// The manipulation task (thesis §5.3). Its plan cache is not part of
+    /// the definition: it never changes results, so each process chooses
+    /// its own ([`TaskDef::with_env`]).
+    Manipulation {
+        /// The `[task]` table of the grid file.
+        params: ManipulationParams,
+    },
+}
+
+/// Work generic over a task's environment type: [`TaskDef::with_env`]
+/// calls [`run`](WithEnv::run) with a factory of fresh environments of the
+/// task's concrete type.
+pub trait WithEnv {
+    /// What the work produces.
+    type Output;
+    /// Does the work; `make_env` returns a fresh environment each call.
+    fn run<E: Env + Send, F: Fn() -> E + Sync>(self, make_env: F) -> Self::Output;
 }
 
 impl TaskDef {
@@ -22,16 +46,84 @@ impl TaskDef {
     pub fn name(&self) -> &'static str {
         match self {
             TaskDef::Navigation { .. } => "navigation",
+            TaskDef::Manipulation { .. } => "manipulation",
         }
     }
 
-    /// Builds the navigation environment (errors name the reason).
+    /// Whether the task asks a motion planner (and so uses a plan cache).
+    pub fn uses_plan_cache(&self) -> bool {
+        matches!(self, TaskDef::Manipulation { .. })
+    }
+
+    /// Builds the navigation environment (errors name the reason; another
+    /// task is an error).
     pub fn navigation(&self) -> Result<NavigationEnv, String> {
         match self {
             TaskDef::Navigation { params, map_text } => {
-                let map = NavigationMap::parse(map_text).map_err(|e| format!("map `{}`: {e}", params.map))?;
+                let map = NavigationMap::parse(map_text)
+                    .map_err(|e| format!("map `{}`: {e}", params.map))?;
                 NavigationEnv::new(map, params.clone())
+            }
+            other => Err(format!("the task is `{}`, not navigation", other.name())),
+        }
+    }
+
+    /// Builds the manipulation environment on `cache` (errors name the
+    /// reason; another task is an error).
+    pub fn manipulation(&self, cache: Arc<PlanCache>) -> Result<ManipulationEnv, String> {
+        match self {
+            TaskDef::Manipulation { params } => ManipulationEnv::new(params.clone(), cache),
+            other => Err(format!("the task is `{}`, not manipulation", other.name())),
+        }
+    }
+
+    /// Validates the task, then runs `work` with a factory of its
+    /// environments. `cache` is the plan cache of tasks that plan (every
+    /// environment made shares it); other tasks ignore it.
+    pub fn with_env<W: WithEnv>(
+        &self,
+        cache: &Arc<PlanCache>,
+        work: W,
+    ) -> Result<W::Output, String> {
+        match self {
+            TaskDef::Navigation { .. } => {
+                let env = self.navigation()?;
+                Ok(work.run(move || env.clone()))
+            }
+            TaskDef::Manipulation { .. } => {
+                let env = self.manipulation(Arc::clone(cache))?;
+                Ok(work.run(move || env.clone()))
             }
         }
     }
+
+    /// The task's shape: (states, actions, capability names).
+    pub fn shape(&self) -> Result<TaskShape, String> {
+        struct Shape;
+        impl WithEnv for Shape {
+            type Output = TaskShape;
+            fn run<E: Env + Send, F: Fn() -> E + Sync>(self, make_env: F) -> TaskShape {
+                let env = make_env();
+                TaskShape {
+                    n_states: env.n_states(),
+                    n_actions: env.n_actions(),
+                    capabilities: env.capability_names().to_vec(),
+                }
+            }
+        }
+        // Building a manipulation environment computes no plan: a cache
+        // that holds nothing is enough.
+        self.with_env(&Arc::new(PlanCache::in_process(0)), Shape)
+    }
+}
+
+/// The sizes and capability names of a task.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TaskShape {
+    /// Number of states `|S|`.
+    pub n_states: usize,
+    /// Number of actions `|A|`.
+    pub n_actions: usize,
+    /// Capability names, in bit order.
+    pub capabilities: Vec<&'static str>,
 }

@@ -9,13 +9,33 @@
 //! what `capfarm trial` runs in-process. Results travel back in the
 //! [`wire`] encoding. [`pool::WorkerPool`] is the coordinator's end.
 //!
+//! Tasks that plan (manipulation) get their motion plans from one plan
+//! cache per process ([`UnitRunner`]), chosen by the coordinator
+//! ([`PlanCacheChoice`], published in the [`WorkerHeader`]); its statistics
+//! reach the coordinator through [`stats`].
+//!
 //! [`TrialSpec`]: capfarm_method::TrialSpec
 
 mod plan;
 pub mod pool;
 mod run;
+pub mod stats;
 pub mod wire;
 
+pub use capfarm_planner::CacheStats;
 pub use capfarm_shm::UnitMsg;
-pub use plan::{run_unit, SweepPlan};
+pub use plan::{
+    run_unit, PlanCacheChoice, SweepPlan, UnitRunner, WorkerHeader, DEFAULT_LOCAL_CAPACITY,
+};
 pub use run::{worker_main, worker_main_with, WorkerOptions};
+
+/// Sends warnings of the libraries (e.g. the plan cache's "lost Redis") to
+/// standard error, one line each; does nothing if a subscriber is set.
+pub fn init_warnings() {
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_max_level(tracing::Level::WARN)
+        .with_target(false)
+        .without_time()
+        .try_init();
+}

@@ -1,9 +1,19 @@
-//! The sweep plan shared with every worker.
+//! The sweep plan shared with every worker, the plan-cache choice, and the
+//! [`UnitRunner`] a process runs its units with.
 
 use capfarm_method::tables::TableDims;
 use capfarm_method::{run_trial, TablesView, TrialOutput, TrialSpec};
-use capfarm_tasks::TaskDef;
+use capfarm_planner::{CacheError, CacheSettings, CacheStats, PlanCache};
+use capfarm_tasks::task_def::WithEnv;
+use capfarm_tasks::{Env, TaskDef};
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Entries of the in-process plan-cache tier: the whole key space (4096
+/// layouts × 2 perceptions × 16 questions), so a long-lived process never
+/// evicts.
+pub const DEFAULT_LOCAL_CAPACITY: usize = 1 << 17;
 
 /// Everything a worker needs besides the tables themselves.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -16,16 +26,194 @@ pub struct SweepPlan {
     pub specs: Vec<TrialSpec>,
 }
 
-/// Runs configuration `config`'s trial with `seed` against `tables`.
-pub fn run_unit(plan: &SweepPlan, tables: &TablesView<'_>, config: usize, seed: u64) -> Result<TrialOutput, String> {
-    let spec = plan
-        .specs
-        .get(config)
-        .ok_or_else(|| format!("configuration {config} is not in the plan (0..{})", plan.specs.len()))?;
-    match &plan.task {
-        TaskDef::Navigation { .. } => {
-            let mut env = plan.task.navigation()?;
-            Ok(run_trial(&mut env, tables, spec, seed))
+/// Where a process gets motion plans from (`--plan-cache`). Never changes
+/// results: the cache holds candidate lists, the caller's seeded RNG picks.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanCacheChoice {
+    /// No cache: every lookup runs the planner (for measurements).
+    Off,
+    /// The in-process tier only (the default).
+    #[default]
+    Memory,
+    /// The in-process tier in front of Redis at this URL
+    /// (`redis://[user:password@]host:port/db`), shared by every process.
+    Redis(String),
+}
+
+impl PlanCacheChoice {
+    /// Parses `off`, `memory` or a `redis://` URL; the error is one line
+    /// (and holds no password).
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "off" => Ok(PlanCacheChoice::Off),
+            "memory" => Ok(PlanCacheChoice::Memory),
+            url if url.starts_with("redis://") => Ok(PlanCacheChoice::Redis(url.to_string())),
+            other => Err(format!(
+                "--plan-cache `{}`: expected off, memory or redis://[user:password@]host:port/db",
+                capfarm_planner::redact_url(other)
+            )),
         }
+    }
+
+    /// How it reads in output: `off`, `memory`, or the URL with its
+    /// password redacted.
+    pub fn describe(&self) -> String {
+        match self {
+            PlanCacheChoice::Off => "off".into(),
+            PlanCacheChoice::Memory => "memory".into(),
+            PlanCacheChoice::Redis(url) => capfarm_planner::redact_url(url),
+        }
+    }
+
+    /// Builds the cache for task `namespace`; with Redis, connects now and
+    /// fails with one line naming the URL (password redacted) and how to
+    /// start Redis or do without.
+    pub fn connect(&self, namespace: &str) -> Result<PlanCache, CacheError> {
+        match self {
+            PlanCacheChoice::Off => Ok(PlanCache::in_process(0)),
+            PlanCacheChoice::Memory => Ok(PlanCache::in_process(DEFAULT_LOCAL_CAPACITY)),
+            PlanCacheChoice::Redis(url) => PlanCache::connect(
+                &CacheSettings {
+                    redis_url: Some(url.clone()),
+                    local_capacity: DEFAULT_LOCAL_CAPACITY,
+                },
+                namespace,
+            ),
+        }
+    }
+}
+
+/// What the coordinator publishes in the table segment's header: the plan
+/// plus how workers get motion plans. Decodes a bare [`SweepPlan`] too
+/// (cache: the default, no statistics).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorkerHeader {
+    /// The sweep plan.
+    #[serde(flatten)]
+    pub plan: SweepPlan,
+    /// The plan-cache choice of every worker.
+    #[serde(default)]
+    pub plan_cache: PlanCacheChoice,
+    /// Where each worker keeps its plan-cache statistics
+    /// (`worker-<pid>.json`, rewritten after every unit); `None`: nowhere.
+    #[serde(default)]
+    pub stats_dir: Option<PathBuf>,
+}
+
+/// Runs units of one plan in one process: the plan cache is made once and
+/// shared by every unit (each unit still gets a fresh environment, so a
+/// unit's numbers depend only on its seed).
+pub struct UnitRunner<'p> {
+    plan: &'p SweepPlan,
+    cache: Arc<PlanCache>,
+}
+
+impl<'p> UnitRunner<'p> {
+    /// A runner on `cache` (used only by tasks that plan). Checks that the
+    /// plan's task matches its table dimensions.
+    pub fn new(plan: &'p SweepPlan, cache: Arc<PlanCache>) -> Result<Self, String> {
+        let shape = plan.task.shape()?;
+        if shape.n_states != plan.dims.n_states || shape.n_actions != plan.dims.n_actions {
+            return Err(format!(
+                "the shared tables were made for {} states × {} actions, the plan's task has {} × {}",
+                plan.dims.n_states, plan.dims.n_actions, shape.n_states, shape.n_actions
+            ));
+        }
+        Ok(UnitRunner { plan, cache })
+    }
+
+    /// Runs configuration `config`'s trial with `seed` against `tables`.
+    pub fn run(
+        &self,
+        tables: &TablesView<'_>,
+        config: usize,
+        seed: u64,
+    ) -> Result<TrialOutput, String> {
+        let spec = self.plan.specs.get(config).ok_or_else(|| {
+            format!(
+                "configuration {config} is not in the plan (0..{})",
+                self.plan.specs.len()
+            )
+        })?;
+        self.plan
+            .task
+            .with_env(&self.cache, Trial { tables, spec, seed })
+    }
+
+    /// The plan cache's statistics so far (all units of this runner).
+    pub fn cache_stats(&self) -> CacheStats {
+        self.cache.stats()
+    }
+}
+
+/// One trial as work generic over the environment type.
+struct Trial<'a, 'b> {
+    tables: &'a TablesView<'b>,
+    spec: &'a TrialSpec,
+    seed: u64,
+}
+
+impl WithEnv for Trial<'_, '_> {
+    type Output = TrialOutput;
+    fn run<E: Env + Send, F: Fn() -> E + Sync>(self, make_env: F) -> TrialOutput {
+        run_trial(&mut make_env(), self.tables, self.spec, self.seed)
+    }
+}
+
+/// Runs configuration `config`'s trial with `seed` against `tables`, with a
+/// fresh in-process plan cache (what `capfarm trial` and tests use; a
+/// worker keeps one [`UnitRunner`] instead).
+pub fn run_unit(
+    plan: &SweepPlan,
+    tables: &TablesView<'_>,
+    config: usize,
+    seed: u64,
+) -> Result<TrialOutput, String> {
+    UnitRunner::new(
+        plan,
+        Arc::new(PlanCache::in_process(DEFAULT_LOCAL_CAPACITY)),
+    )?
+    .run(tables, config, seed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plan_cache_choices_parse() {
+        assert_eq!(PlanCacheChoice::parse("off"), Ok(PlanCacheChoice::Off));
+        assert_eq!(
+            PlanCacheChoice::parse("memory"),
+            Ok(PlanCacheChoice::Memory)
+        );
+        assert_eq!(
+            PlanCacheChoice::parse("redis://127.0.0.1:6379/0"),
+            Ok(PlanCacheChoice::Redis("redis://127.0.0.1:6379/0".into()))
+        );
+        let e = PlanCacheChoice::parse("http://u:secret@h/0").unwrap_err();
+        assert!(
+            e.contains("expected off, memory or redis://") && !e.contains("secret"),
+            "{e}"
+        );
+        let r = PlanCacheChoice::Redis("redis://u:secret@h:1/0".into());
+        assert!(!r.describe().contains("secret"), "{}", r.describe());
+    }
+
+    #[test]
+    fn a_bare_plan_decodes_as_a_header_with_the_default_cache() {
+        let json = r#"{"task":{"task":"manipulation","params":{"max_steps":1,"max_empty_slots":4,
+            "human_improve_prob":0.9,"rewards":{"place":-1,"ask_swap_answered":-0.1,"swap":-2,
+            "no_change":-10,"human_idle":-5,"goal":50},"actions":{}}},
+            "dims":{"n_states":1,"n_actions":1,"n_caps":1},"specs":[]}"#;
+        let h: WorkerHeader = serde_json::from_str(json).unwrap();
+        assert_eq!(
+            (&h.plan_cache, &h.stats_dir),
+            (&PlanCacheChoice::Memory, &None)
+        );
+        let again: WorkerHeader =
+            serde_json::from_str(&serde_json::to_string(&h).unwrap()).unwrap();
+        assert_eq!(again, h);
     }
 }

@@ -1,12 +1,12 @@
 //! The worker process loop.
 
-use crate::plan::{run_unit, SweepPlan};
-use crate::wire;
+use crate::plan::{PlanCacheChoice, UnitRunner, WorkerHeader};
+use crate::{stats, wire};
 use capfarm_method::TablesView;
 use capfarm_shm::{FromWorker, TableSubscriber, ToWorker, WorkerLink};
-use capfarm_tasks::Env;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// How long a worker waits for the coordinator's services to appear.
@@ -32,12 +32,27 @@ pub fn worker_main(service: &str, index: usize) -> Result<(), String> {
 
 /// [`worker_main`] with options.
 pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Result<(), String> {
+    crate::init_warnings();
     let tables = TableSubscriber::attach(service, ATTACH_TIMEOUT).map_err(|e| e.to_string())?;
-    let plan: SweepPlan = serde_json::from_slice(tables.header())
+    let header: WorkerHeader = serde_json::from_slice(tables.header())
         .map_err(|e| format!("worker {index}: the shared plan does not decode: {e}"))?;
+    let plan = &header.plan;
     let view =
         TablesView::new(plan.dims, tables.block()).map_err(|e| format!("worker {index}: {e}"))?;
-    check_dims(&plan)?;
+    let cache = if plan.task.uses_plan_cache() {
+        connect_cache(&header.plan_cache, plan.task.name(), index)
+    } else {
+        PlanCacheChoice::Off
+            .connect(plan.task.name())
+            .map_err(|e| e.to_string())?
+    };
+    let runner =
+        UnitRunner::new(plan, Arc::new(cache)).map_err(|e| format!("worker {index}: {e}"))?;
+    let stats_file = header
+        .stats_dir
+        .as_deref()
+        .filter(|_| plan.task.uses_plan_cache())
+        .map(|d| stats::worker_file(d, std::process::id()));
     if opts.prefault {
         prefault(tables.block());
     }
@@ -55,9 +70,15 @@ pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Re
             Some(ToWorker::Unit(u)) => {
                 idle = 0;
                 let result = catch_unwind(AssertUnwindSafe(|| {
-                    run_unit(&plan, &view, u.config as usize, u.seed)
+                    runner.run(&view, u.config as usize, u.seed)
                 }))
                 .unwrap_or_else(|p| Err(panic_message(&p)));
+                if let Some(f) = &stats_file {
+                    // Before the result is sent: once the coordinator has
+                    // every result, every worker's file is up to date.
+                    stats::write(f, &runner.cache_stats())
+                        .map_err(|e| format!("worker {index}: {e}"))?;
+                }
                 let msg = match result {
                     Ok(out) => FromWorker::Done {
                         unit: u.unit,
@@ -94,21 +115,16 @@ pub(crate) fn idle_wait(idle: u32) {
     }
 }
 
-fn check_dims(plan: &SweepPlan) -> Result<(), String> {
-    // Other tasks are checked by `run_unit` itself.
-    let Ok(env) = plan.task.navigation() else {
-        return Ok(());
-    };
-    if env.n_states() != plan.dims.n_states || env.n_actions() != plan.dims.n_actions {
-        return Err(format!(
-            "the shared tables were made for {} states × {} actions, the plan's task has {} × {}",
-            plan.dims.n_states,
-            plan.dims.n_actions,
-            env.n_states(),
-            env.n_actions()
-        ));
-    }
-    Ok(())
+/// The worker's plan cache. The coordinator has connected to the same
+/// Redis just before; if it is gone now the worker computes plans itself
+/// (results do not change) rather than fail the sweep.
+fn connect_cache(choice: &PlanCacheChoice, task: &str, index: usize) -> capfarm_planner::PlanCache {
+    choice.connect(task).unwrap_or_else(|e| {
+        eprintln!(
+            "warning: worker {index}: {e}; using the in-process cache only (results unchanged)"
+        );
+        capfarm_planner::PlanCache::in_process(crate::plan::DEFAULT_LOCAL_CAPACITY)
+    })
 }
 
 fn prefault(block: &[f32]) {

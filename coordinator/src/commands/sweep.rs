@@ -13,7 +13,9 @@ use crate::grid::{combination_name, Grid};
 use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
-use capfarm_results::{ConfigMeta, ResultsStore, SweepHeader, UnitRecord};
+use capfarm_results::store::AttrValue;
+use capfarm_results::{ConfigMeta, ResultsFile, ResultsStore, SweepHeader, UnitRecord};
+use capfarm_worker::{stats, CacheStats, PlanCacheChoice, WorkerHeader};
 use clap::Args;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -35,6 +37,12 @@ pub struct RunOptions {
     /// Seconds between checkpoints of the HDF5 file.
     #[arg(long, default_value_t = 30)]
     checkpoint_secs: u64,
+    /// Where motion plans come from (tasks that plan): `off`, `memory`
+    /// (in-process, per worker) or `redis://[user:password@]host:port/db`
+    /// (in-process in front of Redis, shared by every worker). Never
+    /// changes results.
+    #[arg(long, value_name = "off|memory|redis://...", default_value = "memory", value_parser = PlanCacheChoice::parse)]
+    pub plan_cache: PlanCacheChoice,
 }
 
 /// Arguments of `capfarm sweep`.
@@ -68,7 +76,10 @@ pub struct ResumeArgs {
 /// Runs `capfarm sweep`.
 pub fn run(a: &SweepArgs) -> Result<()> {
     let grid = a.source.load()?;
-    let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{}.h5", grid.name)));
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/{}.h5", grid.name)));
     execute(&grid, &out, a.fresh, &a.run)
 }
 
@@ -102,7 +113,10 @@ fn header(grid: &Grid) -> SweepHeader {
                 task: grid.task.name().into(),
                 algorithm: grid.algorithm.clone(),
                 init_policy: c.init_name.clone(),
-                true_capabilities: combination_name(c.true_capabilities, n).bytes().map(|b| b - b'0').collect(),
+                true_capabilities: combination_name(c.true_capabilities, n)
+                    .bytes()
+                    .map(|b| b - b'0')
+                    .collect(),
                 estimator: c.estimator.name().into(),
                 exploration: c.exploration.name().into(),
             })
@@ -117,21 +131,97 @@ fn workers(opt: Option<usize>) -> Result<usize> {
     match opt {
         Some(0) => bail!("--workers 0: a sweep needs at least 1 worker process"),
         Some(n) => Ok(n),
-        None => Ok(std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)),
+        None => Ok(std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)),
     }
 }
 
 fn ensure_parent(out: &Path) -> Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("--out {}: cannot create directory `{}`", out.display(), dir.display()))?;
+        std::fs::create_dir_all(dir).with_context(|| {
+            format!(
+                "--out {}: cannot create directory `{}`",
+                out.display(),
+                dir.display()
+            )
+        })?;
     }
     Ok(())
+}
+
+/// The root attributes holding plan-cache statistics.
+pub const PLAN_CACHE_ATTRS: [&str; 4] = [
+    "plan_cache_local_hits",
+    "plan_cache_redis_hits",
+    "plan_cache_misses",
+    "plan_cache_rejected",
+];
+
+fn stats_fields(s: &CacheStats) -> [u64; 4] {
+    [s.local_hits, s.redis_hits, s.misses, s.rejected]
+}
+
+/// The plan-cache statistics earlier runs left in `out` (when resuming).
+fn earlier_stats(out: &Path, fresh: bool) -> CacheStats {
+    let Some(f) = (!fresh && out.exists())
+        .then(|| ResultsFile::open(out).ok())
+        .flatten()
+    else {
+        return CacheStats::default();
+    };
+    let [local_hits, redis_hits, misses, rejected] =
+        PLAN_CACHE_ATTRS.map(|n| match f.root_attribute(n) {
+            Some(AttrValue::U64(v)) => v,
+            _ => 0,
+        });
+    CacheStats {
+        local_hits,
+        redis_hits,
+        misses,
+        rejected,
+    }
+}
+
+/// One line of plan-cache statistics.
+pub fn describe_stats(choice: &PlanCacheChoice, s: &CacheStats) -> String {
+    let pct = |v: u64| 100.0 * v as f64 / s.lookups().max(1) as f64;
+    format!(
+        "plan cache ({}): {} lookups: {} in-process hits ({:.1} %), {} Redis hits ({:.1} %), {} planned ({:.1} %); {} bad Redis entries rejected",
+        choice.describe(),
+        s.lookups(),
+        s.local_hits,
+        pct(s.local_hits),
+        s.redis_hits,
+        pct(s.redis_hits),
+        s.misses,
+        pct(s.misses),
+        s.rejected
+    )
 }
 
 fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     let started = Instant::now();
     let n_workers = workers(o.workers)?;
     ensure_parent(out)?;
+    let plans = grid.task.uses_plan_cache();
+    capfarm_worker::init_warnings();
+    // Before anything is written: an unreachable Redis is one clear line.
+    let choice = if plans {
+        o.plan_cache.clone()
+    } else {
+        PlanCacheChoice::Off
+    };
+    let plan_cache = Arc::new(
+        choice
+            .connect(grid.task.name())
+            .map_err(|e| anyhow!("{e}"))?,
+    );
+    let earlier = if plans {
+        earlier_stats(out, fresh)
+    } else {
+        CacheStats::default()
+    };
     let store = ResultsStore::open(out, &header(grid), fresh).map_err(|e| anyhow!("{e}"))?;
     let pending = store.pending();
     let total = grid.configs.len() * grid.trials;
@@ -156,23 +246,41 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
 
     ensure_parent(&o.store)?;
     let mut cache = ZarrCache::open(&o.store)?;
-    let prepared = stages::prepare(grid, &mut cache)?;
+    let prepared = stages::prepare_with(grid, &mut cache, &plan_cache)?;
     say(format!(
         "stages: pre-training {}, sampling {} ({:.1} s){}",
-        if prepared.pretrain_cached { "cached" } else { "computed" },
-        if prepared.sampling_cached { "cached" } else { "computed" },
+        if prepared.pretrain_cached {
+            "cached"
+        } else {
+            "computed"
+        },
+        if prepared.sampling_cached {
+            "cached"
+        } else {
+            "computed"
+        },
         prepared.compute_secs,
         cache
             .saved
             .iter()
-            .map(|(k, s)| format!("; {k} stored {} of {} bytes raw ({:.0} % saved)", s.stored_bytes, s.raw_bytes, s.percent_saved()))
+            .map(|(k, s)| format!(
+                "; {k} stored {} of {} bytes raw ({:.0} % saved)",
+                s.stored_bytes,
+                s.raw_bytes,
+                s.percent_saved()
+            ))
             .collect::<String>()
     ));
 
-    let plan = capfarm_worker::SweepPlan {
-        task: grid.task.clone(),
-        dims: prepared.tables.dims,
-        specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
+    let stats_dir = stats::StatsDir::create().map_err(|e| anyhow!(e))?;
+    let worker_header = WorkerHeader {
+        plan: capfarm_worker::SweepPlan {
+            task: grid.task.clone(),
+            dims: prepared.tables.dims,
+            specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
+        },
+        plan_cache: o.plan_cache.clone(),
+        stats_dir: plans.then(|| stats_dir.path().to_path_buf()),
     };
     let units: Vec<UnitMsg> = pending
         .iter()
@@ -186,18 +294,38 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
 
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing the signal handlers")?;
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing the signal handlers")?;
     }
     let (tx, rx) = crossbeam_channel::bounded::<PoolEvent>(256);
     let progress = Progress::new(units.len(), total - pending.len(), o.quiet);
     let checkpoint_every = Duration::from_secs(o.checkpoint_secs.max(1));
-    let writer = std::thread::spawn(move || write_results(store, rx, progress, checkpoint_every));
+    let (attrs_tx, attrs_rx) = crossbeam_channel::bounded::<Vec<(&'static str, AttrValue)>>(1);
+    let writer =
+        std::thread::spawn(move || write_results(store, rx, attrs_rx, progress, checkpoint_every));
 
-    let mut pool = farm::start(&plan, &prepared.tables.block, n_workers).map_err(|e| anyhow!(e))?;
-    let run = pool.run(units, &tx, &stop);
-    drop(pool);
+    let run = start_pool(&worker_header, &prepared.tables.block, n_workers)
+        .and_then(|mut pool| pool.run(units, &tx, &stop));
+    // Dropping the pool reaps the workers: their statistics are final.
+    let mut cache_stats = earlier;
+    if plans {
+        cache_stats.merge(&plan_cache.stats());
+        cache_stats.merge(&stats::collect(stats_dir.path()).map_err(|e| anyhow!(e))?);
+        let mut attrs: Vec<(&'static str, AttrValue)> =
+            vec![("plan_cache", AttrValue::Str(o.plan_cache.describe()))];
+        attrs.extend(
+            PLAN_CACHE_ATTRS
+                .iter()
+                .zip(stats_fields(&cache_stats))
+                .map(|(&n, v)| (n, AttrValue::U64(v))),
+        );
+        let _ = attrs_tx.send(attrs);
+    }
+    drop(attrs_tx);
     drop(tx);
-    let written = writer.join().map_err(|_| anyhow!("the results writer thread panicked"))??;
+    let written = writer
+        .join()
+        .map_err(|_| anyhow!("the results writer thread panicked"))??;
     let summary = run.map_err(|e| anyhow!(e))?;
 
     let secs = started.elapsed().as_secs_f64();
@@ -210,11 +338,18 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
         summary.requeued,
         if summary.stopped { format!("; stopped, {} units left for `capfarm resume {}`", summary.not_run, out.display()) } else { String::new() }
     ));
+    if plans {
+        say(describe_stats(&o.plan_cache, &cache_stats));
+    }
     for f in &written.failures {
         eprintln!("failed: {f}");
     }
     if summary.failed > 0 {
-        bail!("{} units failed (listed above); the others are in {}", summary.failed, out.display());
+        bail!(
+            "{} units failed (listed above); the others are in {}",
+            summary.failed,
+            out.display()
+        );
     }
     if summary.stopped {
         bail!("interrupted; finished units are kept in {}", out.display());
@@ -228,14 +363,41 @@ struct Written {
     failures: Vec<String>,
 }
 
-/// The writer thread: the results file's single writer.
+/// Publishes the header (the bare plan for tasks that do not plan) and the
+/// tables and spawns the workers; the pool lives
+/// on this thread and is dropped (workers shut down and reaped) by the
+/// caller.
+fn start_pool(h: &WorkerHeader, block: &[f32], workers: usize) -> Result<farm::WorkerPool, String> {
+    if !h.plan.task.uses_plan_cache() {
+        // Nothing for the workers beyond the plan itself.
+        return farm::start(&h.plan, block, workers);
+    }
+    if block.len() != h.plan.dims.block_len() {
+        return Err(format!(
+            "the table block holds {} values, the plan's dimensions need {}",
+            block.len(),
+            h.plan.dims.block_len()
+        ));
+    }
+    let json = serde_json::to_vec(h).map_err(|e| format!("cannot encode the sweep plan: {e}"))?;
+    farm::WorkerPool::start(farm::options(workers)?, &json, block)
+}
+
+/// The writer thread: the results file's single writer. Once the events
+/// end, the root attributes from `attrs` (if any are sent) go into the
+/// final checkpoint.
 fn write_results(
     mut store: ResultsStore,
     rx: crossbeam_channel::Receiver<PoolEvent>,
+    attrs: crossbeam_channel::Receiver<Vec<(&'static str, AttrValue)>>,
     mut progress: Progress,
     checkpoint_every: Duration,
 ) -> Result<Written> {
-    let mut w = Written { units: 0, env_steps: 0, failures: Vec::new() };
+    let mut w = Written {
+        units: 0,
+        env_steps: 0,
+        failures: Vec::new(),
+    };
     let mut last_checkpoint = Instant::now();
     // Units are journaled in batches: whatever is already waiting in the
     // channel (up to `BATCH` events) goes in with one fdatasync, so the
@@ -293,6 +455,9 @@ fn write_results(
         }
     }
     progress.finish();
+    if let Ok(a) = attrs.recv() {
+        store.set_root_attributes(&a).map_err(|e| anyhow!("{e}"))?;
+    }
     store.finish().map_err(|e| anyhow!("{e}"))?;
     Ok(w)
 }

@@ -3,8 +3,10 @@
 use super::GridSource;
 use crate::stages;
 use anyhow::{anyhow, Result};
+use capfarm_worker::{PlanCacheChoice, UnitRunner};
 use clap::Args;
 use serde_json::json;
+use std::sync::Arc;
 
 /// Arguments of `capfarm trial`.
 #[derive(Args, Debug)]
@@ -20,6 +22,10 @@ pub struct TrialArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Where motion plans come from (tasks that plan): `off`, `memory` or
+    /// `redis://[user:password@]host:port/db`. Never changes results.
+    #[arg(long, value_name = "off|memory|redis://...", default_value = "memory", value_parser = PlanCacheChoice::parse)]
+    plan_cache: PlanCacheChoice,
 }
 
 /// Runs `capfarm trial`.
@@ -27,9 +33,24 @@ pub fn run(a: &TrialArgs) -> Result<()> {
     let g = a.source.load()?;
     let c = g.config(a.config)?.clone();
     if a.trial >= g.trials {
-        return Err(anyhow!("--trial {} is out of range: grid `{}` has trials 0..={}", a.trial, g.name, g.trials - 1));
+        return Err(anyhow!(
+            "--trial {} is out of range: grid `{}` has trials 0..={}",
+            a.trial,
+            g.name,
+            g.trials - 1
+        ));
     }
-    let prepared = stages::prepare(&g, &mut stages::NoCache)?;
+    let plans = g.task.uses_plan_cache();
+    if plans {
+        capfarm_worker::init_warnings();
+    }
+    let choice = if plans {
+        a.plan_cache.clone()
+    } else {
+        PlanCacheChoice::Off
+    };
+    let cache = Arc::new(choice.connect(g.task.name()).map_err(|e| anyhow!("{e}"))?);
+    let prepared = stages::prepare_with(&g, &mut stages::NoCache, &cache)?;
     let view = prepared.tables.view();
     let plan = capfarm_worker::SweepPlan {
         task: g.task.clone(),
@@ -37,11 +58,21 @@ pub fn run(a: &TrialArgs) -> Result<()> {
         specs: g.configs.iter().map(|c| g.spec(c)).collect(),
     };
     let seed = g.unit_seed(&c, a.trial);
-    let out = capfarm_worker::run_unit(&plan, &view, c.id, seed).map_err(|e| anyhow!(e))?;
+    let runner = UnitRunner::new(&plan, Arc::clone(&cache)).map_err(|e| anyhow!(e))?;
+    let out = runner.run(&view, c.id, seed).map_err(|e| anyhow!(e))?;
+    let cache_line = plans.then(|| super::sweep::describe_stats(&choice, &cache.stats()));
     let n = g.capabilities.len();
     let finals = out.final_beliefs(n);
-    let last = capfarm_method::metrics::interval_range(g.deploy.intervals - 1, g.deploy.intervals, out.returns.len());
-    let mean_last = out.returns[last.clone()].iter().map(|&r| r as f64).sum::<f64>() / last.len().max(1) as f64;
+    let last = capfarm_method::metrics::interval_range(
+        g.deploy.intervals - 1,
+        g.deploy.intervals,
+        out.returns.len(),
+    );
+    let mean_last = out.returns[last.clone()]
+        .iter()
+        .map(|&r| r as f64)
+        .sum::<f64>()
+        / last.len().max(1) as f64;
     if a.json {
         let mut v = super::grid::config_json(&g, c.id);
         let o = v.as_object_mut().expect("object");
@@ -49,13 +80,26 @@ pub fn run(a: &TrialArgs) -> Result<()> {
         o.insert("seed".into(), json!(seed));
         o.insert(
             "final_beliefs".into(),
-            g.capabilities.iter().zip(finals).map(|(n, &b)| (n.clone(), json!(b))).collect::<serde_json::Map<_, _>>().into(),
+            g.capabilities
+                .iter()
+                .zip(finals)
+                .map(|(n, &b)| (n.clone(), json!(b)))
+                .collect::<serde_json::Map<_, _>>()
+                .into(),
         );
         o.insert("mean_return_last_interval".into(), json!(mean_last));
         o.insert("episodes".into(), json!(out.returns.len()));
         o.insert("env_steps".into(), json!(out.env_steps));
-        for (k, v) in [("accuracy", &out.accuracy), ("precision", &out.precision), ("recall", &out.recall), ("hamming", &out.hamming)] {
+        for (k, v) in [
+            ("accuracy", &out.accuracy),
+            ("precision", &out.precision),
+            ("recall", &out.recall),
+            ("hamming", &out.hamming),
+        ] {
             o.insert(k.into(), json!(v));
+        }
+        if plans {
+            o.insert("plan_cache".into(), json!(cache.stats()));
         }
         println!("{}", serde_json::to_string(&v)?);
     } else {
@@ -69,11 +113,25 @@ pub fn run(a: &TrialArgs) -> Result<()> {
             c.exploration.name(),
             a.trial
         );
-        println!("  episodes {}  env steps {}  mean return (last interval) {mean_last:.2}", out.returns.len(), out.env_steps);
+        println!(
+            "  episodes {}  env steps {}  mean return (last interval) {mean_last:.2}",
+            out.returns.len(),
+            out.env_steps
+        );
         for (name, b) in g.capabilities.iter().zip(finals) {
             println!("  belief {name} = {b:.4}");
         }
-        println!("  accuracy per interval: {}", out.accuracy.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" "));
+        println!(
+            "  accuracy per interval: {}",
+            out.accuracy
+                .iter()
+                .map(|x| format!("{x:.2}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+        if let Some(line) = cache_line {
+            println!("  {line}");
+        }
     }
     Ok(())
 }

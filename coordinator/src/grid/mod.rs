@@ -10,9 +10,12 @@ pub use load::{apply_overrides, nearest};
 
 use anyhow::{bail, Context, Result};
 use capfarm_method::seed::fnv1a;
-use capfarm_method::{DeployParams, Estimator, Exploration, InitPolicy, PretrainParams, SamplingParams, TrialSpec};
+use capfarm_method::{
+    DeployParams, Estimator, Exploration, InitPolicy, PretrainParams, SamplingParams, TrialSpec,
+};
+use capfarm_tasks::manipulation::ManipulationParams;
 use capfarm_tasks::navigation::NavigationParams;
-use capfarm_tasks::{Env, TaskDef};
+use capfarm_tasks::TaskDef;
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -20,7 +23,7 @@ use std::path::Path;
 use toml::Table;
 
 /// The valid task names.
-pub const TASKS: &[&str] = &["navigation"];
+pub const TASKS: &[&str] = &["navigation", "manipulation"];
 /// The valid algorithm names.
 pub const ALGORITHMS: &[&str] = &["q"];
 
@@ -81,14 +84,27 @@ struct Axes {
     explorations: Vec<String>,
 }
 
-const TOP_KEYS: &[&str] =
-    &["name", "algorithm", "seed", "trials", "expect_configs", "task", "pretrain", "sampling", "deploy", "prior", "grid"];
+const TOP_KEYS: &[&str] = &[
+    "name",
+    "algorithm",
+    "seed",
+    "trials",
+    "expect_configs",
+    "task",
+    "pretrain",
+    "sampling",
+    "deploy",
+    "prior",
+    "grid",
+];
 
 fn section<T: DeserializeOwned>(t: &Table, key: &str, file: &Path) -> Result<T> {
-    let v = t.get(key).with_context(|| format!("{}: missing `{key}`", file.display()))?;
-    v.clone()
-        .try_into()
-        .map_err(|e: toml::de::Error| anyhow::anyhow!("{}: in `{key}`: {}", file.display(), e.message().trim()))
+    let v = t
+        .get(key)
+        .with_context(|| format!("{}: missing `{key}`", file.display()))?;
+    v.clone().try_into().map_err(|e: toml::de::Error| {
+        anyhow::anyhow!("{}: in `{key}`: {}", file.display(), e.message().trim())
+    })
 }
 
 /// Parses a combination written as bits in capability order (`"10"`).
@@ -101,12 +117,16 @@ pub fn parse_combination(s: &str, caps: &[String]) -> Result<u32, String> {
             "1".repeat(caps.len())
         ));
     }
-    Ok(s.bytes().enumerate().fold(0, |m, (i, b)| m | (((b - b'0') as u32) << i)))
+    Ok(s.bytes()
+        .enumerate()
+        .fold(0, |m, (i, b)| m | (((b - b'0') as u32) << i)))
 }
 
 /// Writes a mask as bits in capability order.
 pub fn combination_name(mask: u32, n: usize) -> String {
-    (0..n).map(|i| if mask & (1 << i) != 0 { '1' } else { '0' }).collect()
+    (0..n)
+        .map(|i| if mask & (1 << i) != 0 { '1' } else { '0' })
+        .collect()
 }
 
 impl Grid {
@@ -121,9 +141,13 @@ impl Grid {
     /// Rebuilds a grid from its resolved TOML (as stored in a results file
     /// named `origin`); relative paths (the map) are taken from `base_dir`.
     pub fn from_resolved(origin: &Path, toml_text: &str, base_dir: &Path) -> Result<Grid> {
-        let table: Table = toml_text
-            .parse()
-            .map_err(|e: toml::de::Error| anyhow::anyhow!("{}: the stored grid is not valid TOML: {}", origin.display(), e.message()))?;
+        let table: Table = toml_text.parse().map_err(|e: toml::de::Error| {
+            anyhow::anyhow!(
+                "{}: the stored grid is not valid TOML: {}",
+                origin.display(),
+                e.message()
+            )
+        })?;
         Self::from_table(origin, base_dir, table)
     }
 
@@ -131,13 +155,23 @@ impl Grid {
         let f = path.display();
         for k in table.keys() {
             if !TOP_KEYS.contains(&k.as_str()) {
-                bail!("{f}: unknown key `{k}`; nearest valid keys: {}", nearest(k, &TOP_KEYS.iter().map(|s| s.to_string()).collect::<Vec<_>>()).join(", "));
+                bail!(
+                    "{f}: unknown key `{k}`; nearest valid keys: {}",
+                    nearest(
+                        k,
+                        &TOP_KEYS.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+                    )
+                    .join(", ")
+                );
             }
         }
         let name: String = section(&table, "name", path)?;
         let algorithm: String = section(&table, "algorithm", path)?;
         if !ALGORITHMS.contains(&algorithm.as_str()) {
-            bail!("{f}: unknown algorithm `{algorithm}` (valid: {})", ALGORITHMS.join(", "));
+            bail!(
+                "{f}: unknown algorithm `{algorithm}` (valid: {})",
+                ALGORITHMS.join(", ")
+            );
         }
         let seed: u64 = section(&table, "seed", path)?;
         let trials: usize = section(&table, "trials", path)?;
@@ -147,22 +181,34 @@ impl Grid {
         let mut task_table: Table = section(&table, "task", path)?;
         let task_name = match task_table.remove("name") {
             Some(toml::Value::String(s)) => s,
-            _ => bail!("{f}: `task.name` must name the task (valid: {})", TASKS.join(", ")),
+            _ => bail!(
+                "{f}: `task.name` must name the task (valid: {})",
+                TASKS.join(", ")
+            ),
         };
+        let task_error =
+            |e: toml::de::Error| anyhow::anyhow!("{f}: in `task`: {}", e.message().trim());
         let task = match task_name.as_str() {
             "navigation" => {
                 let params: NavigationParams = toml::Value::Table(task_table)
                     .try_into()
-                    .map_err(|e: toml::de::Error| anyhow::anyhow!("{f}: in `task`: {}", e.message().trim()))?;
+                    .map_err(task_error)?;
                 let map_path = base_dir.join(&params.map);
-                let map_text = std::fs::read_to_string(&map_path)
-                    .with_context(|| format!("{f}: task.map: cannot read `{}`", map_path.display()))?;
+                let map_text = std::fs::read_to_string(&map_path).with_context(|| {
+                    format!("{f}: task.map: cannot read `{}`", map_path.display())
+                })?;
                 TaskDef::Navigation { params, map_text }
+            }
+            "manipulation" => {
+                let params: ManipulationParams = toml::Value::Table(task_table)
+                    .try_into()
+                    .map_err(task_error)?;
+                TaskDef::Manipulation { params }
             }
             other => bail!("{f}: unknown task `{other}` (valid: {})", TASKS.join(", ")),
         };
-        let env = task.navigation().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
-        let capabilities: Vec<String> = env.capability_names().iter().map(|s| s.to_string()).collect();
+        let shape = task.shape().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+        let capabilities: Vec<String> = shape.capabilities.iter().map(|s| s.to_string()).collect();
         let n = capabilities.len();
 
         let pretrain: PretrainParams = section(&table, "pretrain", path)?;
@@ -173,14 +219,19 @@ impl Grid {
         let prior_map: BTreeMap<String, f64> = section(&table, "prior", path)?;
         let mut prior = vec![f64::NAN; 1 << n];
         for (k, p) in &prior_map {
-            let mask = parse_combination(k, &capabilities).map_err(|e| anyhow::anyhow!("{f}: prior: {e}"))?;
+            let mask = parse_combination(k, &capabilities)
+                .map_err(|e| anyhow::anyhow!("{f}: prior: {e}"))?;
             if !(*p > 0.0 && p.is_finite()) {
                 bail!("{f}: prior.\"{k}\" = {p}: a prior weight must be positive and finite");
             }
             prior[mask as usize] = *p;
         }
         if let Some(m) = prior.iter().position(|p| p.is_nan()) {
-            bail!("{f}: prior: combination \"{}\" is missing (list all {} combinations)", combination_name(m as u32, n), 1 << n);
+            bail!(
+                "{f}: prior: combination \"{}\" is missing (list all {} combinations)",
+                combination_name(m as u32, n),
+                1 << n
+            );
         }
         // The thesis's prior (0.8 and 3 × 0.06) sums to 0.98: the values
         // are weights, normalised here (the posterior is the same).
@@ -188,16 +239,23 @@ impl Grid {
         prior.iter_mut().for_each(|p| *p /= total);
 
         let axes: Axes = section(&table, "grid", path)?;
-        let configs = expand(&axes, &capabilities).map_err(|e| anyhow::anyhow!("{f}: grid: {e}"))?;
+        let configs =
+            expand(&axes, &capabilities).map_err(|e| anyhow::anyhow!("{f}: grid: {e}"))?;
         if let Some(expect) = table.get("expect_configs") {
-            let expect = expect.as_integer().with_context(|| format!("{f}: expect_configs must be an integer"))?;
+            let expect = expect
+                .as_integer()
+                .with_context(|| format!("{f}: expect_configs must be an integer"))?;
             if expect as usize != configs.len() {
-                bail!("{f}: expect_configs = {expect}, but the grid expands to {} configurations", configs.len());
+                bail!(
+                    "{f}: expect_configs = {expect}, but the grid expands to {} configurations",
+                    configs.len()
+                );
             }
         }
         let resolved_toml = toml::to_string(&table).context("serialising the resolved grid")?;
         let map_text = match &task {
             TaskDef::Navigation { map_text, .. } => map_text.as_str(),
+            TaskDef::Manipulation { .. } => "",
         };
         let hash = format!("{:016x}", fnv1a(&format!("{resolved_toml}\u{0}{map_text}")));
         Ok(Grid {
@@ -248,14 +306,21 @@ impl Grid {
     /// Checks a configuration id, naming the valid range.
     pub fn config(&self, id: usize) -> Result<&Configuration> {
         self.configs.get(id).with_context(|| {
-            format!("--config {id} is out of range: grid `{}` has configurations 0..={}", self.name, self.configs.len() - 1)
+            format!(
+                "--config {id} is out of range: grid `{}` has configurations 0..={}",
+                self.name,
+                self.configs.len() - 1
+            )
         })
     }
 }
 
 fn validate_deploy(d: &DeployParams, n: usize) -> Result<(), String> {
     if d.thresholds.len() != n {
-        return Err(format!("thresholds: {} given, the task has {n} capabilities", d.thresholds.len()));
+        return Err(format!(
+            "thresholds: {} given, the task has {n} capabilities",
+            d.thresholds.len()
+        ));
     }
     if d.batch_len == 0 {
         return Err("batch_len must be at least 1".into());
@@ -267,9 +332,17 @@ fn validate_deploy(d: &DeployParams, n: usize) -> Result<(), String> {
         return Err("intervals must be at least 1".into());
     }
     if !(d.tau > 0.0) {
-        return Err(format!("tau = {}: the softmax temperature must be positive", d.tau));
+        return Err(format!(
+            "tau = {}: the softmax temperature must be positive",
+            d.tau
+        ));
     }
-    for (name, v) in [("epsilon_start", d.epsilon_start), ("epsilon_end", d.epsilon_end), ("kappa", d.kappa), ("kappa_pre", d.kappa_pre)] {
+    for (name, v) in [
+        ("epsilon_start", d.epsilon_start),
+        ("epsilon_end", d.epsilon_end),
+        ("kappa", d.kappa),
+        ("kappa_pre", d.kappa_pre),
+    ] {
         if !(0.0..=1.0).contains(&v) {
             return Err(format!("{name} = {v}: must be in [0, 1]"));
         }
@@ -283,7 +356,10 @@ fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
         let p = if s == "random" {
             InitPolicy::Random
         } else {
-            InitPolicy::Combination(parse_combination(s, caps).map_err(|e| format!("init_policies: {e} or \"random\""))?)
+            InitPolicy::Combination(
+                parse_combination(s, caps)
+                    .map_err(|e| format!("init_policies: {e} or \"random\""))?,
+            )
         };
         inits.push((s.clone(), p));
     }
@@ -292,8 +368,16 @@ fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
         .iter()
         .map(|s| parse_combination(s, caps).map_err(|e| format!("true_capabilities: {e}")))
         .collect::<Result<Vec<_>, _>>()?;
-    let ests = axes.estimators.iter().map(|s| Estimator::parse(s)).collect::<Result<Vec<_>, _>>()?;
-    let expls = axes.explorations.iter().map(|s| Exploration::parse(s)).collect::<Result<Vec<_>, _>>()?;
+    let ests = axes
+        .estimators
+        .iter()
+        .map(|s| Estimator::parse(s))
+        .collect::<Result<Vec<_>, _>>()?;
+    let expls = axes
+        .explorations
+        .iter()
+        .map(|s| Exploration::parse(s))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut out = Vec::new();
     for (init_name, init_policy) in &inits {
         for &t in &truths {

@@ -90,6 +90,10 @@ pub enum StoreError {
     /// A [`UnitRecord`](super::UnitRecord) that does not fit the sweep.
     #[error("invalid unit record: {0}")]
     BadRecord(String),
+    /// An extra root attribute that cannot be set
+    /// ([`ResultsStore::set_root_attributes`](super::ResultsStore::set_root_attributes)).
+    #[error("invalid root attribute: {0}")]
+    BadAttribute(String),
 }
 
 impl StoreError {

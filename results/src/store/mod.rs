@@ -18,6 +18,7 @@
 //! A unit's values go to its own rows only, so the datasets do not depend on
 //! the order units arrive in or on when checkpoints happen.
 
+mod attrs;
 mod error;
 mod journal;
 mod layout;
@@ -29,6 +30,7 @@ use std::os::unix::fs::{FileExt, MetadataExt};
 use std::os::unix::io::AsRawFd;
 use std::path::{Path, PathBuf};
 
+pub use attrs::AttrValue;
 pub use error::StoreError;
 pub use layout::DATASETS;
 
@@ -119,6 +121,8 @@ pub struct ResultsStore {
     journal_units: usize,
     _lock: fs::File,
     buf: Vec<u8>,
+    /// Root attributes set since the last checkpoint.
+    attrs: Vec<(String, AttrValue)>,
 }
 
 /// `<file><suffix>`, e.g. `runs/x.h5.journal`.
@@ -361,6 +365,7 @@ impl ResultsStore {
             journal_units,
             _lock: lock,
             buf: Vec::new(),
+            attrs: Vec::new(),
         };
         if store.journal_units > 0 {
             store.checkpoint()?;
@@ -507,12 +512,35 @@ impl ResultsStore {
         Ok(())
     }
 
+    /// Sets extra root attributes (e.g. the sweep's `plan_cache_*`
+    /// statistics), replacing earlier values of the same names. They reach
+    /// the `.h5` at the next [`checkpoint`](Self::checkpoint) (or
+    /// [`finish`](Self::finish)), in the same atomic replacement as the
+    /// units; until then a crash loses them, never the file. The store's
+    /// own attributes (`grid`, `trials`, …) are refused.
+    pub fn set_root_attributes(&mut self, attrs: &[(&str, AttrValue)]) -> Result<(), StoreError> {
+        for (name, value) in attrs {
+            attrs::check_name(name)?;
+            if matches!(value, AttrValue::Str(s) if s.contains('\0')) {
+                return Err(StoreError::BadAttribute(format!(
+                    "`{name}` holds a NUL character"
+                )));
+            }
+        }
+        for (name, value) in attrs {
+            self.attrs.retain(|(n, _)| n != name);
+            self.attrs.push((name.to_string(), value.clone()));
+        }
+        Ok(())
+    }
+
     /// Makes the `.h5` hold every written unit: copies it to `<file>.tmp`,
     /// writes the journal's units into the copy, fsyncs and renames it over
     /// the file, then empties the journal. Costs one copy of the file plus
-    /// the new units; does nothing if no unit was written since the last one.
+    /// the new units (and the root attributes set since the last one); does
+    /// nothing if neither changed.
     pub fn checkpoint(&mut self) -> Result<(), StoreError> {
-        if self.journal_units == 0 {
+        if self.journal_units == 0 && self.attrs.is_empty() {
             return Ok(());
         }
         let merged = self.merge_into_tmp();
@@ -532,6 +560,7 @@ impl ResultsStore {
             .map_err(StoreError::io("empty the journal", &self.journal_path))?;
         self.journal_len = journal::HEADER_LEN;
         self.journal_units = 0;
+        self.attrs.clear();
         Ok(())
     }
 
@@ -564,6 +593,7 @@ impl ResultsStore {
         merger
             .finish()
             .map_err(StoreError::h5("write a unit into", tmp))?;
+        attrs::write(&f, &self.attrs).map_err(StoreError::h5("write root attributes of", tmp))?;
         f.close().map_err(StoreError::h5("close", tmp))?;
         fsync_file(tmp)
     }
@@ -682,6 +712,13 @@ impl ResultsFile {
     /// A u32 dataset of `/configs/<config>`: `steps`, `episodes`.
     pub fn dataset_u32(&self, config: usize, name: &str) -> Result<Data<u32>, StoreError> {
         self.read(config, name)
+    }
+
+    /// Root attribute `name` (a u64 or a string, as set by
+    /// [`ResultsStore::set_root_attributes`] or the store's own); `None`
+    /// when absent.
+    pub fn root_attribute(&self, name: &str) -> Option<AttrValue> {
+        attrs::read(&self.file, name)
     }
 
     /// The `done` flags of `/configs/<config>`, one per trial.
