@@ -14,8 +14,9 @@
 //!   time (wall time less the stage-loading time the sweep reports) (goal
 //!   ≥ 1.8×).
 //! * `memory`: a generated corridor map of 140,000 nodes and 2 doors
-//!   (tables ≥ 512 MiB), tiny pre-training and sampling, short deployment;
-//!   the stages are computed by a first unmeasured-for-the-goal run, then
+//!   (tables ≥ 512 MiB), 8 configurations × 2 trials of 50 episodes, 20
+//!   pre-training and 20 sampling episodes; the stages are computed by a
+//!   first run (1 worker, its peak reported but not held to the goal), then
 //!   runs with 2 and 4 workers sample the PSS (`/proc/<pid>/smaps_rollup`)
 //!   of the coordinator and every worker ten times a second; the peak of
 //!   the sum against 1.2 × table bytes + 32 MiB per worker.
@@ -206,19 +207,23 @@ struct SweepRun {
     pss: Option<PssPeak>,
 }
 
-/// Peaks of the summed PSS of a sweep's processes.
+/// The peak of the summed PSS of a sweep's processes, and what it held.
 #[derive(Debug, Default, Clone)]
 struct PssPeak {
     samples: usize,
+    /// Most workers seen at once.
+    most_workers: usize,
     /// Peak of coordinator + workers over the whole run, KiB.
     total_kib: u64,
     /// The coordinator's and each worker's PSS at that peak, KiB.
     coordinator_kib: u64,
     workers_kib: Vec<u64>,
-    /// Peak of the sum over the samples where every worker was running.
-    all_workers_kib: u64,
-    all_workers_coordinator_kib: u64,
-    all_workers_workers_kib: Vec<u64>,
+    /// At that peak: shared memory (`Pss_Shmem`, the table segment) of all
+    /// processes, and private memory (`Pss_Anon`) of the coordinator and
+    /// of all workers, KiB.
+    shmem_kib: u64,
+    coordinator_anon_kib: u64,
+    workers_anon_kib: u64,
 }
 
 /// A sweep to run.
@@ -302,7 +307,7 @@ impl Bench {
             }
             match peak.as_mut() {
                 Some(p) => {
-                    sample(child.id(), s.workers, p);
+                    sample(child.id(), p);
                     std::thread::sleep(Duration::from_millis(100));
                 }
                 None => std::thread::sleep(Duration::from_millis(5)),
@@ -459,18 +464,22 @@ impl Bench {
             .with_context(|| format!("cannot write `{}`", map.display()))?;
         let grid_file = dir.join("grid.toml");
         let grid_text = format!(
-            "# capfarm bench farm: {} with a {MEMORY_NODES}-node corridor map.\ninclude = {}\n\n[task]\nmap = \"corridor.toml\"\n",
+            "# capfarm bench farm: {} with a {MEMORY_NODES}-node corridor map\n\
+             # and 8 of its configurations (every unit parses the map again).\n\
+             include = {}\nexpect_configs = 8\n\n[task]\nmap = \"corridor.toml\"\n\n\
+             [grid]\ninit_policies = [\"11\"]\ntrue_capabilities = [\"11\", \"10\", \"01\", \"00\"]\n\
+             estimators = [\"action\", \"policy\"]\nexplorations = [\"rlc\"]\n",
             self.grid.display(),
             toml::Value::String(self.grid.display().to_string())
         );
         std::fs::write(&grid_file, grid_text)
             .with_context(|| format!("cannot write `{}`", grid_file.display()))?;
         let sets = self.sets(&[
-            "trials=1",
+            "trials=2",
             "pretrain.episodes=20",
             "sampling.episodes=20",
-            "deploy.episodes=200",
-            "deploy.intervals=20",
+            "deploy.episodes=50",
+            "deploy.intervals=10",
         ]);
         let g = Grid::load(&grid_file, &sets)?;
         let env = g.task.navigation().map_err(|e| anyhow!(e))?;
@@ -538,11 +547,10 @@ impl Bench {
                 format!("workers_{workers}"),
                 json!({
                     "wall_s": r.wall, "stage_s": r.stage_secs, "samples": p.samples,
+                    "most_workers_seen": p.most_workers,
                     "peak_pss_kib": p.total_kib, "coordinator_kib": p.coordinator_kib, "workers_kib": p.workers_kib,
-                    "peak_pss_all_workers_kib": p.all_workers_kib,
-                    "all_workers_coordinator_kib": p.all_workers_coordinator_kib,
-                    "all_workers_workers_kib": p.all_workers_workers_kib,
-                    "goal_kib": goal_kib,
+                    "shmem_kib": p.shmem_kib, "coordinator_anon_kib": p.coordinator_anon_kib,
+                    "workers_anon_kib": p.workers_anon_kib, "goal_kib": goal_kib,
                 }),
             );
             f.push(figure(
@@ -554,17 +562,17 @@ impl Bench {
                     list(&p.workers_kib)
                 ),
                 format!("goal ≤ {} MiB", mib(goal_kib)),
-                Some(p.total_kib <= goal_kib),
+                Some(p.total_kib <= goal_kib && p.most_workers == workers),
             ));
             f.push(figure(
-                format!("  {workers} workers: peak while all {workers} run"),
+                "    of which shared tables / coordinator heap / workers' heaps",
                 format!(
-                    "{} MiB (coordinator {} + workers {})",
-                    mib(p.all_workers_kib),
-                    mib(p.all_workers_coordinator_kib),
-                    list(&p.all_workers_workers_kib)
+                    "{} / {} / {} MiB",
+                    mib(p.shmem_kib),
+                    mib(p.coordinator_anon_kib),
+                    mib(p.workers_anon_kib)
                 ),
-                format!("{} samples", p.samples),
+                format!("{} samples, {} workers seen", p.samples, p.most_workers),
                 None,
             ));
         }
@@ -669,32 +677,44 @@ fn between(s: &str, open: &str, close: &str) -> Option<f64> {
 }
 
 /// One PSS sample of `pid` and its children (the workers).
-fn sample(pid: u32, workers: usize, peak: &mut PssPeak) {
-    let Some(coordinator) = pss_kib(pid) else {
+fn sample(pid: u32, peak: &mut PssPeak) {
+    let Some(coordinator) = rollup(pid) else {
         return;
     };
-    let kids: Vec<u64> = children(pid).into_iter().filter_map(pss_kib).collect();
-    let total = coordinator + kids.iter().sum::<u64>();
+    let kids: Vec<Rollup> = children(pid).into_iter().filter_map(rollup).collect();
+    let total = coordinator.pss + kids.iter().map(|k| k.pss).sum::<u64>();
     peak.samples += 1;
+    peak.most_workers = peak.most_workers.max(kids.len());
     if total > peak.total_kib {
         peak.total_kib = total;
-        peak.coordinator_kib = coordinator;
-        peak.workers_kib = kids.clone();
-    }
-    if kids.len() >= workers && total > peak.all_workers_kib {
-        peak.all_workers_kib = total;
-        peak.all_workers_coordinator_kib = coordinator;
-        peak.all_workers_workers_kib = kids;
+        peak.coordinator_kib = coordinator.pss;
+        peak.workers_kib = kids.iter().map(|k| k.pss).collect();
+        peak.shmem_kib = coordinator.shmem + kids.iter().map(|k| k.shmem).sum::<u64>();
+        peak.coordinator_anon_kib = coordinator.anon;
+        peak.workers_anon_kib = kids.iter().map(|k| k.anon).sum();
     }
 }
 
-/// The `Pss:` line of `/proc/<pid>/smaps_rollup`, KiB.
-fn pss_kib(pid: u32) -> Option<u64> {
+/// Lines of `/proc/<pid>/smaps_rollup`, KiB.
+struct Rollup {
+    pss: u64,
+    anon: u64,
+    shmem: u64,
+}
+
+fn rollup(pid: u32) -> Option<Rollup> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/smaps_rollup")).ok()?;
-    text.lines()
-        .find_map(|l| l.strip_prefix("Pss:"))
-        .and_then(|rest| rest.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
+    let field = |name: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|rest| rest.split_whitespace().next())
+            .and_then(|n| n.parse::<u64>().ok())
+    };
+    Some(Rollup {
+        pss: field("Pss:")?,
+        anon: field("Pss_Anon:").unwrap_or(0),
+        shmem: field("Pss_Shmem:").unwrap_or(0),
+    })
 }
 
 /// The child processes of `pid`, from every thread's `children` file.
