@@ -83,6 +83,8 @@ pub fn run(grid: &Path, sets: &[String], json_out: bool, a: &FarmArgs) -> Result
         say: !json_out,
     };
     let mut figures: Vec<Figure> = Vec::new();
+    // Other work on the machine skews every figure: say how busy it was.
+    let load_before = load_average();
     let mut out = Map::new();
     // The stages of `grid` cached in this store once `full` (or a warm-up)
     // has run.
@@ -98,6 +100,20 @@ pub fn run(grid: &Path, sets: &[String], json_out: bool, a: &FarmArgs) -> Result
         figures.extend(f);
     }
     drop(tmp);
+    let load_after = load_average();
+    out.insert(
+        "load_average".into(),
+        json!({ "before": load_before, "after": load_after }),
+    );
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    figures.push(figure(
+        "machine load (1-minute average) before / after",
+        format!("{} / {}", fmt_load(load_before), fmt_load(load_after)),
+        format!("{cores} cores; other work skews the figures"),
+        None,
+    ));
     if json_out {
         println!("{}", Value::Object(out));
     } else {
@@ -151,6 +167,20 @@ fn figure(
         goal: goal.into(),
         met,
     }
+}
+
+/// The 1-minute load average (`/proc/loadavg`).
+fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+fn fmt_load(l: Option<f64>) -> String {
+    l.map_or_else(|| "?".into(), |l| format!("{l:.2}"))
 }
 
 fn print_table(figures: &[Figure]) {
