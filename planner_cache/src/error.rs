@@ -15,8 +15,8 @@ pub enum CacheError {
     /// No Redis answered at the URL.
     #[error(
         "plan cache: cannot reach Redis at {url}: {reason}; start one (e.g. `redis-server --port <port> --save '' \
-         --appendonly no`, or `bash scripts/redis-test-server.sh start`), or leave out --plan-cache to use the \
-         default in-process cache"
+         --appendonly no`, or `bash scripts/redis-test-server.sh start`), or use `--plan-cache memory` (the \
+         default: an in-process cache per worker, same results)"
     )]
     Unreachable {
         /// The URL, password redacted.

@@ -1,0 +1,369 @@
+//! A small manipulation sweep through the real `capfarm` binary, two worker
+//! processes, with the plan cache off, in memory and in Redis: the datasets
+//! are equal bit for bit; a poisoned Redis entry is rejected and counted in
+//! the file's `plan_cache_*` attributes; Redis killed mid-sweep changes
+//! nothing. Needs `CAPFARM_TEST_REDIS_URL` (`scripts/test.sh` starts a
+//! redis-server and exports it) and `redis-server` / `redis-cli` on PATH.
+
+use capfarm_results::store::{AttrValue, DATASETS};
+use capfarm_results::ResultsFile;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::Duration;
+
+const GRID: &str = "configs/manipulation_q.toml";
+
+/// All 72 configurations, short schedules.
+const SMALL: &[&str] = &[
+    "--set",
+    "trials=2",
+    "--set",
+    "deploy.episodes=200",
+    "--set",
+    "pretrain.episodes=20000",
+    "--set",
+    "sampling.episodes=2000",
+];
+
+/// Long enough that Redis can be killed while the workers run.
+const LONGER: &[&str] = &[
+    "--set",
+    "trials=6",
+    "--set",
+    "deploy.episodes=4000",
+    "--set",
+    "pretrain.episodes=20000",
+    "--set",
+    "sampling.episodes=2000",
+];
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = repo()
+        .join("target")
+        .join("test-scratch")
+        .join(format!("manip-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// `capfarm sweep` of the manipulation grid into `out`, stages under `store`.
+fn sweep(out: &Path, store: &Path, cache: &str, sets: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_capfarm"));
+    c.current_dir(repo())
+        .args([
+            "sweep",
+            GRID,
+            "--workers",
+            "2",
+            "--quiet",
+            "--plan-cache",
+            cache,
+        ])
+        .args(sets)
+        .arg("--out")
+        .arg(out)
+        .arg("--store")
+        .arg(store);
+    c
+}
+
+fn ok(mut c: Command) -> Output {
+    let o = c.output().expect("capfarm runs");
+    assert!(
+        o.status.success(),
+        "capfarm failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+/// The URL of the shared test Redis, on database 3 (this test's own).
+fn test_redis() -> String {
+    let url = std::env::var("CAPFARM_TEST_REDIS_URL")
+        .expect("CAPFARM_TEST_REDIS_URL is not set: start Redis with `eval \"$(bash scripts/redis-test-server.sh start)\"`");
+    let base = match url.rsplit_once('/') {
+        Some((head, db))
+            if db.chars().all(|c| c.is_ascii_digit()) && head.len() > "redis://".len() =>
+        {
+            head
+        }
+        _ => url.trim_end_matches('/'),
+    };
+    format!("{base}/3")
+}
+
+fn redis_cli(url: &str, args: &[&str]) -> String {
+    let o = Command::new("redis-cli")
+        .args(["-u", url])
+        .args(args)
+        .output()
+        .expect("redis-cli runs");
+    assert!(
+        o.status.success(),
+        "redis-cli {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).trim().to_string()
+}
+
+/// Every dataset of every configuration, as bits.
+fn datasets(path: &Path) -> Vec<(usize, &'static str, Vec<usize>, Vec<u32>)> {
+    let f = ResultsFile::open(path).unwrap();
+    let mut all = Vec::new();
+    for c in &f.header().configs {
+        for name in DATASETS {
+            let d = f.dataset_bits(c.id, name).unwrap();
+            all.push((c.id, name, d.shape, d.values));
+        }
+    }
+    assert_eq!(all.len(), 72 * DATASETS.len());
+    all
+}
+
+fn assert_same(a: &Path, b: &Path) {
+    let (x, y) = (datasets(a), datasets(b));
+    for (p, q) in x.iter().zip(&y) {
+        assert!(
+            p == q,
+            "{} and {} differ in /configs/{:04}/{}",
+            a.display(),
+            b.display(),
+            p.0,
+            p.1
+        );
+    }
+}
+
+fn attr_u64(path: &Path, name: &str) -> u64 {
+    match ResultsFile::open(path).unwrap().root_attribute(name) {
+        Some(AttrValue::U64(v)) => v,
+        other => panic!("{}: attribute {name} is {other:?}", path.display()),
+    }
+}
+
+fn attr_str(path: &Path, name: &str) -> String {
+    match ResultsFile::open(path).unwrap().root_attribute(name) {
+        Some(AttrValue::Str(v)) => v,
+        other => panic!("{}: attribute {name} is {other:?}", path.display()),
+    }
+}
+
+#[test]
+fn off_memory_and_redis_give_the_same_datasets_and_a_poisoned_entry_is_rejected() {
+    let dir = scratch("tiers");
+    let url = test_redis();
+    redis_cli(&url, &["FLUSHDB"]);
+    let store = dir.join("policies.zarr");
+    let off = dir.join("off.h5");
+    let memory = dir.join("memory.h5");
+    let redis = dir.join("redis.h5");
+    ok(sweep(&off, &store, "off", SMALL));
+    ok(sweep(&memory, &store, "memory", SMALL));
+    ok(sweep(&redis, &store, &url, SMALL));
+    assert_same(&off, &memory);
+    assert_same(&off, &redis);
+
+    // Every lookup is counted in the file; each tier answers its own way.
+    let lookups = |p: &Path| {
+        [
+            "plan_cache_local_hits",
+            "plan_cache_redis_hits",
+            "plan_cache_misses",
+        ]
+        .iter()
+        .map(|n| attr_u64(p, n))
+        .sum::<u64>()
+    };
+    assert!(lookups(&off) > 0);
+    assert_eq!(
+        attr_u64(&off, "plan_cache_misses"),
+        lookups(&off),
+        "no cache: every lookup is planned"
+    );
+    assert_eq!(attr_u64(&off, "plan_cache_local_hits"), 0);
+    assert!(attr_u64(&memory, "plan_cache_local_hits") > 0);
+    assert_eq!(attr_u64(&memory, "plan_cache_redis_hits"), 0);
+    assert_eq!(attr_str(&memory, "plan_cache"), "memory");
+    assert_eq!(attr_str(&redis, "plan_cache"), url);
+    for p in [&off, &memory, &redis] {
+        assert_eq!(attr_u64(p, "plan_cache_rejected"), 0, "{}", p.display());
+    }
+
+    // Poison one entry the sweep wrote. A fresh stage store makes the
+    // coordinator plan again too, so the same lookups happen and the
+    // entry's family is fetched by some process.
+    let keys = redis_cli(
+        &url,
+        &["--scan", "--pattern", "capfarm:plan:v*:manipulation:*"],
+    );
+    let key = keys
+        .lines()
+        .next()
+        .expect("the Redis sweep stored plans")
+        .to_string();
+    assert_eq!(redis_cli(&url, &["SET", &key, "not a plan list"]), "OK");
+    let poisoned = dir.join("poisoned.h5");
+    ok(sweep(&poisoned, &dir.join("fresh.zarr"), &url, SMALL));
+    assert_same(&off, &poisoned);
+    assert!(
+        attr_u64(&poisoned, "plan_cache_rejected") >= 1,
+        "the poisoned entry was not counted"
+    );
+    assert!(attr_u64(&poisoned, "plan_cache_redis_hits") > 0);
+    assert_ne!(
+        redis_cli(&url, &["GET", &key]),
+        "not a plan list",
+        "the bad entry was overwritten"
+    );
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A private redis-server, killed on drop.
+struct PrivateRedis(Child);
+
+impl PrivateRedis {
+    fn start(port: u16) -> PrivateRedis {
+        let child = Command::new("redis-server")
+            .args([
+                "--port",
+                &port.to_string(),
+                "--bind",
+                "127.0.0.1",
+                "--save",
+                "",
+                "--appendonly",
+                "no",
+            ])
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("redis-server starts (install redis-server)");
+        let r = PrivateRedis(child);
+        let url = format!("redis://127.0.0.1:{port}/0");
+        for _ in 0..200 {
+            let pong = Command::new("redis-cli")
+                .args(["-u", &url, "PING"])
+                .output()
+                .unwrap();
+            if String::from_utf8_lossy(&pong.stdout).trim() == "PONG" {
+                return r;
+            }
+            std::thread::sleep(Duration::from_millis(25));
+        }
+        panic!("the private redis-server on port {port} did not answer");
+    }
+
+    fn kill(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Drop for PrivateRedis {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+fn journal_units_written(out: &Path) -> bool {
+    let mut j = out.as_os_str().to_owned();
+    j.push(".journal");
+    std::fs::metadata(PathBuf::from(j))
+        .map(|m| m.len() > 24)
+        .unwrap_or(false)
+}
+
+#[test]
+fn redis_killed_mid_sweep_changes_nothing() {
+    let dir = scratch("kill");
+    let store = dir.join("policies.zarr");
+    let reference = dir.join("memory.h5");
+    ok(sweep(&reference, &store, "memory", LONGER));
+
+    let port = free_port();
+    let mut redis = PrivateRedis::start(port);
+    let url = format!("redis://127.0.0.1:{port}/0");
+    let out = dir.join("killed.h5");
+    let mut c = sweep(&out, &store, &url, LONGER);
+    c.args(["--checkpoint-secs", "3600"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    let mut child = c.spawn().unwrap();
+    // Once the first unit is in the journal the workers are running.
+    while !journal_units_written(&out) {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the sweep ended before it wrote a unit"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let running = child.try_wait().unwrap().is_none();
+    redis.kill();
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert!(
+        status.success(),
+        "the sweep failed after Redis was killed: {stderr}"
+    );
+    assert!(
+        running,
+        "the sweep finished before Redis was killed; lengthen LONGER"
+    );
+    assert!(
+        stderr.contains("lost Redis"),
+        "no worker warned that Redis was lost: {stderr}"
+    );
+    let warnings = stderr.matches("lost Redis").count();
+    assert!(
+        warnings <= 3,
+        "each process warns once (2 workers + respawns at most): {stderr}"
+    );
+    assert_same(&reference, &out);
+}
+
+#[test]
+fn unreachable_redis_is_one_line_before_anything_is_written() {
+    let dir = scratch("unreachable");
+    let out = dir.join("never.h5");
+    let port = free_port();
+    let url = format!("redis://user:hunter2@127.0.0.1:{port}/0");
+    let o = sweep(&out, &dir.join("p.zarr"), &url, SMALL)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains(&format!("127.0.0.1:{port}")) && err.contains("--plan-cache memory"),
+        "{err}"
+    );
+    assert!(!err.contains("hunter2"), "the password leaked: {err}");
+    assert!(!out.exists(), "a results file was written");
+    let bad = sweep(&out, &dir.join("p.zarr"), "memcached://x", SMALL)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("expected off, memory or redis://"));
+}
