@@ -8,5 +8,6 @@ bash scripts/setup.sh --test
 eval "$(bash scripts/redis-test-server.sh start)"
 trap 'bash scripts/redis-test-server.sh stop' EXIT
 echo "redis for tests: $CAPFARM_TEST_REDIS_URL" >&2
-cargo build --release --bin capfarm
-cargo test --workspace --release "$@"
+# The test profile is optimised (opt-level 2, no LTO: see Cargo.toml), so
+# the long-running end-to-end tests are fast without a release build.
+cargo test --workspace "$@"
