@@ -18,6 +18,8 @@ pub enum Target {
     /// The farm: full sweep, 1 vs 2 workers, PSS on a large map, per-unit
     /// overhead (`--only` picks parts).
     Farm,
+    /// A whole manipulation sweep with the plan cache off / memory / Redis, side by side, and hit rates.
+    PlanCache,
 }
 
 /// Arguments of `capfarm bench`.
@@ -46,6 +48,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     match a.target {
         Target::Navigation => navigation(a),
         Target::Farm => super::bench_farm::run(&a.grid, &a.sets, a.json, &a.farm),
+        Target::PlanCache => super::bench_plan_cache::run(&a.grid, &a.sets, None, a.json),
     }
 }
 

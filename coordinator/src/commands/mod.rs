@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_farm;
+pub mod bench_plan_cache;
 pub mod grid;
 pub mod progress;
 pub mod sweep;
