@@ -19,6 +19,7 @@ pub mod metrics;
 pub mod params;
 pub mod pretrain;
 pub mod qlearning;
+pub mod qtable;
 pub mod seed;
 pub mod tables;
 pub mod trial;

@@ -62,7 +62,13 @@ pub fn update(
     } else {
         max(&q[s2 * n_actions..(s2 + 1) * n_actions])
     };
-    let cell = &mut q[s * n_actions + a];
+    update_cell(&mut q[s * n_actions + a], r, next, alpha, gamma);
+}
+
+/// The update of one cell given `max_a' Q(s',a')` (`next`, 0 at a terminal
+/// state): `Q ← Q + α (r + γ·next − Q)` (eq. 2.12).
+#[inline]
+pub fn update_cell(cell: &mut f32, r: f32, next: f32, alpha: f32, gamma: f32) {
     *cell += alpha * (r + gamma * next - *cell);
 }
 

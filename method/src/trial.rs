@@ -8,6 +8,7 @@ use crate::exploration::{choose_action, Decision, EnabledActions};
 use crate::metrics::{interval_means, label_metrics};
 use crate::params::{linear, TrialSpec};
 use crate::qlearning;
+use crate::qtable::CowQTable;
 use crate::seed::stream;
 use crate::tables::TablesView;
 use capfarm_tasks::Env;
@@ -65,10 +66,12 @@ pub fn run_trial<E: Env>(
     );
     assert_eq!(env.n_actions(), n_actions);
 
-    // The agent: a copy of one pre-trained Q (§4.5.4).
-    let mut q = tables
-        .q_table(spec.init_policy.table_index(n_comb))
-        .to_vec();
+    // The agent: a copy of one pre-trained Q (§4.5.4), copy-on-write over
+    // the shared table.
+    let mut q = CowQTable::new(
+        tables.q_table(spec.init_policy.table_index(n_comb)),
+        n_actions,
+    );
     let required: Vec<u32> = (0..n_actions)
         .map(|a| env.required_capabilities(a))
         .collect();
@@ -108,21 +111,23 @@ pub fn run_trial<E: Env>(
                 estimate: c_est,
                 ..decision_base
             };
-            let row = &q[s * n_actions..(s + 1) * n_actions];
-            let (a, explored) =
-                choose_action(spec.exploration, row, s, &d, &enabled, tables, &mut rng);
-            let step = env.step(a);
-            qlearning::update(
-                &mut q,
-                n_actions,
+            let (a, explored) = choose_action(
+                spec.exploration,
+                q.row(s),
                 s,
-                a,
-                step.reward,
-                step.obs,
-                step.terminated,
-                p.alpha,
-                p.gamma,
+                &d,
+                &enabled,
+                tables,
+                &mut rng,
             );
+            let step = env.step(a);
+            // Q-learning (eq. 2.12), no bootstrap from a terminal state.
+            let next = if step.terminated {
+                0.0
+            } else {
+                qlearning::max(q.row(step.obs))
+            };
+            qlearning::update_cell(&mut q.row_mut(s)[a], step.reward, next, p.alpha, p.gamma);
             if !explored {
                 out.estimated_steps += 1;
                 if estimate.observe(tables, s, a) && p.belief == crate::BeliefPolicy::Deterministic

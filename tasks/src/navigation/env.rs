@@ -6,6 +6,7 @@ use crate::env::{Env, Step};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use statrs::distribution::{ContinuousCDF, Normal};
+use std::sync::Arc;
 
 /// Capability names, in bit order: `c_fast` is bit 0, `c_open` bit 1.
 pub const CAPABILITY_NAMES: [&str; 2] = ["c_fast", "c_open"];
@@ -45,17 +46,19 @@ pub enum DistanceStatus {
 /// `|S| = nodes × 3 × 2^doors`.
 #[derive(Debug, Clone)]
 pub struct NavigationEnv {
-    map: NavigationMap,
-    p: NavigationParams,
+    // The task definition is shared (`Arc`) so that cloning an environment
+    // for a new trial costs no parsing and no copying.
+    map: Arc<NavigationMap>,
+    p: Arc<NavigationParams>,
     rewards: Rewards,
     required: [u32; 9],
     caps: u32,
     rng: Xoshiro256PlusPlus,
     /// `moves[(node << n_doors | open) * 8 + a]`: (node reached, units moved)
     /// by drive `a` (0–7) with the doors in `open`.
-    moves: Vec<(u32, u32)>,
+    moves: Arc<[(u32, u32)]>,
     /// `status_cdf[d] = (P(close), P(close or safe))` at true distance `d`.
-    status_cdf: Vec<(f64, f64)>,
+    status_cdf: Arc<[(f64, f64)]>,
     // Episode state.
     node: usize,
     /// Units of path the human is behind the robot after the step.
@@ -107,7 +110,7 @@ impl NavigationEnv {
         if !(params.distance_noise_sigma.is_finite() && params.distance_noise_sigma >= 0.0) {
             return Err("task.distance_noise_sigma must be a non-negative number".into());
         }
-        let status_cdf = (0..=MAX_TABLED_DISTANCE)
+        let status_cdf: Arc<[(f64, f64)]> = (0..=MAX_TABLED_DISTANCE)
             .map(|d| status_probabilities(d, &params))
             .collect();
         let n_doors = map.n_doors();
@@ -120,11 +123,11 @@ impl NavigationEnv {
             }
         }
         Ok(NavigationEnv {
-            moves,
+            moves: moves.into(),
             status_cdf,
             rewards: params.rewards.clone(),
-            map,
-            p: params,
+            map: Arc::new(map),
+            p: Arc::new(params),
             required,
             caps: 0,
             rng: Xoshiro256PlusPlus::seed_from_u64(0),
