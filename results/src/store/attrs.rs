@@ -83,3 +83,80 @@ pub(crate) fn read(f: &File, name: &str) -> Option<AttrValue> {
         .ok()
         .map(|s| AttrValue::Str(s.as_str().to_string()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::AttrValue;
+    use crate::store::{ConfigMeta, ResultsFile, ResultsStore, StoreError, SweepHeader};
+
+    fn header() -> SweepHeader {
+        SweepHeader {
+            capfarm_version: "test".into(),
+            grid: "g".into(),
+            grid_hash: "h".into(),
+            grid_toml: String::new(),
+            capabilities: vec!["c".into()],
+            configs: vec![ConfigMeta {
+                id: 0,
+                task: "manipulation".into(),
+                algorithm: "q".into(),
+                init_policy: "1".into(),
+                true_capabilities: vec![1],
+                estimator: "action".into(),
+                exploration: "rl".into(),
+            }],
+            trials: 1,
+            episodes: 1,
+            intervals: 1,
+        }
+    }
+
+    #[test]
+    fn root_attributes_reach_the_file_at_finish_and_can_be_replaced() {
+        let dir = std::env::temp_dir().join(format!("capfarm-attrs-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let path = dir.join("r.h5");
+        let mut s = ResultsStore::open(&path, &header(), false).unwrap();
+        s.set_root_attributes(&[
+            ("plan_cache", AttrValue::Str("memory".into())),
+            ("plan_cache_misses", AttrValue::U64(7)),
+        ])
+        .unwrap();
+        assert!(matches!(
+            s.set_root_attributes(&[("grid", AttrValue::U64(1))]),
+            Err(StoreError::BadAttribute(_))
+        ));
+        assert!(s
+            .set_root_attributes(&[("x", AttrValue::Str("a\0b".into()))])
+            .is_err());
+        // Not in the file before a checkpoint.
+        assert_eq!(
+            ResultsFile::open(&path)
+                .unwrap()
+                .root_attribute("plan_cache_misses"),
+            None
+        );
+        s.finish().unwrap();
+        let f = ResultsFile::open(&path).unwrap();
+        assert_eq!(
+            f.root_attribute("plan_cache_misses"),
+            Some(AttrValue::U64(7))
+        );
+        assert_eq!(
+            f.root_attribute("plan_cache"),
+            Some(AttrValue::Str("memory".into()))
+        );
+        drop(f);
+        let mut s = ResultsStore::open(&path, &header(), false).unwrap();
+        s.set_root_attributes(&[("plan_cache_misses", AttrValue::U64(9))])
+            .unwrap();
+        s.finish().unwrap();
+        let f = ResultsFile::open(&path).unwrap();
+        assert_eq!(
+            f.root_attribute("plan_cache_misses"),
+            Some(AttrValue::U64(9))
+        );
+        assert_eq!(f.header().grid, "g", "the header is intact");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
