@@ -59,7 +59,9 @@ fn main() -> ExitCode {
         Command::Trial(a) => commands::trial::run(a),
         Command::Sweep(a) => commands::sweep::run(a),
         Command::Resume(a) => commands::sweep::resume(a),
-        Command::Worker(a) => farm::worker(&a.service, a.index, a.prefault).map_err(anyhow::Error::msg),
+        Command::Worker(a) => {
+            farm::worker(&a.service, a.index, a.prefault).map_err(anyhow::Error::msg)
+        }
         Command::Bench(a) => commands::bench::run(a),
         Command::Report(a) => a.run().map_err(anyhow::Error::msg),
         Command::Plot(a) => a.run().map_err(anyhow::Error::msg),

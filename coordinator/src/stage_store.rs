@@ -23,7 +23,10 @@ impl ZarrCache {
     /// Opens (or creates) the store at `path`.
     pub fn open(path: &Path) -> Result<ZarrCache> {
         let store = PolicyStore::open(path).map_err(|e| anyhow::anyhow!("{e}"))?;
-        Ok(ZarrCache { store, saved: Vec::new() })
+        Ok(ZarrCache {
+            store,
+            saved: Vec::new(),
+        })
     }
 
     fn array(stage: &Stage, name: &str, shape: &[u64]) -> Result<ArrayData> {
@@ -37,13 +40,31 @@ impl ZarrCache {
                 a.shape,
                 shape
             ),
-            None => bail!("policy store: {}/{} has no array `{name}`", stage.kind, stage.key),
+            None => bail!(
+                "policy store: {}/{} has no array `{name}`",
+                stage.kind,
+                stage.key
+            ),
         }
     }
 
-    fn save(&mut self, kind: &str, key: &str, attributes: Map<String, Value>, arrays: Vec<NamedArray>) -> Result<()> {
-        let stage = Stage { kind: kind.into(), key: key.into(), attributes, arrays };
-        let size = self.store.save(&stage).map_err(|e| anyhow::anyhow!("{e}"))?;
+    fn save(
+        &mut self,
+        kind: &str,
+        key: &str,
+        attributes: Map<String, Value>,
+        arrays: Vec<NamedArray>,
+    ) -> Result<()> {
+        let stage = Stage {
+            kind: kind.into(),
+            key: key.into(),
+            attributes,
+            arrays,
+        };
+        let size = self
+            .store
+            .save(&stage)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         self.saved.push((kind.to_string(), size));
         Ok(())
     }
@@ -61,10 +82,18 @@ fn attributes(grid: &Grid, what: Value) -> Map<String, Value> {
 
 impl StageCache for ZarrCache {
     fn load_q(&mut self, key: &str, d: TableDims) -> Result<Option<Vec<f32>>> {
-        let Some(stage) = self.store.load("pretrain", key).map_err(|e| anyhow::anyhow!("{e}"))? else {
+        let Some(stage) = self
+            .store
+            .load("pretrain", key)
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+        else {
             return Ok(None);
         };
-        let shape = [d.n_combinations() as u64 + 1, d.n_states as u64, d.n_actions as u64];
+        let shape = [
+            d.n_combinations() as u64 + 1,
+            d.n_states as u64,
+            d.n_actions as u64,
+        ];
         match Self::array(&stage, "q", &shape)? {
             ArrayData::F32(v) => Ok(Some(v)),
             _ => bail!("policy store: pretrain/{key} array `q` is not float32"),
@@ -72,30 +101,58 @@ impl StageCache for ZarrCache {
     }
 
     fn save_q(&mut self, key: &str, d: TableDims, q: &[f32], grid: &Grid) -> Result<()> {
-        let shape = vec![d.n_combinations() as u64 + 1, d.n_states as u64, d.n_actions as u64];
-        let arrays = vec![NamedArray { name: "q".into(), shape, data: ArrayData::F32(q.to_vec()) }];
+        let shape = vec![
+            d.n_combinations() as u64 + 1,
+            d.n_states as u64,
+            d.n_actions as u64,
+        ];
+        let arrays = vec![NamedArray {
+            name: "q".into(),
+            shape,
+            data: ArrayData::F32(q.to_vec()),
+        }];
         let attrs = attributes(grid, json!(grid.pretrain));
         self.save("pretrain", key, attrs, arrays)
     }
 
     fn load_counts(&mut self, key: &str, d: TableDims) -> Result<Option<SampleCounts>> {
-        let Some(stage) = self.store.load("sampling", key).map_err(|e| anyhow::anyhow!("{e}"))? else {
+        let Some(stage) = self
+            .store
+            .load("sampling", key)
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+        else {
             return Ok(None);
         };
         let k = d.n_combinations() as u64;
         let a = Self::array(&stage, "action_counts", &[k, d.n_actions as u64])?;
         let s = Self::array(&stage, "state_counts", &[k, d.n_states as u64])?;
         match (a, s) {
-            (ArrayData::U64(actions), ArrayData::U64(states)) => Ok(Some(SampleCounts { actions, states })),
+            (ArrayData::U64(actions), ArrayData::U64(states)) => {
+                Ok(Some(SampleCounts { actions, states }))
+            }
             _ => bail!("policy store: sampling/{key} counts are not uint64"),
         }
     }
 
-    fn save_counts(&mut self, key: &str, d: TableDims, c: &SampleCounts, grid: &Grid) -> Result<()> {
+    fn save_counts(
+        &mut self,
+        key: &str,
+        d: TableDims,
+        c: &SampleCounts,
+        grid: &Grid,
+    ) -> Result<()> {
         let k = d.n_combinations() as u64;
         let arrays = vec![
-            NamedArray { name: "action_counts".into(), shape: vec![k, d.n_actions as u64], data: ArrayData::U64(c.actions.clone()) },
-            NamedArray { name: "state_counts".into(), shape: vec![k, d.n_states as u64], data: ArrayData::U64(c.states.clone()) },
+            NamedArray {
+                name: "action_counts".into(),
+                shape: vec![k, d.n_actions as u64],
+                data: ArrayData::U64(c.actions.clone()),
+            },
+            NamedArray {
+                name: "state_counts".into(),
+                shape: vec![k, d.n_states as u64],
+                data: ArrayData::U64(c.states.clone()),
+            },
         ];
         let attrs = attributes(grid, json!(grid.sampling));
         self.save("sampling", key, attrs, arrays)

@@ -149,21 +149,3 @@ pub trait StageCache {
         grid: &Grid,
     ) -> Result<()>;
 }
-
-/// No cache: every run computes its stages.
-pub struct NoCache;
-
-impl StageCache for NoCache {
-    fn load_q(&mut self, _: &str, _: TableDims) -> Result<Option<Vec<f32>>> {
-        Ok(None)
-    }
-    fn save_q(&mut self, _: &str, _: TableDims, _: &[f32], _: &Grid) -> Result<()> {
-        Ok(())
-    }
-    fn load_counts(&mut self, _: &str, _: TableDims) -> Result<Option<SampleCounts>> {
-        Ok(None)
-    }
-    fn save_counts(&mut self, _: &str, _: TableDims, _: &SampleCounts, _: &Grid) -> Result<()> {
-        Ok(())
-    }
-}

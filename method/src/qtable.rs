@@ -22,7 +22,7 @@ pub struct CowQTable<'a> {
 impl<'a> CowQTable<'a> {
     /// A table that reads `base` (`[S][A]`) until written.
     pub fn new(base: &'a [f32], n_actions: usize) -> Self {
-        assert!(n_actions > 0 && base.len() % n_actions == 0);
+        assert!(n_actions > 0 && base.len().is_multiple_of(n_actions));
         let rows = base.len() / n_actions;
         CowQTable {
             base,

@@ -85,16 +85,18 @@ impl TaskDef {
         cache: &Arc<PlanCache>,
         work: W,
     ) -> Result<W::Output, String> {
-        match self {
-            TaskDef::Navigation { .. } => {
-                let env = self.navigation()?;
-                Ok(work.run(move || env.clone()))
-            }
+        Ok(self.prototype(cache)?.with_env(work))
+    }
+
+    /// Builds the task's environment once (parsing and validating it), to
+    /// be cloned for every trial: see [`EnvPrototype`].
+    pub fn prototype(&self, cache: &Arc<PlanCache>) -> Result<EnvPrototype, String> {
+        Ok(match self {
+            TaskDef::Navigation { .. } => EnvPrototype::Navigation(self.navigation()?),
             TaskDef::Manipulation { .. } => {
-                let env = self.manipulation(Arc::clone(cache))?;
-                Ok(work.run(move || env.clone()))
+                EnvPrototype::Manipulation(self.manipulation(Arc::clone(cache))?)
             }
-        }
+        })
     }
 
     /// The task's shape: (states, actions, capability names).
@@ -126,4 +128,24 @@ pub struct TaskShape {
     pub n_actions: usize,
     /// Capability names, in bit order.
     pub capabilities: Vec<&'static str>,
+}
+
+/// A built environment of any task, cloned for each piece of work (a
+/// clone shares the parsed task definition, so it is cheap).
+#[derive(Debug, Clone)]
+pub enum EnvPrototype {
+    /// The navigation task.
+    Navigation(crate::navigation::NavigationEnv),
+    /// The manipulation task.
+    Manipulation(crate::manipulation::ManipulationEnv),
+}
+
+impl EnvPrototype {
+    /// Runs `work` on clones of this environment, monomorphised.
+    pub fn with_env<W: WithEnv>(&self, work: W) -> W::Output {
+        match self {
+            EnvPrototype::Navigation(env) => work.run(|| env.clone()),
+            EnvPrototype::Manipulation(env) => work.run(|| env.clone()),
+        }
+    }
 }

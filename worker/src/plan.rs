@@ -4,7 +4,7 @@
 use capfarm_method::tables::TableDims;
 use capfarm_method::{run_trial, TablesView, TrialOutput, TrialSpec};
 use capfarm_planner::{CacheError, CacheSettings, CacheStats, PlanCache};
-use capfarm_tasks::task_def::WithEnv;
+use capfarm_tasks::task_def::{EnvPrototype, WithEnv};
 use capfarm_tasks::{Env, TaskDef};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -107,6 +107,8 @@ pub struct WorkerHeader {
 pub struct UnitRunner<'p> {
     plan: &'p SweepPlan,
     cache: Arc<PlanCache>,
+    /// The task's environment, built once and cloned per unit.
+    proto: EnvPrototype,
 }
 
 impl<'p> UnitRunner<'p> {
@@ -120,7 +122,8 @@ impl<'p> UnitRunner<'p> {
                 plan.dims.n_states, plan.dims.n_actions, shape.n_states, shape.n_actions
             ));
         }
-        Ok(UnitRunner { plan, cache })
+        let proto = plan.task.prototype(&cache)?;
+        Ok(UnitRunner { plan, cache, proto })
     }
 
     /// Runs configuration `config`'s trial with `seed` against `tables`.
@@ -136,9 +139,7 @@ impl<'p> UnitRunner<'p> {
                 self.plan.specs.len()
             )
         })?;
-        self.plan
-            .task
-            .with_env(&self.cache, Trial { tables, spec, seed })
+        Ok(self.proto.with_env(Trial { tables, spec, seed }))
     }
 
     /// The plan cache's statistics so far (all units of this runner).

@@ -39,6 +39,9 @@ pub struct BenchArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// The Zarr store of pre-trained tables (computed once, then reused).
+    #[arg(long, default_value = "runs/policies.zarr")]
+    store: PathBuf,
     #[command(flatten)]
     farm: super::bench_farm::FarmArgs,
 }
@@ -54,16 +57,27 @@ pub fn run(a: &BenchArgs) -> Result<()> {
 
 fn navigation(a: &BenchArgs) -> Result<()> {
     let g = Grid::load(&a.grid, &a.sets)?;
-    let prepared = stages::prepare(&g, &mut stages::NoCache)?;
+    super::ensure_parent(&a.store)?;
+    let prepared = stages::prepare(&g, &mut crate::stage_store::ZarrCache::open(&a.store)?)?;
     let view = prepared.tables.view();
     let mut rates = serde_json::Map::new();
     for &est in Estimator::ALL {
         let config = g
             .configs
             .iter()
-            .find(|c| c.estimator == est && c.exploration == Exploration::RlcPolicy && c.init_policy == InitPolicy::Random)
+            .find(|c| {
+                c.estimator == est
+                    && c.exploration == Exploration::RlcPolicy
+                    && c.init_policy == InitPolicy::Random
+            })
             .or_else(|| g.configs.iter().find(|c| c.estimator == est))
-            .ok_or_else(|| anyhow!("grid `{}` has no configuration with estimator {}", g.name, est.name()))?;
+            .ok_or_else(|| {
+                anyhow!(
+                    "grid `{}` has no configuration with estimator {}",
+                    g.name,
+                    est.name()
+                )
+            })?;
         let mut spec = g.spec(config);
         spec.deploy.episodes = a.episodes;
         let mut env = g.task.navigation().map_err(|e| anyhow!(e))?;
@@ -77,7 +91,11 @@ fn navigation(a: &BenchArgs) -> Result<()> {
             best = best.max(rate);
         }
         if !a.json {
-            println!("{:<13} {:>8.2} M env steps/s (one core)", est.name(), best / 1e6);
+            println!(
+                "{:<13} {:>8.2} M env steps/s (one core)",
+                est.name(),
+                best / 1e6
+            );
         }
         rates.insert(est.name().into(), json!(best));
     }

@@ -27,3 +27,17 @@ impl GridSource {
         crate::grid::Grid::load(&self.grid, &self.sets)
     }
 }
+
+/// Creates the directory that `path` will be written into.
+pub fn ensure_parent(path: &std::path::Path) -> anyhow::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| {
+            anyhow::anyhow!(
+                "cannot create directory `{}` for `{}`: {e}",
+                dir.display(),
+                path.display()
+            )
+        })?;
+    }
+    Ok(())
+}

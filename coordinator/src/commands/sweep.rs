@@ -304,8 +304,12 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     let writer =
         std::thread::spawn(move || write_results(store, rx, attrs_rx, progress, checkpoint_every));
 
-    let run = start_pool(&worker_header, &prepared.tables.block, n_workers)
-        .and_then(|mut pool| pool.run(units, &tx, &stop));
+    let run = start_pool(&worker_header, &prepared.tables.block, n_workers).and_then(|mut pool| {
+        // The tables are in shared memory now: free the coordinator's copy
+        // so they exist once in RAM while the sweep runs.
+        drop(prepared);
+        pool.run(units, &tx, &stop)
+    });
     // Dropping the pool reaps the workers: their statistics are final.
     let mut cache_stats = earlier;
     if plans {
@@ -416,14 +420,24 @@ fn write_results(
             match ev {
                 PoolEvent::Done(u, out) => batch.push((u, out)),
                 PoolEvent::Failed(u, msg) => {
-                    w.failures.push(format!("config {} trial {}: {msg}", u.config, u.trial));
+                    w.failures
+                        .push(format!("config {} trial {}: {msg}", u.config, u.trial));
                     progress.unit_failed();
                 }
-                PoolEvent::WorkerDied { index, pid, status, units } => {
+                PoolEvent::WorkerDied {
+                    index,
+                    pid,
+                    status,
+                    units,
+                } => {
                     progress.note(format!("worker {index} (pid {pid}) died ({status}); its units {units:?} go to another worker"));
                 }
             }
-            next = if taken < BATCH { rx.try_recv().ok() } else { None };
+            next = if taken < BATCH {
+                rx.try_recv().ok()
+            } else {
+                None
+            };
         }
         if !batch.is_empty() {
             let records: Vec<UnitRecord<'_>> = batch

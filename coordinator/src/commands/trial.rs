@@ -26,6 +26,9 @@ pub struct TrialArgs {
     /// `redis://[user:password@]host:port/db`. Never changes results.
     #[arg(long, value_name = "off|memory|redis://...", default_value = "memory", value_parser = PlanCacheChoice::parse)]
     plan_cache: PlanCacheChoice,
+    /// The Zarr store of pre-trained tables (computed once, then reused).
+    #[arg(long, default_value = "runs/policies.zarr")]
+    store: std::path::PathBuf,
 }
 
 /// Runs `capfarm trial`.
@@ -50,7 +53,9 @@ pub fn run(a: &TrialArgs) -> Result<()> {
         PlanCacheChoice::Off
     };
     let cache = Arc::new(choice.connect(g.task.name()).map_err(|e| anyhow!("{e}"))?);
-    let prepared = stages::prepare_with(&g, &mut stages::NoCache, &cache)?;
+    super::ensure_parent(&a.store)?;
+    let mut store = crate::stage_store::ZarrCache::open(&a.store)?;
+    let prepared = stages::prepare_with(&g, &mut store, &cache)?;
     let view = prepared.tables.view();
     let plan = capfarm_worker::SweepPlan {
         task: g.task.clone(),

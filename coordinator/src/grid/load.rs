@@ -20,10 +20,17 @@ fn read_inner(path: &Path, chain: &mut Vec<PathBuf>) -> Result<Table> {
         .canonicalize()
         .with_context(|| format!("cannot read grid file `{}`", path.display()))?;
     if chain.contains(&canonical) {
-        bail!("grid file `{}` includes itself (through {})", path.display(), chain.len());
+        bail!(
+            "grid file `{}` includes itself (through {})",
+            path.display(),
+            chain.len()
+        );
     }
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read grid file `{}`", path.display()))?;
-    let mut table: Table = text.parse().map_err(|e: toml::de::Error| toml_error(path, &text, &e))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read grid file `{}`", path.display()))?;
+    let mut table: Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| toml_error(path, &text, &e))?;
     let Some(include) = table.remove("include") else {
         return Ok(table);
     };
@@ -71,7 +78,11 @@ pub fn merge(base: &mut Table, over: Table) {
 pub fn key_paths(t: &Table) -> Vec<String> {
     fn walk(prefix: &str, t: &Table, out: &mut Vec<String>) {
         for (k, v) in t {
-            let path = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            let path = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
             if let Value::Table(sub) = v {
                 walk(&path, sub, out);
             }
@@ -98,7 +109,10 @@ pub fn apply_overrides(t: &mut Table, sets: &[String]) -> Result<()> {
         for (i, part) in parts.iter().enumerate() {
             let last = i + 1 == parts.len();
             if !cur.contains_key(*part) {
-                bail!("--set {key}: unknown key; nearest valid keys: {}", nearest(key, &all).join(", "));
+                bail!(
+                    "--set {key}: unknown key; nearest valid keys: {}",
+                    nearest(key, &all).join(", ")
+                );
             }
             if last {
                 let old = cur.get(*part).expect("checked");
@@ -127,13 +141,20 @@ fn coerce(key: &str, old: &Value, new: Value) -> Result<Value> {
     Ok(match (old, new) {
         (Value::Float(_), Value::Integer(i)) => Value::Float(i as f64),
         (o, n) if std::mem::discriminant(o) == std::mem::discriminant(&n) => n,
-        (o, n) => bail!("--set {key}: expected a {}, got {} `{n}`", o.type_str(), n.type_str()),
+        (o, n) => bail!(
+            "--set {key}: expected a {}, got {} `{n}`",
+            o.type_str(),
+            n.type_str()
+        ),
     })
 }
 
 /// The up-to-three valid keys closest to `key` (Jaro–Winkler, `strsim`).
 pub fn nearest(key: &str, valid: &[String]) -> Vec<String> {
-    let mut scored: Vec<(f64, &String)> = valid.iter().map(|v| (strsim::jaro_winkler(key, v), v)).collect();
+    let mut scored: Vec<(f64, &String)> = valid
+        .iter()
+        .map(|v| (strsim::jaro_winkler(key, v), v))
+        .collect();
     scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(b.1)));
     scored.into_iter().take(3).map(|(_, v)| v.clone()).collect()
 }
@@ -155,14 +176,28 @@ mod tests {
 
     #[test]
     fn overrides_check_keys_and_types() {
-        let mut t = table("trials = 30\n[deploy]\nepisodes = 100\nalpha = 0.3\nbelief = \"deterministic\"\n");
-        apply_overrides(&mut t, &["trials=3".into(), "deploy.alpha=1".into(), "deploy.belief=stochastic".into()]).unwrap();
+        let mut t = table(
+            "trials = 30\n[deploy]\nepisodes = 100\nalpha = 0.3\nbelief = \"deterministic\"\n",
+        );
+        apply_overrides(
+            &mut t,
+            &[
+                "trials=3".into(),
+                "deploy.alpha=1".into(),
+                "deploy.belief=stochastic".into(),
+            ],
+        )
+        .unwrap();
         assert_eq!(t["trials"].as_integer(), Some(3));
         assert_eq!(t["deploy"]["alpha"].as_float(), Some(1.0));
         assert_eq!(t["deploy"]["belief"].as_str(), Some("stochastic"));
-        let err = apply_overrides(&mut t, &["deploy.episode=5".into()]).unwrap_err().to_string();
+        let err = apply_overrides(&mut t, &["deploy.episode=5".into()])
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("deploy.episodes"), "{err}");
-        let err = apply_overrides(&mut t, &["trials=many".into()]).unwrap_err().to_string();
+        let err = apply_overrides(&mut t, &["trials=many".into()])
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("expected a integer"), "{err}");
     }
 }

@@ -331,7 +331,7 @@ fn validate_deploy(d: &DeployParams, n: usize) -> Result<(), String> {
     if d.intervals == 0 {
         return Err("intervals must be at least 1".into());
     }
-    if !(d.tau > 0.0) {
+    if d.tau.is_nan() || d.tau <= 0.0 {
         return Err(format!(
             "tau = {}: the softmax temperature must be positive",
             d.tau
