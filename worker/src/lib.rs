@@ -39,3 +39,15 @@ pub fn init_warnings() {
         .without_time()
         .try_init();
 }
+
+/// Returns memory freed by the allocator to the operating system (glibc's
+/// `malloc_trim`), after one-off work such as parsing a large map, so that
+/// a long-running process's resident memory reflects what it still uses.
+pub fn release_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only releases free heap pages; it has no
+    // preconditions.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}

@@ -48,6 +48,9 @@ pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Re
     };
     let runner =
         UnitRunner::new(plan, Arc::new(cache)).map_err(|e| format!("worker {index}: {e}"))?;
+    // Building the environment parsed the task (the map's TOML): give that
+    // transient memory back, so a worker's private memory stays small.
+    crate::release_freed_memory();
     let stats_file = header
         .stats_dir
         .as_deref()

@@ -308,6 +308,7 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
         // The tables are in shared memory now: free the coordinator's copy
         // so they exist once in RAM while the sweep runs.
         drop(prepared);
+        capfarm_worker::release_freed_memory();
         pool.run(units, &tx, &stop)
     });
     // Dropping the pool reaps the workers: their statistics are final.
