@@ -29,10 +29,11 @@ impl ZarrCache {
         })
     }
 
-    fn array(stage: &Stage, name: &str, shape: &[u64]) -> Result<ArrayData> {
-        let a = stage.arrays.iter().find(|a| a.name == name);
-        match a {
-            Some(a) if a.shape == shape => Ok(a.data.clone()),
+    /// Takes array `name` of `shape` out of `stage`.
+    fn take_array(stage: &mut Stage, name: &str, shape: &[u64]) -> Result<ArrayData> {
+        let i = stage.arrays.iter().position(|a| a.name == name);
+        match i.map(|i| &stage.arrays[i]) {
+            Some(a) if a.shape == shape => Ok(stage.arrays.swap_remove(i.expect("found")).data),
             Some(a) => bail!(
                 "policy store: {}/{} array `{name}` has shape {:?}, this task needs {:?}",
                 stage.kind,
@@ -70,6 +71,15 @@ impl ZarrCache {
     }
 }
 
+/// The shape of the pre-trained Q-tables, `[K+1, S, A]`.
+fn q_shape(d: TableDims) -> [u64; 3] {
+    [
+        d.n_combinations() as u64 + 1,
+        d.n_states as u64,
+        d.n_actions as u64,
+    ]
+}
+
 fn attributes(grid: &Grid, what: Value) -> Map<String, Value> {
     let mut m = Map::new();
     m.insert("task".into(), json!(grid.task.name()));
@@ -81,34 +91,22 @@ fn attributes(grid: &Grid, what: Value) -> Map<String, Value> {
 }
 
 impl StageCache for ZarrCache {
-    fn load_q(&mut self, key: &str, d: TableDims) -> Result<Option<Vec<f32>>> {
-        let Some(stage) = self
-            .store
-            .load("pretrain", key)
-            .map_err(|e| anyhow::anyhow!("{e}"))?
-        else {
-            return Ok(None);
-        };
-        let shape = [
-            d.n_combinations() as u64 + 1,
-            d.n_states as u64,
-            d.n_actions as u64,
-        ];
-        match Self::array(&stage, "q", &shape)? {
-            ArrayData::F32(v) => Ok(Some(v)),
-            _ => bail!("policy store: pretrain/{key} array `q` is not float32"),
-        }
+    fn has_q(&mut self, key: &str, d: TableDims) -> Result<bool> {
+        self.store
+            .has_f32("pretrain", key, "q", &q_shape(d))
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    }
+
+    fn load_q_into(&mut self, key: &str, d: TableDims, out: &mut [f32]) -> Result<bool> {
+        self.store
+            .load_f32_into("pretrain", key, "q", &q_shape(d), out)
+            .map_err(|e| anyhow::anyhow!("{e}"))
     }
 
     fn save_q(&mut self, key: &str, d: TableDims, q: &[f32], grid: &Grid) -> Result<()> {
-        let shape = vec![
-            d.n_combinations() as u64 + 1,
-            d.n_states as u64,
-            d.n_actions as u64,
-        ];
         let arrays = vec![NamedArray {
             name: "q".into(),
-            shape,
+            shape: q_shape(d).to_vec(),
             data: ArrayData::F32(q.to_vec()),
         }];
         let attrs = attributes(grid, json!(grid.pretrain));
@@ -116,7 +114,7 @@ impl StageCache for ZarrCache {
     }
 
     fn load_counts(&mut self, key: &str, d: TableDims) -> Result<Option<SampleCounts>> {
-        let Some(stage) = self
+        let Some(mut stage) = self
             .store
             .load("sampling", key)
             .map_err(|e| anyhow::anyhow!("{e}"))?
@@ -124,8 +122,8 @@ impl StageCache for ZarrCache {
             return Ok(None);
         };
         let k = d.n_combinations() as u64;
-        let a = Self::array(&stage, "action_counts", &[k, d.n_actions as u64])?;
-        let s = Self::array(&stage, "state_counts", &[k, d.n_states as u64])?;
+        let a = Self::take_array(&mut stage, "action_counts", &[k, d.n_actions as u64])?;
+        let s = Self::take_array(&mut stage, "state_counts", &[k, d.n_states as u64])?;
         match (a, s) {
             (ArrayData::U64(actions), ArrayData::U64(states)) => {
                 Ok(Some(SampleCounts { actions, states }))

@@ -4,7 +4,7 @@
 
 use crate::grid::Grid;
 use anyhow::Result;
-use capfarm_method::pretrain::{build_tables, pretrain_all, sample_all, SampleCounts};
+use capfarm_method::pretrain::{fill_tables, pretrain_all, sample_all, SampleCounts};
 use capfarm_method::seed::fnv1a;
 use capfarm_method::tables::TableDims;
 use capfarm_method::PolicyTables;
@@ -52,21 +52,59 @@ impl StageKeys {
     }
 }
 
-/// What the stages produced, and where it came from.
-pub struct Prepared {
-    /// The deployment tables.
-    pub tables: PolicyTables,
+/// The stages run (or found cached), before the deployment tables are
+/// assembled: [`Staged::fill`] writes them into any block, e.g. straight
+/// into shared memory, so that a sweep never holds a second copy.
+pub struct Staged {
+    /// Dimensions of the table block.
+    pub dims: TableDims,
+    /// The pre-trained Q-tables, when computed or needed for sampling;
+    /// `None`: in the cache, loaded by [`Staged::fill`].
+    q: Option<Vec<f32>>,
+    counts: SampleCounts,
+    keys: StageKeys,
+    laplace: f64,
+    tau: f64,
     /// Whether pre-training came from the cache.
     pub pretrain_cached: bool,
     /// Whether sampling came from the cache.
     pub sampling_cached: bool,
-    /// Seconds spent computing (not loading).
+    /// Seconds spent computing or loading the stages.
     pub compute_secs: f64,
 }
 
-/// Runs (or loads) the stages of `grid` and assembles its tables; a task
-/// that plans uses a fresh in-process plan cache.
-pub fn prepare(grid: &Grid, cache: &mut dyn StageCache) -> Result<Prepared> {
+impl Staged {
+    /// Writes the deployment tables into `block` (`dims.block_len()`
+    /// values): the Q-tables (from memory, or from `cache` chunk by chunk),
+    /// then the log-policies and log distributions computed from them.
+    pub fn fill(&self, cache: &mut dyn StageCache, block: &mut [f32]) -> Result<()> {
+        let n_q = (self.dims.n_combinations() + 1) * self.dims.q_len();
+        if block.len() != self.dims.block_len() {
+            anyhow::bail!(
+                "the table block holds {} values, the tables need {}",
+                block.len(),
+                self.dims.block_len()
+            );
+        }
+        match &self.q {
+            Some(q) => block[..n_q].copy_from_slice(q),
+            None => {
+                if !cache.load_q_into(&self.keys.pretrain, self.dims, &mut block[..n_q])? {
+                    anyhow::bail!(
+                        "the pre-trained tables {} left the policy store while the sweep started",
+                        self.keys.pretrain
+                    );
+                }
+            }
+        }
+        fill_tables(self.dims, &self.counts, self.laplace, self.tau, block)
+            .map_err(anyhow::Error::msg)
+    }
+}
+
+/// Runs (or loads) the stages of `grid` and assembles its tables in this
+/// process's memory; a task that plans uses a fresh in-process plan cache.
+pub fn prepare(grid: &Grid, cache: &mut dyn StageCache) -> Result<PolicyTables> {
     prepare_with(
         grid,
         cache,
@@ -80,7 +118,20 @@ pub fn prepare_with(
     grid: &Grid,
     cache: &mut dyn StageCache,
     plans: &Arc<PlanCache>,
-) -> Result<Prepared> {
+) -> Result<PolicyTables> {
+    let staged = stage(grid, cache, plans)?;
+    let mut block = vec![0f32; staged.dims.block_len()];
+    staged.fill(cache, &mut block)?;
+    Ok(PolicyTables {
+        dims: staged.dims,
+        block,
+    })
+}
+
+/// Runs the stages of `grid` that are not cached (saving what they
+/// compute); the tables are assembled later by [`Staged::fill`]. When both
+/// stages are cached the Q-tables are not read here at all.
+pub fn stage(grid: &Grid, cache: &mut dyn StageCache, plans: &Arc<PlanCache>) -> Result<Staged> {
     grid.task
         .with_env(plans, Stages { grid, cache })
         .map_err(anyhow::Error::msg)?
@@ -93,9 +144,9 @@ struct Stages<'a> {
 }
 
 impl WithEnv for Stages<'_> {
-    type Output = Result<Prepared>;
+    type Output = Result<Staged>;
 
-    fn run<E: Env + Send, F: Fn() -> E + Sync>(self, make_env: F) -> Result<Prepared> {
+    fn run<E: Env + Send, F: Fn() -> E + Sync>(self, make_env: F) -> Result<Staged> {
         let Stages { grid, cache } = self;
         let keys = StageKeys::of(grid);
         let env = make_env();
@@ -105,37 +156,58 @@ impl WithEnv for Stages<'_> {
             n_caps: env.n_capabilities(),
         };
         let started = Instant::now();
-        let (q, pretrain_cached) = match cache.load_q(&keys.pretrain, dims)? {
-            Some(q) => (q, true),
-            None => {
+        let pretrain_cached = cache.has_q(&keys.pretrain, dims)?;
+        let cached_counts = cache.load_counts(&keys.sampling, dims)?;
+        // The Q-tables are needed in memory only to compute something.
+        let q = match (pretrain_cached, &cached_counts) {
+            (true, Some(_)) => None,
+            (true, None) => {
+                let mut q = vec![0f32; (dims.n_combinations() + 1) * dims.q_len()];
+                if !cache.load_q_into(&keys.pretrain, dims, &mut q)? {
+                    anyhow::bail!(
+                        "the pre-trained tables {} left the policy store",
+                        keys.pretrain
+                    );
+                }
+                Some(q)
+            }
+            (false, _) => {
                 let (q, _) = pretrain_all(&make_env, &grid.pretrain, grid.seed);
                 cache.save_q(&keys.pretrain, dims, &q, grid)?;
-                (q, false)
+                Some(q)
             }
         };
-        let (counts, sampling_cached) = match cache.load_counts(&keys.sampling, dims)? {
-            Some(c) => (c, true),
+        let sampling_cached = cached_counts.is_some();
+        let counts = match cached_counts {
+            Some(c) => c,
             None => {
-                let c = sample_all(&make_env, &q, &grid.sampling, grid.seed);
+                let q = q.as_deref().expect("loaded or computed above");
+                let c = sample_all(&make_env, q, &grid.sampling, grid.seed);
                 cache.save_counts(&keys.sampling, dims, &c, grid)?;
-                (c, false)
+                c
             }
         };
-        let compute_secs = started.elapsed().as_secs_f64();
-        let tables = build_tables(dims, &q, &counts, grid.sampling.laplace, grid.deploy.tau);
-        Ok(Prepared {
-            tables,
+        Ok(Staged {
+            dims,
+            q,
+            counts,
+            keys,
+            laplace: grid.sampling.laplace,
+            tau: grid.deploy.tau,
             pretrain_cached,
             sampling_cached,
-            compute_secs,
+            compute_secs: started.elapsed().as_secs_f64(),
         })
     }
 }
 
 /// Where stage outputs are kept between runs.
 pub trait StageCache {
-    /// Pre-trained Q-tables `[K+1][S][A]` under `key`, if cached.
-    fn load_q(&mut self, key: &str, dims: TableDims) -> Result<Option<Vec<f32>>>;
+    /// Whether pre-trained Q-tables are cached under `key`.
+    fn has_q(&mut self, key: &str, dims: TableDims) -> Result<bool>;
+    /// Reads the pre-trained Q-tables `[K+1][S][A]` under `key` into `out`;
+    /// `false` if they are not cached.
+    fn load_q_into(&mut self, key: &str, dims: TableDims, out: &mut [f32]) -> Result<bool>;
     /// Keeps pre-trained Q-tables.
     fn save_q(&mut self, key: &str, dims: TableDims, q: &[f32], grid: &Grid) -> Result<()>;
     /// Sampling counts under `key`, if cached.

@@ -13,7 +13,7 @@
 //! parallel with rayon.
 
 use crate::params::{linear, PretrainParams, SamplingParams};
-use crate::qlearning::{self, log_policy_table, log_softmax};
+use crate::qlearning::{self, log_softmax, write_log_policy_table};
 use crate::seed::stream;
 use crate::tables::{PolicyTables, TableDims};
 use capfarm_tasks::Env;
@@ -173,21 +173,40 @@ pub fn build_tables(
     laplace: f64,
     tau: f64,
 ) -> PolicyTables {
+    let mut block = vec![0f32; dims.block_len()];
+    block[..q.len()].copy_from_slice(q);
+    fill_tables(dims, counts, laplace, tau, &mut block).expect("block sized for dims");
+    PolicyTables { dims, block }
+}
+
+/// Completes a table block whose `q` part already holds the pre-trained
+/// Q-tables (e.g. loaded straight into shared memory): writes the
+/// log-policies at τ (eq. 2.16) and the smoothed log distributions
+/// (eqs. 4.4, 4.7). Fails if the block's length does not match `dims`.
+pub fn fill_tables(
+    dims: TableDims,
+    counts: &SampleCounts,
+    laplace: f64,
+    tau: f64,
+    block: &mut [f32],
+) -> Result<(), String> {
     let (ns, na, k) = (dims.n_states, dims.n_actions, dims.n_combinations());
-    let log_policy = log_policy_table(q, ns, na, k, tau);
-    let mut la = vec![0f32; na * k];
-    let mut ls = vec![0f32; ns * k];
-    for c in 0..k {
-        smoothed_log(
-            &counts.actions[c * na..(c + 1) * na],
-            laplace,
-            &mut la,
-            c,
-            k,
-        );
-        smoothed_log(&counts.states[c * ns..(c + 1) * ns], laplace, &mut ls, c, k);
+    if counts.actions.len() != k * na || counts.states.len() != k * ns {
+        return Err(format!(
+            "sampling counts hold {} action and {} state entries, the tables need {} and {}",
+            counts.actions.len(),
+            counts.states.len(),
+            k * na,
+            k * ns
+        ));
     }
-    PolicyTables::from_parts(dims, q, &log_policy, &la, &ls).expect("parts built for dims")
+    let [q, log_policy, la, ls] = dims.split_mut(block)?;
+    write_log_policy_table(q, ns, na, k, tau, log_policy);
+    for c in 0..k {
+        smoothed_log(&counts.actions[c * na..(c + 1) * na], laplace, la, c, k);
+        smoothed_log(&counts.states[c * ns..(c + 1) * ns], laplace, ls, c, k);
+    }
+    Ok(())
 }
 
 #[cfg(test)]

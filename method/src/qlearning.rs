@@ -98,6 +98,20 @@ pub fn log_policy_table(
     tau: f64,
 ) -> Vec<f32> {
     let mut out = vec![0f32; n_states * n_actions * k];
+    write_log_policy_table(q, n_states, n_actions, k, tau, &mut out);
+    out
+}
+
+/// [`log_policy_table`] written into `out` (`[S][A][K]`, every value set).
+pub fn write_log_policy_table(
+    q: &[f32],
+    n_states: usize,
+    n_actions: usize,
+    k: usize,
+    tau: f64,
+    out: &mut [f32],
+) {
+    assert_eq!(out.len(), n_states * n_actions * k, "log-policy table size");
     let mut buf = vec![0f64; n_actions];
     for c in 0..k {
         let table = &q[c * n_states * n_actions..(c + 1) * n_states * n_actions];
@@ -108,7 +122,6 @@ pub fn log_policy_table(
             }
         }
     }
-    out
 }
 
 #[cfg(test)]

@@ -47,6 +47,24 @@ impl TableDims {
     pub fn block_len(&self) -> usize {
         self.offsets()[4]
     }
+
+    /// Splits a writable block into its four parts, in layout order
+    /// (`q`, `log_policy`, `log_p_action`, `log_p_state`); fails if its
+    /// length does not match.
+    pub fn split_mut<'b>(&self, block: &'b mut [f32]) -> Result<[&'b mut [f32]; 4], String> {
+        if block.len() != self.block_len() {
+            return Err(format!(
+                "table block holds {} values, its dimensions need {}",
+                block.len(),
+                self.block_len()
+            ));
+        }
+        let o = self.offsets();
+        let (q, rest) = block.split_at_mut(o[1]);
+        let (lp, rest) = rest.split_at_mut(o[2] - o[1]);
+        let (la, ls) = rest.split_at_mut(o[3] - o[2]);
+        Ok([q, lp, la, ls])
+    }
 }
 
 /// Borrowed tables: what the deployment loop reads.

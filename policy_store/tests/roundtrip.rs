@@ -245,3 +245,52 @@ fn saved_size_counts_element_bytes() {
         ArrayData::U64(_)
     ));
 }
+
+#[test]
+fn load_f32_into_reads_chunk_by_chunk_bit_exactly() {
+    let (_dir, store) = store();
+    let mut rng = Rng(7);
+    // [1, 29127, 9] chunks: 3 × 2 chunks, the second of each row partial.
+    let data: Vec<f32> = (0..3 * 40_000 * 9)
+        .map(|_| f32::from_bits(rng.next_u64() as u32))
+        .collect();
+    let stage = Stage {
+        kind: "pretrain".into(),
+        key: "into".into(),
+        attributes: attrs(json!({})),
+        arrays: vec![
+            f32_array("q", &[3, 40_000, 9], data.clone()),
+            u64_array("counts", &[2], vec![1, 2]),
+        ],
+    };
+    store.save(&stage).unwrap();
+    let mut out = vec![0f32; data.len()];
+    assert!(store
+        .load_f32_into("pretrain", "into", "q", &[3, 40_000, 9], &mut out)
+        .unwrap());
+    assert!(out
+        .iter()
+        .zip(&data)
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
+    // Absent entry: false, the output untouched.
+    let mut untouched = vec![1.5f32; 4];
+    assert!(!store
+        .load_f32_into("pretrain", "absent", "q", &[4], &mut untouched)
+        .unwrap());
+    assert_eq!(untouched, vec![1.5; 4]);
+    // Another shape, another type, a missing array: errors.
+    let mut wrong = vec![0f32; data.len()];
+    let err = store
+        .load_f32_into("pretrain", "into", "q", &[3, 9, 40_000], &mut wrong)
+        .unwrap_err();
+    assert!(err.to_string().contains("expected float32"), "{err}");
+    let mut two = vec![0f32; 2];
+    assert!(store
+        .load_f32_into("pretrain", "into", "counts", &[2], &mut two)
+        .is_err());
+    assert!(store
+        .load_f32_into("pretrain", "into", "nope", &[2], &mut two)
+        .unwrap_err()
+        .to_string()
+        .contains("no array nope"));
+}

@@ -45,6 +45,23 @@ impl TablePublisher {
     /// `capfarm/<sweep id>`) for at most `max_readers` readers at once.
     /// Fails if a live process already publishes under that name.
     pub fn publish(base: &str, header: &[u8], block: &[f32], max_readers: usize) -> Result<Self> {
+        Self::publish_with(base, header, block.len(), max_readers, |dst| {
+            dst.copy_from_slice(block);
+            Ok(())
+        })
+    }
+
+    /// [`Self::publish`] of a block of `len` values written by `fill`
+    /// straight into the shared memory (zeroed first), so that the
+    /// publisher never holds a second copy. An error of `fill` is returned
+    /// as is, and nothing is published.
+    pub fn publish_with(
+        base: &str,
+        header: &[u8],
+        len: usize,
+        max_readers: usize,
+        fill: impl FnOnce(&mut [f32]) -> std::result::Result<(), String>,
+    ) -> Result<Self> {
         let names = ServiceNames::new(base);
         let node = node("capfarm-coordinator")?;
         let readers = max_readers.max(1);
@@ -80,7 +97,7 @@ impl TablePublisher {
             .map_err(|e| ShmError::new("creating the header publisher", e))?;
         let block_pub = block_service
             .publisher_builder()
-            .initial_max_slice_len(block.len().max(1))
+            .initial_max_slice_len(len.max(1))
             .max_loaned_samples(1)
             .override_sample_preallocation(|_| 1)
             .create()
@@ -98,17 +115,19 @@ impl TablePublisher {
             .write_from_slice(&bytes)
             .send()
             .map_err(|e| ShmError::new("publishing the header", e))?;
-        let sample = block_pub.loan_slice_uninit(block.len()).map_err(|e| {
+        let sample = block_pub.loan_slice_uninit(len).map_err(|e| {
             ShmError::new(
                 format!(
                     "loaning {} MiB of shared memory for the tables",
-                    (block.len() * 4) >> 20
+                    (len * 4) >> 20
                 ),
                 e,
             )
         })?;
+        let mut sample = sample.write_from_fn(|_| 0.0);
+        fill(sample.payload_mut())
+            .map_err(|e| ShmError::msg("loading the tables into shared memory", e))?;
         sample
-            .write_from_slice(block)
             .send()
             .map_err(|e| ShmError::new("publishing the tables", e))?;
         Ok(TablePublisher {

@@ -11,7 +11,8 @@ use crate::navigation::{NavigationEnv, NavigationMap, NavigationParams};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-/// A task and its parameters, self-contained (the map's text included).
+/// A task and its parameters, self-contained (the map included, parsed and
+/// validated: it serialises in its compiled form, see [`NavigationMap`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "task", rename_all = "snake_case")]
 pub enum TaskDef {
@@ -19,8 +20,8 @@ pub enum TaskDef {
     Navigation {
         /// The `[task]` table of the grid file.
         params: NavigationParams,
-        /// The map file's text.
-        map_text: String,
+        /// The waypoint graph named by `params.map`.
+        map: Arc<NavigationMap>,
     },
     /// The manipulation task (thesis §5.3). Its plan cache is not part of
     /// the definition: it never changes results, so each process chooses
@@ -59,10 +60,8 @@ impl TaskDef {
     /// task is an error).
     pub fn navigation(&self) -> Result<NavigationEnv, String> {
         match self {
-            TaskDef::Navigation { params, map_text } => {
-                let map = NavigationMap::parse(map_text)
-                    .map_err(|e| format!("map `{}`: {e}", params.map))?;
-                NavigationEnv::new(map, params.clone())
+            TaskDef::Navigation { params, map } => {
+                NavigationEnv::new(Arc::clone(map), params.clone())
             }
             other => Err(format!("the task is `{}`, not navigation", other.name())),
         }
@@ -101,21 +100,9 @@ impl TaskDef {
 
     /// The task's shape: (states, actions, capability names).
     pub fn shape(&self) -> Result<TaskShape, String> {
-        struct Shape;
-        impl WithEnv for Shape {
-            type Output = TaskShape;
-            fn run<E: Env + Send, F: Fn() -> E + Sync>(self, make_env: F) -> TaskShape {
-                let env = make_env();
-                TaskShape {
-                    n_states: env.n_states(),
-                    n_actions: env.n_actions(),
-                    capabilities: env.capability_names().to_vec(),
-                }
-            }
-        }
         // Building a manipulation environment computes no plan: a cache
         // that holds nothing is enough.
-        self.with_env(&Arc::new(PlanCache::in_process(0)), Shape)
+        Ok(self.prototype(&Arc::new(PlanCache::in_process(0)))?.shape())
     }
 }
 
@@ -146,6 +133,21 @@ impl EnvPrototype {
         match self {
             EnvPrototype::Navigation(env) => work.run(|| env.clone()),
             EnvPrototype::Manipulation(env) => work.run(|| env.clone()),
+        }
+    }
+
+    /// The environment's shape: (states, actions, capability names).
+    pub fn shape(&self) -> TaskShape {
+        fn of<E: Env>(env: &E) -> TaskShape {
+            TaskShape {
+                n_states: env.n_states(),
+                n_actions: env.n_actions(),
+                capabilities: env.capability_names().to_vec(),
+            }
+        }
+        match self {
+            EnvPrototype::Navigation(env) => of(env),
+            EnvPrototype::Manipulation(env) => of(env),
         }
     }
 }

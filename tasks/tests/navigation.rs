@@ -173,3 +173,32 @@ fn action_table_must_cover_nine_actions() {
     let err = NavigationEnv::new(map, params).unwrap_err();
     assert!(err.contains("unknown capability `c_teleport`"), "{err}");
 }
+
+#[test]
+fn every_drive_follows_the_edges_with_every_door_state() {
+    // Reference: walk the waypoint graph edge by edge, stopping at a
+    // missing edge or a closed door (thesis §5.2); the environment's packed
+    // move table must agree for every node, door state and drive.
+    use capfarm_tasks::navigation::Direction;
+    let mut e = env();
+    e.set_capabilities(C_FAST);
+    let map = e.map().clone();
+    for n in 0..map.nodes().len() {
+        for open in 0..1u32 << map.n_doors() {
+            for a in 0..8 {
+                let dir = Direction::ACTION_ORDER[a % 4];
+                let mut want = n;
+                for _ in 0..1 + a / 4 {
+                    match map.neighbour(want, dir) {
+                        Some(m) if map.passable(m, open) => want = m,
+                        _ => break,
+                    }
+                }
+                e.place(n, 0, open);
+                e.step(a);
+                assert_eq!(e.node(), want, "node {n}, doors {open:b}, drive {a}");
+                assert_eq!(e.open_doors(), open);
+            }
+        }
+    }
+}

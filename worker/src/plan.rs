@@ -115,14 +115,14 @@ impl<'p> UnitRunner<'p> {
     /// A runner on `cache` (used only by tasks that plan). Checks that the
     /// plan's task matches its table dimensions.
     pub fn new(plan: &'p SweepPlan, cache: Arc<PlanCache>) -> Result<Self, String> {
-        let shape = plan.task.shape()?;
+        let proto = plan.task.prototype(&cache)?;
+        let shape = proto.shape();
         if shape.n_states != plan.dims.n_states || shape.n_actions != plan.dims.n_actions {
             return Err(format!(
                 "the shared tables were made for {} states × {} actions, the plan's task has {} × {}",
                 plan.dims.n_states, plan.dims.n_actions, shape.n_states, shape.n_actions
             ));
         }
-        let proto = plan.task.prototype(&cache)?;
         Ok(UnitRunner { plan, cache, proto })
     }
 

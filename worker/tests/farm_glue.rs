@@ -15,13 +15,23 @@ fn farm_glue_starts_and_runs_a_pool() {
     let block = common::random_tables(plan.dims, 3);
     let opts = farm::options(2).unwrap();
     assert_eq!(opts.args_before, ["worker"]);
-    assert!(
-        farm::start_with(common::pool_options(1), &plan, &block[1..])
-            .err()
-            .unwrap()
-            .contains("table block")
-    );
-    let mut pool = farm::start_with(common::pool_options(1), &plan, &block).unwrap();
+    let header = capfarm_worker::WorkerHeader {
+        plan: plan.clone(),
+        plan_cache: Default::default(),
+        stats_dir: None,
+    };
+    // A failing fill is reported as is, and nothing starts.
+    let err = farm::start_filled(common::pool_options(1), &header, |_| {
+        Err("the stage store went away".into())
+    })
+    .err()
+    .unwrap();
+    assert!(err.contains("the stage store went away"), "{err}");
+    let mut pool = farm::start_filled(common::pool_options(1), &header, |dst| {
+        dst.copy_from_slice(&block);
+        Ok(())
+    })
+    .unwrap();
     let (tx, rx) = unbounded();
     let units = common::units(&plan, 1);
     let summary = pool

@@ -58,8 +58,8 @@ pub fn run(a: &BenchArgs) -> Result<()> {
 fn navigation(a: &BenchArgs) -> Result<()> {
     let g = Grid::load(&a.grid, &a.sets)?;
     super::ensure_parent(&a.store)?;
-    let prepared = stages::prepare(&g, &mut crate::stage_store::ZarrCache::open(&a.store)?)?;
-    let view = prepared.tables.view();
+    let tables = stages::prepare(&g, &mut crate::stage_store::ZarrCache::open(&a.store)?)?;
+    let view = tables.view();
     let mut rates = serde_json::Map::new();
     for &est in Estimator::ALL {
         let config = g

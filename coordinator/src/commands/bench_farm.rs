@@ -654,13 +654,13 @@ impl Bench {
     fn in_process_compute(&self, store: &Path, extra: &[&str]) -> Result<f64> {
         let g = Grid::load(&self.grid, &self.sets(extra))?;
         let mut cache = ZarrCache::open(store)?;
-        let prepared = stages::prepare(&g, &mut cache)?;
+        let tables = stages::prepare(&g, &mut cache)?;
         let plan = capfarm_worker::SweepPlan {
             task: g.task.clone(),
-            dims: prepared.tables.dims,
+            dims: tables.dims,
             specs: g.configs.iter().map(|c| g.spec(c)).collect(),
         };
-        let view = prepared.tables.view();
+        let view = tables.view();
         let started = Instant::now();
         for c in &g.configs {
             for t in 0..g.trials {

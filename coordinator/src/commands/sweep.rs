@@ -246,20 +246,45 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
 
     ensure_parent(&o.store)?;
     let mut cache = ZarrCache::open(&o.store)?;
-    let prepared = stages::prepare_with(grid, &mut cache, &plan_cache)?;
+    let staged = stages::stage(grid, &mut cache, &plan_cache)?;
+    // Parsing the grid and the map, and running the stages, left freed
+    // memory behind: give it back before the shared block is filled.
+    capfarm_worker::release_freed_memory();
+    let stats_dir = stats::StatsDir::create().map_err(|e| anyhow!(e))?;
+    let worker_header = WorkerHeader {
+        plan: capfarm_worker::SweepPlan {
+            task: grid.task.clone(),
+            dims: staged.dims,
+            specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
+        },
+        plan_cache: o.plan_cache.clone(),
+        stats_dir: plans.then(|| stats_dir.path().to_path_buf()),
+    };
+    // The tables are assembled straight into shared memory: they exist
+    // once in RAM while the sweep runs.
+    let filling = Instant::now();
+    let pool = farm::start_filled(
+        farm::options(n_workers).map_err(|e| anyhow!(e))?,
+        &worker_header,
+        |block| staged.fill(&mut cache, block).map_err(|e| format!("{e:#}")),
+    );
+    let stage_secs = staged.compute_secs + filling.elapsed().as_secs_f64();
+    let (pretrain_cached, sampling_cached) = (staged.pretrain_cached, staged.sampling_cached);
+    drop(staged);
+    capfarm_worker::release_freed_memory();
+    let mut pool = pool.map_err(|e| anyhow!(e))?;
     say(format!(
-        "stages: pre-training {}, sampling {} ({:.1} s){}",
-        if prepared.pretrain_cached {
+        "stages: pre-training {}, sampling {} ({stage_secs:.1} s){}",
+        if pretrain_cached {
             "cached"
         } else {
             "computed"
         },
-        if prepared.sampling_cached {
+        if sampling_cached {
             "cached"
         } else {
             "computed"
         },
-        prepared.compute_secs,
         cache
             .saved
             .iter()
@@ -272,16 +297,6 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
             .collect::<String>()
     ));
 
-    let stats_dir = stats::StatsDir::create().map_err(|e| anyhow!(e))?;
-    let worker_header = WorkerHeader {
-        plan: capfarm_worker::SweepPlan {
-            task: grid.task.clone(),
-            dims: prepared.tables.dims,
-            specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
-        },
-        plan_cache: o.plan_cache.clone(),
-        stats_dir: plans.then(|| stats_dir.path().to_path_buf()),
-    };
     let units: Vec<UnitMsg> = pending
         .iter()
         .map(|&(c, t)| UnitMsg {
@@ -304,13 +319,8 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     let writer =
         std::thread::spawn(move || write_results(store, rx, attrs_rx, progress, checkpoint_every));
 
-    let run = start_pool(&worker_header, &prepared.tables.block, n_workers).and_then(|mut pool| {
-        // The tables are in shared memory now: free the coordinator's copy
-        // so they exist once in RAM while the sweep runs.
-        drop(prepared);
-        capfarm_worker::release_freed_memory();
-        pool.run(units, &tx, &stop)
-    });
+    let run = pool.run(units, &tx, &stop);
+    drop(pool);
     // Dropping the pool reaps the workers: their statistics are final.
     let mut cache_stats = earlier;
     if plans {
@@ -366,26 +376,6 @@ struct Written {
     units: usize,
     env_steps: u64,
     failures: Vec<String>,
-}
-
-/// Publishes the header (the bare plan for tasks that do not plan) and the
-/// tables and spawns the workers; the pool lives
-/// on this thread and is dropped (workers shut down and reaped) by the
-/// caller.
-fn start_pool(h: &WorkerHeader, block: &[f32], workers: usize) -> Result<farm::WorkerPool, String> {
-    if !h.plan.task.uses_plan_cache() {
-        // Nothing for the workers beyond the plan itself.
-        return farm::start(&h.plan, block, workers);
-    }
-    if block.len() != h.plan.dims.block_len() {
-        return Err(format!(
-            "the table block holds {} values, the plan's dimensions need {}",
-            block.len(),
-            h.plan.dims.block_len()
-        ));
-    }
-    let json = serde_json::to_vec(h).map_err(|e| format!("cannot encode the sweep plan: {e}"))?;
-    farm::WorkerPool::start(farm::options(workers)?, &json, block)
 }
 
 /// The writer thread: the results file's single writer. Once the events

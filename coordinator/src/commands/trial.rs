@@ -55,8 +55,8 @@ pub fn run(a: &TrialArgs) -> Result<()> {
     let cache = Arc::new(choice.connect(g.task.name()).map_err(|e| anyhow!("{e}"))?);
     super::ensure_parent(&a.store)?;
     let mut store = crate::stage_store::ZarrCache::open(&a.store)?;
-    let prepared = stages::prepare_with(&g, &mut store, &cache)?;
-    let view = prepared.tables.view();
+    let tables = stages::prepare_with(&g, &mut store, &cache)?;
+    let view = tables.view();
     let plan = capfarm_worker::SweepPlan {
         task: g.task.clone(),
         dims: view.dims,

@@ -5,7 +5,7 @@
 //!
 //! Use (on the IPC thread; the pool is not `Send`):
 //! ```ignore
-//! let mut pool = farm::start(&plan, &block, workers)?;
+//! let mut pool = farm::start_filled(farm::options(workers)?, &header, |block| fill(block))?;
 //! let summary = pool.run(units, &events_tx, &stop)?; // PoolEvent on events_tx
 //! drop(pool); // workers shut down and reaped, shared memory released
 //! ```
@@ -13,7 +13,7 @@
 //! [--prefault]` → [`worker`]. Protocol and fault model: `docs/farm.md`.
 
 pub use capfarm_worker::pool::{PoolEvent, PoolOptions, WorkerPool};
-pub use capfarm_worker::{SweepPlan, UnitMsg};
+pub use capfarm_worker::{UnitMsg, WorkerHeader};
 
 /// Pool options whose workers are this executable's `worker` subcommand.
 pub fn options(workers: usize) -> Result<PoolOptions, String> {
@@ -24,27 +24,17 @@ pub fn options(workers: usize) -> Result<PoolOptions, String> {
     Ok(opts)
 }
 
-/// Publishes `plan` and `block` and spawns `workers` worker processes.
-pub fn start(plan: &SweepPlan, block: &[f32], workers: usize) -> Result<WorkerPool, String> {
-    start_with(options(workers)?, plan, block)
-}
-
-/// [`start`] with explicit options.
-pub fn start_with(
+/// Publishes `header` (the plan, and what else workers need) and a table
+/// block of the plan's length written by `fill` straight into shared
+/// memory, and spawns the workers of `opts`.
+pub fn start_filled(
     opts: PoolOptions,
-    plan: &SweepPlan,
-    block: &[f32],
+    header: &WorkerHeader,
+    fill: impl FnOnce(&mut [f32]) -> Result<(), String>,
 ) -> Result<WorkerPool, String> {
-    if block.len() != plan.dims.block_len() {
-        return Err(format!(
-            "the table block holds {} values, the plan's dimensions need {}",
-            block.len(),
-            plan.dims.block_len()
-        ));
-    }
     let json =
-        serde_json::to_vec(plan).map_err(|e| format!("cannot encode the sweep plan: {e}"))?;
-    WorkerPool::start(opts, &json, block)
+        serde_json::to_vec(header).map_err(|e| format!("cannot encode the sweep plan: {e}"))?;
+    WorkerPool::start_with(opts, &json, header.plan.dims.block_len(), fill)
 }
 
 /// The `capfarm worker` subcommand: `--service NAME --index I`, with

@@ -14,12 +14,13 @@ use capfarm_method::{
     DeployParams, Estimator, Exploration, InitPolicy, PretrainParams, SamplingParams, TrialSpec,
 };
 use capfarm_tasks::manipulation::ManipulationParams;
-use capfarm_tasks::navigation::NavigationParams;
+use capfarm_tasks::navigation::{NavigationMap, NavigationParams};
 use capfarm_tasks::TaskDef;
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::Arc;
 use toml::Table;
 
 /// The valid task names.
@@ -188,16 +189,23 @@ impl Grid {
         };
         let task_error =
             |e: toml::de::Error| anyhow::anyhow!("{f}: in `task`: {}", e.message().trim());
+        // The map file's text (navigation) is part of the grid's identity.
+        let mut map_text = String::new();
         let task = match task_name.as_str() {
             "navigation" => {
                 let params: NavigationParams = toml::Value::Table(task_table)
                     .try_into()
                     .map_err(task_error)?;
                 let map_path = base_dir.join(&params.map);
-                let map_text = std::fs::read_to_string(&map_path).with_context(|| {
+                map_text = std::fs::read_to_string(&map_path).with_context(|| {
                     format!("{f}: task.map: cannot read `{}`", map_path.display())
                 })?;
-                TaskDef::Navigation { params, map_text }
+                let map = NavigationMap::parse(&map_text)
+                    .map_err(|e| anyhow::anyhow!("{f}: task.map `{}`: {e}", params.map))?;
+                TaskDef::Navigation {
+                    params,
+                    map: Arc::new(map),
+                }
             }
             "manipulation" => {
                 let params: ManipulationParams = toml::Value::Table(task_table)
@@ -253,10 +261,6 @@ impl Grid {
             }
         }
         let resolved_toml = toml::to_string(&table).context("serialising the resolved grid")?;
-        let map_text = match &task {
-            TaskDef::Navigation { map_text, .. } => map_text.as_str(),
-            TaskDef::Manipulation { .. } => "",
-        };
         let hash = format!("{:016x}", fnv1a(&format!("{resolved_toml}\u{0}{map_text}")));
         Ok(Grid {
             name,

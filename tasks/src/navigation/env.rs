@@ -54,9 +54,12 @@ pub struct NavigationEnv {
     required: [u32; 9],
     caps: u32,
     rng: Xoshiro256PlusPlus,
-    /// `moves[(node << n_doors | open) * 8 + a]`: (node reached, units moved)
-    /// by drive `a` (0–7) with the doors in `open`.
-    moves: Arc<[(u32, u32)]>,
+    /// `moves[node * 8 + a]`: drive `a` (0–7) from `node` with every door
+    /// open, packed as `reached << 10 | doors_entered << 2 | units` (see
+    /// [`pack_move`]): 4 bytes an entry, so a large map's table stays small
+    /// in every worker. A drive that would enter a closed door is walked
+    /// edge by edge instead.
+    moves: Arc<[u32]>,
     /// `status_cdf[d] = (P(close), P(close or safe))` at true distance `d`.
     status_cdf: Arc<[(f64, f64)]>,
     // Episode state.
@@ -71,7 +74,11 @@ pub struct NavigationEnv {
 impl NavigationEnv {
     /// Builds the task; fails when the action table does not cover exactly
     /// the nine actions or names an unknown capability.
-    pub fn new(map: NavigationMap, params: NavigationParams) -> Result<Self, String> {
+    pub fn new(
+        map: impl Into<Arc<NavigationMap>>,
+        params: NavigationParams,
+    ) -> Result<Self, String> {
+        let map: Arc<NavigationMap> = map.into();
         let mut required = [0u32; 9];
         for name in params.actions.keys() {
             if !ACTION_NAMES.contains(&name.as_str()) {
@@ -113,20 +120,26 @@ impl NavigationEnv {
         let status_cdf: Arc<[(f64, f64)]> = (0..=MAX_TABLED_DISTANCE)
             .map(|d| status_probabilities(d, &params))
             .collect();
-        let n_doors = map.n_doors();
-        let mut moves = Vec::with_capacity((map.nodes().len() << n_doors) * 8);
-        for node in 0..map.nodes().len() {
-            for open in 0..1u32 << n_doors {
-                for a in 0..8 {
-                    moves.push(drive(&map, node, open, a));
-                }
-            }
+        if map.nodes().len() > MAX_NODES {
+            return Err(format!(
+                "map `{}`: {} nodes; the navigation task handles at most {MAX_NODES}",
+                params.map,
+                map.nodes().len()
+            ));
         }
+        let all_open = (1u32 << map.n_doors()) - 1;
+        let moves = (0..map.nodes().len() * 8)
+            .map(|i| {
+                let (node, a) = (i / 8, i % 8);
+                let (reached, units) = drive(&map, node, all_open, a);
+                pack_move(reached, doors_entered(&map, node, a, units), units)
+            })
+            .collect();
         Ok(NavigationEnv {
-            moves: moves.into(),
+            moves,
             status_cdf,
             rewards: params.rewards.clone(),
-            map: Arc::new(map),
+            map,
             p: Arc::new(params),
             required,
             caps: 0,
@@ -206,6 +219,27 @@ impl NavigationEnv {
 }
 
 const MAX_TABLED_DISTANCE: u32 = 16;
+/// Most nodes a map may have: a move entry keeps the node in 22 bits
+/// (such a map's tables would take 16 GB).
+const MAX_NODES: usize = 1 << 22;
+
+/// A move entry: the node reached (22 bits), the doors entered on the way
+/// (8 bits, [`super::map::MAX_DOORS`]) and the units moved (2 bits).
+fn pack_move(reached: u32, doors: u32, units: u32) -> u32 {
+    debug_assert!((reached as usize) < MAX_NODES && doors < 256 && units < 4);
+    reached << 10 | doors << 2 | units
+}
+
+/// The doors entered by the first `units` edges of drive `a` from `node`.
+fn doors_entered(map: &NavigationMap, mut node: usize, a: usize, units: u32) -> u32 {
+    let dir = Direction::ACTION_ORDER[a % 4];
+    let mut doors = 0;
+    for _ in 0..units {
+        node = map.neighbour(node, dir).expect("the drive took this edge");
+        doors |= map.door_bit(node);
+    }
+    doors
+}
 
 /// Drive `a` (0–7) from `node` with the doors in `open`: 1 (slow) or 2
 /// (fast) edges in its direction, stopping early at a missing edge or a
@@ -288,10 +322,16 @@ impl Env for NavigationEnv {
                 self.open |= self.map.adjacent_doors(self.node);
             }
         } else {
-            let i = ((self.node << self.map.n_doors()) | self.open as usize) * 8 + action;
-            let (node, units) = self.moves[i];
-            self.node = node as usize;
-            moved = units;
+            let m = self.moves[self.node * 8 + action];
+            if (m >> 2) & 0xff & !self.open == 0 {
+                self.node = (m >> 10) as usize;
+                moved = m & 3;
+            } else {
+                // The drive would enter a closed door.
+                let (node, units) = drive(&self.map, self.node, self.open, action);
+                self.node = node as usize;
+                moved = units;
+            }
         }
         // The human model (docs/tasks.md). A person with `c_fast` walks
         // beside the robot and catches up fully within the step, except that

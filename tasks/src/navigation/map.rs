@@ -3,8 +3,14 @@
 //! A map file (TOML, under `configs/maps/`) lists named nodes with grid
 //! coordinates, directed edges labelled `right`/`down`/`left`/`up` (the
 //! thesis's edge weights 1/2/3/4), the door nodes, the start and the goal.
+//!
+//! A parsed map serialises in its compiled form (dense edge table, door
+//! and terminal indices), which is what the coordinator ships to worker
+//! processes: decoding it streams into flat vectors, where parsing the
+//! TOML text of a large map would build a document tree hundreds of times
+//! its size in every worker. Decoding validates exactly as parsing does.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, VecDeque};
 
 /// Direction of an edge; the discriminant is the thesis's edge weight − 1.
@@ -31,7 +37,7 @@ impl Direction {
 }
 
 /// A waypoint.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Node {
     /// Unique name (doors start with `D`).
@@ -63,14 +69,118 @@ pub enum MapError {
     Invalid(String),
 }
 
+/// The nodes of a map, packed: every name in one string (a large map's
+/// names would otherwise be one allocation each, in every worker).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "PackedNodes")]
+pub struct NodeTable {
+    names: String,
+    /// `names[ends[i - 1]..ends[i]]` is node `i`'s name.
+    ends: Vec<u32>,
+    x: Vec<i32>,
+    y: Vec<i32>,
+}
+
+/// [`NodeTable`] as serialised, before its offsets are checked.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PackedNodes {
+    names: String,
+    ends: Vec<u32>,
+    x: Vec<i32>,
+    y: Vec<i32>,
+}
+
+impl TryFrom<PackedNodes> for NodeTable {
+    type Error = MapError;
+    fn try_from(p: PackedNodes) -> Result<Self, MapError> {
+        let n = p.ends.len();
+        let ok = p.x.len() == n
+            && p.y.len() == n
+            && p.ends.windows(2).all(|w| w[0] <= w[1])
+            && p.ends
+                .last()
+                .map_or(p.names.is_empty(), |&e| e as usize == p.names.len())
+            && p.ends.iter().all(|&e| p.names.is_char_boundary(e as usize));
+        if !ok {
+            return Err(MapError::Invalid(
+                "the compiled map's node names are inconsistent".into(),
+            ));
+        }
+        Ok(NodeTable {
+            names: p.names,
+            ends: p.ends,
+            x: p.x,
+            y: p.y,
+        })
+    }
+}
+
+impl NodeTable {
+    fn pack(nodes: &[Node]) -> Result<Self, MapError> {
+        let mut t = NodeTable {
+            names: String::new(),
+            ends: Vec::with_capacity(nodes.len()),
+            x: Vec::with_capacity(nodes.len()),
+            y: Vec::with_capacity(nodes.len()),
+        };
+        for n in nodes {
+            t.names.push_str(&n.name);
+            let end = u32::try_from(t.names.len())
+                .map_err(|_| MapError::Invalid("the map's node names exceed 4 GiB".into()))?;
+            t.ends.push(end);
+            t.x.push(n.x);
+            t.y.push(n.y);
+        }
+        Ok(t)
+    }
+
+    /// Number of nodes.
+    pub fn len(&self) -> usize {
+        self.ends.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.ends.is_empty()
+    }
+
+    /// Node `i`'s name.
+    pub fn name(&self, i: usize) -> &str {
+        let start = if i == 0 { 0 } else { self.ends[i - 1] as usize };
+        &self.names[start..self.ends[i] as usize]
+    }
+
+    /// Node `i`'s (column, row).
+    pub fn xy(&self, i: usize) -> (i32, i32) {
+        (self.x[i], self.y[i])
+    }
+}
+
+/// The compiled form of a map, as it is serialised.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CompiledMap {
+    nodes: NodeTable,
+    /// `next[node * 4 + direction]` (edge weight − 1), `u32::MAX`: none.
+    next: Vec<u32>,
+    /// Door node indices, in door order.
+    doors: Vec<u32>,
+    start: u32,
+    goal: u32,
+}
+
 /// A validated waypoint graph with dense node indices.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "CompiledMap", into = "CompiledMap")]
 pub struct NavigationMap {
-    nodes: Vec<Node>,
+    nodes: NodeTable,
     /// `next[node * 4 + dir]`: the node reached along `dir`, or `u32::MAX`.
     next: Vec<u32>,
     /// `door_of[node]`: the door index of a door node, or `u8::MAX`.
     door_of: Vec<u8>,
+    /// Door node indices, in door order.
+    doors: Vec<u32>,
     /// `adjacent_doors[node]`: bit mask of the doors one edge away.
     adjacent_doors: Vec<u32>,
     n_doors: usize,
@@ -90,11 +200,13 @@ impl NavigationMap {
     }
 
     fn from_file(f: MapFile) -> Result<Self, MapError> {
-        let invalid = |m: String| Err(MapError::Invalid(m));
         let mut index = HashMap::with_capacity(f.nodes.len());
         for (i, n) in f.nodes.iter().enumerate() {
             if index.insert(n.name.clone(), i).is_some() {
-                return invalid(format!("node `{}` is listed twice", n.name));
+                return Err(MapError::Invalid(format!(
+                    "node `{}` is listed twice",
+                    n.name
+                )));
             }
         }
         let lookup = |name: &str, what: &str| {
@@ -104,30 +216,65 @@ impl NavigationMap {
         };
         let start = lookup(&f.start, "start")?;
         let goal = lookup(&f.goal, "goal")?;
+        let doors = f
+            .doors
+            .iter()
+            .map(|name| lookup(name, "door").map(|n| n as u32))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut next = vec![NONE; f.nodes.len() * 4];
+        for (from, to, dir) in &f.edges {
+            let (a, b) = (lookup(from, "edge end")?, lookup(to, "edge end")?);
+            let slot = &mut next[a * 4 + dir.index()];
+            if *slot != NONE {
+                return Err(MapError::Invalid(format!(
+                    "node `{from}` has two edges going {dir:?}"
+                )));
+            }
+            *slot = b as u32;
+        }
+        Self::from_compiled(CompiledMap {
+            nodes: NodeTable::pack(&f.nodes)?,
+            next,
+            doors,
+            start: start as u32,
+            goal: goal as u32,
+        })
+    }
+
+    /// Validates a compiled map (every index in range, then the same rules
+    /// as a parsed one) and derives its lookup tables.
+    fn from_compiled(f: CompiledMap) -> Result<Self, MapError> {
+        let invalid = |m: String| Err(MapError::Invalid(m));
+        let n_nodes = f.nodes.len();
+        let in_range = |i: u32| (i as usize) < n_nodes;
+        if f.next.len() != n_nodes * 4
+            || !f.next.iter().all(|&m| m == NONE || in_range(m))
+            || !f.doors.iter().all(|&d| in_range(d))
+            || !in_range(f.start)
+            || !in_range(f.goal)
+        {
+            return invalid("the compiled map's indices are inconsistent".into());
+        }
+        let (start, goal) = (f.start as usize, f.goal as usize);
         if f.doors.is_empty() || f.doors.len() > MAX_DOORS {
             return invalid(format!(
                 "a map needs 1 to {MAX_DOORS} doors, this one lists {}",
                 f.doors.len()
             ));
         }
-        let mut door_of = vec![u8::MAX; f.nodes.len()];
-        for (d, name) in f.doors.iter().enumerate() {
-            let n = lookup(name, "door")?;
-            if n == start || n == goal {
+        let mut door_of = vec![u8::MAX; n_nodes];
+        for (d, &n) in f.doors.iter().enumerate() {
+            let name = f.nodes.name(n as usize);
+            if n as usize == start || n as usize == goal {
                 return invalid(format!("door `{name}` cannot be the start or the goal"));
             }
-            door_of[n] = d as u8;
-        }
-        let mut next = vec![NONE; f.nodes.len() * 4];
-        for (from, to, dir) in &f.edges {
-            let (a, b) = (lookup(from, "edge end")?, lookup(to, "edge end")?);
-            let slot = &mut next[a * 4 + dir.index()];
-            if *slot != NONE {
-                return invalid(format!("node `{from}` has two edges going {dir:?}"));
+            if door_of[n as usize] != u8::MAX {
+                return invalid(format!("door `{name}` is listed twice"));
             }
-            *slot = b as u32;
+            door_of[n as usize] = d as u8;
         }
-        let mut adjacent_doors = vec![0u32; f.nodes.len()];
+        let next = f.next;
+        let mut adjacent_doors = vec![0u32; n_nodes];
         for (n, adj) in adjacent_doors.iter_mut().enumerate() {
             for dir in 0..4 {
                 let m = next[n * 4 + dir];
@@ -141,24 +288,27 @@ impl NavigationMap {
             nodes: f.nodes,
             next,
             door_of,
+            doors: f.doors,
             adjacent_doors,
             start,
             goal,
         };
-        for (d, name) in f.doors.iter().enumerate() {
-            let n = map.node_index(name).expect("checked");
+        for (d, &n) in map.doors.iter().enumerate() {
+            let n = n as usize;
             let has_in = map.adjacent_doors.iter().any(|m| m & (1 << d) != 0);
             let has_out = (0..4).any(|dir| map.next[n * 4 + dir] != NONE);
             if !has_in || !has_out {
                 return invalid(format!(
-                    "door `{name}` needs neighbours: an edge into it and one out of it"
+                    "door `{}` needs neighbours: an edge into it and one out of it",
+                    map.nodes.name(n)
                 ));
             }
         }
         if map.distance(map.start, map.goal, 0).is_none() {
             return invalid(format!(
                 "the goal `{}` cannot be reached from the start `{}` with every door closed",
-                map.nodes[goal].name, map.nodes[start].name
+                map.nodes.name(goal),
+                map.nodes.name(start)
             ));
         }
         Ok(map)
@@ -192,6 +342,15 @@ impl NavigationMap {
         d == u8::MAX || open & (1 << d) != 0
     }
 
+    /// The bit of node `n`'s door in a door mask (0 if `n` is no door).
+    #[inline]
+    pub fn door_bit(&self, n: usize) -> u32 {
+        match self.door_of[n] {
+            u8::MAX => 0,
+            d => 1 << d,
+        }
+    }
+
     /// The node one edge along `dir` from `n`, if any.
     #[inline]
     pub fn neighbour(&self, n: usize, dir: Direction) -> Option<usize> {
@@ -207,11 +366,11 @@ impl NavigationMap {
 
     /// Dense index of the node called `name`.
     pub fn node_index(&self, name: &str) -> Option<usize> {
-        self.nodes.iter().position(|n| n.name == name)
+        (0..self.nodes.len()).find(|&i| self.nodes.name(i) == name)
     }
 
     /// The nodes, in file order (dense index = position).
-    pub fn nodes(&self) -> &[Node] {
+    pub fn nodes(&self) -> &NodeTable {
         &self.nodes
     }
     /// Number of doors.
@@ -225,6 +384,25 @@ impl NavigationMap {
     /// Goal node index.
     pub fn goal(&self) -> usize {
         self.goal
+    }
+}
+
+impl TryFrom<CompiledMap> for NavigationMap {
+    type Error = MapError;
+    fn try_from(f: CompiledMap) -> Result<Self, MapError> {
+        Self::from_compiled(f)
+    }
+}
+
+impl From<NavigationMap> for CompiledMap {
+    fn from(m: NavigationMap) -> Self {
+        CompiledMap {
+            nodes: m.nodes,
+            next: m.next,
+            doors: m.doors,
+            start: m.start as u32,
+            goal: m.goal as u32,
+        }
     }
 }
 
@@ -270,5 +448,21 @@ mod tests {
         assert!(err.to_string().contains("`Z`"));
         let err = NavigationMap::parse(&SMALL.replace("\"up\"]", "\"north\"]"));
         assert!(err.is_err());
+    }
+
+    #[test]
+    fn the_compiled_form_round_trips_and_is_validated() {
+        let m = NavigationMap::parse(SMALL).unwrap();
+        let json = serde_json::to_string(&m).unwrap();
+        assert_eq!(serde_json::from_str::<NavigationMap>(&json).unwrap(), m);
+        // An edge to a node that does not exist, and a door that is the
+        // start, are refused as they are in a map file.
+        let bad = json.replace("\"start\":0", "\"start\":9");
+        let err = serde_json::from_str::<NavigationMap>(&bad).unwrap_err();
+        assert!(err.to_string().contains("inconsistent"), "{err}");
+        let door = m.node_index("D1").unwrap();
+        let bad = json.replace("\"start\":0", &format!("\"start\":{door}"));
+        let err = serde_json::from_str::<NavigationMap>(&bad).unwrap_err();
+        assert!(err.to_string().contains("cannot be the start"), "{err}");
     }
 }

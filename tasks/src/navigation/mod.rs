@@ -10,5 +10,5 @@ mod map;
 mod params;
 
 pub use env::{DistanceStatus, NavigationEnv, ACTION_NAMES, CAPABILITY_NAMES, OPEN_DOOR};
-pub use map::{Direction, MapError, NavigationMap, Node};
+pub use map::{Direction, MapError, NavigationMap, Node, NodeTable};
 pub use params::{NavigationParams, Rewards};

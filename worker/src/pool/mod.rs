@@ -124,14 +124,29 @@ impl WorkerPool {
     /// Cleans up what dead iceoryx2 processes left, publishes `plan_json`
     /// and `block`, and spawns the workers.
     pub fn start(opts: PoolOptions, plan_json: &[u8], block: &[f32]) -> Result<Self, String> {
+        Self::start_with(opts, plan_json, block.len(), |dst| {
+            dst.copy_from_slice(block);
+            Ok(())
+        })
+    }
+
+    /// [`WorkerPool::start`] with a block of `len` values that `fill`
+    /// writes straight into shared memory (no copy in this process).
+    pub fn start_with(
+        opts: PoolOptions,
+        plan_json: &[u8],
+        len: usize,
+        fill: impl FnOnce(&mut [f32]) -> Result<(), String>,
+    ) -> Result<Self, String> {
         if opts.workers == 0 {
             return Err("--workers must be at least 1".into());
         }
         cleanup_dead_nodes().map_err(|e| e.to_string())?;
         let id = opts.sweep_id.clone().unwrap_or_else(new_sweep_id);
         let base = format!("{}/{id}", opts.service_prefix);
-        let tables = TablePublisher::publish(&base, plan_json, block, opts.workers + SPARE_READERS)
-            .map_err(|e| e.to_string())?;
+        let tables =
+            TablePublisher::publish_with(&base, plan_json, len, opts.workers + SPARE_READERS, fill)
+                .map_err(|e| e.to_string())?;
         let node = CoordinatorNode::new().map_err(|e| e.to_string())?;
         let respawns_left = if opts.respawn {
             3 * opts.workers + 2

@@ -7,7 +7,7 @@ use capfarm_method::params::{
 };
 use capfarm_method::tables::TableDims;
 use capfarm_method::{TablesView, TrialOutput};
-use capfarm_tasks::navigation::{NavigationParams, Rewards};
+use capfarm_tasks::navigation::{NavigationMap, NavigationParams, Rewards};
 use capfarm_tasks::{Env, TaskDef};
 use capfarm_worker::pool::PoolOptions;
 use capfarm_worker::{run_unit, SweepPlan, UnitMsg};
@@ -93,7 +93,7 @@ fn deploy(episodes: usize) -> DeployParams {
 pub fn plan(map_text: String, max_steps: u32, episodes: usize) -> SweepPlan {
     let task = TaskDef::Navigation {
         params: nav_params(max_steps),
-        map_text,
+        map: std::sync::Arc::new(NavigationMap::parse(&map_text).expect("a valid map")),
     };
     let env = task.navigation().expect("a valid task");
     let dims = TableDims {
