@@ -18,5 +18,6 @@ pub mod report;
 pub mod stats;
 
 pub use store::{
-    read_header, ConfigMeta, Data, ResultsFile, ResultsStore, StoreError, SweepHeader, UnitRecord,
+    read_header, ChunkLayout, ConfigMeta, Data, EncodedSeries, EncodedUnit, ResultsFile,
+    ResultsStore, StoreError, SweepHeader, UnitRecord,
 };

@@ -99,6 +99,10 @@ pub struct WorkerHeader {
     /// (`worker-<pid>.json`, rewritten after every unit); `None`: nowhere.
     #[serde(default)]
     pub stats_dir: Option<PathBuf>,
+    /// The results file's chunk layout: workers send each unit's episode
+    /// series encoded as its chunks (see `wire`); `None`: raw.
+    #[serde(default)]
+    pub chunks: Option<capfarm_chunk_codec::ChunkLayout>,
 }
 
 /// Runs units of one plan in one process: the plan cache is made once and
@@ -210,8 +214,8 @@ mod tests {
             "dims":{"n_states":1,"n_actions":1,"n_caps":1},"specs":[]}"#;
         let h: WorkerHeader = serde_json::from_str(json).unwrap();
         assert_eq!(
-            (&h.plan_cache, &h.stats_dir),
-            (&PlanCacheChoice::Memory, &None)
+            (&h.plan_cache, &h.stats_dir, &h.chunks),
+            (&PlanCacheChoice::Memory, &None, &None)
         );
         let again: WorkerHeader =
             serde_json::from_str(&serde_json::to_string(&h).unwrap()).unwrap();

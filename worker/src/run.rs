@@ -82,10 +82,18 @@ pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Re
                     stats::write(f, &runner.cache_stats())
                         .map_err(|e| format!("worker {index}: {e}"))?;
                 }
+                // Compressing the series here, in parallel with the other
+                // workers, spares the coordinator's single writer.
+                let result = result.and_then(|out| match &header.chunks {
+                    None => Ok((out, None)),
+                    Some(l) => l
+                        .encode(&out.returns, &out.steps, &out.beliefs)
+                        .map(|series| (out, Some(series))),
+                });
                 let msg = match result {
-                    Ok(out) => FromWorker::Done {
+                    Ok((out, series)) => FromWorker::Done {
                         unit: u.unit,
-                        payload: wire::encode(&out),
+                        payload: wire::encode_result(&out, series.as_ref()),
                     },
                     Err(message) => FromWorker::Failed {
                         unit: u.unit,

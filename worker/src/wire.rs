@@ -10,10 +10,99 @@
 //! ```
 //! Floats are sent as their bit patterns, so a round trip is bit for bit
 //! (NaN payloads included).
+//!
+//! When the sweep's header gives a chunk layout, a worker encodes the three
+//! episode series itself (`capfarm_chunk_codec`) and sends them as the
+//! results file's chunks ([`encode_result`], magic `CFT2`): the same as
+//! above with `returns`, `steps`, `beliefs` empty, followed by
+//! `episodes u64` and, for each of the three series, `n_chunks u32` and per
+//! chunk `len u32` + its bytes.
 
+use capfarm_chunk_codec::EncodedSeries;
 use capfarm_method::TrialOutput;
 
 const MAGIC: &[u8; 4] = b"CFT1";
+const MAGIC_SERIES: &[u8; 4] = b"CFT2";
+
+/// A unit's result as it arrives from a worker.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct UnitResult {
+    /// The trial's output; when `series` is `Some`, its `returns`, `steps`
+    /// and `beliefs` are empty (they are in `series`).
+    pub output: TrialOutput,
+    /// The episode series as the results file's chunks, if the worker
+    /// encoded them.
+    pub series: Option<EncodedSeries>,
+}
+
+/// Encodes `out`, its episode series as chunks of `series` if given (the
+/// series must be those of `out`, already encoded).
+pub fn encode_result(out: &TrialOutput, series: Option<&EncodedSeries>) -> Vec<u8> {
+    let Some(series) = series else {
+        return encode(out);
+    };
+    let small = TrialOutput {
+        returns: Vec::new(),
+        steps: Vec::new(),
+        beliefs: Vec::new(),
+        accuracy: out.accuracy.clone(),
+        precision: out.precision.clone(),
+        recall: out.recall.clone(),
+        hamming: out.hamming.clone(),
+        ..*out
+    };
+    let mut b = encode(&small);
+    b[..4].copy_from_slice(MAGIC_SERIES);
+    b.extend_from_slice(&(series.episodes as u64).to_le_bytes());
+    for chunks in [&series.returns, &series.steps, &series.beliefs] {
+        b.extend_from_slice(&(chunks.len() as u32).to_le_bytes());
+        for c in chunks {
+            b.extend_from_slice(&(c.len() as u32).to_le_bytes());
+            b.extend_from_slice(c);
+        }
+    }
+    b
+}
+
+/// Decodes what [`encode`] or [`encode_result`] wrote; a malformed message
+/// is an error.
+pub fn decode_result(bytes: &[u8]) -> Result<UnitResult, String> {
+    if bytes.get(..4) != Some(MAGIC_SERIES) {
+        return Ok(UnitResult {
+            output: decode(bytes)?,
+            series: None,
+        });
+    }
+    let mut r = Reader(&bytes[4..]);
+    let output = decode_body(&mut r)?;
+    let episodes = usize::try_from(r.u64()?).map_err(|_| "trial result: too many episodes")?;
+    let mut series = EncodedSeries {
+        episodes,
+        ..Default::default()
+    };
+    for chunks in [&mut series.returns, &mut series.steps, &mut series.beliefs] {
+        let n = u32::from_le_bytes(r.take()?) as usize;
+        for _ in 0..n {
+            let len = u32::from_le_bytes(r.take()?) as usize;
+            if r.0.len() < len {
+                return Err("trial result: chunk does not fit the message".into());
+            }
+            let (c, rest) = r.0.split_at(len);
+            chunks.push(c.to_vec());
+            r.0 = rest;
+        }
+    }
+    if !r.0.is_empty() {
+        return Err(format!(
+            "trial result: {} unexpected bytes at the end",
+            r.0.len()
+        ));
+    }
+    Ok(UnitResult {
+        output,
+        series: Some(series),
+    })
+}
 
 /// Encodes `out` (see the module docs).
 pub fn encode(out: &TrialOutput) -> Vec<u8> {
@@ -84,6 +173,17 @@ pub fn decode(bytes: &[u8]) -> Result<TrialOutput, String> {
     if &r.take::<4>()? != MAGIC {
         return Err("trial result: not a capfarm trial result (bad magic)".into());
     }
+    let out = decode_body(&mut r)?;
+    if !r.0.is_empty() {
+        return Err(format!(
+            "trial result: {} unexpected bytes at the end",
+            r.0.len()
+        ));
+    }
+    Ok(out)
+}
+
+fn decode_body(r: &mut Reader<'_>) -> Result<TrialOutput, String> {
     let (env_steps, estimator_updates, estimated_steps) = (r.u64()?, r.u64()?, r.u64()?);
     let out = TrialOutput {
         returns: r.f32s()?,
@@ -97,12 +197,6 @@ pub fn decode(bytes: &[u8]) -> Result<TrialOutput, String> {
         estimator_updates,
         estimated_steps,
     };
-    if !r.0.is_empty() {
-        return Err(format!(
-            "trial result: {} unexpected bytes at the end",
-            r.0.len()
-        ));
-    }
     Ok(out)
 }
 
@@ -155,6 +249,29 @@ mod tests {
         );
         let empty = TrialOutput::default();
         assert_eq!(decode(&encode(&empty)).unwrap(), empty);
+    }
+
+    #[test]
+    fn results_with_encoded_series_round_trip() {
+        let o = sample();
+        let series = EncodedSeries {
+            episodes: 3,
+            returns: vec![vec![1, 2], vec![]],
+            steps: vec![vec![3; 70]],
+            beliefs: vec![vec![4, 5, 6]],
+        };
+        let b = encode_result(&o, Some(&series));
+        let r = decode_result(&b).unwrap();
+        assert_eq!(r.series.as_ref(), Some(&series));
+        assert!(r.output.returns.is_empty() && r.output.beliefs.is_empty());
+        assert_eq!(
+            bits(&r.output)[..],
+            bits(&o)[o.returns.len() + o.beliefs.len()..]
+        );
+        assert_eq!(r.output.env_steps, 520);
+        assert!(decode_result(&b[..b.len() - 1]).is_err());
+        let plain = decode_result(&encode_result(&o, None)).unwrap();
+        assert_eq!((bits(&plain.output), plain.series), (bits(&o), None));
     }
 
     #[test]

@@ -22,7 +22,7 @@ fn check_all_equal(events: &[PoolEvent], reference: &[capfarm_method::TrialOutpu
                 u.unit
             );
             assert_eq!(
-                bits(out),
+                bits(&out.output),
                 bits(&reference[u.unit as usize]),
                 "unit {} differs from the in-process run",
                 u.unit
@@ -186,7 +186,7 @@ fn the_stop_flag_stops_cleanly() {
     // What finished is right.
     for e in &events {
         if let PoolEvent::Done(u, out) = e {
-            assert_eq!(bits(out), bits(&reference[u.unit as usize]));
+            assert_eq!(bits(&out.output), bits(&reference[u.unit as usize]));
         }
     }
     // Workers exited and were reaped (no zombies) before run returned.

@@ -15,10 +15,13 @@ fn farm_glue_starts_and_runs_a_pool() {
     let block = common::random_tables(plan.dims, 3);
     let opts = farm::options(2).unwrap();
     assert_eq!(opts.args_before, ["worker"]);
+    // Workers encode the series as the results file's chunks.
+    let layout = capfarm_chunk_codec::ChunkLayout::new(2, 2, 1);
     let header = capfarm_worker::WorkerHeader {
         plan: plan.clone(),
         plan_cache: Default::default(),
         stats_dir: None,
+        chunks: Some(layout),
     };
     // A failing fill is reported as is, and nothing starts.
     let err = farm::start_filled(common::pool_options(1), &header, |_| {
@@ -38,5 +41,29 @@ fn farm_glue_starts_and_runs_a_pool() {
         .run(units.clone(), &tx, &AtomicBool::new(false))
         .unwrap();
     assert_eq!(summary.done, units.len());
-    assert_eq!(rx.try_iter().count(), units.len());
+    let reference = common::reference(&plan, &block, &units);
+    let mut done = 0;
+    for e in rx.try_iter() {
+        let farm::PoolEvent::Done(u, r) = e else {
+            panic!("unexpected event {e:?}");
+        };
+        let want = &reference[u.unit as usize];
+        let series = r.series.expect("encoded by the worker");
+        assert_eq!(
+            series,
+            layout
+                .encode(&want.returns, &want.steps, &want.beliefs)
+                .unwrap()
+        );
+        let returns =
+            capfarm_chunk_codec::decode_chunk(&series.returns[0], layout.series_chunk).unwrap();
+        let want_bits: Vec<u32> = want.returns.iter().map(|v| v.to_bits()).collect();
+        assert_eq!(returns[..want.returns.len()], want_bits[..]);
+        assert_eq!(
+            (r.output.accuracy.clone(), r.output.env_steps),
+            (want.accuracy.clone(), want.env_steps)
+        );
+        done += 1;
+    }
+    assert_eq!(done, units.len());
 }

@@ -103,7 +103,7 @@ fn a_killed_pool_does_not_block_the_next() {
     assert_eq!(summary.done, units.len());
     for e in rx.try_iter() {
         if let capfarm_worker::pool::PoolEvent::Done(u, out) = e {
-            assert_eq!(bits(&out), bits(&reference[u.unit as usize]));
+            assert_eq!(bits(&out.output), bits(&reference[u.unit as usize]));
         }
     }
     drop(pool);

@@ -14,7 +14,7 @@ use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_results::store::AttrValue;
-use capfarm_results::{ConfigMeta, ResultsFile, ResultsStore, SweepHeader, UnitRecord};
+use capfarm_results::{ConfigMeta, EncodedUnit, ResultsFile, ResultsStore, SweepHeader};
 use capfarm_worker::{stats, CacheStats, PlanCacheChoice, WorkerHeader};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -259,6 +259,8 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
         },
         plan_cache: o.plan_cache.clone(),
         stats_dir: plans.then(|| stats_dir.path().to_path_buf()),
+        // Workers compress their own series: the writer only stores chunks.
+        chunks: Some(store.chunk_layout()),
     };
     // The tables are assembled straight into shared memory: they exist
     // once in RAM while the sweep runs.
@@ -372,6 +374,11 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     Ok(())
 }
 
+/// A checkpoint also happens once the journal holds this much: the merge
+/// (which compresses) then runs while workers compute, instead of all of it
+/// after the last unit.
+const CHECKPOINT_BYTES: u64 = 48 << 20;
+
 struct Written {
     units: usize,
     env_steps: u64,
@@ -431,30 +438,37 @@ fn write_results(
             };
         }
         if !batch.is_empty() {
-            let records: Vec<UnitRecord<'_>> = batch
-                .iter()
-                .map(|(u, out)| UnitRecord {
-                    config: u.config as usize,
-                    trial: u.trial as usize,
-                    returns: &out.returns,
-                    steps: &out.steps,
-                    beliefs: &out.beliefs,
-                    accuracy: &out.accuracy,
-                    precision: &out.precision,
-                    recall: &out.recall,
-                    hamming: &out.hamming,
+            let mut env_steps = Vec::with_capacity(batch.len());
+            let units: Vec<EncodedUnit> = batch
+                .drain(..)
+                .map(|(u, r)| {
+                    let series = r.series.ok_or_else(|| {
+                        anyhow!("a worker sent unit {} without its encoded series", u.unit)
+                    })?;
+                    env_steps.push(r.output.env_steps);
+                    let o = r.output;
+                    Ok(EncodedUnit {
+                        config: u.config as usize,
+                        trial: u.trial as usize,
+                        series,
+                        accuracy: o.accuracy,
+                        precision: o.precision,
+                        recall: o.recall,
+                        hamming: o.hamming,
+                    })
                 })
-                .collect();
-            store.write_units(&records).map_err(|e| anyhow!("{e}"))?;
-            drop(records);
-            for (_, out) in batch.drain(..) {
+                .collect::<Result<_>>()?;
+            store.write_encoded(&units).map_err(|e| anyhow!("{e}"))?;
+            for steps in env_steps {
                 w.units += 1;
-                w.env_steps += out.env_steps;
-                progress.unit_done(out.env_steps);
+                w.env_steps += steps;
+                progress.unit_done(steps);
             }
         }
         progress.tick();
-        if last_checkpoint.elapsed() >= checkpoint_every {
+        if last_checkpoint.elapsed() >= checkpoint_every
+            || store.journal_bytes() >= CHECKPOINT_BYTES
+        {
             store.checkpoint().map_err(|e| anyhow!("{e}"))?;
             last_checkpoint = Instant::now();
         }

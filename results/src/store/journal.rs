@@ -1,13 +1,18 @@
 //! The append-only unit journal `<file>.journal`.
 //!
 //! ```text
-//! header (24 bytes): b"CFJOURN1" | store_id u64 | 0u32 | crc32(previous 20 bytes) u32
+//! header (24 bytes): b"CFJOURN2" | store_id u64 | 0u32 | crc32(previous 20 bytes) u32
 //! record:            b"UNIT" | payload_len u64 | crc32(payload_len bytes ‖ payload) u32 | payload
 //! payload:           config u64 | trial u64 | n_episodes u64 | n_caps u32 | n_intervals u32
-//!                    | returns f32[n_episodes] | steps u32[n_episodes]
-//!                    | beliefs f32[n_episodes·n_caps]
+//!                    | 3 × series (return, steps, belief):
+//!                        n_chunks u32, then per chunk: len u32 | the chunk's bytes
 //!                    | accuracy, precision, recall, hamming f32[n_intervals] each
 //! ```
+//! The series are the HDF5 chunks as they will be stored (shuffled and
+//! deflated, `capfarm_chunk_codec`): a unit is journaled at a tenth of its
+//! raw size, and a checkpoint copies the bytes into the file. A journal of
+//! another format (e.g. `CFJOURN1` of an older capfarm) reads as having no
+//! valid header: its units are run again.
 //! All integers and floats little-endian; floats are stored by their bits, so
 //! NaN payloads survive. A record is valid when it is complete and its CRC
 //! matches; reading stops at the first invalid record (a torn tail left by a
@@ -17,28 +22,21 @@ use std::fs::File;
 use std::io::{self, BufReader, Read};
 use std::path::Path;
 
-use super::{StoreError, UnitRecord};
+use super::{EncodedUnit, StoreError};
+use capfarm_chunk_codec::EncodedSeries;
 
-const FILE_MAGIC: &[u8; 8] = b"CFJOURN1";
+const FILE_MAGIC: &[u8; 8] = b"CFJOURN2";
 const REC_MAGIC: &[u8; 4] = b"UNIT";
 /// Length of the journal header.
 pub(crate) const HEADER_LEN: u64 = 24;
 const REC_HEAD: usize = 4 + 8 + 4;
 const FIXED_PAYLOAD: usize = 8 + 8 + 8 + 4 + 4;
 
-/// A decoded unit, owned.
+/// A decoded record: a unit and the capability count it was written with.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Unit {
-    pub config: usize,
-    pub trial: usize,
     pub n_caps: usize,
-    pub returns: Vec<f32>,
-    pub steps: Vec<u32>,
-    pub beliefs: Vec<f32>,
-    pub accuracy: Vec<f32>,
-    pub precision: Vec<f32>,
-    pub recall: Vec<f32>,
-    pub hamming: Vec<f32>,
+    pub unit: EncodedUnit,
 }
 
 /// The journal header for `store_id`.
@@ -62,38 +60,68 @@ fn parse_header(h: &[u8]) -> Option<u64> {
     Some(u64::from_le_bytes(h[8..16].try_into().ok()?))
 }
 
-/// Appends the encoded record of `rec` to `out`. `n_caps` is the sweep's.
-pub(crate) fn encode(rec: &UnitRecord<'_>, n_caps: usize, out: &mut Vec<u8>) {
-    let n = rec.returns.len();
-    let ni = rec.accuracy.len();
-    let payload_len = FIXED_PAYLOAD + 4 * (2 * n + rec.beliefs.len() + 4 * ni);
-    out.reserve(REC_HEAD + payload_len);
+/// Appends the record of `u` to `out`. `n_caps` is the sweep's.
+pub(crate) fn encode(u: &EncodedUnit, n_caps: usize, out: &mut Vec<u8>) {
     let start = out.len();
     out.extend_from_slice(REC_MAGIC);
-    out.extend_from_slice(&(payload_len as u64).to_le_bytes());
-    out.extend_from_slice(&[0; 4]); // crc, filled below
-    out.extend_from_slice(&(rec.config as u64).to_le_bytes());
-    out.extend_from_slice(&(rec.trial as u64).to_le_bytes());
-    out.extend_from_slice(&(n as u64).to_le_bytes());
+    out.extend_from_slice(&[0; 8 + 4]); // payload length and crc, filled below
+    out.extend_from_slice(&(u.config as u64).to_le_bytes());
+    out.extend_from_slice(&(u.trial as u64).to_le_bytes());
+    out.extend_from_slice(&(u.series.episodes as u64).to_le_bytes());
     out.extend_from_slice(&(n_caps as u32).to_le_bytes());
-    out.extend_from_slice(&(ni as u32).to_le_bytes());
-    put_f32(out, rec.returns);
-    for v in rec.steps {
-        out.extend_from_slice(&v.to_le_bytes());
+    out.extend_from_slice(&(u.accuracy.len() as u32).to_le_bytes());
+    for chunks in [&u.series.returns, &u.series.steps, &u.series.beliefs] {
+        out.extend_from_slice(&(chunks.len() as u32).to_le_bytes());
+        for c in chunks {
+            out.extend_from_slice(&(c.len() as u32).to_le_bytes());
+            out.extend_from_slice(c);
+        }
     }
-    put_f32(out, rec.beliefs);
-    put_f32(out, rec.accuracy);
-    put_f32(out, rec.precision);
-    put_f32(out, rec.recall);
-    put_f32(out, rec.hamming);
-    debug_assert_eq!(out.len() - start, REC_HEAD + payload_len);
+    for m in [&u.accuracy, &u.precision, &u.recall, &u.hamming] {
+        for x in m {
+            out.extend_from_slice(&x.to_bits().to_le_bytes());
+        }
+    }
+    let payload_len = (out.len() - start - REC_HEAD) as u64;
+    out[start + 4..start + 12].copy_from_slice(&payload_len.to_le_bytes());
     let c = crc32_parts(&out[start + 4..start + 12], &out[start + REC_HEAD..]);
     out[start + 12..start + 16].copy_from_slice(&c.to_le_bytes());
 }
 
-fn put_f32(out: &mut Vec<u8>, v: &[f32]) {
-    for x in v {
-        out.extend_from_slice(&x.to_bits().to_le_bytes());
+/// Reads little-endian fields off the front of a payload.
+struct Fields<'a>(&'a [u8]);
+
+impl<'a> Fields<'a> {
+    fn bytes(&mut self, n: usize) -> Option<&'a [u8]> {
+        if self.0.len() < n {
+            return None;
+        }
+        let (a, b) = self.0.split_at(n);
+        self.0 = b;
+        Some(a)
+    }
+    fn u32(&mut self) -> Option<u32> {
+        Some(u32::from_le_bytes(self.bytes(4)?.try_into().ok()?))
+    }
+    fn u64(&mut self) -> Option<u64> {
+        Some(u64::from_le_bytes(self.bytes(8)?.try_into().ok()?))
+    }
+    fn chunks(&mut self) -> Option<Vec<Vec<u8>>> {
+        let n = self.u32()? as usize;
+        let mut v = Vec::with_capacity(n.min(self.0.len() / 4));
+        for _ in 0..n {
+            let len = self.u32()? as usize;
+            v.push(self.bytes(len)?.to_vec());
+        }
+        Some(v)
+    }
+    fn f32s(&mut self, n: usize) -> Option<Vec<f32>> {
+        let b = self.bytes(n.checked_mul(4)?)?;
+        Some(
+            b.chunks_exact(4)
+                .map(|x| f32::from_bits(u32::from_le_bytes(x.try_into().unwrap())))
+                .collect(),
+        )
     }
 }
 
@@ -101,50 +129,28 @@ fn decode_payload(p: &[u8]) -> Option<Unit> {
     if p.len() < FIXED_PAYLOAD {
         return None;
     }
-    let u64_at = |i: usize| u64::from_le_bytes(p[i..i + 8].try_into().unwrap());
-    let u32_at = |i: usize| u32::from_le_bytes(p[i..i + 4].try_into().unwrap());
-    let config = usize::try_from(u64_at(0)).ok()?;
-    let trial = usize::try_from(u64_at(8)).ok()?;
-    let n = usize::try_from(u64_at(16)).ok()?;
-    let n_caps = u32_at(24) as usize;
-    let ni = u32_at(28) as usize;
-    let words = n.checked_mul(2 + n_caps)?.checked_add(ni.checked_mul(4)?)?;
-    if p.len() != FIXED_PAYLOAD + words.checked_mul(4)? {
-        return None;
-    }
-    let mut at = FIXED_PAYLOAD;
-    let mut take = |k: usize| {
-        let s = &p[at..at + 4 * k];
-        at += 4 * k;
-        s
+    let mut f = Fields(p);
+    let config = usize::try_from(f.u64()?).ok()?;
+    let trial = usize::try_from(f.u64()?).ok()?;
+    let episodes = usize::try_from(f.u64()?).ok()?;
+    let n_caps = f.u32()? as usize;
+    let ni = f.u32()? as usize;
+    let series = EncodedSeries {
+        episodes,
+        returns: f.chunks()?,
+        steps: f.chunks()?,
+        beliefs: f.chunks()?,
     };
-    let f32s = |s: &[u8]| -> Vec<f32> {
-        s.chunks_exact(4)
-            .map(|b| f32::from_bits(u32::from_le_bytes(b.try_into().unwrap())))
-            .collect()
-    };
-    let returns = f32s(take(n));
-    let steps = take(n)
-        .chunks_exact(4)
-        .map(|b| u32::from_le_bytes(b.try_into().unwrap()))
-        .collect();
-    let beliefs = f32s(take(n * n_caps));
-    let accuracy = f32s(take(ni));
-    let precision = f32s(take(ni));
-    let recall = f32s(take(ni));
-    let hamming = f32s(take(ni));
-    Some(Unit {
+    let unit = EncodedUnit {
         config,
         trial,
-        n_caps,
-        returns,
-        steps,
-        beliefs,
-        accuracy,
-        precision,
-        recall,
-        hamming,
-    })
+        series,
+        accuracy: f.f32s(ni)?,
+        precision: f.f32s(ni)?,
+        recall: f.f32s(ni)?,
+        hamming: f.f32s(ni)?,
+    };
+    f.0.is_empty().then_some(Unit { n_caps, unit })
 }
 
 /// What [`scan`] found in a journal.
@@ -235,7 +241,7 @@ where
             break;
         };
         pos += REC_HEAD as u64 + len;
-        scan.units.push((unit.config, unit.trial));
+        scan.units.push((unit.unit.config, unit.unit.trial));
         f(unit).map_err(ReadError::Store)?;
     }
     scan.valid_len = pos;
@@ -245,64 +251,16 @@ where
 
 // ---- CRC-32 (IEEE 802.3, reflected, as zlib's), slicing by 8 ----
 
-const fn crc_tables() -> [[u32; 256]; 8] {
-    let mut t = [[0u32; 256]; 8];
-    let mut i = 0;
-    while i < 256 {
-        let mut c = i as u32;
-        let mut k = 0;
-        while k < 8 {
-            c = if c & 1 != 0 {
-                0xEDB8_8320 ^ (c >> 1)
-            } else {
-                c >> 1
-            };
-            k += 1;
-        }
-        t[0][i] = c;
-        i += 1;
-    }
-    let mut i = 0;
-    while i < 256 {
-        let mut s = 1;
-        while s < 8 {
-            let prev = t[s - 1][i];
-            t[s][i] = (prev >> 8) ^ t[0][(prev & 0xFF) as usize];
-            s += 1;
-        }
-        i += 1;
-    }
-    t
-}
-
-static CRC: [[u32; 256]; 8] = crc_tables();
-
-fn crc_update(mut c: u32, data: &[u8]) -> u32 {
-    let mut chunks = data.chunks_exact(8);
-    for b in &mut chunks {
-        let lo = c ^ u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-        c = CRC[7][(lo & 0xFF) as usize]
-            ^ CRC[6][((lo >> 8) & 0xFF) as usize]
-            ^ CRC[5][((lo >> 16) & 0xFF) as usize]
-            ^ CRC[4][(lo >> 24) as usize]
-            ^ CRC[3][b[4] as usize]
-            ^ CRC[2][b[5] as usize]
-            ^ CRC[1][b[6] as usize]
-            ^ CRC[0][b[7] as usize];
-    }
-    for &b in chunks.remainder() {
-        c = CRC[0][((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
-    }
-    c
-}
-
-/// CRC-32 of `data`.
+/// CRC-32 (IEEE) of `data` (`crc32fast`: SIMD where the CPU has it).
 pub(crate) fn crc32(data: &[u8]) -> u32 {
-    !crc_update(!0, data)
+    crc32fast::hash(data)
 }
 
 fn crc32_parts(a: &[u8], b: &[u8]) -> u32 {
-    !crc_update(crc_update(!0, a), b)
+    let mut h = crc32fast::Hasher::new();
+    h.update(a);
+    h.update(b);
+    h.finalize()
 }
 
 #[cfg(test)]
@@ -333,30 +291,33 @@ mod tests {
     #[test]
     fn record_round_trips_bit_for_bit() {
         let weird_nan = f32::from_bits(0x7fa0_0001);
-        let returns = [1.5, weird_nan, -0.0];
-        let steps = [3, 0, u32::MAX];
-        let beliefs = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
-        let m = [0.25, 0.5];
-        let rec = UnitRecord {
+        let m = vec![0.25, weird_nan];
+        let unit = EncodedUnit {
             config: 7,
             trial: 2,
-            returns: &returns,
-            steps: &steps,
-            beliefs: &beliefs,
-            accuracy: &m,
-            precision: &m,
-            recall: &m,
-            hamming: &m,
+            series: EncodedSeries {
+                episodes: 3,
+                returns: vec![vec![1, 2, 3], vec![]],
+                steps: vec![vec![9; 300]],
+                beliefs: vec![vec![4], vec![5, 6]],
+            },
+            accuracy: m.clone(),
+            precision: m.clone(),
+            recall: vec![-0.0, 1.0],
+            hamming: m,
         };
         let mut buf = Vec::new();
-        encode(&rec, 2, &mut buf);
+        encode(&unit, 2, &mut buf);
         let u = decode_payload(&buf[REC_HEAD..]).unwrap();
-        assert_eq!((u.config, u.trial, u.n_caps), (7, 2, 2));
-        assert_eq!(u.returns[1].to_bits(), 0x7fa0_0001);
-        assert_eq!(u.returns[2].to_bits(), (-0.0f32).to_bits());
-        assert_eq!(u.steps, steps);
-        assert_eq!(u.beliefs, beliefs);
+        assert_eq!(u.n_caps, 2);
+        assert_eq!(u.unit.series, unit.series);
+        assert_eq!(u.unit.accuracy[1].to_bits(), 0x7fa0_0001);
+        assert_eq!(u.unit.recall[0].to_bits(), (-0.0f32).to_bits());
+        assert_eq!((u.unit.config, u.unit.trial), (7, 2));
         assert!(decode_payload(&buf[REC_HEAD..buf.len() - 1]).is_none());
+        let mut longer = buf[REC_HEAD..].to_vec();
+        longer.push(0);
+        assert!(decode_payload(&longer).is_none());
     }
 
     #[test]

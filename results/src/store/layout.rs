@@ -8,17 +8,22 @@ use std::path::Path;
 
 use hdf5::types::VarLenUnicode;
 use hdf5::{File, Group, Location};
-use ndarray::ArrayView2;
 
-use super::journal::Unit;
-use super::{ConfigMeta, StoreError, SweepHeader};
+use super::{ConfigMeta, EncodedUnit, StoreError, SweepHeader};
+use capfarm_chunk_codec::ChunkLayout;
 
 /// Value of the root attribute `capfarm_results_format`.
 pub(crate) const FORMAT: u32 = 1;
-/// deflate level of the episode-length datasets.
-const DEFLATE_LEVEL: u8 = 4;
-/// Target elements per chunk of the episode-length datasets.
-const CHUNK_ELEMS: usize = 16_384;
+/// deflate level of the episode-length datasets. Workers compress with
+/// zlib-rs; on navigation_q (10 trials) level 2 stores 26.5 MB at 14.5 s of
+/// CPU, level 1 39.2 MB at 14.4 s, level 4 26.0 MB at 16.7 s.
+const DEFLATE_LEVEL: u8 = 2;
+
+/// The chunk geometry and compression of the episode-length datasets of a
+/// file with header `h` (chunks of ~16,384 values, shuffle + deflate).
+pub(crate) fn chunk_layout(h: &SweepHeader) -> ChunkLayout {
+    ChunkLayout::new(h.episodes, h.capabilities.len(), DEFLATE_LEVEL)
+}
 
 /// HDF5's file signature (capfarm writes no user block, so it is at offset 0).
 const HDF5_SIGNATURE: [u8; 8] = [0x89, b'H', b'D', b'F', b'\r', b'\n', 0x1a, b'\n'];
@@ -205,8 +210,8 @@ fn create_config(f: &File, h: &SweepHeader, c: &ConfigMeta, p: &Path) -> Result<
         .map_err(h5("write attributes of"))?;
 
     let (t, e, n, k) = (h.trials, h.episodes, h.capabilities.len(), h.intervals);
-    let ce = e.min(CHUNK_ELEMS);
-    let cb = e.min((CHUNK_ELEMS / n).max(1));
+    let l = chunk_layout(h);
+    let (ce, cb) = (l.series_chunk, l.belief_chunk);
     let mk = |r: hdf5::Result<hdf5::Dataset>| r.map(drop).map_err(h5("create datasets in"));
     mk(g.new_dataset::<f32>()
         .shape([t, e])
@@ -444,9 +449,8 @@ const METRICS: [&str; 4] = ["accuracy", "precision", "recall", "hamming"];
 pub(crate) struct Merger<'a> {
     f: &'a File,
     h: &'a SweepHeader,
+    layout: ChunkLayout,
     open: BTreeMap<usize, ConfigSets>,
-    row: Vec<f32>,
-    srow: Vec<u32>,
 }
 
 impl<'a> Merger<'a> {
@@ -454,9 +458,8 @@ impl<'a> Merger<'a> {
         Merger {
             f,
             h,
+            layout: chunk_layout(h),
             open: BTreeMap::new(),
-            row: Vec::new(),
-            srow: Vec::new(),
         }
     }
 
@@ -491,49 +494,36 @@ impl<'a> Merger<'a> {
         Ok(self.open.get_mut(&config).expect("just inserted"))
     }
 
-    /// Writes one unit: its rows of every dataset, NaN/0-padded to
-    /// `episodes`, `episodes[trial]`, and `done[trial] = 1` (the small
+    /// Writes one unit: its chunks of the episode series (encoded by the
+    /// caller with this file's [`chunk_layout`], NaN/0-padded), its rows of
+    /// the metrics, `episodes[trial]`, and `done[trial] = 1` (the small
     /// datasets reach the file in [`finish`](Self::finish)).
-    pub(crate) fn write(&mut self, u: &Unit) -> hdf5::Result<()> {
-        let (e, n, k, t) = (
-            self.h.episodes,
-            self.h.capabilities.len(),
-            self.h.intervals,
-            u.trial,
+    pub(crate) fn write(&mut self, u: &EncodedUnit) -> hdf5::Result<()> {
+        let (k, t) = (self.h.intervals, u.trial as u64);
+        let (ce, cb) = (
+            self.layout.series_chunk as u64,
+            self.layout.belief_chunk as u64,
         );
-        let mut row = std::mem::take(&mut self.row);
-        let mut srow = std::mem::take(&mut self.srow);
-        let result = (|| {
-            let sets = self.sets(u.config)?;
-            row.clear();
-            row.extend_from_slice(&u.returns);
-            row.resize(e, f32::NAN);
-            sets.ret.write_slice(&row, (t, ..))?;
-
-            srow.clear();
-            srow.extend_from_slice(&u.steps);
-            srow.resize(e, 0u32);
-            sets.steps.write_slice(&srow, (t, ..))?;
-
-            row.clear();
-            row.extend_from_slice(&u.beliefs);
-            row.resize(e * n, f32::NAN);
-            let view = ArrayView2::from_shape((e, n), &row).expect("belief row has e·n elements");
-            sets.belief.write_slice(view, (t, .., ..))?;
-
-            for (i, v) in [&u.accuracy, &u.precision, &u.recall, &u.hamming]
-                .into_iter()
-                .enumerate()
-            {
-                sets.metrics[i].1[t * k..(t + 1) * k].copy_from_slice(v);
-            }
-            sets.episodes.1[t] = u.returns.len() as u32;
-            sets.done.1[t] = 1;
-            Ok(())
-        })();
-        self.row = row;
-        self.srow = srow;
-        result
+        let sets = self.sets(u.config)?;
+        for (i, c) in u.series.returns.iter().enumerate() {
+            write_chunk(&sets.ret, &[t, i as u64 * ce], c)?;
+        }
+        for (i, c) in u.series.steps.iter().enumerate() {
+            write_chunk(&sets.steps, &[t, i as u64 * ce], c)?;
+        }
+        for (i, c) in u.series.beliefs.iter().enumerate() {
+            write_chunk(&sets.belief, &[t, i as u64 * cb, 0], c)?;
+        }
+        let t = u.trial;
+        for (i, v) in [&u.accuracy, &u.precision, &u.recall, &u.hamming]
+            .into_iter()
+            .enumerate()
+        {
+            sets.metrics[i].1[t * k..(t + 1) * k].copy_from_slice(v);
+        }
+        sets.episodes.1[t] = u.series.episodes as u32;
+        sets.done.1[t] = 1;
+        Ok(())
     }
 
     /// Writes the small datasets of every configuration touched, `done` last.
@@ -547,4 +537,31 @@ impl<'a> Merger<'a> {
         }
         Ok(())
     }
+}
+
+/// Stores `bytes` as the chunk of `d` that starts at `offset`, as they are:
+/// they went through the dataset's filters already (`H5Dwrite_chunk` with
+/// filter mask 0).
+fn write_chunk(d: &hdf5::Dataset, offset: &[u64], bytes: &[u8]) -> hdf5::Result<()> {
+    use hdf5_sys::h5d::H5Dwrite_chunk;
+    use hdf5_sys::h5p::H5P_DEFAULT;
+    let status = hdf5::sync::sync(|| unsafe {
+        // SAFETY: `d` is an open dataset whose rank is `offset.len()`;
+        // `offset` and `bytes` outlive the call, which only reads them.
+        H5Dwrite_chunk(
+            d.id(),
+            H5P_DEFAULT,
+            0,
+            offset.as_ptr(),
+            bytes.len(),
+            bytes.as_ptr().cast(),
+        )
+    });
+    if status < 0 {
+        return Err(hdf5::Error::Internal(format!(
+            "H5Dwrite_chunk at {offset:?} of {} failed",
+            d.name()
+        )));
+    }
+    Ok(())
 }

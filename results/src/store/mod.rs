@@ -30,7 +30,10 @@ use std::os::unix::fs::{FileExt, MetadataExt};
 use std::os::unix::io::AsRawFd;
 use std::path::{Path, PathBuf};
 
+use rayon::prelude::*;
+
 pub use attrs::AttrValue;
+pub use capfarm_chunk_codec::{ChunkLayout, EncodedSeries};
 pub use error::StoreError;
 pub use layout::DATASETS;
 
@@ -99,6 +102,26 @@ pub struct UnitRecord<'a> {
     pub recall: &'a [f32],
     /// Hamming distance per interval.
     pub hamming: &'a [f32],
+}
+
+/// The results of one unit with its episode series already encoded as the
+/// file's chunks (by a worker, with [`ResultsStore::chunk_layout`]), owned.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EncodedUnit {
+    /// Configuration id ([`ConfigMeta::id`]).
+    pub config: usize,
+    /// Trial index, `0..trials`.
+    pub trial: usize,
+    /// `return`, `steps` and `belief`, chunk by chunk.
+    pub series: EncodedSeries,
+    /// Accuracy per interval (`intervals` values).
+    pub accuracy: Vec<f32>,
+    /// Precision per interval.
+    pub precision: Vec<f32>,
+    /// Recall per interval.
+    pub recall: Vec<f32>,
+    /// Hamming distance per interval.
+    pub hamming: Vec<f32>,
 }
 
 /// The single writer of a sweep's results file. See the module docs.
@@ -419,47 +442,68 @@ impl ResultsStore {
         self.journal_units
     }
 
-    fn check(&self, r: &UnitRecord<'_>) -> Result<(), StoreError> {
+    /// Bytes of the journal (its header included).
+    pub fn journal_bytes(&self) -> u64 {
+        self.journal_len
+    }
+
+    /// The chunk geometry and compression of this file's episode series:
+    /// what [`EncodedUnit`]s must be encoded with.
+    pub fn chunk_layout(&self) -> ChunkLayout {
+        layout::chunk_layout(&self.header)
+    }
+
+    fn check_position(&self, config: usize, trial: usize) -> Result<(), StoreError> {
+        if !self.index.contains_key(&config) {
+            return Err(StoreError::BadRecord(format!(
+                "config id {config} is not in the grid"
+            )));
+        }
+        if trial >= self.header.trials {
+            return Err(StoreError::BadRecord(format!(
+                "trial {trial} of config {config} (the grid has {} trials)",
+                self.header.trials
+            )));
+        }
+        Ok(())
+    }
+
+    fn check(&self, u: &EncodedUnit) -> Result<(), StoreError> {
         let bad = |m: String| Err(StoreError::BadRecord(m));
-        let h = &self.header;
-        if !self.index.contains_key(&r.config) {
-            return bad(format!("config id {} is not in the grid", r.config));
-        }
-        if r.trial >= h.trials {
+        self.check_position(u.config, u.trial)?;
+        let (l, h) = (self.chunk_layout(), &self.header);
+        let s = &u.series;
+        if s.episodes > h.episodes {
             return bad(format!(
-                "trial {} of config {} (the grid has {} trials)",
-                r.trial, r.config, h.trials
+                "unit ({}, {}) has {} episodes, the file has room for {}",
+                u.config, u.trial, s.episodes, h.episodes
             ));
         }
-        let n = r.returns.len();
-        if n > h.episodes {
+        let want = (l.series_chunks(), l.series_chunks(), l.belief_chunks());
+        if (s.returns.len(), s.steps.len(), s.beliefs.len()) != want {
             return bad(format!(
-                "unit ({}, {}) has {n} episodes, the file has room for {}",
-                r.config, r.trial, h.episodes
-            ));
-        }
-        if r.steps.len() != n || r.beliefs.len() != n * self.n_caps {
-            return bad(format!(
-                "unit ({}, {}): {} returns, {} steps, {} beliefs (want {n}, {n}, {})",
-                r.config,
-                r.trial,
-                n,
-                r.steps.len(),
-                r.beliefs.len(),
-                n * self.n_caps
+                "unit ({}, {}): {} / {} / {} chunks of return / steps / belief, the file's layout has {} / {} / {}",
+                u.config,
+                u.trial,
+                s.returns.len(),
+                s.steps.len(),
+                s.beliefs.len(),
+                want.0,
+                want.1,
+                want.2
             ));
         }
         for (name, v) in [
-            ("accuracy", r.accuracy),
-            ("precision", r.precision),
-            ("recall", r.recall),
-            ("hamming", r.hamming),
+            ("accuracy", &u.accuracy),
+            ("precision", &u.precision),
+            ("recall", &u.recall),
+            ("hamming", &u.hamming),
         ] {
             if v.len() != h.intervals {
                 return bad(format!(
                     "unit ({}, {}): {name} has {} values, want {}",
-                    r.config,
-                    r.trial,
+                    u.config,
+                    u.trial,
                     v.len(),
                     h.intervals
                 ));
@@ -477,18 +521,55 @@ impl ResultsStore {
     }
 
     /// Writes several units with one fdatasync: the cheap way to store many
-    /// small units. All are checked before any is written; all are durable
-    /// when this returns.
+    /// small units. Their series are encoded here (in parallel); a sweep
+    /// hands over units its workers encoded ([`Self::write_encoded`]). All
+    /// are checked before any is written; all are durable when this
+    /// returns.
     pub fn write_units(&mut self, recs: &[UnitRecord<'_>]) -> Result<(), StoreError> {
-        for r in recs {
-            self.check(r)?;
+        let layout = self.chunk_layout();
+        let units = recs
+            .par_iter()
+            .map(|r| {
+                self.check_position(r.config, r.trial)?;
+                if r.returns.len() > self.header.episodes {
+                    return Err(StoreError::BadRecord(format!(
+                        "unit ({}, {}) has {} episodes, the file has room for {}",
+                        r.config,
+                        r.trial,
+                        r.returns.len(),
+                        self.header.episodes
+                    )));
+                }
+                let series = layout.encode(r.returns, r.steps, r.beliefs).map_err(|e| {
+                    StoreError::BadRecord(format!("unit ({}, {}): {e}", r.config, r.trial))
+                })?;
+                Ok(EncodedUnit {
+                    config: r.config,
+                    trial: r.trial,
+                    series,
+                    accuracy: r.accuracy.to_vec(),
+                    precision: r.precision.to_vec(),
+                    recall: r.recall.to_vec(),
+                    hamming: r.hamming.to_vec(),
+                })
+            })
+            .collect::<Result<Vec<_>, StoreError>>()?;
+        self.write_encoded(&units)
+    }
+
+    /// Writes units whose series are encoded with [`Self::chunk_layout`],
+    /// with one fdatasync; all are checked before any is written, and all
+    /// are durable when this returns. Writing a unit again replaces it.
+    pub fn write_encoded(&mut self, units: &[EncodedUnit]) -> Result<(), StoreError> {
+        for u in units {
+            self.check(u)?;
         }
-        if recs.is_empty() {
+        if units.is_empty() {
             return Ok(());
         }
         self.buf.clear();
-        for r in recs {
-            journal::encode(r, self.n_caps, &mut self.buf);
+        for u in units {
+            journal::encode(u, self.n_caps, &mut self.buf);
         }
         let written = self
             .journal
@@ -502,9 +583,9 @@ impl ResultsStore {
             ));
         }
         self.journal_len += self.buf.len() as u64;
-        self.journal_units += recs.len();
-        for r in recs {
-            self.done[self.index[&r.config]][r.trial] = true;
+        self.journal_units += units.len();
+        for u in units {
+            self.done[self.index[&u.config]][u.trial] = true;
         }
         if self.buf.capacity() > (64 << 20) {
             self.buf = Vec::new();
@@ -570,24 +651,19 @@ impl ResultsStore {
         let f =
             layout::h5_file(tmp, hdf5::OpenMode::ReadWrite).map_err(StoreError::h5("open", tmp))?;
         let mut merger = layout::Merger::new(&f, &self.header);
-        journal::read(&self.journal_path, |u| {
-            let h = &self.header;
-            if u.n_caps != self.n_caps
-                || !self.index.contains_key(&u.config)
-                || u.trial >= h.trials
-                || u.returns.len() > h.episodes
-                || u.accuracy.len() != h.intervals
-            {
+        journal::read(&self.journal_path, |rec| {
+            let u = &rec.unit;
+            if rec.n_caps != self.n_caps || self.check(u).is_err() {
                 return Err(StoreError::Layout {
                     path: self.journal_path.clone(),
                     what: format!(
                         "journal record of unit ({}, {}) does not fit the sweep ({} episodes, {} capabilities, {} intervals)",
-                        u.config, u.trial, u.returns.len(), u.n_caps, u.accuracy.len()
+                        u.config, u.trial, u.series.episodes, rec.n_caps, u.accuracy.len()
                     ),
                 });
             }
             merger
-                .write(&u)
+                .write(u)
                 .map_err(StoreError::h5("write a unit into", tmp))
         })?;
         merger

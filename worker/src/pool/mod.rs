@@ -15,7 +15,7 @@
 mod run;
 mod slot;
 
-use capfarm_method::TrialOutput;
+use crate::wire::UnitResult;
 use capfarm_shm::{cleanup_dead_nodes, new_sweep_id, CoordinatorNode, TablePublisher, UnitMsg};
 use slot::Slot;
 use std::path::PathBuf;
@@ -69,8 +69,8 @@ impl PoolOptions {
 /// What the pool reports while it runs.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PoolEvent {
-    /// A unit finished.
-    Done(UnitMsg, TrialOutput),
+    /// A unit finished (boxed: a result is large next to the other events).
+    Done(UnitMsg, Box<UnitResult>),
     /// A unit failed in a way that would repeat anywhere (its message), or
     /// it killed two workers.
     Failed(UnitMsg, String),

@@ -85,7 +85,7 @@ impl WorkerPool {
                         s.ready = true;
                         continue;
                     }
-                    FromWorker::Done { unit, payload } => (unit, wire::decode(&payload)),
+                    FromWorker::Done { unit, payload } => (unit, wire::decode_result(&payload)),
                     FromWorker::Failed { unit, message } => (unit, Err(message)),
                 };
                 let Some(pos) = s.in_flight.iter().position(|u| u.unit == unit) else {
@@ -95,7 +95,7 @@ impl WorkerPool {
                 match outcome {
                     Ok(out) => {
                         st.summary.done += 1;
-                        st.emit(PoolEvent::Done(u, out))?;
+                        st.emit(PoolEvent::Done(u, Box::new(out)))?;
                     }
                     Err(m) => {
                         st.summary.failed += 1;
