@@ -48,17 +48,21 @@ impl TableDims {
         self.offsets()[4]
     }
 
+    fn check_len(&self, len: usize) -> Result<(), String> {
+        if len != self.block_len() {
+            return Err(format!(
+                "table block holds {len} values, its dimensions need {}",
+                self.block_len()
+            ));
+        }
+        Ok(())
+    }
+
     /// Splits a writable block into its four parts, in layout order
     /// (`q`, `log_policy`, `log_p_action`, `log_p_state`); fails if its
     /// length does not match.
     pub fn split_mut<'b>(&self, block: &'b mut [f32]) -> Result<[&'b mut [f32]; 4], String> {
-        if block.len() != self.block_len() {
-            return Err(format!(
-                "table block holds {} values, its dimensions need {}",
-                block.len(),
-                self.block_len()
-            ));
-        }
+        self.check_len(block.len())?;
         let o = self.offsets();
         let (q, rest) = block.split_at_mut(o[1]);
         let (lp, rest) = rest.split_at_mut(o[2] - o[1]);
@@ -85,13 +89,7 @@ pub struct TablesView<'a> {
 impl<'a> TablesView<'a> {
     /// Splits a block; fails if its length does not match `dims`.
     pub fn new(dims: TableDims, block: &'a [f32]) -> Result<Self, String> {
-        if block.len() != dims.block_len() {
-            return Err(format!(
-                "table block holds {} values, its dimensions need {}",
-                block.len(),
-                dims.block_len()
-            ));
-        }
+        dims.check_len(block.len())?;
         let o = dims.offsets();
         Ok(TablesView {
             dims,

@@ -14,11 +14,11 @@
 //!   time (wall time less the stage-loading time the sweep reports) (goal
 //!   ≥ 1.8×).
 //! * `memory`: a generated corridor map of 140,000 nodes and 2 doors
-//!   (tables ≥ 512 MiB), 8 configurations × 2 trials of 50 episodes, 20
+//!   (tables ≥ 512 MiB), 8 configurations × 2 trials of 2000 episodes, 20
 //!   pre-training and 20 sampling episodes; the stages are computed by a
 //!   first run (1 worker, its peak reported but not held to the goal), then
 //!   runs with 2 and 4 workers sample the PSS (`/proc/<pid>/smaps_rollup`)
-//!   of the coordinator and every worker ten times a second; the peak of
+//!   of the coordinator and every worker 20 times a second; the peak of
 //!   the sum against 1.2 × table bytes + 32 MiB per worker.
 //! * `overhead`: 3240 units of 1 deployment episode (stages cached), 2
 //!   workers, start-up included; the same units are also run in this
@@ -338,7 +338,7 @@ impl Bench {
             match peak.as_mut() {
                 Some(p) => {
                     sample(child.id(), p);
-                    std::thread::sleep(Duration::from_millis(100));
+                    std::thread::sleep(Duration::from_millis(50));
                 }
                 None => std::thread::sleep(Duration::from_millis(5)),
             }
@@ -508,7 +508,7 @@ impl Bench {
             "trials=2",
             "pretrain.episodes=20",
             "sampling.episodes=20",
-            "deploy.episodes=50",
+            "deploy.episodes=2000",
             "deploy.intervals=10",
         ]);
         let g = Grid::load(&grid_file, &sets)?;
