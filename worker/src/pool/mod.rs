@@ -144,9 +144,17 @@ impl WorkerPool {
         cleanup_dead_nodes().map_err(|e| e.to_string())?;
         let id = opts.sweep_id.clone().unwrap_or_else(new_sweep_id);
         let base = format!("{}/{id}", opts.service_prefix);
-        let tables =
-            TablePublisher::publish_with(&base, plan_json, len, opts.workers + SPARE_READERS, fill)
-                .map_err(|e| e.to_string())?;
+        // An error of `fill` (e.g. a damaged stage store) reaches the
+        // caller as it is, not as a shared-memory failure.
+        let mut fill_error = None;
+        let tables = TablePublisher::publish_with(
+            &base,
+            plan_json,
+            len,
+            opts.workers + SPARE_READERS,
+            |dst| fill(dst).inspect_err(|e| fill_error = Some(e.clone())),
+        )
+        .map_err(|e| fill_error.take().unwrap_or_else(|| e.to_string()))?;
         let node = CoordinatorNode::new().map_err(|e| e.to_string())?;
         let respawns_left = if opts.respawn {
             3 * opts.workers + 2
