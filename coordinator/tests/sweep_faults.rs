@@ -232,3 +232,76 @@ fn a_results_file_of_another_grid_is_refused_unchanged() {
         "the existing results are untouched"
     );
 }
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), &target).unwrap();
+        }
+    }
+}
+
+/// A chunk file of the pre-trained Q-tables under a policy store.
+fn a_q_chunk(store: &Path) -> PathBuf {
+    let entry = std::fs::read_dir(store.join("pretrain"))
+        .unwrap()
+        .flatten()
+        .find(|e| e.file_type().unwrap().is_dir())
+        .expect("a pre-training entry")
+        .path();
+    let mut p = entry.join("q").join("c");
+    while p.is_dir() {
+        p = std::fs::read_dir(&p)
+            .unwrap()
+            .flatten()
+            .next()
+            .unwrap()
+            .path();
+    }
+    p
+}
+
+#[test]
+fn a_damaged_stage_store_is_one_line_and_damages_no_results() {
+    let (ref_out, store, took) = reference().clone();
+    let want = bits(&ref_out);
+    let dir = scratch("damaged-store");
+    let bad = dir.join("bad.zarr");
+    copy_dir(&store, &bad);
+    std::fs::write(a_q_chunk(&bad), b"not zstd").unwrap();
+    // A results file that a killed sweep left part-way.
+    let out = dir.join("partial.h5");
+    let partial = [0.4, 0.2, 0.1].into_iter().any(|fraction| {
+        let _ = std::fs::remove_file(&out);
+        let child = sweep(&out, &store)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(took.mul_f64(fraction));
+        Command::new("kill")
+            .args(["-9", &child.id().to_string()])
+            .status()
+            .unwrap();
+        wait(child, Duration::from_secs(30));
+        out.exists() && {
+            let f = ResultsFile::open(&out).unwrap();
+            (0..f.header().configs.len()).any(|c| f.done(c).unwrap().contains(&0))
+        }
+    });
+    assert!(partial, "no kill left the sweep part-way");
+    // Resuming it with the damaged store: one line naming the entry.
+    let o = run(&mut sweep(&out, &bad));
+    assert_one_line_error(&o, "damaged policy-store entry");
+    // Nothing of the results was damaged: resuming with the good store
+    // ends bit-identical to the uninterrupted sweep.
+    let o = run(&mut sweep(&out, &store));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for ((c, name, g), (_, _, w)) in bits(&out).iter().zip(&want) {
+        assert!(g == w, "config {c} dataset {name} differs");
+    }
+}
