@@ -73,6 +73,15 @@ fn bits(path: &Path) -> Vec<(usize, &'static str, Vec<u32>)> {
     all
 }
 
+/// Asserts that every dataset of `out` has the bits of `want`.
+fn assert_same_bits(out: &Path, want: &[(usize, &'static str, Vec<u32>)], when: &str) {
+    let got = bits(out);
+    assert_eq!(got.len(), want.len());
+    for ((c, name, g), (_, _, w)) in got.iter().zip(want) {
+        assert!(g == w, "config {c} dataset {name} differs {when}");
+    }
+}
+
 fn children(pid: u32) -> Vec<u32> {
     let mut out = Vec::new();
     for e in std::fs::read_dir("/proc").unwrap().flatten() {
@@ -165,14 +174,7 @@ fn killed_coordinator_resumes_to_bit_identical_datasets() {
         .args(["--workers", "2", "--quiet", "--store"])
         .arg(&store));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let got = bits(&out);
-    assert_eq!(got.len(), want.len());
-    for ((c, name, g), (_, _, w)) in got.iter().zip(&want) {
-        assert!(
-            g == w,
-            "config {c} dataset {name} differs after kill and resume"
-        );
-    }
+    assert_same_bits(&out, &want, "after kill and resume");
 }
 
 #[test]
@@ -206,13 +208,7 @@ fn killed_worker_has_its_units_rerun() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("died"), "the death is reported: {err}");
-    let got = bits(&out);
-    for ((c, name, g), (_, _, w)) in got.iter().zip(&want) {
-        assert!(
-            g == w,
-            "config {c} dataset {name} differs after a worker was killed"
-        );
-    }
+    assert_same_bits(&out, &want, "after a worker was killed");
 }
 
 #[test]
@@ -301,7 +297,5 @@ fn a_damaged_stage_store_is_one_line_and_damages_no_results() {
     // ends bit-identical to the uninterrupted sweep.
     let o = run(&mut sweep(&out, &store));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for ((c, name, g), (_, _, w)) in bits(&out).iter().zip(&want) {
-        assert!(g == w, "config {c} dataset {name} differs");
-    }
+    assert_same_bits(&out, &want, "after a failed resume with a damaged store");
 }
