@@ -111,6 +111,21 @@ fn wait(mut child: Child, limit: Duration) -> std::process::ExitStatus {
     }
 }
 
+/// Starts the sweep into `out` and SIGKILLs its coordinator after `after`.
+fn kill_sweep_after(out: &Path, store: &Path, after: Duration) {
+    let child = sweep(out, store)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(after);
+    Command::new("kill")
+        .args(["-9", &child.id().to_string()])
+        .status()
+        .unwrap();
+    wait(child, Duration::from_secs(30));
+}
+
 #[test]
 fn killed_coordinator_resumes_to_bit_identical_datasets() {
     let (ref_out, store, took) = reference().clone();
@@ -121,18 +136,7 @@ fn killed_coordinator_resumes_to_bit_identical_datasets() {
     // command each time; then once more by `capfarm resume`.
     let mut interrupted = 0;
     for fraction in [0.25, 0.5, 0.8] {
-        let child = sweep(&out, &store)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        std::thread::sleep(took.mul_f64(fraction));
-        let pid = child.id();
-        Command::new("kill")
-            .args(["-9", &pid.to_string()])
-            .status()
-            .unwrap();
-        wait(child, Duration::from_secs(30));
+        kill_sweep_after(&out, &store, took.mul_f64(fraction));
         if !out.exists() {
             interrupted += 1;
         } else {
@@ -273,17 +277,7 @@ fn a_damaged_stage_store_is_one_line_and_damages_no_results() {
     let out = dir.join("partial.h5");
     let partial = [0.4, 0.2, 0.1].into_iter().any(|fraction| {
         let _ = std::fs::remove_file(&out);
-        let child = sweep(&out, &store)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        std::thread::sleep(took.mul_f64(fraction));
-        Command::new("kill")
-            .args(["-9", &child.id().to_string()])
-            .status()
-            .unwrap();
-        wait(child, Duration::from_secs(30));
+        kill_sweep_after(&out, &store, took.mul_f64(fraction));
         out.exists() && {
             let f = ResultsFile::open(&out).unwrap();
             (0..f.header().configs.len()).any(|c| f.done(c).unwrap().contains(&0))
