@@ -125,3 +125,67 @@ fn report_matches_the_datasets_and_plots_render() {
         assert!(svg.matches("<text").count() > 20, "{family}.svg has labels");
     }
 }
+
+/// The file's dimensions are read from the file: a sweep with 10 intervals
+/// (not the thesis's 20) and 3 trials of 150 episodes goes through
+/// `report` (every format), `plot`, `compare` and `info`.
+#[test]
+fn non_default_intervals_go_through_every_command() {
+    let dir = scratch("intervals10");
+    let (out, store) = (dir.join("nav10.h5"), dir.join("policies.zarr"));
+    let o = run(capfarm()
+        .args(["sweep", "configs/navigation_q.toml", "--quiet"])
+        .args(["--workers", "2"])
+        .args(["--set", "trials=3", "--set", "deploy.episodes=150"])
+        .args(["--set", "deploy.intervals=10"])
+        .args(["--set", "pretrain.episodes=20000"])
+        .args(["--set", "sampling.episodes=2000"])
+        .arg("--out")
+        .arg(&out)
+        .arg("--store")
+        .arg(&store));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let f = ResultsFile::open(&out).unwrap();
+    assert_eq!(f.header().intervals, 10);
+    assert_eq!(f.dataset_f32(5, "accuracy").unwrap().shape, [3, 10]);
+    drop(f);
+
+    let o = run(capfarm().arg("report").arg(&out).args(["--format", "json"]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
+    let mut seen: Vec<String> = rows
+        .iter()
+        .filter(|r| r["statistic"] == "mean" && r["config"] == "0000" && r["metric"] == "return")
+        .map(|r| r["interval"].to_string())
+        .collect();
+    seen.sort();
+    let mut want: Vec<String> = (0..10).map(|i| i.to_string()).collect();
+    want.push("\"final\"".into());
+    want.sort();
+    assert_eq!(seen, want, "intervals 0..9 and final, no more");
+    for format in ["md", "csv"] {
+        let o = run(capfarm().arg("report").arg(&out).args(["--format", format]));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(!o.stdout.is_empty());
+    }
+    let o = run(capfarm()
+        .arg("report")
+        .arg(&out)
+        .args(["--by", "exploration"]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("final (x=9)"));
+
+    let figs = dir.join("figures");
+    let o = run(capfarm().arg("plot").arg(&out).arg("--out").arg(&figs));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(figs.join("return_steps_policy.svg").is_file());
+
+    let o = run(capfarm()
+        .arg("compare")
+        .arg(&out)
+        .arg(&out)
+        .args(["--format", "json"]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(rows.len(), 108 * 8 * 11, "configs × metrics × (10 + final)");
+}

@@ -1,5 +1,6 @@
-//! End to end: a results file written here with the hdf5 crate in the
-//! layout of `docs/results.md` → `ReportArgs::run` (JSON) → every number
+//! End to end: a results file written here through the store, with
+//! non-default dimensions (7 intervals, 45 episodes with shorter trials)
+//! → `ReportArgs::run` (JSON) → every number
 //! equals a direct computation from the datasets done in this test; the
 //! same for groups, interrupted sweeps, `compare`, and the one-line
 //! errors on bad input.
@@ -8,7 +9,7 @@ use capfarm_results::cli::{CompareArgs, ReportArgs};
 use capfarm_results::report::format::Format;
 use capfarm_results::report::synth::{self, SynthSpec};
 use capfarm_results::report::{load, load::load_with};
-use hdf5::types::VarLenUnicode;
+use capfarm_results::store::{ConfigMeta, ResultsFile, ResultsStore, SweepHeader, UnitRecord};
 use serde_json::Value;
 use statrs::distribution::{ContinuousCDF, StudentsT};
 use std::path::{Path, PathBuf};
@@ -16,6 +17,9 @@ use std::path::{Path, PathBuf};
 const T: usize = 4;
 const E: usize = 45;
 const N: usize = 2;
+/// Learning intervals: not the thesis's 20, so a reader that assumes 20
+/// fails.
+const K: usize = 7;
 
 struct Cfg {
     id: usize,
@@ -80,164 +84,116 @@ fn episodes(l: usize, t: usize) -> usize {
     }
 }
 
-fn put(loc: &hdf5::Location, k: &str, v: &str) {
-    let v: VarLenUnicode = v.parse().unwrap();
-    loc.new_attr::<VarLenUnicode>()
-        .shape(())
-        .create(k)
-        .unwrap()
-        .write_scalar(&v)
-        .unwrap();
-}
-
-fn write_fixture(path: &Path, reverse: bool, return_offset: f32) {
-    let f = hdf5::File::create(path).unwrap();
-    put(&f, "capfarm_version", "0.1.0");
-    put(&f, "grid", "fixture");
-    put(&f, "grid_hash", "abc123");
-    put(&f, "grid_toml", "trials = 4\n");
-    let caps: Vec<VarLenUnicode> = ["c_fast", "c_open"]
-        .iter()
-        .map(|s| s.parse().unwrap())
-        .collect();
-    f.new_attr_builder()
-        .with_data(caps.as_slice())
-        .create("capabilities")
-        .unwrap();
-    f.create_group("configs").unwrap();
-    for c in cfgs(reverse) {
-        let l = logical(&c);
-        let g = f.create_group(&format!("configs/{:04}", c.id)).unwrap();
-        for (k, v) in [
-            ("task", "navigation"),
-            ("algorithm", "q"),
-            ("init_policy", c.init),
-            ("estimator", "policy"),
-            ("exploration", c.expl),
-        ] {
-            put(&g, k, v);
-        }
-        g.new_attr_builder()
-            .with_data(&c.caps[..])
-            .create("true_capabilities")
-            .unwrap();
-        let mut r = vec![f32::NAN; T * E];
-        let mut s = vec![0u32; T * E];
-        let mut b = vec![f32::NAN; T * E * N];
-        for t in (0..T).filter(|&t| done(l, t)) {
-            for e in 0..episodes(l, t) {
-                r[t * E + e] = ret(l, t, e) + return_offset;
-                s[t * E + e] = steps(l, t, e);
-                for k in 0..N {
-                    b[(t * E + e) * N + k] = belief(l, t, e, k);
-                }
-            }
-        }
-        g.new_dataset::<f32>()
-            .shape([T, E])
-            .chunk([1, 16])
-            .deflate(4)
-            .create("return")
-            .unwrap()
-            .write_raw(&r)
-            .unwrap();
-        g.new_dataset::<u32>()
-            .shape([T, E])
-            .create("steps")
-            .unwrap()
-            .write_raw(&s)
-            .unwrap();
-        g.new_dataset::<f32>()
-            .shape([T, E, N])
-            .chunk([2, 7, 2])
-            .create("belief")
-            .unwrap()
-            .write_raw(&b)
-            .unwrap();
-        for (m, name) in ["accuracy", "precision", "recall", "hamming"]
-            .iter()
-            .enumerate()
-        {
-            let v: Vec<f32> = (0..T * 20)
-                .map(|k| {
-                    if done(l, k / 20) {
-                        label(l, k / 20, k % 20, m)
-                    } else {
-                        f32::NAN
-                    }
-                })
-                .collect();
-            g.new_dataset::<f32>()
-                .shape([T, 20])
-                .create(*name)
-                .unwrap()
-                .write_raw(&v)
-                .unwrap();
-        }
-        let eps: Vec<u32> = (0..T)
-            .map(|t| if done(l, t) { episodes(l, t) as u32 } else { 0 })
-            .collect();
-        g.new_dataset::<u32>()
-            .shape([T])
-            .create("episodes")
-            .unwrap()
-            .write_raw(&eps)
-            .unwrap();
-        let d: Vec<u8> = (0..T).map(|t| u8::from(done(l, t))).collect();
-        g.new_dataset::<u8>()
-            .shape([T])
-            .create("done")
-            .unwrap()
-            .write_raw(&d)
-            .unwrap();
+fn meta(c: &Cfg) -> ConfigMeta {
+    ConfigMeta {
+        id: c.id,
+        task: "navigation".into(),
+        algorithm: "q".into(),
+        init_policy: c.init.into(),
+        true_capabilities: c.caps.to_vec(),
+        estimator: "policy".into(),
+        exploration: c.expl.into(),
     }
 }
 
+fn header(configs: Vec<ConfigMeta>, n_caps: usize) -> SweepHeader {
+    SweepHeader {
+        capfarm_version: "0.1.0".into(),
+        grid: "fixture".into(),
+        grid_hash: "abc123".into(),
+        grid_toml: "trials = 4\n".into(),
+        capabilities: ["c_fast", "c_open"][..n_caps]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+        configs,
+        trials: T,
+        episodes: E,
+        intervals: K,
+    }
+}
+
+/// The fixture, written through the store (`ResultsStore`): trials not
+/// done are not written; shorter trials are the store's padding.
+fn write_fixture(path: &Path, reverse: bool, return_offset: f32) {
+    let cf = cfgs(reverse);
+    let h = header(cf.iter().map(meta).collect(), N);
+    let mut store = ResultsStore::open(path, &h, true).unwrap();
+    for c in &cf {
+        let l = logical(c);
+        for t in (0..T).filter(|&t| done(l, t)) {
+            let n = episodes(l, t);
+            let r: Vec<f32> = (0..n).map(|e| ret(l, t, e) + return_offset).collect();
+            let s: Vec<u32> = (0..n).map(|e| steps(l, t, e)).collect();
+            let b: Vec<f32> = (0..n * N).map(|x| belief(l, t, x / N, x % N)).collect();
+            let m: Vec<Vec<f32>> = (0..4)
+                .map(|m| (0..K).map(|i| label(l, t, i, m)).collect())
+                .collect();
+            store
+                .write_unit(&UnitRecord {
+                    config: c.id,
+                    trial: t,
+                    returns: &r,
+                    steps: &s,
+                    beliefs: &b,
+                    accuracy: &m[0],
+                    precision: &m[1],
+                    recall: &m[2],
+                    hamming: &m[3],
+                })
+                .unwrap();
+        }
+    }
+    store.finish().unwrap();
+}
+
 /// Direct computation: per trial, interval means of the raw datasets.
-/// `values[config id][metric][trial]` = 20 means, `None` if not done.
-/// Per trial: the 20 interval means, `None` where the trial is not done.
-type PerTrial = Vec<Option<[f64; 20]>>;
+/// `values[config id][metric][trial]` = K means, `None` if not done.
+type PerTrial = Vec<Option<Vec<f64>>>;
 
 fn direct(path: &Path) -> Vec<Vec<(String, PerTrial)>> {
-    let f = hdf5::File::open(path).unwrap();
+    let f = ResultsFile::open(path).unwrap();
     let mut out = Vec::new();
     for id in 0..8 {
-        let g = f.group(&format!("configs/{id:04}")).unwrap();
-        let done: Vec<u8> = g.dataset("done").unwrap().read_raw().unwrap();
-        let eps: Vec<u32> = g.dataset("episodes").unwrap().read_raw().unwrap();
+        let done = f.done(id).unwrap();
+        let eps = f.dataset_u32(id, "episodes").unwrap().values;
         let mut metrics = Vec::new();
         for m in ["accuracy", "precision", "recall", "hamming"] {
-            let v: Vec<f32> = g.dataset(m).unwrap().read_raw().unwrap();
+            let d = f.dataset_f32(id, m).unwrap();
+            assert_eq!(d.shape, [T, K]);
+            let v = d.values;
             let rows = (0..T)
-                .map(|t| (done[t] == 1).then(|| std::array::from_fn(|i| v[t * 20 + i] as f64)))
+                .map(|t| (done[t] == 1).then(|| (0..K).map(|i| v[t * K + i] as f64).collect()))
                 .collect();
             metrics.push((m.to_string(), rows));
         }
-        let per_episode = |raw: Vec<f64>, cols: usize, col: usize| -> Vec<Option<[f64; 20]>> {
+        let per_episode = |raw: Vec<f64>, cols: usize, col: usize| -> PerTrial {
             (0..T)
                 .map(|t| {
                     (done[t] == 1).then(|| {
                         let n = eps[t] as usize;
-                        std::array::from_fn(|i| {
-                            let (a, b) = (i * n / 20, (i + 1) * n / 20);
-                            (a..b).map(|e| raw[(t * E + e) * cols + col]).sum::<f64>()
-                                / (b - a) as f64
-                        })
+                        (0..K)
+                            .map(|i| {
+                                let (a, b) = (i * n / K, (i + 1) * n / K);
+                                (a..b).map(|e| raw[(t * E + e) * cols + col]).sum::<f64>()
+                                    / (b - a) as f64
+                            })
+                            .collect()
                     })
                 })
                 .collect()
         };
-        let r: Vec<f32> = g.dataset("return").unwrap().read_raw().unwrap();
+        let r = f.dataset_f32(id, "return").unwrap().values;
         metrics.push((
             "return".into(),
             per_episode(r.iter().map(|&x| x as f64).collect(), 1, 0),
         ));
-        let s: Vec<u32> = g.dataset("steps").unwrap().read_raw().unwrap();
+        let s = f.dataset_u32(id, "steps").unwrap().values;
         metrics.push((
             "steps".into(),
             per_episode(s.iter().map(|&x| x as f64).collect(), 1, 0),
         ));
-        let b: Vec<f32> = g.dataset("belief").unwrap().read_raw().unwrap();
+        let b = f.dataset_f32(id, "belief").unwrap().values;
         for (k, c) in ["c_fast", "c_open"].iter().enumerate() {
             metrics.push((
                 format!("belief_{c}"),
@@ -312,8 +268,8 @@ fn check(row: &Value, n: usize, mean: f64, ci: Option<(f64, f64)>) {
 }
 
 fn intervals() -> Vec<(usize, Value)> {
-    let mut v: Vec<(usize, Value)> = (0..20).map(|i| (i, Value::from(i))).collect();
-    v.push((19, Value::from("final")));
+    let mut v: Vec<(usize, Value)> = (0..K).map(|i| (i, Value::from(i))).collect();
+    v.push((K - 1, Value::from("final")));
     v
 }
 
@@ -342,11 +298,11 @@ fn per_config_json_equals_direct_computation() {
             }
         }
     }
-    assert_eq!(checked, 8 * 8 * 21);
+    assert_eq!(checked, 8 * 8 * (K + 1));
     // The interrupted configuration reports n = 3 of 4.
     assert_eq!(find(&rows, "0001", "return", &Value::from("final"))["n"], 3);
     // IQM of the final return of config 0: scipy trim_mean(x, 0.25) by hand.
-    let mut fin: Vec<f64> = data[0][4].1.iter().flatten().map(|r| r[19]).collect();
+    let mut fin: Vec<f64> = data[0][4].1.iter().flatten().map(|r| r[K - 1]).collect();
     fin.sort_by(f64::total_cmp);
     let want = fin[1..3].iter().sum::<f64>() / 2.0;
     let iqm = rows
@@ -388,7 +344,7 @@ fn grouped_json_equals_per_trial_then_across_trials() {
                         .filter_map(|t| {
                             let vals: Option<Vec<f64>> = members
                                 .iter()
-                                .map(|&c| data[c][mi].1[t].map(|r| r[i]))
+                                .map(|&c| data[c][mi].1[t].as_ref().map(|r| r[i]))
                                 .collect();
                             vals.map(|v| v.iter().sum::<f64>() / v.len() as f64)
                         })
@@ -420,8 +376,9 @@ fn grouped_json_equals_per_trial_then_across_trials() {
     assert_eq!(poi.len(), 2 * 2);
     assert!(poi.iter().all(|r| r["versus"] == "rl" && r["n"] == 2));
     // POI by hand for init 11, accuracy: strata = caps 11 and 01.
-    let fin =
-        |c: usize, m: usize| -> Vec<f64> { data[c][m].1.iter().flatten().map(|r| r[19]).collect() };
+    let fin = |c: usize, m: usize| -> Vec<f64> {
+        data[c][m].1.iter().flatten().map(|r| r[K - 1]).collect()
+    };
     let mut want = 0.0;
     for caps in [[1, 1], [0, 1]] {
         let x = cf
@@ -511,8 +468,8 @@ fn markdown_and_csv_render_and_mark_incomplete() {
     .run()
     .unwrap();
     let text = std::fs::read_to_string(&csv).unwrap();
-    // 2 groups × 8 metrics × 21 intervals, no rliable rows with --bootstrap 0.
-    assert_eq!(text.lines().count(), 1 + 2 * 8 * 21);
+    // 2 groups × 8 metrics × (K + 1) intervals, no rliable rows with --bootstrap 0.
+    assert_eq!(text.lines().count(), 1 + 2 * 8 * (K + 1));
     assert!(text
         .lines()
         .nth(1)
@@ -535,7 +492,7 @@ fn compare_matches_configs_by_attributes_and_gives_welch_differences() {
     .run()
     .unwrap();
     let rows: Vec<Value> = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
-    assert_eq!(rows.len(), 8 * 8 * 21);
+    assert_eq!(rows.len(), 8 * 8 * (K + 1));
     let data = direct(&a);
     for r in &rows {
         let (ia, ib) = (r["id_a"].as_str().unwrap(), r["id_b"].as_str().unwrap());
@@ -553,7 +510,7 @@ fn compare_matches_configs_by_attributes_and_gives_welch_differences() {
         .iter()
         .find(|r| r["id_a"] == "0000" && r["metric"] == "return" && r["interval"] == "final")
         .unwrap();
-    let xs: Vec<f64> = data[0][4].1.iter().flatten().map(|v| v[19]).collect();
+    let xs: Vec<f64> = data[0][4].1.iter().flatten().map(|v| v[K - 1]).collect();
     let (n, mean, _) = t_ci(&xs);
     let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
     let q = StudentsT::new(0.0, 1.0, (2 * n - 2) as f64)
@@ -630,47 +587,17 @@ fn bad_input_is_one_clear_line() {
     assert!(one_line_err(report(&h5, None, Some(out))).starts_with("cannot write"));
     // An empty sweep: no configuration, or no trial done.
     let empty = dir.path().join("empty.h5");
-    {
-        let f = hdf5::File::create(&empty).unwrap();
-        put(&f, "capfarm_version", "0.1.0");
-        let caps: Vec<VarLenUnicode> = vec!["c_fast".parse().unwrap()];
-        f.new_attr_builder()
-            .with_data(caps.as_slice())
-            .create("capabilities")
-            .unwrap();
-        f.create_group("configs").unwrap();
-    }
+    ResultsStore::open(&empty, &header(Vec::new(), 1), false)
+        .unwrap()
+        .finish()
+        .unwrap();
     assert!(one_line_err(report(&empty, None, None)).contains("empty sweep"));
     let none_done = dir.path().join("none.h5");
-    {
-        let f = hdf5::File::create(&none_done).unwrap();
-        put(&f, "capfarm_version", "0.1.0");
-        let caps: Vec<VarLenUnicode> = vec!["c_fast".parse().unwrap()];
-        f.new_attr_builder()
-            .with_data(caps.as_slice())
-            .create("capabilities")
-            .unwrap();
-        let g = f.create_group("configs/0000").unwrap();
-        for (k, v) in [
-            ("task", "navigation"),
-            ("algorithm", "q"),
-            ("init_policy", "1"),
-            ("estimator", "policy"),
-            ("exploration", "rl"),
-        ] {
-            put(&g, k, v);
-        }
-        g.new_attr_builder()
-            .with_data(&[1u8][..])
-            .create("true_capabilities")
-            .unwrap();
-        g.new_dataset::<u8>()
-            .shape([3])
-            .create("done")
-            .unwrap()
-            .write_raw(&[0u8, 0, 0])
-            .unwrap();
-    }
+    let c = &cfgs(false)[0];
+    ResultsStore::open(&none_done, &header(vec![meta(c)], N), false)
+        .unwrap()
+        .finish()
+        .unwrap();
     assert!(one_line_err(report(&none_done, None, None)).contains("empty sweep"));
     // compare with no shared configuration (other estimators only).
     let other = dir.path().join("other.h5");

@@ -15,7 +15,7 @@
 use super::panel::{Figure, Panel, Series};
 use crate::report::factor::pretty;
 use crate::report::table::{unit_curve, Unit};
-use crate::report::{Sweep, INTERVALS};
+use crate::report::Sweep;
 use plotters::style::RGBColor;
 
 const BLACK: RGBColor = RGBColor(0, 0, 0);
@@ -29,7 +29,7 @@ const PALETTE: [RGBColor; 5] = [BLACK, RED, BLUE, GREEN, ORANGE];
 fn values(sweep: &Sweep, factor: &str) -> Vec<String> {
     let mut v: Vec<String> = Vec::new();
     for c in &sweep.configs {
-        let x = c.attrs.factor(factor);
+        let x = c.meta.factor(factor);
         if !v.contains(&x) {
             v.push(x);
         }
@@ -43,7 +43,7 @@ fn select(sweep: &Sweep, fixed: &[(&str, &str)]) -> Option<Unit> {
         .configs
         .iter()
         .enumerate()
-        .filter(|(_, c)| fixed.iter().all(|(f, v)| c.attrs.factor(f) == *v))
+        .filter(|(_, c)| fixed.iter().all(|(f, v)| c.meta.factor(f) == *v))
         .map(|(i, _)| i)
         .collect();
     if configs.is_empty() {
@@ -63,7 +63,7 @@ fn select(sweep: &Sweep, fixed: &[(&str, &str)]) -> Option<Unit> {
     })
 }
 
-/// The x of the 20 points: interval index, or the interval's middle
+/// The x of the file's interval points: interval index, or the interval's middle
 /// episode.
 fn xs(sweep: &Sweep, unit: &Unit, episodes: bool) -> Vec<f64> {
     let e = unit
@@ -78,11 +78,12 @@ fn xs(sweep: &Sweep, unit: &Unit, episodes: bool) -> Vec<f64> {
                 .map(|(e, _)| *e)
         })
         .max()
-        .unwrap_or(INTERVALS) as f64;
-    (0..INTERVALS)
+        .unwrap_or(sweep.intervals) as f64;
+    let k = sweep.intervals;
+    (0..k)
         .map(|i| {
             if episodes {
-                (i as f64 + 0.5) * e / INTERVALS as f64
+                (i as f64 + 0.5) * e / k as f64
             } else {
                 i as f64
             }

@@ -37,17 +37,17 @@ pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, String> {
         .collect();
     let mut rows = Vec::new();
     for ca in &a.configs {
-        let Some(cb) = b.configs.iter().find(|cb| cb.attrs == ca.attrs) else {
+        let Some(cb) = b.configs.iter().find(|cb| cb.meta.same_factors(&ca.meta)) else {
             continue;
         };
         for m in &metrics {
             let (Some(ma), Some(mb)) = (ca.metric(m), cb.metric(m)) else {
                 continue;
             };
-            for interval in Interval::all() {
-                let i = interval.index();
+            for interval in Interval::all(a.intervals.min(b.intervals)) {
+                let i = interval.index(a.intervals.min(b.intervals));
                 rows.push(CompareRow {
-                    config: ca.attrs.describe(),
+                    config: ca.meta.describe(),
                     id_a: ca.key(),
                     id_b: cb.key(),
                     metric: m.clone(),

@@ -145,8 +145,19 @@ fn csv(r: &Report) -> String {
     s
 }
 
-/// Intervals shown in the Markdown tables (CSV and JSON have all 20).
-const MD_INTERVALS: [usize; 4] = [0, 4, 9, 14];
+/// Intervals shown in the Markdown tables besides the final one (CSV and
+/// JSON have all): the first and the last of each quarter but the last
+/// (`0, 4, 9, 14` of 20).
+fn md_intervals(k: usize) -> Vec<usize> {
+    let mut v = vec![0];
+    for q in 1..4 {
+        let i = (k * q / 4).max(1) - 1;
+        if !v.contains(&i) && i + 1 < k {
+            v.push(i);
+        }
+    }
+    v
+}
 
 fn markdown(r: &Report) -> String {
     let mut s = String::new();
@@ -182,7 +193,9 @@ fn markdown(r: &Report) -> String {
             list.join(", ")
         );
     }
-    let _ = writeln!(s, "Cells: mean ± half-width of the 95 % CI at interval x (x = 0 is the first 5 % of episodes); `—` = undefined (n < 2). CSV and JSON list all 20 intervals.\n");
+    let k = r.intervals;
+    let shown = md_intervals(k);
+    let _ = writeln!(s, "Cells: mean ± half-width of the 95 % CI at interval x of {k} (x = 0 is the first {} % of episodes); `—` = undefined (n < 2). CSV and JSON list all {k} intervals.\n", 100.0 / k as f64);
     let metrics: Vec<&str> = {
         let mut m: Vec<&str> = Vec::new();
         for row in &r.rows {
@@ -195,12 +208,12 @@ fn markdown(r: &Report) -> String {
     for m in metrics {
         let _ = writeln!(s, "## {m}\n");
         let mut head = String::from("| unit | n |");
-        for i in MD_INTERVALS {
+        for i in &shown {
             let _ = write!(head, " x={i} |");
         }
-        head.push_str(" final (x=19) | 95 % CI (final) |");
+        let _ = write!(head, " final (x={}) | 95 % CI (final) |", k - 1);
         let _ = writeln!(s, "{head}");
-        let _ = writeln!(s, "|{}", "---|".repeat(MD_INTERVALS.len() + 4));
+        let _ = writeln!(s, "|{}", "---|".repeat(shown.len() + 4));
         for u in &r.units {
             let find = |iv: Interval| {
                 r.rows
@@ -217,7 +230,7 @@ fn markdown(r: &Report) -> String {
                 u.key.clone()
             };
             let _ = write!(s, "| {label}{mark} | {}/{} |", fin.est.n, fin.trials);
-            for i in MD_INTERVALS {
+            for &i in &shown {
                 let cell = find(Interval::At(i))
                     .map(|x| pm(&x.est))
                     .unwrap_or_default();

@@ -2,7 +2,6 @@
 //! metric and interval, n, mean and 95 % t interval; plus the rliable
 //! statistics (IQM, probability of improvement). See `docs/reports.md`.
 
-pub mod attrs;
 pub mod compare;
 pub mod factor;
 pub mod format;
@@ -11,8 +10,8 @@ pub mod rliable;
 pub mod synth;
 pub mod table;
 
-pub use factor::{parse_by, ConfigAttrs, FACTORS};
-pub use load::{load, Config, Metric, Sweep, INTERVALS};
+pub use factor::{parse_by, FACTORS};
+pub use load::{load, Config, Metric, Sweep};
 pub use rliable::RliableRow;
 pub use table::{Interval, Row, Unit};
 
@@ -44,6 +43,8 @@ pub struct Report {
     pub source: String,
     /// Root attribute `grid`.
     pub grid: String,
+    /// Learning intervals of the file.
+    pub intervals: usize,
     /// The grouping (`None`: per configuration).
     pub by: Option<Vec<String>>,
     /// The units.
@@ -76,15 +77,12 @@ pub fn build(sweep: &Sweep, opts: &Options) -> Report {
         source: format!(
             "{} (grid `{}`, capfarm {}, grid hash {})",
             sweep.path.display(),
-            sweep.grid,
-            sweep.capfarm_version,
-            if sweep.grid_hash.is_empty() {
-                "-"
-            } else {
-                &sweep.grid_hash
-            }
+            sweep.header.grid,
+            sweep.header.capfarm_version,
+            sweep.header.grid_hash
         ),
-        grid: sweep.grid.clone(),
+        grid: sweep.header.grid.clone(),
+        intervals: sweep.intervals,
         by: opts.by.clone(),
         incomplete: sweep
             .configs

@@ -4,7 +4,7 @@
 //! improvement of RLC-Policy over RL and over RLC per group.
 
 use super::factor::FACTORS;
-use super::load::{Sweep, INTERVALS};
+use super::load::Sweep;
 use super::table::Unit;
 use crate::stats::bootstrap::{stratified_bootstrap, BootstrapCi};
 use crate::stats::iqm::iqm_in_place;
@@ -58,7 +58,7 @@ fn finals(sweep: &Sweep, c: usize, metric: &str) -> Vec<f64> {
     sweep.configs[c]
         .metric(metric)
         .map(|m| {
-            m.column(INTERVALS - 1)
+            m.column(sweep.intervals - 1)
                 .into_iter()
                 .filter(|v| v.is_finite())
                 .collect()
@@ -138,7 +138,7 @@ pub fn poi_rows(
         let key = if factors.is_empty() {
             "all".to_owned()
         } else {
-            c.attrs.key(&factors)
+            c.meta.key(&factors)
         };
         match groups.iter_mut().find(|g| g.0 == key) {
             Some(g) => g.1.push(i),
@@ -150,12 +150,12 @@ pub fn poi_rows(
         for versus in BASELINES {
             let pairs: Vec<(usize, usize)> = members
                 .iter()
-                .filter(|&&x| sweep.configs[x].attrs.exploration == TARGET)
+                .filter(|&&x| sweep.configs[x].meta.exploration == TARGET)
                 .filter_map(|&x| {
                     members
                         .iter()
                         .find(|&&y| {
-                            let (a, b) = (&sweep.configs[x].attrs, &sweep.configs[y].attrs);
+                            let (a, b) = (&sweep.configs[x].meta, &sweep.configs[y].meta);
                             b.exploration == versus && a.same_except(b, "exploration")
                         })
                         .map(|&y| (x, y))

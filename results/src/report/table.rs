@@ -1,7 +1,7 @@
 //! The report's units (configurations or groups of them) and its rows:
 //! per unit, metric and interval, n, the mean and its 95 % t interval.
 
-use super::load::{Sweep, INTERVALS};
+use super::load::Sweep;
 use crate::stats::{mean_ci, per_trial_group_means, Estimate, LEVEL};
 use std::fmt;
 
@@ -31,14 +31,14 @@ pub fn units(sweep: &Sweep, by: Option<&[String]>) -> Vec<Unit> {
         match by {
             None => out.push(Unit {
                 key: c.key(),
-                label: c.attrs.describe(),
+                label: c.meta.describe(),
                 group: Vec::new(),
                 configs: vec![i],
                 trials: c.trials(),
                 complete: c.is_complete(),
             }),
             Some(factors) => {
-                let key = c.attrs.key(factors);
+                let key = c.meta.key(factors);
                 if let Some(u) = out.iter_mut().find(|u| u.key == key) {
                     u.configs.push(i);
                     u.trials = u.trials.max(c.trials());
@@ -48,7 +48,7 @@ pub fn units(sweep: &Sweep, by: Option<&[String]>) -> Vec<Unit> {
                         label: key.clone(),
                         group: factors
                             .iter()
-                            .map(|f| (f.clone(), c.attrs.factor(f)))
+                            .map(|f| (f.clone(), c.meta.factor(f)))
                             .collect(),
                         key,
                         configs: vec![i],
@@ -65,24 +65,24 @@ pub fn units(sweep: &Sweep, by: Option<&[String]>) -> Vec<Unit> {
 /// An interval of the learning progress, or the final one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Interval {
-    /// Interval `0..20`.
+    /// Interval `0..intervals`.
     At(usize),
-    /// The last interval (the same numbers as `At(19)`).
+    /// The last interval (the same numbers as `At(intervals - 1)`).
     Final,
 }
 
 impl Interval {
-    /// The 20 intervals, then `Final`.
-    pub fn all() -> impl Iterator<Item = Interval> {
-        (0..INTERVALS)
+    /// The `intervals` intervals of a file, then `Final`.
+    pub fn all(intervals: usize) -> impl Iterator<Item = Interval> {
+        (0..intervals)
             .map(Interval::At)
             .chain(std::iter::once(Interval::Final))
     }
-    /// The interval's index in the data.
-    pub fn index(self) -> usize {
+    /// The interval's index in the data of a file with `intervals`.
+    pub fn index(self, intervals: usize) -> usize {
         match self {
             Interval::At(i) => i,
-            Interval::Final => INTERVALS - 1,
+            Interval::Final => intervals - 1,
         }
     }
     /// JSON form: the number, or `"final"`.
@@ -137,21 +137,21 @@ pub fn unit_values(sweep: &Sweep, unit: &Unit, metric: &str, i: usize) -> Vec<f6
     per_trial_group_means(&refs)
 }
 
-/// A unit's curve: the estimate at each of the 20 intervals.
+/// A unit's curve: the estimate at each of the file's intervals.
 pub fn unit_curve(sweep: &Sweep, unit: &Unit, metric: &str) -> Vec<Estimate> {
-    (0..INTERVALS)
+    (0..sweep.intervals)
         .map(|i| mean_ci(&unit_values(sweep, unit, metric, i), LEVEL))
         .collect()
 }
 
-/// Every row: units × metrics × (20 intervals + final).
+/// Every row: units × metrics × (the file's intervals + final).
 pub fn mean_rows(sweep: &Sweep, units: &[Unit]) -> Vec<Row> {
     let metrics = sweep.metric_names();
     let mut rows = Vec::new();
     for u in units {
         for m in &metrics {
             let curve = unit_curve(sweep, u, m);
-            for interval in Interval::all() {
+            for interval in Interval::all(sweep.intervals) {
                 rows.push(Row {
                     config: u.key.clone(),
                     metric: m.clone(),
@@ -159,7 +159,7 @@ pub fn mean_rows(sweep: &Sweep, units: &[Unit]) -> Vec<Row> {
                     configs: u.configs.len(),
                     trials: u.trials,
                     complete: u.complete,
-                    est: curve[interval.index()],
+                    est: curve[interval.index(sweep.intervals)],
                 });
             }
         }

@@ -57,6 +57,76 @@ pub struct ConfigMeta {
     pub exploration: String,
 }
 
+/// The factors of a configuration (its attributes but the id), in the
+/// order reports show them.
+pub const FACTORS: [&str; 6] = [
+    "task",
+    "algorithm",
+    "init_policy",
+    "true_capabilities",
+    "estimator",
+    "exploration",
+];
+
+impl ConfigMeta {
+    /// The true capabilities as bits in capability order, e.g. `"10"`.
+    pub fn caps_bits(&self) -> String {
+        self.true_capabilities
+            .iter()
+            .map(|b| if *b != 0 { '1' } else { '0' })
+            .collect()
+    }
+
+    /// The value of factor `name` (one of [`FACTORS`]; empty for another).
+    pub fn factor(&self, name: &str) -> String {
+        match name {
+            "task" => self.task.clone(),
+            "algorithm" => self.algorithm.clone(),
+            "init_policy" => self.init_policy.clone(),
+            "true_capabilities" => self.caps_bits(),
+            "estimator" => self.estimator.clone(),
+            "exploration" => self.exploration.clone(),
+            _ => String::new(),
+        }
+    }
+
+    /// Every factor equal (the id aside): the same configuration, e.g. in
+    /// two files.
+    pub fn same_factors(&self, other: &Self) -> bool {
+        FACTORS.iter().all(|f| self.factor(f) == other.factor(f))
+    }
+
+    /// Every factor but `skip` equal.
+    pub fn same_except(&self, other: &Self, skip: &str) -> bool {
+        FACTORS
+            .iter()
+            .filter(|f| **f != skip)
+            .all(|f| self.factor(f) == other.factor(f))
+    }
+
+    /// `estimator=policy,init_policy=11` over `factors`.
+    pub fn key(&self, factors: &[String]) -> String {
+        factors
+            .iter()
+            .map(|f| format!("{f}={}", self.factor(f)))
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+
+    /// All factors, short: `navigation/q init=11 caps=10 est=policy expl=rlc`.
+    pub fn describe(&self) -> String {
+        format!(
+            "{}/{} init={} caps={} est={} expl={}",
+            self.task,
+            self.algorithm,
+            self.init_policy,
+            self.caps_bits(),
+            self.estimator,
+            self.exploration
+        )
+    }
+}
+
 /// What a results file is for: stored as root attributes and `/configs/<id>`
 /// group attributes, and given back by [`read_header`].
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -746,7 +816,8 @@ pub struct ResultsFile {
 }
 
 impl ResultsFile {
-    /// Opens a capfarm results file read-only (refusing what is not one).
+    /// Opens a capfarm results file read-only (refusing what is not one),
+    /// checking that every dataset has the shape its header implies.
     pub fn open(path: &Path) -> Result<Self, StoreError> {
         let file = layout::open_existing(path)?;
         let info = layout::read_info(&file, path, false)?;
@@ -760,6 +831,51 @@ impl ResultsFile {
     /// The header stored in the file (configs sorted by id).
     pub fn header(&self) -> &SweepHeader {
         &self.header
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The chunk geometry of the file's episode series (`return`, `steps`:
+    /// `[1, series_chunk]`; `belief`: `[1, belief_chunk, capabilities]`).
+    pub fn chunk_layout(&self) -> ChunkLayout {
+        layout::chunk_layout(&self.header)
+    }
+
+    /// The episode count of each trial of `/configs/<config>` (0 for a
+    /// trial not done; at most the header's `episodes`, the rest of the row
+    /// is padding).
+    pub fn episodes(&self, config: usize) -> Result<Vec<usize>, StoreError> {
+        let max = self.header.episodes;
+        Ok(self
+            .read::<u32>(config, "episodes")?
+            .values
+            .into_iter()
+            .map(|e| (e as usize).min(max))
+            .collect())
+    }
+
+    /// One block of an episode series of `/configs/<config>` (`return`,
+    /// `steps` or `belief`) as f32: trials `trials`, episodes `episodes`
+    /// (and every capability for `belief`), row-major.
+    pub fn series_block(
+        &self,
+        config: usize,
+        name: &str,
+        trials: std::ops::Range<usize>,
+        episodes: std::ops::Range<usize>,
+    ) -> Result<Vec<f32>, StoreError> {
+        use ndarray::IxDyn;
+        let d = self.dataset(config, name)?;
+        let block = if name == "belief" {
+            d.read_slice::<f32, _, IxDyn>((trials, episodes, ..))
+        } else {
+            d.read_slice::<f32, _, IxDyn>((trials, episodes))
+        }
+        .map_err(StoreError::h5("read a dataset of", &self.path))?;
+        Ok(block.as_standard_layout().iter().copied().collect())
     }
 
     fn dataset(&self, config: usize, name: &str) -> Result<hdf5::Dataset, StoreError> {
@@ -779,8 +895,8 @@ impl ResultsFile {
         })
     }
 
-    /// An f32 dataset of `/configs/<config>`: `return`, `belief`, `accuracy`,
-    /// `precision`, `recall`, `hamming`.
+    /// An f32 dataset of `/configs/<config>` whole: `return`, `belief`,
+    /// `accuracy`, `precision`, `recall`, `hamming` (`[trials, intervals]`).
     pub fn dataset_f32(&self, config: usize, name: &str) -> Result<Data<f32>, StoreError> {
         self.read(config, name)
     }
