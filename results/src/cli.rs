@@ -29,6 +29,16 @@ pub struct ReportArgs {
     /// Seed of the bootstrap.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Only these metrics (comma-separated, e.g. `accuracy,return`).
+    #[arg(long)]
+    pub metric: Option<String>,
+    /// Only these intervals (comma-separated integers from 0, or `final`).
+    #[arg(long)]
+    pub interval: Option<String>,
+    /// Markdown: add the per-interval tables, interquartile means and
+    /// probabilities of improvement to the summary.
+    #[arg(long)]
+    pub details: bool,
     /// Write to this file instead of standard output.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -39,12 +49,25 @@ impl ReportArgs {
     pub fn run(&self) -> Result<(), String> {
         let by = self.by.as_deref().map(report::parse_by).transpose()?;
         let sweep = report::load(&self.file)?;
+        let metrics = self
+            .metric
+            .as_deref()
+            .map(|m| parse_metrics(m, &sweep))
+            .transpose()?;
+        let intervals = self
+            .interval
+            .as_deref()
+            .map(|i| parse_intervals(i, sweep.intervals))
+            .transpose()?;
         let r = report::build(
             &sweep,
             &Options {
                 by,
                 bootstrap: self.bootstrap,
                 seed: self.seed,
+                metrics,
+                intervals,
+                details: self.details,
             },
         );
         emit(
@@ -102,11 +125,70 @@ impl CompareArgs {
         let a = report::load(&self.a)?;
         let b = report::load(&self.b)?;
         let rows = compare::compare(&a, &b)?;
+        if let Some(d) = compare::parameter_differences(&a, &b).filter(|d| !d.is_empty()) {
+            eprintln!(
+                "capfarm compare: warning: the files' parameters differ in {} place(s): {}",
+                d.len(),
+                d.join("; ")
+            );
+        }
         emit(
             &compare::render(&rows, &a, &b, self.format),
             self.out.as_deref(),
         )
     }
+}
+
+/// `--metric a,b`: names of the file's metrics; an unknown one is a
+/// one-line error listing them.
+fn parse_metrics(list: &str, sweep: &report::Sweep) -> Result<Vec<String>, String> {
+    let known = sweep.metric_names();
+    let out: Vec<String> = list
+        .split(',')
+        .map(str::trim)
+        .filter(|m| !m.is_empty())
+        .map(str::to_owned)
+        .collect();
+    for m in &out {
+        if !known.contains(m) {
+            return Err(format!(
+                "unknown --metric `{m}`; this file's metrics: {}",
+                known.join(", ")
+            ));
+        }
+    }
+    if out.is_empty() {
+        return Err(format!(
+            "--metric needs a name; this file's metrics: {}",
+            known.join(", ")
+        ));
+    }
+    Ok(out)
+}
+
+/// `--interval 0,9,final`: integers below the file's interval count, or
+/// `final`.
+fn parse_intervals(list: &str, k: usize) -> Result<Vec<report::Interval>, String> {
+    let mut out = Vec::new();
+    for x in list.split(',').map(str::trim).filter(|x| !x.is_empty()) {
+        if x == "final" {
+            out.push(report::Interval::Final);
+            continue;
+        }
+        match x.parse::<usize>() {
+            Ok(i) if i < k => out.push(report::Interval::At(i)),
+            _ => {
+                return Err(format!(
+                    "--interval `{x}`: this file has intervals 0 to {} (or `final`)",
+                    k - 1
+                ))
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err(format!("--interval needs 0 to {} or `final`", k - 1));
+    }
+    Ok(out)
 }
 
 /// Write `text` to `out` (or standard output), one-line errors.

@@ -227,6 +227,9 @@ fn run_report(file: &Path, by: Option<&str>, out: &Path) -> Vec<Value> {
         by: by.map(str::to_owned),
         bootstrap: 200,
         seed: 7,
+        metric: None,
+        interval: None,
+        details: false,
         out: Some(out.into()),
     }
     .run()
@@ -249,19 +252,26 @@ fn find<'a>(rows: &'a [Value], config: &str, metric: &str, interval: &Value) -> 
         .unwrap_or_else(|| panic!("no row {config} {metric} {interval}"))
 }
 
+/// The report's row equals the t interval by hand, clipped to [0, 1] for
+/// a bounded metric (labels, beliefs), with `clipped` set where it was.
 fn check(row: &Value, n: usize, mean: f64, ci: Option<(f64, f64)>) {
     assert_eq!(row["n"].as_u64().unwrap() as usize, n, "{row}");
     assert!(
         (row["mean"].as_f64().unwrap() - mean).abs() < 1e-9,
         "{row} vs {mean}"
     );
+    let m = row["metric"].as_str().unwrap();
+    let bounded = m != "return" && m != "steps";
     match ci {
         Some((lo, hi)) => {
-            assert!((row["ci_low"].as_f64().unwrap() - lo).abs() < 1e-9, "{row}");
-            assert!(
-                (row["ci_high"].as_f64().unwrap() - hi).abs() < 1e-9,
-                "{row}"
-            );
+            let (l, h) = if bounded {
+                (lo.clamp(0.0, 1.0), hi.clamp(0.0, 1.0))
+            } else {
+                (lo, hi)
+            };
+            assert!((row["ci_low"].as_f64().unwrap() - l).abs() < 1e-9, "{row}");
+            assert!((row["ci_high"].as_f64().unwrap() - h).abs() < 1e-9, "{row}");
+            assert_eq!(row["clipped"], Value::from(l != lo || h != hi), "{row}");
         }
         None => assert!(row["ci_low"].is_null() && row["ci_high"].is_null(), "{row}"),
     }
@@ -299,6 +309,12 @@ fn per_config_json_equals_direct_computation() {
         }
     }
     assert_eq!(checked, 8 * 8 * (K + 1));
+    // The fixture's label metrics do reach past [0, 1]: clipping is exercised.
+    assert!(rows.iter().any(|r| r["clipped"] == true));
+    assert!(rows
+        .iter()
+        .filter(|r| r["statistic"] == "mean" && r["metric"] == "return")
+        .all(|r| r["clipped"] == false));
     // The interrupted configuration reports n = 3 of 4.
     assert_eq!(find(&rows, "0001", "return", &Value::from("final"))["n"], 3);
     // IQM of the final return of config 0: scipy trim_mean(x, 0.25) by hand.
@@ -442,20 +458,36 @@ fn reading_block_size_does_not_change_the_numbers() {
 fn markdown_and_csv_render_and_mark_incomplete() {
     let (dir, h5) = fixture("fx.h5", false, 0.0);
     let md = dir.path().join("r.md");
-    ReportArgs {
-        file: h5.clone(),
-        format: Format::Md,
-        by: None,
-        bootstrap: 100,
-        seed: 1,
-        out: Some(md.clone()),
-    }
-    .run()
-    .unwrap();
-    let text = std::fs::read_to_string(&md).unwrap();
-    assert!(text.contains("## accuracy") && text.contains("## belief_c_open"));
-    assert!(text.contains("Interrupted sweep") && text.contains("0001 (3/4)"));
+    let run_md = |details: bool| {
+        ReportArgs {
+            file: h5.clone(),
+            format: Format::Md,
+            by: None,
+            bootstrap: 100,
+            seed: 1,
+            metric: None,
+            interval: None,
+            details,
+            out: Some(md.clone()),
+        }
+        .run()
+        .unwrap();
+        std::fs::read_to_string(&md).unwrap()
+    };
+    let short = run_md(false);
+    assert!(
+        short.contains("## Summary: final interval (x = 6 of 7)"),
+        "{short}"
+    );
+    assert!(short.contains("| accuracy |") && short.contains("| belief_c_open |"));
+    assert!(short.contains("Interrupted sweep") && short.contains("0001 (3/4)"));
+    assert!(!short.contains("Interquartile mean"));
+    // One line per unit in the summary: 8 configurations, short overall.
+    assert_eq!(short.lines().filter(|l| l.starts_with("| 000")).count(), 8);
+    let text = run_md(true);
+    assert!(text.contains("### accuracy") && text.contains("### belief_c_open"));
     assert!(text.contains("Interquartile mean") && text.contains("Probability of improvement"));
+    assert!(text.lines().count() > short.lines().count());
     let csv = dir.path().join("r.csv");
     ReportArgs {
         file: h5,
@@ -463,18 +495,45 @@ fn markdown_and_csv_render_and_mark_incomplete() {
         by: Some("exploration".into()),
         bootstrap: 0,
         seed: 1,
+        metric: Some("accuracy,return".into()),
+        interval: Some("0,final".into()),
+        details: false,
         out: Some(csv.clone()),
     }
     .run()
     .unwrap();
-    let text = std::fs::read_to_string(&csv).unwrap();
-    // 2 groups × 8 metrics × (K + 1) intervals, no rliable rows with --bootstrap 0.
-    assert_eq!(text.lines().count(), 1 + 2 * 8 * (K + 1));
-    assert!(text
-        .lines()
-        .nth(1)
-        .unwrap()
-        .starts_with("mean,exploration=rl,accuracy,0,"));
+    let mut r = csv::Reader::from_path(&csv).unwrap();
+    let head: Vec<String> = r.headers().unwrap().iter().map(str::to_owned).collect();
+    assert_eq!(
+        head,
+        [
+            "config",
+            "task",
+            "algorithm",
+            "init_policy",
+            "true_capabilities",
+            "estimator",
+            "exploration",
+            "metric",
+            "interval",
+            "final",
+            "n",
+            "trials",
+            "mean",
+            "ci_low",
+            "ci_high",
+            "clipped"
+        ]
+    );
+    let recs: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    // 2 groups × 2 metrics × intervals {0, K − 1}.
+    assert_eq!(recs.len(), 2 * 2 * 2);
+    for x in &recs {
+        assert!(["rl", "rlc_policy"].contains(&&x[6]), "{x:?}");
+        assert!(x[1].is_empty(), "a factor averaged over is empty: {x:?}");
+        let i: usize = x[8].parse().unwrap();
+        assert_eq!(&x[9], if i == K - 1 { "true" } else { "false" });
+    }
 }
 
 #[test]
@@ -557,6 +616,9 @@ fn report(file: &Path, by: Option<&str>, out: Option<PathBuf>) -> Result<(), Str
         by: by.map(str::to_owned),
         bootstrap: 10,
         seed: 0,
+        metric: None,
+        interval: None,
+        details: false,
         out,
     }
     .run()
@@ -603,15 +665,33 @@ fn bad_input_is_one_clear_line() {
     let other = dir.path().join("other.h5");
     let mut spec = SynthSpec::navigation(2, 20);
     spec.estimators = vec!["action".into()];
+    spec.intervals = K;
     synth::write(&other, &spec).unwrap();
     let e = one_line_err(
         CompareArgs {
-            a: h5,
-            b: other,
+            a: h5.clone(),
+            b: other.clone(),
             format: Format::Md,
             out: None,
         }
         .run(),
     );
     assert!(e.contains("share no configuration"), "{e}");
+    // compare refuses files whose intervals differ.
+    spec.estimators = vec!["policy".into()];
+    spec.intervals = 20;
+    synth::write(&other, &spec).unwrap();
+    let e = one_line_err(
+        CompareArgs {
+            a: h5.clone(),
+            b: other,
+            format: Format::Md,
+            out: None,
+        }
+        .run(),
+    );
+    assert!(
+        e.contains("7 learning intervals") && e.contains("has 20"),
+        "{e}"
+    );
 }

@@ -53,6 +53,7 @@ fn select(sweep: &Sweep, fixed: &[(&str, &str)]) -> Option<Unit> {
         key: String::new(),
         label: String::new(),
         group: Vec::new(),
+        values: Vec::new(),
         trials: configs
             .iter()
             .map(|&i| sweep.configs[i].trials())

@@ -28,8 +28,68 @@ pub struct CompareRow {
     pub diff: Difference,
 }
 
-/// Compare two sweeps; an error where they share no configuration.
+/// Every leaf of a TOML table as `a.b.c = value`, sorted.
+fn flatten(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, x) in t {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten(&key, x, out);
+            }
+        }
+        other => out.push((prefix.to_owned(), other.to_string())),
+    }
+}
+
+/// The parameters (the stored resolved grids, `grid_toml`) in which two
+/// files differ, as `key: a vs b` (the grid's `name` aside); `None` where a
+/// grid is not TOML.
+pub fn parameter_differences(a: &Sweep, b: &Sweep) -> Option<Vec<String>> {
+    let parse = |s: &Sweep| -> Option<Vec<(String, String)>> {
+        let v: toml::Value = toml::from_str(&s.header.grid_toml).ok()?;
+        let mut out = Vec::new();
+        flatten("", &v, &mut out);
+        out.retain(|(k, _)| k != "name");
+        Some(out)
+    };
+    let (pa, pb) = (parse(a)?, parse(b)?);
+    let mut keys: Vec<&String> = pa.iter().chain(&pb).map(|(k, _)| k).collect();
+    keys.sort();
+    keys.dedup();
+    let get = |p: &[(String, String)], k: &str| {
+        p.iter()
+            .find(|(x, _)| x == k)
+            .map(|(_, v)| v.clone())
+            .unwrap_or_else(|| "(absent)".into())
+    };
+    Some(
+        keys.into_iter()
+            .filter_map(|k| {
+                let (x, y) = (get(&pa, k), get(&pb, k));
+                (x != y).then(|| format!("{k}: {x} vs {y}"))
+            })
+            .collect(),
+    )
+}
+
+/// Compare two sweeps; an error where they share no configuration, or
+/// where their learning intervals differ (interval x would not mean the
+/// same share of the episodes).
 pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, String> {
+    if a.intervals != b.intervals {
+        return Err(format!(
+            "{} has {} learning intervals, {} has {}: interval x is not the same share of learning; compare files of one deploy.intervals",
+            a.path.display(),
+            a.intervals,
+            b.path.display(),
+            b.intervals
+        ));
+    }
+    let k = a.intervals;
     let metrics: Vec<String> = a
         .metric_names()
         .into_iter()
@@ -44,8 +104,8 @@ pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, String> {
             let (Some(ma), Some(mb)) = (ca.metric(m), cb.metric(m)) else {
                 continue;
             };
-            for interval in Interval::all(a.intervals.min(b.intervals)) {
-                let i = interval.index(a.intervals.min(b.intervals));
+            for interval in Interval::all(k) {
+                let i = interval.index(k);
                 rows.push(CompareRow {
                     config: ca.meta.describe(),
                     id_a: ca.key(),
@@ -132,6 +192,17 @@ pub fn render(rows: &[CompareRow], a: &Sweep, b: &Sweep, format: Format) -> Stri
                 a.path.display(),
                 b.path.display()
             );
+            match parameter_differences(a, b) {
+                Some(d) if d.is_empty() => s.push_str("Parameters: the same in both files.\n\n"),
+                Some(d) => {
+                    let _ = writeln!(s, "**Parameters differ** ({}):\n", d.len());
+                    for x in d {
+                        let _ = writeln!(s, "* {x}");
+                    }
+                    s.push('\n');
+                }
+                None => s.push_str("Parameters: not comparable (a stored grid is not TOML).\n\n"),
+            }
             s.push_str("| configuration (ids a/b) | metric | n a/b | mean a | mean b | b − a | 95 % CI |\n|---|---|---|---|---|---|---|\n");
             for r in rows.iter().filter(|r| r.interval == Interval::Final) {
                 let d = &r.diff;

@@ -2,8 +2,9 @@
 
 use super::rliable::RliableRow;
 use super::table::{Interval, Row};
-use super::Report;
+use super::{Report, FACTORS};
 use serde_json::{json, Value};
+use std::collections::HashMap;
 use std::fmt::Write;
 
 /// Output formats.
@@ -11,7 +12,8 @@ use std::fmt::Write;
 pub enum Format {
     /// Markdown tables (the default).
     Md,
-    /// Comma-separated values, one row per line.
+    /// Tidy comma-separated values: one observation a line, a column per
+    /// factor.
     Csv,
     /// A JSON list of objects.
     Json,
@@ -31,10 +33,6 @@ pub fn num(v: f64) -> String {
     format!("{v:.dec$}")
 }
 
-fn opt(v: Option<f64>) -> String {
-    v.map(num).unwrap_or_else(|| "—".into())
-}
-
 fn json_num(v: Option<f64>) -> Value {
     match v {
         Some(x) if x.is_finite() => json!(x),
@@ -46,14 +44,6 @@ fn csv_num(v: Option<f64>) -> String {
     match v {
         Some(x) if x.is_finite() => format!("{x}"),
         _ => String::new(),
-    }
-}
-
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_owned()
     }
 }
 
@@ -88,6 +78,7 @@ fn row_json(row: &Row) -> Value {
         "mean": json_num(row.est.mean),
         "ci_low": json_num(row.est.ci_low),
         "ci_high": json_num(row.est.ci_high),
+        "clipped": row.clipped,
     })
 }
 
@@ -108,41 +99,44 @@ fn rliable_json(row: &RliableRow) -> Value {
     })
 }
 
+/// The tidy CSV (long format, one observation a line, `docs/reports.md`):
+/// a column per factor, then metric, interval (an integer), final (whether
+/// it is the last interval), n, trials, mean, ci_low, ci_high, clipped.
+/// Mean rows only (IQM and probability of improvement: JSON or Markdown).
 fn csv(r: &Report) -> String {
-    let mut s = String::from(
-        "statistic,config,metric,interval,versus,n,trials,complete,mean,value,ci_low,ci_high\n",
-    );
-    for row in &r.rows {
-        let _ = writeln!(
-            s,
-            "mean,{},{},{},,{},{},{},{},,{},{}",
-            csv_field(&row.config),
-            row.metric,
-            row.interval,
-            row.est.n,
-            row.trials,
-            row.complete,
-            csv_num(row.est.mean),
-            csv_num(row.est.ci_low),
-            csv_num(row.est.ci_high)
-        );
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut head = vec!["config"];
+    head.extend(FACTORS);
+    head.extend([
+        "metric", "interval", "final", "n", "trials", "mean", "ci_low", "ci_high", "clipped",
+    ]);
+    let _ = w.write_record(&head);
+    for row in r.rows.iter().filter(|x| x.interval != Interval::Final) {
+        let Some(u) = r.units.iter().find(|u| u.key == row.config) else {
+            continue;
+        };
+        let mut rec: Vec<String> = Vec::with_capacity(head.len());
+        rec.push(if u.group.is_empty() {
+            u.key.clone()
+        } else {
+            String::new()
+        });
+        for f in FACTORS {
+            rec.push(u.factor(f).unwrap_or_default());
+        }
+        let i = row.interval.index(r.intervals);
+        rec.push(row.metric.clone());
+        rec.push(i.to_string());
+        rec.push((i + 1 == r.intervals).to_string());
+        rec.push(row.est.n.to_string());
+        rec.push(row.trials.to_string());
+        rec.push(csv_num(row.est.mean));
+        rec.push(csv_num(row.est.ci_low));
+        rec.push(csv_num(row.est.ci_high));
+        rec.push(row.clipped.to_string());
+        let _ = w.write_record(&rec);
     }
-    for row in &r.rliable {
-        let _ = writeln!(
-            s,
-            "{},{},{},final,{},{},,{},,{},{},{}",
-            row.statistic,
-            csv_field(&row.config),
-            row.metric,
-            row.versus.as_deref().unwrap_or(""),
-            row.n,
-            row.complete,
-            csv_num(row.ci.map(|c| c.value)),
-            csv_num(row.ci.map(|c| c.ci_low)),
-            csv_num(row.ci.map(|c| c.ci_high))
-        );
-    }
-    s
+    String::from_utf8(w.into_inner().unwrap_or_default()).unwrap_or_default()
 }
 
 /// Intervals shown in the Markdown tables besides the final one (CSV and
@@ -159,25 +153,49 @@ fn md_intervals(k: usize) -> Vec<usize> {
     v
 }
 
+/// Decimals of a Markdown column: 3 for a bounded metric, else enough
+/// for about four significant digits of its largest value.
+fn decimals(metric: &str, values: impl Iterator<Item = f64>) -> usize {
+    if super::table::bounds(metric).is_some() {
+        return 3;
+    }
+    let max = values
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    let mag = if max > 0.0 {
+        max.log10().floor() as i32
+    } else {
+        0
+    };
+    (3 - mag).clamp(0, 3) as usize
+}
+
+fn cell(e: &crate::stats::Estimate, clipped: bool, dec: usize) -> String {
+    let f = |v: f64| format!("{v:.dec$}");
+    let mark = if clipped { "‡" } else { "" };
+    match (e.mean, e.ci_low, e.ci_high) {
+        (Some(m), Some(lo), Some(hi)) => format!("{} [{}, {}]{mark}", f(m), f(lo), f(hi)),
+        (Some(m), _, _) => format!("{} [—]", f(m)),
+        _ => "—".into(),
+    }
+}
+
 fn markdown(r: &Report) -> String {
     let mut s = String::new();
+    let k = r.intervals;
     let _ = writeln!(s, "# Report: {}\n", r.grid);
     let _ = writeln!(s, "Source: {}.\n", r.source);
-    match &r.by {
-        Some(by) => {
-            let _ = writeln!(
-                s,
-                "Grouped by {}: per trial, the mean over the group's configurations; then mean and 95 % CI (Student t, n − 1 d.o.f.) over trials.\n",
-                by.join(", ")
-            );
-        }
-        None => {
-            let _ = writeln!(
-                s,
-                "Per configuration: mean and 95 % CI (Student t, n − 1 d.o.f.) over trials.\n"
-            );
-        }
-    }
+    let how = match &r.by {
+        Some(by) => format!(
+            "Grouped by {}: per trial, the mean over the group's configurations; then mean and 95 % CI (Student t, n − 1 d.o.f.) over trials",
+            by.join(", ")
+        ),
+        None => "Per configuration: mean and 95 % CI (Student t, n − 1 d.o.f.) over trials".into(),
+    };
+    let _ = writeln!(
+        s,
+        "{how}. `‡` = the interval reached past the metric's bounds [0, 1] and was clipped to them (docs/reports.md); `—` = undefined (n < 2).\n"
+    );
     if r.incomplete.is_empty() {
         let _ = writeln!(s, "All trials done.\n");
     } else {
@@ -193,9 +211,6 @@ fn markdown(r: &Report) -> String {
             list.join(", ")
         );
     }
-    let k = r.intervals;
-    let shown = md_intervals(k);
-    let _ = writeln!(s, "Cells: mean ± half-width of the 95 % CI at interval x of {k} (x = 0 is the first {} % of episodes); `—` = undefined (n < 2). CSV and JSON list all {k} intervals.\n", 100.0 / k as f64);
     let metrics: Vec<&str> = {
         let mut m: Vec<&str> = Vec::new();
         for row in &r.rows {
@@ -205,57 +220,94 @@ fn markdown(r: &Report) -> String {
         }
         m
     };
-    for m in metrics {
-        let _ = writeln!(s, "## {m}\n");
+    let index: HashMap<(&str, &str, Interval), &Row> = r
+        .rows
+        .iter()
+        .map(|x| ((x.config.as_str(), x.metric.as_str(), x.interval), x))
+        .collect();
+    let label = |u: &super::table::Unit| {
+        let mark = if u.complete { "" } else { " *" };
+        if u.group.is_empty() {
+            format!("{} {}{mark}", u.key, u.label)
+        } else {
+            format!("{}{mark}", u.key)
+        }
+    };
+    // The summary: the final interval, every metric a column.
+    let _ = writeln!(
+        s,
+        "## Summary: final interval (x = {} of {k})\n\nmean [95 % CI]; n = trials done/total.\n",
+        k - 1
+    );
+    let mut head = String::from("| unit | n |");
+    for m in &metrics {
+        let _ = write!(head, " {m} |");
+    }
+    let _ = writeln!(s, "{head}\n|{}", "---|".repeat(metrics.len() + 2));
+    let decs: Vec<usize> = metrics
+        .iter()
+        .map(|m| {
+            decimals(
+                m,
+                r.rows
+                    .iter()
+                    .filter(|x| x.metric == *m)
+                    .filter_map(|x| x.est.mean),
+            )
+        })
+        .collect();
+    for u in &r.units {
+        let fin: Vec<Option<&&Row>> = metrics
+            .iter()
+            .map(|m| index.get(&(u.key.as_str(), *m, Interval::Final)))
+            .collect();
+        let Some(first) = fin.iter().flatten().next() else {
+            continue;
+        };
+        let _ = write!(s, "| {} | {}/{} |", label(u), first.est.n, first.trials);
+        for (x, d) in fin.iter().zip(&decs) {
+            let c = x.map(|x| cell(&x.est, x.clipped, *d)).unwrap_or_default();
+            let _ = write!(s, " {c} |");
+        }
+        s.push('\n');
+    }
+    s.push('\n');
+    if !r.details {
+        let _ = writeln!(
+            s,
+            "Per-interval tables, interquartile means and probabilities of improvement: `--details`; every interval: `--format csv` or `json`.\n"
+        );
+        return s;
+    }
+    let shown = md_intervals(k);
+    let _ = writeln!(s, "## Learning curves\n\nmean [95 % CI] at interval x of {k} (x = 0 is the first {} % of episodes).\n", 100.0 / k as f64);
+    for (m, dec) in metrics.iter().zip(&decs) {
+        let _ = writeln!(s, "### {m}\n");
         let mut head = String::from("| unit | n |");
         for i in &shown {
             let _ = write!(head, " x={i} |");
         }
-        let _ = write!(head, " final (x={}) | 95 % CI (final) |", k - 1);
+        let _ = write!(head, " final (x={}) |", k - 1);
         let _ = writeln!(s, "{head}");
-        let _ = writeln!(s, "|{}", "---|".repeat(shown.len() + 4));
+        let _ = writeln!(s, "|{}", "---|".repeat(shown.len() + 3));
         for u in &r.units {
-            let find = |iv: Interval| {
-                r.rows
-                    .iter()
-                    .find(|x| x.config == u.key && x.metric == m && x.interval == iv)
-            };
+            let find = |iv: Interval| index.get(&(u.key.as_str(), *m, iv));
             let Some(fin) = find(Interval::Final) else {
                 continue;
             };
-            let mark = if u.complete { "" } else { " *" };
-            let label = if u.group.is_empty() {
-                format!("{} {}", u.key, u.label)
-            } else {
-                u.key.clone()
-            };
-            let _ = write!(s, "| {label}{mark} | {}/{} |", fin.est.n, fin.trials);
+            let _ = write!(s, "| {} | {}/{} |", label(u), fin.est.n, fin.trials);
             for &i in &shown {
-                let cell = find(Interval::At(i))
-                    .map(|x| pm(&x.est))
+                let c = find(Interval::At(i))
+                    .map(|x| cell(&x.est, x.clipped, *dec))
                     .unwrap_or_default();
-                let _ = write!(s, " {cell} |");
+                let _ = write!(s, " {c} |");
             }
-            let _ = writeln!(
-                s,
-                " {} | [{}, {}] |",
-                pm(&fin.est),
-                opt(fin.est.ci_low),
-                opt(fin.est.ci_high)
-            );
+            let _ = writeln!(s, " {} |", cell(&fin.est, fin.clipped, *dec));
         }
         s.push('\n');
     }
     rliable_md(r, &mut s);
     s
-}
-
-fn pm(e: &crate::stats::Estimate) -> String {
-    match (e.mean, e.half_width()) {
-        (Some(m), Some(h)) => format!("{} ± {}", num(m), num(h)),
-        (Some(m), None) => format!("{} ± —", num(m)),
-        _ => "—".into(),
-    }
 }
 
 fn rliable_md(r: &Report, s: &mut String) {
@@ -287,6 +339,13 @@ fn rliable_md(r: &Report, s: &mut String) {
             s,
             "## Probability of improvement of RLC-Policy, final interval\n\nP(RLC-Policy > baseline): per pair of configurations equal but for exploration, the share of (RLC-Policy trial, baseline trial) pairs won (ties ½), averaged over pairs; 95 % stratified-bootstrap CI, {n} resamples, seed {seed}.\n"
         );
+        if r.poi_ties > 0 {
+            let _ = writeln!(
+                s,
+                "{} comparison(s) left out: every score of both sides is the same value (P = ½, CI [½, ½], no information).\n",
+                r.poi_ties
+            );
+        }
         let _ = writeln!(s, "| group | metric | over | pairs | P(improvement) | 95 % CI |\n|---|---|---|---|---|---|");
         for x in poi {
             let mark = if x.complete { "" } else { " *" };

@@ -24,6 +24,12 @@ pub struct Options {
     pub bootstrap: usize,
     /// Bootstrap seed.
     pub seed: u64,
+    /// Only these metrics (`None`: all).
+    pub metrics: Option<Vec<String>>,
+    /// Only these intervals (`None`: all, and the final one).
+    pub intervals: Option<Vec<Interval>>,
+    /// Markdown: the per-interval tables and rliable statistics too.
+    pub details: bool,
 }
 
 impl Default for Options {
@@ -32,6 +38,9 @@ impl Default for Options {
             by: None,
             bootstrap: 2000,
             seed: 0,
+            metrics: None,
+            intervals: None,
+            details: false,
         }
     }
 }
@@ -45,6 +54,8 @@ pub struct Report {
     pub grid: String,
     /// Learning intervals of the file.
     pub intervals: usize,
+    /// Markdown: the per-interval tables and rliable statistics too.
+    pub details: bool,
     /// The grouping (`None`: per configuration).
     pub by: Option<Vec<String>>,
     /// The units.
@@ -55,6 +66,9 @@ pub struct Report {
     pub rows: Vec<Row>,
     /// IQM and probability-of-improvement rows (empty with `bootstrap` 0).
     pub rliable: Vec<RliableRow>,
+    /// Probability-of-improvement comparisons left out because every score
+    /// of both sides was one value (see [`rliable::poi_rows`]).
+    pub poi_ties: usize,
     /// Resamples and seed of the bootstrap.
     pub bootstrap: (usize, u64),
 }
@@ -62,16 +76,29 @@ pub struct Report {
 /// Build a report of `sweep`.
 pub fn build(sweep: &Sweep, opts: &Options) -> Report {
     let units = table::units(sweep, opts.by.as_deref());
-    let rows = table::mean_rows(sweep, &units);
+    let keep_metric = |m: &str| {
+        opts.metrics
+            .as_ref()
+            .is_none_or(|v| v.iter().any(|x| x == m))
+    };
+    let keep_interval = |i: Interval| {
+        opts.intervals.as_ref().is_none_or(|v| {
+            v.iter()
+                .any(|x| x.index(sweep.intervals) == i.index(sweep.intervals))
+        })
+    };
+    let rows: Vec<Row> = table::mean_rows(sweep, &units)
+        .into_iter()
+        .filter(|r| keep_metric(&r.metric) && keep_interval(r.interval))
+        .collect();
     let mut rl = Vec::new();
-    if opts.bootstrap > 0 {
+    let mut poi_ties = 0;
+    if opts.bootstrap > 0 && keep_interval(Interval::Final) {
         rl = rliable::iqm_rows(sweep, &units, opts.bootstrap, opts.seed);
-        rl.extend(rliable::poi_rows(
-            sweep,
-            opts.by.as_deref(),
-            opts.bootstrap,
-            opts.seed,
-        ));
+        let (poi, ties) = rliable::poi_rows(sweep, opts.by.as_deref(), opts.bootstrap, opts.seed);
+        rl.extend(poi);
+        rl.retain(|r| keep_metric(&r.metric));
+        poi_ties = ties;
     }
     Report {
         source: format!(
@@ -83,6 +110,7 @@ pub fn build(sweep: &Sweep, opts: &Options) -> Report {
         ),
         grid: sweep.header.grid.clone(),
         intervals: sweep.intervals,
+        details: opts.details,
         by: opts.by.clone(),
         incomplete: sweep
             .configs
@@ -93,6 +121,7 @@ pub fn build(sweep: &Sweep, opts: &Options) -> Report {
         units,
         rows,
         rliable: rl,
+        poi_ties,
         bootstrap: (opts.bootstrap, opts.seed),
     }
 }

@@ -126,13 +126,19 @@ pub fn poi_factors(by: Option<&[String]>) -> Vec<String> {
 /// RLC-Policy configuration with the baseline configuration equal to it
 /// in every other factor (each pair a stratum), with a stratified-bootstrap
 /// interval (both sides resampled within each stratum).
+///
+/// A comparison in which every score of both sides is one and the same
+/// value (e.g. Accuracy 1 in every trial) is left out: its probability is
+/// ½ with the interval [½, ½] whatever the method, and carries no
+/// information. The second value counts those left out.
 pub fn poi_rows(
     sweep: &Sweep,
     by: Option<&[String]>,
     resamples: usize,
     seed: u64,
-) -> Vec<RliableRow> {
+) -> (Vec<RliableRow>, usize) {
     let factors = poi_factors(by);
+    let mut ties = 0;
     let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
     for (i, c) in sweep.configs.iter().enumerate() {
         let key = if factors.is_empty() {
@@ -174,6 +180,11 @@ pub fn poi_rows(
                     .filter(|(a, b)| !a.is_empty() && !b.is_empty())
                     .unzip();
                 let strata: Vec<Vec<f64>> = xs.iter().chain(ys.iter()).cloned().collect();
+                let first = strata.iter().flatten().next().copied();
+                if first.is_some_and(|v| strata.iter().flatten().all(|x| *x == v)) {
+                    ties += 1;
+                    continue;
+                }
                 let half = xs.len();
                 let ci = stratified_bootstrap(
                     &strata,
@@ -199,5 +210,5 @@ pub fn poi_rows(
             }
         }
     }
-    rows
+    (rows, ties)
 }

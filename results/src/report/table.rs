@@ -3,6 +3,7 @@
 
 use super::load::Sweep;
 use crate::stats::{mean_ci, per_trial_group_means, Estimate, LEVEL};
+use crate::store::FACTORS;
 use std::fmt;
 
 /// What a row is about: one configuration, or a group of them.
@@ -15,6 +16,9 @@ pub struct Unit {
     pub label: String,
     /// The factors and values of a group (empty for a configuration).
     pub group: Vec<(String, String)>,
+    /// Every factor whose value is one across the unit's configurations:
+    /// all of them for a configuration, the group's for a group.
+    pub values: Vec<(String, String)>,
     /// Indices into `Sweep::configs`.
     pub configs: Vec<usize>,
     /// Trials per configuration (the largest, where they differ).
@@ -33,6 +37,10 @@ pub fn units(sweep: &Sweep, by: Option<&[String]>) -> Vec<Unit> {
                 key: c.key(),
                 label: c.meta.describe(),
                 group: Vec::new(),
+                values: FACTORS
+                    .iter()
+                    .map(|f| (f.to_string(), c.meta.factor(f)))
+                    .collect(),
                 configs: vec![i],
                 trials: c.trials(),
                 complete: c.is_complete(),
@@ -44,12 +52,14 @@ pub fn units(sweep: &Sweep, by: Option<&[String]>) -> Vec<Unit> {
                     u.trials = u.trials.max(c.trials());
                     u.complete &= c.is_complete();
                 } else {
+                    let group: Vec<(String, String)> = factors
+                        .iter()
+                        .map(|f| (f.clone(), c.meta.factor(f)))
+                        .collect();
                     out.push(Unit {
                         label: key.clone(),
-                        group: factors
-                            .iter()
-                            .map(|f| (f.clone(), c.meta.factor(f)))
-                            .collect(),
+                        values: group.clone(),
+                        group,
                         key,
                         configs: vec![i],
                         trials: c.trials(),
@@ -62,8 +72,18 @@ pub fn units(sweep: &Sweep, by: Option<&[String]>) -> Vec<Unit> {
     out
 }
 
+impl Unit {
+    /// The unit's value of factor `f`, where it has one.
+    pub fn factor(&self, f: &str) -> Option<String> {
+        self.values
+            .iter()
+            .find(|(k, _)| k == f)
+            .map(|(_, v)| v.clone())
+    }
+}
+
 /// An interval of the learning progress, or the final one.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Interval {
     /// Interval `0..intervals`.
     At(usize),
@@ -118,8 +138,10 @@ pub struct Row {
     pub trials: usize,
     /// The unit has every trial done.
     pub complete: bool,
-    /// n, mean, interval.
+    /// n, mean, interval (clipped to the metric's bounds).
     pub est: Estimate,
+    /// The t interval reached past the metric's bounds and was clipped.
+    pub clipped: bool,
 }
 
 /// A unit's per-trial values of `metric` in interval `i` (group arithmetic
@@ -137,10 +159,45 @@ pub fn unit_values(sweep: &Sweep, unit: &Unit, metric: &str, i: usize) -> Vec<f6
     per_trial_group_means(&refs)
 }
 
-/// A unit's curve: the estimate at each of the file's intervals.
-pub fn unit_curve(sweep: &Sweep, unit: &Unit, metric: &str) -> Vec<Estimate> {
+/// The range a metric's values lie in by definition: `[0, 1]` for the
+/// label metrics (thesis Eqs. 5.1–5.4) and the beliefs (probabilities);
+/// `None` for return and steps.
+pub fn bounds(metric: &str) -> Option<(f64, f64)> {
+    let bounded = super::load::LABEL_METRICS.contains(&metric) || metric.starts_with("belief_");
+    bounded.then_some((0.0, 1.0))
+}
+
+/// The thesis's t interval, clipped to the metric's [`bounds`]: the mean is
+/// untouched, an end outside the bounds is set to the bound. Returns the
+/// estimate and whether an end was clipped (`docs/reports.md`).
+pub fn bounded(metric: &str, e: Estimate) -> (Estimate, bool) {
+    let Some((lo, hi)) = bounds(metric) else {
+        return (e, false);
+    };
+    let clip = |v: Option<f64>| v.map(|x| x.clamp(lo, hi));
+    let out = Estimate {
+        ci_low: clip(e.ci_low),
+        ci_high: clip(e.ci_high),
+        ..e
+    };
+    let clipped = out.ci_low != e.ci_low || out.ci_high != e.ci_high;
+    (out, clipped)
+}
+
+/// A unit's curve: at each of the file's intervals, the estimate (interval
+/// clipped to the metric's bounds) and whether it was clipped.
+pub fn unit_curve_marked(sweep: &Sweep, unit: &Unit, metric: &str) -> Vec<(Estimate, bool)> {
     (0..sweep.intervals)
-        .map(|i| mean_ci(&unit_values(sweep, unit, metric, i), LEVEL))
+        .map(|i| bounded(metric, mean_ci(&unit_values(sweep, unit, metric, i), LEVEL)))
+        .collect()
+}
+
+/// A unit's curve: the estimate at each of the file's intervals, its
+/// interval clipped to the metric's bounds.
+pub fn unit_curve(sweep: &Sweep, unit: &Unit, metric: &str) -> Vec<Estimate> {
+    unit_curve_marked(sweep, unit, metric)
+        .into_iter()
+        .map(|(e, _)| e)
         .collect()
 }
 
@@ -150,7 +207,7 @@ pub fn mean_rows(sweep: &Sweep, units: &[Unit]) -> Vec<Row> {
     let mut rows = Vec::new();
     for u in units {
         for m in &metrics {
-            let curve = unit_curve(sweep, u, m);
+            let curve = unit_curve_marked(sweep, u, m);
             for interval in Interval::all(sweep.intervals) {
                 rows.push(Row {
                     config: u.key.clone(),
@@ -159,7 +216,8 @@ pub fn mean_rows(sweep: &Sweep, units: &[Unit]) -> Vec<Row> {
                     configs: u.configs.len(),
                     trials: u.trials,
                     complete: u.complete,
-                    est: curve[interval.index(sweep.intervals)],
+                    est: curve[interval.index(sweep.intervals)].0,
+                    clipped: curve[interval.index(sweep.intervals)].1,
                 });
             }
         }
