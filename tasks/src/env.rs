@@ -47,4 +47,18 @@ pub trait Env {
     fn n_combinations(&self) -> usize {
         1 << self.n_capabilities()
     }
+
+    /// Length of the observation's feature vector (a network's input): by
+    /// default the one-hot of the state index, `|S|`.
+    fn n_features(&self) -> usize {
+        self.n_states()
+    }
+    /// The active (value 1) features of `state`, in increasing order, into
+    /// `out` (cleared first); every other feature is 0. By default the
+    /// one-hot of the state index. Every state of a task has the same
+    /// number of active features.
+    fn features(&self, state: usize, out: &mut Vec<u32>) {
+        out.clear();
+        out.push(state as u32);
+    }
 }

@@ -329,3 +329,23 @@ fn bad_params_are_one_line_errors() {
     p.human_improve_prob = 1.5;
     assert!(ManipulationEnv::new(p, Arc::new(PlanCache::in_process(0))).is_err());
 }
+
+#[test]
+fn features_are_one_hot_slots() {
+    // §5.3.2: each slot one-hot over {empty, red, orange, blue}.
+    let mut env = careful(ALL);
+    assert_eq!(env.n_features(), 24);
+    let s = env.place([R, O, B, E, R, B]);
+    let mut f = Vec::new();
+    env.features(s, &mut f);
+    assert_eq!(f, [1, 4 + 2, 8 + 3, 12, 16 + 1, 20 + 3]);
+    // Every state has six active features, one per slot, and distinct
+    // states have distinct features.
+    let mut seen = std::collections::HashSet::new();
+    for s in 0..env.n_states() {
+        env.features(s, &mut f);
+        assert_eq!(f.len(), 6);
+        assert!(f.iter().enumerate().all(|(i, &x)| x as usize / 4 == i));
+        assert!(seen.insert(f.clone()));
+    }
+}

@@ -3,7 +3,7 @@
 use super::params::{ManipulationParams, Rewards};
 use crate::env::{Env, Step};
 use capfarm_planner::board::{
-    index, l_e, on_table, Cell, Layout, BLUE, COLOURS, EMPTY, ORANGE, RED, SLOTS,
+    decode_index, index, l_e, on_table, Cell, Layout, BLUE, COLOURS, EMPTY, ORANGE, RED, SLOTS,
 };
 use capfarm_planner::{Command, Intent, Move, Perception, PlanCache, Query};
 use rand::seq::SliceRandom;
@@ -229,6 +229,18 @@ impl Env for ManipulationEnv {
     }
     fn required_capabilities(&self, action: usize) -> u32 {
         self.required[action]
+    }
+    /// One-hot slots (thesis §5.3.2): each of the 6 slots is a one-hot of
+    /// its 4 values (empty, red, orange, blue), `6 × 4 = 24` features.
+    fn n_features(&self) -> usize {
+        SLOTS * 4
+    }
+    /// Feature `4·i + v` is 1 when slot `i` holds value `v`: 6 active
+    /// features per state.
+    fn features(&self, state: usize, out: &mut Vec<u32>) {
+        out.clear();
+        let layout = decode_index(state);
+        out.extend((0..SLOTS).map(|i| (4 * i + layout[i] as usize) as u32));
     }
     fn set_capabilities(&mut self, mask: u32) {
         self.caps = mask;

@@ -1,0 +1,372 @@
+//! The DQN learner (Mnih et al. 2015, thesis §2.3) exactly as
+//! Stable-Baselines3's `DQN` runs it (the thesis's implementation, §4.5),
+//! top to bottom: replay buffer, ε schedule, TD target, Huber loss, Adam,
+//! gradient clipping, target-network sync, and the order SB3 does them in
+//! within one environment step. Hyperparameters: [`DqnParams`].
+//!
+//! Choices, each SB3's (stable-baselines3 ≥ 2.0, `dqn.py`, `buffers.py`):
+//! * **No bootstrap on `terminated`, bootstrap on `truncated`**: SB3's
+//!   replay buffer has `handle_timeout_termination = True`, so a time-limit
+//!   cut stores `done · (1 − timeout) = 0` and the target bootstraps from
+//!   the real next state.
+//! * **ε** falls linearly from `exploration_initial_eps` to
+//!   `exploration_final_eps` over `exploration_fraction` of the run's steps,
+//!   then stays (`get_linear_fn`); the first `learning_starts` steps of a
+//!   pre-training are uniformly random (`_sample_action`).
+//! * **Training** every `train_freq` steps once more than `learning_starts`
+//!   steps were taken, `gradient_steps` minibatches each, sampled uniformly
+//!   with replacement from what is stored.
+//! * **Target sync** every `target_update_interval` steps (counted from the
+//!   start, before learning starts too): `θ⁻ ← (1 − polyak)·θ⁻ + polyak·θ`.
+//! * **Loss** `smooth_l1_loss` (Huber, β = 1, mean); **Adam** with torch's
+//!   defaults (β = (0.9, 0.999), eps 1e-8, no weight decay), as SB3 builds
+//!   it; **clipping** of the global gradient norm at `max_grad_norm`
+//!   (`clip_grad_norm_`).
+
+use crate::net::{forward, to_flat, to_tensors};
+use crate::params::{DqnParams, NetShape};
+use capfarm_tasks::Env;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use tch::nn::{self, OptimizerConfig};
+use tch::{Kind, Reduction, Tensor};
+
+/// One transition, with states as indices (the replay buffer keeps
+/// indices, 14 bytes a transition, and asks the task for the one-hot
+/// features of a minibatch when it is drawn).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transition {
+    /// `s`.
+    pub obs: u32,
+    /// `a`.
+    pub action: u8,
+    /// `r`.
+    pub reward: f32,
+    /// `s'`.
+    pub next_obs: u32,
+    /// `s'` is terminal: no bootstrap.
+    pub terminated: bool,
+}
+
+/// SB3's `ReplayBuffer`: a ring of `capacity` transitions.
+#[derive(Debug, Clone)]
+pub struct ReplayBuffer {
+    data: Vec<Transition>,
+    capacity: usize,
+    pos: usize,
+}
+
+impl ReplayBuffer {
+    /// An empty buffer (memory grows with what is stored, up to `capacity`).
+    pub fn new(capacity: usize) -> Self {
+        ReplayBuffer {
+            data: Vec::new(),
+            capacity,
+            pos: 0,
+        }
+    }
+    /// Stores `t`, overwriting the oldest once full.
+    pub fn push(&mut self, t: Transition) {
+        if self.data.len() < self.capacity {
+            self.data.push(t);
+        } else {
+            self.data[self.pos] = t;
+        }
+        self.pos = (self.pos + 1) % self.capacity;
+    }
+    /// Stored transitions.
+    pub fn len(&self) -> usize {
+        self.data.len()
+    }
+    /// Nothing stored yet.
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+    /// `n` transitions uniformly with replacement.
+    pub fn sample<'a>(
+        &'a self,
+        n: usize,
+        rng: &'a mut impl Rng,
+    ) -> impl Iterator<Item = &'a Transition> + 'a {
+        (0..n).map(move |_| &self.data[rng.random_range(0..self.data.len())])
+    }
+}
+
+/// ε after `step` of `total` steps (SB3's `get_linear_fn` of the progress).
+pub fn epsilon(p: &DqnParams, step: u64, total: u64) -> f64 {
+    let progress = step as f64 / total.max(1) as f64;
+    if p.exploration_fraction <= 0.0 || progress > p.exploration_fraction {
+        return p.exploration_final_eps;
+    }
+    p.exploration_initial_eps
+        + progress * (p.exploration_final_eps - p.exploration_initial_eps) / p.exploration_fraction
+}
+
+/// The TD target `y = r + γ·(1 − terminated)·max_a' Q⁻(s', a')`; `next_q`
+/// is `Q⁻(s', ·)` of the target network, `not_terminated` is 1 or 0.
+pub fn td_target(reward: &Tensor, not_terminated: &Tensor, next_q: &Tensor, gamma: f64) -> Tensor {
+    let (next_max, _) = next_q.max_dim(1, false);
+    reward + not_terminated * gamma * next_max
+}
+
+/// SB3's loss: `smooth_l1_loss` (Huber with β = 1), mean over the batch.
+pub fn huber(q: &Tensor, target: &Tensor) -> Tensor {
+    q.smooth_l1_loss(target, Reduction::Mean, 1.0)
+}
+
+/// Target-network sync (SB3's `polyak_update`): `θ⁻ ← (1 − polyak)·θ⁻ +
+/// polyak·θ`; `polyak = 1` is an exact copy.
+pub fn sync_target(target: &mut [Tensor], online: &[Tensor], polyak: f64) {
+    tch::no_grad(|| {
+        for (t, o) in target.iter_mut().zip(online) {
+            if polyak == 1.0 {
+                t.copy_(o);
+            } else {
+                let _ = t.g_mul_scalar_(1.0 - polyak);
+                let _ = t.g_add_(&(o * polyak));
+            }
+        }
+    });
+}
+
+/// The online network, its target, the optimiser and the replay buffer.
+pub struct Learner {
+    p: DqnParams,
+    shape: NetShape,
+    per_state: i64,
+    /// Owns the online parameters for the optimiser.
+    _vs: nn::VarStore,
+    online: Vec<Tensor>,
+    target: Vec<Tensor>,
+    opt: nn::Optimizer,
+    buffer: ReplayBuffer,
+    rng: Xoshiro256PlusPlus,
+    steps: u64,
+    updates: u64,
+    scratch: (Vec<u32>, Vec<i64>, Vec<i64>),
+}
+
+impl Learner {
+    /// A learner whose online and target networks start from `weights`
+    /// (flat layout, [`crate::net`]), with `per_state` active features per
+    /// state; minibatches are drawn from a generator seeded with `seed`.
+    pub fn new(
+        shape: &NetShape,
+        p: &DqnParams,
+        weights: &[f32],
+        per_state: usize,
+        seed: u64,
+    ) -> Self {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let online: Vec<Tensor> = to_tensors(shape, weights)
+            .iter()
+            .enumerate()
+            .map(|(i, t)| vs.root().var_copy(&format!("p{i}"), t))
+            .collect();
+        let target = to_tensors(shape, weights);
+        // SB3: `optimizer_class = th.optim.Adam`, no kwargs → torch defaults.
+        let opt = nn::Adam::default()
+            .build(&vs, p.learning_rate)
+            .expect("Adam over CPU tensors");
+        Learner {
+            p: p.clone(),
+            shape: shape.clone(),
+            per_state: per_state as i64,
+            _vs: vs,
+            online,
+            target,
+            opt,
+            buffer: ReplayBuffer::new(p.buffer_size),
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+            steps: 0,
+            updates: 0,
+            scratch: Default::default(),
+        }
+    }
+
+    /// `Q(s, ·)` of the online network for one state's active features.
+    pub fn q_row(&self, active: &[i64], out: &mut [f32]) {
+        let q = tch::no_grad(|| {
+            forward(
+                &self.online,
+                &Tensor::from_slice(active),
+                self.per_state,
+                self.p.precision,
+            )
+        });
+        q.copy_data(out, out.len());
+    }
+
+    /// One environment step has happened: store it, sync the target and
+    /// train when due, in SB3's order (`collect_rollouts`, `_on_step`,
+    /// `train`). Returns whether gradient steps were taken.
+    pub fn observe<E: Env>(&mut self, env: &E, t: Transition) -> bool {
+        self.buffer.push(t);
+        self.steps += 1;
+        if self.steps % self.p.target_update_interval == 0 {
+            sync_target(&mut self.target, &self.online, self.p.polyak);
+        }
+        if self.steps % self.p.train_freq != 0 || self.steps <= self.p.learning_starts {
+            return false;
+        }
+        for _ in 0..self.p.gradient_steps {
+            self.update(env);
+        }
+        true
+    }
+
+    /// One gradient step on a minibatch of `batch_size`; returns the loss.
+    pub fn update<E: Env>(&mut self, env: &E) -> f64 {
+        let n = self.p.batch_size;
+        let (scratch, obs, next) = &mut self.scratch;
+        let (mut actions, mut rewards, mut not_term) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
+        let mut next_states = Vec::with_capacity(n);
+        let mut states = Vec::with_capacity(n);
+        for t in self.buffer.sample(n, &mut self.rng) {
+            states.push(t.obs as usize);
+            next_states.push(t.next_obs as usize);
+            actions.push(t.action as i64);
+            rewards.push(t.reward);
+            not_term.push(if t.terminated { 0f32 } else { 1.0 });
+        }
+        let f = |s: usize, out: &mut Vec<u32>| env.features(s, out);
+        crate::net::active_features(f, states, scratch, obs);
+        crate::net::active_features(f, next_states, scratch, next);
+        let prec = self.p.precision;
+        let y = tch::no_grad(|| {
+            let next_q = forward(
+                &self.target,
+                &Tensor::from_slice(next),
+                self.per_state,
+                prec,
+            );
+            td_target(
+                &Tensor::from_slice(&rewards),
+                &Tensor::from_slice(&not_term),
+                &next_q,
+                self.p.gamma,
+            )
+        });
+        let q = forward(&self.online, &Tensor::from_slice(obs), self.per_state, prec)
+            .gather(1, &Tensor::from_slice(&actions).unsqueeze(1), false)
+            .squeeze_dim(1);
+        let loss = huber(&q, &y);
+        self.opt.zero_grad();
+        loss.backward();
+        self.opt.clip_grad_norm(self.p.max_grad_norm);
+        self.opt.step();
+        self.updates += 1;
+        f64::try_from(loss.to_kind(Kind::Double)).expect("scalar loss")
+    }
+
+    /// The online network's weights (flat layout).
+    pub fn weights(&self) -> Vec<f32> {
+        to_flat(&self.online)
+    }
+
+    /// The target network's weights (flat layout).
+    pub fn target_weights(&self) -> Vec<f32> {
+        to_flat(&self.target)
+    }
+
+    /// The network's shape.
+    pub fn shape(&self) -> &NetShape {
+        &self.shape
+    }
+
+    /// Environment steps observed.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Gradient steps taken.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(t: &Tensor, want: &[f32]) {
+        let got = Vec::<f32>::try_from(t).unwrap();
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "{got:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn td_target_bootstraps_only_from_non_terminal_states() {
+        let r = Tensor::from_slice(&[1f32, -1.0, 0.5]);
+        let not_term = Tensor::from_slice(&[1f32, 0.0, 1.0]);
+        let next_q = Tensor::from_slice(&[1f32, 3.0, 5.0, 2.0, -2.0, -4.0]).view([3, 2]);
+        // 1 + 0.9·3; −1 (terminal: no bootstrap); 0.5 + 0.9·(−2).
+        close(&td_target(&r, &not_term, &next_q, 0.9), &[3.7, -1.0, -1.3]);
+    }
+
+    #[test]
+    fn huber_is_quadratic_inside_one_and_linear_outside() {
+        let q = Tensor::from_slice(&[0f32, 0.0, 0.0]);
+        let y = Tensor::from_slice(&[0.5f32, 2.0, -3.0]);
+        // (½·0.25 + (2 − ½) + (3 − ½)) / 3 = 4.125 / 3.
+        close(&huber(&q, &y), &[1.375]);
+    }
+
+    #[test]
+    fn target_sync_hard_and_polyak() {
+        let online = [Tensor::from_slice(&[3f32, 6.0])];
+        let mut target = [Tensor::from_slice(&[1f32, 2.0])];
+        sync_target(&mut target, &online, 0.25);
+        close(&target[0], &[1.5, 3.0]); // 0.75·1 + 0.25·3, 0.75·2 + 0.25·6
+        sync_target(&mut target, &online, 1.0);
+        close(&target[0], &[3.0, 6.0]);
+        // A copy, not an alias.
+        tch::no_grad(|| {
+            let _ = online[0].shallow_clone().g_add_scalar_(1.0);
+        });
+        close(&target[0], &[3.0, 6.0]);
+    }
+
+    #[test]
+    fn epsilon_schedule_is_sb3_linear_fn() {
+        let p = DqnParams::navigation(); // 0.8 → 0 over 85 %
+        assert_eq!(epsilon(&p, 0, 1000), 0.8);
+        assert!((epsilon(&p, 425, 1000) - 0.4).abs() < 1e-12);
+        assert!(epsilon(&p, 850, 1000).abs() < 1e-12);
+        assert_eq!(epsilon(&p, 900, 1000), 0.0);
+        // SB3's own defaults: 1.0 → 0.05 over 10 %.
+        let sb3 = DqnParams {
+            exploration_initial_eps: 1.0,
+            exploration_final_eps: 0.05,
+            exploration_fraction: 0.1,
+            ..p
+        };
+        assert!((epsilon(&sb3, 5, 100) - 0.525).abs() < 1e-12);
+        assert_eq!(epsilon(&sb3, 11, 100), 0.05);
+    }
+
+    #[test]
+    fn replay_buffer_is_a_ring() {
+        let mut b = ReplayBuffer::new(3);
+        let t = |i: u32| Transition {
+            obs: i,
+            action: 0,
+            reward: 0.0,
+            next_obs: i + 1,
+            terminated: false,
+        };
+        for i in 0..5 {
+            b.push(t(i));
+        }
+        assert_eq!(b.len(), 3);
+        let mut obs: Vec<u32> = b.data.iter().map(|t| t.obs).collect();
+        obs.sort();
+        assert_eq!(obs, [2, 3, 4]);
+    }
+}

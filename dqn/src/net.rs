@@ -1,0 +1,158 @@
+//! The Q-network: an MLP over one-hot features (SB3's `QNetwork`: Linear
+//! layers, ReLU between them, none after the last), and its flat weights.
+//!
+//! **Flat layout** (what pre-training returns, the Zarr store keeps and
+//! shared memory holds): for each layer, input to output, the weight matrix
+//! `W` as `[in][out]` row-major `f32`, then the bias `b` as `[out]`; so the
+//! layer computes `x·W + b`. [`NetShape::n_params`] values in all.
+//!
+//! **First layer.** The input is one-hot (a few active features, e.g. 1 of
+//! |S| for navigation, 6 of 24 for manipulation), so `x·W₀` is the sum of
+//! the rows of `W₀` at the active features: `index_select` of those rows
+//! and a sum, the same numbers as the dense product without building the
+//! dense input (measured in docs/dqn.md). Its backward is an `index_add`
+//! into `W₀`'s gradient, as the dense product's would be with zeros
+//! elsewhere.
+//!
+//! **Initialisation** is torch's `nn.Linear` default (what SB3 gets):
+//! `W` and `b` uniform in `±1/√in`, drawn here from our own generator so the
+//! same seed gives the same bits on every machine.
+
+use crate::params::{NetShape, Precision};
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use tch::{Kind, Tensor};
+
+/// Fresh weights of `shape` in the flat layout, deterministic in `seed`.
+pub fn init_weights(shape: &NetShape, seed: u64) -> Vec<f32> {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let mut w = Vec::with_capacity(shape.n_params());
+    for (inputs, outputs) in shape.layers() {
+        let bound = 1.0 / (inputs as f64).sqrt();
+        for _ in 0..inputs * outputs + outputs {
+            w.push((rng.random_range(-bound..bound)) as f32);
+        }
+    }
+    w
+}
+
+/// The flat weights as tensors `[W₀, b₀, W₁, b₁, …]` (copies).
+pub fn to_tensors(shape: &NetShape, flat: &[f32]) -> Vec<Tensor> {
+    assert_eq!(
+        flat.len(),
+        shape.n_params(),
+        "weights do not match the network's shape"
+    );
+    let mut out = Vec::new();
+    let mut at = 0;
+    for (i, o) in shape.layers() {
+        out.push(Tensor::from_slice(&flat[at..at + i * o]).view([i as i64, o as i64]));
+        at += i * o;
+        out.push(Tensor::from_slice(&flat[at..at + o]));
+        at += o;
+    }
+    out
+}
+
+/// The tensors back in the flat layout.
+pub fn to_flat(params: &[Tensor]) -> Vec<f32> {
+    let mut out = Vec::new();
+    for p in params {
+        let p = p.detach().contiguous().view([-1]);
+        out.extend(Vec::<f32>::try_from(&p).expect("f32 weights"));
+    }
+    out
+}
+
+/// `Q(s, ·)` of a batch: `active` holds the `batch × per_state` active
+/// feature indices (row-major), the result is `[batch, actions]` in fp32.
+pub fn forward(params: &[Tensor], active: &Tensor, per_state: i64, precision: Precision) -> Tensor {
+    let mut h = params[0].index_select(0, active);
+    if per_state > 1 {
+        h = h
+            .view([-1, per_state, h.size()[1]])
+            .sum_dim_intlist(1, false, Kind::Float);
+    }
+    h += &params[1];
+    for layer in params[2..].chunks(2) {
+        h = h.relu();
+        h = match precision {
+            Precision::F32 => layer[1].addmm(&h, &layer[0]),
+            // Autocast's recipe for a Linear layer: bf16 operands, fp32
+            // master weights (gradients flow back through the casts).
+            Precision::Bf16 => {
+                h.to_kind(Kind::BFloat16)
+                    .matmul(&layer[0].to_kind(Kind::BFloat16))
+                    .to_kind(Kind::Float)
+                    + &layer[1]
+            }
+        };
+    }
+    h
+}
+
+/// Active feature indices of `states` as one `i64` tensor, with the number
+/// per state (the same for every state of a task, checked).
+pub fn active_features(
+    features: impl Fn(usize, &mut Vec<u32>),
+    states: impl IntoIterator<Item = usize>,
+    scratch: &mut Vec<u32>,
+    out: &mut Vec<i64>,
+) -> i64 {
+    out.clear();
+    let mut per_state = None;
+    for s in states {
+        features(s, scratch);
+        match per_state {
+            None => per_state = Some(scratch.len()),
+            Some(n) => assert_eq!(
+                n,
+                scratch.len(),
+                "every state must have the same number of active features"
+            ),
+        }
+        out.extend(scratch.iter().map(|&f| f as i64));
+    }
+    per_state.unwrap_or(0) as i64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shape() -> NetShape {
+        NetShape {
+            inputs: 5,
+            hidden: vec![3],
+            outputs: 2,
+        }
+    }
+
+    #[test]
+    fn flat_weights_round_trip_and_init_is_seeded() {
+        let s = shape();
+        let w = init_weights(&s, 7);
+        assert_eq!(w.len(), s.n_params());
+        assert_eq!(w, init_weights(&s, 7));
+        assert_ne!(w, init_weights(&s, 8));
+        // Layer 0: |w| < 1/√5; layer 1: |w| < 1/√3.
+        assert!(w[..18].iter().all(|x| x.abs() < 1.0 / 5f32.sqrt()));
+        assert!(w[18..].iter().all(|x| x.abs() < 1.0 / 3f32.sqrt()));
+        assert_eq!(to_flat(&to_tensors(&s, &w)), w);
+    }
+
+    #[test]
+    fn gathered_first_layer_equals_the_dense_one_hot_product() {
+        let s = shape();
+        let w = init_weights(&s, 3);
+        let p = to_tensors(&s, &w);
+        // Two states with two active features each: {0, 3} and {1, 4}.
+        let active = Tensor::from_slice(&[0i64, 3, 1, 4]);
+        let q = forward(&p, &active, 2, Precision::F32);
+        let dense = Tensor::from_slice(&[1f32, 0., 0., 1., 0., 0., 1., 0., 0., 1.]).view([2, 5]);
+        let want = p[3].addmm(&p[1].addmm(&dense, &p[0]).relu(), &p[2]);
+        assert_eq!(q.size(), [2, 2]);
+        let diff = f64::try_from((q - want).abs().max()).unwrap();
+        assert!(diff < 1e-6, "{diff}");
+    }
+}

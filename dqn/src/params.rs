@@ -1,0 +1,293 @@
+//! The DQN's hyperparameters (thesis §5.2.2, §5.3.6; Stable-Baselines3's
+//! names and documented defaults where the thesis is silent, docs/dqn.md)
+//! and the network's shape.
+
+use capfarm_method::params::{BeliefPolicy, Estimator, Exploration, InitPolicy};
+use capfarm_tasks::Env;
+use serde::{Deserialize, Serialize};
+
+/// Arithmetic of the network's matrix products.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Precision {
+    /// fp32 throughout (the default; what SB3 does).
+    #[default]
+    F32,
+    /// The matrix products in bfloat16 (oneDNN's AMX kernels), weights,
+    /// gradients, Adam and the loss in fp32 (as torch's CPU autocast does).
+    /// Its numeric difference is stated in docs/dqn.md.
+    Bf16,
+}
+
+/// Network and learner hyperparameters: one section of a grid file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DqnParams {
+    /// Hidden layer sizes: `[64, 64, 64]` navigation (§5.2.2), `[1024,
+    /// 1024]` manipulation (§5.3.6).
+    pub hidden: Vec<usize>,
+    /// Adam's learning rate: 1e-3 (thesis; SB3's default is 1e-4).
+    pub learning_rate: f64,
+    /// Discount γ: 0.99 navigation, 0.7 manipulation (thesis).
+    pub gamma: f64,
+    /// Minibatch size: 2048 (thesis; SB3's default is 32).
+    pub batch_size: usize,
+    /// Replay capacity in transitions: SB3 default 1,000,000.
+    pub buffer_size: usize,
+    /// Env steps of uniformly random actions before learning: SB3 ≥ 2.0
+    /// default 100.
+    pub learning_starts: u64,
+    /// Env steps between gradient phases: SB3 default 4.
+    pub train_freq: u64,
+    /// Gradient steps per phase: SB3 default 1.
+    pub gradient_steps: usize,
+    /// Env steps between target-network syncs: SB3 default 10,000.
+    pub target_update_interval: u64,
+    /// SB3's `tau`: target ← (1 − polyak)·target + polyak·online; SB3
+    /// default 1.0 (a hard copy).
+    pub polyak: f64,
+    /// Gradient-norm clipping: SB3 default 10.
+    pub max_grad_norm: f64,
+    /// ε at the start: 0.8 (thesis; SB3's default is 1.0).
+    pub exploration_initial_eps: f64,
+    /// ε from `exploration_fraction` of the run on: 0 (thesis; SB3's default
+    /// is 0.05).
+    pub exploration_final_eps: f64,
+    /// Fraction of the run over which ε falls linearly: 0.85 navigation, 0.8
+    /// manipulation (thesis; SB3's default is 0.1).
+    pub exploration_fraction: f64,
+    /// fp32 (default) or bf16 matrix products.
+    #[serde(default)]
+    pub precision: Precision,
+}
+
+impl DqnParams {
+    /// The thesis's navigation learner (§5.2.2), SB3 defaults elsewhere.
+    pub fn navigation() -> Self {
+        DqnParams {
+            hidden: vec![64, 64, 64],
+            learning_rate: 1e-3,
+            gamma: 0.99,
+            batch_size: 2048,
+            buffer_size: 1_000_000,
+            learning_starts: 100,
+            train_freq: 4,
+            gradient_steps: 1,
+            target_update_interval: 10_000,
+            polyak: 1.0,
+            max_grad_norm: 10.0,
+            exploration_initial_eps: 0.8,
+            exploration_final_eps: 0.0,
+            exploration_fraction: 0.85,
+            precision: Precision::F32,
+        }
+    }
+
+    /// The thesis's manipulation learner (§5.3.6), SB3 defaults elsewhere.
+    pub fn manipulation() -> Self {
+        DqnParams {
+            hidden: vec![1024, 1024],
+            gamma: 0.7,
+            exploration_fraction: 0.8,
+            ..Self::navigation()
+        }
+    }
+
+    /// Checks every value; one line per bad key: what, where, valid range.
+    pub fn validate(&self, section: &str) -> Result<(), String> {
+        let mut bad = Vec::new();
+        let mut check = |ok: bool, key: &str, value: String, valid: &str| {
+            if !ok {
+                bad.push(format!(
+                    "{section}.{key} = {value} is out of range (valid: {valid})"
+                ));
+            }
+        };
+        check(
+            !self.hidden.is_empty() && self.hidden.iter().all(|&h| (1..=65_536).contains(&h)),
+            "hidden",
+            format!("{:?}", self.hidden),
+            "a non-empty list of layer sizes in 1..=65536",
+        );
+        let unit = |x: f64| (0.0..=1.0).contains(&x);
+        check(
+            self.learning_rate > 0.0 && self.learning_rate <= 1.0,
+            "learning_rate",
+            self.learning_rate.to_string(),
+            "0 < lr ≤ 1",
+        );
+        check(
+            unit(self.gamma),
+            "gamma",
+            self.gamma.to_string(),
+            "0 ≤ γ ≤ 1",
+        );
+        check(
+            (1..=1 << 20).contains(&self.batch_size),
+            "batch_size",
+            self.batch_size.to_string(),
+            "1..=1048576",
+        );
+        check(
+            (1..=1 << 30).contains(&self.buffer_size),
+            "buffer_size",
+            self.buffer_size.to_string(),
+            "1..=1073741824",
+        );
+        check(
+            self.train_freq >= 1,
+            "train_freq",
+            self.train_freq.to_string(),
+            "≥ 1 step",
+        );
+        check(
+            (1..=1000).contains(&self.gradient_steps),
+            "gradient_steps",
+            self.gradient_steps.to_string(),
+            "1..=1000",
+        );
+        check(
+            self.target_update_interval >= 1,
+            "target_update_interval",
+            self.target_update_interval.to_string(),
+            "≥ 1 step",
+        );
+        check(
+            self.polyak > 0.0 && self.polyak <= 1.0,
+            "polyak",
+            self.polyak.to_string(),
+            "0 < polyak ≤ 1",
+        );
+        check(
+            self.max_grad_norm > 0.0 && self.max_grad_norm.is_finite(),
+            "max_grad_norm",
+            self.max_grad_norm.to_string(),
+            "a finite number > 0",
+        );
+        for (key, v) in [
+            ("exploration_initial_eps", self.exploration_initial_eps),
+            ("exploration_final_eps", self.exploration_final_eps),
+            ("exploration_fraction", self.exploration_fraction),
+        ] {
+            check(unit(v), key, v.to_string(), "0..=1");
+        }
+        if bad.is_empty() {
+            Ok(())
+        } else {
+            Err(bad.join("\n"))
+        }
+    }
+}
+
+/// The network's shape: `inputs` = the task's observation features
+/// ([`Env::n_features`], one-hot), ReLU hidden layers, one Q per action.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NetShape {
+    /// Input features.
+    pub inputs: usize,
+    /// Hidden layer sizes.
+    pub hidden: Vec<usize>,
+    /// Actions.
+    pub outputs: usize,
+}
+
+impl NetShape {
+    /// The shape for `env`'s features and actions.
+    pub fn of<E: Env>(env: &E, hidden: &[usize]) -> Self {
+        NetShape {
+            inputs: env.n_features(),
+            hidden: hidden.to_vec(),
+            outputs: env.n_actions(),
+        }
+    }
+
+    /// `(in, out)` of every layer, input to output.
+    pub fn layers(&self) -> Vec<(usize, usize)> {
+        let mut sizes = vec![self.inputs];
+        sizes.extend(&self.hidden);
+        sizes.push(self.outputs);
+        sizes.windows(2).map(|w| (w[0], w[1])).collect()
+    }
+
+    /// Number of `f32` in the flat weights: `Σ in·out + out` over layers.
+    pub fn n_params(&self) -> usize {
+        self.layers().iter().map(|&(i, o)| i * o + o).sum()
+    }
+}
+
+/// Deployment parameters of a DQN trial (thesis §5.2.2, §5.3.6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DqnDeployParams {
+    /// Env steps per trial: 350,000 navigation, 200,000 manipulation. The
+    /// step budget ends the last episode (docs/dqn.md).
+    pub steps: u64,
+    /// The online learner (the pre-training's lr and γ; ε 0.8 → 0 over
+    /// `exploration_fraction` of the trial's steps).
+    pub learner: DqnParams,
+    /// Softmax temperature τ of `π*` (eq. 2.16): 1e-4 navigation, 0.01
+    /// manipulation.
+    pub tau: f64,
+    /// Batch length `l` of Algorithm 2 (4).
+    pub batch_len: usize,
+    /// κ of Algorithm 3 (0.5).
+    pub kappa: f64,
+    /// κ_pre of Algorithm 3 (0.5).
+    pub kappa_pre: f64,
+    /// Thresholds `d_i`, one per capability (0.5).
+    pub thresholds: Vec<f64>,
+    /// Deterministic (4.11) or stochastic (4.12) estimates.
+    pub belief: BeliefPolicy,
+    /// Mask exploitation by the estimates (default off).
+    pub mask_exploitation: bool,
+    /// Learning-progress intervals of the metrics (20), formed by steps
+    /// (docs/dqn.md).
+    pub intervals: usize,
+}
+
+/// Everything one DQN deployment configuration needs (seed aside).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DqnTrialSpec {
+    /// Estimation strategy (the thesis's DQN grids: EST-Policy).
+    pub estimator: Estimator,
+    /// Exploration strategy.
+    pub exploration: Exploration,
+    /// Initial policy: whose pre-trained weights the online net starts from.
+    pub init_policy: InitPolicy,
+    /// The collaborator's true capabilities (a mask).
+    pub true_capabilities: u32,
+    /// Prior `Pr(k)` over the `2^n` combinations, indexed by mask.
+    pub prior: Vec<f64>,
+    /// Deployment parameters.
+    pub deploy: DqnDeployParams,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shapes_count_weights_and_biases() {
+        let s = NetShape {
+            inputs: 10,
+            hidden: vec![4, 3],
+            outputs: 2,
+        };
+        assert_eq!(s.layers(), vec![(10, 4), (4, 3), (3, 2)]);
+        assert_eq!(s.n_params(), 10 * 4 + 4 + 4 * 3 + 3 + 3 * 2 + 2);
+    }
+
+    #[test]
+    fn validation_names_every_bad_key() {
+        assert!(DqnParams::navigation().validate("pretrain.dqn").is_ok());
+        let p = DqnParams {
+            gamma: 1.5,
+            batch_size: 0,
+            ..DqnParams::manipulation()
+        };
+        let e = p.validate("pretrain.dqn").unwrap_err();
+        assert_eq!(e.lines().count(), 2, "{e}");
+        assert!(e.contains("pretrain.dqn.gamma = 1.5"), "{e}");
+        assert!(e.contains("pretrain.dqn.batch_size = 0"), "{e}");
+    }
+}

@@ -1,0 +1,248 @@
+//! The DQN on a tiny deterministic chain MDP (a real `Env`, real libtorch):
+//! it learns the optimal return; the learner's order of store / sync /
+//! train is SB3's; a deployment trial is bit-identical given its seed.
+
+use capfarm_dqn::learn::{Learner, Transition};
+use capfarm_dqn::net::init_weights;
+use capfarm_dqn::params::{DqnDeployParams, DqnParams, DqnTrialSpec, NetShape};
+use capfarm_dqn::{pretrain, q_table, run_trial};
+use capfarm_method::params::{BeliefPolicy, Estimator, Exploration, InitPolicy};
+use capfarm_method::pretrain::{build_tables, sample_all};
+use capfarm_method::qlearning::argmax;
+use capfarm_method::tables::TableDims;
+use capfarm_method::SamplingParams;
+use capfarm_tasks::{Env, Step};
+
+const N: usize = 6;
+const LIMIT: u32 = 20;
+
+/// States 0..6 in a row, start 0, goal 5 (+1, terminal), every other step
+/// −0.1; actions: left, right, and `jump` (two to the right), which needs
+/// capability `c_jump` (without it, jump stays put). Optimal return from 0:
+/// with `c_jump` 2 jumps + 1 right (3 steps: 1 − 0.2 = 0.8), else 5 rights
+/// (1 − 0.4 = 0.6). A state's features: the one-hot of its index.
+#[derive(Clone)]
+struct Chain {
+    s: usize,
+    t: u32,
+    caps: u32,
+}
+
+impl Env for Chain {
+    fn n_states(&self) -> usize {
+        N
+    }
+    fn n_actions(&self) -> usize {
+        3
+    }
+    fn capability_names(&self) -> &[&'static str] {
+        &["c_jump"]
+    }
+    fn action_names(&self) -> &[&'static str] {
+        &["left", "right", "jump"]
+    }
+    fn required_capabilities(&self, a: usize) -> u32 {
+        (a == 2) as u32
+    }
+    fn set_capabilities(&mut self, mask: u32) {
+        self.caps = mask;
+    }
+    fn capabilities(&self) -> u32 {
+        self.caps
+    }
+    fn reset(&mut self, _seed: Option<u64>) -> usize {
+        self.s = 0;
+        self.t = 0;
+        0
+    }
+    fn step(&mut self, a: usize) -> Step {
+        self.s = match a {
+            0 => self.s.saturating_sub(1),
+            1 => self.s + 1,
+            _ if self.caps & 1 != 0 => (self.s + 2).min(N - 1),
+            _ => self.s,
+        };
+        self.t += 1;
+        let terminated = self.s == N - 1;
+        Step {
+            obs: self.s,
+            reward: if terminated { 1.0 } else { -0.1 },
+            terminated,
+            truncated: !terminated && self.t >= LIMIT,
+        }
+    }
+}
+
+fn chain(caps: u32) -> Chain {
+    Chain { s: 0, t: 0, caps }
+}
+
+fn learner_params() -> DqnParams {
+    DqnParams {
+        hidden: vec![32, 32],
+        gamma: 0.9,
+        batch_size: 64,
+        learning_starts: 100,
+        train_freq: 1,
+        target_update_interval: 100,
+        exploration_initial_eps: 1.0,
+        exploration_final_eps: 0.05,
+        exploration_fraction: 0.5,
+        ..DqnParams::navigation()
+    }
+}
+
+/// The return of the greedy policy of `q` (`[S][A]`) from the start.
+fn greedy_return(q: &[f32], caps: u32) -> f32 {
+    let mut env = chain(caps);
+    let mut s = env.reset(None);
+    let mut ret = 0.0;
+    loop {
+        let st = env.step(argmax(&q[s * 3..s * 3 + 3]));
+        ret += st.reward;
+        s = st.obs;
+        if st.terminated || st.truncated {
+            return ret;
+        }
+    }
+}
+
+#[test]
+fn dqn_finds_the_optimal_return_on_a_chain() {
+    let p = learner_params();
+    for (caps, optimal) in [(0u32, 0.6f32), (1, 0.8)] {
+        let mut env = chain(caps);
+        let net = pretrain(&mut env, &p, 4000, caps as usize, 11);
+        assert_eq!(net.env_steps, 4000);
+        let shape = NetShape::of(&env, &p.hidden);
+        let q = q_table(&shape, &net.weights, &env);
+        assert_eq!(q.len(), N * 3);
+        let ret = greedy_return(&q, caps);
+        assert!(
+            (ret - optimal).abs() < 1e-5,
+            "caps {caps}: greedy return {ret}, optimal {optimal}, Q {q:?}"
+        );
+    }
+}
+
+#[test]
+fn pretraining_is_deterministic_in_its_seed() {
+    let p = DqnParams {
+        learning_starts: 10,
+        ..learner_params()
+    };
+    let a = pretrain(&mut chain(0), &p, 300, 0, 5);
+    let b = pretrain(&mut chain(0), &p, 300, 0, 5);
+    let c = pretrain(&mut chain(0), &p, 300, 0, 6);
+    assert_eq!(a, b);
+    assert_ne!(a.weights, c.weights);
+}
+
+#[test]
+fn target_syncs_before_the_gradient_step_of_the_same_env_step() {
+    // learning_starts 0, train every step, sync every 5 steps: after step 5
+    // the target holds the online weights after 4 updates.
+    let p = DqnParams {
+        learning_starts: 0,
+        target_update_interval: 5,
+        ..learner_params()
+    };
+    let env = chain(0);
+    let shape = NetShape::of(&env, &p.hidden);
+    let mut l = Learner::new(&shape, &p, &init_weights(&shape, 1), 1, 2);
+    let start = l.weights();
+    let t = |s: u32| Transition {
+        obs: s,
+        action: 1,
+        reward: -0.1,
+        next_obs: s + 1,
+        terminated: false,
+    };
+    let mut after_four = Vec::new();
+    for i in 0..5 {
+        assert!(l.observe(&env, t(i)));
+        if i == 3 {
+            after_four = l.weights();
+            assert_eq!(l.target_weights(), start, "no sync before step 5");
+        }
+    }
+    assert_eq!(l.updates(), 5);
+    assert_ne!(after_four, start);
+    assert_eq!(l.target_weights(), after_four);
+    assert_ne!(l.weights(), after_four);
+}
+
+fn spec(steps: u64) -> DqnTrialSpec {
+    DqnTrialSpec {
+        estimator: Estimator::Policy,
+        exploration: Exploration::RlcPolicy,
+        init_policy: InitPolicy::Random,
+        true_capabilities: 0,
+        prior: vec![0.5, 0.5],
+        deploy: DqnDeployParams {
+            steps,
+            learner: DqnParams {
+                exploration_initial_eps: 0.8,
+                exploration_final_eps: 0.0,
+                exploration_fraction: 0.85,
+                ..learner_params()
+            },
+            tau: 0.1,
+            batch_len: 4,
+            kappa: 0.5,
+            kappa_pre: 0.5,
+            thresholds: vec![0.5],
+            belief: BeliefPolicy::Deterministic,
+            mask_exploitation: false,
+            intervals: 4,
+        },
+    }
+}
+
+#[test]
+fn a_trial_is_bit_identical_given_its_seed() {
+    // Pre-train the 2^1 + 1 networks briefly, build the tables from their
+    // Q-tables exactly as for tabular Q, then deploy.
+    let p = learner_params();
+    let env = chain(0);
+    let shape = NetShape::of(&env, &p.hidden);
+    let nets: Vec<Vec<f32>> = (0..3)
+        .map(|i| pretrain(&mut chain(0), &p, 1500, i, 3).weights)
+        .collect();
+    let q: Vec<f32> = nets.iter().flat_map(|w| q_table(&shape, w, &env)).collect();
+    let sampling = SamplingParams {
+        episodes: 20,
+        tau: 0.1,
+        laplace: 1.0,
+    };
+    let counts = sample_all(|| chain(0), &q, &sampling, 3);
+    let dims = TableDims {
+        n_states: N,
+        n_actions: 3,
+        n_caps: 1,
+    };
+    let tables = build_tables(dims, &q, &counts, 1.0, 0.1);
+    let s = spec(1200);
+    let run = |seed| run_trial(&mut chain(0), &nets[2], &tables.view(), &s, seed);
+    let (a, b, c) = (run(9), run(9), run(10));
+    let bits = |o: &capfarm_method::TrialOutput| {
+        let f = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        (
+            f(&o.returns),
+            o.steps.clone(),
+            f(&o.beliefs),
+            f(&o.accuracy),
+            f(&o.hamming),
+            o.env_steps,
+            o.estimator_updates,
+            o.estimated_steps,
+        )
+    };
+    assert_eq!(bits(&a), bits(&b));
+    assert_ne!(bits(&a), bits(&c));
+    assert_eq!(a.env_steps, 1200);
+    assert_eq!(a.steps.iter().map(|&n| n as u64).sum::<u64>(), 1200);
+    assert_eq!(a.accuracy.len(), 4);
+    assert_eq!(a.beliefs.len(), a.returns.len());
+    assert!(a.estimator_updates > 0);
+}
