@@ -203,10 +203,10 @@ impl Learner {
     pub fn observe<E: Env>(&mut self, env: &E, t: Transition) -> bool {
         self.buffer.push(t);
         self.steps += 1;
-        if self.steps % self.p.target_update_interval == 0 {
+        if self.steps.is_multiple_of(self.p.target_update_interval) {
             sync_target(&mut self.target, &self.online, self.p.polyak);
         }
-        if self.steps % self.p.train_freq != 0 || self.steps <= self.p.learning_starts {
+        if !self.steps.is_multiple_of(self.p.train_freq) || self.steps <= self.p.learning_starts {
             return false;
         }
         for _ in 0..self.p.gradient_steps {
@@ -294,7 +294,7 @@ mod tests {
     use super::*;
 
     fn close(t: &Tensor, want: &[f32]) {
-        let got = Vec::<f32>::try_from(t).unwrap();
+        let got = Vec::<f32>::try_from(t.reshape([-1])).unwrap();
         assert_eq!(got.len(), want.len());
         for (g, w) in got.iter().zip(want) {
             assert!((g - w).abs() < 1e-6, "{got:?} vs {want:?}");

@@ -20,6 +20,10 @@ pub enum Target {
     Farm,
     /// A whole manipulation sweep with the plan cache off / memory / Redis, side by side, and hit rates.
     PlanCache,
+    /// DQN updates/s of both networks at batch 2048, deployment env steps/s,
+    /// projected grid wall times (feature `dqn`).
+    #[cfg(feature = "dqn")]
+    Dqn,
 }
 
 /// Arguments of `capfarm bench`.
@@ -44,6 +48,9 @@ pub struct BenchArgs {
     store: PathBuf,
     #[command(flatten)]
     farm: super::bench_farm::FarmArgs,
+    #[cfg(feature = "dqn")]
+    #[command(flatten)]
+    dqn: super::bench_dqn::DqnBenchArgs,
 }
 
 /// Runs `capfarm bench`.
@@ -52,6 +59,8 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         Target::Navigation => navigation(a),
         Target::Farm => super::bench_farm::run(&a.grid, &a.sets, a.json, &a.farm),
         Target::PlanCache => super::bench_plan_cache::run(&a.grid, &a.sets, None, a.json),
+        #[cfg(feature = "dqn")]
+        Target::Dqn => super::bench_dqn::run(&a.grid, &a.sets, a.json, &a.dqn),
     }
 }
 

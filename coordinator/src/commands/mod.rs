@@ -1,6 +1,8 @@
 //! One module per subcommand.
 
 pub mod bench;
+#[cfg(feature = "dqn")]
+pub mod bench_dqn;
 pub mod bench_farm;
 pub mod bench_plan_cache;
 pub mod grid;

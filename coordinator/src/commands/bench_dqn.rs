@@ -1,0 +1,254 @@
+//! `capfarm bench dqn`: the DQN's speed on this machine (docs/dqn.md).
+//!
+//! * updates/s of both thesis networks (navigation 3 × 64, manipulation 2 ×
+//!   1024) at batch 2048: one update = online forward + target forward +
+//!   Huber + backward + clipping + Adam, fp32 and bf16;
+//! * env steps/s of a deployment trial (env + Algorithm 3 + estimation +
+//!   learning every `train_freq` steps), one thread;
+//! * the projected wall time of each full DQN grid with 2 worker processes
+//!   (one thread each): pre-training 2,000,000 steps × (2^n + 1) networks,
+//!   then 36 × 20 trials × 350,000 steps (navigation) and 24 × 20 ×
+//!   200,000 (manipulation).
+
+use crate::grid::Grid;
+use anyhow::{anyhow, Result};
+use capfarm_dqn::learn::{Learner, Transition};
+use capfarm_dqn::net::init_weights;
+use capfarm_dqn::pretrain::per_state;
+use capfarm_dqn::{
+    q_table, run_trial, DqnDeployParams, DqnParams, DqnTrialSpec, NetShape, Precision,
+};
+use capfarm_method::params::{BeliefPolicy, Estimator, Exploration, InitPolicy};
+use capfarm_method::pretrain::{build_tables, SampleCounts};
+use capfarm_method::seed::splitmix64;
+use capfarm_method::tables::TableDims;
+use capfarm_tasks::Env;
+use serde_json::{json, Value};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Options of `capfarm bench dqn`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DqnBenchArgs {
+    /// Threads of libtorch for the update measurement (the farm uses 1).
+    #[arg(long, default_value_t = 1)]
+    pub threads: i32,
+    /// Seconds of updates per network and precision.
+    #[arg(long, default_value_t = 6.0)]
+    pub seconds: f64,
+    /// Deployment steps measured, navigation.
+    #[arg(long, default_value_t = 8000)]
+    pub nav_steps: u64,
+    /// Deployment steps measured, manipulation.
+    #[arg(long, default_value_t = 600)]
+    pub manip_steps: u64,
+    /// The grid whose manipulation task is used.
+    #[arg(long, default_value = "configs/manipulation_q.toml")]
+    pub manip_grid: PathBuf,
+}
+
+/// One network of the thesis: its task's environment and learner.
+struct Case<E> {
+    name: &'static str,
+    env: E,
+    learner: DqnParams,
+    tau: f64,
+    steps: u64,
+    trials: u64,
+    configs: u64,
+}
+
+/// Runs the benchmark; `grid` names the navigation task.
+pub fn run(
+    grid: &std::path::Path,
+    sets: &[String],
+    json_out: bool,
+    a: &DqnBenchArgs,
+) -> Result<()> {
+    let nav = Grid::load(grid, sets)?;
+    let manip = Grid::load(&a.manip_grid, &[])?;
+    let nav = Case {
+        name: "navigation",
+        env: nav.task.navigation().map_err(|e| anyhow!(e))?,
+        learner: DqnParams::navigation(),
+        tau: 1e-4,
+        steps: 350_000,
+        trials: 20,
+        configs: 36,
+    };
+    let manip = Case {
+        name: "manipulation",
+        env: {
+            let cache = capfarm_worker::PlanCacheChoice::Memory
+                .connect("manipulation")
+                .map_err(|e| anyhow!("{e}"))?;
+            manip
+                .task
+                .manipulation(Arc::new(cache))
+                .map_err(|e| anyhow!(e))?
+        },
+        learner: DqnParams::manipulation(),
+        tau: 0.01,
+        steps: 200_000,
+        trials: 20,
+        configs: 24,
+    };
+    let mut out = json!({ "threads": a.threads, "batch_size": 2048, "workers_projected": 2 });
+    let n = measure(nav, a, a.nav_steps, json_out)?;
+    let m = measure(manip, a, a.manip_steps, json_out)?;
+    for (key, v) in [("navigation", n), ("manipulation", m)] {
+        for (field, x) in v.as_object().expect("object") {
+            out[field.as_str()][key] = x.clone();
+        }
+    }
+    if json_out {
+        println!("{out}");
+    }
+    Ok(())
+}
+
+fn measure<E: Env>(
+    mut c: Case<E>,
+    a: &DqnBenchArgs,
+    deploy_steps: u64,
+    json_out: bool,
+) -> Result<Value> {
+    let shape = NetShape::of(&c.env, &c.learner.hidden);
+    let per = per_state(&c.env);
+    let mut rates = serde_json::Map::new();
+    for precision in [Precision::F32, Precision::Bf16] {
+        capfarm_dqn::tch::set_num_threads(a.threads);
+        // No updates while filling; `update` is then called directly.
+        let p = DqnParams {
+            precision,
+            learning_starts: u64::MAX,
+            ..c.learner.clone()
+        };
+        let mut l = Learner::new(&shape, &p, &init_weights(&shape, 7), per, 3);
+        let mut s = c.env.reset(Some(5));
+        // Fill the replay buffer with real transitions (random actions).
+        for i in 0..5_000u64 {
+            let act = (splitmix64(i) % c.env.n_actions() as u64) as usize;
+            let st = c.env.step(act);
+            l.observe(
+                &c.env,
+                Transition {
+                    obs: s as u32,
+                    action: act as u8,
+                    reward: st.reward,
+                    next_obs: st.obs as u32,
+                    terminated: st.terminated,
+                },
+            );
+            s = if st.terminated || st.truncated {
+                c.env.reset(None)
+            } else {
+                st.obs
+            };
+        }
+        for _ in 0..3 {
+            l.update(&c.env); // warm-up
+        }
+        let mut best = 0f64;
+        for _ in 0..3 {
+            let (t, mut k) = (Instant::now(), 0u64);
+            while t.elapsed().as_secs_f64() < a.seconds / 3.0 {
+                l.update(&c.env);
+                k += 1;
+            }
+            best = best.max(k as f64 / t.elapsed().as_secs_f64());
+        }
+        let key = match precision {
+            Precision::F32 => "updates_per_sec",
+            Precision::Bf16 => "updates_per_sec_bf16",
+        };
+        if !json_out {
+            println!(
+                "{:<13} {:?}  {:>8.1} updates/s  (batch 2048, {} thread(s), {} parameters)",
+                c.name,
+                precision,
+                best,
+                a.threads,
+                shape.n_params()
+            );
+        }
+        rates.insert(key.into(), json!(best));
+    }
+    // A deployment trial, one thread, on tables made from untrained nets
+    // (their values do not change the work done per step).
+    let dims = TableDims {
+        n_states: c.env.n_states(),
+        n_actions: c.env.n_actions(),
+        n_caps: c.env.n_capabilities(),
+    };
+    let k = dims.n_combinations();
+    let q: Vec<f32> = (0..=k)
+        .flat_map(|i| q_table(&shape, &init_weights(&shape, i as u64), &c.env))
+        .collect();
+    let counts = SampleCounts {
+        actions: vec![1; k * dims.n_actions],
+        states: vec![1; k * dims.n_states],
+    };
+    let tables = build_tables(dims, &q, &counts, 1.0, c.tau);
+    let spec = DqnTrialSpec {
+        estimator: Estimator::Policy,
+        exploration: Exploration::RlcPolicy,
+        init_policy: InitPolicy::Random,
+        true_capabilities: (k - 1) as u32,
+        prior: vec![1.0 / k as f64; k],
+        deploy: DqnDeployParams {
+            steps: deploy_steps,
+            learner: c.learner.clone(),
+            tau: c.tau,
+            batch_len: 4,
+            kappa: 0.5,
+            kappa_pre: 0.5,
+            thresholds: vec![0.5; dims.n_caps],
+            belief: BeliefPolicy::Deterministic,
+            mask_exploitation: false,
+            intervals: 20,
+        },
+    };
+    let t = Instant::now();
+    let o = run_trial(
+        &mut c.env,
+        &init_weights(&shape, k as u64),
+        &tables.view(),
+        &spec,
+        1,
+    );
+    let steps_per_sec = o.env_steps as f64 / t.elapsed().as_secs_f64();
+    // Projection: pre-training (2^n + 1 nets × 2 M steps) and deployment
+    // (configs × trials × steps), both at the measured deployment rate
+    // (the same cadence: one update per `train_freq` steps), on 2 workers.
+    let pretrain_steps = (k as u64 + 1) * 2_000_000;
+    let deploy_total = c.configs * c.trials * c.steps;
+    let hours = |steps: u64| steps as f64 / (2.0 * steps_per_sec) / 3600.0;
+    if !json_out {
+        println!(
+            "{:<13} deployment {:>8.1} env steps/s (1 thread; {} steps)",
+            c.name, steps_per_sec, o.env_steps
+        );
+        println!(
+            "{:<13} projected on 2 workers: pre-training {:.1} h + {} × {} × {} steps {:.1} h = {:.1} h",
+            c.name,
+            hours(pretrain_steps),
+            c.configs,
+            c.trials,
+            c.steps,
+            hours(deploy_total),
+            hours(pretrain_steps + deploy_total)
+        );
+    }
+    rates.insert("deploy_steps_per_sec".into(), json!(steps_per_sec));
+    rates.insert(
+        "projected_hours".into(),
+        json!({
+            "pretrain": hours(pretrain_steps),
+            "deploy": hours(deploy_total),
+            "total": hours(pretrain_steps + deploy_total),
+        }),
+    );
+    Ok(Value::Object(rates))
+}

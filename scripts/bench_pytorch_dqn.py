@@ -1,0 +1,111 @@
+#!/usr/bin/env python3
+"""The plain-PyTorch reference of `capfarm bench dqn`: one DQN update of
+Stable-Baselines3's `DQN.train` (online forward, target forward, TD target,
+smooth-L1 loss, backward, clip_grad_norm_, Adam step) at batch 2048, on the
+thesis's two networks, with SB3's input preprocessing (one-hot of the state
+index for navigation, one-hot per slot for manipulation, as dense floats).
+
+    /opt/capfarm-torch/bin/python scripts/bench_pytorch_dqn.py [--threads 1] [--json]
+
+Prints updates/s for fp32 and for bf16 autocast (torch.autocast("cpu")).
+"""
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+def mlp(inputs, hidden, outputs):
+    layers, last = [], inputs
+    for h in hidden:
+        layers += [nn.Linear(last, h), nn.ReLU()]
+        last = h
+    layers.append(nn.Linear(last, outputs))
+    return nn.Sequential(*layers)
+
+
+def encode(states, slots, values):
+    """SB3's preprocess_obs: Discrete -> one-hot, MultiDiscrete -> one-hot per component."""
+    if slots == 1:
+        return F.one_hot(states, values).float()
+    digits = [(states // values**i) % values for i in range(slots)]
+    return torch.cat([F.one_hot(d, values).float() for d in digits], dim=1)
+
+
+def bench(name, inputs, slots, values, hidden, actions, gamma, batch, seconds, bf16):
+    torch.manual_seed(0)
+    q, q_target = mlp(inputs, hidden, actions), mlp(inputs, hidden, actions)
+    q_target.load_state_dict(q.state_dict())
+    opt = torch.optim.Adam(q.parameters(), lr=1e-3)
+    n_states = values**slots
+    rng = np.random.default_rng(0)
+    size = 100_000
+    obs = rng.integers(0, n_states, size)
+    nxt = rng.integers(0, n_states, size)
+    act = rng.integers(0, actions, size)
+    rew = rng.standard_normal(size).astype(np.float32)
+    done = (rng.random(size) < 0.01).astype(np.float32)
+
+    def update():
+        i = rng.integers(0, size, batch)
+        o = encode(torch.from_numpy(obs[i]), slots, values)
+        n = encode(torch.from_numpy(nxt[i]), slots, values)
+        a = torch.from_numpy(act[i]).long()
+        r, d = torch.from_numpy(rew[i]), torch.from_numpy(done[i])
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            with torch.no_grad():
+                next_q = q_target(n).float().max(dim=1).values
+                target = r + (1 - d) * gamma * next_q
+            current = q(o).float().gather(1, a.unsqueeze(1)).squeeze(1)
+            loss = F.smooth_l1_loss(current, target)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(q.parameters(), 10.0)
+        opt.step()
+
+    for _ in range(3):
+        update()
+    best = 0.0
+    for _ in range(3):
+        t, k = time.perf_counter(), 0
+        while time.perf_counter() - t < seconds / 3:
+            update()
+            k += 1
+        best = max(best, k / (time.perf_counter() - t))
+    return best
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--batch", type=int, default=2048)
+    ap.add_argument("--seconds", type=float, default=6.0, help="per net and precision")
+    ap.add_argument("--nav-states", type=int, default=300, help="|S| of the navigation map")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    nets = {
+        # (inputs, slots, values, hidden, actions, gamma)
+        "navigation": (a.nav_states, 1, a.nav_states, [64, 64, 64], 9, 0.99),
+        "manipulation": (24, 6, 4, [1024, 1024], 9, 0.7),
+    }
+    out = {"torch": torch.__version__, "threads": a.threads, "batch": a.batch}
+    for precision in ["fp32", "bf16"]:
+        out[precision] = {
+            name: bench(name, *spec, a.batch, a.seconds, precision == "bf16")
+            for name, spec in nets.items()
+        }
+    if a.json:
+        print(json.dumps(out))
+    else:
+        for precision in ["fp32", "bf16"]:
+            for name, v in out[precision].items():
+                print(f"pytorch {precision} {name:<13} {v:8.1f} updates/s ({a.threads} thread(s))")
+
+
+if __name__ == "__main__":
+    main()
