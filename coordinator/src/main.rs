@@ -5,6 +5,8 @@ mod commands;
 mod farm;
 mod grid;
 mod stage_store;
+#[cfg(feature = "dqn")]
+mod dqn_stages;
 mod stages;
 
 use clap::{Parser, Subcommand};

@@ -12,6 +12,11 @@ use capfarm_policy_store::{ArrayData, NamedArray, PolicyStore, SavedSize, Stage}
 use serde_json::{json, Map, Value};
 use std::path::Path;
 
+/// The stage kind of pre-trained DQN weights: array `weights` f32
+/// `[K+1, n_params]` (docs/zarr-store.md).
+#[cfg_attr(not(feature = "dqn"), allow(dead_code))]
+pub const DQN_KIND: &str = "dqn_pretrain";
+
 /// Stages cached in a Zarr v3 store; remembers what it saved.
 pub struct ZarrCache {
     store: PolicyStore,
@@ -109,8 +114,40 @@ impl StageCache for ZarrCache {
             shape: q_shape(d).to_vec(),
             data: ArrayData::F32(q.to_vec()),
         }];
-        let attrs = attributes(grid, json!(grid.pretrain));
+        #[allow(irrefutable_let_patterns)]
+        let crate::grid::Algo::Q { pretrain, .. } = &grid.algo else {
+            bail!("save_q: grid `{}` has no tabular pre-training", grid.name)
+        };
+        let attrs = attributes(grid, json!(pretrain));
         self.save("pretrain", key, attrs, arrays)
+    }
+
+    fn load_weights_into(&mut self, key: &str, n_params: usize, out: &mut [f32]) -> Result<bool> {
+        let policies = (out.len() / n_params.max(1)) as u64;
+        self.store
+            .load_f32_into(
+                DQN_KIND,
+                key,
+                "weights",
+                &[policies, n_params as u64],
+                out,
+            )
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    }
+
+    fn save_weights(
+        &mut self,
+        key: &str,
+        n_params: usize,
+        weights: &[f32],
+        attributes: Map<String, Value>,
+    ) -> Result<()> {
+        let arrays = vec![NamedArray {
+            name: "weights".into(),
+            shape: vec![(weights.len() / n_params.max(1)) as u64, n_params as u64],
+            data: ArrayData::F32(weights.to_vec()),
+        }];
+        self.save(DQN_KIND, key, attributes, arrays)
     }
 
     fn load_counts(&mut self, key: &str, d: TableDims) -> Result<Option<SampleCounts>> {
@@ -152,7 +189,11 @@ impl StageCache for ZarrCache {
                 data: ArrayData::U64(c.states.clone()),
             },
         ];
-        let attrs = attributes(grid, json!(grid.sampling));
+        #[allow(irrefutable_let_patterns)]
+        let crate::grid::Algo::Q { sampling, .. } = &grid.algo else {
+            bail!("save_counts: grid `{}` has no sampling", grid.name)
+        };
+        let attrs = attributes(grid, json!(sampling));
         self.save("sampling", key, attrs, arrays)
     }
 }

@@ -2,7 +2,7 @@
 //! (§4.5.3), each computed once per task definition and cached, and the
 //! assembly of the deployment tables (log-policies at the deployment τ).
 
-use crate::grid::Grid;
+use crate::grid::{Algo, Grid};
 use anyhow::Result;
 use capfarm_method::pretrain::{fill_tables, pretrain_all, sample_all, SampleCounts};
 use capfarm_method::seed::fnv1a;
@@ -30,10 +30,18 @@ pub struct StageKeys {
 }
 
 impl StageKeys {
-    /// The keys of `grid`'s stages.
-    pub fn of(grid: &Grid) -> StageKeys {
+    /// The keys of a tabular grid's stages (`None` for other algorithms).
+    pub fn of(grid: &Grid) -> Option<StageKeys> {
+        #[allow(irrefutable_let_patterns)]
+        let Algo::Q {
+            pretrain: pre,
+            sampling: samp,
+        } = &grid.algo
+        else {
+            return None;
+        };
         let task = serde_json::to_string(&grid.task).expect("task serialises");
-        let pre = serde_json::to_string(&grid.pretrain).expect("params serialise");
+        let pre = serde_json::to_string(pre).expect("params serialise");
         let pretrain = format!(
             "{:016x}",
             fnv1a(&format!(
@@ -41,14 +49,14 @@ impl StageKeys {
                 grid.seed
             ))
         );
-        let samp = serde_json::to_string(&grid.sampling).expect("params serialise");
+        let samp = serde_json::to_string(samp).expect("params serialise");
         let sampling = format!(
             "{:016x}",
             fnv1a(&format!(
                 "sampling v{SAMPLING_CODE_VERSION}\0{pretrain}\0{samp}"
             ))
         );
-        StageKeys { pretrain, sampling }
+        Some(StageKeys { pretrain, sampling })
     }
 }
 
@@ -58,6 +66,10 @@ impl StageKeys {
 pub struct Staged {
     /// Dimensions of the table block.
     pub dims: TableDims,
+    /// DQN: the plan's network part and the pre-trained weights; the
+    /// shared block then holds the weights after the tables.
+    #[cfg(feature = "dqn")]
+    dqn: Option<crate::dqn_stages::DqnStaged>,
     /// The pre-trained Q-tables, when computed or needed for sampling;
     /// `None`: in the cache, loaded by [`Staged::fill`].
     q: Option<Vec<f32>>,
@@ -74,16 +86,38 @@ pub struct Staged {
 }
 
 impl Staged {
+    /// The network part of the sweep plan (`None` unless DQN).
+    pub fn dqn_plan(&self) -> Option<capfarm_worker::DqnPlan> {
+        #[cfg(feature = "dqn")]
+        if let Some(d) = &self.dqn {
+            return Some(d.plan.clone());
+        }
+        None
+    }
+
+    /// Values of the whole shared block (tables, and DQN weights).
+    pub fn block_len(&self) -> usize {
+        #[cfg(feature = "dqn")]
+        if let Some(d) = &self.dqn {
+            return self.dims.block_len() + d.weights.len();
+        }
+        self.dims.block_len()
+    }
+
     /// Writes the deployment tables into `block` (`dims.block_len()`
     /// values): the Q-tables (from memory, or from `cache` chunk by chunk),
     /// then the log-policies and log distributions computed from them.
     pub fn fill(&self, cache: &mut dyn StageCache, block: &mut [f32]) -> Result<()> {
+        #[cfg(feature = "dqn")]
+        if let Some(d) = &self.dqn {
+            return d.fill(self.dims, block);
+        }
         let n_q = (self.dims.n_combinations() + 1) * self.dims.q_len();
-        if block.len() != self.dims.block_len() {
+        if block.len() != self.block_len() {
             anyhow::bail!(
                 "the table block holds {} values, the tables need {}",
                 block.len(),
-                self.dims.block_len()
+                self.block_len()
             );
         }
         match &self.q {
@@ -119,12 +153,40 @@ pub fn prepare_with(
     cache: &mut dyn StageCache,
     plans: &Arc<PlanCache>,
 ) -> Result<PolicyTables> {
-    let staged = stage(grid, cache, plans)?;
-    let mut block = vec![0f32; staged.dims.block_len()];
-    staged.fill(cache, &mut block)?;
+    let p = prepare_block(grid, cache, plans)?;
+    let mut block = p.block;
+    block.truncate(p.dims.block_len());
     Ok(PolicyTables {
+        dims: p.dims,
+        block,
+    })
+}
+
+/// A whole shared block assembled in this process's memory, as a sweep
+/// publishes it: the tables and (DQN) the pre-trained weights.
+pub struct Prepared {
+    /// Dimensions of the tables.
+    pub dims: TableDims,
+    /// The block (tables, then DQN weights).
+    pub block: Vec<f32>,
+    /// The plan's DQN part.
+    pub dqn: Option<capfarm_worker::DqnPlan>,
+}
+
+/// [`prepare_with`], keeping the DQN weights and plan (what `capfarm
+/// trial` runs a unit against).
+pub fn prepare_block(
+    grid: &Grid,
+    cache: &mut dyn StageCache,
+    plans: &Arc<PlanCache>,
+) -> Result<Prepared> {
+    let staged = stage(grid, cache, plans)?;
+    let mut block = vec![0f32; staged.block_len()];
+    staged.fill(cache, &mut block)?;
+    Ok(Prepared {
         dims: staged.dims,
         block,
+        dqn: staged.dqn_plan(),
     })
 }
 
@@ -132,6 +194,10 @@ pub fn prepare_with(
 /// compute); the tables are assembled later by [`Staged::fill`]. When both
 /// stages are cached the Q-tables are not read here at all.
 pub fn stage(grid: &Grid, cache: &mut dyn StageCache, plans: &Arc<PlanCache>) -> Result<Staged> {
+    #[cfg(feature = "dqn")]
+    if let Algo::Dqn(d) = &grid.algo {
+        return crate::dqn_stages::stage(grid, d, cache, plans);
+    }
     grid.task
         .with_env(plans, Stages { grid, cache })
         .map_err(anyhow::Error::msg)?
@@ -148,7 +214,12 @@ impl WithEnv for Stages<'_> {
 
     fn run<E: Env + Send, F: Fn() -> E + Sync>(self, make_env: F) -> Result<Staged> {
         let Stages { grid, cache } = self;
-        let keys = StageKeys::of(grid);
+        let keys = StageKeys::of(grid).expect("a tabular grid");
+        #[allow(irrefutable_let_patterns)]
+        let Algo::Q { pretrain, sampling } = &grid.algo
+        else {
+            unreachable!("a tabular grid")
+        };
         let env = make_env();
         let dims = TableDims {
             n_states: env.n_states(),
@@ -172,7 +243,7 @@ impl WithEnv for Stages<'_> {
                 Some(q)
             }
             (false, _) => {
-                let (q, _) = pretrain_all(&make_env, &grid.pretrain, grid.seed);
+                let (q, _) = pretrain_all(&make_env, pretrain, grid.seed);
                 cache.save_q(&keys.pretrain, dims, &q, grid)?;
                 Some(q)
             }
@@ -182,17 +253,19 @@ impl WithEnv for Stages<'_> {
             Some(c) => c,
             None => {
                 let q = q.as_deref().expect("loaded or computed above");
-                let c = sample_all(&make_env, q, &grid.sampling, grid.seed);
+                let c = sample_all(&make_env, q, sampling, grid.seed);
                 cache.save_counts(&keys.sampling, dims, &c, grid)?;
                 c
             }
         };
         Ok(Staged {
             dims,
+            #[cfg(feature = "dqn")]
+            dqn: None,
             q,
             counts,
             keys,
-            laplace: grid.sampling.laplace,
+            laplace: sampling.laplace,
             tau: grid.deploy.tau,
             pretrain_cached,
             sampling_cached,
@@ -210,6 +283,20 @@ pub trait StageCache {
     fn load_q_into(&mut self, key: &str, dims: TableDims, out: &mut [f32]) -> Result<bool>;
     /// Keeps pre-trained Q-tables.
     fn save_q(&mut self, key: &str, dims: TableDims, q: &[f32], grid: &Grid) -> Result<()>;
+    #[cfg_attr(not(feature = "dqn"), allow(dead_code))]
+    /// Reads the pre-trained DQN weights `[K+1][n_params]` (kind
+    /// `dqn_pretrain`) under `key` into `out`; `false` if not cached.
+    fn load_weights_into(&mut self, key: &str, n_params: usize, out: &mut [f32]) -> Result<bool>;
+    #[cfg_attr(not(feature = "dqn"), allow(dead_code))]
+    /// Keeps pre-trained DQN weights, with attributes saying what they
+    /// depend on.
+    fn save_weights(
+        &mut self,
+        key: &str,
+        n_params: usize,
+        weights: &[f32],
+        attributes: serde_json::Map<String, serde_json::Value>,
+    ) -> Result<()>;
     /// Sampling counts under `key`, if cached.
     fn load_counts(&mut self, key: &str, dims: TableDims) -> Result<Option<SampleCounts>>;
     /// Keeps sampling counts.

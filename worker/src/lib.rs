@@ -16,6 +16,8 @@
 //!
 //! [`TrialSpec`]: capfarm_method::TrialSpec
 
+#[cfg(feature = "dqn")]
+mod dqn;
 mod plan;
 pub mod pool;
 mod run;
@@ -25,7 +27,8 @@ pub mod wire;
 pub use capfarm_planner::CacheStats;
 pub use capfarm_shm::UnitMsg;
 pub use plan::{
-    run_unit, PlanCacheChoice, SweepPlan, UnitRunner, WorkerHeader, DEFAULT_LOCAL_CAPACITY,
+    run_unit, DqnPlan, PlanCacheChoice, SweepPlan, UnitRunner, WorkerHeader,
+    DEFAULT_LOCAL_CAPACITY, NO_DQN,
 };
 pub use run::{worker_main, worker_main_with, WorkerOptions};
 

@@ -10,6 +10,9 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::Arc;
 
+/// The one line a build without the `dqn` feature answers a DQN plan with.
+pub const NO_DQN: &str = "this capfarm was built without DQN: build it with the `dqn` cargo feature (`bash scripts/setup-torch.sh`, then `cargo build --release --features dqn`; docs/dqn-farm.md)";
+
 /// Entries of the in-process plan-cache tier: the whole key space (4096
 /// layouts × 2 perceptions × 16 questions), so a long-lived process never
 /// evicts.
@@ -22,8 +25,64 @@ pub struct SweepPlan {
     pub task: TaskDef,
     /// Dimensions of the shared table block.
     pub dims: TableDims,
-    /// One spec per configuration, indexed by configuration id.
+    /// One spec per configuration, indexed by configuration id (for DQN
+    /// the estimation and exploration parameters; `deploy.episodes` is
+    /// then the results file's room, the step budget).
     pub specs: Vec<TrialSpec>,
+    /// `Some` for a DQN sweep: the units run `capfarm_dqn::run_trial`, and
+    /// the shared block holds the pre-trained weights after the tables.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dqn: Option<DqnPlan>,
+}
+
+/// What a DQN unit needs besides the tables: the learner and the shape of
+/// the pre-trained networks whose weights follow the tables in the shared
+/// block (`[K+1][n_params]` f32, the layout of `capfarm_dqn`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DqnPlan {
+    /// The grid's `[dqn]` section (`capfarm_dqn::DqnParams`), as JSON:
+    /// decoded by the worker's `dqn` feature, so a worker built without it
+    /// still reads the plan and refuses its units with one line.
+    pub learner: serde_json::Value,
+    /// Network inputs (the task's observation features).
+    pub inputs: usize,
+    /// Network outputs (`|A|`).
+    pub outputs: usize,
+    /// Weights per network.
+    pub n_params: usize,
+    /// Deployment step budget per trial.
+    pub steps: u64,
+}
+
+impl SweepPlan {
+    /// Values in the shared block: the tables, then (DQN) the weights of
+    /// the `K + 1` pre-trained networks.
+    pub fn block_len(&self) -> usize {
+        self.dims.block_len() + self.weights_len()
+    }
+
+    /// Values of the pre-trained weights in the shared block (0 unless DQN).
+    pub fn weights_len(&self) -> usize {
+        self.dqn
+            .as_ref()
+            .map_or(0, |d| (self.dims.n_combinations() + 1) * d.n_params)
+    }
+
+    /// Splits a shared block into the tables and the pre-trained weights
+    /// (empty unless DQN); fails if its length does not match the plan.
+    pub fn split_block<'b>(&self, block: &'b [f32]) -> Result<(TablesView<'b>, &'b [f32]), String> {
+        if block.len() != self.block_len() {
+            return Err(format!(
+                "the shared block holds {} values, the plan needs {} ({} of tables, {} of weights)",
+                block.len(),
+                self.block_len(),
+                self.dims.block_len(),
+                self.weights_len()
+            ));
+        }
+        let (tables, weights) = block.split_at(self.dims.block_len());
+        Ok((TablesView::new(self.dims, tables)?, weights))
+    }
 }
 
 /// Where a process gets motion plans from (`--plan-cache`). Never changes
@@ -137,13 +196,57 @@ impl<'p> UnitRunner<'p> {
         config: usize,
         seed: u64,
     ) -> Result<TrialOutput, String> {
-        let spec = self.plan.specs.get(config).ok_or_else(|| {
+        if self.plan.dqn.is_some() {
+            return Err("a DQN unit needs the pre-trained weights: run it with run_block".into());
+        }
+        let spec = self.spec(config)?;
+        Ok(self.proto.with_env(Trial { tables, spec, seed }))
+    }
+
+    /// Runs configuration `config`'s trial with `seed` against a whole
+    /// shared block (tables, and for DQN the pre-trained weights), as
+    /// [`SweepPlan::split_block`] splits it.
+    pub fn run_block(&self, block: &[f32], config: usize, seed: u64) -> Result<TrialOutput, String> {
+        let (tables, weights) = self.plan.split_block(block)?;
+        match &self.plan.dqn {
+            None => self.run(&tables, config, seed),
+            Some(dqn) => self.run_dqn(dqn, &tables, weights, config, seed),
+        }
+    }
+
+    #[cfg(feature = "dqn")]
+    fn run_dqn(
+        &self,
+        dqn: &DqnPlan,
+        tables: &TablesView<'_>,
+        weights: &[f32],
+        config: usize,
+        seed: u64,
+    ) -> Result<TrialOutput, String> {
+        let spec = self.spec(config)?;
+        let unit = crate::dqn::DqnUnit::new(dqn, tables, weights, spec)?;
+        Ok(self.proto.with_env(unit.with_seed(seed)))
+    }
+
+    #[cfg(not(feature = "dqn"))]
+    fn run_dqn(
+        &self,
+        _: &DqnPlan,
+        _: &TablesView<'_>,
+        _: &[f32],
+        _: usize,
+        _: u64,
+    ) -> Result<TrialOutput, String> {
+        Err(NO_DQN.into())
+    }
+
+    fn spec(&self, config: usize) -> Result<&TrialSpec, String> {
+        self.plan.specs.get(config).ok_or_else(|| {
             format!(
                 "configuration {config} is not in the plan (0..{})",
                 self.plan.specs.len()
             )
-        })?;
-        Ok(self.proto.with_env(Trial { tables, spec, seed }))
+        })
     }
 
     /// The plan cache's statistics so far (all units of this runner).

@@ -2,7 +2,6 @@
 
 use crate::plan::{PlanCacheChoice, UnitRunner, WorkerHeader};
 use crate::{stats, wire};
-use capfarm_method::TablesView;
 use capfarm_shm::{FromWorker, TableSubscriber, ToWorker, WorkerLink};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
@@ -37,8 +36,9 @@ pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Re
     let header: WorkerHeader = serde_json::from_slice(tables.header())
         .map_err(|e| format!("worker {index}: the shared plan does not decode: {e}"))?;
     let plan = &header.plan;
-    let view =
-        TablesView::new(plan.dims, tables.block()).map_err(|e| format!("worker {index}: {e}"))?;
+    // Checks the block's length against the plan (tables, DQN weights).
+    plan.split_block(tables.block())
+        .map_err(|e| format!("worker {index}: {e}"))?;
     let cache = if plan.task.uses_plan_cache() {
         connect_cache(&header.plan_cache, plan.task.name(), index)
     } else {
@@ -73,7 +73,7 @@ pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Re
             Some(ToWorker::Unit(u)) => {
                 idle = 0;
                 let result = catch_unwind(AssertUnwindSafe(|| {
-                    runner.run(&view, u.config as usize, u.seed)
+                    runner.run_block(tables.block(), u.config as usize, u.seed)
                 }))
                 .unwrap_or_else(|p| Err(panic_message(&p)));
                 if let Some(f) = &stats_file {

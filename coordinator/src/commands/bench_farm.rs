@@ -659,6 +659,7 @@ impl Bench {
             task: g.task.clone(),
             dims: tables.dims,
             specs: g.configs.iter().map(|c| g.spec(c)).collect(),
+            dqn: None,
         };
         let view = tables.view();
         let started = Instant::now();

@@ -256,6 +256,7 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
             task: grid.task.clone(),
             dims: staged.dims,
             specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
+            dqn: staged.dqn_plan(),
         },
         plan_cache: o.plan_cache.clone(),
         stats_dir: plans.then(|| stats_dir.path().to_path_buf()),

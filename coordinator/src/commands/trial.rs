@@ -55,16 +55,20 @@ pub fn run(a: &TrialArgs) -> Result<()> {
     let cache = Arc::new(choice.connect(g.task.name()).map_err(|e| anyhow!("{e}"))?);
     super::ensure_parent(&a.store)?;
     let mut store = crate::stage_store::ZarrCache::open(&a.store)?;
-    let tables = stages::prepare_with(&g, &mut store, &cache)?;
-    let view = tables.view();
+    // The block a sweep publishes (tables, and DQN weights), so the unit
+    // runs exactly as in a worker.
+    let prepared = stages::prepare_block(&g, &mut store, &cache)?;
     let plan = capfarm_worker::SweepPlan {
         task: g.task.clone(),
-        dims: view.dims,
+        dims: prepared.dims,
         specs: g.configs.iter().map(|c| g.spec(c)).collect(),
+        dqn: prepared.dqn,
     };
     let seed = g.unit_seed(&c, a.trial);
     let runner = UnitRunner::new(&plan, Arc::clone(&cache)).map_err(|e| anyhow!(e))?;
-    let out = runner.run(&view, c.id, seed).map_err(|e| anyhow!(e))?;
+    let out = runner
+        .run_block(&prepared.block, c.id, seed)
+        .map_err(|e| anyhow!(e))?;
     let cache_line = plans.then(|| super::sweep::describe_stats(&choice, &cache.stats()));
     let n = g.capabilities.len();
     let finals = out.final_beliefs(n);

@@ -34,7 +34,7 @@ pub fn start_filled(
 ) -> Result<WorkerPool, String> {
     let json =
         serde_json::to_vec(header).map_err(|e| format!("cannot encode the sweep plan: {e}"))?;
-    WorkerPool::start_with(opts, &json, header.plan.dims.block_len(), fill)
+    WorkerPool::start_with(opts, &json, header.plan.block_len(), fill)
 }
 
 /// The `capfarm worker` subcommand: `--service NAME --index I`, with

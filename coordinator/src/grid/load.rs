@@ -1,8 +1,10 @@
 //! Reading a grid file: `include` of shared bases, then `--set` overrides.
 //!
 //! A grid file may name another file in `include = "path"` (relative to
-//! itself); the included file is read first and the including file's values
-//! override it, table by table (arrays and plain values are replaced).
+//! itself), or several, `include = ["a.toml", "b.toml"]`; the included files
+//! are read first, in order, and each later one and then the including
+//! file's values override the earlier ones, table by table (arrays and
+//! plain values are replaced).
 //! Overrides `--set path.to.key=value` then replace single values: the key
 //! must exist in the resolved grid and the value must have its type.
 
@@ -34,13 +36,35 @@ fn read_inner(path: &Path, chain: &mut Vec<PathBuf>) -> Result<Table> {
     let Some(include) = table.remove("include") else {
         return Ok(table);
     };
-    let Value::String(rel) = include else {
-        bail!("{}: `include` must be a path string", path.display());
+    let rels: Vec<String> = match include {
+        Value::String(rel) => vec![rel],
+        Value::Array(items) => items
+            .into_iter()
+            .map(|v| match v {
+                Value::String(rel) => Ok(rel),
+                other => bail!(
+                    "{}: `include` must be a path string or an array of them, found {}",
+                    path.display(),
+                    other.type_str()
+                ),
+            })
+            .collect::<Result<_>>()?,
+        other => bail!(
+            "{}: `include` must be a path string or an array of them, found {}",
+            path.display(),
+            other.type_str()
+        ),
     };
-    let base_path = path.parent().unwrap_or(Path::new(".")).join(&rel);
+    // Bases are merged in the order listed (a later one overrides an
+    // earlier one), then the including file over all of them.
+    let mut base = Table::new();
     chain.push(canonical);
-    let mut base = read_inner(&base_path, chain)
-        .with_context(|| format!("{}: in `include = \"{rel}\"`", path.display()))?;
+    for rel in rels {
+        let base_path = path.parent().unwrap_or(Path::new(".")).join(&rel);
+        let one = read_inner(&base_path, chain)
+            .with_context(|| format!("{}: in `include = \"{rel}\"`", path.display()))?;
+        merge(&mut base, one);
+    }
     chain.pop();
     merge(&mut base, table);
     Ok(base)

@@ -4,8 +4,11 @@
 //! × estimator × exploration (the last varies fastest), as listed in the
 //! grid file's `[grid]` table.
 
+mod dqn;
 mod load;
 
+#[cfg(feature = "dqn")]
+pub use dqn::DqnGrid;
 pub use load::{apply_overrides, nearest};
 
 use anyhow::{bail, Context, Result};
@@ -26,7 +29,22 @@ use toml::Table;
 /// The valid task names.
 pub const TASKS: &[&str] = &["navigation", "manipulation"];
 /// The valid algorithm names.
-pub const ALGORITHMS: &[&str] = &["q"];
+pub const ALGORITHMS: &[&str] = &["q", "dqn"];
+
+/// The algorithm of a grid with what its stages need before deployment.
+#[derive(Debug, Clone)]
+pub enum Algo {
+    /// Tabular Q-learning: pre-training (§4.5.2) and sampling (§4.5.3).
+    Q {
+        /// Pre-training parameters.
+        pretrain: PretrainParams,
+        /// Sampling parameters.
+        sampling: SamplingParams,
+    },
+    /// DQN (§5.2.2, §5.3.6): pre-trained networks, no sampling.
+    #[cfg(feature = "dqn")]
+    Dqn(DqnGrid),
+}
 
 /// One deployment configuration.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,11 +78,11 @@ pub struct Grid {
     pub task: TaskDef,
     /// Capability names, in bit order.
     pub capabilities: Vec<String>,
-    /// Pre-training parameters.
-    pub pretrain: PretrainParams,
-    /// Sampling parameters.
-    pub sampling: SamplingParams,
-    /// Deployment parameters.
+    /// The algorithm's stage parameters.
+    pub algo: Algo,
+    /// Deployment parameters (for DQN: the estimation and exploration
+    /// parameters, `episodes` = the step budget, the results file's room;
+    /// see [`dqn`]).
     pub deploy: DeployParams,
     /// `Pr(k)` by mask.
     pub prior: Vec<f64>,
@@ -92,6 +110,7 @@ const TOP_KEYS: &[&str] = &[
     "trials",
     "expect_configs",
     "task",
+    "dqn",
     "pretrain",
     "sampling",
     "deploy",
@@ -219,9 +238,17 @@ impl Grid {
         let capabilities: Vec<String> = shape.capabilities.iter().map(|s| s.to_string()).collect();
         let n = capabilities.len();
 
-        let pretrain: PretrainParams = section(&table, "pretrain", path)?;
-        let sampling: SamplingParams = section(&table, "sampling", path)?;
-        let deploy: DeployParams = section(&table, "deploy", path)?;
+        let (algo, deploy) = if algorithm == "dqn" {
+            dqn::load(&table, path)?
+        } else {
+            if table.contains_key("dqn") {
+                bail!("{f}: `dqn` is a section of DQN grids; this grid has algorithm = \"{algorithm}\"");
+            }
+            let pretrain: PretrainParams = section(&table, "pretrain", path)?;
+            let sampling: SamplingParams = section(&table, "sampling", path)?;
+            let deploy: DeployParams = section(&table, "deploy", path)?;
+            (Algo::Q { pretrain, sampling }, deploy)
+        };
         validate_deploy(&deploy, n).map_err(|e| anyhow::anyhow!("{f}: deploy.{e}"))?;
 
         let prior_map: BTreeMap<String, f64> = section(&table, "prior", path)?;
@@ -249,6 +276,9 @@ impl Grid {
         let axes: Axes = section(&table, "grid", path)?;
         let configs =
             expand(&axes, &capabilities).map_err(|e| anyhow::anyhow!("{f}: grid: {e}"))?;
+        if algorithm == "dqn" {
+            dqn::check_estimators(&configs).map_err(|e| anyhow::anyhow!("{f}: grid.{e}"))?;
+        }
         if let Some(expect) = table.get("expect_configs") {
             let expect = expect
                 .as_integer()
@@ -269,8 +299,7 @@ impl Grid {
             trials,
             task,
             capabilities,
-            pretrain,
-            sampling,
+            algo,
             deploy,
             prior,
             configs,

@@ -125,7 +125,12 @@ pub fn plan(map_text: String, max_steps: u32, episodes: usize) -> SweepPlan {
             });
         }
     }
-    SweepPlan { task, dims, specs }
+    SweepPlan {
+        task,
+        dims,
+        specs,
+        dqn: None,
+    }
 }
 
 /// The thesis map, short episodes.
