@@ -86,6 +86,35 @@ pub struct Staged {
 }
 
 impl Staged {
+    /// The stages of a DQN grid, done (`pretrain_cached`: the weights came
+    /// from the store).
+    #[cfg(feature = "dqn")]
+    pub fn dqn(
+        dims: TableDims,
+        d: crate::dqn_stages::DqnStaged,
+        pretrain_cached: bool,
+        compute_secs: f64,
+    ) -> Staged {
+        Staged {
+            dims,
+            dqn: Some(d),
+            q: None,
+            counts: SampleCounts {
+                actions: Vec::new(),
+                states: Vec::new(),
+            },
+            keys: StageKeys {
+                pretrain: String::new(),
+                sampling: String::new(),
+            },
+            laplace: 0.0,
+            tau: 0.0,
+            pretrain_cached,
+            sampling_cached: true,
+            compute_secs,
+        }
+    }
+
     /// The network part of the sweep plan (`None` unless DQN).
     pub fn dqn_plan(&self) -> Option<capfarm_worker::DqnPlan> {
         #[cfg(feature = "dqn")]

@@ -276,14 +276,18 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     drop(staged);
     capfarm_worker::release_freed_memory();
     let mut pool = pool.map_err(|e| anyhow!(e))?;
+    let is_dqn = worker_header.plan.dqn.is_some();
     say(format!(
-        "stages: pre-training {}, sampling {} ({stage_secs:.1} s){}",
+        "stages: {} {}, sampling {} ({stage_secs:.1} s){}",
+        if is_dqn { "DQN pre-training" } else { "pre-training" },
         if pretrain_cached {
             "cached"
         } else {
             "computed"
         },
-        if sampling_cached {
+        if is_dqn {
+            "none (EST-Policy only)"
+        } else if sampling_cached {
             "cached"
         } else {
             "computed"

@@ -50,8 +50,6 @@ pub struct DqnDeploy {
     pub kappa: f64,
     /// κ_pre of Algorithm 3.
     pub kappa_pre: f64,
-    /// Optional decay of κ (per episode).
-    pub kappa_decay: KappaDecay,
     /// Softmax temperature τ of `π*` (eq. 2.16).
     pub tau: f64,
     /// Batch length `l` of Algorithm 2.
@@ -82,7 +80,8 @@ fn deploy_params(d: &DqnDeploy, lr: f64, gamma: f64, eps: (f64, f64)) -> DeployP
         epsilon_end: eps.1,
         kappa: d.kappa,
         kappa_pre: d.kappa_pre,
-        kappa_decay: d.kappa_decay,
+        // capfarm_dqn keeps κ constant (as the thesis's experiments).
+        kappa_decay: KappaDecay::None,
         tau: d.tau,
         batch_len: d.batch_len,
         thresholds: d.thresholds.clone(),

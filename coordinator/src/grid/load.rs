@@ -199,6 +199,25 @@ mod tests {
     }
 
     #[test]
+    fn includes_merge_in_order_then_the_file_over_them() {
+        let dir = std::env::temp_dir().join(format!("dqn-farm-include-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("a.toml"), "x = 1\ny = 1\n[t]\na = 1\n").unwrap();
+        std::fs::write(dir.join("b.toml"), "y = 2\n[t]\nb = 2\n").unwrap();
+        std::fs::write(
+            dir.join("g.toml"),
+            "include = [\"a.toml\", \"b.toml\"]\nz = 3\n[t]\na = 3\n",
+        )
+        .unwrap();
+        let t = read_with_includes(&dir.join("g.toml")).unwrap();
+        assert_eq!(t, table("x = 1\ny = 2\nz = 3\n[t]\na = 3\nb = 2\n"));
+        std::fs::write(dir.join("bad.toml"), "include = [1]\n").unwrap();
+        let e = read_with_includes(&dir.join("bad.toml")).unwrap_err().to_string();
+        assert!(e.contains("array of them, found integer"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn overrides_check_keys_and_types() {
         let mut t = table(
             "trials = 30\n[deploy]\nepisodes = 100\nalpha = 0.3\nbelief = \"deterministic\"\n",
