@@ -2,11 +2,11 @@
 //! lives in `commands/`, the work in the library crates.
 
 mod commands;
+#[cfg(feature = "dqn")]
+mod dqn_stages;
 mod farm;
 mod grid;
 mod stage_store;
-#[cfg(feature = "dqn")]
-mod dqn_stages;
 mod stages;
 
 use clap::{Parser, Subcommand};

@@ -115,7 +115,8 @@ impl StageCache for ZarrCache {
             data: ArrayData::F32(q.to_vec()),
         }];
         #[allow(irrefutable_let_patterns)]
-        let crate::grid::Algo::Q { pretrain, .. } = &grid.algo else {
+        let crate::grid::Algo::Q { pretrain, .. } = &grid.algo
+        else {
             bail!("save_q: grid `{}` has no tabular pre-training", grid.name)
         };
         let attrs = attributes(grid, json!(pretrain));
@@ -125,13 +126,7 @@ impl StageCache for ZarrCache {
     fn load_weights_into(&mut self, key: &str, n_params: usize, out: &mut [f32]) -> Result<bool> {
         let policies = (out.len() / n_params.max(1)) as u64;
         self.store
-            .load_f32_into(
-                DQN_KIND,
-                key,
-                "weights",
-                &[policies, n_params as u64],
-                out,
-            )
+            .load_f32_into(DQN_KIND, key, "weights", &[policies, n_params as u64], out)
             .map_err(|e| anyhow::anyhow!("{e}"))
     }
 
@@ -190,7 +185,8 @@ impl StageCache for ZarrCache {
             },
         ];
         #[allow(irrefutable_let_patterns)]
-        let crate::grid::Algo::Q { sampling, .. } = &grid.algo else {
+        let crate::grid::Algo::Q { sampling, .. } = &grid.algo
+        else {
             bail!("save_counts: grid `{}` has no sampling", grid.name)
         };
         let attrs = attributes(grid, json!(sampling));

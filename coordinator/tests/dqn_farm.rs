@@ -167,7 +167,10 @@ fn episode_counts_vary_per_trial_and_the_rest_is_padding() {
             assert!(row[n..].iter().all(|&s| s == 0), "steps padding");
             let r = &ret[t * e..(t + 1) * e];
             assert!(r[..n].iter().all(|v| v.is_finite()));
-            assert!(r[n..].iter().all(|v| v.to_bits() == 0x7fc0_0000), "NaN padding");
+            assert!(
+                r[n..].iter().all(|v| v.to_bits() == 0x7fc0_0000),
+                "NaN padding"
+            );
             counts.push(n);
         }
     }
@@ -336,33 +339,46 @@ fn weights_are_stored_keyed_by_what_determines_them() {
     }
     std::fs::write(&chunk, b"not zstd").unwrap();
     let mut c = capfarm();
-    c.args(["trial", "configs/navigation_dqn_small.toml", "--config", "1"])
-        .args(TINY)
-        .arg("--store")
-        .arg(&store);
+    c.args([
+        "trial",
+        "configs/navigation_dqn_small.toml",
+        "--config",
+        "1",
+    ])
+    .args(TINY)
+    .arg("--store")
+    .arg(&store);
     assert_one_line_error(&run(&mut c), "damaged policy-store entry");
 }
 
 #[test]
 fn report_and_figures_of_the_dqn_families() {
     let (out, _, _) = reference().clone();
-    let o = run(capfarm().args(["report"]).arg(&out).args(["--format", "json"]));
+    let o = run(capfarm()
+        .args(["report"])
+        .arg(&out)
+        .args(["--format", "json"]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert!(!v.to_string().contains("NaN"), "padding never reaches a mean");
+    assert!(
+        !v.to_string().contains("NaN"),
+        "padding never reaches a mean"
+    );
     let dir = scratch("dqn-plot");
-    let o = run(capfarm()
-        .args(["plot"])
-        .arg(&out)
-        .arg("--out")
-        .arg(&dir));
+    let o = run(capfarm().args(["plot"]).arg(&out).arg("--out").arg(&dir));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // Figs. 5.13–5.15 / 5.37–5.38 (beliefs per initial policy) and 5.19 /
     // 5.42 (Return and steps), EST-Policy.
-    for name in ["beliefs_policy_11", "beliefs_policy_random", "return_steps_policy"] {
+    for name in [
+        "beliefs_policy_11",
+        "beliefs_policy_random",
+        "return_steps_policy",
+    ] {
         let png = dir.join(format!("{name}.png"));
         assert!(
-            std::fs::metadata(&png).map(|m| m.len() > 1000).unwrap_or(false),
+            std::fs::metadata(&png)
+                .map(|m| m.len() > 1000)
+                .unwrap_or(false),
             "{} drawn",
             png.display()
         );

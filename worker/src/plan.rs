@@ -206,7 +206,12 @@ impl<'p> UnitRunner<'p> {
     /// Runs configuration `config`'s trial with `seed` against a whole
     /// shared block (tables, and for DQN the pre-trained weights), as
     /// [`SweepPlan::split_block`] splits it.
-    pub fn run_block(&self, block: &[f32], config: usize, seed: u64) -> Result<TrialOutput, String> {
+    pub fn run_block(
+        &self,
+        block: &[f32],
+        config: usize,
+        seed: u64,
+    ) -> Result<TrialOutput, String> {
         let (tables, weights) = self.plan.split_block(block)?;
         match &self.plan.dqn {
             None => self.run(&tables, config, seed),

@@ -279,7 +279,11 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     let is_dqn = worker_header.plan.dqn.is_some();
     say(format!(
         "stages: {} {}, sampling {} ({stage_secs:.1} s){}",
-        if is_dqn { "DQN pre-training" } else { "pre-training" },
+        if is_dqn {
+            "DQN pre-training"
+        } else {
+            "pre-training"
+        },
         if pretrain_cached {
             "cached"
         } else {

@@ -212,7 +212,9 @@ mod tests {
         let t = read_with_includes(&dir.join("g.toml")).unwrap();
         assert_eq!(t, table("x = 1\ny = 2\nz = 3\n[t]\na = 3\nb = 2\n"));
         std::fs::write(dir.join("bad.toml"), "include = [1]\n").unwrap();
-        let e = read_with_includes(&dir.join("bad.toml")).unwrap_err().to_string();
+        let e = read_with_includes(&dir.join("bad.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("array of them, found integer"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
