@@ -2,6 +2,8 @@
 //! lives in `commands/`, the work in the library crates.
 
 mod commands;
+#[cfg(feature = "dqn")]
+mod dqn_stages;
 mod farm;
 mod grid;
 mod stage_store;
