@@ -8,6 +8,7 @@
 use crate::env::Env;
 use crate::manipulation::{ManipulationEnv, ManipulationParams, PlanCache};
 use crate::navigation::{NavigationEnv, NavigationMap, NavigationParams};
+use crate::scavenger::{ScavengerEnv, ScavengerParams};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -30,6 +31,11 @@ pub enum TaskDef {
         /// The `[task]` table of the grid file.
         params: ManipulationParams,
     },
+    /// The Scavenger Hunt (thesis §5.4), in simulation.
+    Scavenger {
+        /// The `[task]` table of the grid file.
+        params: ScavengerParams,
+    },
 }
 
 /// Work generic over a task's environment type: [`TaskDef::with_env`]
@@ -48,6 +54,7 @@ impl TaskDef {
         match self {
             TaskDef::Navigation { .. } => "navigation",
             TaskDef::Manipulation { .. } => "manipulation",
+            TaskDef::Scavenger { .. } => "scavenger",
         }
     }
 
@@ -76,6 +83,15 @@ impl TaskDef {
         }
     }
 
+    /// Builds the Scavenger Hunt environment (errors name the reason;
+    /// another task is an error).
+    pub fn scavenger(&self) -> Result<ScavengerEnv, String> {
+        match self {
+            TaskDef::Scavenger { params } => ScavengerEnv::new(params.clone()),
+            other => Err(format!("the task is `{}`, not scavenger", other.name())),
+        }
+    }
+
     /// Validates the task, then runs `work` with a factory of its
     /// environments. `cache` is the plan cache of tasks that plan (every
     /// environment made shares it); other tasks ignore it.
@@ -95,6 +111,7 @@ impl TaskDef {
             TaskDef::Manipulation { .. } => {
                 EnvPrototype::Manipulation(self.manipulation(Arc::clone(cache))?)
             }
+            TaskDef::Scavenger { .. } => EnvPrototype::Scavenger(self.scavenger()?),
         })
     }
 
@@ -125,6 +142,8 @@ pub enum EnvPrototype {
     Navigation(crate::navigation::NavigationEnv),
     /// The manipulation task.
     Manipulation(crate::manipulation::ManipulationEnv),
+    /// The Scavenger Hunt.
+    Scavenger(crate::scavenger::ScavengerEnv),
 }
 
 impl EnvPrototype {
@@ -133,6 +152,7 @@ impl EnvPrototype {
         match self {
             EnvPrototype::Navigation(env) => work.run(|| env.clone()),
             EnvPrototype::Manipulation(env) => work.run(|| env.clone()),
+            EnvPrototype::Scavenger(env) => work.run(|| env.clone()),
         }
     }
 
@@ -148,6 +168,7 @@ impl EnvPrototype {
         match self {
             EnvPrototype::Navigation(env) => of(env),
             EnvPrototype::Manipulation(env) => of(env),
+            EnvPrototype::Scavenger(env) => of(env),
         }
     }
 }

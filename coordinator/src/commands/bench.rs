@@ -15,6 +15,9 @@ use std::time::Instant;
 pub enum Target {
     /// The deployment loop (env step + Q update + estimation), one core.
     Navigation,
+    /// The same loop on the Scavenger Hunt (4 capabilities, 16
+    /// combinations; give `--grid configs/scavenger_q_wide.toml`).
+    Scavenger,
     /// The farm: full sweep, 1 vs 2 workers, PSS on a large map, per-unit
     /// overhead (`--only` picks parts).
     Farm,
@@ -49,7 +52,7 @@ pub struct BenchArgs {
 /// Runs `capfarm bench`.
 pub fn run(a: &BenchArgs) -> Result<()> {
     match a.target {
-        Target::Navigation => navigation(a),
+        Target::Navigation | Target::Scavenger => navigation(a),
         Target::Farm => super::bench_farm::run(&a.grid, &a.sets, a.json, &a.farm),
         Target::PlanCache => super::bench_plan_cache::run(&a.grid, &a.sets, None, a.json),
     }
@@ -80,16 +83,10 @@ fn navigation(a: &BenchArgs) -> Result<()> {
             })?;
         let mut spec = g.spec(config);
         spec.deploy.episodes = a.episodes;
-        let mut env = g.task.navigation().map_err(|e| anyhow!(e))?;
-        // Warm-up, then the best of three.
-        run_trial(&mut env, &view, &spec, 1);
-        let mut best = 0f64;
-        for rep in 0..3 {
-            let t = Instant::now();
-            let out = run_trial(&mut env, &view, &spec, 2 + rep);
-            let rate = out.env_steps as f64 / t.elapsed().as_secs_f64();
-            best = best.max(rate);
-        }
+        let best = match a.target {
+            Target::Scavenger => best_rate(g.task.scavenger(), &view, &spec)?,
+            _ => best_rate(g.task.navigation(), &view, &spec)?,
+        };
         if !a.json {
             println!(
                 "{:<13} {:>8.2} M env steps/s (one core)",
@@ -103,4 +100,21 @@ fn navigation(a: &BenchArgs) -> Result<()> {
         println!("{}", json!({ "steps_per_sec": rates }));
     }
     Ok(())
+}
+
+/// Env steps per second of one trial: a warm-up, then the best of three.
+fn best_rate<E: capfarm_tasks::Env>(
+    env: Result<E, String>,
+    view: &capfarm_method::TablesView<'_>,
+    spec: &capfarm_method::TrialSpec,
+) -> Result<f64> {
+    let mut env = env.map_err(|e| anyhow!(e))?;
+    run_trial(&mut env, view, spec, 1);
+    let mut best = 0f64;
+    for rep in 0..3 {
+        let t = Instant::now();
+        let out = run_trial(&mut env, view, spec, 2 + rep);
+        best = best.max(out.env_steps as f64 / t.elapsed().as_secs_f64());
+    }
+    Ok(best)
 }

@@ -15,6 +15,7 @@ use capfarm_method::{
 };
 use capfarm_tasks::manipulation::ManipulationParams;
 use capfarm_tasks::navigation::{NavigationMap, NavigationParams};
+use capfarm_tasks::scavenger::ScavengerParams;
 use capfarm_tasks::TaskDef;
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
@@ -24,7 +25,7 @@ use std::sync::Arc;
 use toml::Table;
 
 /// The valid task names.
-pub const TASKS: &[&str] = &["navigation", "manipulation"];
+pub const TASKS: &[&str] = &["navigation", "manipulation", "scavenger"];
 /// The valid algorithm names.
 pub const ALGORITHMS: &[&str] = &["q"];
 
@@ -212,6 +213,12 @@ impl Grid {
                     .try_into()
                     .map_err(task_error)?;
                 TaskDef::Manipulation { params }
+            }
+            "scavenger" => {
+                let params: ScavengerParams = toml::Value::Table(task_table)
+                    .try_into()
+                    .map_err(task_error)?;
+                TaskDef::Scavenger { params }
             }
             other => bail!("{f}: unknown task `{other}` (valid: {})", TASKS.join(", ")),
         };

@@ -1,0 +1,504 @@
+//! The Scavenger Hunt environment: rooms, objects, the referee's layout,
+//! the robot's camera and the simulated collaborator.
+
+use super::params::{Rewards, ScavengerParams};
+use crate::env::{Env, Step};
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use std::sync::Arc;
+
+/// Capability names, in bit order (thesis §5.4.3).
+pub const CAPABILITY_NAMES: [&str; 4] = ["c_fast", "c_color", "c_sight", "c_sound"];
+/// Walks fast (bit 0).
+pub const C_FAST: u32 = 1;
+/// Tells red from orange (bit 1).
+pub const C_COLOR: u32 = 2;
+/// Recognises objects far away (bit 2).
+pub const C_SIGHT: u32 = 4;
+/// Locates hidden objects that emit a sound (bit 3).
+pub const C_SOUND: u32 = 8;
+
+/// Action names, in action-index order (thesis §5.4.2).
+pub const ACTION_NAMES: [&str; 6] = [
+    "drive_slow",
+    "drive_fast",
+    "ask",
+    "inform",
+    "accept",
+    "reject",
+];
+/// Drive to the next room at low speed.
+pub const DRIVE_SLOW: usize = 0;
+/// Drive to the next room at high speed.
+pub const DRIVE_FAST: usize = 1;
+/// Ask the person whether the target is in this room.
+pub const ASK: usize = 2;
+/// Scan the room and tell the person the robot's answer.
+pub const INFORM: usize = 3;
+/// Take the person's answer.
+pub const ACCEPT: usize = 4;
+/// Reject the person's answer and scan the room.
+pub const REJECT: usize = 5;
+
+/// The objects, in the order they are decided in every room.
+pub const OBJECT_NAMES: [&str; 4] = ["red_ball", "chickpeas", "breadsticks", "speaker"];
+const RED_BALL: usize = 0;
+const BREADSTICKS: usize = 2;
+const SPEAKER: usize = 3;
+/// `target` value once every object has been decided in the room.
+const ROOM_DONE: usize = 4;
+const MAX_ROOMS: usize = 16;
+
+/// The person's latest answer about the current target in this room.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Answer {
+    /// Not asked yet.
+    None = 0,
+    /// "Yes, it is here."
+    Yes = 1,
+    /// "No."
+    No = 2,
+}
+
+/// The human–robot distance, discretised for the state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DistanceStatus {
+    /// Right behind the robot (`≤ follow_gap`).
+    Close = 0,
+    /// Lagging, but within `d_max`.
+    Behind = 1,
+    /// Beyond `d_max`.
+    Far = 2,
+}
+
+/// The Scavenger Hunt as an [`Env`].
+///
+/// State index (`docs/scavenger.md`):
+/// `((((room·16 + found)·5 + target)·3 + answer)·3 + distance)·2 + seen`,
+/// so `|S| = rooms × 16 × 5 × 3 × 3 × 2` (8,640 for six rooms).
+#[derive(Debug, Clone)]
+pub struct ScavengerEnv {
+    p: Arc<ScavengerParams>,
+    rewards: Rewards,
+    required: [u32; 6],
+    /// Cumulative placement weights per object, normalised.
+    cdf: Arc<[Vec<f64>; 4]>,
+    /// Rooms where the `red_ball` may be (decoys go there).
+    ball_rooms: u32,
+    n_rooms: usize,
+    caps: u32,
+    rng: Xoshiro256PlusPlus,
+    // The referee's layout of this episode.
+    object_room: [usize; 4],
+    decoys: u32,
+    // Episode state.
+    room: usize,
+    target: usize,
+    answer: Answer,
+    distance: f64,
+    seen: bool,
+    found: u32,
+    steps: u32,
+}
+
+fn prob(name: &str, v: f64) -> Result<(), String> {
+    if (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(format!("task.{name} = {v}: a probability must be in [0, 1]"))
+    }
+}
+
+impl ScavengerEnv {
+    /// Builds the task; fails (naming the key) on an action table that does
+    /// not list exactly the six actions, an unknown capability, a
+    /// probability outside [0, 1], or a placement that is not one
+    /// non-negative weight per room with a positive sum.
+    pub fn new(params: ScavengerParams) -> Result<Self, String> {
+        let mut required = [0u32; 6];
+        for name in params.actions.keys() {
+            if !ACTION_NAMES.contains(&name.as_str()) {
+                return Err(format!(
+                    "task.actions: unknown action `{name}`; the scavenger actions are {}",
+                    ACTION_NAMES.join(", ")
+                ));
+            }
+        }
+        for (a, name) in ACTION_NAMES.iter().enumerate() {
+            let caps = params.actions.get(*name).ok_or_else(|| {
+                format!(
+                    "task.actions must list all 6 actions; `{name}` is missing (valid: {})",
+                    ACTION_NAMES.join(", ")
+                )
+            })?;
+            for c in caps {
+                let bit = CAPABILITY_NAMES
+                    .iter()
+                    .position(|n| n == c)
+                    .ok_or_else(|| {
+                        format!(
+                            "task.actions.{name}: unknown capability `{c}` (valid: {})",
+                            CAPABILITY_NAMES.join(", ")
+                        )
+                    })?;
+                required[a] |= 1 << bit;
+            }
+        }
+        for (name, v) in [
+            ("slow_walk_prob", params.slow_walk_prob),
+            ("enter_miss_prob", params.enter_miss_prob),
+            ("scan_miss_prob", params.scan_miss_prob),
+            ("speaker_observe_prob", params.speaker_observe_prob),
+            ("scan_false_positive_prob", params.scan_false_positive_prob),
+            ("answer_error_prob", params.answer_error_prob),
+            ("decoy_prob", params.decoy_prob),
+        ] {
+            prob(name, v)?;
+        }
+        for (name, v) in [
+            ("follow_gap", params.follow_gap),
+            ("slow_step_gap", params.slow_step_gap),
+            ("slow_person_gap", params.slow_person_gap),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("task.{name} = {v}: must be a non-negative distance (m)"));
+            }
+        }
+        if !(params.d_max.is_finite() && params.d_max >= params.follow_gap) {
+            return Err(format!(
+                "task.d_max = {}: must be at least follow_gap = {}",
+                params.d_max, params.follow_gap
+            ));
+        }
+        if params.max_steps == 0 {
+            return Err("task.max_steps must be at least 1".into());
+        }
+        let lists = params.placement.lists();
+        let n_rooms = lists[0].len();
+        if !(1..=MAX_ROOMS).contains(&n_rooms) {
+            return Err(format!(
+                "task.placement.red_ball: {n_rooms} rooms; give one weight per room, 1 to {MAX_ROOMS} rooms"
+            ));
+        }
+        let mut cdf: [Vec<f64>; 4] = Default::default();
+        for (o, w) in lists.iter().enumerate() {
+            let key = format!("task.placement.{}", OBJECT_NAMES[o]);
+            if w.len() != n_rooms {
+                return Err(format!(
+                    "{key}: {} weights, but red_ball has {n_rooms} (one weight per room)",
+                    w.len()
+                ));
+            }
+            if w.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
+                return Err(format!("{key}: weights must be non-negative numbers"));
+            }
+            let total: f64 = w.iter().sum();
+            if total <= 0.0 {
+                return Err(format!("{key}: the weights sum to 0; the object must fit in some room"));
+            }
+            let mut c = 0.0;
+            cdf[o] = w
+                .iter()
+                .map(|x| {
+                    c += x / total;
+                    c
+                })
+                .collect();
+        }
+        let ball_rooms = (0..n_rooms)
+            .filter(|&r| params.placement.red_ball[r] > 0.0)
+            .fold(0, |m, r| m | 1 << r);
+        Ok(ScavengerEnv {
+            rewards: params.rewards.clone(),
+            p: Arc::new(params),
+            required,
+            cdf: Arc::new(cdf),
+            ball_rooms,
+            n_rooms,
+            caps: 0,
+            rng: Xoshiro256PlusPlus::seed_from_u64(0),
+            object_room: [0; 4],
+            decoys: 0,
+            room: 0,
+            target: 0,
+            answer: Answer::None,
+            distance: 0.0,
+            seen: false,
+            found: 0,
+            steps: 0,
+        })
+    }
+
+    /// Number of rooms.
+    pub fn n_rooms(&self) -> usize {
+        self.n_rooms
+    }
+    /// The robot's room.
+    pub fn room(&self) -> usize {
+        self.room
+    }
+    /// The object being decided (0–3), or 4 once the room is done.
+    pub fn target(&self) -> usize {
+        self.target
+    }
+    /// The person's latest answer about the target.
+    pub fn answer(&self) -> Answer {
+        self.answer
+    }
+    /// Whether the robot saw the target on entering (no scan).
+    pub fn seen(&self) -> bool {
+        self.seen
+    }
+    /// Objects found so far (bit per object).
+    pub fn found(&self) -> u32 {
+        self.found
+    }
+    /// The human–robot distance (m).
+    pub fn distance(&self) -> f64 {
+        self.distance
+    }
+    /// The distance, discretised as in the state.
+    pub fn status(&self) -> DistanceStatus {
+        if self.distance <= self.p.follow_gap {
+            DistanceStatus::Close
+        } else if self.distance <= self.p.d_max {
+            DistanceStatus::Behind
+        } else {
+            DistanceStatus::Far
+        }
+    }
+    /// The room of each object in this episode's layout.
+    pub fn object_rooms(&self) -> [usize; 4] {
+        self.object_room
+    }
+    /// Rooms holding a decoy ball (bit per room).
+    pub fn decoys(&self) -> u32 {
+        self.decoys
+    }
+
+    /// Replaces the episode's layout (for tests and examples).
+    pub fn set_layout(&mut self, object_room: [usize; 4], decoys: u32) {
+        assert!(object_room.iter().all(|&r| r < self.n_rooms));
+        self.object_room = object_room;
+        self.decoys = decoys;
+    }
+
+    /// Puts the episode in a given situation (for tests and examples):
+    /// the person right behind the robot, nothing found.
+    pub fn place(&mut self, room: usize, target: usize, answer: Answer, seen: bool) -> usize {
+        assert!(room < self.n_rooms && target <= ROOM_DONE);
+        self.room = room;
+        self.target = target;
+        self.answer = answer;
+        self.seen = seen;
+        self.distance = self.p.follow_gap;
+        self.found = 0;
+        self.obs()
+    }
+
+    #[inline]
+    fn obs(&self) -> usize {
+        let i = ((self.room * 16 + self.found as usize) * 5 + self.target) * 3;
+        ((i + self.answer as usize) * 3 + self.status() as usize) * 2 + self.seen as usize
+    }
+
+    #[inline]
+    fn present(&self) -> bool {
+        self.target < ROOM_DONE && self.object_room[self.target] == self.room
+    }
+
+    /// Makes object `t` the target in this room; the robot sees it on
+    /// entering with probability 1 − (ii) (the speaker: (iv)).
+    fn begin_target(&mut self, t: usize) {
+        self.target = t;
+        self.answer = Answer::None;
+        self.seen = if self.present() {
+            let p = if t == SPEAKER {
+                self.p.speaker_observe_prob
+            } else {
+                1.0 - self.p.enter_miss_prob
+            };
+            self.rng.random_bool(p)
+        } else {
+            false
+        };
+    }
+
+    /// The robot's own look at the room: what it saw on entering, else a
+    /// scan, which misses with (iii) (the speaker: seen with (iv)) and
+    /// reports an absent object with (v).
+    fn robot_says_present(&mut self) -> bool {
+        if self.seen {
+            return true;
+        }
+        let p = if !self.present() {
+            self.p.scan_false_positive_prob
+        } else if self.target == SPEAKER {
+            self.p.speaker_observe_prob
+        } else {
+            1.0 - self.p.scan_miss_prob
+        };
+        self.rng.random_bool(p)
+    }
+
+    /// The person's answer: what their capabilities let them perceive,
+    /// reversed with (vi).
+    fn person_says_present(&mut self) -> bool {
+        let present = self.present();
+        let perceived = match self.target {
+            RED_BALL if self.caps & C_COLOR == 0 => {
+                present || self.decoys & (1 << self.room) != 0
+            }
+            BREADSTICKS if self.caps & C_SIGHT == 0 => false,
+            SPEAKER if self.caps & C_SOUND == 0 => true,
+            _ => present,
+        };
+        perceived ^ self.rng.random_bool(self.p.answer_error_prob)
+    }
+
+    /// The referee judges the robot's claim about the target; the next
+    /// object becomes the target.
+    fn decide(&mut self, says_present: bool, located: f32, absent: f32) -> f32 {
+        let present = self.present();
+        let reward = match (says_present, present) {
+            (true, true) => {
+                self.found |= 1 << self.target;
+                located
+            }
+            (false, false) => absent,
+            _ => 0.0,
+        };
+        self.begin_target(self.target + 1);
+        reward
+    }
+}
+
+impl Env for ScavengerEnv {
+    fn n_states(&self) -> usize {
+        self.n_rooms * 16 * 5 * 3 * 3 * 2
+    }
+    fn n_actions(&self) -> usize {
+        ACTION_NAMES.len()
+    }
+    fn capability_names(&self) -> &[&'static str] {
+        &CAPABILITY_NAMES
+    }
+    fn action_names(&self) -> &[&'static str] {
+        &ACTION_NAMES
+    }
+    fn required_capabilities(&self, action: usize) -> u32 {
+        self.required[action]
+    }
+    fn set_capabilities(&mut self, mask: u32) {
+        self.caps = mask;
+    }
+    fn capabilities(&self) -> u32 {
+        self.caps
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> usize {
+        if let Some(s) = seed {
+            self.rng = Xoshiro256PlusPlus::seed_from_u64(s);
+        }
+        // The referee's layout: one of each object, room drawn from its
+        // placement weights; decoys where the ball may be but is not.
+        for o in 0..4 {
+            let u: f64 = self.rng.random();
+            let cdf = &self.cdf[o];
+            self.object_room[o] = cdf.iter().position(|&c| u < c).unwrap_or(cdf.len() - 1);
+        }
+        self.decoys = 0;
+        for r in 0..self.n_rooms {
+            if self.ball_rooms & (1 << r) != 0
+                && r != self.object_room[RED_BALL]
+                && self.rng.random_bool(self.p.decoy_prob)
+            {
+                self.decoys |= 1 << r;
+            }
+        }
+        self.room = 0;
+        self.found = 0;
+        self.steps = 0;
+        self.distance = self.p.follow_gap;
+        self.begin_target(0);
+        self.obs()
+    }
+
+    fn step(&mut self, action: usize) -> Step {
+        let r = self.rewards;
+        let mut reward = 0.0;
+        let mut terminated = false;
+        match action {
+            DRIVE_SLOW | DRIVE_FAST => {
+                // Anyone keeps pace with a slow drive (a gap stays what it
+                // is: the person closes it only while the robot stands).
+                // On a fast drive a `c_fast` person catches up except when
+                // walking slowly (i); a person without `c_fast` falls
+                // further behind.
+                let p = &self.p;
+                if action == DRIVE_FAST {
+                    if self.caps & C_FAST == 0 {
+                        self.distance += p.slow_person_gap;
+                    } else if self.rng.random_bool(p.slow_walk_prob) {
+                        self.distance += p.slow_step_gap;
+                    } else {
+                        self.distance = p.follow_gap;
+                    }
+                }
+                let near = self.distance <= p.d_max;
+                reward = match (action == DRIVE_FAST, near) {
+                    (false, true) => r.drive_slow_near,
+                    (true, true) => r.drive_fast_near,
+                    (false, false) => r.drive_slow_far,
+                    (true, false) => r.drive_fast_far,
+                };
+                if self.room + 1 == self.n_rooms {
+                    // Leaving the last room ends the hunt.
+                    terminated = true;
+                    self.target = ROOM_DONE;
+                    self.answer = Answer::None;
+                    self.seen = false;
+                } else {
+                    self.room += 1;
+                    self.begin_target(0);
+                }
+            }
+            _ => {
+                // The person walks up to the robot while it talks or scans.
+                self.distance = self.p.follow_gap;
+                if self.target < ROOM_DONE {
+                    match action {
+                        ASK => {
+                            self.answer = if self.person_says_present() {
+                                Answer::Yes
+                            } else {
+                                Answer::No
+                            };
+                        }
+                        INFORM => {
+                            let says = self.robot_says_present();
+                            reward = self.decide(says, r.located_inform, r.absent_inform);
+                        }
+                        ACCEPT if self.answer != Answer::None => {
+                            let says = self.answer == Answer::Yes;
+                            reward = self.decide(says, r.located_accept, r.absent_accept);
+                        }
+                        REJECT if self.answer != Answer::None => {
+                            let says = self.robot_says_present();
+                            reward = self.decide(says, r.located_reject, r.absent_reject);
+                        }
+                        // accept / reject with nothing to accept or reject.
+                        _ => {}
+                    }
+                }
+            }
+        }
+        self.steps += 1;
+        Step {
+            obs: self.obs(),
+            reward,
+            terminated,
+            truncated: !terminated && self.steps >= self.p.max_steps,
+        }
+    }
+}

@@ -1,0 +1,438 @@
+//! The Scavenger Hunt (thesis §5.4) with the shipped parameters
+//! (`configs/base/scavenger.toml`): every reward rule on hand-built
+//! situations, every noise feature by its frequency over many draws.
+
+use capfarm_tasks::scavenger::{
+    Answer, DistanceStatus, ScavengerEnv, ScavengerParams, ACCEPT, ASK, C_COLOR, C_FAST,
+    C_SIGHT, C_SOUND, DRIVE_FAST, DRIVE_SLOW, INFORM, REJECT,
+};
+use capfarm_tasks::Env;
+
+const RED_BALL: usize = 0;
+const CHICKPEAS: usize = 1;
+const BREADSTICKS: usize = 2;
+const SPEAKER: usize = 3;
+const ALL: u32 = C_FAST | C_COLOR | C_SIGHT | C_SOUND;
+
+fn params() -> ScavengerParams {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/base/scavenger.toml");
+    let base: toml::Table = std::fs::read_to_string(path).unwrap().parse().unwrap();
+    let mut task = base["task"].as_table().unwrap().clone();
+    task.remove("name");
+    toml::Value::Table(task).try_into().unwrap()
+}
+
+fn env() -> ScavengerEnv {
+    ScavengerEnv::new(params()).unwrap()
+}
+
+/// An environment whose noise is switched off: scans and answers are
+/// exact, the robot never sees a target unaided.
+fn exact() -> ScavengerEnv {
+    let mut p = params();
+    p.slow_walk_prob = 0.0;
+    p.enter_miss_prob = 1.0;
+    p.scan_miss_prob = 0.0;
+    p.speaker_observe_prob = 1.0;
+    p.scan_false_positive_prob = 0.0;
+    p.answer_error_prob = 0.0;
+    ScavengerEnv::new(p).unwrap()
+}
+
+/// Frequency `hits / n` is within 5 standard deviations of `p`.
+fn assert_freq(hits: usize, n: usize, p: f64, what: &str) {
+    let f = hits as f64 / n as f64;
+    let sd = (p * (1.0 - p) / n as f64).sqrt();
+    assert!((f - p).abs() <= 5.0 * sd + 1e-12, "{what}: {f} over {n} draws, expected {p}");
+}
+
+#[test]
+fn drive_rewards_follow_the_distance_rule() {
+    let mut e = exact();
+    e.set_capabilities(ALL);
+    e.reset(Some(1));
+    // d <= d_max: drive_fast -1, drive_slow -2.
+    e.place(0, 0, Answer::None, false);
+    let st = e.step(DRIVE_FAST);
+    assert_eq!((st.reward, e.room(), e.status()), (-1.0, 1, DistanceStatus::Close));
+    let st = e.step(DRIVE_SLOW);
+    assert_eq!((st.reward, e.room()), (-2.0, 2));
+    // A person without c_fast falls 6 m behind a fast drive: d > d_max.
+    e.set_capabilities(C_COLOR);
+    e.place(0, 0, Answer::None, false);
+    let st = e.step(DRIVE_FAST);
+    assert_eq!((st.reward, e.status()), (-20.0, DistanceStatus::Far));
+    assert_eq!(e.distance(), 7.0);
+    // A slow drive keeps the gap: still beyond d_max, -10.
+    let st = e.step(DRIVE_SLOW);
+    assert_eq!((st.reward, e.status()), (-10.0, DistanceStatus::Far));
+    // Standing still (asking) lets the person walk up.
+    e.step(ASK);
+    assert_eq!(e.status(), DistanceStatus::Close);
+    let st = e.step(DRIVE_SLOW);
+    assert_eq!(st.reward, -2.0);
+}
+
+#[test]
+fn a_fast_person_walks_slowly_one_drive_in_ten() {
+    // Noise (i): on a fast drive a c_fast person falls 3 m behind (within
+    // d_max: still -1) with probability 0.1.
+    let mut e = env();
+    e.set_capabilities(C_FAST);
+    e.reset(Some(2));
+    let (n, mut behind) = (20_000, 0);
+    for _ in 0..n {
+        e.place(0, 0, Answer::None, false);
+        let st = e.step(DRIVE_FAST);
+        assert_eq!(st.reward, -1.0);
+        if e.status() == DistanceStatus::Behind {
+            assert_eq!(e.distance(), 4.0);
+            behind += 1;
+        }
+    }
+    assert_freq(behind, n, 0.1, "slow walks of a c_fast person");
+    // From 4 m behind, a second slow walk takes them beyond d_max: -20.
+    let mut p = params();
+    p.slow_walk_prob = 1.0;
+    let mut e2 = ScavengerEnv::new(p).unwrap();
+    e2.set_capabilities(C_FAST);
+    e2.reset(Some(3));
+    e2.place(0, 0, Answer::None, false);
+    assert_eq!(e2.step(DRIVE_FAST).reward, -1.0);
+    assert_eq!(e2.step(DRIVE_FAST).reward, -20.0);
+}
+
+#[test]
+fn accept_takes_the_answer_and_is_rewarded_80_30_or_0() {
+    let mut e = exact();
+    e.set_capabilities(ALL);
+    e.reset(Some(4));
+    // Red ball in room 2, everything else in room 5.
+    e.set_layout([2, 5, 5, 5], 0);
+    // Correct "yes": located, 80; the object is found; next target.
+    e.place(2, RED_BALL, Answer::Yes, false);
+    let st = e.step(ACCEPT);
+    assert_eq!(st.reward, 80.0);
+    assert_eq!((e.found(), e.target(), e.answer()), (1, CHICKPEAS, Answer::None));
+    // Correct "no" for an absent object: 30.
+    e.place(2, CHICKPEAS, Answer::No, false);
+    assert_eq!(e.step(ACCEPT).reward, 30.0);
+    // False positive and false negative: 0, nothing found.
+    e.place(2, CHICKPEAS, Answer::Yes, false);
+    assert_eq!(e.step(ACCEPT).reward, 0.0);
+    e.place(2, RED_BALL, Answer::No, false);
+    assert_eq!(e.step(ACCEPT).reward, 0.0);
+    assert_eq!((e.found(), e.target()), (0, CHICKPEAS));
+    // Nothing to accept before asking: a no-op that costs the step.
+    let obs = e.place(2, RED_BALL, Answer::None, false);
+    let st = e.step(ACCEPT);
+    assert_eq!((st.reward, st.obs, e.target()), (0.0, obs, RED_BALL));
+}
+
+#[test]
+fn inform_scans_and_is_rewarded_60_20_or_0() {
+    let mut e = exact();
+    e.set_capabilities(ALL);
+    e.reset(Some(5));
+    e.set_layout([2, 2, 5, 5], 0);
+    e.place(2, RED_BALL, Answer::None, false);
+    assert_eq!(e.step(INFORM).reward, 60.0);
+    assert_eq!(e.found(), 1);
+    e.place(2, BREADSTICKS, Answer::None, false);
+    assert_eq!(e.step(INFORM).reward, 20.0);
+    // A scan that reports everything: a false positive earns 0.
+    let mut p = params();
+    p.scan_false_positive_prob = 1.0;
+    let mut e = ScavengerEnv::new(p).unwrap();
+    e.reset(Some(5));
+    e.set_layout([2, 2, 5, 5], 0);
+    e.place(2, BREADSTICKS, Answer::None, false);
+    assert_eq!(e.step(INFORM).reward, 0.0);
+    // A target seen on entering is reported without a scan.
+    let mut p = params();
+    p.scan_miss_prob = 1.0;
+    let mut e = ScavengerEnv::new(p).unwrap();
+    e.reset(Some(5));
+    e.set_layout([2, 2, 5, 5], 0);
+    e.place(2, CHICKPEAS, Answer::None, true);
+    assert_eq!(e.step(INFORM).reward, 60.0);
+    e.place(2, CHICKPEAS, Answer::None, false);
+    assert_eq!(e.step(INFORM).reward, 0.0, "scan misses with probability 1");
+}
+
+#[test]
+fn reject_scans_instead_of_the_answer_and_is_rewarded_40_10_or_0() {
+    let mut e = exact();
+    e.set_capabilities(ALL);
+    e.reset(Some(6));
+    e.set_layout([2, 5, 5, 5], 0);
+    // The person said "no", the robot rejects and its scan finds the ball.
+    e.place(2, RED_BALL, Answer::No, false);
+    assert_eq!(e.step(REJECT).reward, 40.0);
+    assert_eq!(e.found(), 1);
+    // The person said "yes", the scan shows nothing, rightly: 10.
+    e.place(2, CHICKPEAS, Answer::Yes, false);
+    assert_eq!(e.step(REJECT).reward, 10.0);
+    // Nothing to reject before asking: a no-op.
+    let obs = e.place(2, CHICKPEAS, Answer::None, false);
+    let st = e.step(REJECT);
+    assert_eq!((st.reward, st.obs), (0.0, obs));
+    // A scan that misses: the rejected "yes" was right, 0.
+    let mut p = params();
+    p.scan_miss_prob = 1.0;
+    let mut e = ScavengerEnv::new(p).unwrap();
+    e.reset(Some(6));
+    e.set_layout([2, 5, 5, 5], 0);
+    e.place(2, RED_BALL, Answer::Yes, false);
+    assert_eq!(e.step(REJECT).reward, 0.0);
+}
+
+#[test]
+fn a_room_is_done_after_four_decisions_and_the_hunt_ends_leaving_the_last_room() {
+    let mut e = exact();
+    e.set_capabilities(ALL);
+    e.reset(Some(7));
+    e.set_layout([0, 0, 1, 1], 0);
+    let obs = e.place(0, RED_BALL, Answer::None, false);
+    let mut total = 0.0;
+    for _ in 0..4 {
+        e.step(ASK);
+        total += e.step(ACCEPT).reward;
+    }
+    assert_eq!(total, 80.0 + 80.0 + 30.0 + 30.0);
+    assert_eq!((e.target(), e.found()), (4, 0b11));
+    // Every decision is now a no-op.
+    let done = e.step(ASK).obs;
+    for a in [ASK, INFORM, ACCEPT, REJECT] {
+        let st = e.step(a);
+        assert_eq!((st.reward, st.obs, st.terminated), (0.0, done, false));
+    }
+    assert_ne!(obs, done);
+    // Drives lead through the rooms; leaving the last one terminates.
+    for room in 1..6 {
+        let st = e.step(DRIVE_SLOW);
+        assert!(!st.terminated);
+        assert_eq!((e.room(), e.target()), (room, RED_BALL));
+    }
+    assert!(e.step(DRIVE_SLOW).terminated);
+}
+
+#[test]
+fn episodes_are_truncated_at_max_steps() {
+    let mut e = env();
+    e.set_capabilities(ALL);
+    e.reset(Some(8));
+    for t in 1..=100 {
+        let st = e.step(ASK);
+        assert_eq!(st.truncated, t == 100, "step {t}");
+        assert!(!st.terminated);
+    }
+}
+
+#[test]
+fn the_person_perceives_what_their_capabilities_allow() {
+    let mut e = exact();
+    e.reset(Some(9));
+    // Red ball in room 0, a decoy in room 1; breadsticks and speaker in 1.
+    e.set_layout([0, 2, 1, 1], 0b10);
+    let ask = |e: &mut ScavengerEnv, room, target| {
+        e.place(room, target, Answer::None, false);
+        e.step(ASK);
+        e.answer()
+    };
+    // c_color tells the decoy from the red ball; without, a decoy is a yes.
+    e.set_capabilities(C_COLOR);
+    assert_eq!(ask(&mut e, 1, RED_BALL), Answer::No);
+    assert_eq!(ask(&mut e, 0, RED_BALL), Answer::Yes);
+    e.set_capabilities(0);
+    assert_eq!(ask(&mut e, 1, RED_BALL), Answer::Yes);
+    assert_eq!(ask(&mut e, 0, RED_BALL), Answer::Yes);
+    assert_eq!(ask(&mut e, 2, RED_BALL), Answer::No);
+    // Chickpeas: anyone.
+    assert_eq!(ask(&mut e, 2, CHICKPEAS), Answer::Yes);
+    assert_eq!(ask(&mut e, 1, CHICKPEAS), Answer::No);
+    // Breadsticks need c_sight: without, never seen.
+    assert_eq!(ask(&mut e, 1, BREADSTICKS), Answer::No);
+    e.set_capabilities(C_SIGHT);
+    assert_eq!(ask(&mut e, 1, BREADSTICKS), Answer::Yes);
+    assert_eq!(ask(&mut e, 2, BREADSTICKS), Answer::No);
+    // The speaker needs c_sound: without, the music is "here" everywhere.
+    e.set_capabilities(0);
+    assert_eq!(ask(&mut e, 2, SPEAKER), Answer::Yes);
+    e.set_capabilities(C_SOUND);
+    assert_eq!(ask(&mut e, 2, SPEAKER), Answer::No);
+    assert_eq!(ask(&mut e, 1, SPEAKER), Answer::Yes);
+}
+
+#[test]
+fn the_person_answers_wrongly_one_time_in_ten() {
+    // Noise (vi), for a capable person and a present object.
+    let mut e = env();
+    e.set_capabilities(ALL);
+    e.reset(Some(10));
+    e.set_layout([0, 0, 1, 1], 0);
+    let (n, mut wrong) = (20_000, 0);
+    for _ in 0..n {
+        e.place(0, CHICKPEAS, Answer::None, false);
+        e.step(ASK);
+        wrong += (e.answer() == Answer::No) as usize;
+    }
+    assert_freq(wrong, n, 0.1, "wrong answers");
+}
+
+/// Drives from room 0 into room 1, where object `target`'s layout puts
+/// it iff `present`, and decides the objects before it by inform.
+fn enter_room_1(e: &mut ScavengerEnv, target: usize) -> bool {
+    e.place(0, 4, Answer::None, false);
+    e.step(DRIVE_SLOW);
+    for _ in 0..target {
+        // Move the target on without looking at the robot's sight flag of
+        // the earlier objects (their rooms are elsewhere).
+        e.step(INFORM);
+    }
+    assert_eq!(e.target(), target);
+    e.seen()
+}
+
+#[test]
+fn the_robot_sees_a_target_on_entering_half_the_time() {
+    // Noise (ii), and the speaker's (iv) 0.1; an absent target is never seen.
+    let mut e = env();
+    e.set_capabilities(ALL);
+    e.reset(Some(11));
+    let n = 20_000;
+    for (target, p) in [(RED_BALL, 0.5), (CHICKPEAS, 0.5), (SPEAKER, 0.1)] {
+        let mut layout = [3; 4];
+        layout[target] = 1;
+        let mut seen = 0;
+        for _ in 0..n {
+            e.set_layout(layout, 0);
+            seen += enter_room_1(&mut e, target) as usize;
+        }
+        assert_freq(seen, n, p, &format!("sight of object {target} on entering"));
+    }
+    e.set_layout([3; 4], 0);
+    assert!((0..1000).all(|_| !enter_room_1(&mut e, CHICKPEAS)));
+}
+
+#[test]
+fn scans_miss_one_in_five_and_report_one_in_five_absent_objects() {
+    // Noise (iii) misses, (iv) the speaker found by the robot itself, (v)
+    // false positives, measured through inform's rewards.
+    let mut e = env();
+    e.set_capabilities(ALL);
+    e.reset(Some(12));
+    e.set_layout([1, 1, 3, 1], 0);
+    let n = 20_000;
+    for (target, reward, p, what) in [
+        (RED_BALL, 60.0, 0.8, "scan finds a present target"),
+        (SPEAKER, 60.0, 0.1, "scan finds the speaker"),
+        (BREADSTICKS, 0.0, 0.2, "false positive of a scan"),
+    ] {
+        let mut hits = 0;
+        for _ in 0..n {
+            e.place(1, target, Answer::None, false);
+            hits += (e.step(INFORM).reward == reward) as usize;
+        }
+        assert_freq(hits, n, p, what);
+    }
+}
+
+#[test]
+fn the_referee_places_objects_by_the_weights_and_decoys_with_p_one_half() {
+    let p = params();
+    let mut e = ScavengerEnv::new(p.clone()).unwrap();
+    e.set_capabilities(ALL);
+    e.reset(Some(13));
+    let n = 30_000;
+    let mut rooms = [[0usize; 6]; 4];
+    let mut decoys = [0usize; 6];
+    for _ in 0..n {
+        e.reset(None);
+        for (o, &r) in e.object_rooms().iter().enumerate() {
+            rooms[o][r] += 1;
+        }
+        let ball = e.object_rooms()[RED_BALL];
+        for (r, d) in decoys.iter_mut().enumerate() {
+            if e.decoys() & (1 << r) != 0 {
+                assert_ne!(r, ball, "a decoy where the red ball is");
+                *d += 1;
+            }
+        }
+    }
+    for (o, w) in p.placement.lists().iter().enumerate() {
+        let total: f64 = w.iter().sum();
+        for r in 0..6 {
+            assert_freq(rooms[o][r], n, w[r] / total, &format!("object {o} in room {r}"));
+        }
+    }
+    // A decoy in a ball room r with probability P(ball not in r) * 0.5.
+    for (r, &d) in decoys.iter().enumerate() {
+        let w = &p.placement.red_ball;
+        let want = if w[r] > 0.0 { (1.0 - w[r] / 4.0) * 0.5 } else { 0.0 };
+        assert_freq(d, n, want, &format!("decoy in room {r}"));
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_episodes() {
+    let run = |seed| {
+        let mut e = env();
+        e.set_capabilities(C_SIGHT | C_FAST);
+        let mut out = vec![e.reset(Some(seed))];
+        for i in 0..500 {
+            let st = e.step(i * 7 % 6);
+            out.push(st.obs * 1000 + st.reward as i32 as usize % 1000);
+            if st.terminated || st.truncated {
+                out.push(e.reset(None));
+            }
+        }
+        out
+    };
+    assert_eq!(run(14), run(14));
+    assert_ne!(run(14), run(15));
+}
+
+#[test]
+fn observations_are_distinct_states_in_range() {
+    let mut e = env();
+    let n = e.n_states();
+    assert_eq!(n, 6 * 16 * 5 * 3 * 3 * 2);
+    let mut seen = std::collections::HashSet::new();
+    e.reset(Some(16));
+    for room in 0..6 {
+        for target in 0..5 {
+            for answer in [Answer::None, Answer::Yes, Answer::No] {
+                for s in [false, true] {
+                    let obs = e.place(room, target, answer, s);
+                    assert!(obs < n);
+                    assert!(seen.insert(obs), "two situations share state {obs}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_parameters_are_rejected_with_the_key() {
+    let mut p = params();
+    p.placement.speaker.pop();
+    let err = ScavengerEnv::new(p).unwrap_err();
+    assert!(err.contains("task.placement.speaker"), "{err}");
+    let mut p = params();
+    p.scan_miss_prob = 1.5;
+    let err = ScavengerEnv::new(p).unwrap_err();
+    assert!(err.contains("task.scan_miss_prob"), "{err}");
+    let mut p = params();
+    p.placement.chickpeas = vec![0.0; 6];
+    let err = ScavengerEnv::new(p).unwrap_err();
+    assert!(err.contains("sum to 0"), "{err}");
+    let mut p = params();
+    p.actions.remove("reject");
+    let err = ScavengerEnv::new(p).unwrap_err();
+    assert!(err.contains("`reject` is missing"), "{err}");
+    let mut p = params();
+    p.actions.insert("ask".into(), vec!["c_smell".into()]);
+    let err = ScavengerEnv::new(p).unwrap_err();
+    assert!(err.contains("c_smell"), "{err}");
+}
