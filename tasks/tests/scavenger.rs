@@ -3,8 +3,8 @@
 //! situations, every noise feature by its frequency over many draws.
 
 use capfarm_tasks::scavenger::{
-    Answer, DistanceStatus, ScavengerEnv, ScavengerParams, ACCEPT, ASK, C_COLOR, C_FAST,
-    C_SIGHT, C_SOUND, DRIVE_FAST, DRIVE_SLOW, INFORM, REJECT,
+    Answer, DistanceStatus, ScavengerEnv, ScavengerParams, ACCEPT, ASK, C_COLOR, C_FAST, C_SIGHT,
+    C_SOUND, DRIVE_FAST, DRIVE_SLOW, INFORM, REJECT,
 };
 use capfarm_tasks::Env;
 
@@ -15,7 +15,10 @@ const SPEAKER: usize = 3;
 const ALL: u32 = C_FAST | C_COLOR | C_SIGHT | C_SOUND;
 
 fn params() -> ScavengerParams {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/base/scavenger.toml");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/base/scavenger.toml"
+    );
     let base: toml::Table = std::fs::read_to_string(path).unwrap().parse().unwrap();
     let mut task = base["task"].as_table().unwrap().clone();
     task.remove("name");
@@ -43,7 +46,10 @@ fn exact() -> ScavengerEnv {
 fn assert_freq(hits: usize, n: usize, p: f64, what: &str) {
     let f = hits as f64 / n as f64;
     let sd = (p * (1.0 - p) / n as f64).sqrt();
-    assert!((f - p).abs() <= 5.0 * sd + 1e-12, "{what}: {f} over {n} draws, expected {p}");
+    assert!(
+        (f - p).abs() <= 5.0 * sd + 1e-12,
+        "{what}: {f} over {n} draws, expected {p}"
+    );
 }
 
 #[test]
@@ -54,7 +60,10 @@ fn drive_rewards_follow_the_distance_rule() {
     // d <= d_max: drive_fast -1, drive_slow -2.
     e.place(0, 0, Answer::None, false);
     let st = e.step(DRIVE_FAST);
-    assert_eq!((st.reward, e.room(), e.status()), (-1.0, 1, DistanceStatus::Close));
+    assert_eq!(
+        (st.reward, e.room(), e.status()),
+        (-1.0, 1, DistanceStatus::Close)
+    );
     let st = e.step(DRIVE_SLOW);
     assert_eq!((st.reward, e.room()), (-2.0, 2));
     // A person without c_fast falls 6 m behind a fast drive: d > d_max.
@@ -113,7 +122,10 @@ fn accept_takes_the_answer_and_is_rewarded_80_30_or_0() {
     e.place(2, RED_BALL, Answer::Yes, false);
     let st = e.step(ACCEPT);
     assert_eq!(st.reward, 80.0);
-    assert_eq!((e.found(), e.target(), e.answer()), (1, CHICKPEAS, Answer::None));
+    assert_eq!(
+        (e.found(), e.target(), e.answer()),
+        (1, CHICKPEAS, Answer::None)
+    );
     // Correct "no" for an absent object: 30.
     e.place(2, CHICKPEAS, Answer::No, false);
     assert_eq!(e.step(ACCEPT).reward, 30.0);
@@ -363,13 +375,22 @@ fn the_referee_places_objects_by_the_weights_and_decoys_with_p_one_half() {
     for (o, w) in p.placement.lists().iter().enumerate() {
         let total: f64 = w.iter().sum();
         for r in 0..6 {
-            assert_freq(rooms[o][r], n, w[r] / total, &format!("object {o} in room {r}"));
+            assert_freq(
+                rooms[o][r],
+                n,
+                w[r] / total,
+                &format!("object {o} in room {r}"),
+            );
         }
     }
     // A decoy in a ball room r with probability P(ball not in r) * 0.5.
     for (r, &d) in decoys.iter().enumerate() {
         let w = &p.placement.red_ball;
-        let want = if w[r] > 0.0 { (1.0 - w[r] / 4.0) * 0.5 } else { 0.0 };
+        let want = if w[r] > 0.0 {
+            (1.0 - w[r] / 4.0) * 0.5
+        } else {
+            0.0
+        };
         assert_freq(d, n, want, &format!("decoy in room {r}"));
     }
 }

@@ -105,7 +105,9 @@ fn prob(name: &str, v: f64) -> Result<(), String> {
     if (0.0..=1.0).contains(&v) {
         Ok(())
     } else {
-        Err(format!("task.{name} = {v}: a probability must be in [0, 1]"))
+        Err(format!(
+            "task.{name} = {v}: a probability must be in [0, 1]"
+        ))
     }
 }
 
@@ -161,7 +163,9 @@ impl ScavengerEnv {
             ("slow_person_gap", params.slow_person_gap),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("task.{name} = {v}: must be a non-negative distance (m)"));
+                return Err(format!(
+                    "task.{name} = {v}: must be a non-negative distance (m)"
+                ));
             }
         }
         if !(params.d_max.is_finite() && params.d_max >= params.follow_gap) {
@@ -194,7 +198,9 @@ impl ScavengerEnv {
             }
             let total: f64 = w.iter().sum();
             if total <= 0.0 {
-                return Err(format!("{key}: the weights sum to 0; the object must fit in some room"));
+                return Err(format!(
+                    "{key}: the weights sum to 0; the object must fit in some room"
+                ));
             }
             let mut c = 0.0;
             cdf[o] = w
@@ -346,9 +352,7 @@ impl ScavengerEnv {
     fn person_says_present(&mut self) -> bool {
         let present = self.present();
         let perceived = match self.target {
-            RED_BALL if self.caps & C_COLOR == 0 => {
-                present || self.decoys & (1 << self.room) != 0
-            }
+            RED_BALL if self.caps & C_COLOR == 0 => present || self.decoys & (1 << self.room) != 0,
             BREADSTICKS if self.caps & C_SIGHT == 0 => false,
             SPEAKER if self.caps & C_SOUND == 0 => true,
             _ => present,

@@ -11,7 +11,7 @@ mod env;
 mod params;
 
 pub use env::{
-    Answer, DistanceStatus, ScavengerEnv, ACTION_NAMES, ACCEPT, ASK, CAPABILITY_NAMES, C_COLOR,
+    Answer, DistanceStatus, ScavengerEnv, ACCEPT, ACTION_NAMES, ASK, CAPABILITY_NAMES, C_COLOR,
     C_FAST, C_SIGHT, C_SOUND, DRIVE_FAST, DRIVE_SLOW, INFORM, OBJECT_NAMES, REJECT,
 };
 pub use params::{Placement, Rewards, ScavengerParams};
