@@ -34,6 +34,37 @@ fn grid_lists_108_configurations() {
 }
 
 #[test]
+fn scavenger_grids_list_6_and_144_configurations_and_a_trial_has_4_beliefs() {
+    let o = run(capfarm().args(["grid", "configs/scavenger_q.toml", "--count"]));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "6");
+    let o = run(capfarm().args(["grid", "configs/scavenger_q_wide.toml", "--count"]));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "144");
+    let o = run(capfarm().args(["grid", "configs/scavenger_q.toml", "--json"]));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // {c_color, c_sound}: bits in the order c_fast, c_color, c_sight, c_sound.
+    let caps = &v[0]["true_capabilities"];
+    assert_eq!((caps["c_fast"].as_u64(), caps["c_color"].as_u64()), (Some(0), Some(1)));
+    assert_eq!((caps["c_sight"].as_u64(), caps["c_sound"].as_u64()), (Some(0), Some(1)));
+    let o = run(capfarm().args([
+        "trial",
+        "configs/scavenger_q.toml",
+        "--config",
+        "1",
+        "--trial",
+        "0",
+        "--json",
+        "--set",
+        "pretrain.episodes=3000",
+    ]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["episodes"], 20);
+    let beliefs = v["final_beliefs"].as_object().unwrap();
+    assert_eq!(beliefs.len(), 4, "{beliefs:?}");
+    assert!(beliefs.values().all(|b| (0.0..=1.0).contains(&b.as_f64().unwrap())));
+}
+
+#[test]
 fn trial_json_reports_beliefs_and_is_deterministic() {
     let args = [
         "trial",
