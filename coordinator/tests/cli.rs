@@ -43,8 +43,14 @@ fn scavenger_grids_list_6_and_144_configurations_and_a_trial_has_4_beliefs() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     // {c_color, c_sound}: bits in the order c_fast, c_color, c_sight, c_sound.
     let caps = &v[0]["true_capabilities"];
-    assert_eq!((caps["c_fast"].as_u64(), caps["c_color"].as_u64()), (Some(0), Some(1)));
-    assert_eq!((caps["c_sight"].as_u64(), caps["c_sound"].as_u64()), (Some(0), Some(1)));
+    assert_eq!(
+        (caps["c_fast"].as_u64(), caps["c_color"].as_u64()),
+        (Some(0), Some(1))
+    );
+    assert_eq!(
+        (caps["c_sight"].as_u64(), caps["c_sound"].as_u64()),
+        (Some(0), Some(1))
+    );
     let o = run(capfarm().args([
         "trial",
         "configs/scavenger_q.toml",
@@ -61,7 +67,9 @@ fn scavenger_grids_list_6_and_144_configurations_and_a_trial_has_4_beliefs() {
     assert_eq!(v["episodes"], 20);
     let beliefs = v["final_beliefs"].as_object().unwrap();
     assert_eq!(beliefs.len(), 4, "{beliefs:?}");
-    assert!(beliefs.values().all(|b| (0.0..=1.0).contains(&b.as_f64().unwrap())));
+    assert!(beliefs
+        .values()
+        .all(|b| (0.0..=1.0).contains(&b.as_f64().unwrap())));
 }
 
 #[test]

@@ -215,7 +215,7 @@ impl ScavengerEnv {
             .filter(|&r| params.placement.red_ball[r] > 0.0)
             .fold(0, |m, r| m | 1 << r);
         Ok(ScavengerEnv {
-            rewards: params.rewards.clone(),
+            rewards: params.rewards,
             p: Arc::new(params),
             required,
             cdf: Arc::new(cdf),
