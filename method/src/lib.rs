@@ -8,6 +8,8 @@
 //! * [`estimation`] — EST-Action (eq. 4.3), EST-State-Policy (eq. 4.6),
 //!   EST-Policy (eq. 4.10) and beliefs (eqs. 4.11, 4.12), Algorithm 2;
 //! * [`exploration`] — RL, RLC, RLC-Policy, Algorithm 3;
+//! * [`identifiability`] — how far apart the pre-trained tables put the
+//!   combinations in the states a deployed agent visits (docs/manipulation.md);
 //! * [`metrics`] — Accuracy, Precision, Recall, Hamming loss (eqs. 5.1–5.4);
 //! * [`trial`] — one deployment trial, top to bottom.
 //!
@@ -15,6 +17,7 @@
 
 pub mod estimation;
 pub mod exploration;
+pub mod identifiability;
 pub mod metrics;
 pub mod params;
 pub mod pretrain;

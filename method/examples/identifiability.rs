@@ -1,0 +1,153 @@
+//! Prints the identifiability measure (docs/manipulation.md) of a grid's
+//! pre-trained tables: for every estimator, the mean per-step
+//! log-likelihood ratio of the true combination against each other one,
+//! and how often the greedy actions differ, in the states a converged
+//! deployed agent visits.
+//!
+//! ```text
+//! cargo run --release -p capfarm-method --example identifiability -- \
+//!     configs/manipulation_q.toml [episodes=20000] [pretrain=500000] [sampling=300000]
+//! ```
+//!
+//! Pre-training and sampling are run here (not read from a sweep's Zarr
+//! store), with the grid's parameters and seed unless overridden.
+
+use capfarm_method::identifiability::{measure, Identifiability};
+use capfarm_method::pretrain::{build_tables, pretrain_all, sample_all};
+use capfarm_method::tables::TableDims;
+use capfarm_method::{Estimator, PolicyTables, PretrainParams, SamplingParams};
+use capfarm_tasks::manipulation::{ManipulationEnv, ManipulationParams, PlanCache};
+use capfarm_tasks::navigation::{NavigationEnv, NavigationMap, NavigationParams};
+use capfarm_tasks::Env;
+use std::path::Path;
+use std::sync::Arc;
+
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+fn read(path: &Path) -> toml::Table {
+    let mut t: toml::Table = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .parse()
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    match t.remove("include") {
+        Some(toml::Value::String(rel)) => {
+            let mut base = read(&path.parent().unwrap().join(rel));
+            merge(&mut base, t);
+            base
+        }
+        _ => t,
+    }
+}
+
+fn run<E: Env + Send>(
+    make: impl Fn() -> E + Sync,
+    grid: &toml::Table,
+    args: &[(String, usize)],
+) -> (PolicyTables, Vec<Identifiability>) {
+    let arg = |k: &str| args.iter().find(|a| a.0 == k).map(|a| a.1);
+    let mut pre: PretrainParams = grid["pretrain"].clone().try_into().unwrap();
+    let mut samp: SamplingParams = grid["sampling"].clone().try_into().unwrap();
+    pre.episodes = arg("pretrain").map_or(pre.episodes, |v| v as _);
+    samp.episodes = arg("sampling").map_or(samp.episodes, |v| v as _);
+    let tau = grid["deploy"]["tau"].as_float().unwrap();
+    let seed = grid["seed"].as_integer().unwrap() as u64;
+    let env = make();
+    let dims = TableDims {
+        n_states: env.n_states(),
+        n_actions: env.n_actions(),
+        n_caps: env.n_capabilities(),
+    };
+    let (q, _) = pretrain_all(&make, &pre, seed);
+    let counts = sample_all(&make, &q, &samp, seed);
+    let tables = build_tables(dims, &q, &counts, samp.laplace, tau);
+    let kinds = [Estimator::Action, Estimator::StatePolicy, Estimator::Policy];
+    let m = measure(
+        &mut make(),
+        &tables.view(),
+        &kinds,
+        arg("episodes").unwrap_or(20_000),
+        seed ^ 0x1d,
+    );
+    (tables, m)
+}
+
+fn print<E: Env>(env: &E, m: &[Identifiability]) {
+    let nk = env.n_combinations();
+    let name = |k: usize| {
+        (0..env.n_capabilities())
+            .map(|i| if k >> i & 1 == 1 { '1' } else { '0' })
+            .collect::<String>()
+    };
+    for (kind, x) in ["EST-Action", "EST-State-Policy", "EST-Policy"].iter().zip(m) {
+        println!("\n{kind}: mean log-likelihood ratio per step, true k (rows) vs j (columns)");
+        print!("| k \\ j |");
+        (0..nk).for_each(|j| print!(" {} |", name(j)));
+        println!(" steps/episode |");
+        println!("|---|{}---|", "---|".repeat(nk));
+        for k in 0..nk {
+            print!("| {} |", name(k));
+            (0..nk).for_each(|j| print!(" {:.3} |", x.llr(k, j)));
+            println!(" {} |", x.steps[k]);
+        }
+    }
+    let x = &m[2];
+    println!("\nshare of visited steps where the greedy actions of Q_k and Q_j differ");
+    for k in 0..nk {
+        print!("| {} |", name(k));
+        (0..nk).for_each(|j| print!(" {:.3} |", x.differ(k, j)));
+        println!();
+    }
+    println!("\nactions of the greedy agent (share of steps)");
+    let na = env.n_actions();
+    print!("| k |");
+    env.action_names().iter().for_each(|a| print!(" {a} |"));
+    println!();
+    for k in 0..nk {
+        print!("| {} |", name(k));
+        (0..na).for_each(|a| print!(" {:.3} |", x.action_share[k * na + a]));
+        println!();
+    }
+}
+
+fn main() {
+    let mut argv = std::env::args().skip(1);
+    let path = argv.next().expect("usage: identifiability GRID.toml [key=value…]");
+    let args: Vec<(String, usize)> = argv
+        .map(|a| {
+            let (k, v) = a.split_once('=').expect("key=value");
+            (k.to_string(), v.replace('_', "").parse().expect("a number"))
+        })
+        .collect();
+    let grid = read(Path::new(&path));
+    let mut task = grid["task"].as_table().unwrap().clone();
+    let name = task.remove("name").unwrap();
+    match name.as_str().unwrap() {
+        "manipulation" => {
+            let p: ManipulationParams = toml::Value::Table(task).try_into().unwrap();
+            let cache = Arc::new(PlanCache::in_process(1 << 17));
+            let make = || ManipulationEnv::new(p.clone(), Arc::clone(&cache)).unwrap();
+            let (_, m) = run(make, &grid, &args);
+            print(&make(), &m);
+            // Episode lengths of the greedy agent.
+        }
+        "navigation" => {
+            let p: NavigationParams = toml::Value::Table(task).try_into().unwrap();
+            let configs = Path::new(&path).parent().unwrap().to_path_buf();
+            let text = std::fs::read_to_string(configs.join(&p.map)).unwrap();
+            let map = NavigationMap::parse(&text).unwrap();
+            let make = || NavigationEnv::new(map.clone(), p.clone()).unwrap();
+            let (_, m) = run(make, &grid, &args);
+            print(&make(), &m);
+        }
+        other => panic!("unknown task {other}"),
+    }
+}
