@@ -221,3 +221,33 @@ pub trait StageCache {
         grid: &Grid,
     ) -> Result<()>;
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn keys(sets: &[&str]) -> StageKeys {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/manipulation_q.toml");
+        StageKeys::of(&Grid::load(&path, &sets).unwrap())
+    }
+
+    #[test]
+    fn stage_keys_follow_the_task_model() {
+        // A cached stage of another task model is never reused.
+        let base = keys(&[]);
+        for set in [
+            "task.robot_swap_takes_human_turn=false",
+            "task.human_improve_prob=0.8",
+            "task.rewards.human_idle=-4.0",
+        ] {
+            let other = keys(&[set]);
+            assert_ne!(other.pretrain, base.pretrain, "{set}");
+            assert_ne!(other.sampling, base.sampling, "{set}");
+        }
+        // Deployment parameters do not touch the stages.
+        assert_eq!(keys(&["deploy.kappa=0.4"]), base);
+        assert_eq!(keys(&[]), base);
+    }
+}

@@ -9,8 +9,9 @@ use common::*;
 fn grid_lists_108_configurations() {
     let o = run(capfarm().args(["grid", "configs/navigation_q.toml", "--count"]));
     assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "108");
+    // Thesis §5.2.5: EST-Policy only, 3 × 4 × 1 × 3.
     let o = run(capfarm().args(["grid", "configs/navigation_q_lowprior.toml", "--count"]));
-    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "108");
+    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "36");
     let o = run(capfarm().args(["grid", "configs/navigation_q.toml", "--json"]));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let all = v.as_array().unwrap();

@@ -67,12 +67,15 @@ fn run<E: Env + Send>(
         n_caps: env.n_capabilities(),
     };
     let (q, _) = pretrain_all(&make, &pre, seed);
+    // The deployed agent's own Q: the same pre-training from another seed.
+    let (behaviour, _) = pretrain_all(&make, &pre, seed ^ 0x5eed);
     let counts = sample_all(&make, &q, &samp, seed);
     let tables = build_tables(dims, &q, &counts, samp.laplace, tau);
     let kinds = [Estimator::Action, Estimator::StatePolicy, Estimator::Policy];
     let m = measure(
         &mut make(),
         &tables.view(),
+        &behaviour[..dims.n_combinations() * dims.q_len()],
         &kinds,
         arg("episodes").unwrap_or(20_000),
         seed ^ 0x1d,
@@ -91,7 +94,7 @@ fn print<E: Env>(env: &E, m: &[Identifiability]) {
         println!("\n{kind}: mean log-likelihood ratio per step, true k (rows) vs j (columns)");
         print!("| k \\ j |");
         (0..nk).for_each(|j| print!(" {} |", name(j)));
-        println!(" steps/episode |");
+        println!(" steps |");
         println!("|---|{}---|", "---|".repeat(nk));
         for k in 0..nk {
             print!("| {} |", name(k));
@@ -100,7 +103,7 @@ fn print<E: Env>(env: &E, m: &[Identifiability]) {
         }
     }
     let x = &m[2];
-    println!("\nshare of visited steps where the greedy actions of Q_k and Q_j differ");
+    println!("\nshare of visited steps where the agent's greedy action differs from that of table Q_j");
     for k in 0..nk {
         print!("| {} |", name(k));
         (0..nk).for_each(|j| print!(" {:.3} |", x.differ(k, j)));

@@ -2,9 +2,11 @@
 //! the states a deployed agent actually visits (docs/manipulation.md).
 //!
 //! For each true combination `k`, a converged deployed agent is simulated:
-//! it acts greedily on the pre-trained `Q_k` (what deployment learns towards
-//! with a collaborator of capabilities `k`), in an environment whose human
-//! has `k`. Every step is a non-exploratory step of Algorithm 2, and for
+//! it acts greedily on a behaviour Q-table `B_k` (what deployment learns
+//! towards with a collaborator of capabilities `k`; in docs/manipulation.md a
+//! Q-table pre-trained for `k` from *another seed*, so that its arbitrary
+//! choices between equally good actions are not those of the tables), in an
+//! environment whose human has `k`. Every step is a non-exploratory step of Algorithm 2, and for
 //! every other combination `j` we add the estimator's per-step log-likelihood
 //! ratio `ℓ_k(s, a) − ℓ_j(s, a)`:
 //!
@@ -33,8 +35,8 @@ pub struct Identifiability {
     /// Mean per-step log-likelihood ratio of `k` against `j`, `[k][j]`
     /// (0 on the diagonal).
     pub llr: Vec<f64>,
-    /// Share of visited steps in which the greedy action of `Q_j` differs
-    /// from that of `Q_k`, `[k][j]`.
+    /// Share of visited steps in which the greedy action of the table `Q_j`
+    /// differs from the agent's (`B_k`), `[k][j]`.
     pub differ: Vec<f64>,
     /// Share of visited steps in which the agent took action `a`, `[k][a]`.
     pub action_share: Vec<f64>,
@@ -76,12 +78,14 @@ fn terms(kind: Estimator, t: &TablesView<'_>, s: usize, a: usize, out: &mut [f64
     }
 }
 
-/// Simulates `episodes` greedy episodes per true combination (the
-/// environment reseeded with `seed + k` for combination `k`) and measures
-/// every estimator's per-step evidence. Returned in the order of `kinds`.
+/// Simulates `episodes` episodes per true combination `k`, greedy on
+/// `behaviour[k]` (`K` Q-tables `[S][A]`; the environment reseeded with
+/// `seed + k`), and measures every estimator's per-step evidence. Returned
+/// in the order of `kinds`.
 pub fn measure<E: Env>(
     env: &mut E,
     t: &TablesView<'_>,
+    behaviour: &[f32],
     kinds: &[Estimator],
     episodes: usize,
     seed: u64,
@@ -101,7 +105,8 @@ pub fn measure<E: Env>(
     let greedy = |j: usize, s: usize| argmax(&t.q_table(j)[s * na..(s + 1) * na]);
     let mut buf = vec![0f64; nk];
     for k in 0..nk {
-        let q = t.q_table(k);
+        let len = t.dims.q_len();
+        let q = &behaviour[k * len..(k + 1) * len];
         env.set_capabilities(k as u32);
         let mut steps = 0u64;
         let mut differ = vec![0u64; nk];

@@ -28,7 +28,8 @@ pub mod tables;
 pub mod trial;
 
 pub use params::{
-    BeliefPolicy, DeployParams, Estimator, Exploration, InitPolicy, KappaDecay, PretrainParams,
+    BeliefPolicy, DeployParams, Estimator, Exploration, InitPolicy, KappaDecay, PretrainActions,
+    PretrainParams,
     SamplingParams, TrialSpec,
 };
 pub use tables::{PolicyTables, TablesView};

@@ -126,6 +126,30 @@ pub struct PretrainParams {
     pub epsilon_start: f64,
     /// ε at the last episode.
     pub epsilon_end: f64,
+    /// Which actions a pre-training agent may take (docs/method.md).
+    #[serde(default)]
+    pub actions: PretrainActions,
+    /// With `actions = "enabled"`: after pre-training, every action that
+    /// combination `k` does not enable gets `Q_k(s,a) = min_enabled Q_k(s,·)
+    /// − disabled_gap`, so `π*(a|s,k)` is ~0 (thesis §4.2: the policy selects
+    /// only enabled actions) while `log π*` stays finite (`−gap/τ` at most).
+    #[serde(default = "default_disabled_gap")]
+    pub disabled_gap: f32,
+}
+
+fn default_disabled_gap() -> f32 {
+    10.0
+}
+
+/// The action set of pre-training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PretrainActions {
+    /// Every action (the human's capabilities shape only the rewards).
+    #[default]
+    All,
+    /// Only the actions the simulated human's capabilities enable (§4.2).
+    Enabled,
 }
 
 /// Sampling of `P(a|k)` and `P(s|k)` (thesis §4.5.3).

@@ -3,8 +3,10 @@
 //! Pre-training learns one Q-table per capability combination `k` (the
 //! simulated human has exactly `k`) plus one, `random`, whose human draws
 //! every capability uniformly at random at the start of each episode.
-//! Exploration is ε-greedy over all actions, so the human's capabilities
-//! shape the rewards, never the action set (log π* stays finite).
+//! Exploration is ε-greedy over all actions (`actions = "all"`: the human's
+//! capabilities shape only the rewards), or over the actions the human's
+//! capabilities enable (`"enabled"`, thesis §4.2), disabled actions then
+//! set `disabled_gap` below the row's worst enabled value.
 //!
 //! Sampling runs each pre-trained agent `w` episodes with the softmax
 //! behaviour policy and no exploration, and counts actions and states:
@@ -12,7 +14,7 @@
 //! (eq. 2.21). The 2^n + 1 pre-trainings, and the samplings, run in
 //! parallel with rayon.
 
-use crate::params::{linear, PretrainParams, SamplingParams};
+use crate::params::{linear, PretrainActions, PretrainParams, SamplingParams};
 use crate::qlearning::{self, log_softmax, write_log_policy_table};
 use crate::seed::stream;
 use crate::tables::{PolicyTables, TableDims};
@@ -32,6 +34,15 @@ pub fn pretrain_one<E: Env>(
     let mut q = vec![0f32; ns * na];
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 200 + index as u64));
     let episodes = p.episodes as usize;
+    let restrict = p.actions == PretrainActions::Enabled;
+    // `enabled[caps]`: the actions whose C(a) ⊆ caps (§4.2), as a list.
+    let enabled: Vec<Vec<usize>> = (0..n_comb as u32)
+        .map(|caps| {
+            (0..na)
+                .filter(|&a| !restrict || env.required_capabilities(a) & !caps == 0)
+                .collect()
+        })
+        .collect();
     let mut env_steps = 0u64;
     for ep in 0..episodes {
         let caps = if index < n_comb {
@@ -40,26 +51,44 @@ pub fn pretrain_one<E: Env>(
             rng.random_range(0..n_comb as u32)
         };
         env.set_capabilities(caps);
+        let allowed = &enabled[caps as usize];
         let mut s = env.reset((ep == 0).then(|| stream(seed, 100 + index as u64)));
         let eps = linear(p.epsilon_start, p.epsilon_end, ep, episodes);
         loop {
-            let a = if rng.random_bool(eps) {
-                rng.random_range(0..na)
+            let a = if !restrict {
+                // Every action (the first model; kept bit for bit).
+                if rng.random_bool(eps) {
+                    rng.random_range(0..na)
+                } else {
+                    qlearning::argmax(&q[s * na..(s + 1) * na])
+                }
+            } else if rng.random_bool(eps) {
+                allowed[rng.random_range(0..allowed.len())]
             } else {
-                qlearning::argmax(&q[s * na..(s + 1) * na])
+                best_of(&q[s * na..(s + 1) * na], allowed).0
             };
             let st = env.step(a);
-            qlearning::update(
-                &mut q,
-                na,
-                s,
-                a,
-                st.reward,
-                st.obs,
-                st.terminated,
-                p.alpha,
-                p.gamma,
-            );
+            if !restrict {
+                qlearning::update(
+                    &mut q,
+                    na,
+                    s,
+                    a,
+                    st.reward,
+                    st.obs,
+                    st.terminated,
+                    p.alpha,
+                    p.gamma,
+                );
+            } else {
+                // Bootstrap over the actions the policy may take.
+                let next = if st.terminated {
+                    0.0
+                } else {
+                    best_of(&q[st.obs * na..(st.obs + 1) * na], allowed).1
+                };
+                qlearning::update_cell(&mut q[s * na + a], st.reward, next, p.alpha, p.gamma);
+            }
             env_steps += 1;
             s = st.obs;
             if st.terminated || st.truncated {
@@ -67,7 +96,31 @@ pub fn pretrain_one<E: Env>(
             }
         }
     }
+    if restrict && index < n_comb {
+        let allowed = &enabled[index];
+        for row in q.chunks_exact_mut(na) {
+            let floor = best_of(row, allowed).2 - p.disabled_gap;
+            for (a, v) in row.iter_mut().enumerate() {
+                if !allowed.contains(&a) {
+                    *v = floor;
+                }
+            }
+        }
+    }
     (q, env_steps)
+}
+
+/// Over the actions in `allowed` (never empty): the first greedy action,
+/// its value, and the smallest value.
+fn best_of(row: &[f32], allowed: &[usize]) -> (usize, f32, f32) {
+    let (mut best, mut best_v, mut min_v) = (allowed[0], row[allowed[0]], row[allowed[0]]);
+    for &a in &allowed[1..] {
+        if row[a] > best_v {
+            (best, best_v) = (a, row[a]);
+        }
+        min_v = min_v.min(row[a]);
+    }
+    (best, best_v, min_v)
 }
 
 /// Counts of the sampling stage: `actions[k][a]`, `states[k][s]`.

@@ -128,6 +128,42 @@ fn robot_swap_costs_two_and_the_goal_pays_fifty() {
 }
 
 #[test]
+fn robot_swap_takes_the_whole_step_and_idles_the_human() {
+    // Thesis §5.3.2 (iii) "requires three steps": the human gets no turn in
+    // that step and is left with nothing to do (−5, §5.3.2 (v)).
+    let mut env = careful(ALL);
+    let l = [R, B, E, B, R, E];
+    env.place(l);
+    let s = env.step(act("swap_red"));
+    assert_eq!(s.reward, -2.0 - 5.0);
+    assert_eq!(empties(env.layout()), 2, "nobody placed anything");
+    assert_eq!(l_e(env.layout()), l_e(&l) - 2, "the robot's greedy swap");
+    assert!(!s.terminated);
+}
+
+#[test]
+fn a_robot_swap_that_finds_nothing_to_swap_leaves_the_human_its_turn() {
+    // No red on the board: the swap is a no-op (−2 −10), the human places.
+    let mut env = careful(ALL);
+    env.place([B, B, E, E, E, E]);
+    let s = env.step(act("swap_red"));
+    assert_eq!(s.reward, -2.0 - 10.0);
+    assert_eq!(empties(env.layout()), 3, "the human placed one");
+}
+
+#[test]
+fn the_first_model_lets_the_human_move_after_a_robot_swap() {
+    let mut p = params();
+    p.human_improve_prob = 1.0;
+    p.robot_swap_takes_human_turn = false;
+    let mut env = env_with(p, ALL, PlanCache::in_process(1 << 16));
+    env.place([R, B, E, B, R, E]);
+    let s = env.step(act("swap_red"));
+    assert_eq!(s.reward, -2.0);
+    assert_eq!(empties(env.layout()), 1, "the human placed after the swap");
+}
+
+#[test]
 fn answered_request_costs_a_tenth_and_uses_the_human_turn() {
     let mut env = careful(ALL);
     let l = [R, B, E, B, R, E];

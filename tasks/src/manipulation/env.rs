@@ -159,8 +159,8 @@ impl ManipulationEnv {
     }
 
     /// The robot executes `cmd` with one of the planner's equally good
-    /// plans (it sees every colour).
-    fn robot_move(&mut self, cmd: Command) {
+    /// plans (it sees every colour). Returns whether it moved.
+    fn robot_move(&mut self, cmd: Command) -> bool {
         let c = self.cache.candidates(&Query::new(
             &self.layout,
             Perception::Full,
@@ -171,6 +171,7 @@ impl ManipulationEnv {
             let plan = c[self.rng.random_range(0..c.len())];
             self.layout = plan.mv.apply(&self.layout);
         }
+        !c.is_empty()
     }
 
     /// The human executes `cmd` as it perceives the board: greedy with
@@ -272,6 +273,7 @@ impl Env for ManipulationEnv {
         let before = l_e(&self.layout, Perception::Full);
         let mut reward = 0.0;
         let mut human_done = false;
+        let mut swap_took_turn = false;
         match ActionKind::of(action) {
             ActionKind::Place(c) => {
                 reward += r.place;
@@ -279,7 +281,10 @@ impl Env for ManipulationEnv {
             }
             ActionKind::Swap(c) => {
                 reward += r.swap;
-                self.robot_move(Command::Swap(c));
+                // Three manipulations that occupy the board and the table's
+                // spare space: the human's turn passes idle (docs/manipulation.md).
+                let moved = self.robot_move(Command::Swap(c));
+                swap_took_turn = moved && self.p.robot_swap_takes_human_turn;
             }
             ActionKind::AskSwap(c) => {
                 // Answered only by a human who can swap (and finds a swap of
@@ -296,7 +301,9 @@ impl Env for ManipulationEnv {
             reward += r.no_change;
         }
         let mut terminated = after_robot == 0;
-        if !terminated && !human_done {
+        if !terminated && swap_took_turn {
+            reward += self.rewards.human_idle;
+        } else if !terminated && !human_done {
             let swaps = self.caps & C_SWAP != 0;
             if !self.human_move(Command::AnyMove { swaps }) {
                 reward += self.rewards.human_idle;

@@ -32,6 +32,13 @@ pub struct ManipulationParams {
     /// Probability that a human move is the greedy one (0.9); otherwise it
     /// is a mistake with `ΔL_e ≥ 0` (thesis §5.3.5).
     pub human_improve_prob: f64,
+    /// Whether a robot swap takes the whole step (thesis §5.3.2 (iii): it
+    /// "requires three steps and occupies an extra storage space on the
+    /// table"): the human gets no turn in that step, which leaves it with
+    /// nothing to do (§5.3.2 (v), −5). `false`: the human takes its turn
+    /// after a robot swap as after a placement (the first model).
+    #[serde(default)]
+    pub robot_swap_takes_human_turn: bool,
     /// Reward terms.
     pub rewards: Rewards,
     /// The action table: every action's required capabilities `C(a)`.
