@@ -6,8 +6,11 @@
 //!
 //! ```text
 //! cargo run --release -p capfarm-method --example identifiability -- \
-//!     configs/manipulation_q.toml [episodes=20000] [pretrain=500000] [sampling=300000]
+//!     configs/manipulation_q.toml [episodes=20000] [pretrain=500000] [sampling=300000] [init=I]
 //! ```
+//!
+//! `init=I` makes the agent act on the shared table of policy `I` (3 =
+//! `{1,1}`, 4 = `random` for two capabilities) instead of its own.
 //!
 //! Pre-training and sampling are run here (not read from a sweep's Zarr
 //! store), with the grid's parameters and seed unless overridden.
@@ -72,10 +75,18 @@ fn run<E: Env + Send>(
     let counts = sample_all(&make, &q, &samp, seed);
     let tables = build_tables(dims, &q, &counts, samp.laplace, tau);
     let kinds = [Estimator::Action, Estimator::StatePolicy, Estimator::Policy];
+    // `init=I`: the agent acts on the shared table of initial policy I
+    // (a combination index, or K for `random`) whatever the truth: the
+    // deployed agent at its start.
+    let nk = dims.n_combinations();
+    let behaviour = match arg("init") {
+        Some(i) => tables.view().q_table(i).repeat(nk),
+        None => behaviour[..nk * dims.q_len()].to_vec(),
+    };
     let m = measure(
         &mut make(),
         &tables.view(),
-        &behaviour[..dims.n_combinations() * dims.q_len()],
+        &behaviour,
         &kinds,
         arg("episodes").unwrap_or(20_000),
         seed ^ 0x1d,
@@ -90,7 +101,10 @@ fn print<E: Env>(env: &E, m: &[Identifiability]) {
             .map(|i| if k >> i & 1 == 1 { '1' } else { '0' })
             .collect::<String>()
     };
-    for (kind, x) in ["EST-Action", "EST-State-Policy", "EST-Policy"].iter().zip(m) {
+    for (kind, x) in ["EST-Action", "EST-State-Policy", "EST-Policy"]
+        .iter()
+        .zip(m)
+    {
         println!("\n{kind}: mean log-likelihood ratio per step, true k (rows) vs j (columns)");
         print!("| k \\ j |");
         (0..nk).for_each(|j| print!(" {} |", name(j)));
@@ -103,7 +117,9 @@ fn print<E: Env>(env: &E, m: &[Identifiability]) {
         }
     }
     let x = &m[2];
-    println!("\nshare of visited steps where the agent's greedy action differs from that of table Q_j");
+    println!(
+        "\nshare of visited steps where the agent's greedy action differs from that of table Q_j"
+    );
     for k in 0..nk {
         print!("| {} |", name(k));
         (0..nk).for_each(|j| print!(" {:.3} |", x.differ(k, j)));
@@ -123,7 +139,9 @@ fn print<E: Env>(env: &E, m: &[Identifiability]) {
 
 fn main() {
     let mut argv = std::env::args().skip(1);
-    let path = argv.next().expect("usage: identifiability GRID.toml [key=value…]");
+    let path = argv
+        .next()
+        .expect("usage: identifiability GRID.toml [key=value…]");
     let args: Vec<(String, usize)> = argv
         .map(|a| {
             let (k, v) = a.split_once('=').expect("key=value");

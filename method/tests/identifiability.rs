@@ -69,7 +69,14 @@ fn opposite_policies_give_the_known_log_ratio() {
     // action 0, log π*(0|0) − log π*(0|1) = 1 exactly; P(a|k) 3:1 gives ln 3.
     let t = tables([1.0, 0.0], [0.0, 1.0], [[0.75, 0.25], [0.25, 0.75]]);
     let kinds = [Estimator::Policy, Estimator::StatePolicy, Estimator::Action];
-    let m = measure(&mut Bandit { caps: 0 }, &t.view(), &t.block[..4], &kinds, 100, 7);
+    let m = measure(
+        &mut Bandit { caps: 0 },
+        &t.view(),
+        &t.block[..4],
+        &kinds,
+        100,
+        7,
+    );
     for (i, want) in [1.0, 1.0, 3f64.ln()].iter().enumerate() {
         assert!((m[i].llr(0, 1) - want).abs() < 1e-6, "{:?}", m[i]);
         assert!((m[i].llr(1, 0) - want).abs() < 1e-6, "{:?}", m[i]);
@@ -84,7 +91,14 @@ fn opposite_policies_give_the_known_log_ratio() {
 #[test]
 fn identical_policies_carry_no_evidence() {
     let t = tables([2.0, 0.5], [2.0, 0.5], [[0.6, 0.4], [0.6, 0.4]]);
-    let m = measure(&mut Bandit { caps: 0 }, &t.view(), &t.block[..4], &[Estimator::Policy, Estimator::Action], 10, 1);
+    let m = measure(
+        &mut Bandit { caps: 0 },
+        &t.view(),
+        &t.block[..4],
+        &[Estimator::Policy, Estimator::Action],
+        10,
+        1,
+    );
     for x in &m {
         assert_eq!(x.llr, vec![0.0; 4]);
         assert_eq!(x.differ, vec![0.0; 4]);
@@ -95,7 +109,14 @@ fn identical_policies_carry_no_evidence() {
 fn same_greedy_action_but_sharper_policy_is_weak_evidence() {
     // Both pick action 0; the truth is sharper: log-ratio = log σ(3) − log σ(1).
     let t = tables([3.0, 0.0], [1.0, 0.0], [[0.5, 0.5], [0.5, 0.5]]);
-    let m = measure(&mut Bandit { caps: 0 }, &t.view(), &t.block[..4], &[Estimator::Policy], 5, 1);
+    let m = measure(
+        &mut Bandit { caps: 0 },
+        &t.view(),
+        &t.block[..4],
+        &[Estimator::Policy],
+        5,
+        1,
+    );
     let sig = |x: f64| 1.0 / (1.0 + (-x).exp());
     assert!((m[0].llr(0, 1) - (sig(3.0).ln() - sig(1.0).ln())).abs() < 1e-6);
     assert_eq!(m[0].differ(0, 1), 0.0);
@@ -107,7 +128,14 @@ fn the_agent_is_its_behaviour_table_not_the_tables() {
     // combination 1's preference: the evidence points the wrong way.
     let t = tables([1.0, 0.0], [0.0, 1.0], [[0.75, 0.25], [0.25, 0.75]]);
     let behaviour = [0.0, 1.0, 0.0, 1.0];
-    let m = measure(&mut Bandit { caps: 0 }, &t.view(), &behaviour, &[Estimator::Policy], 3, 1);
+    let m = measure(
+        &mut Bandit { caps: 0 },
+        &t.view(),
+        &behaviour,
+        &[Estimator::Policy],
+        3,
+        1,
+    );
     assert!((m[0].llr(0, 1) + 1.0).abs() < 1e-6);
     assert!((m[0].llr(1, 0) - 1.0).abs() < 1e-6);
     assert_eq!(m[0].differ(0, 0), 1.0);

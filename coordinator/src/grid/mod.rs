@@ -220,6 +220,12 @@ impl Grid {
         let n = capabilities.len();
 
         let pretrain: PretrainParams = section(&table, "pretrain", path)?;
+        if !(pretrain.disabled_gap > 0.0 && pretrain.disabled_gap.is_finite()) {
+            bail!(
+                "{f}: pretrain.disabled_gap = {}: must be positive and finite",
+                pretrain.disabled_gap
+            );
+        }
         let sampling: SamplingParams = section(&table, "sampling", path)?;
         let deploy: DeployParams = section(&table, "deploy", path)?;
         validate_deploy(&deploy, n).map_err(|e| anyhow::anyhow!("{f}: deploy.{e}"))?;

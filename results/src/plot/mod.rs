@@ -4,6 +4,7 @@
 
 pub mod families;
 pub mod font;
+pub mod lowprior;
 pub mod panel;
 
 use crate::report::Sweep;
@@ -39,7 +40,8 @@ pub fn plot_all(
     let probe = dir.join(".capfarm-write-test");
     std::fs::write(&probe, b"").map_err(|e| format!("cannot write into {}: {e}", dir.display()))?;
     let _ = std::fs::remove_file(&probe);
-    let figures = families::all(sweep);
+    let mut figures = families::all(sweep);
+    figures.extend(lowprior::figures(sweep)?);
     if figures.is_empty() {
         return Err(format!("{}: nothing to plot", sweep.path.display()));
     }

@@ -1,0 +1,101 @@
+//! The low-prior belief figures (thesis §5.2.5, Figs. 5.20 and 5.21):
+//! EST-Policy, RLC-Policy, initial policy `random`; one row per true
+//! capability combination, the left panel over the first 50 episodes, the
+//! right one over episodes 50–800, one line per capability's belief (mean
+//! over trials per episode, 95 % t interval).
+//!
+//! Unlike the other families these read the per-episode `belief` dataset
+//! (the first 800 episodes of each trial), not the 20 interval means.
+//! Drawn for every sweep that has such configurations (file
+//! `beliefs_early_<estimator>_<init>`), so a high-prior sweep can be set
+//! beside a low-prior one.
+
+use super::panel::{Figure, Panel, Series};
+use crate::report::Sweep;
+use crate::stats::t::mean_ci;
+use plotters::style::RGBColor;
+
+const COLOURS: [RGBColor; 3] = [
+    RGBColor(0, 0, 0),
+    RGBColor(210, 30, 30),
+    RGBColor(30, 80, 210),
+];
+/// The two ranges of episodes, as in the thesis (first 50, then 50–800).
+const RANGES: [(usize, usize); 2] = [(0, 50), (50, 800)];
+
+/// The figure for EST-Policy / RLC-Policy / init `random`, if the sweep has
+/// those configurations.
+pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
+    let (est, init, ex) = ("policy", "random", "rlc_policy");
+    let file =
+        hdf5::File::open(&sweep.path).map_err(|e| format!("{}: {e}", sweep.path.display()))?;
+    let n_caps = sweep.capabilities.len();
+    let mut panels = Vec::new();
+    for cfg in sweep.configs.iter().filter(|c| {
+        c.attrs.factor("estimator") == est
+            && c.attrs.factor("init_policy") == init
+            && c.attrs.factor("exploration") == ex
+    }) {
+        let where_ = format!("/configs/{}/belief", cfg.key());
+        let ds = file
+            .dataset(&where_)
+            .map_err(|e| format!("{where_}: {e}"))?;
+        let shape = ds.shape();
+        let beliefs: Vec<f32> = ds.read_raw().map_err(|e| format!("{where_}: {e}"))?;
+        let episodes = shape.get(1).copied().unwrap_or(0);
+        let done: Vec<usize> = (0..cfg.trials()).filter(|&t| cfg.done[t]).collect();
+        let truth: Vec<String> = sweep
+            .capabilities
+            .iter()
+            .zip(cfg.attrs.caps_bits().chars())
+            .map(|(c, b)| format!("{c}={b}"))
+            .collect();
+        for (lo, hi) in RANGES {
+            let hi = hi.min(episodes);
+            let series = sweep
+                .capabilities
+                .iter()
+                .enumerate()
+                .map(|(c, name)| Series {
+                    label: format!("P({name} = 1)"),
+                    color: COLOURS[c % COLOURS.len()],
+                    x: (lo..hi).map(|e| (e + 1) as f64).collect(),
+                    points: (lo..hi)
+                        .map(|e| {
+                            let xs: Vec<f64> = done
+                                .iter()
+                                .map(|&t| beliefs[(t * episodes + e) * n_caps + c] as f64)
+                                .collect();
+                            mean_ci(&xs, 0.95)
+                        })
+                        .collect(),
+                })
+                .collect();
+            let i = panels.len();
+            panels.push(Panel {
+                title: format!(
+                    "({}) true {{{}}}, episodes {}–{hi}",
+                    (b'a' + (i % 26) as u8) as char,
+                    truth.join(", "),
+                    lo + 1
+                ),
+                x_label: "Episode".into(),
+                y_label: "Belief".into(),
+                y_range: Some((-0.02, 1.02)),
+                series,
+            });
+        }
+    }
+    if panels.is_empty() {
+        return Ok(Vec::new());
+    }
+    Ok(vec![Figure {
+        name: format!("beliefs_early_{est}_{init}"),
+        title: format!(
+            "Capability estimates, first 800 episodes — {}, EST-Policy, RLC-Policy, initial random (thesis Figs. 5.20, 5.21)",
+            sweep.grid
+        ),
+        cols: 2,
+        panels,
+    }])
+}
