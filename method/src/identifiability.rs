@@ -138,12 +138,15 @@ pub fn measure<E: Env>(
         let n = steps.max(1) as f64;
         for (m, sum) in out.iter_mut().zip(&sums) {
             m.steps[k] = steps;
-            for j in 0..nk {
-                m.llr[k * nk + j] = sum[j] / n;
-                m.differ[k * nk + j] = differ[j] as f64 / n;
+            for (j, (x, d)) in sum.iter().zip(&differ).enumerate() {
+                m.llr[k * nk + j] = x / n;
+                m.differ[k * nk + j] = *d as f64 / n;
             }
-            for a in 0..na {
-                m.action_share[k * na + a] = actions[a] as f64 / n;
+            for (share, &c) in m.action_share[k * na..(k + 1) * na]
+                .iter_mut()
+                .zip(&actions)
+            {
+                *share = c as f64 / n;
             }
         }
     }
