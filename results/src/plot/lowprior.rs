@@ -92,7 +92,7 @@ pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
     Ok(vec![Figure {
         name: format!("beliefs_early_{est}_{init}"),
         title: format!(
-            "Capability estimates, first 800 episodes — {}, EST-Policy, RLC-Policy, initial random (thesis Figs. 5.20, 5.21)",
+            "Early beliefs — {}, EST-Policy, RLC-Policy, initial random (Figs. 5.20, 5.21)",
             sweep.grid
         ),
         cols: 2,
