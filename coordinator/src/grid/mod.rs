@@ -252,6 +252,12 @@ impl Grid {
                 bail!("{f}: `dqn` is a section of DQN grids; this grid has algorithm = \"{algorithm}\"");
             }
             let pretrain: PretrainParams = section(&table, "pretrain", path)?;
+            if !(pretrain.disabled_gap > 0.0 && pretrain.disabled_gap.is_finite()) {
+                bail!(
+                    "{f}: pretrain.disabled_gap = {}: must be positive and finite",
+                    pretrain.disabled_gap
+                );
+            }
             let sampling: SamplingParams = section(&table, "sampling", path)?;
             let deploy: DeployParams = section(&table, "deploy", path)?;
             (Algo::Q { pretrain, sampling }, deploy)
