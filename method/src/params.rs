@@ -199,3 +199,100 @@ pub fn linear(start: f64, end: f64, n: usize, episodes: usize) -> f64 {
     }
     start + (end - start) * (n as f64 / (episodes - 1) as f64)
 }
+
+// Declared valid ranges (issue 12, item 3), checked when a grid is loaded.
+// Each `validate` names the first value out of range, prefixed with its
+// section, in one line.
+use capfarm_tasks::ranges::{check, check_int, Range};
+
+/// Valid softmax temperatures: positive, and not so small or large that
+/// `q/τ` leaves the range where `log_softmax` is exact.
+pub const TAU: Range = Range::closed(1e-6, 1e6);
+/// Valid discounts: `γ = 1` is allowed (episodes are truncated).
+pub const GAMMA: Range = Range::closed(0.0, 1.0);
+/// Most episodes of one pre-training or sampling run per policy.
+pub const MAX_STAGE_EPISODES: u64 = 10_000_000_000;
+/// Most deployment episodes of one trial (its series are held in memory).
+pub const MAX_DEPLOY_EPISODES: u64 = 100_000_000;
+
+impl PretrainParams {
+    /// Checks every value against its declared range.
+    pub fn validate(&self) -> Result<(), String> {
+        check_int("pretrain.episodes", self.episodes, 1, MAX_STAGE_EPISODES)?;
+        check("pretrain.alpha", self.alpha.into(), Range::LEARNING_RATE)?;
+        check("pretrain.gamma", self.gamma.into(), GAMMA)?;
+        check(
+            "pretrain.epsilon_start",
+            self.epsilon_start,
+            Range::PROBABILITY,
+        )?;
+        check("pretrain.epsilon_end", self.epsilon_end, Range::PROBABILITY)
+    }
+}
+
+impl SamplingParams {
+    /// Checks every value against its declared range.
+    pub fn validate(&self) -> Result<(), String> {
+        check_int("sampling.episodes", self.episodes, 1, MAX_STAGE_EPISODES)?;
+        check("sampling.tau", self.tau, TAU)?;
+        // α = 0 would give unseen actions probability 0 (log −∞).
+        check(
+            "sampling.laplace",
+            self.laplace,
+            Range::open_closed(0.0, 1e6),
+        )
+    }
+}
+
+impl DeployParams {
+    /// Checks every value against its declared range; `n_caps` is the
+    /// task's number of capabilities (one threshold each).
+    pub fn validate(&self, n_caps: usize) -> Result<(), String> {
+        check_int(
+            "deploy.episodes",
+            self.episodes as u64,
+            1,
+            MAX_DEPLOY_EPISODES,
+        )?;
+        check("deploy.alpha", self.alpha.into(), Range::LEARNING_RATE)?;
+        check("deploy.gamma", self.gamma.into(), GAMMA)?;
+        for (name, v) in [
+            ("deploy.epsilon_start", self.epsilon_start),
+            ("deploy.epsilon_end", self.epsilon_end),
+            ("deploy.kappa", self.kappa),
+            ("deploy.kappa_pre", self.kappa_pre),
+        ] {
+            check(name, v, Range::PROBABILITY)?;
+        }
+        match self.kappa_decay {
+            KappaDecay::None => {}
+            KappaDecay::Linear { end } => check("deploy.kappa_decay.end", end, Range::PROBABILITY)?,
+            KappaDecay::Exponential { rate } => {
+                check("deploy.kappa_decay.rate", rate, Range::PROBABILITY)?
+            }
+        }
+        check("deploy.tau", self.tau, TAU)?;
+        check_int(
+            "deploy.batch_len",
+            self.batch_len as u64,
+            1,
+            MAX_DEPLOY_EPISODES,
+        )?;
+        if self.thresholds.len() != n_caps {
+            return Err(format!(
+                "deploy.thresholds: {} given, the task has {n_caps} capabilities",
+                self.thresholds.len()
+            ));
+        }
+        for (i, &d) in self.thresholds.iter().enumerate() {
+            check(&format!("deploy.thresholds[{i}]"), d, Range::PROBABILITY)?;
+        }
+        // Each interval needs at least one episode.
+        check_int(
+            "deploy.intervals",
+            self.intervals as u64,
+            1,
+            self.episodes as u64,
+        )
+    }
+}

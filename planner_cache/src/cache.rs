@@ -4,7 +4,7 @@
 
 use crate::codec;
 use crate::error::CacheError;
-use crate::plan::{compute, validate, Plan, Query};
+use crate::plan::{compute, Plan, Query};
 use crate::redis_tier::RedisTier;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -161,14 +161,12 @@ impl PlanCache {
         let mut writes = Vec::new();
         let mut hit = None;
         for ((fq, &code), value) in family.iter().zip(&codes).zip(values) {
-            let valid = value.and_then(|bytes| {
-                match codec::decode(&bytes).and_then(|p| validate(fq, &p).map(|_| p)) {
-                    Ok(plans) => Some(plans),
-                    Err(why) => {
-                        self.counters.rejected.fetch_add(1, Relaxed);
-                        tracing::debug!(code, why, "plan cache: rejected a Redis entry");
-                        None
-                    }
+            let valid = value.and_then(|bytes| match verify(fq, &bytes) {
+                Ok(plans) => Some(plans),
+                Err(why) => {
+                    self.counters.rejected.fetch_add(1, Relaxed);
+                    tracing::debug!(code, why, "plan cache: rejected a Redis entry");
+                    None
                 }
             });
             let is_q = code == q.code();
@@ -218,6 +216,29 @@ impl PlanCache {
         }
         s.insert(code, c);
     }
+}
+
+/// Accepts a value read from Redis only if it is exactly what the planner
+/// answers for `q`: decoded, then compared with [`compute`]`(q)`. A value
+/// from outside is never trusted: a well-formed but incomplete list (one
+/// plan of several, or none) would change which move the seeded RNG picks,
+/// so checking each plan alone is not enough (issue 12, item 1). Every
+/// Redis value is checked once per process, on its first use; afterwards
+/// it lives in the in-process tier, so stages (coordinator) and units
+/// (workers) only ever see verified candidates. Cost: one planning
+/// (≈ 1.5 µs) per fetched entry, next to the ≈ 56 µs `MGET` round trip
+/// that brought its family (docs/manipulation.md).
+fn verify(q: &Query, bytes: &[u8]) -> Result<Vec<Plan>, String> {
+    let plans = codec::decode(bytes)?;
+    let want = compute(q);
+    if plans != want {
+        return Err(format!(
+            "{} plans stored where the planner gives {} (or different ones)",
+            plans.len(),
+            want.len()
+        ));
+    }
+    Ok(plans)
 }
 
 #[inline]

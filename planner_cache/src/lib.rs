@@ -25,6 +25,7 @@ pub use codec::{decode as decode_value, encode as encode_value};
 pub use error::CacheError;
 pub use plan::{Command, Intent, Move, Plan, Query, PLANNER_VERSION};
 pub use url::redact as redact_url;
+pub use url::{split_password, with_password};
 
 /// The Redis key under which `q`'s candidates are stored for task
 /// `namespace` (for tools and tests that inspect the shared tier).

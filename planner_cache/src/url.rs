@@ -19,10 +19,40 @@ pub fn password(url: &str) -> Option<&str> {
 fn password_span(url: &str) -> Option<(usize, usize)> {
     let auth_start = url.find("://")? + 3;
     let rest = &url[auth_start..];
-    let auth_len = rest.find('/').unwrap_or(rest.len());
-    let at = rest[..auth_len].rfind('@')?;
+    // The user information ends at the last `@`: a password may hold `/`,
+    // `?`, `#` or `@` (issue 12, item 8); a host, port and database never
+    // hold `@`.
+    let at = rest.rfind('@')?;
     let colon = rest[..at].find(':')?;
     Some((auth_start + colon + 1, auth_start + at))
+}
+
+/// The URL without its password (`redis://user@host…`), and the password:
+/// what may travel through shared memory and what must not.
+pub fn split_password(url: &str) -> (String, Option<String>) {
+    match password_span(url) {
+        Some((s, e)) if e > s => (
+            format!("{}{}", &url[..s - 1], &url[e..]),
+            Some(url[s..e].to_string()),
+        ),
+        _ => (url.to_string(), None),
+    }
+}
+
+/// Puts `password` back into a URL from [`split_password`].
+pub fn with_password(url: &str, password: &str) -> String {
+    let Some(auth_start) = url.find("://").map(|i| i + 3) else {
+        return url.to_string();
+    };
+    let rest = &url[auth_start..];
+    match rest.rfind('@') {
+        Some(at) => format!(
+            "{}:{password}{}",
+            &url[..auth_start + at],
+            &url[auth_start + at..]
+        ),
+        None => format!("{}:{password}@{rest}", &url[..auth_start]),
+    }
 }
 
 /// `msg` with every appearance of the URL's password (raw and
@@ -76,6 +106,23 @@ mod tests {
         );
         assert_eq!(redact("redis://bob@h:1/0"), "redis://bob@h:1/0");
         assert_eq!(redact("redis://:p%40ss@h:1/2"), "redis://:***@h:1/2");
+    }
+
+    #[test]
+    fn passwords_with_slashes_are_redacted_and_split() {
+        let url = "redis://bob:se/cr@t/x@127.0.0.1:6379/0";
+        assert_eq!(redact(url), "redis://bob:***@127.0.0.1:6379/0");
+        let (bare, pw) = split_password(url);
+        assert_eq!(bare, "redis://bob@127.0.0.1:6379/0");
+        assert_eq!(pw.as_deref(), Some("se/cr@t/x"));
+        assert_eq!(with_password(&bare, "se/cr@t/x"), url);
+        let (bare, pw) = split_password("redis://:p/w@h:1/2");
+        assert_eq!(
+            (bare.as_str(), pw.as_deref()),
+            ("redis://@h:1/2", Some("p/w"))
+        );
+        assert_eq!(with_password(&bare, "p/w"), "redis://:p/w@h:1/2");
+        assert_eq!(split_password("redis://h:1/0").1, None);
     }
 
     #[test]

@@ -129,6 +129,49 @@ fn poisoned_entries_are_rejected_counted_and_overwritten() {
     assert_eq!((again.stats().rejected, again.stats().redis_hits), (0, 2));
 }
 
+/// Issue 12, item 1: a value that passes every per-plan check but is not
+/// the planner's whole list (one plan of several, or none) would change
+/// which move a unit's RNG picks. Such values are rejected and replaced.
+#[test]
+fn well_formed_but_incomplete_entries_are_rejected_and_replaced() {
+    let (url, ns) = (url(), ns("incomplete"));
+    // Layouts whose greedy answer has several equally good plans.
+    let many: Vec<Query> = (0..4096)
+        .map(decode_index)
+        .filter(is_valid)
+        .flat_map(|l| {
+            [Command::Place(RED), Command::AnyMove { swaps: true }]
+                .map(|c| Query::new(&l, Perception::Full, c, Intent::Improve))
+        })
+        .filter(|q| compute(q).len() >= 2)
+        .take(2)
+        .collect();
+    assert_eq!(many.len(), 2, "no query with several candidates");
+    let (first_only, empty) = (many[0], many[1]);
+    let mut con = admin(&url);
+    for (query, value) in [
+        (first_only, encode_value(&compute(&first_only)[..1])),
+        (empty, encode_value(&[])),
+    ] {
+        let _: () = redis::cmd("SET")
+            .arg(redis_key(&ns, &query))
+            .arg(value)
+            .query(&mut con)
+            .unwrap();
+    }
+    let cache = PlanCache::connect(&settings(&url, 1024), &ns).unwrap();
+    assert_eq!(*cache.candidates(&first_only), *compute(&first_only));
+    assert_eq!(*cache.candidates(&empty), *compute(&empty));
+    assert_eq!(cache.stats().rejected, 2, "{:?}", cache.stats());
+    for query in [first_only, empty] {
+        let stored: Vec<u8> = redis::cmd("GET")
+            .arg(redis_key(&ns, &query))
+            .query(&mut con)
+            .unwrap();
+        assert_eq!(stored, encode_value(&compute(&query)), "replaced");
+    }
+}
+
 /// Captured log output.
 #[derive(Clone, Default)]
 struct Log(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);

@@ -476,6 +476,7 @@ impl PolicyStore {
 
     /// Best effort: removes leftovers of savers killed part-way.
     fn remove_stale_staging(&self) {
+        self.remove_dead_tmp_json();
         let staging = self.root.join(STAGING_DIR);
         let Ok(rd) = fs::read_dir(&staging) else {
             return;
@@ -489,6 +490,37 @@ impl PolicyStore {
                 .is_some_and(|age| age > STALE_STAGING);
             if old {
                 let _ = fs::remove_dir_all(e.path()).or_else(|_| fs::remove_file(e.path()));
+            }
+        }
+    }
+
+    /// Removes `.tmp-zarr.json-<pid>-…` files that a killed process left
+    /// (in the root and the kind directories, where `zarr.json` files are
+    /// written): only those whose writer `pid` no longer runs, so another
+    /// live saver's file is never touched (issue 12, item 11).
+    fn remove_dead_tmp_json(&self) {
+        let mut dirs = vec![self.root.clone()];
+        if let Ok(rd) = fs::read_dir(&self.root) {
+            dirs.extend(
+                rd.flatten()
+                    .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
+                    .map(|e| e.path()),
+            );
+        }
+        for dir in dirs {
+            let Ok(rd) = fs::read_dir(&dir) else { continue };
+            for e in rd.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                let Some(rest) = name.strip_prefix(TMP_JSON_PREFIX) else {
+                    continue;
+                };
+                let pid = rest.split('-').next().and_then(|p| p.parse::<u32>().ok());
+                let dead = pid.is_some_and(|pid| {
+                    pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists()
+                });
+                if dead {
+                    let _ = fs::remove_file(e.path());
+                }
             }
         }
     }

@@ -23,8 +23,8 @@ pub struct ReportArgs {
     #[arg(long)]
     pub by: Option<String>,
     /// Bootstrap resamples of the IQM and probability-of-improvement
-    /// intervals (0: leave those statistics out).
-    #[arg(long, default_value_t = 2000)]
+    /// intervals (0: leave those statistics out; at most 1,000,000).
+    #[arg(long, default_value_t = 2000, value_parser = bootstrap_count)]
     pub bootstrap: usize,
     /// Seed of the bootstrap.
     #[arg(long, default_value_t = 0)]
@@ -122,5 +122,16 @@ fn emit(text: &str, out: Option<&Path>) -> Result<(), String> {
                 .and_then(|_| so.flush())
                 .map_err(|e| format!("cannot write to standard output: {e}"))
         }
+    }
+}
+
+/// `--bootstrap`: 0..=1,000,000 resamples (a larger count only costs
+/// time and memory; the interval does not get better).
+fn bootstrap_count(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n <= 1_000_000 => Ok(n),
+        _ => Err(format!(
+            "`{s}`: expected a count of resamples in 0..=1000000"
+        )),
     }
 }

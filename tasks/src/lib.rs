@@ -11,6 +11,7 @@
 pub mod env;
 pub mod manipulation;
 pub mod navigation;
+pub mod ranges;
 pub mod task_def;
 
 pub use env::{Env, Step};

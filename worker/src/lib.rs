@@ -26,6 +26,7 @@ pub use capfarm_planner::CacheStats;
 pub use capfarm_shm::UnitMsg;
 pub use plan::{
     run_unit, PlanCacheChoice, SweepPlan, UnitRunner, WorkerHeader, DEFAULT_LOCAL_CAPACITY,
+    PASSWORD_ENV,
 };
 pub use run::{worker_main, worker_main_with, WorkerOptions};
 
@@ -37,6 +38,8 @@ pub fn init_warnings() {
         .with_max_level(tracing::Level::WARN)
         .with_target(false)
         .without_time()
+        // Colour only on a terminal: a log file gets plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
 }
 

@@ -66,6 +66,30 @@ impl PlanCacheChoice {
         }
     }
 
+    /// What workers may be told through shared memory: the choice with the
+    /// Redis password taken out, and the password (handed to the worker
+    /// processes in [`PASSWORD_ENV`], never in shared memory or output).
+    pub fn without_password(&self) -> (PlanCacheChoice, Option<String>) {
+        match self {
+            PlanCacheChoice::Redis(url) => {
+                let (bare, password) = capfarm_planner::split_password(url);
+                (PlanCacheChoice::Redis(bare), password)
+            }
+            other => (other.clone(), None),
+        }
+    }
+
+    /// The choice a worker received, with the password of [`PASSWORD_ENV`]
+    /// (if set) put back.
+    pub fn with_password_from_env(&self) -> PlanCacheChoice {
+        match (self, std::env::var(PASSWORD_ENV)) {
+            (PlanCacheChoice::Redis(url), Ok(pw)) if !pw.is_empty() => {
+                PlanCacheChoice::Redis(capfarm_planner::with_password(url, &pw))
+            }
+            (other, _) => other.clone(),
+        }
+    }
+
     /// Builds the cache for task `namespace`; with Redis, connects now and
     /// fails with one line naming the URL (password redacted) and how to
     /// start Redis or do without.
@@ -83,6 +107,10 @@ impl PlanCacheChoice {
         }
     }
 }
+
+/// The environment variable that carries the Redis password from the
+/// coordinator to its worker processes (issue 12, item 8).
+pub const PASSWORD_ENV: &str = "CAPFARM_REDIS_PASSWORD";
 
 /// What the coordinator publishes in the table segment's header: the plan
 /// plus how workers get motion plans. Decodes a bare [`SweepPlan`] too

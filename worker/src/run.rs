@@ -40,7 +40,11 @@ pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Re
     let view =
         TablesView::new(plan.dims, tables.block()).map_err(|e| format!("worker {index}: {e}"))?;
     let cache = if plan.task.uses_plan_cache() {
-        connect_cache(&header.plan_cache, plan.task.name(), index)
+        connect_cache(
+            &header.plan_cache.with_password_from_env(),
+            plan.task.name(),
+            index,
+        )
     } else {
         PlanCacheChoice::Off
             .connect(plan.task.name())

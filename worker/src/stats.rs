@@ -69,6 +69,7 @@ impl StatsDir {
     /// Creates `capfarm-plan-stats-<pid>-<n>` in the temporary directory.
     pub fn create() -> Result<StatsDir, String> {
         let base = std::env::temp_dir();
+        remove_dead(&base);
         for n in 0..1000u32 {
             let path = base.join(format!("capfarm-plan-stats-{}-{n}", std::process::id()));
             match std::fs::create_dir(&path) {
@@ -86,6 +87,26 @@ impl StatsDir {
     /// Its path.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+}
+
+/// Removes the statistics directories of coordinators that no longer run
+/// (a SIGKILLed sweep cannot remove its own; issue 12, item 11).
+fn remove_dead(base: &Path) {
+    let Ok(rd) = std::fs::read_dir(base) else {
+        return;
+    };
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix("capfarm-plan-stats-") else {
+            continue;
+        };
+        let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
     }
 }
 

@@ -20,6 +20,10 @@ pub enum Target {
     Farm,
     /// A whole manipulation sweep with the plan cache off / memory / Redis, side by side, and hit rates.
     PlanCache,
+    /// Fault injection: a sweep SIGKILLed `--kills` times at random
+    /// moments (stages and checkpoints included) and resumed; the results
+    /// must equal an uninterrupted sweep bit for bit.
+    Soak,
 }
 
 /// Arguments of `capfarm bench`.
@@ -44,7 +48,18 @@ pub struct BenchArgs {
     store: PathBuf,
     #[command(flatten)]
     farm: super::bench_farm::FarmArgs,
+    #[command(flatten)]
+    soak: super::bench_soak::SoakArgs,
 }
+
+/// The soak's schedule when no `--set` is given: all 108 navigation
+/// configurations, 4 trials, short stages (a few seconds per sweep).
+const SOAK_SETS: &[&str] = &[
+    "trials=4",
+    "deploy.episodes=4000",
+    "pretrain.episodes=30000",
+    "sampling.episodes=3000",
+];
 
 /// Runs `capfarm bench`.
 pub fn run(a: &BenchArgs) -> Result<()> {
@@ -52,6 +67,14 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         Target::Navigation => navigation(a),
         Target::Farm => super::bench_farm::run(&a.grid, &a.sets, a.json, &a.farm),
         Target::PlanCache => super::bench_plan_cache::run(&a.grid, &a.sets, None, a.json),
+        Target::Soak => {
+            let sets: Vec<String> = if a.sets.is_empty() {
+                SOAK_SETS.iter().map(|s| s.to_string()).collect()
+            } else {
+                a.sets.clone()
+            };
+            super::bench_soak::run(&a.grid, &sets, &a.soak, a.json)
+        }
     }
 }
 

@@ -3,9 +3,11 @@
 pub mod bench;
 pub mod bench_farm;
 pub mod bench_plan_cache;
+pub mod bench_soak;
 pub mod grid;
 pub mod progress;
 pub mod sweep;
+pub mod sweep_checks;
 pub mod trial;
 
 use clap::Args;

@@ -7,6 +7,7 @@
 //! `--checkpoint-secs` and at the end (docs/results.md).
 
 use super::progress::Progress;
+use super::sweep_checks::{self as checks, store_error, NewFileGuard};
 use super::GridSource;
 use crate::farm::{self, PoolEvent, UnitMsg};
 use crate::grid::{combination_name, Grid};
@@ -127,16 +128,6 @@ fn header(grid: &Grid) -> SweepHeader {
     }
 }
 
-fn workers(opt: Option<usize>) -> Result<usize> {
-    match opt {
-        Some(0) => bail!("--workers 0: a sweep needs at least 1 worker process"),
-        Some(n) => Ok(n),
-        None => Ok(std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)),
-    }
-}
-
 fn ensure_parent(out: &Path) -> Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| {
@@ -202,7 +193,13 @@ pub fn describe_stats(choice: &PlanCacheChoice, s: &CacheStats) -> String {
 
 fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     let started = Instant::now();
-    let n_workers = workers(o.workers)?;
+    let n_workers = checks::workers(o.workers)?;
+    let out = &checks::real_out(out)?;
+    checks::check_fresh(out, &grid.hash, fresh)?;
+    check_memory(grid, n_workers)?;
+    // A store that cannot be written is found before any output exists.
+    ensure_parent(&o.store)?;
+    let mut cache = ZarrCache::open(&o.store)?;
     ensure_parent(out)?;
     let plans = grid.task.uses_plan_cache();
     capfarm_worker::init_warnings();
@@ -222,7 +219,10 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     } else {
         CacheStats::default()
     };
-    let store = ResultsStore::open(out, &header(grid), fresh).map_err(|e| anyhow!("{e}"))?;
+    let existed = out.exists();
+    let store = ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
+    // Armed only once we hold the lock: a refused open touches nothing.
+    let mut new_file = NewFileGuard::new(out, !existed);
     let pending = store.pending();
     let total = grid.configs.len() * grid.trials;
     let say = |msg: String| {
@@ -239,25 +239,26 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
         out.display()
     ));
     if pending.is_empty() {
-        store.finish().map_err(|e| anyhow!("{e}"))?;
+        new_file.disarm();
+        store.finish().map_err(|e| store_error(e, out))?;
         say("nothing to do: every unit is done".into());
         return Ok(());
     }
 
-    ensure_parent(&o.store)?;
-    let mut cache = ZarrCache::open(&o.store)?;
     let staged = stages::stage(grid, &mut cache, &plan_cache)?;
     // Parsing the grid and the map, and running the stages, left freed
     // memory behind: give it back before the shared block is filled.
     capfarm_worker::release_freed_memory();
     let stats_dir = stats::StatsDir::create().map_err(|e| anyhow!(e))?;
+    // The password never enters shared memory (issue 12, item 8).
+    let (workers_cache, password) = o.plan_cache.without_password();
     let worker_header = WorkerHeader {
         plan: capfarm_worker::SweepPlan {
             task: grid.task.clone(),
             dims: staged.dims,
             specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
         },
-        plan_cache: o.plan_cache.clone(),
+        plan_cache: workers_cache.clone(),
         stats_dir: plans.then(|| stats_dir.path().to_path_buf()),
         // Workers compress their own series: the writer only stores chunks.
         chunks: Some(store.chunk_layout()),
@@ -265,11 +266,15 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     // The tables are assembled straight into shared memory: they exist
     // once in RAM while the sweep runs.
     let filling = Instant::now();
-    let pool = farm::start_filled(
-        farm::options(n_workers).map_err(|e| anyhow!(e))?,
-        &worker_header,
-        |block| staged.fill(&mut cache, block).map_err(|e| format!("{e:#}")),
-    );
+    let mut pool_opts = farm::options(n_workers).map_err(|e| anyhow!(e))?;
+    if let Some(pw) = password {
+        pool_opts
+            .env
+            .push((capfarm_worker::PASSWORD_ENV.to_string(), pw));
+    }
+    let pool = farm::start_filled(pool_opts, &worker_header, |block| {
+        staged.fill(&mut cache, block).map_err(|e| format!("{e:#}"))
+    });
     let stage_secs = staged.compute_secs + filling.elapsed().as_secs_f64();
     let (pretrain_cached, sampling_cached) = (staged.pretrain_cached, staged.sampling_cached);
     drop(staged);
@@ -318,8 +323,12 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     let progress = Progress::new(units.len(), total - pending.len(), o.quiet);
     let checkpoint_every = Duration::from_secs(o.checkpoint_secs.max(1));
     let (attrs_tx, attrs_rx) = crossbeam_channel::bounded::<Vec<(&'static str, AttrValue)>>(1);
-    let writer =
-        std::thread::spawn(move || write_results(store, rx, attrs_rx, progress, checkpoint_every));
+    new_file.disarm();
+    let out_path = out.to_path_buf();
+    let writer = std::thread::spawn(move || {
+        write_results(store, rx, attrs_rx, progress, checkpoint_every)
+            .map_err(|e| store_error(format!("{e:#}"), &out_path))
+    });
 
     let run = pool.run(units, &tx, &stop);
     drop(pool);
@@ -372,6 +381,27 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
         bail!("interrupted; finished units are kept in {}", out.display());
     }
     Ok(())
+}
+
+/// Refuses, before anything is allocated, a grid whose bookkeeping and
+/// per-worker series would not fit in the available memory (issue 12,
+/// item 7: `trials = 1000000000` used to abort on allocation).
+fn check_memory(grid: &Grid, workers: usize) -> Result<()> {
+    let units = (grid.configs.len() as u64).saturating_mul(grid.trials as u64);
+    // A pending entry, a unit message and the done flags: ~64 bytes.
+    const PER_UNIT: u64 = 64;
+    // One unit's series in a worker (returns, steps, beliefs as f32/u32),
+    // held twice while encoded.
+    let episodes = grid.deploy.episodes as u64;
+    let per_worker = episodes.saturating_mul(4 * (2 + grid.capabilities.len() as u64)) * 2;
+    checks::check_memory(
+        &format!("grid `{}`", grid.name),
+        0,
+        units,
+        PER_UNIT,
+        workers as u64,
+        per_worker,
+    )
 }
 
 /// A checkpoint also happens once the journal holds this much: the merge

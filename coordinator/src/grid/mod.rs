@@ -25,6 +25,8 @@ use toml::Table;
 
 /// The valid task names.
 pub const TASKS: &[&str] = &["navigation", "manipulation"];
+/// Most trials per configuration (the thesis runs 30).
+pub const MAX_TRIALS: u64 = 1_000_000;
 /// The valid algorithm names.
 pub const ALGORITHMS: &[&str] = &["q"];
 
@@ -176,9 +178,8 @@ impl Grid {
         }
         let seed: u64 = section(&table, "seed", path)?;
         let trials: usize = section(&table, "trials", path)?;
-        if trials == 0 {
-            bail!("{f}: trials must be at least 1");
-        }
+        capfarm_tasks::ranges::check_int("trials", trials as u64, 1, MAX_TRIALS)
+            .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
         let mut task_table: Table = section(&table, "task", path)?;
         let task_name = match task_table.remove("name") {
             Some(toml::Value::String(s)) => s,
@@ -196,6 +197,7 @@ impl Grid {
                 let params: NavigationParams = toml::Value::Table(task_table)
                     .try_into()
                     .map_err(task_error)?;
+                params.validate().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
                 let map_path = base_dir.join(&params.map);
                 map_text = std::fs::read_to_string(&map_path).with_context(|| {
                     format!("{f}: task.map: cannot read `{}`", map_path.display())
@@ -211,6 +213,7 @@ impl Grid {
                 let params: ManipulationParams = toml::Value::Table(task_table)
                     .try_into()
                     .map_err(task_error)?;
+                params.validate().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
                 TaskDef::Manipulation { params }
             }
             other => bail!("{f}: unknown task `{other}` (valid: {})", TASKS.join(", ")),
@@ -223,6 +226,12 @@ impl Grid {
         let sampling: SamplingParams = section(&table, "sampling", path)?;
         let deploy: DeployParams = section(&table, "deploy", path)?;
         validate_deploy(&deploy, n).map_err(|e| anyhow::anyhow!("{f}: deploy.{e}"))?;
+        // Declared ranges (issue 12, item 3).
+        pretrain
+            .validate()
+            .and_then(|_| sampling.validate())
+            .and_then(|_| deploy.validate(n))
+            .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
 
         let prior_map: BTreeMap<String, f64> = section(&table, "prior", path)?;
         let mut prior = vec![f64::NAN; 1 << n];
@@ -244,6 +253,9 @@ impl Grid {
         // The thesis's prior (0.8 and 3 × 0.06) sums to 0.98: the values
         // are weights, normalised here (the posterior is the same).
         let total: f64 = prior.iter().sum();
+        if !total.is_finite() {
+            bail!("{f}: prior: the weights sum to {total}; use weights whose sum is finite (e.g. probabilities)");
+        }
         prior.iter_mut().for_each(|p| *p /= total);
 
         let axes: Axes = section(&table, "grid", path)?;

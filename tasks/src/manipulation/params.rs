@@ -37,3 +37,35 @@ pub struct ManipulationParams {
     /// The action table: every action's required capabilities `C(a)`.
     pub actions: BTreeMap<String, Vec<String>>,
 }
+
+impl ManipulationParams {
+    /// Checks every value against its declared range (one line naming the
+    /// first that is out, `task.` prefixed).
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::ranges::{check, check_int, Range};
+        check_int("task.max_steps", self.max_steps.into(), 1, 1_000_000)?;
+        check_int(
+            "task.max_empty_slots",
+            self.max_empty_slots.into(),
+            0,
+            capfarm_planner::board::SLOTS as u64,
+        )?;
+        check(
+            "task.human_improve_prob",
+            self.human_improve_prob,
+            Range::PROBABILITY,
+        )?;
+        let r = &self.rewards;
+        for (name, v) in [
+            ("place", r.place),
+            ("ask_swap_answered", r.ask_swap_answered),
+            ("swap", r.swap),
+            ("no_change", r.no_change),
+            ("human_idle", r.human_idle),
+            ("goal", r.goal),
+        ] {
+            check(&format!("task.rewards.{name}"), v.into(), Range::REWARD)?;
+        }
+        Ok(())
+    }
+}

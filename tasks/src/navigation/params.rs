@@ -38,3 +38,35 @@ pub struct NavigationParams {
     /// The action table: every action's required capabilities `C(a)`.
     pub actions: BTreeMap<String, Vec<String>>,
 }
+
+impl NavigationParams {
+    /// Checks every value against its declared range (one line naming the
+    /// first that is out, `task.` prefixed).
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::ranges::{check, check_int, Range};
+        check_int("task.max_steps", self.max_steps.into(), 1, 1_000_000)?;
+        check(
+            "task.door_open_prob",
+            self.door_open_prob,
+            Range::PROBABILITY,
+        )?;
+        check(
+            "task.human_slow_step_prob",
+            self.human_slow_step_prob,
+            Range::PROBABILITY,
+        )?;
+        let distance = Range::closed(0.0, 1e6);
+        check(
+            "task.distance_noise_sigma",
+            self.distance_noise_sigma,
+            distance,
+        )?;
+        check("task.close_below", self.close_below, distance)?;
+        check("task.far_above", self.far_above, distance)?;
+        let r = &self.rewards;
+        for (name, v) in [("step", r.step), ("goal", r.goal), ("far", r.far)] {
+            check(&format!("task.rewards.{name}"), v.into(), Range::REWARD)?;
+        }
+        Ok(())
+    }
+}

@@ -46,6 +46,16 @@ pub struct PoolOptions {
     /// On stop, how long in-flight units may take before their workers are
     /// killed and the units dropped.
     pub stop_grace: Duration,
+    /// A worker holding units that delivers nothing for `hang_factor` ×
+    /// the slowest unit seen so far (and at least `hang_min`) is taken for
+    /// hung (stopped, deadlocked, swapping): killed, replaced, its units
+    /// re-run. No limit applies before the first unit has finished.
+    pub hang_factor: u32,
+    /// The least time a busy worker may stay silent.
+    pub hang_min: Duration,
+    /// Environment variables set for every worker process (secrets that
+    /// must not sit in shared memory, e.g. the Redis password).
+    pub env: Vec<(String, String)>,
 }
 
 impl PoolOptions {
@@ -62,6 +72,9 @@ impl PoolOptions {
             respawn: true,
             start_timeout: Duration::from_secs(60),
             stop_grace: Duration::from_secs(30),
+            env: Vec::new(),
+            hang_factor: 20,
+            hang_min: Duration::from_secs(10),
         }
     }
 }
@@ -116,6 +129,48 @@ pub struct WorkerPool {
     tables: TablePublisher,
 }
 
+/// Where iceoryx2 keeps its segments.
+const SHM_DIR: &str = "/dev/shm";
+/// Shared memory of one worker's channels (measured: two ~330 KB result
+/// segments per worker slot, plus the unit channel), rounded up.
+const SHM_PER_WORKER: u64 = 1 << 20;
+/// Shared memory of the services that do not depend on the worker count.
+const SHM_FIXED: u64 = 2 << 20;
+
+/// Refuses to publish when `/dev/shm` cannot hold the tables and the
+/// channels: iceoryx2 maps its segments sparse, so a full tmpfs would kill
+/// the coordinator with SIGBUS on first touch (issue 12, item 6).
+fn check_shm_space(len: usize, header: usize, workers: usize) -> Result<(), String> {
+    let need = (len as u64 * 4)
+        .saturating_add(header as u64)
+        .saturating_add(SHM_FIXED)
+        .saturating_add(SHM_PER_WORKER.saturating_mul(workers as u64));
+    let Some(free) = free_bytes(SHM_DIR) else {
+        return Ok(());
+    };
+    if need > free {
+        let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+        return Err(format!(
+            "{SHM_DIR} has {:.1} MiB free, this sweep's shared memory needs about {:.1} MiB (tables {:.1} MiB, channels of {workers} workers); free space there (stale iox2_* files of dead sweeps go at the next start) or enlarge it (mount -o remount,size=… {SHM_DIR})",
+            mib(free),
+            mib(need),
+            mib(len as u64 * 4)
+        ));
+    }
+    Ok(())
+}
+
+/// Bytes available to an unprivileged writer on the file system at `path`.
+fn free_bytes(path: &str) -> Option<u64> {
+    let c = std::ffi::CString::new(path).ok()?;
+    // SAFETY: statvfs fills the struct we own; `c` is a valid C string.
+    let mut s: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut s) } != 0 {
+        return None;
+    }
+    Some(s.f_bavail as u64 * s.f_frsize as u64)
+}
+
 /// Most readers of the table segment at once beyond the workers (respawns
 /// before the dead are cleaned up).
 const SPARE_READERS: usize = 8;
@@ -142,6 +197,7 @@ impl WorkerPool {
             return Err("--workers must be at least 1".into());
         }
         cleanup_dead_nodes().map_err(|e| e.to_string())?;
+        check_shm_space(len, plan_json.len(), opts.workers)?;
         let id = opts.sweep_id.clone().unwrap_or_else(new_sweep_id);
         let base = format!("{}/{id}", opts.service_prefix);
         // An error of `fill` (e.g. a damaged stage store) reaches the
@@ -228,8 +284,18 @@ impl WorkerPool {
         for s in &mut self.slots {
             s.shutdown();
         }
+        // One deadline for all: shutting down is as quick for 64 workers
+        // as for one (issue 12, item 5).
+        let deadline = std::time::Instant::now() + grace;
+        while std::time::Instant::now() < deadline {
+            self.slots.retain_mut(|s| s.exited().is_none());
+            if self.slots.is_empty() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
         for s in &mut self.slots {
-            s.reap(grace);
+            s.reap(Duration::ZERO);
         }
         self.slots.clear();
     }

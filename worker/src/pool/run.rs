@@ -18,6 +18,8 @@ struct RunState<'a> {
     events: &'a Sender<PoolEvent>,
     summary: RunSummary,
     last_death: String,
+    /// The longest a busy worker took to deliver a result so far.
+    slowest: Option<std::time::Duration>,
 }
 
 impl RunState<'_> {
@@ -45,6 +47,7 @@ impl WorkerPool {
             events,
             summary: RunSummary::default(),
             last_death: String::new(),
+            slowest: None,
         };
         let mut idle = 0u32;
         loop {
@@ -92,6 +95,9 @@ impl WorkerPool {
                     continue;
                 };
                 let u = s.in_flight.remove(pos);
+                let took = s.last_progress.elapsed();
+                st.slowest = Some(st.slowest.map_or(took, |t| t.max(took)));
+                s.last_progress = Instant::now();
                 match outcome {
                     Ok(out) => {
                         st.summary.done += 1;
@@ -123,6 +129,9 @@ impl WorkerPool {
                 let Some(u) = st.queue.pop_front() else {
                     return Ok(any);
                 };
+                if s.in_flight.is_empty() {
+                    s.last_progress = Instant::now();
+                }
                 s.link.send(ToWorker::Unit(u)).map_err(|e| e.to_string())?;
                 s.in_flight.push(u);
                 any = true;
@@ -134,11 +143,26 @@ impl WorkerPool {
     /// Finds dead (or never-ready) workers, re-queues their units, reports
     /// the death and respawns.
     fn check_deaths(&mut self, st: &mut RunState<'_>) -> Result<(), String> {
+        let hang_limit = st.slowest.map(|t| {
+            t.saturating_mul(self.opts.hang_factor)
+                .max(self.opts.hang_min)
+        });
         let mut i = 0;
         while i < self.slots.len() {
             let s = &mut self.slots[i];
+            let silent = s.last_progress.elapsed();
             let status = match s.exited() {
                 Some(status) => status.to_string(),
+                None if !s.in_flight.is_empty() && hang_limit.is_some_and(|l| silent > l) => {
+                    let _ = s.child.kill();
+                    let _ = s.child.wait();
+                    format!(
+                        "hung: no result for {:.1} s, the limit is {:.1} s ({} × the slowest unit so far), killed",
+                        silent.as_secs_f64(),
+                        hang_limit.unwrap_or_default().as_secs_f64(),
+                        self.opts.hang_factor
+                    )
+                }
                 None if !s.ready && s.spawned.elapsed() > self.opts.start_timeout => {
                     let _ = s.child.kill();
                     let _ = s.child.wait();

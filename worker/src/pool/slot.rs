@@ -17,6 +17,9 @@ pub(crate) struct Slot {
     pub spawned: Instant,
     /// Set once Shutdown was sent.
     pub shutting_down: bool,
+    /// When the worker last delivered a result or, idle before, was given
+    /// a unit: a busy worker silent for too long since is hung.
+    pub last_progress: Instant,
 }
 
 impl Slot {
@@ -33,10 +36,29 @@ impl Slot {
         cmd.args(&opts.args_before)
             .args(["--service", base, "--index", &slot.to_string()])
             .args(&opts.extra_args)
+            .envs(opts.env.iter().map(|(k, v)| (k, v)))
             .stdin(Stdio::null())
             // Own process group: a terminal's Ctrl-C reaches only the
             // coordinator, which then shuts the workers down cleanly.
             .process_group(0);
+        // No worker outlives the coordinator, not even one still waiting
+        // to attach (it does not watch the coordinator yet): the kernel
+        // kills it when the spawning thread's process dies (issue 12,
+        // item 5). The pool lives on one thread for its whole life.
+        let parent = std::process::id();
+        // SAFETY: only async-signal-safe calls (prctl, getppid, _exit)
+        // between fork and exec.
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                if libc::getppid() as u32 != parent {
+                    libc::_exit(0);
+                }
+                Ok(())
+            });
+        }
         let child = cmd
             .spawn()
             .map_err(|e| format!("cannot start worker `{}`: {e}", opts.exe.display()))?;
@@ -48,6 +70,7 @@ impl Slot {
             in_flight: Vec::new(),
             spawned: Instant::now(),
             shutting_down: false,
+            last_progress: Instant::now(),
         })
     }
 
@@ -61,11 +84,12 @@ impl Slot {
         self.child.id()
     }
 
-    /// Tells the worker to finish (once).
+    /// Tells the worker to finish (once). A worker that is not ready yet
+    /// holds no unit and might never read the message: it is killed.
     pub fn shutdown(&mut self) {
         if !self.shutting_down {
             self.shutting_down = true;
-            if self.link.send(ToWorker::Shutdown).is_err() {
+            if !self.ready || self.link.send(ToWorker::Shutdown).is_err() {
                 let _ = self.child.kill();
             }
         }

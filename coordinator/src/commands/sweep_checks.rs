@@ -1,0 +1,209 @@
+//! Checks a sweep makes before it writes anything, and the wording of the
+//! failures it can meet while writing (issue 12: items 2, 5, 7, 9, 10, 11).
+
+use anyhow::{bail, Result};
+use std::path::{Path, PathBuf};
+
+/// Most worker processes per available core: more only add start-up and
+/// scheduling overhead (each worker maps the tables and runs one unit at
+/// a time), and thousands of processes exhaust the machine before any unit
+/// runs (issue 12, item 5).
+pub const MAX_WORKERS_PER_CORE: usize = 4;
+
+/// The number of workers: `--workers N` (1 ..= 4 × cores) or one per core.
+pub fn workers(opt: Option<usize>) -> Result<usize> {
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let most = MAX_WORKERS_PER_CORE * cores;
+    match opt {
+        Some(0) => bail!("--workers 0: a sweep needs at least 1 worker process"),
+        Some(n) if n > most => bail!(
+            "--workers {n}: at most {most} on this machine ({MAX_WORKERS_PER_CORE} per core, {cores} cores); more processes than that only slow a sweep down"
+        ),
+        Some(n) => Ok(n),
+        None => Ok(cores),
+    }
+}
+
+/// The file a sweep really writes: `out` with every symbolic link resolved
+/// (also a link to a file that does not exist yet), so that writing
+/// replaces the link's target, not the link, and the lock is the target's
+/// (issue 12, item 9).
+pub fn real_out(out: &Path) -> Result<PathBuf> {
+    let mut path = out.to_path_buf();
+    for _ in 0..40 {
+        match std::fs::read_link(&path) {
+            Ok(target) => {
+                path = match path.parent() {
+                    Some(dir) if target.is_relative() => dir.join(target),
+                    _ => target,
+                };
+            }
+            Err(_) => break,
+        }
+    }
+    if std::fs::symlink_metadata(&path)
+        .map(|m| m.file_type().is_symlink())
+        .unwrap_or(false)
+    {
+        bail!("--out {}: too many levels of symbolic links", out.display());
+    }
+    // The directory may hold links too: resolve it once it exists.
+    let name = path.file_name().map(|n| n.to_os_string());
+    match (path.parent(), name) {
+        (Some(dir), Some(name)) if !dir.as_os_str().is_empty() => {
+            match std::fs::canonicalize(dir) {
+                Ok(dir) => Ok(dir.join(name)),
+                Err(_) => Ok(path),
+            }
+        }
+        _ => Ok(path),
+    }
+}
+
+/// `--fresh` replaces a results file of a *different* grid. On a file of
+/// this very grid it would throw away finished units: refused, with the
+/// ways out (issue 12, item 2).
+pub fn check_fresh(out: &Path, grid_hash: &str, fresh: bool) -> Result<()> {
+    if !fresh || !out.exists() {
+        return Ok(());
+    }
+    let Ok(f) = capfarm_results::ResultsFile::open(out) else {
+        // Not a readable results file: the store gives its own refusal.
+        return Ok(());
+    };
+    if f.header().grid_hash != grid_hash {
+        return Ok(());
+    }
+    let (configs, trials) = (f.header().configs.len(), f.header().trials);
+    let done: usize = (0..configs)
+        .map(|c| {
+            f.done(c)
+                .map_or(0, |d| d.iter().filter(|&&x| x == 1).count())
+        })
+        .sum();
+    bail!(
+        "--fresh: {} already holds this grid's results ({done} of {} units done), which --fresh would discard; to continue it, run without --fresh (or `capfarm resume {}`); to start over, move or delete it first",
+        out.display(),
+        configs * trials,
+        out.display()
+    )
+}
+
+/// The files a sweep creates for a new results file; removed again when
+/// the sweep fails before its workers start, so a corrected command is not
+/// refused as "another grid" (issue 12, item 7/11).
+pub struct NewFileGuard {
+    paths: Vec<PathBuf>,
+    armed: bool,
+}
+
+impl NewFileGuard {
+    /// Armed when this sweep created `out` (it must hold its lock).
+    pub fn new(out: &Path, created: bool) -> NewFileGuard {
+        let sib = |ext: &str| {
+            let mut s = out.as_os_str().to_owned();
+            s.push(ext);
+            PathBuf::from(s)
+        };
+        NewFileGuard {
+            paths: vec![out.to_path_buf(), sib(".journal"), sib(".lock")],
+            armed: created,
+        }
+    }
+
+    /// Keeps the files (units may now be written).
+    pub fn disarm(&mut self) {
+        self.armed = false;
+    }
+}
+
+impl Drop for NewFileGuard {
+    fn drop(&mut self) {
+        if self.armed {
+            for p in &self.paths {
+                let _ = std::fs::remove_file(p);
+            }
+        }
+    }
+}
+
+/// Free bytes for an unprivileged writer on the file system holding `path`
+/// (or its nearest existing ancestor).
+pub fn free_bytes(path: &Path) -> Option<u64> {
+    let mut p = path;
+    loop {
+        if p.exists() {
+            break;
+        }
+        p = p.parent()?;
+        if p.as_os_str().is_empty() {
+            p = Path::new(".");
+        }
+    }
+    let c = std::ffi::CString::new(std::os::unix::ffi::OsStrExt::as_bytes(p.as_os_str())).ok()?;
+    // SAFETY: statvfs fills the struct we own; `c` is a valid C string.
+    let mut s: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut s) } != 0 {
+        return None;
+    }
+    Some(s.f_bavail as u64 * s.f_frsize as u64)
+}
+
+/// Below this many free bytes a write error is taken for a full disk.
+const NEARLY_FULL: u64 = 64 << 20;
+
+/// A results-file error, worded for the user: a full disk says so and how
+/// to go on (issue 12, item 10); finished units stay in the journal.
+pub fn store_error(e: impl std::fmt::Display, out: &Path) -> anyhow::Error {
+    let msg = e.to_string();
+    let full = msg.contains("No space left")
+        || msg.contains("os error 28")
+        || free_bytes(out).is_some_and(|b| b < NEARLY_FULL);
+    if full {
+        let free = free_bytes(out).map_or(String::new(), |b| format!(" ({b} bytes free)"));
+        anyhow::anyhow!(
+            "no space left on the device of {}{free}: {msg}; finished units are kept; free some space, then run `capfarm resume {}`",
+            out.display(),
+            out.display()
+        )
+    } else {
+        anyhow::anyhow!("{msg}")
+    }
+}
+
+/// Bytes of RAM available now (`MemAvailable`), if the kernel says.
+pub fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Refuses a sweep whose memory needs exceed the available RAM, before
+/// anything is allocated (issue 12, item 7): `fixed` bytes (the table
+/// block), `per_unit` bytes per unit (the coordinator's unit bookkeeping)
+/// and `per_worker` bytes per worker process (one unit's series).
+pub fn check_memory(
+    what: &str,
+    fixed: u64,
+    units: u64,
+    per_unit: u64,
+    workers: u64,
+    per_worker: u64,
+) -> Result<()> {
+    let need = fixed
+        .saturating_add(units.saturating_mul(per_unit))
+        .saturating_add(workers.saturating_mul(per_worker));
+    if let Some(have) = available_memory() {
+        if need > have {
+            bail!(
+                "{what} needs about {:.1} GiB of memory ({units} units, {workers} workers), {:.1} GiB are available; use fewer trials, episodes or workers",
+                need as f64 / (1u64 << 30) as f64,
+                have as f64 / (1u64 << 30) as f64
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,673 @@
+//! The failures of the attack campaign of issue 12, each with the real
+//! binary, real worker processes, real Redis and real tmpfs mounts (in a
+//! private mount namespace, `unshare -m`, as root): bad parameters, a
+//! poisoned Redis, a stopped worker, too many workers, `--fresh`, the
+//! Redis password, a symlinked `--out`, a full /dev/shm, a full disk,
+//! litter, and random SIGKILLs (`capfarm bench soak`).
+
+mod common;
+
+use capfarm_results::store::DATASETS;
+use capfarm_results::ResultsFile;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+const NAV: &str = "configs/navigation_q.toml";
+const MANIP: &str = "configs/manipulation_q.toml";
+
+/// A tiny navigation sweep (108 units, about a second).
+const TINY: &[&str] = &[
+    "--set",
+    "trials=1",
+    "--set",
+    "deploy.episodes=500",
+    "--set",
+    "pretrain.episodes=3000",
+    "--set",
+    "sampling.episodes=300",
+];
+
+/// A small manipulation sweep (all 72 configurations).
+const MANIP_SMALL: &[&str] = &[
+    "--set",
+    "trials=2",
+    "--set",
+    "deploy.episodes=200",
+    "--set",
+    "pretrain.episodes=20000",
+    "--set",
+    "sampling.episodes=2000",
+];
+
+fn sweep(grid: &str, sets: &[&str], out: &Path, store: &Path) -> Command {
+    let mut c = capfarm();
+    c.args(["sweep", grid, "--workers", "2", "--quiet"])
+        .args(sets)
+        .arg("--out")
+        .arg(out)
+        .arg("--store")
+        .arg(store);
+    c
+}
+
+fn ok(c: &mut Command) -> std::process::Output {
+    let o = run(c);
+    assert!(
+        o.status.success(),
+        "capfarm failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+fn bits(path: &Path) -> Vec<Vec<u32>> {
+    let f = ResultsFile::open(path).unwrap();
+    let mut all = Vec::new();
+    for c in 0..f.header().configs.len() {
+        for name in DATASETS {
+            all.push(f.dataset_bits(c, name).unwrap().values);
+        }
+    }
+    all
+}
+
+fn sibling(p: &Path, ext: &str) -> PathBuf {
+    let mut s = p.as_os_str().to_owned();
+    s.push(ext);
+    PathBuf::from(s)
+}
+
+/// The uninterrupted SMALL navigation sweep and its store.
+fn reference() -> &'static (PathBuf, PathBuf) {
+    static R: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    R.get_or_init(|| {
+        let dir = scratch("rel-reference");
+        let (out, store) = (dir.join("ref.h5"), dir.join("policies.zarr"));
+        ok(&mut sweep(NAV, SMALL, &out, &store));
+        (out, store)
+    })
+}
+
+fn alive(pid: u32) -> bool {
+    // A zombie (exited, not yet reaped) counts as gone.
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            let after = &s[s.rfind(')').unwrap() + 2..];
+            !after.starts_with('Z')
+        })
+        .unwrap_or(false)
+}
+
+fn children(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
+            continue;
+        };
+        let after = &stat[stat.rfind(')').unwrap() + 2..];
+        if after.split(' ').nth(1).and_then(|x| x.parse().ok()) == Some(pid) {
+            out.push(p);
+        }
+    }
+    out
+}
+
+fn signal(pid: u32, sig: &str) {
+    Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap();
+}
+
+// ---- item 3 and 7: declared ranges, one line, nothing written ----------
+
+#[test]
+fn out_of_range_parameters_are_one_line_and_write_nothing() {
+    let dir = scratch("rel-params");
+    let out = dir.join("never.h5");
+    let store = dir.join("p.zarr");
+    let nav: &[(&str, &str)] = &[
+        ("deploy.alpha=nan", "deploy.alpha"),
+        ("deploy.alpha=1.5", "deploy.alpha"),
+        ("deploy.gamma=-0.1", "deploy.gamma"),
+        ("pretrain.alpha=0", "pretrain.alpha"),
+        ("pretrain.gamma=1.5", "pretrain.gamma"),
+        ("pretrain.epsilon_start=2", "pretrain.epsilon_start"),
+        ("pretrain.episodes=0", "pretrain.episodes"),
+        ("sampling.episodes=0", "sampling.episodes"),
+        ("sampling.tau=0", "sampling.tau"),
+        ("sampling.laplace=0", "sampling.laplace"),
+        ("sampling.laplace=-1", "sampling.laplace"),
+        ("deploy.intervals=5000", "deploy.intervals"),
+        ("deploy.thresholds=[0.5, 1.5]", "deploy.thresholds[1]"),
+        (
+            "deploy.kappa_decay={kind=\"exponential\", rate=2.0}",
+            "deploy.kappa_decay.rate",
+        ),
+        ("task.door_open_prob=2", "task.door_open_prob"),
+        ("task.human_slow_step_prob=-3", "task.human_slow_step_prob"),
+        ("task.max_steps=0", "task.max_steps"),
+        ("task.distance_noise_sigma=inf", "task.distance_noise_sigma"),
+        ("task.rewards.goal=1e300", "task.rewards.goal"),
+        ("task.rewards.step=nan", "task.rewards.step"),
+        ("trials=1000000000", "trials"),
+        ("prior.11=1e308", "prior"),
+    ];
+    for (set, needle) in nav {
+        let mut c = sweep(NAV, &["--set", "deploy.episodes=4000"], &out, &store);
+        c.args(["--set", set]);
+        if set.starts_with("prior") {
+            c.args(["--set", "prior.10=1e308"]);
+        }
+        let o = run(&mut c);
+        assert_one_line_error(&o, needle);
+        assert!(!out.exists(), "--set {set}: a results file was written");
+    }
+    let manip: &[(&str, &str)] = &[
+        ("task.human_improve_prob=1.5", "task.human_improve_prob"),
+        ("task.max_steps=0", "task.max_steps"),
+        ("task.max_empty_slots=7", "task.max_empty_slots"),
+        ("task.rewards.no_change=-inf", "task.rewards.no_change"),
+    ];
+    for (set, needle) in manip {
+        let mut c = sweep(MANIP, &[], &out, &store);
+        c.args(["--set", set]);
+        assert_one_line_error(&run(&mut c), needle);
+        assert!(!out.exists(), "--set {set}: a results file was written");
+    }
+    // `capfarm trial` reads grids the same way.
+    let o = run(capfarm().args([
+        "trial",
+        NAV,
+        "--config",
+        "0",
+        "--set",
+        "pretrain.epsilon_start=2",
+    ]));
+    assert_one_line_error(&o, "pretrain.epsilon_start");
+}
+
+#[test]
+fn a_huge_bootstrap_count_is_refused_not_overflowed() {
+    let dir = scratch("rel-bootstrap");
+    let out = dir.join("t.h5");
+    ok(&mut sweep(NAV, TINY, &out, &dir.join("p.zarr")));
+    let o = run(capfarm()
+        .arg("report")
+        .arg(&out)
+        .args(["--bootstrap", "1000000000000000"]));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(err.contains("0..=1000000"), "{err}");
+}
+
+// ---- item 1: a poisoned Redis changes nothing, stages included ---------
+
+fn test_redis() -> String {
+    let url = std::env::var("CAPFARM_TEST_REDIS_URL").expect(
+        "CAPFARM_TEST_REDIS_URL is not set: `eval \"$(bash scripts/redis-test-server.sh start)\"`",
+    );
+    let base = match url.rsplit_once('/') {
+        Some((head, db)) if db.chars().all(|c| c.is_ascii_digit()) && head.len() > 8 => head,
+        _ => url.trim_end_matches('/'),
+    };
+    format!("{base}/5")
+}
+
+fn redis_cli(url: &str, args: &[&str]) -> String {
+    let o = Command::new("redis-cli")
+        .args(["-u", url])
+        .args(args)
+        .output()
+        .expect("redis-cli runs");
+    assert!(o.status.success(), "redis-cli {args:?}");
+    String::from_utf8_lossy(&o.stdout).trim().to_string()
+}
+
+#[test]
+fn a_poisoned_redis_changes_no_result_and_no_stage() {
+    let dir = scratch("rel-poison");
+    let url = test_redis();
+    redis_cli(&url, &["FLUSHDB"]);
+    let reference = dir.join("memory.h5");
+    ok(&mut sweep(
+        MANIP,
+        MANIP_SMALL,
+        &reference,
+        &dir.join("a.zarr"),
+    ));
+    // Fill Redis, then rewrite every value as a well-formed candidate list
+    // with no plan in it (decodes; each of its plans is legal: there are
+    // none), as the campaign did.
+    ok(sweep(
+        MANIP,
+        MANIP_SMALL,
+        &dir.join("fill.h5"),
+        &dir.join("b.zarr"),
+    )
+    .args(["--plan-cache", &url]));
+    let keys = redis_cli(
+        &url,
+        &["--scan", "--pattern", "capfarm:plan:v*:manipulation:*"],
+    );
+    let keys: Vec<&str> = keys.lines().collect();
+    assert!(keys.len() > 100, "the sweep stored plans: {}", keys.len());
+    let mut cmds = String::new();
+    for k in &keys {
+        cmds.push_str(&format!("SET {k} \"\\x01\\x00\"\n"));
+    }
+    let mut cli = Command::new("redis-cli")
+        .args(["-u", &url])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::io::Write::write_all(cli.stdin.as_mut().unwrap(), cmds.as_bytes()).unwrap();
+    drop(cli.stdin.take());
+    assert!(cli.wait().unwrap().success());
+    assert_eq!(
+        Command::new("redis-cli")
+            .args(["-u", &url, "GET", keys[0]])
+            .output()
+            .unwrap()
+            .stdout,
+        b"\x01\x00\n"
+    );
+    // A Redis-backed sweep on an empty stage store: stages and units both
+    // go through the poisoned values.
+    let store = dir.join("c.zarr");
+    let poisoned = dir.join("poisoned.h5");
+    ok(sweep(MANIP, MANIP_SMALL, &poisoned, &store).args(["--plan-cache", &url]));
+    assert!(
+        bits(&poisoned) == bits(&reference),
+        "a poisoned Redis changed results"
+    );
+    let rejected = match ResultsFile::open(&poisoned)
+        .unwrap()
+        .root_attribute("plan_cache_rejected")
+    {
+        Some(capfarm_results::store::AttrValue::U64(v)) => v,
+        other => panic!("plan_cache_rejected is {other:?}"),
+    };
+    assert!(rejected > 0, "the poisoned entries were not counted");
+    // The stages it stored are right: a memory sweep on that store, Redis
+    // flushed, gives the reference too.
+    redis_cli(&url, &["FLUSHDB"]);
+    let after = dir.join("after.h5");
+    ok(&mut sweep(MANIP, MANIP_SMALL, &after, &store));
+    assert!(
+        bits(&after) == bits(&reference),
+        "a poisoned stage entered the store"
+    );
+}
+
+// ---- item 4: a stopped worker is killed, replaced, its units re-run ----
+
+#[test]
+fn a_stopped_worker_is_detected_replaced_and_its_units_rerun() {
+    let (ref_out, store) = reference().clone();
+    let dir = scratch("rel-stopped");
+    let out = dir.join("s.h5");
+    let child = sweep(NAV, SMALL, &out, &store)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once units are being written, stop one worker for good.
+    let t = Instant::now();
+    while !std::fs::metadata(sibling(&out, ".journal")).is_ok_and(|m| m.len() > 24) {
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "no unit was written"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let victim = children(child.id())[0];
+    signal(victim, "-STOP");
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("hung") && err.contains(&victim.to_string()),
+        "said so: {err}"
+    );
+    assert!(!alive(victim), "the stopped worker was not killed");
+    assert!(
+        bits(&out) == bits(&ref_out),
+        "results differ after a hung worker"
+    );
+}
+
+// ---- item 5: worker counts are bounded; shutdown leaves no process -----
+
+#[test]
+fn too_many_workers_are_refused_with_a_reason() {
+    let dir = scratch("rel-many");
+    let out = dir.join("m.h5");
+    let mut c = capfarm();
+    c.args(["sweep", NAV, "--workers", "1000", "--quiet"])
+        .args(TINY)
+        .arg("--out")
+        .arg(&out);
+    assert_one_line_error(&run(&mut c), "--workers 1000: at most");
+    assert!(!out.exists());
+}
+
+#[test]
+fn no_worker_outlives_the_coordinator_even_while_starting() {
+    let (_, store) = reference().clone();
+    let dir = scratch("rel-orphans");
+    let cores = std::thread::available_parallelism().unwrap().get();
+    let workers = (4 * cores).to_string();
+    for (i, sig) in ["-TERM", "-KILL"].into_iter().enumerate() {
+        let out = dir.join(format!("o{i}.h5"));
+        let mut c = capfarm();
+        c.args(["sweep", NAV, "--quiet", "--workers", &workers])
+            .args(SMALL)
+            .arg("--out")
+            .arg(&out)
+            .arg("--store")
+            .arg(&store)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        let mut child = c.spawn().unwrap();
+        // Signal as soon as the workers exist (most are still attaching).
+        let t = Instant::now();
+        let kids = loop {
+            let k = children(child.id());
+            if !k.is_empty() {
+                std::thread::sleep(Duration::from_millis(30));
+                break children(child.id());
+            }
+            assert!(t.elapsed() < Duration::from_secs(60), "no workers appeared");
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        signal(child.id(), sig);
+        let t = Instant::now();
+        while child.try_wait().unwrap().is_none() {
+            // Not a speed goal: before the fix each late worker cost 5 s
+            // in turn; this only catches a coordinator that hangs.
+            assert!(
+                t.elapsed() < Duration::from_secs(30),
+                "{sig}: the coordinator hangs"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let t = Instant::now();
+        while kids.iter().any(|&k| alive(k)) {
+            assert!(
+                t.elapsed() < Duration::from_secs(5),
+                "{sig}: workers outlived the coordinator: {:?}",
+                kids.iter().filter(|&&k| alive(k)).collect::<Vec<_>>()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+// ---- item 2: --fresh never discards this grid's results ---------------
+
+#[test]
+fn fresh_on_a_file_of_the_same_grid_is_refused_and_keeps_it() {
+    let dir = scratch("rel-fresh");
+    let (out, store) = (dir.join("f.h5"), dir.join("p.zarr"));
+    ok(&mut sweep(NAV, TINY, &out, &store));
+    let before = std::fs::read(&out).unwrap();
+    let o = run(sweep(NAV, TINY, &out, &store).arg("--fresh"));
+    assert_one_line_error(&o, "already holds this grid's results");
+    assert_eq!(std::fs::read(&out).unwrap(), before, "the file changed");
+    // --fresh still replaces a file of another grid.
+    ok(sweep(NAV, TINY, &out, &store).args(["--fresh", "--set", "seed=7"]));
+}
+
+// ---- item 8: the Redis password is never printed nor shared ------------
+
+#[test]
+fn the_redis_password_stays_out_of_output_and_shared_memory() {
+    let dir = scratch("rel-password");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let password = "s3cr/et-pw";
+    let mut server = Command::new("redis-server")
+        .args([
+            "--port",
+            &port.to_string(),
+            "--bind",
+            "127.0.0.1",
+            "--save",
+            "",
+        ])
+        .args(["--appendonly", "no", "--requirepass", password])
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("redis-server starts");
+    let t = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(t.elapsed() < Duration::from_secs(5));
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // A raw `/` in the password: the URL does not parse; the error must
+    // not show the password (redaction used to stop at the first `/`).
+    let raw = format!("redis://:{password}@127.0.0.1:{port}/0");
+    let o = run(
+        sweep(MANIP, MANIP_SMALL, &dir.join("x.h5"), &dir.join("p.zarr"))
+            .args(["--plan-cache", &raw]),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("s3cr"), "the password leaked: {err}");
+    // Percent-encoded it works; SIGKILL the sweep while it runs and read
+    // every shared-memory segment it leaves.
+    let url = format!("redis://:s3cr%2Fet-pw@127.0.0.1:{port}/0");
+    let out = dir.join("p.h5");
+    let before: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    let mut child = sweep(MANIP, MANIP_SMALL, &out, &dir.join("p.zarr"))
+        .args(["--plan-cache", &url])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while !std::fs::metadata(sibling(&out, ".journal")).is_ok_and(|m| m.len() > 24) {
+        assert!(child.try_wait().unwrap().is_none(), "the sweep ended early");
+        assert!(t.elapsed() < Duration::from_secs(120));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    signal(child.id(), "-KILL");
+    let o = child.wait_with_output().unwrap();
+    let mut leaked = Vec::new();
+    for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+        if before.contains(&e.path()) {
+            continue;
+        }
+        if let Ok(bytes) = std::fs::read(e.path()) {
+            if bytes.windows(4).any(|w| w == b"s3cr") {
+                leaked.push(e.path());
+            }
+        }
+    }
+    assert!(
+        leaked.is_empty(),
+        "the password is in shared memory: {leaked:?}"
+    );
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("s3cr"));
+    // Resumed to the end (not quiet), the output shows no password either.
+    let o = ok(capfarm()
+        .args(["sweep", MANIP, "--workers", "2", "--plan-cache", &url])
+        .args(MANIP_SMALL)
+        .arg("--out")
+        .arg(&out)
+        .arg("--store")
+        .arg(dir.join("p.zarr")));
+    let _ = server.kill();
+    let _ = server.wait();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("redis://:***@"), "{err}");
+    assert!(!err.contains("s3cr") && !err.contains("et-pw"), "{err}");
+    match ResultsFile::open(&out)
+        .unwrap()
+        .root_attribute("plan_cache")
+    {
+        Some(capfarm_results::store::AttrValue::Str(s)) => assert!(!s.contains("s3cr"), "{s}"),
+        other => panic!("plan_cache attribute {other:?}"),
+    }
+}
+
+// ---- item 9: a symlinked --out writes and locks the real file ----------
+
+#[test]
+fn a_symlinked_out_writes_and_locks_its_target() {
+    let (_, store) = reference().clone();
+    let dir = scratch("rel-symlink");
+    let target = dir.join("real.h5");
+    let link = dir.join("link.h5");
+    std::os::unix::fs::symlink("real.h5", &link).unwrap();
+    ok(&mut sweep(NAV, TINY, &link, &store));
+    assert!(
+        std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink(),
+        "the link was replaced by a file"
+    );
+    ResultsFile::open(&target).expect("the target holds the results");
+    // Two sweeps into the same file, one through the link: one is refused.
+    let target2 = dir.join("real2.h5");
+    let link2 = dir.join("link2.h5");
+    std::os::unix::fs::symlink(&target2, &link2).unwrap();
+    let mut first = sweep(NAV, SMALL, &target2, &store)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while !sibling(&target2, ".lock").exists() {
+        assert!(t.elapsed() < Duration::from_secs(60));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let o = run(&mut sweep(NAV, SMALL, &link2, &store));
+    let still = first.try_wait().unwrap().is_none();
+    assert!(first.wait().unwrap().success());
+    if still {
+        assert_one_line_error(&o, "real2.h5");
+    }
+    assert!(std::fs::symlink_metadata(&link2)
+        .unwrap()
+        .file_type()
+        .is_symlink());
+}
+
+// ---- items 6 and 10: a full /dev/shm and a full disk, in a private mount
+// namespace with small tmpfs mounts -----------------------------------------
+
+fn in_namespace(script: &str) -> std::process::Output {
+    Command::new("unshare")
+        .args(["-m", "--propagation", "private", "bash", "-c", script])
+        .current_dir(repo())
+        .output()
+        .expect("unshare runs (needs root)")
+}
+
+#[test]
+fn a_nearly_full_dev_shm_is_one_line_and_leaves_no_file() {
+    let (_, store) = reference().clone();
+    let dir = scratch("rel-shm");
+    let out = dir.join("shm.h5");
+    let script = format!(
+        "set -e; mount -t tmpfs -o size=8m tmpfs /dev/shm; head -c 7500000 /dev/zero > /dev/shm/filler; \
+         exec {} sweep {NAV} --workers 2 --quiet {} --out {} --store {}",
+        env!("CARGO_BIN_EXE_capfarm"),
+        TINY.join(" "),
+        out.display(),
+        store.display()
+    );
+    let o = in_namespace(&script);
+    assert_ne!(o.status.code(), Some(135), "SIGBUS");
+    assert_one_line_error(&o, "/dev/shm has");
+    for ext in ["", ".journal", ".lock"] {
+        assert!(!sibling(&out, ext).exists(), "{ext} left behind");
+    }
+    // The corrected command (enough space) is not refused as another grid.
+    ok(&mut sweep(NAV, TINY, &out, &store));
+}
+
+#[test]
+fn a_full_disk_says_no_space_and_how_to_resume() {
+    let (_, store) = reference().clone();
+    let dir = scratch("rel-disk");
+    let mnt = dir.join("mnt");
+    std::fs::create_dir_all(&mnt).unwrap();
+    let out = mnt.join("full.h5");
+    let script = format!(
+        "set -e; mount -t tmpfs -o size=600k tmpfs {}; \
+         {} sweep {NAV} --workers 2 --quiet {} --out {} --store {} 2>&1 >/dev/null | tail -1; exit ${{PIPESTATUS[0]}}",
+        mnt.display(),
+        env!("CARGO_BIN_EXE_capfarm"),
+        SMALL.join(" "),
+        out.display(),
+        store.display()
+    );
+    let o = in_namespace(&script);
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(!o.status.success(), "the sweep fitted in 600 KiB: {msg}");
+    assert!(msg.contains("no space left"), "{msg}");
+    assert!(msg.contains("capfarm resume"), "{msg}");
+    assert!(!msg.contains("panicked"), "{msg}");
+}
+
+// ---- item 11: litter of killed runs is cleared ---------------------------
+
+#[test]
+fn litter_of_dead_runs_is_removed() {
+    let (_, store) = reference().clone();
+    let dir = scratch("rel-litter");
+    // A pid that no longer runs.
+    let mut gone = Command::new("true").spawn().unwrap();
+    let dead = gone.id();
+    gone.wait().unwrap();
+    let tmp = dir.join("tmp");
+    std::fs::create_dir_all(tmp.join(format!("capfarm-plan-stats-{dead}-0"))).unwrap();
+    let live = tmp.join(format!("capfarm-plan-stats-{}-0", std::process::id()));
+    std::fs::create_dir_all(&live).unwrap();
+    let store2 = dir.join("s.zarr");
+    ok(&mut sweep(NAV, TINY, &dir.join("a.h5"), &store2));
+    let stale_json = store2.join(format!(".tmp-zarr.json-{dead}-0-1"));
+    std::fs::write(&stale_json, b"{").unwrap();
+    let stale_kind = store2
+        .join("pretrain")
+        .join(format!(".tmp-zarr.json-{dead}-0-2"));
+    std::fs::write(&stale_kind, b"{").unwrap();
+    ok(sweep(MANIP, MANIP_SMALL, &dir.join("m.h5"), &store2).env("TMPDIR", &tmp));
+    assert!(!tmp.join(format!("capfarm-plan-stats-{dead}-0")).exists());
+    assert!(live.exists(), "a live process's directory was removed");
+    assert!(
+        !stale_json.exists() && !stale_kind.exists(),
+        "stale temporary zarr.json kept"
+    );
+    let _ = store;
+}
+
+// ---- the fault-injection soak, sized for CI -------------------------------
+
+#[test]
+fn random_sigkills_of_the_coordinator_then_resume_are_bit_identical() {
+    let o = ok(capfarm().args(["bench", "soak", "--kills", "8", "--soak-seed", "12"]));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("8 SIGKILLs") && text.contains("bit-identical"),
+        "{text}"
+    );
+}
