@@ -340,6 +340,10 @@ fn redis_killed_mid_sweep_changes_nothing() {
         warnings <= 3,
         "each process warns once (2 workers + respawns at most): {stderr}"
     );
+    assert!(
+        !stderr.contains('\u{1b}'),
+        "colour codes in warnings written to a pipe: {stderr:?}"
+    );
     assert_same(&reference, &out);
 }
 
