@@ -27,6 +27,10 @@ pub enum Target {
     /// projected grid wall times (feature `dqn`).
     #[cfg(feature = "dqn")]
     Dqn,
+    /// Fault injection: a sweep SIGKILLed `--kills` times at random
+    /// moments (stages and checkpoints included) and resumed; the results
+    /// must equal an uninterrupted sweep bit for bit.
+    Soak,
 }
 
 /// Arguments of `capfarm bench`.
@@ -54,7 +58,18 @@ pub struct BenchArgs {
     #[cfg(feature = "dqn")]
     #[command(flatten)]
     dqn: super::bench_dqn::DqnBenchArgs,
+    #[command(flatten)]
+    soak: super::bench_soak::SoakArgs,
 }
+
+/// The soak's schedule when no `--set` is given: all 108 navigation
+/// configurations, 4 trials, short stages (a few seconds per sweep).
+const SOAK_SETS: &[&str] = &[
+    "trials=4",
+    "deploy.episodes=4000",
+    "pretrain.episodes=30000",
+    "sampling.episodes=3000",
+];
 
 /// Runs `capfarm bench`.
 pub fn run(a: &BenchArgs) -> Result<()> {
@@ -64,6 +79,14 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         Target::PlanCache => super::bench_plan_cache::run(&a.grid, &a.sets, None, a.json),
         #[cfg(feature = "dqn")]
         Target::Dqn => super::bench_dqn::run(&a.grid, &a.sets, a.json, &a.dqn),
+        Target::Soak => {
+            let sets: Vec<String> = if a.sets.is_empty() {
+                SOAK_SETS.iter().map(|s| s.to_string()).collect()
+            } else {
+                a.sets.clone()
+            };
+            super::bench_soak::run(&a.grid, &sets, &a.soak, a.json)
+        }
     }
 }
 
