@@ -27,8 +27,9 @@ fn every_family_renders_png_and_svg() {
         .unwrap_or_else(|| dir.path().join("figures"));
     let files = plot_all(&sweep, &out, &[ImageFormat::Png, ImageFormat::Svg]).unwrap();
     // 3 estimators × (precision_recall, accuracy_hamming, return_steps,
-    // 3 belief figures), each as PNG and SVG.
-    assert_eq!(files.len(), 3 * 6 * 2);
+    // 3 belief figures), plus the early beliefs (Figs. 5.20, 5.21), each as
+    // PNG and SVG.
+    assert_eq!(files.len(), (3 * 6 + 1) * 2);
     for family in [
         "precision_recall_",
         "accuracy_hamming_",
