@@ -255,9 +255,16 @@ impl PretrainParams {
 }
 
 impl SamplingParams {
-    /// Checks every value against its declared range.
-    pub fn validate(&self) -> Result<(), String> {
-        check_int("sampling.episodes", self.episodes, 1, MAX_STAGE_EPISODES)?;
+    /// Checks every value against its declared range. `needed`: whether
+    /// an estimator of the grid reads the sampled distributions; if none
+    /// does, `episodes = 0` (no sampling stage) is valid too.
+    pub fn validate(&self, needed: bool) -> Result<(), String> {
+        if needed && self.episodes == 0 {
+            return Err(format!(
+                "sampling.episodes = 0 (no sampling stage), but the estimators `action` and `state_policy` need sampled distributions: use 1 to {MAX_STAGE_EPISODES}"
+            ));
+        }
+        check_int("sampling.episodes", self.episodes, 0, MAX_STAGE_EPISODES)?;
         check("sampling.tau", self.tau, TAU)?;
         // α = 0 would give unseen actions probability 0 (log −∞).
         check(

@@ -268,10 +268,9 @@ impl Grid {
         validate_deploy(&deploy, n).map_err(|e| anyhow::anyhow!("{f}: deploy.{e}"))?;
         // Declared ranges (docs/reliability.md). A DQN grid's own
         // parameters are checked by its loader (grid/dqn.rs).
-        if let Algo::Q { pretrain, sampling } = &algo {
+        if let Algo::Q { pretrain, .. } = &algo {
             pretrain
                 .validate()
-                .and_then(|_| sampling.validate())
                 .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
         }
         deploy.validate(n).map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
@@ -306,6 +305,15 @@ impl Grid {
             expand(&axes, &capabilities).map_err(|e| anyhow::anyhow!("{f}: grid: {e}"))?;
         if algorithm == "dqn" {
             dqn::check_estimators(&configs).map_err(|e| anyhow::anyhow!("{f}: grid.{e}"))?;
+        }
+        if let Algo::Q { sampling, .. } = &algo {
+            // `sampling.episodes = 0` is "no sampling stage" (thesis §5.4.8:
+            // EST-Policy needs only π*); it is valid only where no
+            // estimator reads the sampled distributions.
+            let needs = configs.iter().any(|c| c.estimator != Estimator::Policy);
+            sampling
+                .validate(needs)
+                .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
         }
         if let Some(expect) = table.get("expect_configs") {
             let expect = expect
