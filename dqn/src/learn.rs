@@ -98,8 +98,11 @@ pub fn epsilon(p: &DqnParams, step: u64, total: u64) -> f64 {
     if p.exploration_fraction <= 0.0 || progress > p.exploration_fraction {
         return p.exploration_final_eps;
     }
-    p.exploration_initial_eps
-        + progress * (p.exploration_final_eps - p.exploration_initial_eps) / p.exploration_fraction
+    let (start, end) = (p.exploration_initial_eps, p.exploration_final_eps);
+    // Clamped: rounding must not step outside [end, start] (e.g. −1e-16 at
+    // exactly `exploration_fraction`, a probability no sampler accepts).
+    (start + progress * (end - start) / p.exploration_fraction)
+        .clamp(start.min(end), start.max(end))
 }
 
 /// The TD target `y = r + γ·(1 − terminated)·max_a' Q⁻(s', a')`; `next_q`
@@ -349,6 +352,11 @@ mod tests {
         };
         assert!((epsilon(&sb3, 5, 100) - 0.525).abs() < 1e-12);
         assert_eq!(epsilon(&sb3, 11, 100), 0.05);
+        // Manipulation: 0.8 → 0 over 80 %; at exactly 80 % the unclamped
+        // value is −1.1e-16.
+        let m = DqnParams::manipulation();
+        assert_eq!(epsilon(&m, 800, 1000), 0.0);
+        assert!((0..=1000).all(|t| (0.0..=0.8).contains(&epsilon(&m, t, 1000))));
     }
 
     #[test]

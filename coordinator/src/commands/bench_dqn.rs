@@ -43,6 +43,9 @@ pub struct DqnBenchArgs {
     /// Deployment steps measured, manipulation.
     #[arg(long, default_value_t = 600)]
     pub manip_steps: u64,
+    /// Updates after which bf16 and fp32 Q-values are compared.
+    #[arg(long, default_value_t = 100)]
+    pub compare_updates: u64,
     /// The grid whose manipulation task is used.
     #[arg(long, default_value = "configs/manipulation_q.toml")]
     pub manip_grid: PathBuf,
@@ -119,34 +122,7 @@ fn measure<E: Env>(
     let mut rates = serde_json::Map::new();
     for precision in [Precision::F32, Precision::Bf16] {
         capfarm_dqn::tch::set_num_threads(a.threads);
-        // No updates while filling; `update` is then called directly.
-        let p = DqnParams {
-            precision,
-            learning_starts: u64::MAX,
-            ..c.learner.clone()
-        };
-        let mut l = Learner::new(&shape, &p, &init_weights(&shape, 7), per, 3);
-        let mut s = c.env.reset(Some(5));
-        // Fill the replay buffer with real transitions (random actions).
-        for i in 0..5_000u64 {
-            let act = (splitmix64(i) % c.env.n_actions() as u64) as usize;
-            let st = c.env.step(act);
-            l.observe(
-                &c.env,
-                Transition {
-                    obs: s as u32,
-                    action: act as u8,
-                    reward: st.reward,
-                    next_obs: st.obs as u32,
-                    terminated: st.terminated,
-                },
-            );
-            s = if st.terminated || st.truncated {
-                c.env.reset(None)
-            } else {
-                st.obs
-            };
-        }
+        let mut l = filled(&mut c.env, &shape, &c.learner, precision, per);
         for _ in 0..3 {
             l.update(&c.env); // warm-up
         }
@@ -175,6 +151,34 @@ fn measure<E: Env>(
         }
         rates.insert(key.into(), json!(best));
     }
+    // The numeric difference of bf16: the same start, the same minibatches
+    // (same seed, same buffer), `compare_updates` updates each, then
+    // max |ΔQ| over every state and action, and max |Q| for scale.
+    capfarm_dqn::tch::set_num_threads(1);
+    let mut qs = Vec::new();
+    for precision in [Precision::F32, Precision::Bf16] {
+        let mut l = filled(&mut c.env, &shape, &c.learner, precision, per);
+        for _ in 0..a.compare_updates {
+            l.update(&c.env);
+        }
+        qs.push(q_table(&shape, &l.weights(), &c.env));
+    }
+    let max_dq = qs[0]
+        .iter()
+        .zip(&qs[1])
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
+    let max_q = qs[0].iter().map(|x| x.abs()).fold(0f32, f32::max);
+    if !json_out {
+        println!(
+            "{:<13} bf16 vs fp32 after {} updates: max |ΔQ| = {:.3e} (max |Q| = {:.3e})",
+            c.name, a.compare_updates, max_dq, max_q
+        );
+    }
+    rates.insert(
+        "bf16_max_abs_dq".into(),
+        json!({ "updates": a.compare_updates, "max_abs_dq": max_dq, "max_abs_q": max_q }),
+    );
     // A deployment trial, one thread, on tables made from untrained nets
     // (their values do not change the work done per step).
     let dims = TableDims {
@@ -251,4 +255,43 @@ fn measure<E: Env>(
         }),
     );
     Ok(Value::Object(rates))
+}
+
+/// A learner from fixed weights whose replay buffer holds the same 5,000
+/// real transitions (random actions, the environment seeded) every time.
+fn filled<E: Env>(
+    env: &mut E,
+    shape: &NetShape,
+    learner: &DqnParams,
+    precision: Precision,
+    per: usize,
+) -> Learner {
+    // No updates while filling; `update` is then called directly.
+    let p = DqnParams {
+        precision,
+        learning_starts: u64::MAX,
+        ..learner.clone()
+    };
+    let mut l = Learner::new(shape, &p, &init_weights(shape, 7), per, 3);
+    let mut s = env.reset(Some(5));
+    for i in 0..5_000u64 {
+        let act = (splitmix64(i) % env.n_actions() as u64) as usize;
+        let st = env.step(act);
+        l.observe(
+            env,
+            Transition {
+                obs: s as u32,
+                action: act as u8,
+                reward: st.reward,
+                next_obs: st.obs as u32,
+                terminated: st.terminated,
+            },
+        );
+        s = if st.terminated || st.truncated {
+            env.reset(None)
+        } else {
+            st.obs
+        };
+    }
+    l
 }
