@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 /// The one line a build without the `dqn` feature answers a DQN plan with.
-pub const NO_DQN: &str = "this capfarm was built without DQN: build it with the `dqn` cargo feature (`bash scripts/setup-torch.sh`, then `cargo build --release --features dqn`; docs/dqn-farm.md)";
+pub const NO_DQN: &str = "this capfarm was built without DQN: build it with the `dqn` cargo feature (`eval \"$(bash scripts/setup-torch.sh --env)\"`, then `cargo build --release --features dqn`; docs/dqn-farm.md)";
 
 /// Entries of the in-process plan-cache tier: the whole key space (4096
 /// layouts × 2 perceptions × 16 questions), so a long-lived process never
