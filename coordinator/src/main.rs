@@ -40,6 +40,33 @@ enum Command {
     Plot(capfarm_results::cli::PlotArgs),
     /// Differences of means between two results files.
     Compare(capfarm_results::cli::CompareArgs),
+    /// What a results file holds: grid, units done, version, parameters.
+    Info(InfoArgs),
+    /// Every results file of a directory: grid, completion, size.
+    Ls(LsArgs),
+}
+
+#[derive(clap::Args)]
+struct InfoArgs {
+    /// The results file.
+    file: std::path::PathBuf,
+}
+
+#[derive(clap::Args)]
+struct LsArgs {
+    /// The directory (default `runs`).
+    #[arg(default_value = "runs")]
+    dir: std::path::PathBuf,
+}
+
+/// Prints `text`, quiet on a closed pipe.
+fn print(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut so = std::io::stdout().lock();
+    match so.write_all(text.as_bytes()).and_then(|()| so.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
 }
 
 #[derive(clap::Args)]
@@ -66,6 +93,12 @@ fn main() -> ExitCode {
         Command::Report(a) => a.run().map_err(anyhow::Error::msg),
         Command::Plot(a) => a.run().map_err(anyhow::Error::msg),
         Command::Compare(a) => a.run().map_err(anyhow::Error::msg),
+        Command::Info(a) => capfarm_results::info::info(&a.file)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .and_then(|t| print(&t)),
+        Command::Ls(a) => capfarm_results::info::ls(&a.dir)
+            .map_err(anyhow::Error::msg)
+            .and_then(|t| print(&t)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -72,6 +72,9 @@ fn report_matches_the_datasets_and_plots_render() {
             let r = find(&format!("{config:04}"), "accuracy", serde_json::json!(x));
             assert_eq!(r["n"], 3);
             assert!((r["mean"].as_f64().unwrap() - m).abs() < 1e-9, "{r}");
+            // Accuracy lies in [0, 1]: the t interval is clipped to it
+            // (docs/reports.md).
+            let (lo, hi) = (lo.clamp(0.0, 1.0), hi.clamp(0.0, 1.0));
             if hi > lo {
                 assert!(
                     (r["ci_low"].as_f64().unwrap() - lo).abs() < 1e-6,
@@ -173,7 +176,7 @@ fn non_default_intervals_go_through_every_command() {
         .arg(&out)
         .args(["--by", "exploration"]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stdout).contains("final (x=9)"));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("final interval (x = 9 of 10)"));
 
     let figs = dir.join("figures");
     let o = run(capfarm().arg("plot").arg(&out).arg("--out").arg(&figs));
@@ -188,4 +191,46 @@ fn non_default_intervals_go_through_every_command() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rows: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(rows.len(), 108 * 8 * 11, "configs × metrics × (10 + final)");
+
+    let o = run(capfarm().arg("info").arg(&out));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("units done:    324 of 324 (100.0 %)"),
+        "{text}"
+    );
+    assert!(
+        text.contains(
+            "3 trials; 150 episodes (at most) per trial; 10 intervals; capabilities c_fast, c_open"
+        ),
+        "{text}"
+    );
+    assert!(text.contains("intervals = 10"), "the stored grid: {text}");
+    let o = run(capfarm().arg("ls").arg(&dir));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.lines().any(|l| l.starts_with("nav10.h5")
+            && l.contains("navigation_q")
+            && l.contains("324/324")),
+        "{text}"
+    );
+
+    // The tidy CSV loads in Python's csv module with the factors as columns.
+    let csv = dir.join("r.csv");
+    let o = run(capfarm()
+        .arg("report")
+        .arg(&out)
+        .args(["--format", "csv", "--metric", "accuracy", "--out"])
+        .arg(&csv));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let py = "import csv,sys\nrows=list(csv.DictReader(open(sys.argv[1])))\nassert {'task','algorithm','init_policy','true_capabilities','estimator','exploration','metric','interval','final','n','mean','ci_low','ci_high'} <= set(rows[0])\nassert len(rows)==108*10, len(rows)\nassert {r['exploration'] for r in rows}=={'rl','rlc','rlc_policy'}\nassert all(r['interval'].isdigit() for r in rows)\nassert sum(r['final']=='true' for r in rows)==108\nprint('ok', len(rows))\n";
+    let o = run(std::process::Command::new("python3")
+        .args(["-c", py])
+        .arg(&csv));
+    assert!(
+        o.status.success(),
+        "python3: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }

@@ -13,6 +13,7 @@
 pub mod store;
 
 pub mod cli;
+pub mod info;
 pub mod plot;
 pub mod report;
 pub mod stats;
