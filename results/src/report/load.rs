@@ -117,7 +117,13 @@ pub fn load_with(path: &Path, block_bytes: usize) -> Result<Sweep, String> {
     if !path.is_file() {
         return Err(format!("{shown}: no such file"));
     }
-    let file = ResultsFile::open(path).map_err(|e| e.to_string())?;
+    let file = ResultsFile::open(path).map_err(|e| match e {
+        StoreError::NotHdf5 { .. } => format!("{shown}: not an HDF5 file"),
+        StoreError::NotCapfarm { what, .. } => {
+            format!("{shown}: not a capfarm results file ({what})")
+        }
+        e => e.to_string(),
+    })?;
     let header = file.header().clone();
     if header.configs.is_empty() {
         return Err(format!(
