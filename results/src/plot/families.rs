@@ -295,20 +295,25 @@ pub fn all(sweep: &Sweep) -> Vec<Figure> {
             .map(|(e, c)| (e.to_string(), *c))
             .collect()
     };
-    let mut est_lines = colored(&[("rlc", BLACK), ("rlc_policy", RED)]);
-    if est_lines.is_empty() {
-        est_lines = expls
-            .iter()
-            .enumerate()
-            .map(|(i, e)| (e.clone(), PALETTE[i % PALETTE.len()]))
-            .collect();
-    }
-    let mut rl_lines = colored(&[("rl", BLACK), ("rlc", RED), ("rlc_policy", BLUE)]);
-    for (i, e) in expls.iter().enumerate() {
-        if !rl_lines.iter().any(|(x, _)| x == e) {
-            rl_lines.push((e.clone(), PALETTE[(i + 3) % PALETTE.len()]));
+    // One colour per exploration in every family (RL black, RLC blue,
+    // RLC-Policy red; others from the rest of the palette).
+    let colour_of = |e: &str| -> RGBColor {
+        match e {
+            "rl" => BLACK,
+            "rlc" => BLUE,
+            "rlc_policy" => RED,
+            _ => {
+                let i = expls.iter().position(|x| x == e).unwrap_or(0);
+                PALETTE[3 + i % 2]
+            }
         }
+    };
+    let mut est_lines: Vec<(String, RGBColor)> = colored(&[("rlc", BLUE), ("rlc_policy", RED)]);
+    if est_lines.is_empty() {
+        est_lines = expls.iter().map(|e| (e.clone(), colour_of(e))).collect();
     }
+    let rl_lines: Vec<(String, RGBColor)> =
+        expls.iter().map(|e| (e.clone(), colour_of(e))).collect();
     let mut figs = Vec::new();
     for est in values(sweep, "estimator") {
         figs.extend(by_init_figure(
@@ -340,4 +345,47 @@ pub fn all(sweep: &Sweep) -> Vec<Figure> {
         ));
     }
     figs
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::report::synth::{self, SynthSpec};
+
+    /// Every series of one exploration has the same colour in every figure
+    /// of every family, and two explorations never share one.
+    #[test]
+    fn one_colour_per_exploration_across_families() {
+        let dir = std::env::temp_dir().join(format!("results-colours-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("s.h5");
+        synth::write(&p, &SynthSpec::navigation(2, 40)).unwrap();
+        let sweep = crate::report::load(&p).unwrap();
+        let mut seen: Vec<(String, (u8, u8, u8))> = Vec::new();
+        let mut families = std::collections::BTreeSet::new();
+        for f in super::all(&sweep) {
+            for panel in &f.panels {
+                for s in &panel.series {
+                    let name = s.label.split(" (n=").next().unwrap().to_string();
+                    if !["RL", "RLC", "RLC-Policy"].contains(&name.as_str()) {
+                        continue;
+                    }
+                    families.insert(f.name.split('_').next().unwrap().to_string());
+                    let c = (s.color.0, s.color.1, s.color.2);
+                    match seen.iter().find(|(n, _)| *n == name) {
+                        Some((_, c0)) => assert_eq!(*c0, c, "{name} in {}", f.name),
+                        None => {
+                            assert!(
+                                seen.iter().all(|(_, c0)| *c0 != c),
+                                "{name} reuses a colour"
+                            );
+                            seen.push((name, c));
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(seen.len(), 3);
+        assert!(families.len() >= 3, "{families:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -203,16 +203,15 @@ fn draw_panel<DB: DrawingBackend>(
     Ok(())
 }
 
-/// A tick label with as many decimals as the axis range needs.
-fn tick(v: f64, range: f64) -> String {
-    let dec = if range >= 10.0 {
-        0
-    } else if range >= 2.0 {
-        1
-    } else if range >= 0.2 {
-        2
+/// A tick label with as many decimals as the axis range needs for ticks
+/// about a tenth of it apart to read differently (1.000 on every tick of
+/// a 0.9996–1.0 axis was the bug).
+pub(crate) fn tick(v: f64, range: f64) -> String {
+    let step = (range / 10.0).abs();
+    let dec = if step > 0.0 && step.is_finite() {
+        (-step.log10()).ceil().clamp(0.0, 8.0) as usize
     } else {
-        3
+        0
     };
     format!("{v:.dec$}")
 }
@@ -268,4 +267,32 @@ fn legend_corner(p: &Panel, (x0, x1): (f64, f64), (y0, y1): (f64, f64)) -> Serie
         }
     }
     best.1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tick;
+
+    /// Ticks a tenth of the range apart read differently, whatever the
+    /// range; wide ranges get no needless decimals.
+    #[test]
+    fn tick_labels_of_a_panel_are_distinct() {
+        for (lo, hi) in [
+            (0.9996, 1.0),
+            (0.995, 1.0),
+            (0.0, 1.0),
+            (-180.0, 40.0),
+            (6.9, 7.3),
+        ] {
+            let r = hi - lo;
+            let labels: Vec<String> = (0..=10)
+                .map(|i| tick(lo + r * i as f64 / 10.0, r))
+                .collect();
+            let mut d = labels.clone();
+            d.dedup();
+            assert_eq!(d.len(), labels.len(), "{lo}..{hi}: {labels:?}");
+        }
+        assert_eq!(tick(40.0, 220.0), "40");
+        assert_eq!(tick(0.5, 1.0), "0.5");
+    }
 }
