@@ -189,10 +189,14 @@ fn by_init_figure(
                 x_label: if episodes {
                     "Episode".into()
                 } else {
-                    "Learning progress (interval, 5 % each)".into()
+                    format!(
+                        "Learning progress (interval, {} % each)",
+                        100.0 / sweep.intervals as f64
+                    )
                 },
                 y_label: title_of(m).into(),
-                y_range: None,
+                // A bounded metric on its natural range [0, 1].
+                y_range: crate::report::table::bounds(m).map(|(lo, hi)| (lo - 0.02, hi + 0.02)),
                 series: lines,
             });
         }
@@ -385,6 +389,18 @@ mod tests {
             }
         }
         assert_eq!(seen.len(), 3);
+        // Bounded metrics on their natural range, in every family.
+        for f in super::all(&sweep) {
+            for panel in &f.panels {
+                if ["Precision", "Recall", "Accuracy"]
+                    .iter()
+                    .any(|m| panel.y_label.contains(m))
+                {
+                    let (lo, hi) = panel.y_range.expect("a fixed range");
+                    assert!(lo <= 0.0 && hi >= 1.0, "{}: {lo}..{hi}", panel.title);
+                }
+            }
+        }
         assert!(families.len() >= 3, "{families:?}");
         let _ = std::fs::remove_dir_all(&dir);
     }
