@@ -64,16 +64,35 @@ pub fn to_flat(params: &[Tensor]) -> Vec<f32> {
     out
 }
 
+/// The first layer is a dense one-hot product when `inputs ≤ DENSE_BELOW ×
+/// active features per state`, else a gather of `W₀`'s rows (measured:
+/// manipulation's 24 inputs with 6 active ran 0.7× plain PyTorch's dense
+/// product when gathered, docs/dqn.md).
+pub const DENSE_BELOW: i64 = 32;
+
 /// `Q(s, ·)` of a batch: `active` holds the `batch × per_state` active
 /// feature indices (row-major), the result is `[batch, actions]` in fp32.
 pub fn forward(params: &[Tensor], active: &Tensor, per_state: i64, precision: Precision) -> Tensor {
-    let mut h = params[0].index_select(0, active);
-    if per_state > 1 {
-        h = h
-            .view([-1, per_state, h.size()[1]])
-            .sum_dim_intlist(1, false, Kind::Float);
-    }
-    h += &params[1];
+    let inputs = params[0].size()[0];
+    let mut h =
+        if inputs <= DENSE_BELOW * per_state {
+            // Few inputs, several active (manipulation: 24, 6): the dense
+            // one-hot product is one small GEMM, cheaper than gathering and
+            // summing `per_state` rows of `W₀` per sample.
+            let batch = active.size()[0] / per_state;
+            let x = Tensor::zeros([batch, inputs], (Kind::Float, params[0].device()))
+                .scatter_value(1, &active.view([batch, per_state]), 1.0);
+            params[1].addmm(&x, &params[0])
+        } else {
+            let rows = params[0].index_select(0, active);
+            let rows = if per_state > 1 {
+                rows.view([-1, per_state, rows.size()[1]])
+                    .sum_dim_intlist(1, false, Kind::Float)
+            } else {
+                rows
+            };
+            rows + &params[1]
+        };
     for layer in params[2..].chunks(2) {
         h = h.relu();
         h = match precision {
@@ -152,6 +171,21 @@ mod tests {
         let dense = Tensor::from_slice(&[1f32, 0., 0., 1., 0., 0., 1., 0., 0., 1.]).view([2, 5]);
         let want = p[3].addmm(&p[1].addmm(&dense, &p[0]).relu(), &p[2]);
         assert_eq!(q.size(), [2, 2]);
+        let diff = f64::try_from((q - want).abs().max()).unwrap();
+        assert!(diff < 1e-6, "{diff}");
+        // 100 inputs, one active: the gathered path.
+        let s = NetShape {
+            inputs: 100,
+            hidden: vec![3],
+            outputs: 2,
+        };
+        let p = to_tensors(&s, &init_weights(&s, 4));
+        let q = forward(&p, &Tensor::from_slice(&[7i64, 42]), 1, Precision::F32);
+        let mut dense = vec![0f32; 200];
+        dense[7] = 1.0;
+        dense[100 + 42] = 1.0;
+        let dense = Tensor::from_slice(&dense).view([2, 100]);
+        let want = p[3].addmm(&p[1].addmm(&dense, &p[0]).relu(), &p[2]);
         let diff = f64::try_from((q - want).abs().max()).unwrap();
         assert!(diff < 1e-6, "{diff}");
     }
