@@ -1,17 +1,18 @@
 #!/usr/bin/env bash
-# The test command: installs what is missing, starts a throw-away
-# redis-server on a free loopback port for the plan-cache tests, runs every
-# test of the workspace, and stops the server again.
+# The test command: installs what is missing (Debian packages, Python's
+# zarr, and pip's torch for the DQN crate: scripts/setup-torch.sh), starts a
+# throw-away redis-server on a free loopback port for the plan-cache tests,
+# runs every test of the workspace with the DQN feature on, and stops the
+# server again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh --test
+# libtorch (≈ 8 min and 5.4 GB the first time; docs/dqn.md). One cargo
+# command with one feature set, so torch-sys builds once.
+eval "$(bash scripts/setup-torch.sh --env)"
 eval "$(bash scripts/redis-test-server.sh start)"
 trap 'bash scripts/redis-test-server.sh stop' EXIT
 echo "redis for tests: $CAPFARM_TEST_REDIS_URL" >&2
 # The test profile is optimised (opt-level 2, no LTO: see Cargo.toml), so
 # the long-running end-to-end tests are fast without a release build.
-cargo test --workspace "$@"
-# DQN (cargo feature `dqn`, libtorch from pip's torch): the farm's DQN tests
-# (grids, stages, determinism, resume, navigation_dqn_small's convergence).
-eval "$(bash scripts/setup-torch.sh --env)"
-cargo test -p capfarm --features dqn --test dqn_farm --test dqn_small "$@"
+cargo test --workspace --features capfarm/dqn "$@"

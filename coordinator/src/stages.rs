@@ -346,7 +346,7 @@ mod tests {
     fn keys(sets: &[&str]) -> StageKeys {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/manipulation_q.toml");
-        StageKeys::of(&Grid::load(&path, &sets).unwrap())
+        StageKeys::of(&Grid::load(&path, &sets).unwrap()).expect("a tabular grid has stage keys")
     }
 
     #[test]

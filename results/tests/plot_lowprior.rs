@@ -24,9 +24,9 @@ fn one_row_per_truth_first_50_then_the_rest_means_of_the_file() {
         .configs
         .iter()
         .find(|c| {
-            c.attrs.factor("estimator") == "policy"
-                && c.attrs.factor("init_policy") == "random"
-                && c.attrs.factor("exploration") == "rlc_policy"
+            c.meta.factor("estimator") == "policy"
+                && c.meta.factor("init_policy") == "random"
+                && c.meta.factor("exploration") == "rlc_policy"
         })
         .unwrap();
     let b: Vec<f32> = hdf5::File::open(&h5)

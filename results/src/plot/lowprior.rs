@@ -32,9 +32,9 @@ pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
     let n_caps = sweep.capabilities.len();
     let mut panels = Vec::new();
     for cfg in sweep.configs.iter().filter(|c| {
-        c.attrs.factor("estimator") == est
-            && c.attrs.factor("init_policy") == init
-            && c.attrs.factor("exploration") == ex
+        c.meta.factor("estimator") == est
+            && c.meta.factor("init_policy") == init
+            && c.meta.factor("exploration") == ex
     }) {
         let where_ = format!("/configs/{}/belief", cfg.key());
         let ds = file
@@ -47,7 +47,7 @@ pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
         let truth: Vec<String> = sweep
             .capabilities
             .iter()
-            .zip(cfg.attrs.caps_bits().chars())
+            .zip(cfg.meta.caps_bits().chars())
             .map(|(c, b)| format!("{c}={b}"))
             .collect();
         for (lo, hi) in RANGES {
@@ -93,7 +93,7 @@ pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
         name: format!("beliefs_early_{est}_{init}"),
         title: format!(
             "Early beliefs — {}, EST-Policy, RLC-Policy, initial random (Figs. 5.20, 5.21)",
-            sweep.grid
+            sweep.grid()
         ),
         cols: 2,
         panels,
