@@ -312,10 +312,25 @@ fn a_poisoned_redis_changes_no_result_and_no_stage() {
 
 #[test]
 fn a_stopped_worker_is_detected_replaced_and_its_units_rerun() {
-    let (ref_out, store) = reference().clone();
+    // Units ten times longer than SMALL's (the stages are the same, so they
+    // come from the reference's store): the sweep lasts long enough that
+    // the stopped worker surely holds units, whatever else the machine runs.
+    const LONG: &[&str] = &[
+        "--set",
+        "trials=4",
+        "--set",
+        "deploy.episodes=40000",
+        "--set",
+        "pretrain.episodes=30000",
+        "--set",
+        "sampling.episodes=3000",
+    ];
+    let (_, store) = reference().clone();
     let dir = scratch("rel-stopped");
+    let ref_out = dir.join("ref.h5");
+    ok(&mut sweep(NAV, LONG, &ref_out, &store));
     let out = dir.join("s.h5");
-    let child = sweep(NAV, SMALL, &out, &store)
+    let child = sweep(NAV, LONG, &out, &store)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()

@@ -273,7 +273,9 @@ impl Grid {
                 .validate()
                 .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
         }
-        deploy.validate(n).map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+        deploy
+            .validate(n)
+            .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
 
         let prior_map: BTreeMap<String, f64> = section(&table, "prior", path)?;
         let mut prior = vec![f64::NAN; 1 << n];
