@@ -9,6 +9,9 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh --test
 # libtorch (≈ 8 min and 5.4 GB the first time; docs/dqn.md). One cargo
 # command with one feature set, so torch-sys builds once.
+# The torch venv's python goes first on PATH; the Zarr-interoperability
+# test keeps the python that setup.sh gave zarr-python.
+export CAPFARM_PYTHON="${CAPFARM_PYTHON:-$(command -v python3)}"
 eval "$(bash scripts/setup-torch.sh --env)"
 eval "$(bash scripts/redis-test-server.sh start)"
 trap 'bash scripts/redis-test-server.sh stop' EXIT
