@@ -49,6 +49,17 @@ pub enum Algo {
     Dqn(DqnGrid),
 }
 
+impl Algo {
+    /// The stages' parameters of a tabular grid; `None` for DQN.
+    pub fn tabular(&self) -> Option<(&PretrainParams, &SamplingParams)> {
+        match self {
+            Algo::Q { pretrain, sampling } => Some((pretrain, sampling)),
+            #[cfg(feature = "dqn")]
+            Algo::Dqn(_) => None,
+        }
+    }
+}
+
 /// One deployment configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Configuration {
@@ -268,7 +279,7 @@ impl Grid {
         validate_deploy(&deploy, n).map_err(|e| anyhow::anyhow!("{f}: deploy.{e}"))?;
         // Declared ranges (docs/reliability.md). A DQN grid's own
         // parameters are checked by its loader (grid/dqn.rs).
-        if let Algo::Q { pretrain, .. } = &algo {
+        if let Some((pretrain, _)) = algo.tabular() {
             pretrain
                 .validate()
                 .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
@@ -308,7 +319,7 @@ impl Grid {
         if algorithm == "dqn" {
             dqn::check_estimators(&configs).map_err(|e| anyhow::anyhow!("{f}: grid.{e}"))?;
         }
-        if let Algo::Q { sampling, .. } = &algo {
+        if let Some((_, sampling)) = algo.tabular() {
             // `sampling.episodes = 0` is "no sampling stage" (thesis §5.4.8:
             // EST-Policy needs only π*); it is valid only where no
             // estimator reads the sampled distributions.
