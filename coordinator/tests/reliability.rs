@@ -101,23 +101,6 @@ fn alive(pid: u32) -> bool {
         .unwrap_or(false)
 }
 
-fn children(pid: u32) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
-            continue;
-        };
-        let after = &stat[stat.rfind(')').unwrap() + 2..];
-        if after.split(' ').nth(1).and_then(|x| x.parse().ok()) == Some(pid) {
-            out.push(p);
-        }
-    }
-    out
-}
-
 fn signal(pid: u32, sig: &str) {
     Command::new("kill")
         .args([sig, &pid.to_string()])

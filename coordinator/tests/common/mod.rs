@@ -65,3 +65,21 @@ pub fn assert_one_line_error(out: &Output, needle: &str) {
     );
     assert!(err.contains(needle), "`{needle}` not in: {err}");
 }
+
+/// The pids whose parent is `pid` (from /proc), e.g. a coordinator's workers.
+pub fn children(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) else {
+            continue;
+        };
+        let after = &stat[stat.rfind(')').unwrap() + 2..];
+        if after.split(' ').nth(1).and_then(|x| x.parse().ok()) == Some(pid) {
+            out.push(p);
+        }
+    }
+    out
+}
