@@ -293,15 +293,16 @@ fn a_poisoned_redis_changes_no_result_and_no_stage() {
 
 // ---- item 4: a stopped worker is killed, replaced, its units re-run ----
 
-// Flaky beside the other tests of this binary (passes alone; in two of
-// four full runs the sweep ended without a "hung" line): run it with
-// `cargo test -p capfarm --test reliability -- --ignored a_stopped_worker`.
+// Every worker is stopped, not one: under load one worker may still be
+// attaching when the other has written units, and a worker stopped before
+// it is ready holds no unit (the start timeout handles it) — the sweep
+// would then end without a hang to detect. With all of them stopped, the
+// ones holding units must be found hung, killed and replaced.
 #[test]
-#[ignore = "flaky when run in parallel with the other reliability tests; see the comment"]
 fn a_stopped_worker_is_detected_replaced_and_its_units_rerun() {
     // Units ten times longer than SMALL's (the stages are the same, so they
     // come from the reference's store): the sweep lasts long enough that
-    // the stopped worker surely holds units, whatever else the machine runs.
+    // the stopped workers surely hold units, whatever else the machine runs.
     const LONG: &[&str] = &[
         "--set",
         "trials=4",
@@ -322,7 +323,7 @@ fn a_stopped_worker_is_detected_replaced_and_its_units_rerun() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Once units are being written, stop one worker for good.
+    // Once units are being written, stop every worker for good.
     let t = Instant::now();
     while !std::fs::metadata(sibling(&out, ".journal")).is_ok_and(|m| m.len() > 24) {
         assert!(
@@ -331,16 +332,27 @@ fn a_stopped_worker_is_detected_replaced_and_its_units_rerun() {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
-    let victim = children(child.id())[0];
-    signal(victim, "-STOP");
+    let victims = children(child.id());
+    assert_eq!(victims.len(), 2, "two workers: {victims:?}");
+    for &v in &victims {
+        signal(v, "-STOP");
+    }
     let o = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    assert!(
-        err.contains("hung") && err.contains(&victim.to_string()),
-        "said so: {err}"
-    );
-    assert!(!alive(victim), "the stopped worker was not killed");
+    // The worker that wrote units was ready and is given more: it is hung.
+    let hung: Vec<u32> = victims
+        .iter()
+        .copied()
+        .filter(|v| {
+            err.lines()
+                .any(|l| l.contains(&format!("(pid {v})")) && l.contains("hung"))
+        })
+        .collect();
+    assert!(!hung.is_empty(), "no stopped worker was said hung: {err}");
+    for &v in &victims {
+        assert!(!alive(v), "the stopped worker {v} was not killed");
+    }
     assert!(
         bits(&out) == bits(&ref_out),
         "results differ after a hung worker"
