@@ -1,11 +1,10 @@
 //! The two-tier plan cache: in-process (bounded, sharded) in front of an
-//! optional Redis tier shared by every process of a sweep. It stores
-//! candidate lists, never choices, so results do not depend on it.
+//! optional shared tier (Redis, in the `capfarm-plan-redis` crate) used by
+//! every process of a sweep. It stores candidate lists, never choices, so
+//! results do not depend on it.
 
 use crate::codec;
-use crate::error::CacheError;
 use crate::plan::{compute, Plan, Query};
-use crate::redis_tier::RedisTier;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
@@ -65,11 +64,27 @@ struct Counters {
     rejected: AtomicU64,
 }
 
+/// A tier shared between processes, behind the in-process one: the plan
+/// cache's only I/O, implemented outside this crate (`capfarm-plan-redis`)
+/// so that the planner, the tasks and the method link no I/O. Values are
+/// [`codec`](crate::encode_value)-encoded candidate lists keyed by
+/// [`Query::code`]; whatever a tier returns is verified against the planner
+/// before use, so a tier can make lookups faster, never results different.
+pub trait SharedTier: Send {
+    /// The values stored for `codes`, in order (`None`: absent); `None`
+    /// overall when the tier is unavailable.
+    fn get_many(&mut self, codes: &[u32]) -> Option<Vec<Option<Vec<u8>>>>;
+    /// Stores the values; `false` when the tier is unavailable.
+    fn put_many(&mut self, entries: &[(u32, Vec<u8>)]) -> bool;
+    /// Where the tier is, fit for output (no password).
+    fn describe(&self) -> String;
+}
+
 /// The plan cache. Cheap to share behind an `Arc`; safe across threads.
 pub struct PlanCache {
     shards: Vec<Mutex<HashMap<u32, Candidates>>>,
     per_shard: usize,
-    redis: Option<Mutex<RedisTier>>,
+    shared: Option<Mutex<Box<dyn SharedTier>>>,
     counters: Counters,
 }
 
@@ -77,7 +92,7 @@ impl std::fmt::Debug for PlanCache {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PlanCache")
             .field("local_capacity", &(self.per_shard * SHARDS))
-            .field("redis", &self.redis_url())
+            .field("shared", &self.shared_tier())
             .field("stats", &self.stats())
             .finish()
     }
@@ -89,27 +104,22 @@ impl PlanCache {
         PlanCache {
             shards: (0..SHARDS).map(|_| Mutex::new(HashMap::new())).collect(),
             per_shard: capacity.div_ceil(SHARDS),
-            redis: None,
+            shared: None,
             counters: Counters::default(),
         }
     }
 
-    /// Builds the cache of `settings`; with a Redis URL, connects now and
-    /// fails with a one-line error (password redacted) when it cannot.
-    /// `namespace` (the task name) separates tasks sharing one Redis.
-    pub fn connect(settings: &CacheSettings, namespace: &str) -> Result<Self, CacheError> {
-        let mut cache = Self::in_process(settings.local_capacity);
-        if let Some(url) = settings.redis_url.as_deref().filter(|u| !u.is_empty()) {
-            cache.redis = Some(Mutex::new(RedisTier::connect(url, namespace)?));
+    /// An in-process tier of `capacity` entries in front of `tier`.
+    pub fn with_shared(capacity: usize, tier: Box<dyn SharedTier>) -> Self {
+        PlanCache {
+            shared: Some(Mutex::new(tier)),
+            ..Self::in_process(capacity)
         }
-        Ok(cache)
     }
 
-    /// The Redis URL with its password redacted, if there is a Redis tier.
-    pub fn redis_url(&self) -> Option<String> {
-        self.redis
-            .as_ref()
-            .map(|r| lock(r).redacted_url().to_string())
+    /// Where the shared tier is (no password), if there is one.
+    pub fn shared_tier(&self) -> Option<String> {
+        self.shared.as_ref().map(|r| lock(r).describe())
     }
 
     /// The statistics so far.
@@ -131,17 +141,17 @@ impl PlanCache {
     }
 
     /// The candidates for `q`: exactly [`compute`]`(q)`, from whichever tier
-    /// has it. On an in-process miss with Redis, the whole family of `q` is
-    /// fetched in one `MGET`; absent or invalid entries are computed and
-    /// written back in one pipeline.
+    /// has it. On an in-process miss with a shared tier, the whole family
+    /// of `q` is fetched in one request; absent or invalid entries are
+    /// computed and written back in one more.
     pub fn candidates(&self, q: &Query) -> Candidates {
         let code = q.code();
         if let Some(c) = self.local_get(code) {
             self.counters.local_hits.fetch_add(1, Relaxed);
             return c;
         }
-        let found = match &self.redis {
-            Some(r) => self.lookup_redis(&mut lock(r), q),
+        let found = match &self.shared {
+            Some(r) => self.lookup_shared(&mut **lock(r), q),
             None => None,
         };
         found.unwrap_or_else(|| {
@@ -152,9 +162,10 @@ impl PlanCache {
         })
     }
 
-    /// Looks `q`'s family up in Redis, fills the local tier, repairs what is
-    /// missing or bad; `None` when `q` itself was not a valid hit.
-    fn lookup_redis(&self, r: &mut RedisTier, q: &Query) -> Option<Candidates> {
+    /// Looks `q`'s family up in the shared tier, fills the local tier,
+    /// repairs what is missing or bad; `None` when `q` itself was not a
+    /// valid hit.
+    fn lookup_shared(&self, r: &mut dyn SharedTier, q: &Query) -> Option<Candidates> {
         let family = q.family();
         let codes: Vec<u32> = family.iter().map(Query::code).collect();
         let values = r.get_many(&codes)?;
@@ -165,7 +176,7 @@ impl PlanCache {
                 Ok(plans) => Some(plans),
                 Err(why) => {
                     self.counters.rejected.fetch_add(1, Relaxed);
-                    tracing::debug!(code, why, "plan cache: rejected a Redis entry");
+                    tracing::debug!(code, why, "plan cache: rejected a shared-tier entry");
                     None
                 }
             });

@@ -3,7 +3,8 @@
 
 use capfarm_method::tables::TableDims;
 use capfarm_method::{run_trial, TablesView, TrialOutput, TrialSpec};
-use capfarm_planner::{CacheError, CacheSettings, CacheStats, PlanCache};
+use capfarm_plan_redis::CacheError;
+use capfarm_planner::{CacheSettings, CacheStats, PlanCache};
 use capfarm_tasks::task_def::{EnvPrototype, WithEnv};
 use capfarm_tasks::{Env, TaskDef};
 use serde::{Deserialize, Serialize};
@@ -110,7 +111,7 @@ impl PlanCacheChoice {
             url if url.starts_with("redis://") => Ok(PlanCacheChoice::Redis(url.to_string())),
             other => Err(format!(
                 "--plan-cache `{}`: expected off, memory or redis://[user:password@]host:port/db",
-                capfarm_planner::redact_url(other)
+                capfarm_plan_redis::redact_url(other)
             )),
         }
     }
@@ -121,7 +122,7 @@ impl PlanCacheChoice {
         match self {
             PlanCacheChoice::Off => "off".into(),
             PlanCacheChoice::Memory => "memory".into(),
-            PlanCacheChoice::Redis(url) => capfarm_planner::redact_url(url),
+            PlanCacheChoice::Redis(url) => capfarm_plan_redis::redact_url(url),
         }
     }
 
@@ -131,7 +132,7 @@ impl PlanCacheChoice {
     pub fn without_password(&self) -> (PlanCacheChoice, Option<String>) {
         match self {
             PlanCacheChoice::Redis(url) => {
-                let (bare, password) = capfarm_planner::split_password(url);
+                let (bare, password) = capfarm_plan_redis::split_password(url);
                 (PlanCacheChoice::Redis(bare), password)
             }
             other => (other.clone(), None),
@@ -143,7 +144,7 @@ impl PlanCacheChoice {
     pub fn with_password_from_env(&self) -> PlanCacheChoice {
         match (self, std::env::var(PASSWORD_ENV)) {
             (PlanCacheChoice::Redis(url), Ok(pw)) if !pw.is_empty() => {
-                PlanCacheChoice::Redis(capfarm_planner::with_password(url, &pw))
+                PlanCacheChoice::Redis(capfarm_plan_redis::with_password(url, &pw))
             }
             (other, _) => other.clone(),
         }
@@ -156,7 +157,7 @@ impl PlanCacheChoice {
         match self {
             PlanCacheChoice::Off => Ok(PlanCache::in_process(0)),
             PlanCacheChoice::Memory => Ok(PlanCache::in_process(DEFAULT_LOCAL_CAPACITY)),
-            PlanCacheChoice::Redis(url) => PlanCache::connect(
+            PlanCacheChoice::Redis(url) => capfarm_plan_redis::connect(
                 &CacheSettings {
                     redis_url: Some(url.clone()),
                     local_capacity: DEFAULT_LOCAL_CAPACITY,

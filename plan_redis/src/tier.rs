@@ -5,6 +5,7 @@
 
 use crate::error::CacheError;
 use crate::url::{redact, scrub};
+use capfarm_planner::SharedTier;
 use std::time::{Duration, Instant};
 
 /// Connect / read / write timeout of one Redis operation.
@@ -44,7 +45,7 @@ impl RedisTier {
             conn: None,
             url: url.to_string(),
             redacted,
-            prefix: format!("capfarm:plan:v{}:{namespace}:", crate::PLANNER_VERSION),
+            prefix: crate::key_prefix(namespace),
             backoff: BACKOFF_MIN,
             next_try: Instant::now(),
             warned: false,
@@ -54,11 +55,6 @@ impl RedisTier {
             reason,
         })?;
         Ok(tier)
-    }
-
-    /// The URL, password redacted.
-    pub(crate) fn redacted_url(&self) -> &str {
-        &self.redacted
     }
 
     fn open(&mut self) -> Result<(), String> {
@@ -113,10 +109,11 @@ impl RedisTier {
     fn key(&self, code: u32) -> String {
         format!("{}{code:08x}", self.prefix)
     }
+}
 
-    /// The values stored for `codes`, in order (`None`: absent); `None`
-    /// overall when Redis is unavailable.
-    pub(crate) fn get_many(&mut self, codes: &[u32]) -> Option<Vec<Option<Vec<u8>>>> {
+impl SharedTier for RedisTier {
+    /// One `MGET`; `None` while Redis is away.
+    fn get_many(&mut self, codes: &[u32]) -> Option<Vec<Option<Vec<u8>>>> {
         let keys: Vec<String> = codes.iter().map(|&c| self.key(c)).collect();
         let conn = self.conn()?;
         match redis::cmd("MGET")
@@ -132,9 +129,8 @@ impl RedisTier {
         }
     }
 
-    /// Stores the values, one pipelined round-trip; `false` when Redis is
-    /// unavailable.
-    pub(crate) fn put_many(&mut self, entries: &[(u32, Vec<u8>)]) -> bool {
+    /// One pipelined round-trip of `SET`s; `false` while Redis is away.
+    fn put_many(&mut self, entries: &[(u32, Vec<u8>)]) -> bool {
         if entries.is_empty() {
             return true;
         }
@@ -155,5 +151,10 @@ impl RedisTier {
                 false
             }
         }
+    }
+
+    /// The URL, password redacted.
+    fn describe(&self) -> String {
+        self.redacted.clone()
     }
 }

@@ -4,7 +4,7 @@
 //! two-process test and handy to inspect a shared Redis.
 
 use capfarm_planner::board::decode_index;
-use capfarm_planner::{CacheSettings, Command, Intent, Perception, PlanCache, Query};
+use capfarm_planner::{CacheSettings, Command, Intent, Perception, Query};
 use std::hash::{Hash, Hasher};
 
 fn main() {
@@ -21,7 +21,7 @@ fn main() {
         redis_url: Some(args[0].clone()),
         local_capacity: 1 << 17,
     };
-    let cache = match PlanCache::connect(&settings, &args[1]) {
+    let cache = match capfarm_plan_redis::connect(&settings, &args[1]) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("{e}");

@@ -46,13 +46,14 @@ fn main() {
                 redis_url: Some(url),
                 local_capacity: 0,
             };
-            let redis = PlanCache::connect(&settings, &ns).unwrap_or_else(|e| panic!("{e}"));
+            let redis =
+                capfarm_plan_redis::connect(&settings, &ns).unwrap_or_else(|e| panic!("{e}"));
             rate(&redis, &qs, 1);
             let s = redis.stats();
             let r = rate(&redis, &qs, 1);
             let hits = redis.stats().redis_hits - s.redis_hits;
             println!("Redis hit:      {r:>12.0} lookups/s  ({hits} of {} were Redis hits; one MGET of the query's family each)", qs.len());
-            let shared = PlanCache::connect(
+            let shared = capfarm_plan_redis::connect(
                 &CacheSettings {
                     local_capacity: 1 << 17,
                     ..settings

@@ -2,11 +2,11 @@
 //! `CAPFARM_TEST_REDIS_URL` (`bash scripts/redis-test-server.sh start`);
 //! fails, never skips, without it.
 
+use capfarm_plan_redis::{redis_key, CacheError};
 use capfarm_planner::board::{decode_index, is_valid, BLUE, EMPTY, ORANGE, RED};
 use capfarm_planner::plan::compute;
 use capfarm_planner::{
-    encode_value, redis_key, CacheError, CacheSettings, Command, Intent, Move, Perception, Plan,
-    PlanCache, Query,
+    encode_value, CacheSettings, Command, Intent, Move, Perception, Plan, Query,
 };
 use std::process::{Child, Command as Proc, Stdio};
 use std::time::{Duration, Instant};
@@ -54,7 +54,7 @@ fn hits_and_misses_are_counted_per_tier() {
         Command::Place(BLUE),
     );
     let q2 = q([RED, EMPTY, BLUE, EMPTY, EMPTY, ORANGE], Command::Swap(RED));
-    let a = PlanCache::connect(&settings(&url, 1024), &ns).unwrap();
+    let a = capfarm_plan_redis::connect(&settings(&url, 1024), &ns).unwrap();
     assert_eq!(*a.candidates(&q1), *compute(&q1));
     assert_eq!(*a.candidates(&q1), *compute(&q1));
     let s = a.stats();
@@ -64,7 +64,7 @@ fn hits_and_misses_are_counted_per_tier() {
         "{s:?}"
     );
 
-    let b = PlanCache::connect(&settings(&url, 1024), &ns).unwrap();
+    let b = capfarm_plan_redis::connect(&settings(&url, 1024), &ns).unwrap();
     assert_eq!(*b.candidates(&q1), *compute(&q1));
     assert_eq!(
         *b.candidates(&q2),
@@ -107,7 +107,7 @@ fn poisoned_entries_are_rejected_counted_and_overwritten() {
         .query(&mut con)
         .unwrap();
 
-    let cache = PlanCache::connect(&settings(&url, 1024), &ns).unwrap();
+    let cache = capfarm_plan_redis::connect(&settings(&url, 1024), &ns).unwrap();
     assert_eq!(*cache.candidates(&garbage), *compute(&garbage));
     assert_eq!(*cache.candidates(&illegal), *compute(&illegal));
     let s = cache.stats();
@@ -123,7 +123,7 @@ fn poisoned_entries_are_rejected_counted_and_overwritten() {
             "overwritten with the right list"
         );
     }
-    let again = PlanCache::connect(&settings(&url, 1024), &ns).unwrap();
+    let again = capfarm_plan_redis::connect(&settings(&url, 1024), &ns).unwrap();
     again.candidates(&garbage);
     again.candidates(&illegal);
     assert_eq!((again.stats().rejected, again.stats().redis_hits), (0, 2));
@@ -159,7 +159,7 @@ fn well_formed_but_incomplete_entries_are_rejected_and_replaced() {
             .query(&mut con)
             .unwrap();
     }
-    let cache = PlanCache::connect(&settings(&url, 1024), &ns).unwrap();
+    let cache = capfarm_plan_redis::connect(&settings(&url, 1024), &ns).unwrap();
     assert_eq!(*cache.candidates(&first_only), *compute(&first_only));
     assert_eq!(*cache.candidates(&empty), *compute(&empty));
     assert_eq!(cache.stats().rejected, 2, "{:?}", cache.stats());
@@ -241,7 +241,7 @@ fn redis_killed_mid_run_changes_nothing() {
     let server = Server::start();
     let private = format!("redis://127.0.0.1:{}/0", server.1);
     // No in-process tier: every lookup goes to Redis while it lives.
-    let cache = PlanCache::connect(&settings(&private, 0), "kill").unwrap();
+    let cache = capfarm_plan_redis::connect(&settings(&private, 0), "kill").unwrap();
     let layouts: Vec<_> = (0..4096)
         .map(decode_index)
         .filter(is_valid)
@@ -315,19 +315,19 @@ fn acl_user_works_and_the_password_never_shows() {
         Command::Place(BLUE),
     );
     {
-        let a = PlanCache::connect(&settings(&good, 64), &ns).unwrap();
+        let a = capfarm_plan_redis::connect(&settings(&good, 64), &ns).unwrap();
         a.candidates(&query);
-        let b = PlanCache::connect(&settings(&good, 64), &ns).unwrap();
+        let b = capfarm_plan_redis::connect(&settings(&good, 64), &ns).unwrap();
         assert_eq!(*b.candidates(&query), *compute(&query));
         assert_eq!(b.stats().redis_hits, 1);
-        let shown = format!("{:?} {:?}", b, b.redis_url());
+        let shown = format!("{:?} {:?}", b, b.shared_tier());
         assert!(
             !shown.contains(password) && shown.contains("***"),
             "{shown}"
         );
     }
     let wrong = "Wr0ng-Passw0rd-xyz";
-    let err = PlanCache::connect(
+    let err = capfarm_plan_redis::connect(
         &settings(&format!("redis://{user}:{wrong}@{hostport}/0"), 64),
         &ns,
     )
@@ -354,7 +354,7 @@ fn unreachable_redis_is_one_clear_error() {
         .unwrap()
         .port();
     let bad = format!("redis://someone:pa55word@127.0.0.1:{port}/0");
-    let msg = PlanCache::connect(&settings(&bad, 64), "x")
+    let msg = capfarm_plan_redis::connect(&settings(&bad, 64), "x")
         .unwrap_err()
         .to_string();
     assert!(
@@ -366,7 +366,8 @@ fn unreachable_redis_is_one_clear_error() {
         "{msg}"
     );
     assert!(!msg.contains("pa55word") && !msg.contains('\n'), "{msg}");
-    let not_redis = PlanCache::connect(&settings("http://127.0.0.1:1/0", 64), "x").unwrap_err();
+    let not_redis =
+        capfarm_plan_redis::connect(&settings("http://127.0.0.1:1/0", 64), "x").unwrap_err();
     assert!(
         matches!(not_redis, CacheError::BadUrl { .. }),
         "{not_redis}"
