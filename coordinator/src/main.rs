@@ -4,18 +4,20 @@
 mod commands;
 #[cfg(feature = "dqn")]
 mod dqn_stages;
+mod exit;
 mod farm;
 mod grid;
+mod out;
 mod stage_store;
 mod stages;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use std::process::ExitCode;
 
 /// A zero-copy, multi-process experiment farm for capability-aware
 /// reinforcement learning (C. Sun, Leeds 2024).
 #[derive(Parser)]
-#[command(name = "capfarm", version, about)]
+#[command(name = "capfarm", version, about, after_help = exit::HELP)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -46,6 +48,14 @@ enum Command {
     Info(InfoArgs),
     /// Every results file of a directory: grid, completion, size.
     Ls(LsArgs),
+    /// Shell completions on standard output (`capfarm completions bash >
+    /// /etc/bash_completion.d/capfarm`).
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
+    /// The man page (roff) on standard output (`capfarm man | man -l -`).
+    Man,
 }
 
 #[derive(clap::Args)]
@@ -61,16 +71,6 @@ struct LsArgs {
     dir: std::path::PathBuf,
 }
 
-/// Prints `text`, quiet on a closed pipe.
-fn print(text: &str) -> anyhow::Result<()> {
-    use std::io::Write;
-    let mut so = std::io::stdout().lock();
-    match so.write_all(text.as_bytes()).and_then(|()| so.flush()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
-        _ => Ok(()),
-    }
-}
-
 #[derive(clap::Args)]
 struct WorkerArgs {
     #[arg(long)]
@@ -79,6 +79,32 @@ struct WorkerArgs {
     index: usize,
     #[arg(long)]
     prefault: bool,
+}
+
+/// A results file that cannot be read is bad input (exit 2), found before
+/// the command starts.
+fn results_file(path: &std::path::Path) -> anyhow::Result<()> {
+    capfarm_results::read_header(path)
+        .map(|_| ())
+        .map_err(|e| exit::BadInput::wrap(anyhow::anyhow!("{e}")))
+}
+
+/// A results command's one-line error.
+fn run_results(r: Result<(), String>) -> anyhow::Result<()> {
+    r.map_err(anyhow::Error::msg)
+}
+
+/// The man page: clap's, with the exit codes as a section of their own.
+fn man_page() -> anyhow::Result<String> {
+    let mut page = Vec::new();
+    clap_mangen::Man::new(Cli::command()).render(&mut page)?;
+    let mut page = String::from_utf8(page)?;
+    page.push_str(".SH \"EXIT STATUS\"\n");
+    for line in exit::HELP.lines().skip(1) {
+        let (code, what) = line.trim().split_once(' ').unwrap_or((line, ""));
+        page.push_str(&format!(".TP\n{code}\n{}\n", what.trim()));
+    }
+    Ok(page)
 }
 
 fn main() -> ExitCode {
@@ -92,21 +118,25 @@ fn main() -> ExitCode {
             farm::worker(&a.service, a.index, a.prefault).map_err(anyhow::Error::msg)
         }
         Command::Bench(a) => commands::bench::run(a),
-        Command::Report(a) => a.run().map_err(anyhow::Error::msg),
-        Command::Plot(a) => a.run().map_err(anyhow::Error::msg),
-        Command::Compare(a) => a.run().map_err(anyhow::Error::msg),
-        Command::Info(a) => capfarm_results::info::info(&a.file)
-            .map_err(|e| anyhow::anyhow!("{e}"))
-            .and_then(|t| print(&t)),
+        Command::Report(a) => results_file(&a.file).and_then(|()| run_results(a.run())),
+        Command::Plot(a) => results_file(&a.file).and_then(|()| run_results(a.run())),
+        Command::Compare(a) => results_file(&a.a)
+            .and_then(|()| results_file(&a.b))
+            .and_then(|()| run_results(a.run())),
+        Command::Info(a) => results_file(&a.file).and_then(|()| {
+            capfarm_results::info::info(&a.file)
+                .map_err(|e| anyhow::anyhow!("{e}"))
+                .and_then(|t| Ok(out::text(&t)?))
+        }),
         Command::Ls(a) => capfarm_results::info::ls(&a.dir)
             .map_err(anyhow::Error::msg)
-            .and_then(|t| print(&t)),
-    };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {}", format!("{e:#}").replace('\n', " "));
-            ExitCode::FAILURE
+            .and_then(|t| Ok(out::text(&t)?)),
+        Command::Completions { shell } => {
+            let mut script = Vec::new();
+            clap_complete::generate(*shell, &mut Cli::command(), "capfarm", &mut script);
+            out::text(&String::from_utf8_lossy(&script)).map_err(Into::into)
         }
-    }
+        Command::Man => man_page().and_then(|page| Ok(out::text(&page)?)),
+    };
+    exit::finish(result)
 }

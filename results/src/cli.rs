@@ -96,10 +96,8 @@ impl PlotArgs {
     pub fn run(&self) -> Result<(), String> {
         let sweep = report::load(&self.file)?;
         let files = plot::plot_all(&sweep, &self.out, &self.format)?;
-        for f in files {
-            println!("{}", f.display());
-        }
-        Ok(())
+        let list: String = files.iter().map(|f| format!("{}\n", f.display())).collect();
+        emit(&list, None)
     }
 }
 
@@ -191,7 +189,8 @@ fn parse_intervals(list: &str, k: usize) -> Result<Vec<report::Interval>, String
     Ok(out)
 }
 
-/// Write `text` to `out` (or standard output), one-line errors.
+/// Write `text` to `out` (or standard output), one-line errors. A closed
+/// standard output (`capfarm report … | head`) is not an error.
 fn emit(text: &str, out: Option<&Path>) -> Result<(), String> {
     match out {
         Some(p) => {
@@ -200,9 +199,12 @@ fn emit(text: &str, out: Option<&Path>) -> Result<(), String> {
         None => {
             use std::io::Write;
             let mut so = std::io::stdout().lock();
-            so.write_all(text.as_bytes())
-                .and_then(|_| so.flush())
-                .map_err(|e| format!("cannot write to standard output: {e}"))
+            match so.write_all(text.as_bytes()).and_then(|_| so.flush()) {
+                Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+                    Err(format!("cannot write to standard output: {e}"))
+                }
+                _ => Ok(()),
+            }
         }
     }
 }

@@ -2,6 +2,7 @@
 //! asserted in tests).
 
 use crate::grid::Grid;
+use crate::out::outln;
 use crate::stages;
 use anyhow::{anyhow, Result};
 use capfarm_method::{run_trial, Estimator, Exploration, InitPolicy};
@@ -120,7 +121,7 @@ fn navigation(a: &BenchArgs) -> Result<()> {
             _ => best_rate(g.task.navigation(), &view, &spec)?,
         };
         if !a.json {
-            println!(
+            outln!(
                 "{:<13} {:>8.2} M env steps/s (one core)",
                 est.name(),
                 best / 1e6
@@ -129,7 +130,7 @@ fn navigation(a: &BenchArgs) -> Result<()> {
         rates.insert(est.name().into(), json!(best));
     }
     if a.json {
-        println!("{}", json!({ "steps_per_sec": rates }));
+        outln!("{}", json!({ "steps_per_sec": rates }));
     }
     Ok(())
 }

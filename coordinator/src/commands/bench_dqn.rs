@@ -11,6 +11,7 @@
 //!   200,000 (manipulation).
 
 use crate::grid::Grid;
+use crate::out::outln;
 use anyhow::{anyhow, Result};
 use capfarm_dqn::learn::{Learner, Transition};
 use capfarm_dqn::net::init_weights;
@@ -106,7 +107,7 @@ pub fn run(
         }
     }
     if json_out {
-        println!("{out}");
+        outln!("{out}");
     }
     Ok(())
 }
@@ -140,7 +141,7 @@ fn measure<E: Env>(
             Precision::Bf16 => "updates_per_sec_bf16",
         };
         if !json_out {
-            println!(
+            outln!(
                 "{:<13} {:?}  {:>8.1} updates/s  (batch 2048, {} thread(s), {} parameters)",
                 c.name,
                 precision,
@@ -170,9 +171,12 @@ fn measure<E: Env>(
         .fold(0f32, f32::max);
     let max_q = qs[0].iter().map(|x| x.abs()).fold(0f32, f32::max);
     if !json_out {
-        println!(
+        outln!(
             "{:<13} bf16 vs fp32 after {} updates: max |ΔQ| = {:.3e} (max |Q| = {:.3e})",
-            c.name, a.compare_updates, max_dq, max_q
+            c.name,
+            a.compare_updates,
+            max_dq,
+            max_q
         );
     }
     rates.insert(
@@ -230,11 +234,13 @@ fn measure<E: Env>(
     let deploy_total = c.configs * c.trials * c.steps;
     let hours = |steps: u64| steps as f64 / (2.0 * steps_per_sec) / 3600.0;
     if !json_out {
-        println!(
+        outln!(
             "{:<13} deployment {:>8.1} env steps/s (1 thread; {} steps)",
-            c.name, steps_per_sec, o.env_steps
+            c.name,
+            steps_per_sec,
+            o.env_steps
         );
-        println!(
+        outln!(
             "{:<13} projected on 2 workers: pre-training {:.1} h + {} × {} × {} steps {:.1} h = {:.1} h",
             c.name,
             hours(pretrain_steps),

@@ -26,6 +26,7 @@
 //!   (wall − stage time − compute / workers) / units (goal ≤ 1 ms).
 
 use crate::grid::Grid;
+use crate::out::outln;
 use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
@@ -115,9 +116,9 @@ pub fn run(grid: &Path, sets: &[String], json_out: bool, a: &FarmArgs) -> Result
         None,
     ));
     if json_out {
-        println!("{}", Value::Object(out));
+        outln!("{}", Value::Object(out));
     } else {
-        print_table(&figures);
+        print_table(&figures)?;
     }
     Ok(())
 }
@@ -183,7 +184,7 @@ fn fmt_load(l: Option<f64>) -> String {
     l.map_or_else(|| "?".into(), |l| format!("{l:.2}"))
 }
 
-fn print_table(figures: &[Figure]) {
+fn print_table(figures: &[Figure]) -> Result<()> {
     let w = figures
         .iter()
         .map(|f| f.what.chars().count())
@@ -194,7 +195,7 @@ fn print_table(figures: &[Figure]) {
         .map(|f| f.value.chars().count())
         .max()
         .unwrap_or(0);
-    println!();
+    outln!();
     for f in figures {
         let met = match f.met {
             Some(true) => "met",
@@ -203,7 +204,7 @@ fn print_table(figures: &[Figure]) {
         };
         let pad_w = w - f.what.chars().count();
         let pad_v = v - f.value.chars().count();
-        println!(
+        outln!(
             "{}{}  {}{}  {}{}",
             f.what,
             " ".repeat(pad_w),
@@ -217,6 +218,7 @@ fn print_table(figures: &[Figure]) {
             }
         );
     }
+    Ok(())
 }
 
 /// What one `capfarm sweep` child reported and how long it ran.

@@ -11,6 +11,7 @@
 //! loopback port (skipped, and said so, when there is none).
 
 use crate::grid::Grid;
+use crate::out::outln;
 use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
@@ -52,10 +53,11 @@ pub fn run(grid: &Path, sets: &[String], workers: Option<usize>, json_out: bool)
     });
     let dir = Scratch::create()?;
     let store = dir.0.join("stages.zarr");
-    let say = |m: String| {
+    let say = |m: String| -> std::io::Result<()> {
         if !json_out {
-            println!("{m}");
+            crate::out::line(format_args!("{m}"))?;
         }
+        Ok(())
     };
     say(format!(
         "bench plan-cache: {} ({} configurations × {} trials = {} units, {} deployment episodes each), {workers} workers per sweep",
@@ -64,7 +66,7 @@ pub fn run(grid: &Path, sets: &[String], workers: Option<usize>, json_out: bool)
         g.trials,
         g.configs.len() * g.trials,
         g.deploy.episodes
-    ));
+    ))?;
     let t = Instant::now();
     let stage_cache = Arc::new(
         PlanCacheChoice::Memory
@@ -75,14 +77,14 @@ pub fn run(grid: &Path, sets: &[String], workers: Option<usize>, json_out: bool)
     say(format!(
         "stages (once, not timed below): {:.1} s",
         t.elapsed().as_secs_f64()
-    ));
+    ))?;
 
     let (redis_url, _redis) = match std::env::var("CAPFARM_BENCH_REDIS_URL") {
         Ok(url) => (Some(url), None),
         Err(_) => match PrivateRedis::start() {
             Ok(r) => (Some(r.url.clone()), Some(r)),
             Err(why) => {
-                say(format!("Redis modes skipped: {why}"));
+                say(format!("Redis modes skipped: {why}"))?;
                 (None, None)
             }
         },
@@ -124,7 +126,7 @@ pub fn run(grid: &Path, sets: &[String], workers: Option<usize>, json_out: bool)
             );
         }
         let stats = read_stats(&out)?;
-        say(format!("{name:<13} {secs:>8.1} s  {}", rates(&stats)));
+        say(format!("{name:<13} {secs:>8.1} s  {}", rates(&stats)))?;
         modes.push((
             Mode {
                 name,
@@ -141,7 +143,7 @@ pub fn run(grid: &Path, sets: &[String], workers: Option<usize>, json_out: bool)
     say(format!(
         "datasets identical across modes: {}",
         if identical { "yes" } else { "NO" }
-    ));
+    ))?;
     if let Some(base) = modes
         .iter()
         .find(|(m, _)| m.name == "off")
@@ -152,7 +154,7 @@ pub fn run(grid: &Path, sets: &[String], workers: Option<usize>, json_out: bool)
                 "{:<13} {:>5.2}× the time with the cache off",
                 m.name,
                 m.secs / base
-            ));
+            ))?;
         }
     }
     if json_out {
@@ -163,7 +165,7 @@ pub fn run(grid: &Path, sets: &[String], workers: Option<usize>, json_out: bool)
                         "wall_secs": m.secs, "stats": m.stats })
             })
             .collect();
-        println!(
+        outln!(
             "{}",
             json!({ "grid": g.name, "trials": g.trials, "workers": workers, "modes": v, "identical": identical })
         );

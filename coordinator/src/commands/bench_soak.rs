@@ -5,6 +5,7 @@
 //! re-running the command; at the end the results must equal the
 //! reference bit for bit. Real processes, real files (issue 12).
 
+use crate::out::outln;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_results::store::DATASETS;
 use capfarm_results::ResultsFile;
@@ -203,7 +204,7 @@ fn soak(
     let identical = bits(&out)? == want;
     let secs = started.elapsed().as_secs_f64();
     if json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({
                 "kills": tally.kills,
@@ -217,7 +218,7 @@ fn soak(
             })
         );
     } else {
-        println!(
+        outln!(
             "bench soak: {} SIGKILLs of the coordinator ({} in start-up and stages, {} while units ran, {} during a checkpoint), {} sweeps finished before their kill, {} runs in {secs:.0} s; every killed file readable; results {} the uninterrupted sweep",
             tally.kills,
             tally.before_units,

@@ -2,6 +2,7 @@
 
 use super::GridSource;
 use crate::grid::{combination_name, Grid};
+use crate::out::outln;
 use anyhow::Result;
 use clap::Args;
 use serde_json::{json, Value};
@@ -41,23 +42,26 @@ pub fn config_json(g: &Grid, id: usize) -> Value {
 pub fn run(a: &GridArgs) -> Result<()> {
     let g = a.source.load()?;
     if a.count {
-        println!("{}", g.configs.len());
+        outln!("{}", g.configs.len());
     } else if a.json {
         let all: Vec<Value> = (0..g.configs.len()).map(|i| config_json(&g, i)).collect();
-        println!("{}", serde_json::to_string_pretty(&all)?);
+        outln!("{}", serde_json::to_string_pretty(&all)?);
     } else {
-        println!(
+        outln!(
             "{} — {} configurations × {} trials",
             g.name,
             g.configs.len(),
             g.trials
         );
-        println!(
+        outln!(
             "{:>4}  {:<8} {:<6} {:<13} exploration",
-            "id", "init", "caps", "estimator"
+            "id",
+            "init",
+            "caps",
+            "estimator"
         );
         for c in &g.configs {
-            println!(
+            outln!(
                 "{:>4}  {:<8} {:<6} {:<13} {}",
                 c.id,
                 c.init_name,
@@ -66,7 +70,7 @@ pub fn run(a: &GridArgs) -> Result<()> {
                 c.exploration.name()
             );
         }
-        println!("capabilities (bit order): {}", g.capabilities.join(", "));
+        outln!("capabilities (bit order): {}", g.capabilities.join(", "));
     }
     Ok(())
 }

@@ -9,6 +9,7 @@
 use super::progress::Progress;
 use super::sweep_checks::{self as checks, store_error, NewFileGuard};
 use super::GridSource;
+use crate::exit::{BadInput, Interrupted};
 use crate::farm::{self, PoolEvent, UnitMsg};
 use crate::grid::{combination_name, Grid};
 use crate::stage_store::ZarrCache;
@@ -193,10 +194,11 @@ pub fn describe_stats(choice: &PlanCacheChoice, s: &CacheStats) -> String {
 
 fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     let started = Instant::now();
-    let n_workers = checks::workers(o.workers)?;
-    let out = &checks::real_out(out)?;
-    checks::check_fresh(out, &grid.hash, fresh)?;
-    check_memory(grid, n_workers)?;
+    // Refusals before anything runs are bad input (exit 2).
+    let n_workers = checks::workers(o.workers).map_err(BadInput::wrap)?;
+    let out = &checks::real_out(out).map_err(BadInput::wrap)?;
+    checks::check_fresh(out, &grid.hash, fresh).map_err(BadInput::wrap)?;
+    check_memory(grid, n_workers).map_err(BadInput::wrap)?;
     // A store that cannot be written is found before any output exists.
     ensure_parent(&o.store)?;
     let mut cache = ZarrCache::open(&o.store)?;
@@ -387,7 +389,11 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
         );
     }
     if summary.stopped {
-        bail!("interrupted; finished units are kept in {}", out.display());
+        return Err(Interrupted(format!(
+            "interrupted; finished units are kept in {0}; go on with `capfarm resume {0}`",
+            out.display()
+        ))
+        .into());
     }
     Ok(())
 }

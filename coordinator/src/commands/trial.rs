@@ -1,6 +1,7 @@
 //! `capfarm trial`: run one unit in this process.
 
 use super::GridSource;
+use crate::out::outln;
 use crate::stages;
 use anyhow::{anyhow, Result};
 use capfarm_worker::{PlanCacheChoice, UnitRunner};
@@ -110,9 +111,9 @@ pub fn run(a: &TrialArgs) -> Result<()> {
         if plans {
             o.insert("plan_cache".into(), json!(cache.stats()));
         }
-        println!("{}", serde_json::to_string(&v)?);
+        outln!("{}", serde_json::to_string(&v)?);
     } else {
-        println!(
+        outln!(
             "{} config {} (init {}, caps {}, {}, {}) trial {} seed {seed:#x}",
             g.name,
             c.id,
@@ -122,15 +123,15 @@ pub fn run(a: &TrialArgs) -> Result<()> {
             c.exploration.name(),
             a.trial
         );
-        println!(
+        outln!(
             "  episodes {}  env steps {}  mean return (last interval) {mean_last:.2}",
             out.returns.len(),
             out.env_steps
         );
         for (name, b) in g.capabilities.iter().zip(finals) {
-            println!("  belief {name} = {b:.4}");
+            outln!("  belief {name} = {b:.4}");
         }
-        println!(
+        outln!(
             "  accuracy per interval: {}",
             out.accuracy
                 .iter()
@@ -139,7 +140,7 @@ pub fn run(a: &TrialArgs) -> Result<()> {
                 .join(" ")
         );
         if let Some(line) = cache_line {
-            println!("  {line}");
+            outln!("  {line}");
         }
     }
     Ok(())

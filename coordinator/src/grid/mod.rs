@@ -164,12 +164,16 @@ pub fn combination_name(mask: u32, n: usize) -> String {
 }
 
 impl Grid {
-    /// Loads `path` with its includes and the `--set` overrides.
+    /// Loads `path` with its includes and the `--set` overrides. Every
+    /// error is [`BadInput`](crate::exit::BadInput) (exit status 2).
     pub fn load(path: &Path, sets: &[String]) -> Result<Grid> {
-        let mut table = load::read_with_includes(path)?;
-        apply_overrides(&mut table, sets)?;
-        let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-        Self::from_table(path, &base_dir, table)
+        let load = || {
+            let mut table = load::read_with_includes(path)?;
+            apply_overrides(&mut table, sets)?;
+            let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+            Self::from_table(path, &base_dir, table)
+        };
+        load().map_err(crate::exit::BadInput::wrap)
     }
 
     /// Rebuilds a grid from its resolved TOML (as stored in a results file
