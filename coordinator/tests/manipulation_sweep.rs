@@ -5,11 +5,12 @@
 //! nothing. Needs `CAPFARM_TEST_REDIS_URL` (`scripts/test.sh` starts a
 //! redis-server and exports it) and `redis-server` / `redis-cli` on PATH.
 
+use capfarm_plan_redis::PrivateRedis;
 use capfarm_results::store::{AttrValue, DATASETS};
 use capfarm_results::ResultsFile;
 use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
 const GRID: &str = "configs/manipulation_q.toml";
@@ -234,52 +235,6 @@ fn free_port() -> u16 {
         .port()
 }
 
-/// A private redis-server, killed on drop.
-struct PrivateRedis(Child);
-
-impl PrivateRedis {
-    fn start(port: u16) -> PrivateRedis {
-        let child = Command::new("redis-server")
-            .args([
-                "--port",
-                &port.to_string(),
-                "--bind",
-                "127.0.0.1",
-                "--save",
-                "",
-                "--appendonly",
-                "no",
-            ])
-            .stdout(Stdio::null())
-            .spawn()
-            .expect("redis-server starts (install redis-server)");
-        let r = PrivateRedis(child);
-        let url = format!("redis://127.0.0.1:{port}/0");
-        for _ in 0..200 {
-            let pong = Command::new("redis-cli")
-                .args(["-u", &url, "PING"])
-                .output()
-                .unwrap();
-            if String::from_utf8_lossy(&pong.stdout).trim() == "PONG" {
-                return r;
-            }
-            std::thread::sleep(Duration::from_millis(25));
-        }
-        panic!("the private redis-server on port {port} did not answer");
-    }
-
-    fn kill(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Drop for PrivateRedis {
-    fn drop(&mut self) {
-        self.kill();
-    }
-}
-
 fn journal_units_written(out: &Path) -> bool {
     let mut j = out.as_os_str().to_owned();
     j.push(".journal");
@@ -295,9 +250,8 @@ fn redis_killed_mid_sweep_changes_nothing() {
     let reference = dir.join("memory.h5");
     ok(sweep(&reference, &store, "memory", LONGER));
 
-    let port = free_port();
-    let mut redis = PrivateRedis::start(port);
-    let url = format!("redis://127.0.0.1:{port}/0");
+    let mut redis = PrivateRedis::start(&[]).unwrap();
+    let url = redis.url();
     let out = dir.join("killed.h5");
     let mut c = sweep(&out, &store, &url, LONGER);
     c.args(["--checkpoint-secs", "3600"])

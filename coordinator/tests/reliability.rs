@@ -446,30 +446,9 @@ fn fresh_on_a_file_of_the_same_grid_is_refused_and_keeps_it() {
 #[test]
 fn the_redis_password_stays_out_of_output_and_shared_memory() {
     let dir = scratch("rel-password");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
     let password = "s3cr/et-pw";
-    let mut server = Command::new("redis-server")
-        .args([
-            "--port",
-            &port.to_string(),
-            "--bind",
-            "127.0.0.1",
-            "--save",
-            "",
-        ])
-        .args(["--appendonly", "no", "--requirepass", password])
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("redis-server starts");
-    let t = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(t.elapsed() < Duration::from_secs(5));
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let mut server = capfarm_plan_redis::PrivateRedis::start(&["--requirepass", password]).unwrap();
+    let port = server.port();
     // A raw `/` in the password: the URL does not parse; the error must
     // not show the password (redaction used to stop at the first `/`).
     let raw = format!("redis://:{password}@127.0.0.1:{port}/0");
@@ -526,8 +505,7 @@ fn the_redis_password_stays_out_of_output_and_shared_memory() {
         .arg(&out)
         .arg("--store")
         .arg(dir.join("p.zarr")));
-    let _ = server.kill();
-    let _ = server.wait();
+    server.kill();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("redis://:***@"), "{err}");
     assert!(!err.contains("s3cr") && !err.contains("et-pw"), "{err}");

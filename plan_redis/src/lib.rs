@@ -10,10 +10,12 @@
 //! time, never a different result.
 
 mod error;
+pub mod server;
 mod tier;
 mod url;
 
 pub use error::CacheError;
+pub use server::PrivateRedis;
 pub use url::redact as redact_url;
 pub use url::{split_password, with_password};
 

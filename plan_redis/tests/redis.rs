@@ -8,8 +8,8 @@ use capfarm_planner::plan::compute;
 use capfarm_planner::{
     encode_value, CacheSettings, Command, Intent, Move, Perception, Plan, Query,
 };
-use std::process::{Child, Command as Proc, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command as Proc;
+use std::time::Duration;
 
 fn url() -> String {
     let url = std::env::var("CAPFARM_TEST_REDIS_URL").expect(
@@ -193,53 +193,11 @@ impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for Log {
     }
 }
 
-struct Server(Child, u16);
-
-impl Server {
-    fn start() -> Server {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let child = Proc::new("redis-server")
-            .args([
-                "--port",
-                &port.to_string(),
-                "--bind",
-                "127.0.0.1",
-                "--save",
-                "",
-                "--appendonly",
-                "no",
-            ])
-            .stdout(Stdio::null())
-            .spawn()
-            .expect("redis-server must be installed");
-        let deadline = Instant::now() + Duration::from_secs(5);
-        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(
-                Instant::now() < deadline,
-                "private redis-server did not start"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        Server(child, port)
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 #[test]
 fn redis_killed_mid_run_changes_nothing() {
     url(); // the shared server is part of the contract, even if unused here
-    let server = Server::start();
-    let private = format!("redis://127.0.0.1:{}/0", server.1);
+    let server = capfarm_plan_redis::PrivateRedis::start(&[]).unwrap();
+    let private = server.url();
     // No in-process tier: every lookup goes to Redis while it lives.
     let cache = capfarm_plan_redis::connect(&settings(&private, 0), "kill").unwrap();
     let layouts: Vec<_> = (0..4096)

@@ -20,9 +20,9 @@ use capfarm_results::ResultsFile;
 use capfarm_worker::{CacheStats, PlanCacheChoice};
 use serde_json::json;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// The grid measured when `bench`'s default (navigation) grid is given.
 const MANIPULATION_GRID: &str = "configs/manipulation_q.toml";
@@ -81,8 +81,8 @@ pub fn run(grid: &Path, sets: &[String], workers: Option<usize>, json_out: bool)
 
     let (redis_url, _redis) = match std::env::var("CAPFARM_BENCH_REDIS_URL") {
         Ok(url) => (Some(url), None),
-        Err(_) => match PrivateRedis::start() {
-            Ok(r) => (Some(r.url.clone()), Some(r)),
+        Err(_) => match capfarm_plan_redis::PrivateRedis::start(&[]) {
+            Ok(r) => (Some(r.url()), Some(r)),
             Err(why) => {
                 say(format!("Redis modes skipped: {why}"))?;
                 (None, None)
@@ -253,57 +253,5 @@ impl Scratch {
 impl Drop for Scratch {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-/// A private redis-server on a free loopback port, killed on drop.
-struct PrivateRedis {
-    child: Child,
-    url: String,
-}
-
-impl PrivateRedis {
-    fn start() -> Result<PrivateRedis, String> {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .map_err(|e| format!("no free port: {e}"))?
-            .port();
-        let child = Command::new("redis-server")
-            .args([
-                "--port",
-                &port.to_string(),
-                "--bind",
-                "127.0.0.1",
-                "--save",
-                "",
-                "--appendonly",
-                "no",
-            ])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .map_err(|e| {
-                format!(
-                    "cannot start redis-server ({e}); install it or set CAPFARM_BENCH_REDIS_URL"
-                )
-            })?;
-        let r = PrivateRedis {
-            child,
-            url: format!("redis://127.0.0.1:{port}/0"),
-        };
-        for _ in 0..200 {
-            if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
-                return Ok(r);
-            }
-            std::thread::sleep(Duration::from_millis(25));
-        }
-        Err(format!("redis-server on port {port} did not come up"))
-    }
-}
-
-impl Drop for PrivateRedis {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
     }
 }
