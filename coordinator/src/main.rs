@@ -25,6 +25,8 @@ struct Cli {
 enum Command {
     /// List the configurations of a grid file.
     Grid(commands::grid::GridArgs),
+    /// Print the resolved grid file (includes, --set, --sweep applied).
+    Config(commands::config::ConfigArgs),
     /// Run one unit (configuration × trial) in this process.
     Trial(commands::trial::TrialArgs),
     /// Run every unit of a grid across worker processes into one HDF5 file.
@@ -61,15 +63,7 @@ struct LsArgs {
     dir: std::path::PathBuf,
 }
 
-/// Prints `text`, quiet on a closed pipe.
-fn print(text: &str) -> anyhow::Result<()> {
-    use std::io::Write;
-    let mut so = std::io::stdout().lock();
-    match so.write_all(text.as_bytes()).and_then(|()| so.flush()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
-        _ => Ok(()),
-    }
-}
+use commands::print;
 
 #[derive(clap::Args)]
 struct WorkerArgs {
@@ -85,6 +79,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Grid(a) => commands::grid::run(a),
+        Command::Config(a) => commands::config::run(a),
         Command::Trial(a) => commands::trial::run(a),
         Command::Sweep(a) => commands::sweep::run(a),
         Command::Resume(a) => commands::sweep::resume(a),

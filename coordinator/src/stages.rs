@@ -60,6 +60,44 @@ impl StageKeys {
     }
 }
 
+/// What the shared table block of `grid` (at one variant,
+/// [`Grid::at_variant`]) depends on: the task, the sweep seed, the stages'
+/// parameters and the deployment τ (the log-policies are taken at it).
+/// Variants with equal keys share one block, and so one pool of workers.
+pub fn block_key(grid: &Grid) -> String {
+    let task = serde_json::to_string(&grid.task).expect("task serialises");
+    let algo = match &grid.algo {
+        Algo::Q { pretrain, sampling } => serde_json::json!([pretrain, sampling]),
+        #[cfg(feature = "dqn")]
+        Algo::Dqn(d) => serde_json::json!([d.learner, d.pretrain, d.deploy_steps]),
+    };
+    format!(
+        "{:016x}",
+        fnv1a(&format!(
+            "block\0{task}\0{algo}\0{}\0{}",
+            grid.seed, grid.deploy.tau
+        ))
+    )
+}
+
+/// The variants of `grid` grouped by [`block_key`], each group and the
+/// groups in order of first appearance (one group for the thesis grids).
+pub fn block_groups(grid: &Grid) -> Vec<Vec<usize>> {
+    let mut keys: Vec<String> = Vec::new();
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for v in 0..grid.variants.len() {
+        let k = block_key(&grid.at_variant(v));
+        match keys.iter().position(|x| *x == k) {
+            Some(i) => groups[i].push(v),
+            None => {
+                keys.push(k);
+                groups.push(vec![v]);
+            }
+        }
+    }
+    groups
+}
+
 /// The stages run (or found cached), before the deployment tables are
 /// assembled: [`Staged::fill`] writes them into any block, e.g. straight
 /// into shared memory, so that a sweep never holds a second copy.
@@ -365,5 +403,34 @@ mod tests {
         // Deployment parameters do not touch the stages.
         assert_eq!(keys(&["deploy.kappa=0.4"]), base);
         assert_eq!(keys(&[]), base);
+    }
+
+    #[test]
+    fn a_deploy_axis_shares_the_stages_and_a_pretrain_axis_has_its_own() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/manipulation_q.toml");
+        let sweeps = [
+            "deploy.kappa=0.3,0.7".to_string(),
+            "pretrain.episodes=1000,2000".to_string(),
+        ];
+        let g = Grid::load_with(&path, &[], &sweeps).unwrap();
+        // deploy.kappa (the first key) varies slowest.
+        let of = |v: usize| StageKeys::of(&g.at_variant(v)).unwrap();
+        assert_eq!(g.variants.len(), 4);
+        assert_eq!(of(0), of(2), "κ changes no stage");
+        assert_eq!(of(1), of(3));
+        assert_ne!(of(0).pretrain, of(1).pretrain, "pre-training has its own");
+        assert_ne!(of(0).sampling, of(1).sampling, "and so sampling");
+        assert_eq!(block_groups(&g), vec![vec![0, 2], vec![1, 3]]);
+        // The stages of the file's own pre-training are the grid's without
+        // the axis: shared with it in the store.
+        let plain = Grid::load(&path, &["pretrain.episodes=1000".into()]).unwrap();
+        assert_eq!(of(0), StageKeys::of(&plain).unwrap());
+        // τ changes no stage but the deployment tables: its own block.
+        let tau = Grid::load_with(&path, &[], &["deploy.tau=0.01,0.1".into()]).unwrap();
+        assert_eq!(
+            StageKeys::of(&tau.at_variant(0)),
+            StageKeys::of(&tau.at_variant(1))
+        );
+        assert_eq!(block_groups(&tau), vec![vec![0], vec![1]]);
     }
 }

@@ -18,8 +18,9 @@ pub struct ReportArgs {
     #[arg(long, value_enum, default_value = "md")]
     pub format: Format,
     /// Group by these factors (comma-separated: task, algorithm,
-    /// init_policy, true_capabilities, estimator, exploration), averaging
-    /// over the others; default: one row per configuration.
+    /// init_policy, true_capabilities, estimator, exploration, and the
+    /// grid's extra axes such as deploy.kappa), averaging over the others;
+    /// default: one row per configuration.
     #[arg(long)]
     pub by: Option<String>,
     /// Bootstrap resamples of the IQM and probability-of-improvement
@@ -47,8 +48,12 @@ pub struct ReportArgs {
 impl ReportArgs {
     /// Run the command.
     pub fn run(&self) -> Result<(), String> {
-        let by = self.by.as_deref().map(report::parse_by).transpose()?;
         let sweep = report::load(&self.file)?;
+        let by = self
+            .by
+            .as_deref()
+            .map(|b| report::parse_by(b, &sweep.header.factors()))
+            .transpose()?;
         let metrics = self
             .metric
             .as_deref()

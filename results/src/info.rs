@@ -89,8 +89,8 @@ pub fn info(path: &Path) -> Result<String, StoreError> {
         h.capabilities.join(", ")
     );
     let mut factors = Vec::new();
-    for fct in crate::store::FACTORS {
-        let mut v: Vec<String> = h.configs.iter().map(|c| c.factor(fct)).collect();
+    for fct in h.factors() {
+        let mut v: Vec<String> = h.configs.iter().map(|c| c.factor(&fct)).collect();
         v.sort();
         v.dedup();
         factors.push(format!("{fct} {{{}}}", v.join(", ")));

@@ -93,6 +93,7 @@ fn meta(c: &Cfg) -> ConfigMeta {
         true_capabilities: c.caps.to_vec(),
         estimator: "policy".into(),
         exploration: c.expl.into(),
+        params: Vec::new(),
     }
 }
 

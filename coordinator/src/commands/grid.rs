@@ -1,7 +1,7 @@
 //! `capfarm grid`: list a grid's configurations.
 
 use super::GridSource;
-use crate::grid::{combination_name, Grid};
+use crate::grid::{combination_name, value_text, Grid};
 use anyhow::Result;
 use clap::Args;
 use serde_json::{json, Value};
@@ -19,7 +19,8 @@ pub struct GridArgs {
     json: bool,
 }
 
-/// The configuration as JSON (names of the grid file).
+/// The configuration as JSON (names of the grid file; an extra axis by
+/// its dotted key, e.g. `"deploy.kappa": 0.3`).
 pub fn config_json(g: &Grid, id: usize) -> Value {
     let c = &g.configs[id];
     let caps: serde_json::Map<String, Value> = g
@@ -28,13 +29,18 @@ pub fn config_json(g: &Grid, id: usize) -> Value {
         .enumerate()
         .map(|(i, n)| (n.clone(), json!((c.true_capabilities >> i) & 1)))
         .collect();
-    json!({
+    let mut v = json!({
         "id": c.id,
         "init_policy": c.init_name,
         "true_capabilities": caps,
         "estimator": c.estimator.name(),
         "exploration": c.exploration.name(),
-    })
+    });
+    let o = v.as_object_mut().expect("an object");
+    for (k, x) in g.params(c) {
+        o.insert(k.clone(), serde_json::to_value(x).unwrap_or(Value::Null));
+    }
+    v
 }
 
 /// Runs `capfarm grid`.
@@ -52,19 +58,27 @@ pub fn run(a: &GridArgs) -> Result<()> {
             g.configs.len(),
             g.trials
         );
-        println!(
-            "{:>4}  {:<8} {:<6} {:<13} exploration",
-            "id", "init", "caps", "estimator"
+        let extra: String = g.axes.iter().map(|a| format!("  {}", a.key)).collect();
+        let head = format!(
+            "{:>4}  {:<8} {:<6} {:<13} {:<11}{extra}",
+            "id", "init", "caps", "estimator", "exploration"
         );
+        println!("{}", head.trim_end());
         for c in &g.configs {
-            println!(
-                "{:>4}  {:<8} {:<6} {:<13} {}",
+            let values: String = g
+                .params(c)
+                .iter()
+                .map(|(k, v)| format!("  {:<w$}", value_text(v), w = k.len()))
+                .collect();
+            let row = format!(
+                "{:>4}  {:<8} {:<6} {:<13} {:<11}{values}",
                 c.id,
                 c.init_name,
                 combination_name(c.true_capabilities, g.capabilities.len()),
                 c.estimator.name(),
                 c.exploration.name()
             );
+            println!("{}", row.trim_end());
         }
         println!("capabilities (bit order): {}", g.capabilities.join(", "));
     }

@@ -6,6 +6,8 @@ pub mod bench_dqn;
 pub mod bench_farm;
 pub mod bench_plan_cache;
 pub mod bench_soak;
+pub mod config;
+pub mod dry_run;
 pub mod grid;
 pub mod progress;
 pub mod sweep;
@@ -23,12 +25,16 @@ pub struct GridSource {
     /// Override a value of the grid: `--set path.to.key=value` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
+    /// Sweep a value of the grid: `--sweep path.to.key=V1,V2,…`, an extra
+    /// axis beside the grid's (repeatable; docs/grids.md).
+    #[arg(long = "sweep", value_name = "KEY=V1,V2,...")]
+    pub sweeps: Vec<String>,
 }
 
 impl GridSource {
     /// Loads the grid.
     pub fn load(&self) -> anyhow::Result<crate::grid::Grid> {
-        crate::grid::Grid::load(&self.grid, &self.sets)
+        crate::grid::Grid::load_with(&self.grid, &self.sets, &self.sweeps)
     }
 }
 
@@ -44,4 +50,14 @@ pub fn ensure_parent(path: &std::path::Path) -> anyhow::Result<()> {
         })?;
     }
     Ok(())
+}
+
+/// Prints `text` to standard output, quiet on a closed pipe.
+pub fn print(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut so = std::io::stdout().lock();
+    match so.write_all(text.as_bytes()).and_then(|()| so.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
 }

@@ -10,7 +10,7 @@ use super::progress::Progress;
 use super::sweep_checks::{self as checks, store_error, NewFileGuard};
 use super::GridSource;
 use crate::farm::{self, PoolEvent, UnitMsg};
-use crate::grid::{combination_name, Grid};
+use crate::grid::{combination_name, value_text, Grid};
 use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
@@ -57,6 +57,10 @@ pub struct SweepArgs {
     /// Replace a results file of a different grid instead of refusing.
     #[arg(long)]
     fresh: bool,
+    /// Say what the sweep would do (units, the values that differ, seeds,
+    /// stage cache hits, estimated time) and write nothing.
+    #[arg(long)]
+    dry_run: bool,
     #[command(flatten)]
     run: RunOptions,
 }
@@ -81,6 +85,15 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/{}.h5", grid.name)));
+    if a.dry_run {
+        let workers = checks::workers(a.run.workers)?;
+        return super::print(&super::dry_run::report(
+            &grid,
+            &out,
+            &a.run.store,
+            workers,
+        )?);
+    }
     execute(&grid, &out, a.fresh, &a.run)
 }
 
@@ -120,12 +133,41 @@ fn header(grid: &Grid) -> SweepHeader {
                     .collect(),
                 estimator: c.estimator.name().into(),
                 exploration: c.exploration.name().into(),
+                params: grid
+                    .params(c)
+                    .iter()
+                    .map(|(k, v)| (k.clone(), value_text(v)))
+                    .collect(),
             })
             .collect(),
         trials: grid.trials,
         episodes: grid.deploy.episodes,
         intervals: grid.deploy.intervals,
     }
+}
+
+/// The swept values a group of variants has in common, and its
+/// configuration count: `pretrain.episodes=1000 (6 configurations)`.
+fn describe_group(grid: &Grid, group: &[usize]) -> String {
+    let common: Vec<(String, toml::Value)> = grid.variants[group[0]]
+        .params
+        .iter()
+        .filter(|p| group.iter().all(|&v| grid.variants[v].params.contains(p)))
+        .cloned()
+        .collect();
+    let n = grid
+        .configs
+        .iter()
+        .filter(|c| group.contains(&c.variant))
+        .count();
+    format!(
+        "{} ({n} configurations)",
+        if common.is_empty() {
+            "every value of the extra axes".to_string()
+        } else {
+            crate::grid::describe(&common)
+        }
+    )
 }
 
 fn ensure_parent(out: &Path) -> Result<()> {
@@ -245,105 +287,158 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
         return Ok(());
     }
 
-    let staged = stages::stage(grid, &mut cache, &plan_cache)?;
-    // Parsing the grid and the map, and running the stages, left freed
-    // memory behind: give it back before the shared block is filled.
-    capfarm_worker::release_freed_memory();
     let stats_dir = stats::StatsDir::create().map_err(|e| anyhow!(e))?;
     // The password never enters shared memory (issue 12, item 8).
     let (workers_cache, password) = o.plan_cache.without_password();
-    let worker_header = WorkerHeader {
-        plan: capfarm_worker::SweepPlan {
-            task: grid.task.clone(),
-            dims: staged.dims,
-            specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
-            dqn: staged.dqn_plan(),
-        },
-        plan_cache: workers_cache.clone(),
-        stats_dir: plans.then(|| stats_dir.path().to_path_buf()),
-        // Workers compress their own series: the writer only stores chunks.
-        chunks: Some(store.chunk_layout()),
+    let specs: Vec<_> = grid.configs.iter().map(|c| grid.spec(c)).collect();
+    let unit_of = |(c, t): (usize, usize)| UnitMsg {
+        unit: (c * grid.trials + t) as u64,
+        config: c as u32,
+        trial: t as u32,
+        seed: grid.unit_seed(&grid.configs[c], t),
     };
-    // The tables are assembled straight into shared memory: they exist
-    // once in RAM while the sweep runs.
-    let filling = Instant::now();
-    let mut pool_opts = farm::options(n_workers).map_err(|e| anyhow!(e))?;
-    if let Some(pw) = password {
-        pool_opts
-            .env
-            .push((capfarm_worker::PASSWORD_ENV.to_string(), pw));
+    // One pool per shared block: the variants of the extra axes that need
+    // the same tables share it (docs/grids.md); the thesis grids have one.
+    let groups = stages::block_groups(grid);
+    let mut group_units: Vec<Vec<UnitMsg>> = vec![Vec::new(); groups.len()];
+    for &(c, t) in &pending {
+        let v = grid.configs[c].variant;
+        let g = groups.iter().position(|g| g.contains(&v)).expect("every variant has a group");
+        group_units[g].push(unit_of((c, t)));
     }
-    let pool = farm::start_filled(pool_opts, &worker_header, |block| {
-        staged.fill(&mut cache, block).map_err(|e| format!("{e:#}"))
-    });
-    let stage_secs = staged.compute_secs + filling.elapsed().as_secs_f64();
-    let (pretrain_cached, sampling_cached) = (staged.pretrain_cached, staged.sampling_cached);
-    drop(staged);
-    capfarm_worker::release_freed_memory();
-    let mut pool = pool.map_err(|e| anyhow!(e))?;
-    let is_dqn = worker_header.plan.dqn.is_some();
-    say(format!(
-        "stages: {} {}, sampling {} ({stage_secs:.1} s){}",
-        if is_dqn {
-            "DQN pre-training"
-        } else {
-            "pre-training"
-        },
-        if pretrain_cached {
-            "cached"
-        } else {
-            "computed"
-        },
-        if is_dqn {
-            "none (EST-Policy only)"
-        } else if sampling_cached {
-            "cached"
-        } else {
-            "computed"
-        },
-        cache
-            .saved
-            .iter()
-            .map(|(k, s)| format!(
-                "; {k} stored {} of {} bytes raw ({:.0} % saved)",
-                s.stored_bytes,
-                s.raw_bytes,
-                s.percent_saved()
-            ))
-            .collect::<String>()
-    ));
-
-    let units: Vec<UnitMsg> = pending
-        .iter()
-        .map(|&(c, t)| UnitMsg {
-            unit: (c * grid.trials + t) as u64,
-            config: c as u32,
-            trial: t as u32,
-            seed: grid.unit_seed(&grid.configs[c], t),
-        })
-        .collect();
 
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing the signal handlers")?;
-    }
+    let mut signals = false;
     let (tx, rx) = crossbeam_channel::bounded::<PoolEvent>(256);
-    let progress = Progress::new(units.len(), total - pending.len(), o.quiet);
+    let mut progress = Some(Progress::new(
+        pending.len(),
+        total - pending.len(),
+        o.quiet,
+    ));
     let checkpoint_every = Duration::from_secs(o.checkpoint_secs.max(1));
     let (attrs_tx, attrs_rx) = crossbeam_channel::bounded::<Vec<(&'static str, AttrValue)>>(1);
-    new_file.disarm();
-    let out_path = out.to_path_buf();
-    let writer = std::thread::spawn(move || {
-        write_results(store, rx, attrs_rx, progress, checkpoint_every)
-            .map_err(|e| store_error(format!("{e:#}"), &out_path))
-    });
-
-    let run = pool.run(units, &tx, &stop);
-    drop(pool);
-    // Dropping the pool reaps the workers: their statistics are final.
+    let chunk_layout = store.chunk_layout();
+    let mut store = Some(store);
+    let mut writer = None;
+    let mut summary = capfarm_worker::pool::RunSummary::default();
+    let run = || -> Result<()> {
+        for (group, units) in groups.iter().zip(group_units) {
+            if units.is_empty() {
+                continue;
+            }
+            if summary.stopped || stop.load(std::sync::atomic::Ordering::SeqCst) {
+                summary.stopped = true;
+                summary.not_run += units.len();
+                continue;
+            }
+            let part = grid.at_variant(group[0]);
+            let staged = stages::stage(&part, &mut cache, &plan_cache)?;
+            // Parsing the grid and the map, and running the stages, left
+            // freed memory behind: give it back before the shared block is
+            // filled.
+            capfarm_worker::release_freed_memory();
+            let worker_header = WorkerHeader {
+                plan: capfarm_worker::SweepPlan {
+                    task: part.task.clone(),
+                    dims: staged.dims,
+                    specs: specs.clone(),
+                    dqn: staged.dqn_plan(),
+                },
+                plan_cache: workers_cache.clone(),
+                stats_dir: plans.then(|| stats_dir.path().to_path_buf()),
+                // Workers compress their own series: the writer only
+                // stores chunks.
+                chunks: Some(chunk_layout.clone()),
+            };
+            // The tables are assembled straight into shared memory: they
+            // exist once in RAM while the sweep runs.
+            let filling = Instant::now();
+            let mut pool_opts = farm::options(n_workers).map_err(|e| anyhow!(e))?;
+            if let Some(pw) = &password {
+                pool_opts
+                    .env
+                    .push((capfarm_worker::PASSWORD_ENV.to_string(), pw.clone()));
+            }
+            let pool = farm::start_filled(pool_opts, &worker_header, |block| {
+                staged.fill(&mut cache, block).map_err(|e| format!("{e:#}"))
+            });
+            let stage_secs = staged.compute_secs + filling.elapsed().as_secs_f64();
+            let (pretrain_cached, sampling_cached) =
+                (staged.pretrain_cached, staged.sampling_cached);
+            drop(staged);
+            capfarm_worker::release_freed_memory();
+            let mut pool = pool.map_err(|e| anyhow!(e))?;
+            // From the first pool on, Ctrl-C stops the sweep (resumably)
+            // instead of killing it.
+            if !signals {
+                for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                    signal_hook::flag::register(sig, Arc::clone(&stop))
+                        .context("installing the signal handlers")?;
+                }
+                signals = true;
+            }
+            let is_dqn = worker_header.plan.dqn.is_some();
+            say(format!(
+                "stages{}: {} {}, sampling {} ({stage_secs:.1} s){}",
+                if grid.axes.is_empty() {
+                    String::new()
+                } else {
+                    format!(" for {}", describe_group(grid, group))
+                },
+                if is_dqn {
+                    "DQN pre-training"
+                } else {
+                    "pre-training"
+                },
+                if pretrain_cached {
+                    "cached"
+                } else {
+                    "computed"
+                },
+                if is_dqn {
+                    "none (EST-Policy only)"
+                } else if sampling_cached {
+                    "cached"
+                } else {
+                    "computed"
+                },
+                cache
+                    .saved
+                    .drain(..)
+                    .map(|(k, s): (String, _)| format!(
+                        "; {k} stored {} of {} bytes raw ({:.0} % saved)",
+                        s.stored_bytes,
+                        s.raw_bytes,
+                        s.percent_saved()
+                    ))
+                    .collect::<String>()
+            ));
+            if let Some(store) = store.take() {
+                // Units may now be written: the file stays.
+                new_file.disarm();
+                let out_path = out.to_path_buf();
+                let (rx, attrs_rx) = (rx.clone(), attrs_rx.clone());
+                let progress = progress.take().expect("one writer");
+                writer = Some(std::thread::spawn(move || {
+                    write_results(store, rx, attrs_rx, progress, checkpoint_every)
+                        .map_err(|e| store_error(format!("{e:#}"), &out_path))
+                }));
+            }
+            let s = pool.run(units, &tx, &stop).map_err(|e| anyhow!(e))?;
+            drop(pool);
+            summary.done += s.done;
+            summary.failed += s.failed;
+            summary.deaths += s.deaths;
+            summary.requeued += s.requeued;
+            summary.not_run += s.not_run;
+            summary.stopped |= s.stopped;
+        }
+        Ok(())
+    };
+    let ran = run();
+    // The pools are dropped, their workers reaped: the statistics are final.
     let mut cache_stats = earlier;
-    if plans {
+    if plans && ran.is_ok() {
         cache_stats.merge(&plan_cache.stats());
         cache_stats.merge(&stats::collect(stats_dir.path()).map_err(|e| anyhow!(e))?);
         let mut attrs: Vec<(&'static str, AttrValue)> =
@@ -358,10 +453,15 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     }
     drop(attrs_tx);
     drop(tx);
+    let Some(writer) = writer else {
+        // No pool started: no unit was written (the new file goes again).
+        ran?;
+        bail!("interrupted before any unit ran");
+    };
     let written = writer
         .join()
         .map_err(|_| anyhow!("the results writer thread panicked"))??;
-    let summary = run.map_err(|e| anyhow!(e))?;
+    ran?;
 
     let secs = started.elapsed().as_secs_f64();
     say(format!(

@@ -57,9 +57,10 @@ pub fn run(a: &TrialArgs) -> Result<()> {
     let mut store = crate::stage_store::ZarrCache::open(&a.store)?;
     // The block a sweep publishes (tables, and DQN weights), so the unit
     // runs exactly as in a worker.
-    let prepared = stages::prepare_block(&g, &mut store, &cache)?;
+    let part = g.at_variant(c.variant);
+    let prepared = stages::prepare_block(&part, &mut store, &cache)?;
     let plan = capfarm_worker::SweepPlan {
-        task: g.task.clone(),
+        task: part.task.clone(),
         dims: prepared.dims,
         specs: g.configs.iter().map(|c| g.spec(c)).collect(),
         dqn: prepared.dqn,

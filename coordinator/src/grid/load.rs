@@ -153,7 +153,7 @@ pub fn apply_overrides(t: &mut Table, sets: &[String]) -> Result<()> {
     Ok(())
 }
 
-fn parse_value(raw: &str) -> Value {
+pub(crate) fn parse_value(raw: &str) -> Value {
     format!("v = {raw}")
         .parse::<Table>()
         .ok()

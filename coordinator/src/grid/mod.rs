@@ -2,10 +2,16 @@
 //!
 //! Configurations are numbered in the order init policy × true capabilities
 //! × estimator × exploration (the last varies fastest), as listed in the
-//! grid file's `[grid]` table.
+//! grid file's `[grid]` table. Extra axes (any scalar key, [`axes`],
+//! docs/grids.md) vary slower than all four: each combination of their
+//! values (a [`Variant`]) holds the thesis axes' configurations in that
+//! order.
 
+mod axes;
 mod dqn;
 mod load;
+
+pub use axes::{text as value_text, Axis};
 
 #[cfg(feature = "dqn")]
 pub use dqn::DqnGrid;
@@ -75,9 +81,34 @@ pub struct Configuration {
     pub estimator: Estimator,
     /// Exploration.
     pub exploration: Exploration,
+    /// Its combination of the extra axes' values: an index into
+    /// [`Grid::variants`] (0 in a grid without extra axes).
+    pub variant: usize,
+}
+
+/// The parameters of one combination of the extra axes' values: the grid
+/// file with those values put in, loaded and checked as a grid of its own.
+#[derive(Debug, Clone)]
+pub struct Variant {
+    /// The values, `(dotted key, value)` per extra axis (empty without).
+    pub params: Vec<(String, toml::Value)>,
+    /// Sweep seed.
+    pub seed: u64,
+    /// The task.
+    pub task: TaskDef,
+    /// The stages' parameters.
+    pub algo: Algo,
+    /// Deployment parameters.
+    pub deploy: DeployParams,
+    /// `Pr(k)` by mask.
+    pub prior: Vec<f64>,
 }
 
 /// A loaded, validated grid.
+///
+/// `seed`, `task`, `algo` and `deploy` are those of variant 0, the
+/// only one of a grid without extra axes; what runs a configuration reads
+/// its own ([`Grid::spec`], [`Grid::unit_seed`], [`Grid::at_variant`]).
 #[derive(Debug, Clone)]
 pub struct Grid {
     /// `name` (e.g. `navigation_q`).
@@ -98,10 +129,12 @@ pub struct Grid {
     /// parameters, `episodes` = the step budget, the results file's room;
     /// see [`dqn`]).
     pub deploy: DeployParams,
-    /// `Pr(k)` by mask.
-    pub prior: Vec<f64>,
     /// Every configuration.
     pub configs: Vec<Configuration>,
+    /// The extra axes, slowest first (empty for the thesis grids).
+    pub axes: Vec<Axis>,
+    /// One per combination of the extra axes' values, in id order.
+    pub variants: Vec<Variant>,
     /// The fully resolved grid (includes and overrides applied), as TOML.
     pub resolved_toml: String,
     /// Hash of the resolved grid and the map.
@@ -163,13 +196,37 @@ pub fn combination_name(mask: u32, n: usize) -> String {
         .collect()
 }
 
+/// One variant's grid, loaded (what [`Grid::from_table`] assembles).
+struct One {
+    name: String,
+    algorithm: String,
+    trials: usize,
+    capabilities: Vec<String>,
+    variant: Variant,
+    configs: Vec<Configuration>,
+    map_text: String,
+}
+
 impl Grid {
     /// Loads `path` with its includes and the `--set` overrides.
     pub fn load(path: &Path, sets: &[String]) -> Result<Grid> {
-        let mut table = load::read_with_includes(path)?;
-        apply_overrides(&mut table, sets)?;
+        Self::load_with(path, sets, &[])
+    }
+
+    /// Loads `path` with its includes, the `--set` overrides and the
+    /// `--sweep` axes.
+    pub fn load_with(path: &Path, sets: &[String], sweeps: &[String]) -> Result<Grid> {
+        let table = Self::resolve(path, sets, sweeps)?;
         let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
         Self::from_table(path, &base_dir, table)
+    }
+
+    /// The grid file after includes, `--set` and `--sweep`, unchecked.
+    pub fn resolve(path: &Path, sets: &[String], sweeps: &[String]) -> Result<Table> {
+        let mut table = load::read_with_includes(path)?;
+        apply_overrides(&mut table, sets)?;
+        axes::apply_sweeps(&mut table, sweeps)?;
+        Ok(table)
     }
 
     /// Rebuilds a grid from its resolved TOML (as stored in a results file
@@ -185,7 +242,112 @@ impl Grid {
         Self::from_table(origin, base_dir, table)
     }
 
+    /// Loads a resolved grid file: each combination of the extra axes'
+    /// values is put into the file and loaded (and checked) as a grid of
+    /// its own; their configurations follow one another.
     fn from_table(path: &Path, base_dir: &Path, table: Table) -> Result<Grid> {
+        let f = path.display();
+        let mut base = table.clone();
+        let axes = match base.get_mut("grid") {
+            Some(toml::Value::Table(g)) => {
+                axes::take(g, &table).map_err(|e| anyhow::anyhow!("{f}: grid: {e}"))?
+            }
+            _ => Vec::new(),
+        };
+        // Checked on the whole grid below.
+        let expect = base.remove("expect_configs");
+        let mut ones = Vec::new();
+        for combo in axes::combinations(&axes) {
+            let mut t = base.clone();
+            for (k, v) in &combo {
+                axes::set(&mut t, k, v.clone());
+            }
+            let mut one = Self::load_one(path, base_dir, t)?;
+            one.variant.params = combo;
+            ones.push(one);
+        }
+        let first = &ones[0];
+        if let Some(o) = ones.iter().find(|o| o.capabilities != first.capabilities) {
+            bail!(
+                "{f}: grid: with {} the task has capabilities {}, with {} {}; extra axes must keep the capabilities",
+                describe(&first.variant.params),
+                first.capabilities.join(", "),
+                describe(&o.variant.params),
+                o.capabilities.join(", ")
+            );
+        }
+        let mut configs = Vec::new();
+        let mut maps: Vec<&str> = Vec::new();
+        for (v, o) in ones.iter().enumerate() {
+            for c in &o.configs {
+                configs.push(Configuration {
+                    id: configs.len(),
+                    variant: v,
+                    ..c.clone()
+                });
+            }
+            if !maps.contains(&o.map_text.as_str()) {
+                maps.push(&o.map_text);
+            }
+        }
+        if let Some(expect) = expect {
+            let expect = expect
+                .as_integer()
+                .with_context(|| format!("{f}: expect_configs must be an integer"))?;
+            if expect as usize != configs.len() {
+                bail!(
+                    "{f}: expect_configs = {expect}, but the grid expands to {} configurations",
+                    configs.len()
+                );
+            }
+        }
+        // The resolved file and the map(s): a grid without extra axes has
+        // the hash it always had.
+        let resolved_toml = toml::to_string(&table).context("serialising the resolved grid")?;
+        let hash = format!(
+            "{:016x}",
+            fnv1a(&format!("{resolved_toml}\u{0}{}", maps.join("\u{0}")))
+        );
+        let variants: Vec<Variant> = ones.iter().map(|o| o.variant.clone()).collect();
+        let v0 = &variants[0];
+        Ok(Grid {
+            name: first.name.clone(),
+            algorithm: first.algorithm.clone(),
+            seed: v0.seed,
+            trials: first.trials,
+            task: v0.task.clone(),
+            capabilities: first.capabilities.clone(),
+            algo: v0.algo.clone(),
+            deploy: v0.deploy.clone(),
+            configs,
+            axes,
+            resolved_toml,
+            hash,
+            variants,
+        })
+    }
+
+    /// The grid with variant `v`'s parameters as its own (what the stages
+    /// of `v`'s configurations read); configurations and variants as they
+    /// are.
+    pub fn at_variant(&self, v: usize) -> Grid {
+        let x = &self.variants[v];
+        Grid {
+            seed: x.seed,
+            task: x.task.clone(),
+            algo: x.algo.clone(),
+            deploy: x.deploy.clone(),
+            ..self.clone()
+        }
+    }
+
+    /// The swept values of configuration `c` (empty without extra axes).
+    pub fn params(&self, c: &Configuration) -> &[(String, toml::Value)] {
+        &self.variants[c.variant].params
+    }
+
+    /// One variant's grid file (no extra axes left, no `expect_configs`).
+    fn load_one(path: &Path, base_dir: &Path, table: Table) -> Result<One> {
         let f = path.display();
         for k in table.keys() {
             if !TOP_KEYS.contains(&k.as_str()) {
@@ -328,32 +490,21 @@ impl Grid {
                 .validate(needs)
                 .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
         }
-        if let Some(expect) = table.get("expect_configs") {
-            let expect = expect
-                .as_integer()
-                .with_context(|| format!("{f}: expect_configs must be an integer"))?;
-            if expect as usize != configs.len() {
-                bail!(
-                    "{f}: expect_configs = {expect}, but the grid expands to {} configurations",
-                    configs.len()
-                );
-            }
-        }
-        let resolved_toml = toml::to_string(&table).context("serialising the resolved grid")?;
-        let hash = format!("{:016x}", fnv1a(&format!("{resolved_toml}\u{0}{map_text}")));
-        Ok(Grid {
+        Ok(One {
             name,
             algorithm,
-            seed,
             trials,
-            task,
             capabilities,
-            algo,
-            deploy,
-            prior,
+            variant: Variant {
+                params: Vec::new(),
+                seed,
+                task,
+                algo,
+                deploy,
+                prior,
+            },
             configs,
-            resolved_toml,
-            hash,
+            map_text,
         })
     }
 
@@ -368,20 +519,24 @@ impl Grid {
         )
     }
 
-    /// The seed of unit (configuration, trial).
+    /// The seed of unit (configuration, trial): from the sweep seed and
+    /// the thesis axes only, so configurations that differ only in an
+    /// extra axis share their random numbers (docs/grids.md).
     pub fn unit_seed(&self, c: &Configuration, trial: usize) -> u64 {
-        capfarm_method::seed::unit_seed(self.seed, &self.config_key(c), trial as u64)
+        let seed = self.variants[c.variant].seed;
+        capfarm_method::seed::unit_seed(seed, &self.config_key(c), trial as u64)
     }
 
-    /// The trial spec of configuration `c`.
+    /// The trial spec of configuration `c` (with its variant's parameters).
     pub fn spec(&self, c: &Configuration) -> TrialSpec {
+        let v = &self.variants[c.variant];
         TrialSpec {
             estimator: c.estimator,
             exploration: c.exploration,
             init_policy: c.init_policy,
             true_capabilities: c.true_capabilities,
-            prior: self.prior.clone(),
-            deploy: self.deploy.clone(),
+            prior: v.prior.clone(),
+            deploy: v.deploy.clone(),
         }
     }
 
@@ -395,6 +550,18 @@ impl Grid {
             )
         })
     }
+}
+
+/// `deploy.kappa=0.3, pretrain.episodes=1000` (or "the file's values").
+pub fn describe(params: &[(String, toml::Value)]) -> String {
+    if params.is_empty() {
+        return "the file's values".into();
+    }
+    params
+        .iter()
+        .map(|(k, v)| format!("{k}={}", axes::text(v)))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn validate_deploy(d: &DeployParams, n: usize) -> Result<(), String> {
@@ -472,6 +639,7 @@ fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
                         true_capabilities: t,
                         estimator: e,
                         exploration: x,
+                        variant: 0,
                     });
                 }
             }
@@ -481,4 +649,71 @@ fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
         return Err("the grid expands to no configuration (an axis is empty)".into());
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn path(grid: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs").join(grid)
+    }
+
+    /// A grid without extra axes is hashed as before they existed: the
+    /// resolved file as read (untouched) and its map, so results files of
+    /// earlier sweeps still resume.
+    #[test]
+    fn a_grid_without_extra_axes_keeps_its_hash() {
+        for grid in ["navigation_q.toml", "manipulation_q.toml", "scavenger_q.toml"] {
+            let g = Grid::load(&path(grid), &["trials=2".into()]).unwrap();
+            let table = Grid::resolve(&path(grid), &["trials=2".into()], &[]).unwrap();
+            let resolved = toml::to_string(&table).unwrap();
+            assert_eq!(g.resolved_toml, resolved, "{grid}");
+            let map = match &g.task {
+                TaskDef::Navigation { params, .. } => {
+                    std::fs::read_to_string(path(&params.map)).unwrap()
+                }
+                _ => String::new(),
+            };
+            let want = format!("{:016x}", fnv1a(&format!("{resolved}\u{0}{map}")));
+            assert_eq!(g.hash, want, "{grid}");
+            assert_eq!(g.variants.len(), 1);
+            assert!(g.axes.is_empty() && g.configs.iter().all(|c| c.variant == 0));
+        }
+    }
+
+    #[test]
+    fn extra_axes_vary_slowest_with_their_own_parameters() {
+        let p = path("navigation_q.toml");
+        let plain = Grid::load(&p, &[]).unwrap();
+        let g = Grid::load_with(
+            &p,
+            &["expect_configs=216".into()],
+            &["deploy.kappa=0.3,0.7".into()],
+        )
+        .unwrap();
+        assert_eq!(g.configs.len(), 2 * plain.configs.len());
+        let n = plain.configs.len();
+        for (i, c) in g.configs.iter().enumerate() {
+            let base = &plain.configs[i % n];
+            assert_eq!(c.id, i);
+            assert_eq!(c.variant, i / n);
+            assert_eq!(g.config_key(c), plain.config_key(base));
+            // Common random numbers: the seed ignores the extra axis.
+            assert_eq!(g.unit_seed(c, 3), plain.unit_seed(base, 3));
+            let kappa = [0.3, 0.7][i / n];
+            assert_eq!(g.spec(c).deploy.kappa, kappa);
+            assert_eq!(g.params(c), [("deploy.kappa".into(), toml::Value::Float(kappa))]);
+        }
+        assert_ne!(g.hash, plain.hash);
+        // The same axis written in the file is the same grid.
+        let mut t = Grid::resolve(&p, &["expect_configs=216".into()], &[]).unwrap();
+        t["grid"].as_table_mut().unwrap().insert(
+            "deploy.kappa".into(),
+            toml::Value::Array(vec![toml::Value::Float(0.3), toml::Value::Float(0.7)]),
+        );
+        let written = Grid::from_resolved(&p, &toml::to_string(&t).unwrap(), &path("")).unwrap();
+        assert_eq!(written.hash, g.hash);
+        assert_eq!(written.configs, g.configs);
+    }
 }

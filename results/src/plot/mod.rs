@@ -40,8 +40,18 @@ pub fn plot_all(
     let probe = dir.join(".capfarm-write-test");
     std::fs::write(&probe, b"").map_err(|e| format!("cannot write into {}: {e}", dir.display()))?;
     let _ = std::fs::remove_file(&probe);
-    let mut figures = families::all(sweep);
-    figures.extend(lowprior::figures(sweep)?);
+    let mut figures = Vec::new();
+    for (suffix, slice) in slices(sweep) {
+        let mut some = families::all(&slice);
+        some.extend(lowprior::figures(&slice)?);
+        for f in &mut some {
+            if !suffix.is_empty() {
+                f.name = format!("{}_{}", f.name, suffix.replace(' ', "_"));
+                f.title = format!("{} — {suffix}", f.title);
+            }
+        }
+        figures.extend(some);
+    }
     if figures.is_empty() {
         return Err(format!("{}: nothing to plot", sweep.path.display()));
     }
@@ -56,4 +66,36 @@ pub fn plot_all(
             Ok(path)
         })
         .collect()
+}
+
+/// The sweep split by the values of its extra axes (docs/grids.md), one
+/// slice per combination, each with its label (`deploy.kappa=0.3`), in
+/// order of first appearance; the whole sweep (label empty) when it has
+/// none. Each figure family is drawn per slice: a figure averages over the
+/// factors it does not name, and must not average over a swept parameter.
+pub fn slices(sweep: &Sweep) -> Vec<(String, Sweep)> {
+    let mut out: Vec<(String, Sweep)> = Vec::new();
+    for c in &sweep.configs {
+        let label = c
+            .meta
+            .params
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect::<Vec<_>>()
+            .join(" ");
+        match out.iter_mut().find(|(l, _)| *l == label) {
+            Some((_, s)) => s.configs.push(c.clone()),
+            None => out.push((
+                label,
+                Sweep {
+                    path: sweep.path.clone(),
+                    header: sweep.header.clone(),
+                    capabilities: sweep.capabilities.clone(),
+                    intervals: sweep.intervals,
+                    configs: vec![c.clone()],
+                },
+            )),
+        }
+    }
+    out
 }

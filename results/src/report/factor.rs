@@ -1,18 +1,20 @@
 //! The factors a report can group by (the attributes of a configuration,
-//! [`ConfigMeta`](crate::store::ConfigMeta), but its id) and their names in
-//! figures and tables.
+//! [`ConfigMeta`](crate::store::ConfigMeta), but its id: the fixed
+//! [`FACTORS`] and the file's extra axes, `SweepHeader::factors`) and
+//! their names in figures and tables.
 
 pub use crate::store::FACTORS;
 
-/// Parse a `--by` list (`estimator,init_policy`); an unknown factor is a
-/// one-line error listing the valid ones.
-pub fn parse_by(by: &str) -> Result<Vec<String>, String> {
+/// Parse a `--by` list (`estimator,init_policy`, `deploy.kappa`) against
+/// the file's factors `valid`; an unknown factor is a one-line error
+/// listing the valid ones.
+pub fn parse_by(by: &str, valid: &[String]) -> Result<Vec<String>, String> {
     let mut out: Vec<String> = Vec::new();
     for f in by.split(',').map(str::trim).filter(|f| !f.is_empty()) {
-        if !FACTORS.contains(&f) {
+        if !valid.iter().any(|v| v == f) {
             return Err(format!(
                 "unknown --by factor `{f}`; valid factors: {}",
-                FACTORS.join(", ")
+                valid.join(", ")
             ));
         }
         if !out.iter().any(|o| o == f) {
@@ -22,7 +24,7 @@ pub fn parse_by(by: &str) -> Result<Vec<String>, String> {
     if out.is_empty() {
         return Err(format!(
             "--by needs at least one factor; valid factors: {}",
-            FACTORS.join(", ")
+            valid.join(", ")
         ));
     }
     Ok(out)

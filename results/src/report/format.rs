@@ -2,7 +2,7 @@
 
 use super::rliable::RliableRow;
 use super::table::{Interval, Row};
-use super::{Report, FACTORS};
+use super::Report;
 use serde_json::{json, Value};
 use std::collections::HashMap;
 use std::fmt::Write;
@@ -106,7 +106,7 @@ fn rliable_json(row: &RliableRow) -> Value {
 fn csv(r: &Report) -> String {
     let mut w = csv::Writer::from_writer(Vec::new());
     let mut head = vec!["config"];
-    head.extend(FACTORS);
+    head.extend(r.factors.iter().map(String::as_str));
     head.extend([
         "metric", "interval", "final", "n", "trials", "mean", "ci_low", "ci_high", "clipped",
     ]);
@@ -121,7 +121,7 @@ fn csv(r: &Report) -> String {
         } else {
             String::new()
         });
-        for f in FACTORS {
+        for f in &r.factors {
             rec.push(u.factor(f).unwrap_or_default());
         }
         let i = row.interval.index(r.intervals);

@@ -58,6 +58,8 @@ pub struct Report {
     pub details: bool,
     /// The grouping (`None`: per configuration).
     pub by: Option<Vec<String>>,
+    /// The file's factors (the fixed ones, then its extra axes).
+    pub factors: Vec<String>,
     /// The units.
     pub units: Vec<Unit>,
     /// Configurations with trials not done: `(key, done, trials)`.
@@ -112,6 +114,7 @@ pub fn build(sweep: &Sweep, opts: &Options) -> Report {
         intervals: sweep.intervals,
         details: opts.details,
         by: opts.by.clone(),
+        factors: sweep.header.factors(),
         incomplete: sweep
             .configs
             .iter()

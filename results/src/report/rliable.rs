@@ -3,7 +3,6 @@
 //! stratified-bootstrap interval per unit, and the probability of
 //! improvement of RLC-Policy over RL and over RLC per group.
 
-use super::factor::FACTORS;
 use super::load::Sweep;
 use super::table::Unit;
 use crate::stats::bootstrap::{stratified_bootstrap, BootstrapCi};
@@ -109,14 +108,15 @@ pub fn iqm_rows(sweep: &Sweep, units: &[Unit], resamples: usize, seed: u64) -> V
 }
 
 /// The factors that define a POI group: `by` without `exploration`, or
-/// every factor but `exploration` when there is no `by`.
-pub fn poi_factors(by: Option<&[String]>) -> Vec<String> {
+/// every factor of `sweep` but `exploration` when there is no `by`.
+pub fn poi_factors(sweep: &Sweep, by: Option<&[String]>) -> Vec<String> {
     match by {
         Some(b) => b.iter().filter(|f| *f != "exploration").cloned().collect(),
-        None => FACTORS
-            .iter()
-            .filter(|f| **f != "exploration")
-            .map(|f| f.to_string())
+        None => sweep
+            .header
+            .factors()
+            .into_iter()
+            .filter(|f| f != "exploration")
             .collect(),
     }
 }
@@ -137,7 +137,7 @@ pub fn poi_rows(
     resamples: usize,
     seed: u64,
 ) -> (Vec<RliableRow>, usize) {
-    let factors = poi_factors(by);
+    let factors = poi_factors(sweep, by);
     let mut ties = 0;
     let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
     for (i, c) in sweep.configs.iter().enumerate() {

@@ -77,6 +77,7 @@ fn configs(spec: &SynthSpec) -> Vec<ConfigMeta> {
                         true_capabilities: bits.clone(),
                         estimator: est.clone(),
                         exploration: expl.clone(),
+                        params: Vec::new(),
                     });
                 }
             }

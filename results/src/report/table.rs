@@ -3,7 +3,6 @@
 
 use super::load::Sweep;
 use crate::stats::{mean_ci, per_trial_group_means, Estimate, LEVEL};
-use crate::store::FACTORS;
 use std::fmt;
 
 /// What a row is about: one configuration, or a group of them.
@@ -37,9 +36,14 @@ pub fn units(sweep: &Sweep, by: Option<&[String]>) -> Vec<Unit> {
                 key: c.key(),
                 label: c.meta.describe(),
                 group: Vec::new(),
-                values: FACTORS
-                    .iter()
-                    .map(|f| (f.to_string(), c.meta.factor(f)))
+                values: c
+                    .meta
+                    .factor_names()
+                    .into_iter()
+                    .map(|f| {
+                        let v = c.meta.factor(&f);
+                        (f, v)
+                    })
                     .collect(),
                 configs: vec![i],
                 trials: c.trials(),

@@ -104,6 +104,7 @@ mod tests {
                 true_capabilities: vec![1],
                 estimator: "action".into(),
                 exploration: "rl".into(),
+                params: Vec::new(),
             }],
             trials: 1,
             episodes: 1,

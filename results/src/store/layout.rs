@@ -141,6 +141,15 @@ pub(crate) fn validate_header(h: &SweepHeader) -> Result<(), StoreError> {
         if !seen.insert(c.id) {
             return bad(format!("config id {} appears twice", c.id));
         }
+        for (k, _) in &c.params {
+            if k.is_empty() || FIXED_ATTRS.contains(&k.as_str()) || k == PARAMS_ATTR {
+                return bad(format!(
+                    "config {}: `{k}` cannot name an extra axis (the configuration's attributes are {} and {PARAMS_ATTR})",
+                    c.id,
+                    FIXED_ATTRS.join(", ")
+                ));
+            }
+        }
         if c.true_capabilities.len() != h.capabilities.len() {
             return bad(format!(
                 "config {} has {} true_capabilities, the sweep has {} capabilities",
@@ -208,6 +217,22 @@ fn create_config(f: &File, h: &SweepHeader, c: &ConfigMeta, p: &Path) -> Result<
         .with_data(c.true_capabilities.as_slice())
         .create("true_capabilities")
         .map_err(h5("write attributes of"))?;
+    // The extra axes (docs/grids.md): their keys in `params`, each value
+    // as a string attribute named by its key.
+    if !c.params.is_empty() {
+        let names = c
+            .params
+            .iter()
+            .map(|(k, _)| vlu(k, "a parameter name"))
+            .collect::<Result<Vec<_>, _>>()?;
+        loc.new_attr_builder()
+            .with_data(names.as_slice())
+            .create(PARAMS_ATTR)
+            .map_err(h5("write attributes of"))?;
+        for (k, v) in &c.params {
+            put_str(loc, k, v)?;
+        }
+    }
 
     let (t, e, n, k) = (h.trials, h.episodes, h.capabilities.len(), h.intervals);
     let l = chunk_layout(h);
@@ -312,6 +337,36 @@ fn get_str(loc: &Location, name: &str, path: &Path) -> Result<String, StoreError
         })
 }
 
+/// The attribute listing a configuration's extra-axis keys.
+const PARAMS_ATTR: &str = "params";
+/// The attributes of every configuration group.
+const FIXED_ATTRS: [&str; 6] = [
+    "task",
+    "algorithm",
+    "init_policy",
+    "true_capabilities",
+    "estimator",
+    "exploration",
+];
+
+/// The extra axes of `/configs/<name>` (none when it has no `params`).
+fn read_params(
+    loc: &Location,
+    name: &str,
+    path: &Path,
+) -> Result<Vec<(String, String)>, StoreError> {
+    let Ok(a) = loc.attr(PARAMS_ATTR) else {
+        return Ok(Vec::new());
+    };
+    let keys = a.read_raw::<VarLenUnicode>().map_err(|e| StoreError::Layout {
+        path: path.into(),
+        what: format!("/configs/{name} attribute `{PARAMS_ATTR}`: {e}"),
+    })?;
+    keys.iter()
+        .map(|k| Ok((k.as_str().to_owned(), get_str(loc, k.as_str(), path)?)))
+        .collect()
+}
+
 fn get_u64(loc: &Location, name: &str, path: &Path) -> Result<u64, StoreError> {
     loc.attr(name)
         .and_then(|a| a.read_scalar::<u64>())
@@ -382,6 +437,7 @@ pub(crate) fn read_info(f: &File, path: &Path, with_done: bool) -> Result<FileIn
             true_capabilities,
             estimator: get_str(loc, "estimator", path)?,
             exploration: get_str(loc, "exploration", path)?,
+            params: read_params(loc, &name, path)?,
         });
         let expect: [(&str, Vec<usize>); 9] = [
             ("return", vec![trials, episodes]),

@@ -39,7 +39,7 @@ pub use layout::DATASETS;
 
 /// One configuration of the grid, as stored in the attributes of
 /// `/configs/<id>`.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct ConfigMeta {
     /// Configuration id; the group is `/configs/<id>` zero-padded to 4 digits.
     pub id: usize,
@@ -55,10 +55,14 @@ pub struct ConfigMeta {
     pub estimator: String,
     /// Exploration: `rl`, `rlc`, `rlc_policy`.
     pub exploration: String,
+    /// The grid's extra axes (docs/grids.md): `(dotted key, value)`, e.g.
+    /// `("deploy.kappa", "0.3")`, in the grid's axis order; empty for the
+    /// thesis grids. Factors like the fixed ones ([`ConfigMeta::factor`]).
+    pub params: Vec<(String, String)>,
 }
 
-/// The factors of a configuration (its attributes but the id), in the
-/// order reports show them.
+/// The fixed factors of a configuration (its attributes but the id and
+/// the extra axes' [`ConfigMeta::params`]), in the order reports show them.
 pub const FACTORS: [&str; 6] = [
     "task",
     "algorithm",
@@ -77,7 +81,8 @@ impl ConfigMeta {
             .collect()
     }
 
-    /// The value of factor `name` (one of [`FACTORS`]; empty for another).
+    /// The value of factor `name` (one of [`FACTORS`] or of the extra
+    /// axes' [`params`](Self::params); empty for another).
     pub fn factor(&self, name: &str) -> String {
         match name {
             "task" => self.task.clone(),
@@ -86,21 +91,33 @@ impl ConfigMeta {
             "true_capabilities" => self.caps_bits(),
             "estimator" => self.estimator.clone(),
             "exploration" => self.exploration.clone(),
-            _ => String::new(),
+            _ => self
+                .params
+                .iter()
+                .find(|(k, _)| k == name)
+                .map(|(_, v)| v.clone())
+                .unwrap_or_default(),
         }
+    }
+
+    /// Its factors: [`FACTORS`], then the extra axes' keys.
+    pub fn factor_names(&self) -> Vec<String> {
+        factor_names([self])
     }
 
     /// Every factor equal (the id aside): the same configuration, e.g. in
     /// two files.
     pub fn same_factors(&self, other: &Self) -> bool {
-        FACTORS.iter().all(|f| self.factor(f) == other.factor(f))
+        factor_names([self, other])
+            .iter()
+            .all(|f| self.factor(f) == other.factor(f))
     }
 
     /// Every factor but `skip` equal.
     pub fn same_except(&self, other: &Self, skip: &str) -> bool {
-        FACTORS
+        factor_names([self, other])
             .iter()
-            .filter(|f| **f != skip)
+            .filter(|f| *f != skip)
             .all(|f| self.factor(f) == other.factor(f))
     }
 
@@ -113,9 +130,10 @@ impl ConfigMeta {
             .join(",")
     }
 
-    /// All factors, short: `navigation/q init=11 caps=10 est=policy expl=rlc`.
+    /// All factors, short: `navigation/q init=11 caps=10 est=policy
+    /// expl=rlc`, then the extra axes (` deploy.kappa=0.3`).
     pub fn describe(&self) -> String {
-        format!(
+        let mut s = format!(
             "{}/{} init={} caps={} est={} expl={}",
             self.task,
             self.algorithm,
@@ -123,7 +141,32 @@ impl ConfigMeta {
             self.caps_bits(),
             self.estimator,
             self.exploration
-        )
+        );
+        for (k, v) in &self.params {
+            s.push_str(&format!(" {k}={v}"));
+        }
+        s
+    }
+}
+
+/// The factors of some configurations: [`FACTORS`], then every extra axis
+/// key, in order of first appearance.
+pub fn factor_names<'a>(configs: impl IntoIterator<Item = &'a ConfigMeta>) -> Vec<String> {
+    let mut out: Vec<String> = FACTORS.iter().map(|f| f.to_string()).collect();
+    for c in configs {
+        for (k, _) in &c.params {
+            if !out.contains(k) {
+                out.push(k.clone());
+            }
+        }
+    }
+    out
+}
+
+impl SweepHeader {
+    /// The file's factors: [`FACTORS`], then the extra axes' keys.
+    pub fn factors(&self) -> Vec<String> {
+        factor_names(&self.configs)
     }
 }
 

@@ -25,6 +25,7 @@ pub fn header(configs: usize, trials: usize, episodes: usize, hash: &str) -> Swe
                 true_capabilities: vec![(id & 1) as u8, ((id >> 1) & 1) as u8],
                 estimator: ["action", "state_policy", "policy"][id % 3].into(),
                 exploration: ["rl", "rlc", "rlc_policy"][(id / 3) % 3].into(),
+                params: Vec::new(),
             })
             .collect(),
         trials,
