@@ -75,9 +75,8 @@ fn axis_grid_runs_end_to_end() {
             .arg(&store);
         c
     };
-    // `expect_configs` counts the whole grid: 3 κ × 8.
-    let with_count = ["--set", "expect_configs=24"];
-    let kappa_args: Vec<&str> = KAPPA.iter().chain(&with_count).copied().collect();
+    // `expect_configs` (8) is multiplied by the axis's 3 values.
+    let kappa_args = KAPPA;
 
     // The dry run before anything exists: the plan, and no file at all.
     let text = ok(&run(sweep(&kappa_args, &out).arg("--dry-run")));
@@ -243,7 +242,10 @@ fn config_output_is_the_same_grid() {
         assert_eq!(hash(&again), hash(&first), "{grid} {extra:?}");
         let body = |t: &str| t.lines().filter(|l| !l.starts_with('#')).collect::<Vec<_>>().join("\n");
         assert_eq!(body(&again), body(&first), "{grid} {extra:?}");
-        assert!(!first.contains("include"), "includes are resolved");
+        assert!(
+            !first.lines().any(|l| l.starts_with("include")),
+            "includes are resolved"
+        );
         let listed = |src: &[&str]| ok(&run(capfarm().arg("grid").args(src).arg("--json")));
         let mut orig: Vec<&str> = vec![grid];
         orig.extend(extra);
@@ -306,7 +308,7 @@ fn bad_axes_are_one_line_errors() {
         (&["--sweep", "deploy.kappa=0.3,0.3"][..], "appears twice"),
         (&["--sweep", "deploy.batch_len=two"][..], "expected values of type integer"),
         (&["--sweep", "deploy.kappa"][..], "expected key=value"),
-        (&["--set", "expect_configs=108", "--sweep", "deploy.kappa=0.3,0.7"][..], "expands to 216"),
+        (&["--set", "expect_configs=100", "--sweep", "deploy.kappa=0.3,0.7"][..], "expands to 216"),
     ] {
         for cmd in ["grid", "config", "sweep"] {
             let o = run(capfarm()

@@ -3,7 +3,8 @@
 //!
 //! In the file, a quoted dotted key in `[grid]` (`"deploy.kappa" = [0.3,
 //! 0.5, 0.7]`); on the command line `--sweep deploy.kappa=0.3,0.5,0.7`,
-//! which writes that key into `[grid]` (replacing one the file has). The
+//! which writes that key into `[grid]` (replacing one the file has) and
+//! multiplies `expect_configs` by its number of values. The
 //! extra axes vary slowest, in the order of their keys (TOML tables are
 //! sorted), the first slowest; the thesis axes vary fastest inside each
 //! combination, so a grid without extra axes has exactly the ids it always
@@ -197,11 +198,19 @@ pub fn apply_sweeps(t: &mut Table, sweeps: &[String]) -> Result<()> {
         if key.is_empty() || values.is_empty() {
             bail!("--sweep `{s}`: expected key=value,value,…, e.g. --sweep deploy.kappa=0.3,0.5,0.7");
         }
-        match t.get_mut("grid") {
-            Some(Value::Table(g)) => {
-                g.insert(key.to_string(), Value::Array(values));
-            }
+        let n = values.len() as i64;
+        let replaced = match t.get_mut("grid") {
+            Some(Value::Table(g)) => g
+                .insert(key.to_string(), Value::Array(values))
+                .map_or(1, |old| old.as_array().map_or(1, |a| a.len().max(1)) as i64),
             _ => bail!("--sweep {key}: the grid has no `[grid]` table"),
+        };
+        // The file's count times the new axis's values: the resolved grid
+        // stays consistent (a wrong count of the file stays wrong).
+        if let Some(Value::Integer(e)) = t.get_mut("expect_configs") {
+            if *e % replaced == 0 {
+                *e = *e / replaced * n;
+            }
         }
     }
     Ok(())
@@ -282,7 +291,9 @@ mod tests {
 
     #[test]
     fn sweep_options_write_axes_into_the_grid_table() {
-        let mut t = table("[grid]\nestimators = [\"policy\"]\n\"deploy.tau\" = [1.0]\n");
+        let mut t = table(
+            "expect_configs = 6\n[grid]\nestimators = [\"policy\"]\n\"deploy.tau\" = [1.0, 2.0]\n",
+        );
         apply_sweeps(
             &mut t,
             &["deploy.tau=0.01, 0.1".into(), "deploy.belief=stochastic".into()],
@@ -296,6 +307,8 @@ mod tests {
             t["grid"]["deploy.belief"],
             Value::Array(vec![Value::String("stochastic".into())])
         );
+        // 6 / 2 (the replaced τ axis) × 2 × 1.
+        assert_eq!(t["expect_configs"].as_integer(), Some(6));
         assert!(apply_sweeps(&mut t, &["deploy.tau".into()]).is_err());
         assert!(apply_sweeps(&mut t, &["deploy.tau=".into()]).is_err());
     }

@@ -686,12 +686,8 @@ mod tests {
     fn extra_axes_vary_slowest_with_their_own_parameters() {
         let p = path("navigation_q.toml");
         let plain = Grid::load(&p, &[]).unwrap();
-        let g = Grid::load_with(
-            &p,
-            &["expect_configs=216".into()],
-            &["deploy.kappa=0.3,0.7".into()],
-        )
-        .unwrap();
+        // `expect_configs` (108) is multiplied by the new axis's values.
+        let g = Grid::load_with(&p, &[], &["deploy.kappa=0.3,0.7".into()]).unwrap();
         assert_eq!(g.configs.len(), 2 * plain.configs.len());
         let n = plain.configs.len();
         for (i, c) in g.configs.iter().enumerate() {
