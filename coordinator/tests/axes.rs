@@ -84,12 +84,22 @@ fn axis_grid_runs_end_to_end() {
         text.contains("units: 24 configurations × 3 trials = 72"),
         "{text}"
     );
-    assert!(text.contains("extra axis deploy.kappa: 0.3, 0.5, 0.7"), "{text}");
-    assert!(text.contains("results file") && text.contains(": new"), "{text}");
+    assert!(
+        text.contains("extra axis deploy.kappa: 0.3, 0.5, 0.7"),
+        "{text}"
+    );
+    assert!(
+        text.contains("results file") && text.contains(": new"),
+        "{text}"
+    );
     assert!(text.contains("pre-training to compute"), "{text}");
     assert!(text.contains("estimated time: "), "{text}");
     // deploy.kappa differs between configurations: a column.
-    assert!(text.lines().any(|l| l.contains("deploy.kappa") && l.contains("seed")), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.contains("deploy.kappa") && l.contains("seed")),
+        "{text}"
+    );
     assert_eq!(
         listing(&dir),
         Vec::new(),
@@ -101,7 +111,11 @@ fn axis_grid_runs_end_to_end() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let err = String::from_utf8_lossy(&o.stderr);
     let stage_lines: Vec<&str> = err.lines().filter(|l| l.starts_with("stages")).collect();
-    assert_eq!(stage_lines.len(), 1, "one pool for a deploy-only axis: {err}");
+    assert_eq!(
+        stage_lines.len(),
+        1,
+        "one pool for a deploy-only axis: {err}"
+    );
     assert!(stage_lines[0].contains("pre-training computed"), "{err}");
 
     let f = ResultsFile::open(&out).unwrap();
@@ -126,10 +140,11 @@ fn axis_grid_runs_end_to_end() {
     assert_eq!(listing(&dir), before, "a dry run writes nothing");
 
     // report --by deploy.kappa: one row per value, each of 8 configurations.
-    let o = run(capfarm()
-        .arg("report")
-        .arg(&out)
-        .args(["--by", "deploy.kappa", "--format", "json"]));
+    let o =
+        run(capfarm()
+            .arg("report")
+            .arg(&out)
+            .args(["--by", "deploy.kappa", "--format", "json"]));
     let rows: Vec<serde_json::Value> = serde_json::from_str(&ok(&o)).unwrap();
     for kappa in ["0.3", "0.5", "0.7"] {
         let key = format!("deploy.kappa={kappa}");
@@ -145,11 +160,14 @@ fn axis_grid_runs_end_to_end() {
         assert_eq!(r["configs"], 8, "{r}");
         assert_eq!(r["trials"], 3, "{r}");
     }
-    assert!(!rows
-        .iter()
-        .any(|r| r["config"].as_str().is_some_and(|c| !c.starts_with("deploy.kappa="))));
+    assert!(!rows.iter().any(|r| r["config"]
+        .as_str()
+        .is_some_and(|c| !c.starts_with("deploy.kappa="))));
     // The CSV has a deploy.kappa column, its values in the rows.
-    let csv = ok(&run(capfarm().arg("report").arg(&out).args(["--format", "csv"])));
+    let csv = ok(&run(capfarm()
+        .arg("report")
+        .arg(&out)
+        .args(["--format", "csv"])));
     let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = head
         .iter()
@@ -178,8 +196,8 @@ fn axis_grid_runs_end_to_end() {
     ok(&o);
     for kappa in ["0.3", "0.5", "0.7"] {
         let name = format!("return_steps_policy_deploy.kappa={kappa}.svg");
-        let svg = std::fs::read_to_string(figs.join(&name))
-            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let svg =
+            std::fs::read_to_string(figs.join(&name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(svg.contains(&format!("deploy.kappa={kappa}")), "{name}");
     }
     assert!(!figs.join("return_steps_policy.svg").exists());
@@ -193,7 +211,10 @@ fn axis_grid_runs_end_to_end() {
         String::from_utf8_lossy(&o.stderr).contains("pre-training cached"),
         "the plain grid reuses the axis grid's stages"
     );
-    let (a, b) = (ResultsFile::open(&out).unwrap(), ResultsFile::open(&plain).unwrap());
+    let (a, b) = (
+        ResultsFile::open(&out).unwrap(),
+        ResultsFile::open(&plain).unwrap(),
+    );
     assert_eq!(b.header().configs.len(), 8);
     let mut differs = false;
     for i in 0..8 {
@@ -206,7 +227,10 @@ fn axis_grid_runs_end_to_end() {
             differs |= bits(&z) != bits(&x);
         }
     }
-    assert!(differs, "κ = 0.3 and κ = 0.5 gave the same numbers: the axis did nothing");
+    assert!(
+        differs,
+        "κ = 0.3 and κ = 0.5 gave the same numbers: the axis did nothing"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -215,7 +239,10 @@ fn config_output_is_the_same_grid() {
     let dir = scratch("axes-config");
     // The map is read relative to the grid file.
     std::fs::create_dir_all(dir.join("maps")).unwrap();
-    for e in std::fs::read_dir(repo().join("configs/maps")).unwrap().flatten() {
+    for e in std::fs::read_dir(repo().join("configs/maps"))
+        .unwrap()
+        .flatten()
+    {
         std::fs::copy(e.path(), dir.join("maps").join(e.file_name())).unwrap();
     }
     let hash = |text: &str| {
@@ -232,7 +259,12 @@ fn config_output_is_the_same_grid() {
         ("configs/navigation_q.toml", KAPPA),
         (
             "configs/manipulation_q.toml",
-            &["--sweep", "pretrain.episodes=1000,2000", "--sweep", "deploy.belief=stochastic"][..],
+            &[
+                "--sweep",
+                "pretrain.episodes=1000,2000",
+                "--sweep",
+                "deploy.belief=stochastic",
+            ][..],
         ),
     ] {
         let first = ok(&run(capfarm().args(["config", grid]).args(extra)));
@@ -240,7 +272,12 @@ fn config_output_is_the_same_grid() {
         std::fs::write(&saved, &first).unwrap();
         let again = ok(&run(capfarm().arg("config").arg(&saved)));
         assert_eq!(hash(&again), hash(&first), "{grid} {extra:?}");
-        let body = |t: &str| t.lines().filter(|l| !l.starts_with('#')).collect::<Vec<_>>().join("\n");
+        let body = |t: &str| {
+            t.lines()
+                .filter(|l| !l.starts_with('#'))
+                .collect::<Vec<_>>()
+                .join("\n")
+        };
         assert_eq!(body(&again), body(&first), "{grid} {extra:?}");
         assert!(
             !first.lines().any(|l| l.starts_with("include")),
@@ -258,7 +295,9 @@ fn config_output_is_the_same_grid() {
     // A grid without extra axes keeps the hash a sweep stores: the one of
     // `capfarm config` on the file itself.
     let a = ok(&run(capfarm().args(["config", "configs/navigation_q.toml"])));
-    let b = ok(&run(capfarm().args(["config", "configs/navigation_q.toml"]).args(KAPPA)));
+    let b = ok(&run(capfarm()
+        .args(["config", "configs/navigation_q.toml"])
+        .args(KAPPA)));
     assert_ne!(hash(&a), hash(&b), "an axis changes the grid's identity");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -302,19 +341,40 @@ fn thesis_grids_keep_their_ids() {
 #[test]
 fn bad_axes_are_one_line_errors() {
     for (args, needle) in [
-        (&["--sweep", "deploy.kappa=0.3,1.5"][..], "deploy.kappa = 1.5"),
-        (&["--sweep", "deploy.episodes=100,200"][..], "cannot be an axis"),
+        (
+            &["--sweep", "deploy.kappa=0.3,1.5"][..],
+            "deploy.kappa = 1.5",
+        ),
+        (
+            &["--sweep", "deploy.episodes=100,200"][..],
+            "cannot be an axis",
+        ),
         (&["--sweep", "deploy.kapa=0.3"][..], "deploy.kappa"),
         (&["--sweep", "deploy.kappa=0.3,0.3"][..], "appears twice"),
-        (&["--sweep", "deploy.batch_len=two"][..], "expected values of type integer"),
+        (
+            &["--sweep", "deploy.batch_len=two"][..],
+            "expected values of type integer",
+        ),
         (&["--sweep", "deploy.kappa"][..], "expected key=value"),
-        (&["--set", "expect_configs=100", "--sweep", "deploy.kappa=0.3,0.7"][..], "expands to 216"),
+        (
+            &[
+                "--set",
+                "expect_configs=100",
+                "--sweep",
+                "deploy.kappa=0.3,0.7",
+            ][..],
+            "expands to 216",
+        ),
     ] {
         for cmd in ["grid", "config", "sweep"] {
             let o = run(capfarm()
                 .args([cmd, "configs/navigation_q.toml"])
                 .args(args)
-                .args(if cmd == "sweep" { &["--dry-run"][..] } else { &[] }));
+                .args(if cmd == "sweep" {
+                    &["--dry-run"][..]
+                } else {
+                    &[]
+                }));
             assert_one_line_error(&o, needle);
         }
     }

@@ -10,7 +10,7 @@
 //! tend to run episodes to their step limit, so the deployment figure
 //! leans high.
 
-use crate::grid::{combination_name, describe, value_text, Algo, Configuration, Grid};
+use crate::grid::{combination_name, value_text, Algo, Configuration, Grid};
 use crate::stages::{self, StageKeys};
 use anyhow::{anyhow, Result};
 use capfarm_method::pretrain::{fill_tables, pretrain_all, sample_all, SampleCounts};
@@ -26,8 +26,10 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Episodes per measured unit or stage of the estimate.
+/// Episodes per measured unit of the estimate.
 const CALIBRATION_EPISODES: u64 = 200;
+/// Episodes per measured stage of the estimate (per policy: cheap).
+const CALIBRATION_STAGE_EPISODES: u64 = 5000;
 /// Configurations whose units are measured.
 const CALIBRATION_CONFIGS: usize = 4;
 
@@ -51,7 +53,11 @@ pub fn report(grid: &Grid, out: &Path, store: &Path, workers: usize) -> Result<S
             o,
             "extra axis {}: {}",
             a.key,
-            a.values.iter().map(value_text).collect::<Vec<_>>().join(", ")
+            a.values
+                .iter()
+                .map(value_text)
+                .collect::<Vec<_>>()
+                .join(", ")
         );
     }
     let pending = pending_units(grid, out, &mut o)?;
@@ -70,12 +76,7 @@ pub fn report(grid: &Grid, out: &Path, store: &Path, workers: usize) -> Result<S
         let label = if grid.axes.is_empty() {
             String::new()
         } else {
-            let mut p: Vec<_> = group
-                .iter()
-                .map(|&v| describe(&grid.variants[v].params))
-                .collect();
-            p.dedup();
-            format!(" for {}", p.join(" | "))
+            format!(" for {}", grid.describe_variants(group))
         };
         stage_secs += stage_line(&part, &known, store, &label, &mut o)?;
     }
@@ -122,7 +123,10 @@ fn pending_units(grid: &Grid, out: &Path, o: &mut String) -> Result<usize> {
         return Ok(total);
     }
     let done: usize = (0..grid.configs.len())
-        .map(|c| f.done(c).map_or(0, |d| d.iter().filter(|&&x| x == 1).count()))
+        .map(|c| {
+            f.done(c)
+                .map_or(0, |d| d.iter().filter(|&&x| x == 1).count())
+        })
         .sum();
     let mut journal = out.as_os_str().to_owned();
     journal.push(".journal");
@@ -146,10 +150,7 @@ fn configurations(grid: &Grid, o: &mut String) {
     let row = |c: &Configuration| -> Vec<(String, String)> {
         let mut r = vec![
             ("init".to_string(), c.init_name.clone()),
-            (
-                "caps".to_string(),
-                combination_name(c.true_capabilities, n),
-            ),
+            ("caps".to_string(), combination_name(c.true_capabilities, n)),
             ("estimator".to_string(), c.estimator.name().to_string()),
             ("exploration".to_string(), c.exploration.name().to_string()),
         ];
@@ -160,13 +161,7 @@ fn configurations(grid: &Grid, o: &mut String) {
     };
     let rows: Vec<Vec<(String, String)>> = grid.configs.iter().map(row).collect();
     let differ: Vec<usize> = (0..rows[0].len())
-        .filter(|&i| {
-            rows.iter()
-                .map(|r| &r[i].1)
-                .collect::<BTreeSet<_>>()
-                .len()
-                > 1
-        })
+        .filter(|&i| rows.iter().map(|r| &r[i].1).collect::<BTreeSet<_>>().len() > 1)
         .collect();
     let same: Vec<String> = (0..rows[0].len())
         .filter(|i| !differ.contains(i))
@@ -284,7 +279,7 @@ impl WithEnv for Calibrate<'_> {
         if self.pretrain_miss || self.sampling.is_some() {
             let p = self.pretrain;
             let mut small = p.clone();
-            small.episodes = p.episodes.min(CALIBRATION_EPISODES);
+            small.episodes = p.episodes.min(CALIBRATION_STAGE_EPISODES);
             let t = Instant::now();
             let (tables, _) = pretrain_all(&make_env, &small, self.seed);
             if self.pretrain_miss {
@@ -295,7 +290,7 @@ impl WithEnv for Calibrate<'_> {
         let mut samp = 0.0;
         if let (Some(s), Some(q)) = (self.sampling, q) {
             let mut small = s.clone();
-            small.episodes = s.episodes.min(CALIBRATION_EPISODES);
+            small.episodes = s.episodes.min(CALIBRATION_STAGE_EPISODES);
             let t = Instant::now();
             sample_all(&make_env, &q, &small, self.seed);
             samp = t.elapsed().as_secs_f64() * s.episodes as f64 / small.episodes.max(1) as f64;

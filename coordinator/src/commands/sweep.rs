@@ -87,12 +87,7 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         .unwrap_or_else(|| PathBuf::from(format!("runs/{}.h5", grid.name)));
     if a.dry_run {
         let workers = checks::workers(a.run.workers)?;
-        return super::print(&super::dry_run::report(
-            &grid,
-            &out,
-            &a.run.store,
-            workers,
-        )?);
+        return super::print(&super::dry_run::report(&grid, &out, &a.run.store, workers)?);
     }
     execute(&grid, &out, a.fresh, &a.run)
 }
@@ -144,30 +139,6 @@ fn header(grid: &Grid) -> SweepHeader {
         episodes: grid.deploy.episodes,
         intervals: grid.deploy.intervals,
     }
-}
-
-/// The swept values a group of variants has in common, and its
-/// configuration count: `pretrain.episodes=1000 (6 configurations)`.
-fn describe_group(grid: &Grid, group: &[usize]) -> String {
-    let common: Vec<(String, toml::Value)> = grid.variants[group[0]]
-        .params
-        .iter()
-        .filter(|p| group.iter().all(|&v| grid.variants[v].params.contains(p)))
-        .cloned()
-        .collect();
-    let n = grid
-        .configs
-        .iter()
-        .filter(|c| group.contains(&c.variant))
-        .count();
-    format!(
-        "{} ({n} configurations)",
-        if common.is_empty() {
-            "every value of the extra axes".to_string()
-        } else {
-            crate::grid::describe(&common)
-        }
-    )
 }
 
 fn ensure_parent(out: &Path) -> Result<()> {
@@ -303,18 +274,17 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     let mut group_units: Vec<Vec<UnitMsg>> = vec![Vec::new(); groups.len()];
     for &(c, t) in &pending {
         let v = grid.configs[c].variant;
-        let g = groups.iter().position(|g| g.contains(&v)).expect("every variant has a group");
+        let g = groups
+            .iter()
+            .position(|g| g.contains(&v))
+            .expect("every variant has a group");
         group_units[g].push(unit_of((c, t)));
     }
 
     let stop = Arc::new(AtomicBool::new(false));
     let mut signals = false;
     let (tx, rx) = crossbeam_channel::bounded::<PoolEvent>(256);
-    let mut progress = Some(Progress::new(
-        pending.len(),
-        total - pending.len(),
-        o.quiet,
-    ));
+    let mut progress = Some(Progress::new(pending.len(), total - pending.len(), o.quiet));
     let checkpoint_every = Duration::from_secs(o.checkpoint_secs.max(1));
     let (attrs_tx, attrs_rx) = crossbeam_channel::bounded::<Vec<(&'static str, AttrValue)>>(1);
     let chunk_layout = store.chunk_layout();
@@ -383,7 +353,7 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
                 if grid.axes.is_empty() {
                     String::new()
                 } else {
-                    format!(" for {}", describe_group(grid, group))
+                    format!(" for {}", grid.describe_variants(group))
                 },
                 if is_dqn {
                     "DQN pre-training"

@@ -186,7 +186,9 @@ fn check_key<'a>(key: &str, table: &'a Table) -> Result<&'a Value, String> {
 pub fn apply_sweeps(t: &mut Table, sweeps: &[String]) -> Result<()> {
     for s in sweeps {
         let Some((key, raw)) = s.split_once('=') else {
-            bail!("--sweep `{s}`: expected key=value,value,…, e.g. --sweep deploy.kappa=0.3,0.5,0.7");
+            bail!(
+                "--sweep `{s}`: expected key=value,value,…, e.g. --sweep deploy.kappa=0.3,0.5,0.7"
+            );
         };
         let key = key.trim();
         let values: Vec<Value> = raw
@@ -196,7 +198,9 @@ pub fn apply_sweeps(t: &mut Table, sweeps: &[String]) -> Result<()> {
             .map(parse_value)
             .collect();
         if key.is_empty() || values.is_empty() {
-            bail!("--sweep `{s}`: expected key=value,value,…, e.g. --sweep deploy.kappa=0.3,0.5,0.7");
+            bail!(
+                "--sweep `{s}`: expected key=value,value,…, e.g. --sweep deploy.kappa=0.3,0.5,0.7"
+            );
         }
         let n = values.len() as i64;
         let replaced = match t.get_mut("grid") {
@@ -266,7 +270,10 @@ mod tests {
             ("\"deploy.kappa\" = 0.3", "an axis is an array"),
             ("\"deploy.kappa\" = []", "no value"),
             ("\"deploy.kappa\" = [0.3, 0.3]", "appears twice"),
-            ("\"deploy.batch_len\" = [2, 2.5]", "expected values of type integer"),
+            (
+                "\"deploy.batch_len\" = [2, 2.5]",
+                "expected values of type integer",
+            ),
             ("\"deploy\" = [1]", "only a single value"),
         ] {
             let e = axes(g).unwrap_err();
@@ -296,7 +303,10 @@ mod tests {
         );
         apply_sweeps(
             &mut t,
-            &["deploy.tau=0.01, 0.1".into(), "deploy.belief=stochastic".into()],
+            &[
+                "deploy.tau=0.01, 0.1".into(),
+                "deploy.belief=stochastic".into(),
+            ],
         )
         .unwrap();
         assert_eq!(

@@ -341,6 +341,30 @@ impl Grid {
         }
     }
 
+    /// The swept values the variants `group` have in common, and their
+    /// configuration count: `pretrain.episodes=1000 (6 configurations)`.
+    pub fn describe_variants(&self, group: &[usize]) -> String {
+        let common: Vec<(String, toml::Value)> = self.variants[group[0]]
+            .params
+            .iter()
+            .filter(|p| group.iter().all(|&v| self.variants[v].params.contains(p)))
+            .cloned()
+            .collect();
+        let n = self
+            .configs
+            .iter()
+            .filter(|c| group.contains(&c.variant))
+            .count();
+        format!(
+            "{} ({n} configurations)",
+            if common.is_empty() {
+                "every value of the extra axes".to_string()
+            } else {
+                describe(&common)
+            }
+        )
+    }
+
     /// The swept values of configuration `c` (empty without extra axes).
     pub fn params(&self, c: &Configuration) -> &[(String, toml::Value)] {
         &self.variants[c.variant].params
@@ -656,7 +680,9 @@ mod tests {
     use super::*;
 
     fn path(grid: &str) -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs").join(grid)
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs")
+            .join(grid)
     }
 
     /// A grid without extra axes is hashed as before they existed: the
@@ -664,7 +690,11 @@ mod tests {
     /// earlier sweeps still resume.
     #[test]
     fn a_grid_without_extra_axes_keeps_its_hash() {
-        for grid in ["navigation_q.toml", "manipulation_q.toml", "scavenger_q.toml"] {
+        for grid in [
+            "navigation_q.toml",
+            "manipulation_q.toml",
+            "scavenger_q.toml",
+        ] {
             let g = Grid::load(&path(grid), &["trials=2".into()]).unwrap();
             let table = Grid::resolve(&path(grid), &["trials=2".into()], &[]).unwrap();
             let resolved = toml::to_string(&table).unwrap();
@@ -699,7 +729,10 @@ mod tests {
             assert_eq!(g.unit_seed(c, 3), plain.unit_seed(base, 3));
             let kappa = [0.3, 0.7][i / n];
             assert_eq!(g.spec(c).deploy.kappa, kappa);
-            assert_eq!(g.params(c), [("deploy.kappa".into(), toml::Value::Float(kappa))]);
+            assert_eq!(
+                g.params(c),
+                [("deploy.kappa".into(), toml::Value::Float(kappa))]
+            );
         }
         assert_ne!(g.hash, plain.hash);
         // The same axis written in the file is the same grid.

@@ -358,10 +358,12 @@ fn read_params(
     let Ok(a) = loc.attr(PARAMS_ATTR) else {
         return Ok(Vec::new());
     };
-    let keys = a.read_raw::<VarLenUnicode>().map_err(|e| StoreError::Layout {
-        path: path.into(),
-        what: format!("/configs/{name} attribute `{PARAMS_ATTR}`: {e}"),
-    })?;
+    let keys = a
+        .read_raw::<VarLenUnicode>()
+        .map_err(|e| StoreError::Layout {
+            path: path.into(),
+            what: format!("/configs/{name} attribute `{PARAMS_ATTR}`: {e}"),
+        })?;
     keys.iter()
         .map(|k| Ok((k.as_str().to_owned(), get_str(loc, k.as_str(), path)?)))
         .collect()
