@@ -79,7 +79,7 @@ fn axis_grid_runs_end_to_end() {
     let kappa_args = KAPPA;
 
     // The dry run before anything exists: the plan, and no file at all.
-    let text = ok(&run(sweep(&kappa_args, &out).arg("--dry-run")));
+    let text = ok(&run(sweep(kappa_args, &out).arg("--dry-run")));
     assert!(
         text.contains("units: 24 configurations × 3 trials = 72"),
         "{text}"
@@ -107,7 +107,7 @@ fn axis_grid_runs_end_to_end() {
     );
 
     // The sweep: one table block for every κ (the stages are shared).
-    let o = run(&mut sweep(&kappa_args, &out));
+    let o = run(&mut sweep(kappa_args, &out));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let err = String::from_utf8_lossy(&o.stderr);
     let stage_lines: Vec<&str> = err.lines().filter(|l| l.starts_with("stages")).collect();
@@ -132,7 +132,7 @@ fn axis_grid_runs_end_to_end() {
     // The dry run after the sweep: stages cached, every unit done, and
     // the files untouched.
     let before = listing(&dir);
-    let text = ok(&run(sweep(&kappa_args, &out).arg("--dry-run")));
+    let text = ok(&run(sweep(kappa_args, &out).arg("--dry-run")));
     assert!(text.contains("72 of 72 units done"), "{text}");
     assert!(text.contains("to run: 0 units"), "{text}");
     assert!(text.contains("pre-training cached"), "{text}");

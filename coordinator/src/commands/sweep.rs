@@ -318,7 +318,7 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
                 stats_dir: plans.then(|| stats_dir.path().to_path_buf()),
                 // Workers compress their own series: the writer only
                 // stores chunks.
-                chunks: Some(chunk_layout.clone()),
+                chunks: Some(chunk_layout),
             };
             // The tables are assembled straight into shared memory: they
             // exist once in RAM while the sweep runs.
