@@ -288,7 +288,9 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
     let checkpoint_every = Duration::from_secs(o.checkpoint_secs.max(1));
     let (attrs_tx, attrs_rx) = crossbeam_channel::bounded::<Vec<(&'static str, AttrValue)>>(1);
     let chunk_layout = store.chunk_layout();
-    let mut store = Some(store);
+    // The writer owns the store and the receivers: when it fails (a full
+    // disk), the channel closes and the pool stops instead of blocking.
+    let mut store = Some((store, rx, attrs_rx));
     let mut writer = None;
     let mut summary = capfarm_worker::pool::RunSummary::default();
     let run = || -> Result<()> {
@@ -383,11 +385,10 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
                     ))
                     .collect::<String>()
             ));
-            if let Some(store) = store.take() {
+            if let Some((store, rx, attrs_rx)) = store.take() {
                 // Units may now be written: the file stays.
                 new_file.disarm();
                 let out_path = out.to_path_buf();
-                let (rx, attrs_rx) = (rx.clone(), attrs_rx.clone());
                 let progress = progress.take().expect("one writer");
                 writer = Some(std::thread::spawn(move || {
                     write_results(store, rx, attrs_rx, progress, checkpoint_every)
