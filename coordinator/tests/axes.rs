@@ -379,3 +379,41 @@ fn bad_axes_are_one_line_errors() {
         }
     }
 }
+
+/// A pre-training axis needs its own tables: one pool per value, one
+/// after the other, into one complete results file; a κ axis beside it
+/// shares each pre-training's pool.
+#[test]
+fn a_pretrain_axis_runs_a_pool_per_value() {
+    let dir = scratch("axes-pretrain");
+    let out = dir.join("pre.h5");
+    let o = run(capfarm()
+        .args(["sweep", "configs/navigation_q.toml", "--workers", "2"])
+        .args(NAV_SMALL)
+        .args(["--set", "grid.true_capabilities=[\"11\"]"])
+        .args(["--set", "expect_configs=2"])
+        .args(["--sweep", "pretrain.episodes=20000,24000"])
+        .args(["--sweep", "deploy.kappa=0.3,0.7"])
+        .arg("--out")
+        .arg(&out)
+        .arg("--store")
+        .arg(dir.join("policies.zarr")));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    let stages: Vec<&str> = err.lines().filter(|l| l.starts_with("stages")).collect();
+    assert_eq!(stages.len(), 2, "{err}");
+    for (line, episodes) in stages.iter().zip(["20000", "24000"]) {
+        assert!(
+            line.contains(&format!(
+                "for pretrain.episodes={episodes} (4 configurations)"
+            )) && line.contains("pre-training computed"),
+            "{line}"
+        );
+    }
+    let f = ResultsFile::open(&out).unwrap();
+    assert_eq!(f.header().configs.len(), 8);
+    for c in 0..8 {
+        assert_eq!(f.done(c).unwrap(), vec![1, 1, 1], "config {c}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
