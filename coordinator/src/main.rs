@@ -27,6 +27,8 @@ struct Cli {
 enum Command {
     /// List the configurations of a grid file.
     Grid(commands::grid::GridArgs),
+    /// Print the resolved grid file (includes, --set, --sweep applied).
+    Config(commands::config::ConfigArgs),
     /// Run one unit (configuration × trial) in this process.
     Trial(commands::trial::TrialArgs),
     /// Run every unit of a grid across worker processes into one HDF5 file.
@@ -111,6 +113,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Grid(a) => commands::grid::run(a),
+        Command::Config(a) => commands::config::run(a),
         Command::Trial(a) => commands::trial::run(a),
         Command::Sweep(a) => commands::sweep::run(a),
         Command::Resume(a) => commands::sweep::resume(a),
