@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # Installs what capfarm needs, only what is missing: Debian's libhdf5-dev
 # (HDF5 1.10, for hdf5-metno) and redis-server (the plan cache), plus, for the
-# tests, Python's zarr (the Zarr-interoperability test reads our store).
+# tests, Debian's chromium (the HTML report is loaded in headless Chromium)
+# and Python's zarr (the Zarr-interoperability test reads our store).
 #   bash scripts/setup.sh          # build and run
 #   bash scripts/setup.sh --test   # also what the tests need
 set -euo pipefail
 need=()
-for pkg in libhdf5-dev pkg-config redis-server; do
+pkgs=(libhdf5-dev pkg-config redis-server)
+[[ "${1:-}" == "--test" ]] && pkgs+=(chromium)
+for pkg in "${pkgs[@]}"; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 if ((${#need[@]})); then

@@ -14,9 +14,10 @@ use std::path::{Path, PathBuf};
 pub struct ReportArgs {
     /// The results file (`runs/<grid>.h5`).
     pub file: PathBuf,
-    /// Output format.
+    /// Output format (`html`: one self-contained page with the figures;
+    /// `--out` names a directory, or a `.html` file).
     #[arg(long, value_enum, default_value = "md")]
-    pub format: Format,
+    pub format: ReportFormat,
     /// Group by these factors (comma-separated: task, algorithm,
     /// init_policy, true_capabilities, estimator, exploration), averaging
     /// over the others; default: one row per configuration.
@@ -39,9 +40,25 @@ pub struct ReportArgs {
     /// probabilities of improvement to the summary.
     #[arg(long)]
     pub details: bool,
-    /// Write to this file instead of standard output.
+    /// Write to this file instead of standard output (`--format html`: a
+    /// directory, created if missing, that gets `<file stem>.html`).
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+/// The formats of `capfarm report`: the text formats of
+/// [`report::format`], and the HTML page ([`crate::html`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ReportFormat {
+    /// Markdown tables (the default).
+    Md,
+    /// Tidy comma-separated values: one observation a line, a column per
+    /// factor.
+    Csv,
+    /// A JSON list of objects.
+    Json,
+    /// One self-contained HTML page: summary, figures, provenance.
+    Html,
 }
 
 impl ReportArgs {
@@ -70,11 +87,46 @@ impl ReportArgs {
                 details: self.details,
             },
         );
-        emit(
-            &report::format::render(&r, self.format),
-            self.out.as_deref(),
-        )
+        let text = match self.format {
+            ReportFormat::Md => report::format::render(&r, Format::Md),
+            ReportFormat::Csv => report::format::render(&r, Format::Csv),
+            ReportFormat::Json => report::format::render(&r, Format::Json),
+            ReportFormat::Html => {
+                let page = crate::html::page(&r, &sweep)?;
+                return match &self.out {
+                    Some(out) => {
+                        let path = html_path(out, &self.file)?;
+                        emit(&page, Some(&path))?;
+                        println!("{}", path.display());
+                        Ok(())
+                    }
+                    None => emit(&page, None),
+                };
+            }
+        };
+        emit(&text, self.out.as_deref())
     }
+}
+
+/// Where `--format html --out OUT` writes: `OUT` itself when it ends in
+/// `.html` or `.htm`, else `OUT/<stem of FILE>.html` (`OUT` created).
+fn html_path(out: &Path, file: &Path) -> Result<PathBuf, String> {
+    if out
+        .extension()
+        .is_some_and(|x| x.eq_ignore_ascii_case("html") || x.eq_ignore_ascii_case("htm"))
+    {
+        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        }
+        return Ok(out.to_path_buf());
+    }
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let stem = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "report".into());
+    Ok(out.join(format!("{stem}.html")))
 }
 
 /// `capfarm plot FILE --out DIR`: the thesis's figure families as PNG and
@@ -86,16 +138,20 @@ pub struct PlotArgs {
     /// Directory for the figures (created if missing).
     #[arg(long, default_value = "figures")]
     pub out: PathBuf,
-    /// Image formats.
+    /// Image formats (comma-separated: png, svg, pdf).
     #[arg(long, value_enum, value_delimiter = ',', default_values = ["png", "svg"])]
     pub format: Vec<ImageFormat>,
+    /// Bounded metrics (accuracy, precision, recall, Hamming loss,
+    /// beliefs) on the range of their data instead of [0, 1].
+    #[arg(long)]
+    pub zoom: bool,
 }
 
 impl PlotArgs {
     /// Run the command; prints the files written, one a line.
     pub fn run(&self) -> Result<(), String> {
         let sweep = report::load(&self.file)?;
-        let files = plot::plot_all(&sweep, &self.out, &self.format)?;
+        let files = plot::plot_all(&sweep, &self.out, &self.format, self.zoom)?;
         for f in files {
             println!("{}", f.display());
         }

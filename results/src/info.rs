@@ -96,6 +96,26 @@ pub fn info(path: &Path) -> Result<String, StoreError> {
         factors.push(format!("{fct} {{{}}}", v.join(", ")));
     }
     let _ = writeln!(o, "factors:       {}", factors.join("; "));
+    match f.provenance()? {
+        Some(p) => {
+            let files: Vec<String> = p
+                .files
+                .iter()
+                .map(|s| format!("{} {} ({} lines)", s.role, s.path, s.text.lines().count()))
+                .collect();
+            let _ = writeln!(o, "sources:       {}", files.join("; "));
+            if !p.overrides.is_empty() {
+                let sets: Vec<String> = p.overrides.iter().map(|s| format!("--set {s}")).collect();
+                let _ = writeln!(o, "overrides:     {}", sets.join(" "));
+            }
+        }
+        None => {
+            let _ = writeln!(
+                o,
+                "sources:       (not stored: a file from before capfarm kept them)"
+            );
+        }
+    }
     for name in PLAN_CACHE_ATTRS {
         match f.root_attribute(name) {
             Some(AttrValue::U64(v)) => {

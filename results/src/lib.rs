@@ -13,12 +13,13 @@
 pub mod store;
 
 pub mod cli;
+pub mod html;
 pub mod info;
 pub mod plot;
 pub mod report;
 pub mod stats;
 
 pub use store::{
-    read_header, ChunkLayout, ConfigMeta, Data, EncodedSeries, EncodedUnit, ResultsFile,
-    ResultsStore, StoreError, SweepHeader, UnitRecord,
+    read_header, ChunkLayout, ConfigMeta, Data, EncodedSeries, EncodedUnit, Provenance,
+    ResultsFile, ResultsStore, SourceFile, StoreError, SweepHeader, UnitRecord,
 };

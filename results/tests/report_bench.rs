@@ -57,6 +57,7 @@ fn full_scale_report_and_plot() {
         &sweep,
         &dir.join("figures"),
         &[ImageFormat::Png, ImageFormat::Svg],
+        false,
     )
     .unwrap();
     let t_plot = t.elapsed().as_secs_f64();

@@ -5,7 +5,7 @@
 //! same for groups, interrupted sweeps, `compare`, and the one-line
 //! errors on bad input.
 
-use capfarm_results::cli::{CompareArgs, ReportArgs};
+use capfarm_results::cli::{CompareArgs, ReportArgs, ReportFormat};
 use capfarm_results::report::format::Format;
 use capfarm_results::report::synth::{self, SynthSpec};
 use capfarm_results::report::{load, load::load_with};
@@ -223,7 +223,7 @@ fn t_ci(xs: &[f64]) -> (usize, f64, Option<(f64, f64)>) {
 fn run_report(file: &Path, by: Option<&str>, out: &Path) -> Vec<Value> {
     ReportArgs {
         file: file.into(),
-        format: Format::Json,
+        format: ReportFormat::Json,
         by: by.map(str::to_owned),
         bootstrap: 200,
         seed: 7,
@@ -461,7 +461,7 @@ fn markdown_and_csv_render_and_mark_incomplete() {
     let run_md = |details: bool| {
         ReportArgs {
             file: h5.clone(),
-            format: Format::Md,
+            format: ReportFormat::Md,
             by: None,
             bootstrap: 100,
             seed: 1,
@@ -491,7 +491,7 @@ fn markdown_and_csv_render_and_mark_incomplete() {
     let csv = dir.path().join("r.csv");
     ReportArgs {
         file: h5,
-        format: Format::Csv,
+        format: ReportFormat::Csv,
         by: Some("exploration".into()),
         bootstrap: 0,
         seed: 1,
@@ -612,7 +612,7 @@ fn one_line_err(r: Result<(), String>) -> String {
 fn report(file: &Path, by: Option<&str>, out: Option<PathBuf>) -> Result<(), String> {
     ReportArgs {
         file: file.into(),
-        format: Format::Md,
+        format: ReportFormat::Md,
         by: by.map(str::to_owned),
         bootstrap: 10,
         seed: 0,

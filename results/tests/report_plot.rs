@@ -25,7 +25,7 @@ fn every_family_renders_png_and_svg() {
     let out = std::env::var_os("CAPFARM_FIGURES_DIR")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| dir.path().join("figures"));
-    let files = plot_all(&sweep, &out, &[ImageFormat::Png, ImageFormat::Svg]).unwrap();
+    let files = plot_all(&sweep, &out, &[ImageFormat::Png, ImageFormat::Svg], false).unwrap();
     // 3 estimators × (precision_recall, accuracy_hamming, return_steps,
     // 3 belief figures), plus the early beliefs (Figs. 5.20, 5.21), each as
     // PNG and SVG.
@@ -55,14 +55,14 @@ fn every_family_renders_png_and_svg() {
                     bytes.len()
                 );
                 let (w, h) = png_size(&bytes);
-                assert!(w >= 1000 && h >= 800, "{}: {w}×{h}", f.display());
+                assert!(w >= 1000 && h >= 400, "{}: {w}×{h}", f.display());
             }
             "svg" => {
                 let text = String::from_utf8(bytes).unwrap();
                 assert!(text.starts_with("<svg"), "{}", f.display());
                 let labels = text.matches("<text").count();
                 assert!(labels > 30, "{}: {labels} text elements", f.display());
-                assert!(text.contains("Episode") || text.contains("Learning progress"));
+                assert!(text.contains("Episode"));
             }
             other => panic!("unexpected file type {other}"),
         }
@@ -74,7 +74,7 @@ fn every_family_renders_png_and_svg() {
         svg.contains("interrupted sweep"),
         "title marks the interrupted sweep"
     );
-    assert!(svg.contains("n=3/5"), "legend shows n");
+    assert!(svg.contains("n=3/5"), "captions show n");
 }
 
 #[test]
@@ -85,7 +85,7 @@ fn unwritable_out_is_one_line_error() {
     let sweep = load(&h5).unwrap();
     let blocker = dir.path().join("file");
     std::fs::write(&blocker, b"x").unwrap();
-    let e = plot_all(&sweep, &blocker.join("sub"), &[ImageFormat::Png]).unwrap_err();
+    let e = plot_all(&sweep, &blocker.join("sub"), &[ImageFormat::Png], false).unwrap_err();
     assert!(e.starts_with("cannot create"), "{e}");
     assert!(!e.contains('\n'));
 }

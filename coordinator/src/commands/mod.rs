@@ -8,6 +8,7 @@ pub mod bench_plan_cache;
 pub mod bench_soak;
 pub mod grid;
 pub mod progress;
+pub mod provenance;
 pub mod sweep;
 pub mod sweep_checks;
 pub mod trial;

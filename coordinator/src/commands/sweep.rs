@@ -67,7 +67,7 @@ pub struct ResumeArgs {
     /// The results file of an interrupted sweep.
     file: PathBuf,
     /// Directory that relative paths of the stored grid (the map) are read
-    /// from.
+    /// from, for a file that does not store its map (older files).
     #[arg(long, default_value = "configs")]
     configs: PathBuf,
     #[command(flatten)]
@@ -81,13 +81,24 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/{}.h5", grid.name)));
-    execute(&grid, &out, a.fresh, &a.run)
+    let prov = super::provenance::collect(&a.source.grid, &a.source.sets, &grid.resolved_toml)?;
+    execute(&grid, &out, a.fresh, &a.run, Some(&prov))
 }
 
 /// Runs `capfarm resume`.
 pub fn resume(a: &ResumeArgs) -> Result<()> {
-    let header = capfarm_results::read_header(&a.file).map_err(|e| anyhow!("{e}"))?;
-    let grid = Grid::from_resolved(&a.file, &header.grid_toml, &a.configs)?;
+    let file = ResultsFile::open(&a.file).map_err(|e| anyhow!("{e}"))?;
+    let header = file.header().clone();
+    let prov = file.provenance().map_err(|e| anyhow!("{e}"))?;
+    drop(file);
+    // The map as stored in the file, where it is (docs/results.md).
+    let stored = match &prov {
+        Some(p) => super::provenance::StoredMap::write(p)?,
+        None => None,
+    };
+    let base = stored.as_ref().map_or(a.configs.as_path(), |m| m.dir());
+    let grid = Grid::from_resolved(&a.file, &header.grid_toml, base)?;
+    drop(stored);
     if grid.hash != header.grid_hash {
         bail!(
             "{}: the stored grid no longer matches its hash (the map under `{}` changed?); run the sweep again from its grid file",
@@ -95,7 +106,7 @@ pub fn resume(a: &ResumeArgs) -> Result<()> {
             a.configs.display()
         );
     }
-    execute(&grid, &a.file, false, &a.run)
+    execute(&grid, &a.file, false, &a.run, None)
 }
 
 fn header(grid: &Grid) -> SweepHeader {
@@ -191,7 +202,15 @@ pub fn describe_stats(choice: &PlanCacheChoice, s: &CacheStats) -> String {
     )
 }
 
-fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
+/// Runs the sweep of `grid` into `out`; `prov`: the source files to store
+/// in a new (or `--fresh`) file.
+fn execute(
+    grid: &Grid,
+    out: &Path,
+    fresh: bool,
+    o: &RunOptions,
+    prov: Option<&capfarm_results::Provenance>,
+) -> Result<()> {
     let started = Instant::now();
     let n_workers = checks::workers(o.workers)?;
     let out = &checks::real_out(out)?;
@@ -220,7 +239,11 @@ fn execute(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions) -> Result<()> {
         CacheStats::default()
     };
     let existed = out.exists();
-    let store = ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
+    let mut store =
+        ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
+    if let Some(p) = prov.filter(|_| fresh || !existed) {
+        store.set_provenance(p).map_err(|e| store_error(e, out))?;
+    }
     // Armed only once we hold the lock: a refused open touches nothing.
     let mut new_file = NewFileGuard::new(out, !existed);
     let pending = store.pending();

@@ -12,7 +12,7 @@
 //! thesis does, e.g. over the four true combinations): per trial across
 //! configurations, then mean and 95 % t interval across trials.
 
-use super::panel::{Figure, Panel, Series};
+use super::panel::{Dash, Figure, Panel, Series};
 use crate::report::factor::pretty;
 use crate::report::table::{unit_curve, Unit};
 use crate::report::Sweep;
@@ -64,9 +64,8 @@ fn select(sweep: &Sweep, fixed: &[(&str, &str)]) -> Option<Unit> {
     })
 }
 
-/// The x of the file's interval points: interval index, or the interval's middle
-/// episode.
-fn xs(sweep: &Sweep, unit: &Unit, episodes: bool) -> Vec<f64> {
+/// The x of the file's interval points: the interval's middle episode.
+fn xs(sweep: &Sweep, unit: &Unit) -> Vec<f64> {
     let e = unit
         .configs
         .iter()
@@ -81,37 +80,24 @@ fn xs(sweep: &Sweep, unit: &Unit, episodes: bool) -> Vec<f64> {
         .max()
         .unwrap_or(sweep.intervals) as f64;
     let k = sweep.intervals;
-    (0..k)
-        .map(|i| {
-            if episodes {
-                (i as f64 + 0.5) * e / k as f64
-            } else {
-                i as f64
-            }
-        })
-        .collect()
+    (0..k).map(|i| (i as f64 + 0.5) * e / k as f64).collect()
 }
 
-fn series(
-    sweep: &Sweep,
-    unit: &Unit,
-    metric: &str,
-    label: String,
-    color: RGBColor,
-    episodes: bool,
-) -> Series {
+/// A line's look: colour and stroke.
+type Look = (RGBColor, Dash);
+
+fn series(sweep: &Sweep, unit: &Unit, metric: &str, label: String, look: Look) -> Series {
     let points = unit_curve(sweep, unit, metric);
     let min_n = points.iter().map(|p| p.n).min().unwrap_or(0);
-    let label = if min_n < unit.trials || !unit.complete {
-        format!("{label} (n={min_n}/{})", unit.trials)
-    } else {
-        label
-    };
+    let note = (min_n < unit.trials || !unit.complete)
+        .then(|| format!("{label} n={min_n}/{}", unit.trials));
     Series {
         label,
-        color,
-        x: xs(sweep, unit, episodes),
+        color: look.0,
+        dash: look.1,
+        x: xs(sweep, unit),
         points,
+        note,
     }
 }
 
@@ -133,9 +119,18 @@ fn title_of(metric: &str) -> &str {
 
 fn interrupted(sweep: &Sweep, fixed: &[(&str, &str)]) -> &'static str {
     match select(sweep, fixed) {
-        Some(u) if !u.complete => "   [interrupted sweep: n in legends]",
+        Some(u) if !u.complete => "   [interrupted sweep: n in captions]",
         _ => "",
     }
+}
+
+/// The y range of metric `m`: its natural range for a bounded metric
+/// (unless `zoom`), else from the data.
+fn y_range(m: &str, zoom: bool) -> Option<(f64, f64)> {
+    if zoom {
+        return None;
+    }
+    crate::report::table::bounds(m).map(|(lo, hi)| (lo - 0.02, hi + 0.02))
 }
 
 /// Rows = initial policies, columns = `metrics`, lines = `explorations`.
@@ -144,8 +139,8 @@ fn by_init_figure(
     est: &str,
     name: &str,
     metrics: [&str; 2],
-    explorations: &[(String, RGBColor)],
-    episodes: bool,
+    explorations: &[(String, Look)],
+    zoom: bool,
 ) -> Option<Figure> {
     let (task, alg) = (
         values(sweep, "task").join("+"),
@@ -156,7 +151,7 @@ fn by_init_figure(
         for m in metrics {
             let lines: Vec<Series> = explorations
                 .iter()
-                .filter_map(|(ex, color)| {
+                .filter_map(|(ex, look)| {
                     let u = select(
                         sweep,
                         &[
@@ -165,14 +160,7 @@ fn by_init_figure(
                             ("exploration", ex),
                         ],
                     )?;
-                    Some(series(
-                        sweep,
-                        &u,
-                        m,
-                        pretty("exploration", ex),
-                        *color,
-                        episodes,
-                    ))
+                    Some(series(sweep, &u, m, pretty("exploration", ex), *look))
                 })
                 .collect();
             if lines.is_empty() {
@@ -186,17 +174,10 @@ fn by_init_figure(
                     title_of(m),
                     pretty("init_policy", &init)
                 ),
-                x_label: if episodes {
-                    "Episode".into()
-                } else {
-                    format!(
-                        "Learning progress (interval, {} % each)",
-                        100.0 / sweep.intervals as f64
-                    )
-                },
+                x_label: X_LABEL.into(),
                 y_label: title_of(m).into(),
                 // A bounded metric on its natural range [0, 1].
-                y_range: crate::report::table::bounds(m).map(|(lo, hi)| (lo - 0.02, hi + 0.02)),
+                y_range: y_range(m, zoom),
                 series: lines,
             });
         }
@@ -218,7 +199,7 @@ fn by_init_figure(
     })
 }
 
-fn beliefs_figure(sweep: &Sweep, est: &str, init: &str) -> Option<Figure> {
+fn beliefs_figure(sweep: &Sweep, est: &str, init: &str, zoom: bool) -> Option<Figure> {
     let expls = values(sweep, "exploration");
     let ex = if expls.iter().any(|e| e == "rlc_policy") {
         "rlc_policy".to_owned()
@@ -248,8 +229,7 @@ fn beliefs_figure(sweep: &Sweep, est: &str, init: &str) -> Option<Figure> {
                     &u,
                     &format!("belief_{c}"),
                     format!("P({c} = 1)"),
-                    PALETTE[j % PALETTE.len()],
-                    true,
+                    capability_look(j),
                 )
             })
             .collect();
@@ -262,9 +242,9 @@ fn beliefs_figure(sweep: &Sweep, est: &str, init: &str) -> Option<Figure> {
         let i = panels.len();
         panels.push(Panel {
             title: format!("({}) true {{{}}}", letter(i), truth.join(", ")),
-            x_label: "Episode".into(),
+            x_label: X_LABEL.into(),
             y_label: "Belief".into(),
-            y_range: Some((-0.02, 1.02)),
+            y_range: (!zoom).then_some((-0.02, 1.02)),
             series: lines,
         });
     }
@@ -289,35 +269,43 @@ fn beliefs_figure(sweep: &Sweep, est: &str, init: &str) -> Option<Figure> {
     })
 }
 
-/// Every figure of the sweep.
-pub fn all(sweep: &Sweep) -> Vec<Figure> {
+/// The x-axis of every family: episodes (a point per learning interval,
+/// at the interval's middle episode).
+pub const X_LABEL: &str = "Episode";
+
+/// The look of capability `j`'s belief line.
+pub fn capability_look(j: usize) -> Look {
+    const DASHES: [Dash; 3] = [Dash::Solid, Dash::Dashed, Dash::Dotted];
+    (PALETTE[j % PALETTE.len()], DASHES[j % DASHES.len()])
+}
+
+/// Every figure of the sweep; bounded metrics on their natural range
+/// unless `zoom`.
+pub fn all(sweep: &Sweep, zoom: bool) -> Vec<Figure> {
     let expls = values(sweep, "exploration");
-    let colored = |pairs: &[(&str, RGBColor)]| -> Vec<(String, RGBColor)> {
-        pairs
-            .iter()
-            .filter(|(e, _)| expls.iter().any(|x| x == e))
-            .map(|(e, c)| (e.to_string(), *c))
-            .collect()
-    };
-    // One colour per exploration in every family (RL black, RLC blue,
-    // RLC-Policy red; others from the rest of the palette).
-    let colour_of = |e: &str| -> RGBColor {
+    // One colour and stroke per exploration in every family (RL black
+    // solid, RLC blue dashed, RLC-Policy red dotted; others from the rest
+    // of the palette).
+    let look_of = |e: &str| -> Look {
         match e {
-            "rl" => BLACK,
-            "rlc" => BLUE,
-            "rlc_policy" => RED,
+            "rl" => (BLACK, Dash::Solid),
+            "rlc" => (BLUE, Dash::Dashed),
+            "rlc_policy" => (RED, Dash::Dotted),
             _ => {
                 let i = expls.iter().position(|x| x == e).unwrap_or(0);
-                PALETTE[3 + i % 2]
+                (PALETTE[3 + i % 2], Dash::Solid)
             }
         }
     };
-    let mut est_lines: Vec<(String, RGBColor)> = colored(&[("rlc", BLUE), ("rlc_policy", RED)]);
+    let mut est_lines: Vec<(String, Look)> = ["rlc", "rlc_policy"]
+        .iter()
+        .filter(|e| expls.iter().any(|x| x == *e))
+        .map(|e| (e.to_string(), look_of(e)))
+        .collect();
     if est_lines.is_empty() {
-        est_lines = expls.iter().map(|e| (e.clone(), colour_of(e))).collect();
+        est_lines = expls.iter().map(|e| (e.clone(), look_of(e))).collect();
     }
-    let rl_lines: Vec<(String, RGBColor)> =
-        expls.iter().map(|e| (e.clone(), colour_of(e))).collect();
+    let rl_lines: Vec<(String, Look)> = expls.iter().map(|e| (e.clone(), look_of(e))).collect();
     let mut figs = Vec::new();
     for est in values(sweep, "estimator") {
         figs.extend(by_init_figure(
@@ -326,7 +314,7 @@ pub fn all(sweep: &Sweep) -> Vec<Figure> {
             "precision_recall",
             ["precision", "recall"],
             &est_lines,
-            false,
+            zoom,
         ));
         figs.extend(by_init_figure(
             sweep,
@@ -334,10 +322,10 @@ pub fn all(sweep: &Sweep) -> Vec<Figure> {
             "accuracy_hamming",
             ["accuracy", "hamming"],
             &est_lines,
-            false,
+            zoom,
         ));
         for init in values(sweep, "init_policy") {
-            figs.extend(beliefs_figure(sweep, &est, &init));
+            figs.extend(beliefs_figure(sweep, &est, &init, zoom));
         }
         figs.extend(by_init_figure(
             sweep,
@@ -345,7 +333,7 @@ pub fn all(sweep: &Sweep) -> Vec<Figure> {
             "return_steps",
             ["return", "steps"],
             &rl_lines,
-            true,
+            zoom,
         ));
     }
     figs
@@ -366,7 +354,7 @@ mod tests {
         let sweep = crate::report::load(&p).unwrap();
         let mut seen: Vec<(String, (u8, u8, u8))> = Vec::new();
         let mut families = std::collections::BTreeSet::new();
-        for f in super::all(&sweep) {
+        for f in super::all(&sweep, false) {
             for panel in &f.panels {
                 for s in &panel.series {
                     let name = s.label.split(" (n=").next().unwrap().to_string();
@@ -390,7 +378,7 @@ mod tests {
         }
         assert_eq!(seen.len(), 3);
         // Bounded metrics on their natural range, in every family.
-        for f in super::all(&sweep) {
+        for f in super::all(&sweep, false) {
             for panel in &f.panels {
                 if ["Precision", "Recall", "Accuracy"]
                     .iter()

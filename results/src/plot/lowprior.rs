@@ -5,21 +5,17 @@
 //! over trials per episode, 95 % t interval).
 //!
 //! Unlike the other families these read the per-episode `belief` dataset
-//! (the first 800 episodes of each trial), not the 20 interval means.
+//! (the first 800 episodes of each trial, through the store's reader
+//! [`ResultsFile`](crate::store::ResultsFile)), not the interval means.
 //! Drawn for every sweep that has such configurations (file
 //! `beliefs_early_<estimator>_<init>`), so a high-prior sweep can be set
 //! beside a low-prior one.
 
+use super::families::capability_look;
 use super::panel::{Figure, Panel, Series};
 use crate::report::Sweep;
 use crate::stats::t::mean_ci;
-use plotters::style::RGBColor;
 
-const COLOURS: [RGBColor; 3] = [
-    RGBColor(0, 0, 0),
-    RGBColor(210, 30, 30),
-    RGBColor(30, 80, 210),
-];
 /// The two ranges of episodes, as in the thesis (first 50, then 50–800).
 const RANGES: [(usize, usize); 2] = [(0, 50), (50, 800)];
 
@@ -27,22 +23,20 @@ const RANGES: [(usize, usize); 2] = [(0, 50), (50, 800)];
 /// those configurations.
 pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
     let (est, init, ex) = ("policy", "random", "rlc_policy");
-    let file =
-        hdf5::File::open(&sweep.path).map_err(|e| format!("{}: {e}", sweep.path.display()))?;
+    let file = crate::store::ResultsFile::open(&sweep.path).map_err(|e| e.to_string())?;
     let n_caps = sweep.capabilities.len();
+    let trials = file.header().trials;
+    // Only the episodes the panels show are read.
+    let episodes = RANGES[RANGES.len() - 1].1.min(file.header().episodes);
     let mut panels = Vec::new();
     for cfg in sweep.configs.iter().filter(|c| {
         c.meta.factor("estimator") == est
             && c.meta.factor("init_policy") == init
             && c.meta.factor("exploration") == ex
     }) {
-        let where_ = format!("/configs/{}/belief", cfg.key());
-        let ds = file
-            .dataset(&where_)
-            .map_err(|e| format!("{where_}: {e}"))?;
-        let shape = ds.shape();
-        let beliefs: Vec<f32> = ds.read_raw().map_err(|e| format!("{where_}: {e}"))?;
-        let episodes = shape.get(1).copied().unwrap_or(0);
+        let beliefs = file
+            .series_block(cfg.meta.id, "belief", 0..trials, 0..episodes)
+            .map_err(|e| e.to_string())?;
         let done: Vec<usize> = (0..cfg.trials()).filter(|&t| cfg.done[t]).collect();
         let truth: Vec<String> = sweep
             .capabilities
@@ -58,7 +52,9 @@ pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
                 .enumerate()
                 .map(|(c, name)| Series {
                     label: format!("P({name} = 1)"),
-                    color: COLOURS[c % COLOURS.len()],
+                    color: capability_look(c).0,
+                    dash: capability_look(c).1,
+                    note: None,
                     x: (lo..hi).map(|e| (e + 1) as f64).collect(),
                     points: (lo..hi)
                         .map(|e| {
@@ -79,7 +75,7 @@ pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
                     truth.join(", "),
                     lo + 1
                 ),
-                x_label: "Episode".into(),
+                x_label: super::families::X_LABEL.into(),
                 y_label: "Belief".into(),
                 y_range: Some((-0.02, 1.02)),
                 series,

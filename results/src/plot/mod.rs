@@ -1,11 +1,12 @@
 //! `capfarm plot`: the thesis's figure families (Figs. 5.4–5.19 and their
-//! manipulation counterparts) as PNG and SVG, drawn with plotters and the
-//! embedded DejaVu Sans font (no system font needed).
+//! manipulation counterparts) as PNG, SVG and PDF, drawn with plotters and
+//! the embedded DejaVu Sans font (no system font needed).
 
 pub mod families;
 pub mod font;
 pub mod lowprior;
 pub mod panel;
+pub mod pdf;
 
 use crate::report::Sweep;
 use std::path::{Path, PathBuf};
@@ -17,6 +18,9 @@ pub enum ImageFormat {
     Png,
     /// Scalable Vector Graphics (text as `<text>`).
     Svg,
+    /// Portable Document Format (vector; the SVG converted by svg2pdf with
+    /// the embedded font, docs/reports.md).
+    Pdf,
 }
 
 impl ImageFormat {
@@ -25,26 +29,36 @@ impl ImageFormat {
         match self {
             ImageFormat::Png => "png",
             ImageFormat::Svg => "svg",
+            ImageFormat::Pdf => "pdf",
         }
     }
 }
 
+/// Every figure of `sweep`, in order (the families, then the low-prior
+/// ones); bounded metrics on their natural range unless `zoom`; an error
+/// when there is none.
+pub fn figures(sweep: &Sweep, zoom: bool) -> Result<Vec<panel::Figure>, String> {
+    let mut figures = families::all(sweep, zoom);
+    figures.extend(lowprior::figures(sweep)?);
+    if figures.is_empty() {
+        return Err(format!("{}: nothing to plot", sweep.path.display()));
+    }
+    Ok(figures)
+}
+
 /// Draw every figure of `sweep` into `dir` (created if missing) in each
-/// of `formats`; the files written, in order.
+/// of `formats` (`zoom`: see [`figures`]); the files written, in order.
 pub fn plot_all(
     sweep: &Sweep,
     dir: &Path,
     formats: &[ImageFormat],
+    zoom: bool,
 ) -> Result<Vec<PathBuf>, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let probe = dir.join(".capfarm-write-test");
     std::fs::write(&probe, b"").map_err(|e| format!("cannot write into {}: {e}", dir.display()))?;
     let _ = std::fs::remove_file(&probe);
-    let mut figures = families::all(sweep);
-    figures.extend(lowprior::figures(sweep)?);
-    if figures.is_empty() {
-        return Err(format!("{}: nothing to plot", sweep.path.display()));
-    }
+    let figures = figures(sweep, zoom)?;
     let jobs: Vec<(usize, ImageFormat)> = (0..figures.len())
         .flat_map(|i| formats.iter().map(move |f| (i, *f)))
         .collect();

@@ -1,25 +1,55 @@
 //! A figure: a grid of panels, each with lines and their 95 % CI bands,
-//! rendered to PNG or SVG.
+//! one legend for the whole figure above the panels, panels of one metric
+//! on one y range; rendered to PNG, SVG or PDF (`docs/reports.md`).
 
 use super::font::{self, FAMILY};
 use super::ImageFormat;
 use crate::stats::Estimate;
 use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
+/// How a line is stroked: one per exploration, so figures read in
+/// greyscale print too.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Dash {
+    /// A solid line.
+    Solid,
+    /// Long dashes.
+    Dashed,
+    /// Short dashes.
+    Dotted,
+}
+
+impl Dash {
+    /// Dash length and gap in pixels (`None`: solid).
+    fn pattern(self) -> Option<(u32, u32)> {
+        match self {
+            Dash::Solid => None,
+            Dash::Dashed => Some((12, 6)),
+            Dash::Dotted => Some((3, 4)),
+        }
+    }
+}
+
 /// One line of a panel with its band.
 #[derive(Clone, Debug)]
 pub struct Series {
-    /// Legend text.
+    /// Legend text (the same for the same line in every panel).
     pub label: String,
     /// Colour.
     pub color: RGBColor,
+    /// Stroke pattern.
+    pub dash: Dash,
     /// x of each point.
     pub x: Vec<f64>,
     /// Mean and CI of each point.
     pub points: Vec<Estimate>,
+    /// Shown in the panel's caption: e.g. `RLC n=3/5` where trials are
+    /// missing (an interrupted sweep).
+    pub note: Option<String>,
 }
 
 /// One panel.
@@ -29,9 +59,11 @@ pub struct Panel {
     pub title: String,
     /// x-axis description.
     pub x_label: String,
-    /// y-axis description.
+    /// y-axis description; panels of one figure with the same one share
+    /// their y range.
     pub y_label: String,
-    /// Fixed y range (`None`: from the data).
+    /// Fixed y range (`None`: from the data of every panel with this
+    /// panel's `y_label`).
     pub y_range: Option<(f64, f64)>,
     /// The lines.
     pub series: Vec<Series>,
@@ -50,29 +82,137 @@ pub struct Figure {
     pub panels: Vec<Panel>,
 }
 
-const PANEL_W: u32 = 640;
-const PANEL_H: u32 = 420;
-const TITLE_H: u32 = 56;
+/// Pixels of one panel. A two-panel-wide figure is 1040 px wide: at a
+/// paper's text width (6.5 in, 468 pt) its tick labels (20 px fonts,
+/// which plotters writes as SVG `font-size` 20 / 1.24 = 16.1) are 7.3 pt.
+pub const PANEL_W: u32 = 520;
+/// Pixels of one panel's height.
+pub const PANEL_H: u32 = 380;
+const TITLE_H: u32 = 42;
+const LEGEND_H: u32 = 38;
+const NOTE_H: u32 = 30;
+/// Font sizes (px): figure title, panel caption, axis description, tick
+/// labels, legend, note.
+pub const FONT_TITLE: u32 = 26;
+const FONT_CAPTION: u32 = 22;
+const FONT_AXIS: u32 = 22;
+/// Tick label size, the smallest text of a figure.
+pub const FONT_TICK: u32 = 20;
+const FONT_LEGEND: u32 = 22;
+const X_LABEL_AREA: u32 = 58;
+const Y_LABEL_AREA: u32 = 90;
+const CAPTION_H: u32 = 34;
+const MARGIN: u32 = 10;
+
+/// The legend of a figure: every distinct (label, colour, dash) of its
+/// series, in order of first appearance.
+pub fn legend(fig: &Figure) -> Vec<(String, RGBColor, Dash)> {
+    let mut out: Vec<(String, RGBColor, Dash)> = Vec::new();
+    for p in &fig.panels {
+        for s in &p.series {
+            if !out
+                .iter()
+                .any(|(l, c, d)| *l == s.label && *c == s.color && *d == s.dash)
+            {
+                out.push((s.label.clone(), s.color, s.dash));
+            }
+        }
+    }
+    out
+}
+
+/// The y range each panel is drawn with: its fixed range, or the range of
+/// the data of every panel of the figure with the same `y_label` (so the
+/// rows, e.g. the initial policies, can be compared), padded.
+pub fn y_ranges(fig: &Figure) -> Vec<(f64, f64)> {
+    fig.panels
+        .iter()
+        .map(|p| {
+            if let Some(r) = p.y_range {
+                return r;
+            }
+            let same: Vec<&Panel> = fig
+                .panels
+                .iter()
+                .filter(|q| q.y_label == p.y_label)
+                .collect();
+            data_bounds(&same)
+        })
+        .collect()
+}
+
+/// Panels whose 95 % bands are everywhere thinner than the line drawn
+/// over them (under 2 px): their letters, for the figure's note.
+pub fn narrow_bands(fig: &Figure) -> Vec<usize> {
+    let plot_h = (PANEL_H - CAPTION_H - X_LABEL_AREA - 2 * MARGIN) as f64;
+    fig.panels
+        .iter()
+        .zip(y_ranges(fig))
+        .enumerate()
+        .filter(|(_, (p, (y0, y1)))| {
+            let widest = p
+                .series
+                .iter()
+                .flat_map(|s| &s.points)
+                .filter_map(|e| Some(e.ci_high? - e.ci_low?))
+                .fold(f64::NAN, f64::max);
+            widest.is_finite() && widest / (y1 - y0).max(f64::MIN_POSITIVE) * plot_h < 2.0
+        })
+        .map(|(i, _)| i)
+        .collect()
+}
+
+fn canvas(fig: &Figure) -> (u32, u32, usize, usize) {
+    let cols = fig.cols.max(1);
+    let rows = fig.panels.len().div_ceil(cols).max(1);
+    let note = if narrow_bands(fig).is_empty() {
+        0
+    } else {
+        NOTE_H
+    };
+    (
+        PANEL_W * cols as u32,
+        PANEL_H * rows as u32 + TITLE_H + LEGEND_H + note,
+        rows,
+        cols,
+    )
+}
 
 /// Render `fig` to `path`.
 pub fn render(fig: &Figure, path: &Path, format: ImageFormat) -> Result<(), String> {
     font::ensure();
-    let cols = fig.cols.max(1);
-    let rows = fig.panels.len().div_ceil(cols).max(1);
-    let size = (PANEL_W * cols as u32, PANEL_H * rows as u32 + TITLE_H);
+    let (w, h, rows, cols) = canvas(fig);
     let err = |e: String| format!("cannot draw {}: {e}", path.display());
     match format {
         ImageFormat::Png => {
-            let root = BitMapBackend::new(path, size).into_drawing_area();
+            let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
             draw(&root, fig, rows, cols).map_err(err)?;
             root.present().map_err(|e| err(e.to_string()))
         }
         ImageFormat::Svg => {
-            let root = SVGBackend::new(path, size).into_drawing_area();
+            let root = SVGBackend::new(path, (w, h)).into_drawing_area();
             draw(&root, fig, rows, cols).map_err(err)?;
             root.present().map_err(|e| err(e.to_string()))
         }
+        ImageFormat::Pdf => {
+            let pdf = super::pdf::from_svg(&render_svg(fig)?).map_err(err)?;
+            std::fs::write(path, pdf).map_err(|e| err(e.to_string()))
+        }
     }
+}
+
+/// `fig` as an SVG document in a string (for pages that inline it).
+pub fn render_svg(fig: &Figure) -> Result<String, String> {
+    font::ensure();
+    let (w, h, rows, cols) = canvas(fig);
+    let mut out = String::new();
+    {
+        let root = SVGBackend::with_string(&mut out, (w, h)).into_drawing_area();
+        draw(&root, fig, rows, cols).map_err(|e| format!("cannot draw {}: {e}", fig.name))?;
+        root.present()
+            .map_err(|e| format!("cannot draw {}: {e}", fig.name))?;
+    }
+    Ok(out)
 }
 
 fn draw<DB: DrawingBackend>(
@@ -83,34 +223,114 @@ fn draw<DB: DrawingBackend>(
 ) -> Result<(), String> {
     let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(s)?;
-    let (top, body) = root.split_vertically(TITLE_H);
+    let width = PANEL_W * cols as u32;
+    let (top, rest) = root.split_vertically(TITLE_H);
     top.draw(&Text::new(
         fig.title.clone(),
-        ((PANEL_W * cols as u32 / 2) as i32, (TITLE_H / 2) as i32),
-        (FAMILY, 24)
+        ((width / 2) as i32, (TITLE_H / 2) as i32),
+        (FAMILY, FONT_TITLE)
             .into_font()
             .color(&BLACK)
             .pos(Pos::new(HPos::Center, VPos::Center)),
     ))
     .map_err(s)?;
+    let (legend_area, rest) = rest.split_vertically(LEGEND_H);
+    draw_legend(&legend_area, fig, width).map_err(s)?;
+    let narrow = narrow_bands(fig);
+    let body_h = PANEL_H * rows as u32;
+    let (body, note_area) = rest.split_vertically(body_h);
+    let ranges = y_ranges(fig);
     let areas = body.split_evenly((rows, cols));
-    for (panel, area) in fig.panels.iter().zip(areas.iter()) {
-        draw_panel(area, panel).map_err(s)?;
+    for ((panel, area), range) in fig.panels.iter().zip(areas.iter()).zip(ranges) {
+        draw_panel(area, panel, range).map_err(s)?;
+    }
+    if !narrow.is_empty() {
+        let which: Vec<String> = narrow.iter().map(|&i| format!("({})", letter(i))).collect();
+        note_area
+            .draw(&Text::new(
+                format!(
+                    "95 % CI bands in panels {} are narrower than the line drawn over them.",
+                    which.join(", ")
+                ),
+                ((width / 2) as i32, (NOTE_H / 2) as i32),
+                (FAMILY, FONT_TICK)
+                    .into_font()
+                    .color(&RGBColor(60, 60, 60))
+                    .pos(Pos::new(HPos::Center, VPos::Center)),
+            ))
+            .map_err(s)?;
     }
     Ok(())
 }
 
-fn y_bounds(p: &Panel) -> (f64, f64) {
-    if let Some(r) = p.y_range {
-        return r;
+fn letter(i: usize) -> char {
+    (b'a' + (i % 26) as u8) as char
+}
+
+/// Strokes `points` with `dash`.
+fn stroke<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    points: Vec<(i32, i32)>,
+    color: RGBColor,
+    dash: Dash,
+    width: u32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    match dash.pattern() {
+        None => area.draw(&PathElement::new(points, color.stroke_width(width))),
+        Some((on, off)) => area.draw(&DashedPathElement::new(
+            points,
+            on,
+            off,
+            color.stroke_width(width),
+        )),
     }
+}
+
+/// One row of legend entries, centred, above the panels (outside the
+/// data).
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    fig: &Figure,
+    width: u32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let entries = legend(fig);
+    let font = (FAMILY, FONT_LEGEND).into_font().color(&BLACK);
+    let sample = 40i32;
+    let sizes: Vec<i32> = entries
+        .iter()
+        .map(|(l, _, _)| {
+            area.estimate_text_size(l, &font)
+                .map(|(w, _)| w as i32)
+                .unwrap_or(10 * l.len() as i32)
+        })
+        .collect();
+    let gap = 28i32;
+    let total: i32 =
+        sizes.iter().map(|w| sample + 8 + w).sum::<i32>() + gap * (entries.len() as i32 - 1).max(0);
+    let mut x = ((width as i32 - total) / 2).max(4);
+    let y = (LEGEND_H / 2) as i32;
+    for ((label, color, dash), w) in entries.iter().zip(sizes) {
+        stroke(area, vec![(x, y), (x + sample, y)], *color, *dash, 3)?;
+        area.draw(&Text::new(
+            label.clone(),
+            (x + sample + 8, y),
+            font.clone().pos(Pos::new(HPos::Left, VPos::Center)),
+        ))?;
+        x += sample + 8 + w + gap;
+    }
+    Ok(())
+}
+
+fn data_bounds(panels: &[&Panel]) -> (f64, f64) {
     let mut lo = f64::INFINITY;
     let mut hi = f64::NEG_INFINITY;
-    for s in &p.series {
-        for e in &s.points {
-            for v in [e.mean, e.ci_low, e.ci_high].into_iter().flatten() {
-                lo = lo.min(v);
-                hi = hi.max(v);
+    for p in panels {
+        for s in &p.series {
+            for e in &s.points {
+                for v in [e.mean, e.ci_low, e.ci_high].into_iter().flatten() {
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
             }
         }
     }
@@ -140,26 +360,31 @@ fn x_bounds(p: &Panel) -> (f64, f64) {
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     p: &Panel,
+    (y0, y1): (f64, f64),
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let (x0, x1) = x_bounds(p);
-    let (y0, y1) = y_bounds(p);
+    let mut caption = p.title.clone();
+    let notes: Vec<&str> = p.series.iter().filter_map(|s| s.note.as_deref()).collect();
+    if !notes.is_empty() {
+        caption = format!("{caption} [{}]", notes.join(", "));
+    }
     let mut chart = ChartBuilder::on(area)
-        .caption(&p.title, (FAMILY, 19))
-        .margin(12)
-        .x_label_area_size(48)
-        .y_label_area_size(72)
+        .caption(&caption, (FAMILY, FONT_CAPTION))
+        .margin(MARGIN)
+        .x_label_area_size(X_LABEL_AREA)
+        .y_label_area_size(Y_LABEL_AREA)
         .build_cartesian_2d(x0..x1, y0..y1)?;
     chart
         .configure_mesh()
         .x_desc(&p.x_label)
         .y_desc(&p.y_label)
-        .label_style((FAMILY, 14))
-        .axis_desc_style((FAMILY, 16))
+        .label_style((FAMILY, FONT_TICK))
+        .axis_desc_style((FAMILY, FONT_AXIS))
         .light_line_style(RGBColor(244, 244, 244))
         .bold_line_style(RGBColor(218, 218, 218))
         .max_light_lines(1)
-        .x_labels(8)
-        .y_labels(8)
+        .x_labels(6)
+        .y_labels(6)
         .x_label_formatter(&|v| tick(*v, x1 - x0))
         .y_label_formatter(&|v| tick(*v, y1 - y0))
         .draw()?;
@@ -183,23 +408,23 @@ fn draw_panel<DB: DrawingBackend>(
                 .filter_map(|(&x, e)| Some((x, e.mean?)))
                 .collect();
         let color = s.color;
-        chart
-            .draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))?
-            .label(&s.label)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3))
-            });
+        match s.dash.pattern() {
+            None => {
+                chart.draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))?;
+            }
+            Some((on, off)) => {
+                chart.draw_series(DashedLineSeries::new(
+                    line.clone(),
+                    on,
+                    off,
+                    color.stroke_width(2),
+                ))?;
+            }
+        }
         if line.len() == 1 {
             chart.draw_series(line.iter().map(|&pt| Circle::new(pt, 3, color.filled())))?;
         }
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(160, 160, 160))
-        .label_font((FAMILY, 14))
-        .position(legend_corner(p, (x0, x1), (y0, y1)))
-        .draw()?;
     Ok(())
 }
 
@@ -214,59 +439,6 @@ pub(crate) fn tick(v: f64, range: f64) -> String {
         0
     };
     format!("{v:.dec$}")
-}
-
-/// The corner of the panel the legend covers the fewest points in.
-fn legend_corner(p: &Panel, (x0, x1): (f64, f64), (y0, y1): (f64, f64)) -> SeriesLabelPosition {
-    // (position, right side, vertical band of the panel as fractions)
-    let corners = [
-        (SeriesLabelPosition::LowerRight, true, (0.0, 0.28)),
-        (SeriesLabelPosition::UpperRight, true, (0.72, 1.0)),
-        (SeriesLabelPosition::MiddleRight, true, (0.36, 0.64)),
-        (SeriesLabelPosition::LowerLeft, false, (0.0, 0.28)),
-        (SeriesLabelPosition::UpperLeft, false, (0.72, 1.0)),
-        (SeriesLabelPosition::MiddleLeft, false, (0.36, 0.64)),
-    ];
-    let (w, h) = (
-        (x1 - x0).max(f64::MIN_POSITIVE),
-        (y1 - y0).max(f64::MIN_POSITIVE),
-    );
-    let mut best = (usize::MAX, SeriesLabelPosition::LowerRight);
-    // Points along every line and band edge, 8 per segment.
-    let mut pts: Vec<(f64, f64)> = Vec::new();
-    for s in &p.series {
-        for pick in [0usize, 1, 2] {
-            let line: Vec<(f64, f64)> =
-                s.x.iter()
-                    .zip(&s.points)
-                    .filter_map(|(&x, e)| Some((x, [e.mean, e.ci_low, e.ci_high][pick]?)))
-                    .collect();
-            for w in line.windows(2) {
-                for k in 0..8 {
-                    let f = k as f64 / 8.0;
-                    pts.push((
-                        w[0].0 + (w[1].0 - w[0].0) * f,
-                        w[0].1 + (w[1].1 - w[0].1) * f,
-                    ));
-                }
-            }
-            pts.extend(line.last());
-        }
-    }
-    for (pos, right, (lo, hi)) in corners {
-        let hits = pts
-            .iter()
-            .filter(|&&(x, y)| {
-                let fx = (x - x0) / w;
-                let fy = (y - y0) / h;
-                (if right { fx > 0.6 } else { fx < 0.4 }) && fy >= lo && fy <= hi
-            })
-            .count();
-        if hits < best.0 {
-            best = (hits, pos);
-        }
-    }
-    best.1
 }
 
 #[cfg(test)]

@@ -180,6 +180,89 @@ fn cell(e: &crate::stats::Estimate, clipped: bool, dec: usize) -> String {
     }
 }
 
+/// The metrics of the report's rows, in report order.
+fn metrics_of(r: &Report) -> Vec<&str> {
+    let mut m: Vec<&str> = Vec::new();
+    for row in &r.rows {
+        if !m.contains(&row.metric.as_str()) {
+            m.push(&row.metric);
+        }
+    }
+    m
+}
+
+/// One precision per metric column.
+fn decimals_of(r: &Report, metrics: &[&str]) -> Vec<usize> {
+    metrics
+        .iter()
+        .map(|m| {
+            decimals(
+                m,
+                r.rows
+                    .iter()
+                    .filter(|x| x.metric == *m)
+                    .filter_map(|x| x.est.mean),
+            )
+        })
+        .collect()
+}
+
+type RowIndex<'a> = HashMap<(&'a str, &'a str, Interval), &'a Row>;
+
+fn index_of(r: &Report) -> RowIndex<'_> {
+    r.rows
+        .iter()
+        .map(|x| ((x.config.as_str(), x.metric.as_str(), x.interval), x))
+        .collect()
+}
+
+/// A unit's name in tables: `0007 <factors>` or the group key; ` *` when
+/// it has trials not done.
+fn unit_label(u: &super::table::Unit) -> String {
+    let mark = if u.complete { "" } else { " *" };
+    if u.group.is_empty() {
+        format!("{} {}{mark}", u.key, u.label)
+    } else {
+        format!("{}{mark}", u.key)
+    }
+}
+
+/// The summary table (the final interval, every metric a column) as
+/// text cells, shared by the Markdown and HTML reports.
+#[derive(Clone, Debug)]
+pub struct SummaryTable {
+    /// Column names: `unit`, `n`, then the metrics.
+    pub head: Vec<String>,
+    /// One row per unit with a final-interval row: label, `n/trials`,
+    /// then `mean [lo, hi]` per metric (`‡`: clipped to the bounds).
+    pub rows: Vec<Vec<String>>,
+}
+
+/// The report's summary table.
+pub fn summary_table(r: &Report) -> SummaryTable {
+    let metrics = metrics_of(r);
+    let decs = decimals_of(r, &metrics);
+    let index = index_of(r);
+    let mut head = vec!["unit".to_string(), "n".to_string()];
+    head.extend(metrics.iter().map(|m| m.to_string()));
+    let mut rows = Vec::new();
+    for u in &r.units {
+        let fin: Vec<Option<&&Row>> = metrics
+            .iter()
+            .map(|m| index.get(&(u.key.as_str(), *m, Interval::Final)))
+            .collect();
+        let Some(first) = fin.iter().flatten().next() else {
+            continue;
+        };
+        let mut row = vec![unit_label(u), format!("{}/{}", first.est.n, first.trials)];
+        for (x, d) in fin.iter().zip(&decs) {
+            row.push(x.map(|x| cell(&x.est, x.clipped, *d)).unwrap_or_default());
+        }
+        rows.push(row);
+    }
+    SummaryTable { head, rows }
+}
+
 fn markdown(r: &Report) -> String {
     let mut s = String::new();
     let k = r.intervals;
@@ -211,65 +294,21 @@ fn markdown(r: &Report) -> String {
             list.join(", ")
         );
     }
-    let metrics: Vec<&str> = {
-        let mut m: Vec<&str> = Vec::new();
-        for row in &r.rows {
-            if !m.contains(&row.metric.as_str()) {
-                m.push(&row.metric);
-            }
-        }
-        m
-    };
-    let index: HashMap<(&str, &str, Interval), &Row> = r
-        .rows
-        .iter()
-        .map(|x| ((x.config.as_str(), x.metric.as_str(), x.interval), x))
-        .collect();
-    let label = |u: &super::table::Unit| {
-        let mark = if u.complete { "" } else { " *" };
-        if u.group.is_empty() {
-            format!("{} {}{mark}", u.key, u.label)
-        } else {
-            format!("{}{mark}", u.key)
-        }
-    };
+    let metrics = metrics_of(r);
+    let decs = decimals_of(r, &metrics);
+    let index = index_of(r);
+    let label = |u: &super::table::Unit| unit_label(u);
     // The summary: the final interval, every metric a column.
     let _ = writeln!(
         s,
         "## Summary: final interval (x = {} of {k})\n\nmean [95 % CI]; n = trials done/total.\n",
         k - 1
     );
-    let mut head = String::from("| unit | n |");
-    for m in &metrics {
-        let _ = write!(head, " {m} |");
-    }
-    let _ = writeln!(s, "{head}\n|{}", "---|".repeat(metrics.len() + 2));
-    let decs: Vec<usize> = metrics
-        .iter()
-        .map(|m| {
-            decimals(
-                m,
-                r.rows
-                    .iter()
-                    .filter(|x| x.metric == *m)
-                    .filter_map(|x| x.est.mean),
-            )
-        })
-        .collect();
-    for u in &r.units {
-        let fin: Vec<Option<&&Row>> = metrics
-            .iter()
-            .map(|m| index.get(&(u.key.as_str(), *m, Interval::Final)))
-            .collect();
-        let Some(first) = fin.iter().flatten().next() else {
-            continue;
-        };
-        let _ = write!(s, "| {} | {}/{} |", label(u), first.est.n, first.trials);
-        for (x, d) in fin.iter().zip(&decs) {
-            let c = x.map(|x| cell(&x.est, x.clipped, *d)).unwrap_or_default();
-            let _ = write!(s, " {c} |");
-        }
-        s.push('\n');
+    let table = summary_table(r);
+    let _ = writeln!(s, "| {} |", table.head.join(" | "));
+    let _ = writeln!(s, "|{}", "---|".repeat(table.head.len()));
+    for row in &table.rows {
+        let _ = writeln!(s, "| {} |", row.join(" | "));
     }
     s.push('\n');
     if !r.details {

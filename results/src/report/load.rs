@@ -5,7 +5,7 @@
 //! the means of the file's learning intervals as it is read, block by block
 //! along its chunks, in parallel across configurations (rayon).
 
-use crate::store::{ConfigMeta, ResultsFile, StoreError, SweepHeader};
+use crate::store::{AttrValue, ConfigMeta, Provenance, ResultsFile, StoreError, SweepHeader};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -83,6 +83,12 @@ pub struct Sweep {
     pub intervals: usize,
     /// The configurations, by id.
     pub configs: Vec<Config>,
+    /// The sweep's source files (`None` for a file written before capfarm
+    /// stored them).
+    pub provenance: Option<Provenance>,
+    /// The extra root attributes the sweep set (the plan-cache figures,
+    /// `crate::info::PLAN_CACHE_ATTRS`) that the file has, as text.
+    pub attributes: Vec<(String, String)>,
 }
 
 impl Sweep {
@@ -136,8 +142,21 @@ pub fn load_with(path: &Path, block_bytes: usize) -> Result<Sweep, String> {
         .map(|c| read_config(&file, c, block_bytes))
         .collect::<Result<Vec<_>, StoreError>>()
         .map_err(|e| e.to_string())?;
+    let provenance = file.provenance().map_err(|e| e.to_string())?;
+    let attributes = crate::info::PLAN_CACHE_ATTRS
+        .iter()
+        .filter_map(|n| {
+            let v = match file.root_attribute(n)? {
+                AttrValue::U64(v) => v.to_string(),
+                AttrValue::Str(s) => s,
+            };
+            Some((n.to_string(), v))
+        })
+        .collect();
     let sweep = Sweep {
         path: path.to_path_buf(),
+        provenance,
+        attributes,
         capabilities: header.capabilities.clone(),
         intervals: header.intervals,
         header,

@@ -27,6 +27,7 @@ const RESERVED: &[&str] = &[
     "trials",
     "episodes",
     "intervals",
+    super::provenance::ATTR,
 ];
 
 /// Refuses names the store owns, empty names and names HDF5 cannot hold.

@@ -22,6 +22,7 @@ mod attrs;
 mod error;
 mod journal;
 mod layout;
+mod provenance;
 
 use std::collections::HashMap;
 use std::fs::{self, OpenOptions};
@@ -36,6 +37,7 @@ pub use attrs::AttrValue;
 pub use capfarm_chunk_codec::{ChunkLayout, EncodedSeries};
 pub use error::StoreError;
 pub use layout::DATASETS;
+pub use provenance::{Provenance, SourceFile};
 
 /// One configuration of the grid, as stored in the attributes of
 /// `/configs/<id>`.
@@ -685,6 +687,16 @@ impl ResultsStore {
         Ok(())
     }
 
+    /// Stores the sweep's source files ([`Provenance`]); like the extra
+    /// root attributes they reach the `.h5` at the next checkpoint,
+    /// replacing what the file held.
+    pub fn set_provenance(&mut self, p: &Provenance) -> Result<(), StoreError> {
+        let v = p.to_attr()?;
+        self.attrs.retain(|(n, _)| n != provenance::ATTR);
+        self.attrs.push((provenance::ATTR.to_string(), v));
+        Ok(())
+    }
+
     /// Makes the `.h5` hold every written unit: copies it to `<file>.tmp`,
     /// writes the journal's units into the copy, fsyncs and renames it over
     /// the file, then empties the journal. Costs one copy of the file plus
@@ -911,6 +923,12 @@ impl ResultsFile {
     /// when absent.
     pub fn root_attribute(&self, name: &str) -> Option<AttrValue> {
         attrs::read(&self.file, name)
+    }
+
+    /// The sweep's source files, as stored by
+    /// [`ResultsStore::set_provenance`]; `None` for a file without them.
+    pub fn provenance(&self) -> Result<Option<Provenance>, StoreError> {
+        provenance::read(&self.file, &self.path)
     }
 
     /// The `done` flags of `/configs/<config>`, one per trial.
