@@ -23,7 +23,7 @@ fn texts(svg: &str) -> Vec<(f64, String)> {
     let mut out = Vec::new();
     for part in svg.split("<text").skip(1) {
         let (attrs, rest) = part.split_once('>').unwrap();
-        let text = rest.split("</text>").next().unwrap().to_string();
+        let text = rest.split("</text>").next().unwrap().trim().to_string();
         let y = attrs
             .split("y=\"")
             .nth(1)
