@@ -40,6 +40,7 @@ figure svg{max-width:100%;height:auto;display:block}
 figcaption{font-size:.9em;color:#333}
 pre{background:#f7f7f7;border:1px solid #ddd;padding:.6em;overflow:auto;font-size:.8em;max-height:40em}
 .toc{columns:3;font-size:.9em}
+.wide{overflow-x:auto}
 footer{border-top:1px solid #ccc;margin-top:2em;padding:.6em 0;color:#555}";
 
 /// The script that counts the figures laid out with a size.
@@ -142,7 +143,7 @@ fn summary(o: &mut String, r: &Report) {
             r.incomplete.len()
         );
     }
-    let _ = writeln!(o, "<table>\n<thead><tr>");
+    let _ = writeln!(o, "<div class=\"wide\"><table>\n<thead><tr>");
     for h in &t.head {
         let _ = write!(o, "<th>{}</th>", escape(h));
     }
@@ -155,7 +156,7 @@ fn summary(o: &mut String, r: &Report) {
         }
         let _ = writeln!(o, "</tr>");
     }
-    let _ = writeln!(o, "</tbody>\n</table>\n</section>");
+    let _ = writeln!(o, "</tbody>\n</table></div>\n</section>");
 }
 
 fn provenance(o: &mut String, sweep: &Sweep) {

@@ -71,7 +71,7 @@ fn every_family_renders_png_and_svg() {
     // shows its n in the return/steps legend of EST-Action.
     let svg = std::fs::read_to_string(out.join("return_steps_action.svg")).unwrap();
     assert!(
-        svg.contains("interrupted sweep"),
+        svg.contains("[interrupted: n in captions]"),
         "title marks the interrupted sweep"
     );
     assert!(svg.contains("n=3/5"), "captions show n");

@@ -112,14 +112,14 @@ fn title_of(metric: &str) -> &str {
         "accuracy" => "Accuracy",
         "hamming" => "Hamming loss",
         "return" => "Return",
-        "steps" => "Steps per episode",
+        "steps" => "Steps",
         m => m,
     }
 }
 
 fn interrupted(sweep: &Sweep, fixed: &[(&str, &str)]) -> &'static str {
     match select(sweep, fixed) {
-        Some(u) if !u.complete => "   [interrupted sweep: n in captions]",
+        Some(u) if !u.complete => " [interrupted: n in captions]",
         _ => "",
     }
 }
@@ -175,7 +175,11 @@ fn by_init_figure(
                     pretty("init_policy", &init)
                 ),
                 x_label: X_LABEL.into(),
-                y_label: title_of(m).into(),
+                y_label: if m == "steps" {
+                    "Steps per episode".into()
+                } else {
+                    title_of(m).into()
+                },
                 // A bounded metric on its natural range [0, 1].
                 y_range: y_range(m, zoom),
                 series: lines,
@@ -258,7 +262,7 @@ fn beliefs_figure(sweep: &Sweep, est: &str, init: &str, zoom: bool) -> Option<Fi
     Some(Figure {
         name: format!("beliefs_{est}_{init}"),
         title: format!(
-            "Capability estimates — {task} ({alg}), {}, {}, initial {}{}",
+            "Beliefs — {task} ({alg}), {}, {}, {}{}",
             pretty("estimator", est),
             pretty("exploration", &ex),
             pretty("init_policy", init),

@@ -88,7 +88,7 @@ pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
     Ok(vec![Figure {
         name: format!("beliefs_early_{est}_{init}"),
         title: format!(
-            "Early beliefs — {}, EST-Policy, RLC-Policy, initial random (Figs. 5.20, 5.21)",
+            "Early beliefs — {}, EST-Policy, RLC-Policy, π*(a|s, random)",
             sweep.grid()
         ),
         cols: 2,

@@ -93,8 +93,8 @@ const LEGEND_H: u32 = 38;
 const NOTE_H: u32 = 30;
 /// Font sizes (px): figure title, panel caption, axis description, tick
 /// labels, legend, note.
-pub const FONT_TITLE: u32 = 26;
-const FONT_CAPTION: u32 = 22;
+pub const FONT_TITLE: u32 = 24;
+const FONT_CAPTION: u32 = 21;
 const FONT_AXIS: u32 = 22;
 /// Tick label size, the smallest text of a figure.
 pub const FONT_TICK: u32 = 20;
