@@ -92,16 +92,18 @@ impl ReportArgs {
             ReportFormat::Csv => report::format::render(&r, Format::Csv),
             ReportFormat::Json => report::format::render(&r, Format::Json),
             ReportFormat::Html => {
+                // Where it goes is checked before the figures are drawn.
+                let path = self
+                    .out
+                    .as_deref()
+                    .map(|out| html_path(out, &self.file))
+                    .transpose()?;
                 let page = crate::html::page(&r, &sweep)?;
-                return match &self.out {
-                    Some(out) => {
-                        let path = html_path(out, &self.file)?;
-                        emit(&page, Some(&path))?;
-                        println!("{}", path.display());
-                        Ok(())
-                    }
-                    None => emit(&page, None),
-                };
+                emit(&page, path.as_deref())?;
+                if let Some(p) = path {
+                    println!("{}", p.display());
+                }
+                return Ok(());
             }
         };
         emit(&text, self.out.as_deref())

@@ -694,4 +694,26 @@ fn bad_input_is_one_clear_line() {
         e.contains("7 learning intervals") && e.contains("has 20"),
         "{e}"
     );
+    // An HTML page that cannot be written: one line, nothing left.
+    let blocker = dir.path().join("a-file");
+    std::fs::write(&blocker, "x").unwrap();
+    let e = one_line_err(
+        ReportArgs {
+            file: h5.clone(),
+            format: ReportFormat::Html,
+            by: None,
+            bootstrap: 0,
+            seed: 0,
+            metric: None,
+            interval: None,
+            details: false,
+            out: Some(blocker.join("report")),
+        }
+        .run(),
+    );
+    assert!(
+        e.starts_with("cannot create") && e.contains("a-file"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read_to_string(&blocker).unwrap(), "x");
 }
