@@ -74,6 +74,8 @@ fn every_command_ends_quietly_on_a_closed_pipe() {
         vec!["grid", nav],
         vec!["grid", nav, "--json"],
         vec!["grid", nav, "--count"],
+        vec!["config", nav],
+        vec!["sweep", nav, "--dry-run", "--out", "dry.h5", "--store", store.to_str().unwrap()],
         vec![
             "trial",
             nav,

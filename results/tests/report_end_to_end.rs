@@ -5,7 +5,7 @@
 //! same for groups, interrupted sweeps, `compare`, and the one-line
 //! errors on bad input.
 
-use capfarm_results::cli::{CompareArgs, ReportArgs};
+use capfarm_results::cli::{CompareArgs, ReportArgs, ReportFormat};
 use capfarm_results::report::format::Format;
 use capfarm_results::report::synth::{self, SynthSpec};
 use capfarm_results::report::{load, load::load_with};
@@ -224,7 +224,7 @@ fn t_ci(xs: &[f64]) -> (usize, f64, Option<(f64, f64)>) {
 fn run_report(file: &Path, by: Option<&str>, out: &Path) -> Vec<Value> {
     ReportArgs {
         file: file.into(),
-        format: Format::Json,
+        format: ReportFormat::Json,
         by: by.map(str::to_owned),
         bootstrap: 200,
         seed: 7,
@@ -462,7 +462,7 @@ fn markdown_and_csv_render_and_mark_incomplete() {
     let run_md = |details: bool| {
         ReportArgs {
             file: h5.clone(),
-            format: Format::Md,
+            format: ReportFormat::Md,
             by: None,
             bootstrap: 100,
             seed: 1,
@@ -492,7 +492,7 @@ fn markdown_and_csv_render_and_mark_incomplete() {
     let csv = dir.path().join("r.csv");
     ReportArgs {
         file: h5,
-        format: Format::Csv,
+        format: ReportFormat::Csv,
         by: Some("exploration".into()),
         bootstrap: 0,
         seed: 1,
@@ -613,7 +613,7 @@ fn one_line_err(r: Result<(), String>) -> String {
 fn report(file: &Path, by: Option<&str>, out: Option<PathBuf>) -> Result<(), String> {
     ReportArgs {
         file: file.into(),
-        format: Format::Md,
+        format: ReportFormat::Md,
         by: by.map(str::to_owned),
         bootstrap: 10,
         seed: 0,
@@ -695,4 +695,26 @@ fn bad_input_is_one_clear_line() {
         e.contains("7 learning intervals") && e.contains("has 20"),
         "{e}"
     );
+    // An HTML page that cannot be written: one line, nothing left.
+    let blocker = dir.path().join("a-file");
+    std::fs::write(&blocker, "x").unwrap();
+    let e = one_line_err(
+        ReportArgs {
+            file: h5.clone(),
+            format: ReportFormat::Html,
+            by: None,
+            bootstrap: 0,
+            seed: 0,
+            metric: None,
+            interval: None,
+            details: false,
+            out: Some(blocker.join("report")),
+        }
+        .run(),
+    );
+    assert!(
+        e.starts_with("cannot create") && e.contains("a-file"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read_to_string(&blocker).unwrap(), "x");
 }

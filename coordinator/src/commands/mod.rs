@@ -10,6 +10,7 @@ pub mod config;
 pub mod dry_run;
 pub mod grid;
 pub mod progress;
+pub mod provenance;
 pub mod sweep;
 pub mod sweep_checks;
 pub mod trial;
