@@ -343,10 +343,14 @@ mod tests {
     use super::*;
     use std::path::Path;
 
-    fn keys(sets: &[&str]) -> StageKeys {
+    fn keys_of(grid: &str, sets: &[&str]) -> StageKeys {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/manipulation_q.toml");
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs").join(grid);
         StageKeys::of(&Grid::load(&path, &sets).unwrap()).expect("a tabular grid has stage keys")
+    }
+
+    fn keys(sets: &[&str]) -> StageKeys {
+        keys_of("manipulation_q.toml", sets)
     }
 
     #[test]
@@ -362,6 +366,15 @@ mod tests {
             assert_ne!(other.pretrain, base.pretrain, "{set}");
             assert_ne!(other.sampling, base.sampling, "{set}");
         }
+        // The collaborators of pi*(random) (docs/scavenger.md): drawn from
+        // the prior, a new key, and a new one when the prior changes.
+        let scav = |sets: &[&str]| keys_of("scavenger_q.toml", sets);
+        let uniform = scav(&["pretrain.random_capabilities=uniform"]);
+        let prior = scav(&["pretrain.random_capabilities=prior"]);
+        assert_ne!(prior.pretrain, uniform.pretrain);
+        let other = scav(&["pretrain.random_capabilities=prior", "prior.1111=0.7"]);
+        assert_ne!(other.pretrain, prior.pretrain);
+        assert_eq!(scav(&["prior.1111=0.7"]).pretrain, uniform.pretrain);
         // Deployment parameters do not touch the stages.
         assert_eq!(keys(&["deploy.kappa=0.4"]), base);
         assert_eq!(keys(&[]), base);

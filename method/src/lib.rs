@@ -29,7 +29,7 @@ pub mod trial;
 
 pub use params::{
     BeliefPolicy, DeployParams, Estimator, Exploration, InitPolicy, KappaDecay, PretrainActions,
-    PretrainParams, SamplingParams, TrialSpec,
+    PretrainParams, RandomCapabilities, SamplingParams, TrialSpec,
 };
 pub use tables::{PolicyTables, TablesView};
 pub use trial::{run_trial, TrialOutput};

@@ -47,8 +47,10 @@ pub fn pretrain_one<E: Env>(
     for ep in 0..episodes {
         let caps = if index < n_comb {
             index as u32
-        } else {
+        } else if p.random_weights.is_empty() {
             rng.random_range(0..n_comb as u32)
+        } else {
+            draw_combination(&p.random_weights, rng.random())
         };
         env.set_capabilities(caps);
         let allowed = &enabled[caps as usize];
@@ -108,6 +110,19 @@ pub fn pretrain_one<E: Env>(
         }
     }
     (q, env_steps)
+}
+
+/// The combination whose cumulative weight first exceeds `u · Σw`
+/// (`weights` by mask, non-negative, positive sum; `u` in [0, 1)).
+pub fn draw_combination(weights: &[f64], u: f64) -> u32 {
+    let mut left = u * weights.iter().sum::<f64>();
+    for (k, &w) in weights.iter().enumerate() {
+        if left < w {
+            return k as u32;
+        }
+        left -= w;
+    }
+    (weights.len() - 1) as u32
 }
 
 /// Over the actions in `allowed` (never empty): the first greedy action,

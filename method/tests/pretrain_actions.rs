@@ -1,7 +1,7 @@
 //! Pre-training's action set (thesis §4.2, docs/method.md) on a toy task.
 
-use capfarm_method::pretrain::pretrain_one;
-use capfarm_method::{PretrainActions, PretrainParams};
+use capfarm_method::pretrain::{draw_combination, pretrain_one};
+use capfarm_method::{PretrainActions, PretrainParams, RandomCapabilities};
 use capfarm_tasks::env::Step;
 use capfarm_tasks::Env;
 
@@ -10,6 +10,49 @@ use capfarm_tasks::Env;
 struct Toy {
     caps: u32,
     taken: [u64; 2],
+}
+
+/// The toy task with two capabilities, counting the episodes of each
+/// human capability combination.
+struct TwoCaps {
+    caps: u32,
+    episodes: [u64; 4],
+}
+
+impl Env for TwoCaps {
+    fn n_states(&self) -> usize {
+        1
+    }
+    fn n_actions(&self) -> usize {
+        1
+    }
+    fn capability_names(&self) -> &[&'static str] {
+        &["a", "b"]
+    }
+    fn action_names(&self) -> &[&'static str] {
+        &["act"]
+    }
+    fn required_capabilities(&self, _: usize) -> u32 {
+        0
+    }
+    fn set_capabilities(&mut self, mask: u32) {
+        self.caps = mask;
+    }
+    fn capabilities(&self) -> u32 {
+        self.caps
+    }
+    fn reset(&mut self, _: Option<u64>) -> usize {
+        self.episodes[self.caps as usize] += 1;
+        0
+    }
+    fn step(&mut self, _: usize) -> Step {
+        Step {
+            obs: 0,
+            reward: 0.0,
+            terminated: true,
+            truncated: false,
+        }
+    }
 }
 
 impl Env for Toy {
@@ -57,6 +100,8 @@ fn params(actions: PretrainActions) -> PretrainParams {
         epsilon_end: 0.1,
         actions,
         disabled_gap: 7.0,
+        random_capabilities: RandomCapabilities::Uniform,
+        random_weights: Vec::new(),
     }
 }
 
@@ -99,4 +144,74 @@ fn random_policy_keeps_every_action_learned() {
     };
     let (q, _) = pretrain_one(&mut env, &params(PretrainActions::Enabled), 2, 3);
     assert!(env.taken[1] > 0 && q[1] > q[0], "{q:?}");
+}
+
+#[test]
+fn draw_combination_follows_the_cumulative_weights() {
+    // Pinned: weights 0.8, 0.1, 0.05, 0.05 (as a prior, unnormalised ×2).
+    let w = [1.6, 0.2, 0.1, 0.1];
+    assert_eq!(draw_combination(&w, 0.0), 0);
+    assert_eq!(draw_combination(&w, 0.799), 0);
+    assert_eq!(draw_combination(&w, 0.801), 1);
+    assert_eq!(draw_combination(&w, 0.899), 1);
+    assert_eq!(draw_combination(&w, 0.93), 2);
+    assert_eq!(draw_combination(&w, 0.99), 3);
+    // A zero weight is never drawn.
+    assert_eq!(draw_combination(&[0.0, 1.0], 0.0), 1);
+}
+
+/// `episodes[k] / n` is within 5 standard deviations of `p`.
+fn assert_freq(hits: u64, n: u64, p: f64, what: &str) {
+    let f = hits as f64 / n as f64;
+    let sd = (p * (1.0 - p) / n as f64).sqrt();
+    assert!(
+        (f - p).abs() <= 5.0 * sd,
+        "{what}: {f} over {n}, expected {p}"
+    );
+}
+
+#[test]
+fn random_collaborators_follow_the_prior_or_are_uniform() {
+    // Index 4 = `random` for two capabilities. With the grid's prior
+    // (thesis §5.2.2: {1,1} 0.8, the others 0.06), its collaborators
+    // are drawn from it; without, uniformly (the first model).
+    let n = 40_000;
+    let mut p = params(PretrainActions::All);
+    p.episodes = n;
+    let mut env = TwoCaps {
+        caps: 0,
+        episodes: [0; 4],
+    };
+    pretrain_one(&mut env, &p, 4, 11);
+    for k in 0..4 {
+        assert_freq(
+            env.episodes[k],
+            n,
+            0.25,
+            &format!("uniform, combination {k}"),
+        );
+    }
+    p.random_capabilities = RandomCapabilities::Prior;
+    let total = 0.8 + 3.0 * 0.06;
+    p.random_weights = vec![0.06 / total, 0.06 / total, 0.06 / total, 0.8 / total];
+    let mut env = TwoCaps {
+        caps: 0,
+        episodes: [0; 4],
+    };
+    pretrain_one(&mut env, &p, 4, 11);
+    for k in 0..4 {
+        assert_freq(
+            env.episodes[k],
+            n,
+            p.random_weights[k],
+            &format!("prior, combination {k}"),
+        );
+    }
+    // A fixed combination ignores the prior.
+    let mut env = TwoCaps {
+        caps: 0,
+        episodes: [0; 4],
+    };
+    pretrain_one(&mut env, &p, 1, 11);
+    assert_eq!(env.episodes, [0, n, 0, 0]);
 }

@@ -14,7 +14,8 @@ pub use load::{apply_overrides, nearest};
 use anyhow::{bail, Context, Result};
 use capfarm_method::seed::fnv1a;
 use capfarm_method::{
-    DeployParams, Estimator, Exploration, InitPolicy, PretrainParams, SamplingParams, TrialSpec,
+    DeployParams, Estimator, Exploration, InitPolicy, PretrainParams, RandomCapabilities,
+    SamplingParams, TrialSpec,
 };
 use capfarm_tasks::manipulation::ManipulationParams;
 use capfarm_tasks::navigation::{NavigationMap, NavigationParams};
@@ -312,6 +313,16 @@ impl Grid {
             bail!("{f}: prior: the weights sum to {total}; use weights whose sum is finite (e.g. probabilities)");
         }
         prior.iter_mut().for_each(|p| *p /= total);
+        // `π*(random)` may draw its collaborators from this prior.
+        let mut algo = algo;
+        match &mut algo {
+            Algo::Q { pretrain, .. }
+                if pretrain.random_capabilities == RandomCapabilities::Prior =>
+            {
+                pretrain.random_weights = prior.clone();
+            }
+            _ => {}
+        }
 
         let axes: Axes = section(&table, "grid", path)?;
         let configs =

@@ -1,0 +1,391 @@
+//! Where the EST-Policy evidence of a Scavenger Hunt deployment comes from
+//! (docs/scavenger.md, "Why the beliefs go wrong").
+//!
+//! ```text
+//! cargo run --release -p capfarm-method --example scavenger_evidence -- \
+//!     configs/scavenger_q.toml [pretrain=1000000] [trials=20] [episodes=20]
+//! ```
+//!
+//! Pre-trains the 17 policies here (not read from a sweep's store), prints
+//! the greedy actions of `π*(random)` and of every combination in the
+//! first decisions of a room, then runs deployment trials exactly as
+//! `run_trial` does (EST-Policy; RL and RLC-Policy) for the grid's true
+//! combinations and sums, per capability `i`, the log-likelihood ratio of
+//! the truth `k` against `k` with bit `i` flipped, by (action, target,
+//! answer) of the non-exploratory steps: the categories that push a belief
+//! to the wrong side are the negative ones.
+
+use capfarm_method::estimation::{binary_estimate, CapabilityEstimate};
+use capfarm_method::exploration::{choose_action, Decision, EnabledActions};
+use capfarm_method::params::linear;
+use capfarm_method::pretrain::{build_tables, pretrain_all, SampleCounts};
+use capfarm_method::qlearning;
+use capfarm_method::seed::{stream, unit_seed};
+use capfarm_method::tables::TableDims;
+use capfarm_method::{
+    BeliefPolicy, DeployParams, Estimator, Exploration, PretrainParams, TablesView,
+};
+use capfarm_tasks::scavenger::{Answer, ScavengerEnv, ScavengerParams, ACTION_NAMES, OBJECT_NAMES};
+use capfarm_tasks::Env;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+fn read(path: &Path) -> toml::Table {
+    let mut t: toml::Table = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .parse()
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    match t.remove("include") {
+        Some(toml::Value::String(rel)) => {
+            let mut base = read(&path.parent().unwrap().join(rel));
+            merge(&mut base, t);
+            base
+        }
+        _ => t,
+    }
+}
+
+/// Decodes a state index (docs/scavenger.md, "State").
+fn decode(s: usize) -> (usize, usize, usize, usize, usize, usize) {
+    let seen = s % 2;
+    let dist = s / 2 % 3;
+    let answer = s / 6 % 3;
+    let target = s / 18 % 5;
+    let found = s / 90 % 16;
+    let room = s / 1440;
+    (room, found, target, answer, dist, seen)
+}
+
+fn mask_of(bits: &str) -> u32 {
+    bits.chars()
+        .enumerate()
+        .fold(0, |m, (i, c)| if c == '1' { m | 1 << i } else { m })
+}
+
+fn name(k: usize) -> String {
+    (0..4)
+        .map(|i| if k >> i & 1 == 1 { '1' } else { '0' })
+        .collect()
+}
+
+fn main() {
+    let mut argv = std::env::args().skip(1);
+    let path = argv.next().expect("usage: scavenger_evidence GRID.toml");
+    let args: BTreeMap<String, u64> = argv
+        .map(|a| {
+            let (k, v) = a.split_once('=').expect("key=value");
+            (k.to_string(), v.replace('_', "").parse().expect("a number"))
+        })
+        .collect();
+    let grid = read(Path::new(&path));
+    let mut task = grid["task"].as_table().unwrap().clone();
+    task.remove("name");
+    let params: ScavengerParams = toml::Value::Table(task).try_into().unwrap();
+    let make = || ScavengerEnv::new(params.clone()).unwrap();
+    let mut pre: PretrainParams = grid["pretrain"].clone().try_into().unwrap();
+    let prior: Vec<f64> = {
+        let p = grid["prior"].as_table().unwrap();
+        let mut w = vec![0.0; 16];
+        for (k, v) in p {
+            w[mask_of(k) as usize] = v.as_float().unwrap();
+        }
+        let s: f64 = w.iter().sum();
+        w.iter().map(|x| x / s).collect::<Vec<f64>>()
+    };
+    if pre.random_capabilities == capfarm_method::RandomCapabilities::Prior {
+        pre.random_weights = prior.clone();
+    }
+    pre.episodes = *args.get("pretrain").unwrap_or(&1_000_000);
+    // Counterfactual diagnostics only (not the thesis's values):
+    // `alpha_milli=20` pre-trains with α = 0.020.
+    if let Some(a) = args.get("alpha_milli") {
+        pre.alpha = *a as f32 / 1000.0;
+    }
+    let mut deploy: DeployParams = grid["deploy"].clone().try_into().unwrap();
+    deploy.episodes = *args.get("episodes").unwrap_or(&(deploy.episodes as u64)) as usize;
+    let trials = *args.get("trials").unwrap_or(&20);
+    let seed = grid["seed"].as_integer().unwrap() as u64;
+    let env = make();
+    let dims = TableDims {
+        n_states: env.n_states(),
+        n_actions: env.n_actions(),
+        n_caps: 4,
+    };
+    let nk = 16;
+    let (q, _) = pretrain_all(make, &pre, seed);
+    if args.get("seeds").is_some() {
+        // How often two pre-trainings of the same combination (two seeds)
+        // pick different greedy actions, in the states the first one's
+        // greedy agent visits with its own collaborator.
+        let (q2, _) = pretrain_all(make, &pre, seed ^ 0x5eed);
+        let na = env.n_actions();
+        let len = env.n_states() * na;
+        let mut rows = Vec::new();
+        for k in 0..16usize {
+            let (a, b) = (&q[k * len..(k + 1) * len], &q2[k * len..(k + 1) * len]);
+            let mut e = make();
+            e.set_capabilities(k as u32);
+            let (mut n, mut differ, mut gap) = (0u64, 0u64, 0f64);
+            for ep in 0..2000u64 {
+                let mut s = e.reset((ep == 0).then_some(7));
+                loop {
+                    let r = &a[s * na..(s + 1) * na];
+                    let g = qlearning::argmax(r);
+                    let g2 = qlearning::argmax(&b[s * na..(s + 1) * na]);
+                    let mut sorted = r.to_vec();
+                    sorted.sort_by(|x, y| y.total_cmp(x));
+                    gap += (sorted[0] - sorted[1]) as f64;
+                    n += 1;
+                    differ += (g != g2) as u64;
+                    let st = e.step(g);
+                    s = st.obs;
+                    if st.terminated || st.truncated {
+                        break;
+                    }
+                }
+            }
+            rows.push(format!(
+                "{}: {:.2} (mean best-second gap {:.1})",
+                name(k),
+                differ as f64 / n as f64,
+                gap / n as f64
+            ));
+        }
+        println!(
+            "greedy actions differing between two seeds: {}",
+            rows.join(", ")
+        );
+    }
+    let counts = SampleCounts {
+        actions: vec![0; nk * dims.n_actions],
+        states: vec![0; nk * dims.n_states],
+    };
+    let tables = build_tables(dims, &q, &counts, 1.0, deploy.tau);
+    let t = tables.view();
+    let na = dims.n_actions;
+
+    // Greedy actions of every table in the first decisions of room 1.
+    println!("greedy action per table, room 1, nothing found, person close");
+    println!("| target | answer | seen | random | 0000 … 1111 |");
+    for target in 0..4 {
+        for answer in 0..3 {
+            for seen in 0..2 {
+                let s = make().place(
+                    1,
+                    target,
+                    [Answer::None, Answer::Yes, Answer::No][answer],
+                    seen == 1,
+                );
+                let g =
+                    |i: usize| ACTION_NAMES[qlearning::argmax(&t.q_table(i)[s * na..(s + 1) * na])];
+                let row: Vec<String> = (0..nk)
+                    .map(|k| format!("{}:{}", name(k), &g(k)[..3]))
+                    .collect();
+                println!(
+                    "| {} | {answer} | {seen} | {} | {} |",
+                    OBJECT_NAMES[target],
+                    g(nk),
+                    row.join(" ")
+                );
+            }
+        }
+    }
+    for (target, seen) in [(0usize, 0usize), (1, 0), (1, 1), (2, 0)] {
+        let s = make().place(1, target, Answer::None, seen == 1);
+        let row: Vec<String> = (0..=nk)
+            .map(|k| {
+                let r = &t.q_table(k)[s * na..(s + 1) * na];
+                format!(
+                    "{}:{:.1}/{:.1}",
+                    if k == nk { "rand".into() } else { name(k) },
+                    r[2],
+                    r[3]
+                )
+            })
+            .collect();
+        println!(
+            "Q(ask)/Q(inform) {} seen {seen}: {}",
+            OBJECT_NAMES[target],
+            row.join(" ")
+        );
+    }
+    for dist in 0..3 {
+        let s = make().place(1, 4, Answer::None, false) + 2 * dist;
+        let g = |i: usize| {
+            let r = &t.q_table(i)[s * na..(s + 1) * na];
+            format!(
+                "{}({:.1}/{:.1})",
+                &ACTION_NAMES[qlearning::argmax(r)][6..],
+                r[0],
+                r[1]
+            )
+        };
+        println!(
+            "drive, room 1 done, dist {dist}: random {} | 1111 {} | 0111 {} | 1110 {}",
+            g(nk),
+            g(15),
+            g(14),
+            g(7)
+        );
+    }
+
+    let trues: Vec<u32> = grid["grid"]["true_capabilities"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| mask_of(v.as_str().unwrap()))
+        .collect();
+    for exploration in [Exploration::Rl, Exploration::RlcPolicy] {
+        for &truth in &trues {
+            let mut evidence: BTreeMap<(usize, String), f64> = BTreeMap::new();
+            let mut finals = [0f64; 4];
+            let mut ret = 0.0;
+            for trial in 0..trials {
+                let useed = unit_seed(seed, &format!("evidence/{truth}/{exploration:?}"), trial);
+                let (b, r) = run(
+                    &mut make(),
+                    &t,
+                    &deploy,
+                    exploration,
+                    truth,
+                    &prior,
+                    useed,
+                    &mut evidence,
+                );
+                for i in 0..4 {
+                    finals[i] += b[i] / trials as f64;
+                }
+                ret += r / trials as f64;
+            }
+            println!(
+                "\n{exploration:?} truth {}: final beliefs {:.2?}, mean return {ret:.1}",
+                name(truth as usize),
+                finals
+            );
+            for i in 0..4 {
+                let mut rows: Vec<_> = evidence
+                    .iter()
+                    .filter(|((c, _), _)| *c == i)
+                    .map(|((_, cat), v)| (cat.clone(), *v / trials as f64))
+                    .collect();
+                let total: f64 = rows.iter().map(|r| r.1).sum();
+                rows.sort_by(|a, b| a.1.abs().total_cmp(&b.1.abs()).reverse());
+                let top: Vec<String> = rows
+                    .iter()
+                    .take(6)
+                    .map(|(c, v)| format!("{c} {v:+.1}"))
+                    .collect();
+                println!(
+                    "  {}: total {total:+.1} nats/trial; {}",
+                    capfarm_tasks::scavenger::CAPABILITY_NAMES[i],
+                    top.join(", ")
+                );
+            }
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run(
+    env: &mut ScavengerEnv,
+    tables: &TablesView<'_>,
+    p: &DeployParams,
+    exploration: Exploration,
+    truth: u32,
+    prior: &[f64],
+    seed: u64,
+    evidence: &mut BTreeMap<(usize, String), f64>,
+) -> ([f64; 4], f64) {
+    let na = tables.dims.n_actions;
+    let nk = 16;
+    let mut q = tables.q_table(nk).to_vec();
+    let required: Vec<u32> = (0..na).map(|a| env.required_capabilities(a)).collect();
+    let enabled = EnabledActions::new(&required, 4);
+    let mut estimate = CapabilityEstimate::new(Estimator::Policy, prior, p.batch_len);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 2));
+    env.set_capabilities(truth);
+    let mut c_est = binary_estimate(
+        estimate.marginals(),
+        BeliefPolicy::Deterministic,
+        &p.thresholds,
+        || 0.0,
+    );
+    let mut total = 0.0;
+    for episode in 0..p.episodes {
+        let d0 = Decision {
+            epsilon: linear(p.epsilon_start, p.epsilon_end, episode, p.episodes),
+            kappa: p.kappa,
+            kappa_pre: p.kappa_pre,
+            estimate: 0,
+            mask_exploitation: p.mask_exploitation,
+        };
+        let mut s = env.reset((episode == 0).then(|| stream(seed, 1)));
+        loop {
+            let d = Decision {
+                estimate: c_est,
+                ..d0
+            };
+            let (a, explored) = choose_action(
+                exploration,
+                &q[s * na..(s + 1) * na],
+                s,
+                &d,
+                &enabled,
+                tables,
+                &mut rng,
+            );
+            let step = env.step(a);
+            let next = if step.terminated {
+                0.0
+            } else {
+                qlearning::max(&q[step.obs * na..(step.obs + 1) * na])
+            };
+            qlearning::update_cell(&mut q[s * na + a], step.reward, next, p.alpha, p.gamma);
+            total += step.reward as f64;
+            if !explored {
+                let (_, _, target, answer, dist, seen) = decode(s);
+                let lp = |k: u32| tables.log_policy[(s * na + a) * nk + k as usize] as f64;
+                for i in 0..4 {
+                    let cat = if a <= 1 {
+                        format!("{}@d{dist}", ACTION_NAMES[a])
+                    } else {
+                        format!(
+                            "{}/{}/a{answer}s{seen}",
+                            ACTION_NAMES[a],
+                            OBJECT_NAMES.get(target).unwrap_or(&"done")
+                        )
+                    };
+                    *evidence.entry((i, cat)).or_default() += lp(truth) - lp(truth ^ 1 << i);
+                }
+                if estimate.observe(tables, s, a) {
+                    c_est = binary_estimate(
+                        estimate.marginals(),
+                        BeliefPolicy::Deterministic,
+                        &p.thresholds,
+                        || 0.0,
+                    );
+                }
+            }
+            s = step.obs;
+            if step.terminated || step.truncated {
+                break;
+            }
+        }
+    }
+    let _ = rng.random::<u8>();
+    let m = estimate.marginals();
+    ([m[0], m[1], m[2], m[3]], total / p.episodes as f64)
+}
