@@ -98,7 +98,7 @@ fn main() {
     let mut pre: PretrainParams = grid["pretrain"].clone().try_into().unwrap();
     let prior: Vec<f64> = {
         let p = grid["prior"].as_table().unwrap();
-        let mut w = vec![0.0; 16];
+        let mut w = [0.0; 16];
         for (k, v) in p {
             w[mask_of(k) as usize] = v.as_float().unwrap();
         }
@@ -126,7 +126,7 @@ fn main() {
     };
     let nk = 16;
     let (q, _) = pretrain_all(make, &pre, seed);
-    if args.get("seeds").is_some() {
+    if args.contains_key("seeds") {
         // How often two pre-trainings of the same combination (two seeds)
         // pick different greedy actions, in the states the first one's
         // greedy agent visits with its own collaborator.
@@ -180,7 +180,7 @@ fn main() {
     // Greedy actions of every table in the first decisions of room 1.
     println!("greedy action per table, room 1, nothing found, person close");
     println!("| target | answer | seen | random | 0000 … 1111 |");
-    for target in 0..4 {
+    for (target, object) in OBJECT_NAMES.iter().enumerate() {
         for answer in 0..3 {
             for seen in 0..2 {
                 let s = make().place(
@@ -196,7 +196,7 @@ fn main() {
                     .collect();
                 println!(
                     "| {} | {answer} | {seen} | {} | {} |",
-                    OBJECT_NAMES[target],
+                    object,
                     g(nk),
                     row.join(" ")
                 );
