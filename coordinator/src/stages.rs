@@ -345,7 +345,9 @@ mod tests {
 
     fn keys_of(grid: &str, sets: &[&str]) -> StageKeys {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs").join(grid);
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs")
+            .join(grid);
         StageKeys::of(&Grid::load(&path, &sets).unwrap()).expect("a tabular grid has stage keys")
     }
 
@@ -374,7 +376,9 @@ mod tests {
         assert_ne!(prior.pretrain, uniform.pretrain);
         let other = scav(&["pretrain.random_capabilities=prior", "prior.1111=0.7"]);
         assert_ne!(other.pretrain, prior.pretrain);
-        assert_eq!(scav(&["prior.1111=0.7"]).pretrain, uniform.pretrain);
+        // With uniform collaborators the prior is a deployment parameter.
+        let uniform_other = scav(&["pretrain.random_capabilities=uniform", "prior.1111=0.7"]);
+        assert_eq!(uniform_other.pretrain, uniform.pretrain);
         // Deployment parameters do not touch the stages.
         assert_eq!(keys(&["deploy.kappa=0.4"]), base);
         assert_eq!(keys(&[]), base);
