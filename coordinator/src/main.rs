@@ -31,6 +31,12 @@ enum Command {
     Sweep(commands::sweep::SweepArgs),
     /// Resume an interrupted sweep from its results file.
     Resume(commands::sweep::ResumeArgs),
+    /// Submit a grid to a Slurm cluster as job arrays (docs/cluster.md).
+    Submit(commands::submit::SubmitArgs),
+    /// Merge a submitted sweep's finished units into its results file.
+    Collect(commands::collect::CollectArgs),
+    /// Done, finished, running and missing units of a submitted sweep.
+    Status(commands::collect::StatusArgs),
     /// (internal) A worker process of a sweep.
     #[command(hide = true)]
     Worker(WorkerArgs),
@@ -73,12 +79,25 @@ fn print(text: &str) -> anyhow::Result<()> {
 
 #[derive(clap::Args)]
 struct WorkerArgs {
-    #[arg(long)]
-    service: String,
-    #[arg(long)]
-    index: usize,
+    /// The local farm's services (set by the coordinator).
+    #[arg(long, required_unless_present_any = ["slurm_task", "queue"])]
+    service: Option<String>,
+    #[arg(long, required_unless_present_any = ["slurm_task", "queue"])]
+    index: Option<usize>,
     #[arg(long)]
     prefault: bool,
+    /// Run one Slurm array task of the sweep directory (docs/cluster.md).
+    #[arg(long, value_name = "SWEEP_DIR", conflicts_with = "queue")]
+    slurm_task: Option<std::path::PathBuf>,
+    /// Array index + this = the task.
+    #[arg(long, default_value_t = 0, requires = "slurm_task")]
+    task_offset: usize,
+    /// Pull units from a Redis Streams queue (docs/cluster.md).
+    #[arg(long, value_name = "redis://host:port/db")]
+    queue: Option<String>,
+    /// With --queue: worker processes on this machine (default: one per core).
+    #[arg(long, requires = "queue")]
+    workers: Option<usize>,
 }
 
 fn main() -> ExitCode {
@@ -88,9 +107,19 @@ fn main() -> ExitCode {
         Command::Trial(a) => commands::trial::run(a),
         Command::Sweep(a) => commands::sweep::run(a),
         Command::Resume(a) => commands::sweep::resume(a),
-        Command::Worker(a) => {
-            farm::worker(&a.service, a.index, a.prefault).map_err(anyhow::Error::msg)
-        }
+        Command::Submit(a) => commands::submit::run(a),
+        Command::Collect(a) => commands::collect::run(a),
+        Command::Status(a) => commands::collect::status(a),
+        Command::Worker(a) => match (&a.slurm_task, &a.queue, &a.service, a.index) {
+            (Some(dir), _, _, _) => commands::slurm_task::run(dir, a.task_offset),
+            (_, Some(url), _, _) => commands::queue_worker::run(url, a.workers),
+            (_, _, Some(service), Some(index)) => {
+                farm::worker(service, index, a.prefault).map_err(anyhow::Error::msg)
+            }
+            _ => Err(anyhow::anyhow!(
+                "capfarm worker: give --service and --index, --slurm-task or --queue"
+            )),
+        },
         Command::Bench(a) => commands::bench::run(a),
         Command::Report(a) => a.run().map_err(anyhow::Error::msg),
         Command::Plot(a) => a.run().map_err(anyhow::Error::msg),

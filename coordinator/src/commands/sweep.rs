@@ -28,16 +28,16 @@ use std::time::{Duration, Instant};
 pub struct RunOptions {
     /// Worker processes (default: one per available core).
     #[arg(long)]
-    workers: Option<usize>,
+    pub(crate) workers: Option<usize>,
     /// The Zarr store of pre-trained tables.
     #[arg(long, default_value = "runs/policies.zarr")]
-    store: PathBuf,
+    pub(crate) store: PathBuf,
     /// No progress output.
     #[arg(long)]
-    quiet: bool,
+    pub(crate) quiet: bool,
     /// Seconds between checkpoints of the HDF5 file.
     #[arg(long, default_value_t = 30)]
-    checkpoint_secs: u64,
+    pub(crate) checkpoint_secs: u64,
     /// Where motion plans come from (tasks that plan): `off`, `memory`
     /// (in-process, per worker) or `redis://[user:password@]host:port/db`
     /// (in-process in front of Redis, shared by every worker). Never
@@ -57,6 +57,10 @@ pub struct SweepArgs {
     /// Replace a results file of a different grid instead of refusing.
     #[arg(long)]
     fresh: bool,
+    /// Pull mode: publish the units on this Redis and let `capfarm worker
+    /// --queue URL` processes on any machines run them (docs/cluster.md).
+    #[arg(long, value_name = "redis://host:port/db")]
+    queue: Option<String>,
     #[command(flatten)]
     run: RunOptions,
 }
@@ -72,6 +76,8 @@ pub struct ResumeArgs {
     configs: PathBuf,
     #[command(flatten)]
     run: RunOptions,
+    #[command(flatten)]
+    slurm: super::submit::SlurmResumeArgs,
 }
 
 /// Runs `capfarm sweep`.
@@ -81,11 +87,18 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/{}.h5", grid.name)));
+    if let Some(url) = &a.queue {
+        let configs = a.source.grid.parent().unwrap_or(Path::new("."));
+        return super::queue_sweep::run(&grid, &out, a.fresh, &a.run, url, configs);
+    }
     execute(&grid, &out, a.fresh, &a.run)
 }
 
 /// Runs `capfarm resume`.
 pub fn resume(a: &ResumeArgs) -> Result<()> {
+    if a.slurm.slurm {
+        return super::submit::resume(&a.file, &a.configs, &a.slurm);
+    }
     let header = capfarm_results::read_header(&a.file).map_err(|e| anyhow!("{e}"))?;
     let grid = Grid::from_resolved(&a.file, &header.grid_toml, &a.configs)?;
     if grid.hash != header.grid_hash {
@@ -98,7 +111,8 @@ pub fn resume(a: &ResumeArgs) -> Result<()> {
     execute(&grid, &a.file, false, &a.run)
 }
 
-fn header(grid: &Grid) -> SweepHeader {
+/// The results file's header of `grid`.
+pub(crate) fn header(grid: &Grid) -> SweepHeader {
     let n = grid.capabilities.len();
     SweepHeader {
         capfarm_version: env!("CARGO_PKG_VERSION").into(),

@@ -1,0 +1,296 @@
+//! Slurm: the sbatch script of a job array, `--array` values, chunking by
+//! the cluster's MaxArraySize, the array task's environment, and the few
+//! Slurm commands used (`sbatch`, `scontrol show config`, `squeue`).
+//! Slurm's own state is never trusted for what is done: the results file
+//! and the sweep directory are (docs/cluster.md).
+
+use crate::error::{ClusterError, Result};
+use std::path::Path;
+use std::process::Command;
+
+/// `--array` text for task indices (sorted, deduplicated): runs of
+/// consecutive indices become ranges, e.g. `0-4,7,9-10`.
+pub fn array_spec(indices: &[usize]) -> String {
+    let mut v = indices.to_vec();
+    v.sort_unstable();
+    v.dedup();
+    let mut parts = Vec::new();
+    let mut i = 0;
+    while i < v.len() {
+        let start = v[i];
+        let mut end = start;
+        while i + 1 < v.len() && v[i + 1] == end + 1 {
+            i += 1;
+            end = v[i];
+        }
+        parts.push(if start == end {
+            start.to_string()
+        } else {
+            format!("{start}-{end}")
+        });
+        i += 1;
+    }
+    parts.join(",")
+}
+
+/// Splits task indices into jobs whose array indices stay below
+/// `max_array_size` (Slurm's MaxArraySize: the largest index is one less):
+/// each job is `(offset, array indices)`, task = offset + index.
+pub fn split_jobs(tasks: &[usize], max_array_size: usize) -> Vec<(usize, Vec<usize>)> {
+    let m = max_array_size.max(1);
+    let mut jobs: Vec<(usize, Vec<usize>)> = Vec::new();
+    let mut v = tasks.to_vec();
+    v.sort_unstable();
+    v.dedup();
+    for t in v {
+        let offset = t / m * m;
+        match jobs.last_mut() {
+            Some((o, idx)) if *o == offset => idx.push(t - offset),
+            _ => jobs.push((offset, vec![t - offset])),
+        }
+    }
+    jobs
+}
+
+/// What goes into the sbatch script besides the array.
+#[derive(Debug, Clone, Default)]
+pub struct ScriptOptions {
+    /// Job name.
+    pub job_name: String,
+    /// `--partition`.
+    pub partition: Option<String>,
+    /// `--time`.
+    pub time: Option<String>,
+    /// `--cpus-per-task` (one worker process per CPU).
+    pub cpus_per_task: usize,
+    /// `%K` of `--array`: at most this many tasks at once (0: no limit).
+    pub array_parallelism: usize,
+}
+
+/// Quotes `s` for a POSIX shell.
+pub fn shell_quote(s: &str) -> String {
+    if !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "/._-=:,+@%".contains(c))
+    {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}
+
+/// The sbatch script of one job array: tasks `offset + SLURM_ARRAY_TASK_ID`
+/// run `exe worker --slurm-task <dir> --task-offset <offset>`.
+pub fn script(
+    exe: &Path,
+    sweep_dir: &Path,
+    offset: usize,
+    array: &str,
+    o: &ScriptOptions,
+) -> String {
+    let mut s = String::from("#!/bin/bash\n");
+    s.push_str(&format!("#SBATCH --job-name={}\n", shell_quote(&o.job_name)));
+    let limit = if o.array_parallelism > 0 {
+        format!("%{}", o.array_parallelism)
+    } else {
+        String::new()
+    };
+    s.push_str(&format!("#SBATCH --array={array}{limit}\n"));
+    s.push_str("#SBATCH --requeue\n");
+    s.push_str(&format!("#SBATCH --cpus-per-task={}\n", o.cpus_per_task.max(1)));
+    s.push_str("#SBATCH --ntasks=1\n");
+    if let Some(p) = &o.partition {
+        s.push_str(&format!("#SBATCH --partition={}\n", shell_quote(p)));
+    }
+    if let Some(t) = &o.time {
+        s.push_str(&format!("#SBATCH --time={}\n", shell_quote(t)));
+    }
+    s.push_str(&format!(
+        "#SBATCH --output={}\n#SBATCH --open-mode=append\n",
+        shell_quote(&sweep_dir.join("logs").join("%A_%a.out").to_string_lossy())
+    ));
+    s.push_str(&format!(
+        "# capfarm array task: a small local farm on this node (docs/cluster.md)\nexec {} worker --slurm-task {} --task-offset {offset}\n",
+        shell_quote(&exe.to_string_lossy()),
+        shell_quote(&sweep_dir.to_string_lossy())
+    ));
+    s
+}
+
+fn run(cmd: &mut Command, what: &str) -> Result<String> {
+    let out = cmd.output().map_err(|e| {
+        ClusterError::Slurm(format!(
+            "cannot run `{what}`: {e} (is Slurm installed and on PATH?)"
+        ))
+    })?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        return Err(ClusterError::Slurm(format!(
+            "`{what}` failed ({}): {}",
+            out.status,
+            err.trim().replace('\n', " ")
+        )));
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// The cluster's MaxArraySize (`scontrol show config`); 1001, Slurm's
+/// default, when it cannot be read.
+pub fn max_array_size() -> usize {
+    run(
+        Command::new("scontrol").args(["show", "config"]),
+        "scontrol show config",
+    )
+    .ok()
+    .and_then(|t| {
+        t.lines()
+            .find(|l| l.trim_start().starts_with("MaxArraySize"))
+            .and_then(|l| l.split('=').nth(1))
+            .and_then(|v| v.trim().parse().ok())
+    })
+    .unwrap_or(1001)
+}
+
+/// Submits `script` (a file) with extra sbatch options; returns the job id.
+pub fn sbatch(script: &Path, extra: &[String]) -> Result<String> {
+    let out = run(
+        Command::new("sbatch")
+            .arg("--parsable")
+            .args(extra)
+            .arg(script),
+        "sbatch",
+    )?;
+    let id = out.trim().split(';').next().unwrap_or("").to_string();
+    if id.is_empty() || !id.chars().all(|c| c.is_ascii_digit()) {
+        return Err(ClusterError::Slurm(format!(
+            "sbatch printed `{}`, not a job id",
+            out.trim()
+        )));
+    }
+    Ok(id)
+}
+
+/// Which of `job_ids` Slurm still lists (pending or running); `None` when
+/// squeue cannot be asked (never taken as "done": only results count).
+pub fn jobs_listed(job_ids: &[String]) -> Option<usize> {
+    if job_ids.is_empty() {
+        return Some(0);
+    }
+    let out = run(
+        Command::new("squeue").args(["-h", "-o", "%A", "-j", &job_ids.join(",")]),
+        "squeue",
+    )
+    .ok()?;
+    Some(out.lines().filter(|l| !l.trim().is_empty()).count())
+}
+
+/// Releases requeued tasks of `job_id` that Slurm holds back (a requeued
+/// job gets a begin time ~2 minutes ahead): `scontrol update jobid=J
+/// starttime=now`. Best effort.
+pub fn release(job_id: &str) {
+    let _ = Command::new("scontrol")
+        .args(["update", &format!("jobid={job_id}"), "starttime=now"])
+        .output();
+}
+
+/// What an array task knows from its environment.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TaskEnv {
+    /// `SLURM_ARRAY_TASK_ID`.
+    pub array_index: usize,
+    /// `<SLURM_ARRAY_JOB_ID>_<SLURM_ARRAY_TASK_ID>`.
+    pub job: String,
+    /// `SLURM_RESTART_COUNT` (0 on the first run).
+    pub restart: u32,
+    /// `SLURM_CPUS_PER_TASK`, if set.
+    pub cpus: Option<usize>,
+    /// `SLURMD_NODENAME` (the node's name in Slurm), else `?`.
+    pub node: String,
+}
+
+impl TaskEnv {
+    /// Reads the variables through `get` (`std::env::var` in a task).
+    pub fn from(get: impl Fn(&str) -> Option<String>) -> Result<TaskEnv> {
+        let index = get("SLURM_ARRAY_TASK_ID").ok_or_else(|| {
+            ClusterError::Env(
+                "--slurm-task: SLURM_ARRAY_TASK_ID is not set; this runs inside a Slurm array task (`capfarm submit ... --slurm`)".into(),
+            )
+        })?;
+        let array_index = index.trim().parse().map_err(|_| {
+            ClusterError::Env(format!(
+                "--slurm-task: SLURM_ARRAY_TASK_ID=`{index}` is not a task index (0, 1, ...)"
+            ))
+        })?;
+        let array_job = get("SLURM_ARRAY_JOB_ID")
+            .or_else(|| get("SLURM_JOB_ID"))
+            .unwrap_or_else(|| "local".into());
+        let restart = get("SLURM_RESTART_COUNT")
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or(0);
+        let cpus = get("SLURM_CPUS_PER_TASK")
+            .and_then(|v| v.trim().parse().ok())
+            .filter(|&n: &usize| n > 0);
+        Ok(TaskEnv {
+            array_index,
+            job: format!("{array_job}_{array_index}"),
+            restart,
+            cpus,
+            node: get("SLURMD_NODENAME").unwrap_or_else(|| "?".into()),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn array_specs_compress_runs() {
+        assert_eq!(array_spec(&[3, 17, 42]), "3,17,42");
+        assert_eq!(array_spec(&[0, 1, 2, 3, 7, 9, 10]), "0-3,7,9-10");
+        assert_eq!(array_spec(&[5, 4, 4]), "4-5");
+        assert_eq!(array_spec(&[]), "");
+    }
+
+    #[test]
+    fn jobs_respect_max_array_size() {
+        let tasks: Vec<usize> = (0..2500).collect();
+        let jobs = split_jobs(&tasks, 1001);
+        assert_eq!(jobs.len(), 3);
+        assert_eq!(jobs[1].0, 1001);
+        assert!(jobs.iter().all(|(_, idx)| idx.iter().all(|&i| i < 1001)));
+        let back: Vec<usize> = jobs.iter().flat_map(|(o, idx)| idx.iter().map(move |i| o + i)).collect();
+        assert_eq!(back, tasks);
+        assert_eq!(split_jobs(&[3, 1500], 1001), vec![(0, vec![3]), (1001, vec![499])]);
+    }
+
+    #[test]
+    fn the_task_env_is_read_and_checked() {
+        let env = |k: &str| match k {
+            "SLURM_ARRAY_TASK_ID" => Some("4".to_string()),
+            "SLURM_ARRAY_JOB_ID" => Some("77".to_string()),
+            "SLURM_RESTART_COUNT" => Some("1".to_string()),
+            "SLURM_CPUS_PER_TASK" => Some("2".to_string()),
+            _ => None,
+        };
+        let t = TaskEnv::from(env).unwrap();
+        assert_eq!((t.array_index, t.job.as_str(), t.restart, t.cpus), (4, "77_4", 1, Some(2)));
+        assert!(TaskEnv::from(|_| None).unwrap_err().to_string().contains("SLURM_ARRAY_TASK_ID"));
+    }
+
+    #[test]
+    fn the_script_runs_the_task_with_its_offset() {
+        let o = ScriptOptions {
+            job_name: "capfarm-x".into(),
+            cpus_per_task: 2,
+            array_parallelism: 4,
+            partition: Some("cpu".into()),
+            time: None,
+        };
+        let s = script(Path::new("/bin/capfarm"), Path::new("/shared/x.h5.cluster"), 1001, "0-3", &o);
+        assert!(s.contains("#SBATCH --array=0-3%4\n"), "{s}");
+        assert!(s.contains("#SBATCH --requeue\n"));
+        assert!(s.contains("--cpus-per-task=2"));
+        assert!(s.contains("exec /bin/capfarm worker --slurm-task /shared/x.h5.cluster --task-offset 1001\n"));
+    }
+}

@@ -1,0 +1,139 @@
+//! The small local farm of a cluster node (an array task, a queue worker):
+//! the grid's stages loaded from the Zarr store (computed there by
+//! `capfarm submit` / `capfarm sweep --queue` beforehand), published once
+//! into this node's shared memory, one worker process per core, as a local
+//! sweep does (docs/farm.md, docs/cluster.md).
+
+use crate::farm::{self, PoolEvent, UnitMsg, WorkerPool};
+use crate::grid::Grid;
+use crate::stage_store::ZarrCache;
+use crate::stages;
+use anyhow::{anyhow, bail, Result};
+use capfarm_cluster::UnitId;
+use capfarm_results::ChunkLayout;
+use capfarm_worker::{PlanCacheChoice, WorkerHeader};
+use std::path::Path;
+use std::sync::Arc;
+
+/// Rebuilds the grid a manifest (or a queue's header) describes and checks
+/// its hash.
+pub fn grid_of(origin: &Path, toml: &str, configs: &Path, hash: &str) -> Result<Grid> {
+    let grid = Grid::from_resolved(origin, toml, configs)?;
+    if grid.hash != hash {
+        bail!(
+            "{}: the grid no longer matches its hash (the map under `{}` changed?); submit the sweep again",
+            origin.display(),
+            configs.display()
+        );
+    }
+    Ok(grid)
+}
+
+/// Every unit of `grid`, in the results file's order (config id, trial).
+pub fn all_units(grid: &Grid) -> Vec<UnitId> {
+    grid.configs
+        .iter()
+        .flat_map(|c| {
+            (0..grid.trials).map(move |t| UnitId {
+                unit: (c.id * grid.trials + t) as u64,
+                config: c.id as u32,
+                trial: t as u32,
+                seed: grid.unit_seed(c, t),
+            })
+        })
+        .collect()
+}
+
+/// The pool's unit message of `u`.
+pub fn msg(u: &UnitId) -> UnitMsg {
+    UnitMsg {
+        unit: u.unit,
+        config: u.config,
+        trial: u.trial,
+        seed: u.seed,
+    }
+}
+
+/// The cluster id of a pool's unit message.
+pub fn id(u: &UnitMsg) -> UnitId {
+    UnitId {
+        unit: u.unit,
+        config: u.config,
+        trial: u.trial,
+        seed: u.seed,
+    }
+}
+
+/// Runs (or finds cached) the stages of `grid` in `store`, so that every
+/// node finds them there.
+pub fn prepare_stages(grid: &Grid, store: &Path) -> Result<()> {
+    crate::commands::ensure_parent(store)?;
+    let mut cache = ZarrCache::open(store)?;
+    let plans = Arc::new(
+        PlanCacheChoice::Memory
+            .connect(grid.task.name())
+            .map_err(|e| anyhow!("{e}"))?,
+    );
+    let staged = stages::stage(grid, &mut cache, &plans)?;
+    drop(staged);
+    capfarm_worker::release_freed_memory();
+    Ok(())
+}
+
+/// Starts `workers` worker processes on this node with `grid`'s tables
+/// from `store`; workers encode their series with `chunks`.
+pub fn start(grid: &Grid, store: &Path, chunks: ChunkLayout, workers: usize) -> Result<WorkerPool> {
+    let mut cache = ZarrCache::open(store)?;
+    let plans = grid.task.uses_plan_cache();
+    let choice = if plans {
+        PlanCacheChoice::Memory
+    } else {
+        PlanCacheChoice::Off
+    };
+    let plan_cache = Arc::new(
+        choice
+            .connect(grid.task.name())
+            .map_err(|e| anyhow!("{e}"))?,
+    );
+    let staged = stages::stage(grid, &mut cache, &plan_cache)?;
+    capfarm_worker::release_freed_memory();
+    let header = WorkerHeader {
+        plan: capfarm_worker::SweepPlan {
+            task: grid.task.clone(),
+            dims: staged.dims,
+            specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
+            dqn: staged.dqn_plan(),
+        },
+        plan_cache: choice,
+        stats_dir: None,
+        chunks: Some(chunks),
+    };
+    let opts = farm::options(workers).map_err(|e| anyhow!(e))?;
+    let pool = farm::start_filled(opts, &header, |block| {
+        staged.fill(&mut cache, block).map_err(|e| format!("{e:#}"))
+    })
+    .map_err(|e| anyhow!(e));
+    drop(staged);
+    capfarm_worker::release_freed_memory();
+    pool
+}
+
+/// The payload a pool's `Done` carries, re-encoded as a worker sent it.
+pub fn payload(r: &capfarm_worker::wire::UnitResult) -> Vec<u8> {
+    capfarm_worker::wire::encode_result(&r.output, r.series.as_ref())
+}
+
+/// A pool event in one line (deaths), for the task's log.
+pub fn describe_death(ev: &PoolEvent) -> Option<String> {
+    match ev {
+        PoolEvent::WorkerDied {
+            index,
+            pid,
+            status,
+            units,
+        } => Some(format!(
+            "worker {index} (pid {pid}) died ({status}); its units {units:?} go to another worker"
+        )),
+        _ => None,
+    }
+}

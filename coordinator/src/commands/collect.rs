@@ -1,0 +1,251 @@
+//! `capfarm collect OUT.h5` and `capfarm status OUT.h5`: the per-unit
+//! result files of a cluster sweep merged into the one results file through
+//! its single writer (`capfarm_results::ResultsStore`), duplicates checked
+//! equal; and what is done, finished, running and missing
+//! (docs/cluster.md).
+
+use anyhow::{anyhow, bail, Result};
+use capfarm_cluster::{Manifest, Spool, SweepDir};
+use capfarm_results::{EncodedUnit, ResultsFile, ResultsStore};
+use clap::Args;
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `capfarm collect`.
+#[derive(Args, Debug)]
+pub struct CollectArgs {
+    /// The results file of a submitted sweep.
+    pub file: PathBuf,
+}
+
+/// Arguments of `capfarm status`.
+#[derive(Args, Debug)]
+pub struct StatusArgs {
+    /// The results file of a submitted sweep.
+    pub file: PathBuf,
+}
+
+/// The sweep directory of `out`, which must hold a manifest.
+pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
+    let dir = SweepDir::of(out);
+    if !dir.exists() {
+        bail!(
+            "{}: no sweep directory `{}` next to it; it is made by `capfarm submit GRID --slurm --out {}`",
+            out.display(),
+            dir.root().display(),
+            out.display()
+        );
+    }
+    let m = dir.manifest().map_err(|e| anyhow!("{e}"))?;
+    Ok((dir, m))
+}
+
+/// Units of the results file that are done.
+pub fn done_in_file(out: &Path) -> Result<HashSet<u64>> {
+    let f = ResultsFile::open(out).map_err(|e| anyhow!("{e}"))?;
+    let h = f.header();
+    let mut done = HashSet::new();
+    for c in &h.configs {
+        let flags = f.done(c.id).map_err(|e| anyhow!("{e}"))?;
+        for (t, &d) in flags.iter().enumerate() {
+            if d != 0 {
+                done.insert((c.id * h.trials + t) as u64);
+            }
+        }
+    }
+    Ok(done)
+}
+
+/// Where the units of a cluster sweep stand.
+#[derive(Debug, Clone, Default)]
+pub struct Counts {
+    /// In the results file.
+    pub done: usize,
+    /// Finished (a result file waits in `done/`), not merged yet.
+    pub finished: usize,
+    /// Neither.
+    pub missing: Vec<u64>,
+    /// All units.
+    pub total: usize,
+}
+
+/// Counts of `out`'s sweep.
+pub fn counts(out: &Path, m: &Manifest, spool: &Spool) -> Result<Counts> {
+    let done = done_in_file(out)?;
+    let scan = spool.scan().map_err(|e| anyhow!("{e}"))?;
+    let mut c = Counts {
+        total: m.units.len(),
+        ..Counts::default()
+    };
+    for u in &m.units {
+        if done.contains(&u.unit) {
+            c.done += 1;
+        } else if scan.contains_key(&u.unit) {
+            c.finished += 1;
+        } else {
+            c.missing.push(u.unit);
+        }
+    }
+    Ok(c)
+}
+
+/// What one merge did.
+#[derive(Debug, Clone, Default)]
+pub struct Merged {
+    /// Units written into the results file.
+    pub written: usize,
+    /// Extra copies found equal and dropped.
+    pub duplicates: usize,
+}
+
+/// Merges every finished unit of `out`'s sweep into `out`. All copies of a
+/// unit are checked byte-equal first; a unit already in the file is only
+/// checked. Units are durable in the store's journal before their files
+/// are retired, so an interrupted merge loses nothing.
+pub fn merge(out: &Path, m: &Manifest, spool: &Spool) -> Result<Merged> {
+    let scan = spool.scan().map_err(|e| anyhow!("{e}"))?;
+    let mut merged = Merged::default();
+    if scan.is_empty() {
+        return Ok(merged);
+    }
+    let header = capfarm_results::read_header(out).map_err(|e| anyhow!("{e}"))?;
+    if header.grid_hash != m.grid_hash {
+        bail!(
+            "{}: holds grid {} ({}), the sweep directory grid {} ({}); they do not belong together",
+            out.display(),
+            header.grid,
+            header.grid_hash,
+            m.grid,
+            m.grid_hash
+        );
+    }
+    let seeds: std::collections::HashMap<u64, u64> =
+        m.units.iter().map(|u| (u.unit, u.seed)).collect();
+    let mut store = ResultsStore::open(out, &header, false).map_err(|e| anyhow!("{e}"))?;
+    const BATCH: usize = 256;
+    let entries: Vec<_> = scan.into_iter().collect();
+    for chunk in entries.chunks(BATCH) {
+        let mut units = Vec::new();
+        for (unit, copies) in chunk {
+            let r = spool
+                .read_checked(*unit, copies)
+                .map_err(|e| anyhow!("{e}"))?;
+            if seeds.get(unit) != Some(&r.id.seed) {
+                bail!(
+                    "{}: unit {unit} (config {}, trial {}) has seed {}, this sweep gives it {:?}; the file belongs to another sweep",
+                    copies[0].display(),
+                    r.id.config,
+                    r.id.trial,
+                    r.id.seed,
+                    seeds.get(unit)
+                );
+            }
+            merged.duplicates += copies.len() - 1;
+            if store.is_done(r.id.config as usize, r.id.trial as usize) {
+                continue;
+            }
+            let res = capfarm_worker::wire::decode_result(&r.payload)
+                .map_err(|e| anyhow!("{}: {e}", copies[0].display()))?;
+            let series = res.series.ok_or_else(|| {
+                anyhow!(
+                    "{}: unit {unit} has no encoded series",
+                    copies[0].display()
+                )
+            })?;
+            let o = res.output;
+            units.push(EncodedUnit {
+                config: r.id.config as usize,
+                trial: r.id.trial as usize,
+                series,
+                accuracy: o.accuracy,
+                precision: o.precision,
+                recall: o.recall,
+                hamming: o.hamming,
+            });
+        }
+        store.write_encoded(&units).map_err(|e| anyhow!("{e}"))?;
+        merged.written += units.len();
+        for (unit, copies) in chunk {
+            spool.retire(*unit, copies).map_err(|e| anyhow!("{e}"))?;
+        }
+    }
+    store.finish().map_err(|e| anyhow!("{e}"))?;
+    Ok(merged)
+}
+
+/// Runs `capfarm collect`.
+pub fn run(a: &CollectArgs) -> Result<()> {
+    let (dir, m) = sweep_dir(&a.file)?;
+    let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
+    let merged = merge(&a.file, &m, &spool)?;
+    let c = counts(&a.file, &m, &spool)?;
+    println!(
+        "{}: merged {} units ({} duplicate copies checked equal); {} of {} units done, {} missing{}",
+        a.file.display(),
+        merged.written,
+        merged.duplicates,
+        c.done,
+        c.total,
+        c.missing.len(),
+        if c.missing.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " (`capfarm resume {} --slurm` submits them)",
+                a.file.display()
+            )
+        }
+    );
+    Ok(())
+}
+
+/// Runs `capfarm status`.
+pub fn status(a: &StatusArgs) -> Result<()> {
+    let (dir, m) = sweep_dir(&a.file)?;
+    let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
+    let c = counts(&a.file, &m, &spool)?;
+    let running = dir.running().map_err(|e| anyhow!("{e}"))?;
+    let missing: HashSet<u64> = c.missing.iter().copied().collect();
+    let mut running_units = 0;
+    for r in &running {
+        running_units += m
+            .task_units(r.task)
+            .iter()
+            .filter(|u| missing.contains(&u.unit))
+            .count();
+    }
+    let mut text = format!(
+        "{}: grid {}, {} units: {} done, {} finished (not collected), {} running, {} missing\n",
+        a.file.display(),
+        m.grid,
+        c.total,
+        c.done,
+        c.finished,
+        running_units,
+        c.missing.len() - running_units.min(c.missing.len())
+    );
+    let now = capfarm_cluster::sweep_dir::now_unix();
+    for r in &running {
+        text.push_str(&format!(
+            "  task {} running as job {} on {} (pid {}, restart {}, for {} s)\n",
+            r.task,
+            r.job,
+            r.host,
+            r.pid,
+            r.restart,
+            now.saturating_sub(r.started_unix)
+        ));
+    }
+    let jobs = dir.jobs().map_err(|e| anyhow!("{e}"))?;
+    if !jobs.is_empty() {
+        text.push_str("Slurm jobs:");
+        for j in &jobs {
+            text.push_str(&format!(
+                " {} ({}, --array={}, {} units)",
+                j.job_id, j.kind, j.array, j.units
+            ));
+        }
+        text.push('\n');
+    }
+    crate::print(&text)
+}

@@ -1,0 +1,208 @@
+//! `capfarm sweep GRID --queue redis://host:port/db`: a sweep whose units
+//! are pulled by `capfarm worker --queue …` on any machines, over a Redis
+//! Streams consumer group (docs/cluster.md). This process runs the stages,
+//! publishes the plan, the tables and the units, and is the results file's
+//! single writer: it reads the results stream, writes each unit once
+//! (later copies are checked equal and dropped) and XACKs a unit only once
+//! it is durable in the file. Units delivered too often arrive on the
+//! dead-letter stream and are reported as failed.
+
+use super::sweep::{header, RunOptions};
+use super::sweep_checks::{self as checks, store_error};
+use crate::grid::Grid;
+use crate::stage_store::ZarrCache;
+use crate::stages;
+use anyhow::{anyhow, bail, Context, Result};
+use capfarm_cluster::params::ClusterParams;
+use capfarm_cluster::queue::Queue;
+use capfarm_results::{EncodedUnit, ResultsStore};
+use capfarm_worker::{PlanCacheChoice, WorkerHeader};
+use std::collections::{HashMap, HashSet};
+use std::hash::{Hash, Hasher};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+fn digest(b: &[u8]) -> u64 {
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    b.hash(&mut h);
+    h.finish()
+}
+
+/// Runs a queue sweep of `grid` into `out`; `configs` holds cluster.toml.
+pub fn run(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions, url: &str, configs: &Path) -> Result<()> {
+    let started = Instant::now();
+    let params = ClusterParams::load(&configs.join("cluster.toml")).map_err(|e| anyhow!("{e}"))?;
+    let out = &checks::real_out(out)?;
+    checks::check_fresh(out, &grid.hash, fresh)?;
+    // An unreachable Redis is one line before anything is written.
+    let mut q = Queue::connect(url, Duration::from_secs(10)).map_err(|e| anyhow!("{e}"))?;
+    super::ensure_parent(&o.store)?;
+    let mut cache = ZarrCache::open(&o.store)?;
+    super::ensure_parent(out)?;
+    let mut store = ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
+    let pending = store.pending();
+    let say = |m: String| {
+        if !o.quiet {
+            eprintln!("{m}");
+        }
+    };
+    if pending.is_empty() {
+        store.finish().map_err(|e| store_error(e, out))?;
+        say("nothing to do: every unit is done".into());
+        return Ok(());
+    }
+    let choice = if grid.task.uses_plan_cache() {
+        PlanCacheChoice::Memory
+    } else {
+        PlanCacheChoice::Off
+    };
+    let plans = Arc::new(choice.connect(grid.task.name()).map_err(|e| anyhow!("{e}"))?);
+    let staged = stages::stage(grid, &mut cache, &plans)?;
+    let wh = WorkerHeader {
+        plan: capfarm_worker::SweepPlan {
+            task: grid.task.clone(),
+            dims: staged.dims,
+            specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
+            dqn: staged.dqn_plan(),
+        },
+        plan_cache: choice,
+        stats_dir: None,
+        chunks: Some(store.chunk_layout()),
+    };
+    let mut block = vec![0f32; wh.plan.block_len()];
+    staged.fill(&mut cache, &mut block)?;
+    drop(staged);
+    let json = serde_json::to_vec(&wh).context("encoding the sweep plan")?;
+    let sweep_id = format!("{}-{}", grid.name, &grid.hash[..grid.hash.len().min(12)]);
+    q.create(&sweep_id, &json, &block, &params.queue).map_err(|e| anyhow!("{e}"))?;
+    drop(block);
+    capfarm_worker::release_freed_memory();
+    let units: Vec<_> = pending
+        .iter()
+        .map(|&(c, t)| capfarm_cluster::UnitId {
+            unit: (c * grid.trials + t) as u64,
+            config: c as u32,
+            trial: t as u32,
+            seed: grid.unit_seed(&grid.configs[c], t),
+        })
+        .collect();
+    q.publish(&units).map_err(|e| anyhow!("{e}"))?;
+    let published = started.elapsed().as_secs_f64();
+    say(format!(
+        "capfarm sweep {} --queue {}: {} units published as sweep {sweep_id} ({published:.1} s); workers: `capfarm worker --queue {}` on any machine → {}",
+        grid.name,
+        q.shown(),
+        units.len(),
+        q.shown(),
+        out.display()
+    ));
+
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing the signal handlers")?;
+    }
+    let mut remaining: HashSet<u64> = units.iter().map(|u| u.unit).collect();
+    let mut digests: HashMap<u64, u64> = HashMap::new();
+    let (mut last, mut dead_last) = ("0".to_string(), "0".to_string());
+    let (mut written, mut dups, mut dead) = (0usize, 0usize, 0usize);
+    let mut failures = Vec::new();
+    let mut first: Option<f64> = None;
+    let mut last_checkpoint = Instant::now();
+    let mut last_dead = Instant::now();
+    while !remaining.is_empty() {
+        if stop.load(Ordering::Relaxed) {
+            store.finish().map_err(|e| store_error(e, out))?;
+            bail!(
+                "interrupted; {} finished units are kept in {} (run the same sweep again to go on)",
+                written,
+                out.display()
+            );
+        }
+        let msgs = q.read_results(&last, 512, params.queue.block_ms).map_err(|e| anyhow!("{e}"))?;
+        let mut batch = Vec::new();
+        let mut acks = Vec::new();
+        for m in msgs {
+            last = m.id.clone();
+            let u = m.unit;
+            match &m.outcome {
+                Err(msg) => {
+                    if remaining.remove(&u.unit) {
+                        failures.push(format!("config {} trial {}: {msg}", u.config, u.trial));
+                    }
+                }
+                Ok(payload) => {
+                    let d = digest(payload);
+                    if let Some(&prev) = digests.get(&u.unit) {
+                        if prev != d {
+                            bail!(
+                                "unit {} (config {}, trial {}): two results differ ({} sent another); results must not depend on the worker, so this is a bug",
+                                u.unit, u.config, u.trial, m.consumer
+                            );
+                        }
+                        dups += 1;
+                    } else if store.is_done(u.config as usize, u.trial as usize) || !remaining.contains(&u.unit) {
+                        dups += 1;
+                    } else {
+                        let r = capfarm_worker::wire::decode_result(payload)
+                            .map_err(|e| anyhow!("unit {} from {}: {e}", u.unit, m.consumer))?;
+                        let series = r.series.ok_or_else(|| anyhow!("unit {} from {} has no encoded series", u.unit, m.consumer))?;
+                        let o = r.output;
+                        batch.push(EncodedUnit {
+                            config: u.config as usize,
+                            trial: u.trial as usize,
+                            series,
+                            accuracy: o.accuracy,
+                            precision: o.precision,
+                            recall: o.recall,
+                            hamming: o.hamming,
+                        });
+                        digests.insert(u.unit, d);
+                        remaining.remove(&u.unit);
+                    }
+                }
+            }
+            acks.push(m);
+        }
+        if !batch.is_empty() {
+            store.write_encoded(&batch).map_err(|e| store_error(e, out))?;
+            written += batch.len();
+            first.get_or_insert(started.elapsed().as_secs_f64());
+        }
+        // Only now are the units durable: acknowledge them.
+        q.ack(&acks).map_err(|e| anyhow!("{e}"))?;
+        if last_dead.elapsed() >= Duration::from_secs(1) {
+            last_dead = Instant::now();
+            for (id, u) in q.dead(&dead_last).map_err(|e| anyhow!("{e}"))? {
+                dead_last = id;
+                dead += 1;
+                if remaining.remove(&u.unit) {
+                    failures.push(format!(
+                        "config {} trial {}: delivered more than {} times (dead-letter stream); each delivery's worker died or was cut off",
+                        u.config, u.trial, params.queue.max_deliveries
+                    ));
+                }
+            }
+        }
+        if last_checkpoint.elapsed() >= Duration::from_secs(o.checkpoint_secs.max(1)) {
+            store.checkpoint().map_err(|e| store_error(e, out))?;
+            last_checkpoint = Instant::now();
+        }
+    }
+    store.finish().map_err(|e| store_error(e, out))?;
+    q.finish().map_err(|e| anyhow!("{e}"))?;
+    let secs = started.elapsed().as_secs_f64();
+    say(format!(
+        "{written} units written in {secs:.1} s (first result {:.1} s after start, {:.1} s after publishing); {dups} duplicate results checked and dropped; dead-letter stream: {dead} units",
+        first.unwrap_or(0.0),
+        first.unwrap_or(0.0) - published
+    ));
+    for f in &failures {
+        eprintln!("failed: {f}");
+    }
+    if !failures.is_empty() {
+        bail!("{} units failed (listed above); the others are in {}", failures.len(), out.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,187 @@
+//! `capfarm worker --queue redis://host:port/db [--workers N]`: an elastic
+//! worker machine of Redis Streams pull mode (docs/cluster.md). It fetches
+//! the sweep's plan and tables from Redis once, publishes them into this
+//! machine's shared memory and runs a small local farm (one worker process
+//! per core, as a local sweep); it pulls as many units as it has workers,
+//! heartbeats them while they run, reclaims units other workers left idle,
+//! and sends every result to the results stream (the coordinator XACKs).
+
+use super::cluster_farm;
+use crate::farm::{self, PoolEvent, WorkerPool};
+use anyhow::{anyhow, Result};
+use capfarm_cluster::queue::{Delivery, Queue};
+use capfarm_worker::WorkerHeader;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+const IO_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a worker waits for a sweep to serve.
+const ATTACH_TIMEOUT: Duration = Duration::from_secs(600);
+
+fn consumer_name() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "host".into());
+    format!("{host}-{}", std::process::id())
+}
+
+/// Runs `op` until it succeeds, reconnecting after each failure (a
+/// partition, a restarted Redis); gives up only when `stop` is set.
+fn retry<T>(q: &mut Queue, stop: &AtomicBool, what: &str, mut op: impl FnMut(&mut Queue) -> capfarm_cluster::Result<T>) -> Result<T> {
+    let mut said = false;
+    loop {
+        match op(q) {
+            Ok(v) => {
+                if said {
+                    eprintln!("capfarm worker: {} reachable again", q.shown());
+                }
+                return Ok(v);
+            }
+            Err(e) => {
+                if stop.load(Ordering::Relaxed) {
+                    return Err(anyhow!("{e}"));
+                }
+                if !said {
+                    eprintln!("capfarm worker: {what}: {e}; retrying");
+                    said = true;
+                }
+                std::thread::sleep(Duration::from_millis(500));
+                let _ = q.reconnect(IO_TIMEOUT);
+            }
+        }
+    }
+}
+
+/// Runs a queue worker machine.
+pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
+    let n = super::sweep_checks::workers(workers)?;
+    let mut q = Queue::connect(url, IO_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
+    let att = q.attach(ATTACH_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
+    let p = att.params.clone();
+    let header: WorkerHeader = serde_json::from_slice(&att.header)
+        .map_err(|e| anyhow!("{}: the sweep's plan does not decode: {e}", q.shown()))?;
+    let me = consumer_name();
+    eprintln!(
+        "capfarm worker {me}: serving sweep {} from {} with {n} workers",
+        att.sweep,
+        q.shown()
+    );
+    capfarm_worker::init_warnings();
+    let opts = farm::options(n).map_err(|e| anyhow!(e))?;
+    let tables = att.tables;
+    let mut pool = WorkerPool::start_with(opts, &att.header, header.plan.block_len(), |block| {
+        block.copy_from_slice(&tables);
+        Ok(())
+    })
+    .map_err(|e| anyhow!(e))?;
+    drop(tables);
+
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(|e| anyhow!("installing the signal handlers: {e}"))?;
+    }
+    // The heartbeat thread: its own connection, the entries this machine
+    // holds (running, or sent and not yet acknowledged).
+    let held: Arc<Mutex<Vec<String>>> = Arc::default();
+    let hb = {
+        let (held, stop, me, url, sweep) = (
+            Arc::clone(&held),
+            Arc::clone(&stop),
+            me.clone(),
+            url.to_string(),
+            att.sweep.clone(),
+        );
+        let every = Duration::from_secs_f64(p.heartbeat_secs);
+        std::thread::spawn(move || {
+            let mut q: Option<Queue> = None;
+            while !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(every);
+                let entries = held.lock().expect("heartbeat list").clone();
+                if entries.is_empty() {
+                    continue;
+                }
+                if q.is_none() {
+                    q = Queue::connect(&url, IO_TIMEOUT).ok().map(|mut c| {
+                        c.set_prefix(&sweep);
+                        c
+                    });
+                }
+                let Some(c) = q.as_mut() else { continue };
+                match c.heartbeat(&me, &entries) {
+                    Ok(mine) => held.lock().expect("heartbeat list").retain(|e| mine.contains(e) || !entries.contains(e)),
+                    Err(_) => q = None,
+                }
+            }
+        })
+    };
+    let _ = &hb;
+    q.set_prefix(&att.sweep);
+    let reclaim_ms = (p.heartbeat_secs * 1000.0 * p.reclaim_heartbeats as f64) as u64;
+    let (tx, rx) = crossbeam_channel::unbounded::<PoolEvent>();
+    let mut done = 0usize;
+    let mut last_done_check = Instant::now();
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        if last_done_check.elapsed() > Duration::from_millis(500) {
+            last_done_check = Instant::now();
+            if retry(&mut q, &stop, "checking the sweep", |q| q.is_done())? {
+                break;
+            }
+        }
+        let mut batch: Vec<Delivery> = Vec::new();
+        for d in retry(&mut q, &stop, "reclaiming idle units", |q| q.reclaim(&me, reclaim_ms, n))? {
+            if d.deliveries > p.max_deliveries as usize {
+                eprintln!(
+                    "capfarm worker {me}: unit {} (config {}, trial {}) was delivered {} times: dead-lettered",
+                    d.unit.unit, d.unit.config, d.unit.trial, d.deliveries
+                );
+                retry(&mut q, &stop, "dead-lettering", |q| q.dead_letter(&d))?;
+            } else {
+                eprintln!(
+                    "capfarm worker {me}: reclaimed unit {} (config {}, trial {}), delivery {}",
+                    d.unit.unit, d.unit.config, d.unit.trial, d.deliveries
+                );
+                batch.push(d);
+            }
+        }
+        if batch.len() < n {
+            let want = n - batch.len();
+            batch.extend(retry(&mut q, &stop, "reading units", |q| q.read_new(&me, want, p.block_ms))?);
+        }
+        if batch.is_empty() {
+            continue;
+        }
+        held.lock().expect("heartbeat list").extend(batch.iter().map(|d| d.entry.clone()));
+        let by_unit: HashMap<u64, Delivery> = batch.iter().map(|d| (d.unit.unit, d.clone())).collect();
+        let msgs = batch.iter().map(|d| cluster_farm::msg(&d.unit)).collect();
+        let summary = pool.run(msgs, &tx, &stop).map_err(|e| anyhow!(e))?;
+        for ev in rx.try_iter() {
+            match &ev {
+                PoolEvent::Done(u, r) => {
+                    let d = &by_unit[&u.unit];
+                    let payload = cluster_farm::payload(r);
+                    retry(&mut q, &stop, "sending a result", |q| q.send_result(&me, d, Ok(&payload)))?;
+                    done += 1;
+                }
+                PoolEvent::Failed(u, msg) => {
+                    let d = &by_unit[&u.unit];
+                    retry(&mut q, &stop, "sending a failure", |q| q.send_result(&me, d, Err(msg)))?;
+                }
+                PoolEvent::WorkerDied { .. } => {
+                    eprintln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());
+                }
+            }
+        }
+        if summary.stopped {
+            break;
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    drop(pool);
+    eprintln!("capfarm worker {me}: {done} units done");
+    Ok(())
+}

@@ -1,0 +1,132 @@
+//! `capfarm worker --slurm-task DIR --task-offset K`: one Slurm array task
+//! (docs/cluster.md). It runs task `K + SLURM_ARRAY_TASK_ID` of the sweep
+//! in `DIR` as a small local farm (one worker process per allocated CPU,
+//! tables from the Zarr store in this node's shared memory) and stores each
+//! unit's result as its own file (atomic rename). Units that already have a
+//! result (an earlier run of a requeued task, the results file) are
+//! skipped; a killed run's partial files never count.
+
+use super::cluster_farm;
+use crate::farm::PoolEvent;
+use anyhow::{anyhow, bail, Context, Result};
+use capfarm_cluster::slurm::TaskEnv;
+use capfarm_cluster::{Running, SweepDir};
+use std::collections::HashSet;
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+fn host() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "?".into())
+}
+
+/// Runs one array task.
+pub fn run(dir: &Path, offset: usize) -> Result<()> {
+    let env = TaskEnv::from(|k| std::env::var(k).ok()).map_err(|e| anyhow!("{e}"))?;
+    let task = offset + env.array_index;
+    let sd = SweepDir::at(dir);
+    let m = sd.manifest().map_err(|e| anyhow!("{e}"))?;
+    if task >= m.tasks() {
+        bail!(
+            "--slurm-task {}: task {task} does not exist (the sweep has tasks 0..{})",
+            dir.display(),
+            m.tasks()
+        );
+    }
+    let spool = sd.spool().map_err(|e| anyhow!("{e}"))?;
+    spool.clean_tmp().map_err(|e| anyhow!("{e}"))?;
+    let scan = spool.scan().map_err(|e| anyhow!("{e}"))?;
+    let merged = spool.merged().map_err(|e| anyhow!("{e}"))?;
+    let in_file = super::collect::done_in_file(&m.out).unwrap_or_default();
+    let have: HashSet<u64> = scan
+        .keys()
+        .chain(merged.keys())
+        .copied()
+        .chain(in_file)
+        .collect();
+    let units = m.task_units(task);
+    let todo: Vec<_> = units.iter().filter(|u| !have.contains(&u.unit)).collect();
+    let workers = env.cpus.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    eprintln!(
+        "capfarm task {task} (job {}, restart {}) on node {} ({}): {} units, {} to run, {workers} workers",
+        env.job,
+        env.restart,
+        env.node,
+        host(),
+        units.len(),
+        todo.len()
+    );
+    if todo.is_empty() {
+        return Ok(());
+    }
+    sd.mark_running(&Running {
+        task,
+        job: env.job.clone(),
+        restart: env.restart,
+        host: format!("{} ({})", env.node, host()),
+        pid: std::process::id(),
+        started_unix: capfarm_cluster::sweep_dir::now_unix(),
+    })
+    .map_err(|e| anyhow!("{e}"))?;
+    let grid = cluster_farm::grid_of(&dir.join("manifest.json"), &m.grid_toml, &m.configs_dir, &m.grid_hash)?;
+    capfarm_worker::init_warnings();
+    let mut pool = cluster_farm::start(&grid, &m.store, m.chunks, workers.min(todo.len()))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    // scancel and a requeue send SIGTERM: finished units are kept.
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing the signal handlers")?;
+    }
+    let (tx, rx) = crossbeam_channel::bounded::<PoolEvent>(256);
+    let tag = format!("{}-r{}", env.job, env.restart);
+    let writer_dir = sd.clone();
+    let writer = std::thread::spawn(move || -> Result<usize> {
+        let spool = writer_dir.spool().map_err(|e| anyhow!("{e}"))?;
+        let mut failed = 0;
+        for ev in rx {
+            match &ev {
+                PoolEvent::Done(u, r) => {
+                    spool
+                        .write(&cluster_farm::id(u), &cluster_farm::payload(r), &tag)
+                        .map_err(|e| anyhow!("{e}"))?;
+                }
+                PoolEvent::Failed(u, msg) => {
+                    failed += 1;
+                    eprintln!("failed: config {} trial {}: {msg}", u.config, u.trial);
+                    writer_dir
+                        .record_failure(u.unit, msg)
+                        .map_err(|e| anyhow!("{e}"))?;
+                }
+                PoolEvent::WorkerDied { .. } => {
+                    eprintln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());
+                }
+            }
+        }
+        Ok(failed)
+    });
+    let msgs = todo.iter().map(|u| cluster_farm::msg(u)).collect();
+    let summary = pool.run(msgs, &tx, &stop);
+    drop(pool);
+    drop(tx);
+    let failed = writer
+        .join()
+        .map_err(|_| anyhow!("the result writer thread panicked"))??;
+    let summary = summary.map_err(|e| anyhow!(e))?;
+    sd.clear_running(task);
+    if failed > 0 {
+        bail!("task {task}: {failed} units failed (listed above)");
+    }
+    if summary.stopped {
+        bail!(
+            "task {task}: stopped; {} units left for a requeue or `capfarm resume --slurm`",
+            summary.not_run
+        );
+    }
+    eprintln!("capfarm task {task}: {} units done", summary.done);
+    Ok(())
+}

@@ -1,0 +1,325 @@
+//! `capfarm submit GRID --slurm` and `capfarm resume OUT.h5 --slurm`: a
+//! sweep as Slurm job arrays (docs/cluster.md). Submit creates the results
+//! file, runs (or finds) the stages in the Zarr store, writes the unit
+//! manifest into `<out>.cluster/` and submits one `sbatch --array=…%K
+//! --requeue` job per MaxArraySize indices, whose tasks run `capfarm worker
+//! --slurm-task`. Resume finds the units without results (never asking
+//! Slurm) and submits only their tasks (`--array=3,17,42`).
+
+use super::cluster_farm;
+use super::collect::{self, counts, merge};
+use super::sweep_checks::{self as checks, store_error};
+use super::GridSource;
+use anyhow::{anyhow, bail, Result};
+use capfarm_cluster::params::ClusterParams;
+use capfarm_cluster::slurm::{self, ScriptOptions};
+use capfarm_cluster::{JobRecord, Manifest, SweepDir};
+use capfarm_results::ResultsStore;
+use clap::Args;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Options of a Slurm submission (`submit` and `resume --slurm`).
+#[derive(Args, Debug, Clone)]
+pub struct SlurmOptions {
+    /// `--partition` of the jobs.
+    #[arg(long)]
+    partition: Option<String>,
+    /// At most this many array tasks at once (`--array=…%K`; 0: no limit).
+    #[arg(long, default_value_t = 0)]
+    array_parallelism: usize,
+    /// `--time` of each task (Slurm's format, e.g. `2:00:00`).
+    #[arg(long)]
+    time: Option<String>,
+    /// CPUs per array task: one worker process each.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    cpus_per_task: u16,
+    /// Print the sbatch scripts instead of submitting them (writes nothing).
+    #[arg(long)]
+    dry_run: bool,
+    /// Stay, merging results into the file as they arrive, until every unit
+    /// is in it.
+    #[arg(long)]
+    wait: bool,
+    /// Extra sbatch options, after `--` (e.g. `-- --account=proj --mem=4G`).
+    #[arg(last = true)]
+    sbatch: Vec<String>,
+}
+
+/// Arguments of `capfarm submit`.
+#[derive(Args, Debug)]
+pub struct SubmitArgs {
+    #[command(flatten)]
+    source: GridSource,
+    /// Submit to Slurm (the one scheduler supported; machines without one
+    /// use `capfarm sweep --queue redis://…`).
+    #[arg(long, required = true)]
+    slurm: bool,
+    /// Units per array task (each task is a small local farm).
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    units_per_task: u32,
+    /// The results file (default `runs/<grid>.h5`), on a filesystem every
+    /// node shares.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// The Zarr store of pre-trained tables (shared too).
+    #[arg(long, default_value = "runs/policies.zarr")]
+    store: PathBuf,
+    #[command(flatten)]
+    slurm_opts: SlurmOptions,
+}
+
+/// The `--slurm` part of `capfarm resume`.
+#[derive(Args, Debug, Clone)]
+pub struct SlurmResumeArgs {
+    /// Resume on Slurm: submit the tasks of the units without results.
+    #[arg(long)]
+    pub slurm: bool,
+    #[command(flatten)]
+    opts: SlurmOptions,
+}
+
+fn absolute(p: &Path) -> Result<PathBuf> {
+    std::path::absolute(p).map_err(|e| anyhow!("{}: {e}", p.display()))
+}
+
+fn params_of(configs: &Path) -> Result<ClusterParams> {
+    ClusterParams::load(&configs.join("cluster.toml")).map_err(|e| anyhow!("{e}"))
+}
+
+/// Runs `capfarm submit`.
+pub fn run(a: &SubmitArgs) -> Result<()> {
+    let grid = a.source.load()?;
+    let configs = absolute(a.source.grid.parent().unwrap_or(Path::new(".")))?;
+    let params = params_of(&configs)?;
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/{}.h5", grid.name)));
+    let out = absolute(&checks::real_out(&out)?)?;
+    let store = absolute(&a.store)?;
+    let dir = SweepDir::of(&out);
+    let units = cluster_farm::all_units(&grid);
+    let per = a.units_per_task as usize;
+    if a.slurm_opts.dry_run {
+        // Nothing is written: the scripts of a first submission.
+        let m = Manifest {
+            format: 1,
+            grid: grid.name.clone(),
+            grid_hash: grid.hash.clone(),
+            grid_toml: String::new(),
+            configs_dir: configs,
+            store,
+            out: out.clone(),
+            units_per_task: per,
+            chunks: capfarm_results::ChunkLayout::new(grid.deploy.episodes, grid.capabilities.len(), 6),
+            units,
+        };
+        let tasks: Vec<usize> = (0..m.tasks()).collect();
+        return submit_tasks(&dir, &m, &tasks, m.units.len(), &a.slurm_opts, "submit");
+    }
+    super::ensure_parent(&out)?;
+    let existed = out.exists();
+    let rstore = ResultsStore::open(&out, &super::sweep::header(&grid), false)
+        .map_err(|e| store_error(e, &out))?;
+    let chunks = rstore.chunk_layout();
+    rstore.finish().map_err(|e| store_error(e, &out))?;
+    let m = if dir.exists() {
+        let m = dir.manifest().map_err(|e| anyhow!("{e}"))?;
+        if m.grid_hash != grid.hash || m.units_per_task != per {
+            bail!(
+                "{}: a sweep of grid {} with {} units per task was submitted here before; resume it with `capfarm resume {} --slurm`, or choose another --out",
+                dir.root().display(),
+                m.grid,
+                m.units_per_task,
+                out.display()
+            );
+        }
+        m
+    } else {
+        Manifest {
+            format: 1,
+            grid: grid.name.clone(),
+            grid_hash: grid.hash.clone(),
+            grid_toml: grid.resolved_toml.clone(),
+            configs_dir: configs,
+            store: store.clone(),
+            out: out.clone(),
+            units_per_task: per,
+            chunks,
+            units,
+        }
+    };
+    let started = Instant::now();
+    cluster_farm::prepare_stages(&grid, &m.store)?;
+    eprintln!(
+        "capfarm submit {}: stages ready in {} ({:.1} s){}",
+        grid.name,
+        m.store.display(),
+        started.elapsed().as_secs_f64(),
+        if existed { "; the results file existed: only its missing units are submitted" } else { "" }
+    );
+    dir.create().map_err(|e| anyhow!("{e}"))?;
+    dir.save_manifest(&m).map_err(|e| anyhow!("{e}"))?;
+    submit_missing(&out, &dir, &m, &a.slurm_opts, &params, "submit")
+}
+
+/// Runs `capfarm resume OUT.h5 --slurm`.
+pub fn resume(out: &Path, configs: &Path, a: &SlurmResumeArgs) -> Result<()> {
+    let out = absolute(&checks::real_out(out)?)?;
+    let (dir, m) = collect::sweep_dir(&out)?;
+    let params = params_of(if configs.join("cluster.toml").exists() {
+        configs
+    } else {
+        &m.configs_dir
+    })?;
+    if !a.opts.dry_run {
+        // Whatever finished is merged first: only the rest is submitted.
+        let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
+        spool.clean_tmp().map_err(|e| anyhow!("{e}"))?;
+        merge(&out, &m, &spool)?;
+    }
+    submit_missing(&out, &dir, &m, &a.opts, &params, "resume")
+}
+
+fn submit_missing(
+    out: &Path,
+    dir: &SweepDir,
+    m: &Manifest,
+    o: &SlurmOptions,
+    params: &ClusterParams,
+    kind: &str,
+) -> Result<()> {
+    let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
+    let c = counts(out, m, &spool)?;
+    let missing: BTreeSet<u64> = c.missing.iter().copied().collect();
+    let tasks: Vec<usize> = m
+        .units
+        .iter()
+        .enumerate()
+        .filter(|(_, u)| missing.contains(&u.unit))
+        .map(|(pos, _)| m.task_of(pos))
+        .collect::<BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    if tasks.is_empty() {
+        println!(
+            "{}: nothing to submit: {} of {} units have results{}",
+            out.display(),
+            c.done + c.finished,
+            c.total,
+            if c.finished > 0 { " (`capfarm collect` merges the rest)" } else { "" }
+        );
+        return Ok(());
+    }
+    let jobs = submit_tasks(dir, m, &tasks, missing.len(), o, kind);
+    jobs?;
+    if o.wait && !o.dry_run {
+        wait(out, dir, m, params)?;
+    }
+    Ok(())
+}
+
+fn submit_tasks(
+    dir: &SweepDir,
+    m: &Manifest,
+    tasks: &[usize],
+    missing: usize,
+    o: &SlurmOptions,
+    kind: &str,
+) -> Result<()> {
+    let exe = std::env::current_exe()
+        .map_err(|e| anyhow!("cannot find the capfarm executable for the array tasks: {e}"))?;
+    let so = ScriptOptions {
+        job_name: format!("capfarm-{}", m.grid),
+        partition: o.partition.clone(),
+        time: o.time.clone(),
+        cpus_per_task: o.cpus_per_task as usize,
+        array_parallelism: o.array_parallelism,
+    };
+    let max = if o.dry_run { 1001 } else { slurm::max_array_size() };
+    for (offset, idx) in slurm::split_jobs(tasks, max) {
+        let array = slurm::array_spec(&idx);
+        let script = slurm::script(&exe, dir.root(), offset, &array, &so);
+        if o.dry_run {
+            let extra: Vec<String> = o.sbatch.iter().map(|s| slurm::shell_quote(s)).collect();
+            println!("# sbatch --parsable {} <<'EOF'\n{script}EOF", extra.join(" "));
+            continue;
+        }
+        let path = dir.root().join(format!("job-{kind}-{offset}-{}.sh", std::process::id()));
+        capfarm_cluster::sweep_dir::write_atomic(&path, script.as_bytes())
+            .map_err(|e| anyhow!("{e}"))?;
+        let job = slurm::sbatch(&path, &o.sbatch).map_err(|e| anyhow!("{e}"))?;
+        let units: usize = idx
+            .iter()
+            .map(|&i| m.task_units(offset + i).len())
+            .sum::<usize>()
+            .min(missing);
+        dir.record_job(&JobRecord {
+            job_id: job.clone(),
+            array: array.clone(),
+            offset,
+            tasks: idx.len(),
+            units,
+            kind: kind.into(),
+            submitted_unix: capfarm_cluster::sweep_dir::now_unix(),
+        })
+        .map_err(|e| anyhow!("{e}"))?;
+        println!(
+            "capfarm {kind} {}: {missing} units to run in {} tasks (≤ {} units each), submitted job {job} (--array={array}) → {}",
+            m.grid,
+            idx.len(),
+            m.units_per_task,
+            m.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// `--wait`: merges results as they arrive until every unit is in the
+/// file; gives up (units left for `capfarm resume --slurm`) once Slurm has
+/// listed none of the sweep's jobs for a while.
+fn wait(out: &Path, dir: &SweepDir, m: &Manifest, p: &ClusterParams) -> Result<()> {
+    let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
+    let started = Instant::now();
+    let mut gone = 0;
+    let mut first: Option<f64> = None;
+    loop {
+        let merged = merge(out, m, &spool)?;
+        let c = counts(out, m, &spool)?;
+        if first.is_none() && c.done > 0 && merged.written > 0 {
+            first = Some(started.elapsed().as_secs_f64());
+        }
+        if c.missing.is_empty() && c.finished == 0 {
+            println!(
+                "{}: all {} units done ({:.1} s after submitting{})",
+                out.display(),
+                c.total,
+                started.elapsed().as_secs_f64(),
+                first.map(|f| format!(", first result merged after {f:.1} s")).unwrap_or_default()
+            );
+            return Ok(());
+        }
+        let ids: Vec<String> = dir
+            .jobs()
+            .map_err(|e| anyhow!("{e}"))?
+            .into_iter()
+            .map(|j| j.job_id)
+            .collect();
+        match slurm::jobs_listed(&ids) {
+            Some(0) => gone += 1,
+            _ => gone = 0,
+        }
+        if gone >= p.slurm.gone_polls {
+            bail!(
+                "{}: {} units are missing and Slurm lists none of the sweep's jobs (task logs: {}); `capfarm resume {} --slurm` submits them",
+                out.display(),
+                c.missing.len(),
+                dir.logs().display(),
+                out.display()
+            );
+        }
+        std::thread::sleep(Duration::from_secs_f64(p.slurm.poll_secs));
+    }
+}

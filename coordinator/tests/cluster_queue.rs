@@ -1,0 +1,270 @@
+//! Issue 14, Redis Streams pull mode, with real processes: a real
+//! redis-server (started and stopped by pid here), the real `capfarm sweep
+//! --queue` coordinator, and `capfarm worker --queue` machines, two of them
+//! in network namespaces of their own (`ip netns`, a veth pair each, 127.x
+//! addresses with route_localnet), which reach Redis only over their link.
+//! One is SIGKILLed mid-unit, the other cut off (`ip link set … down`)
+//! mid-unit; a third worker reclaims their units. The file must equal a
+//! local sweep bit for bit, and the dead-letter stream stay empty.
+
+mod common;
+
+use capfarm_results::store::DATASETS;
+use capfarm_results::ResultsFile;
+use common::*;
+use std::io::Read;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const GRID: &str = "configs/navigation_q.toml";
+
+/// 12 configurations × 2 trials = 24 units of about a second each.
+const SETS: &[&str] = &[
+    "--set",
+    "trials=2",
+    "--set",
+    "deploy.episodes=6000",
+    "--set",
+    "pretrain.episodes=3000",
+    "--set",
+    "sampling.episodes=300",
+    "--set",
+    "grid.estimators=[\"policy\"]",
+    "--set",
+    "grid.explorations=[\"rlc\"]",
+    "--set",
+    "expect_configs=12",
+];
+
+fn sh(script: &str) -> std::process::Output {
+    Command::new("bash")
+        .args(["-c", script])
+        .output()
+        .expect("bash runs")
+}
+
+fn sh_ok(script: &str) {
+    let o = sh(script);
+    assert!(
+        o.status.success(),
+        "`{script}` failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// A network namespace `cfq<i>-<pid>` joined to this one by a veth pair:
+/// host side `127.0.<10+i>.1`, namespace side `127.0.<10+i>.2`. Removed (by
+/// name) when dropped.
+struct Netns {
+    name: String,
+    host_if: String,
+    host_ip: String,
+}
+
+impl Netns {
+    fn new(i: u32) -> Netns {
+        let pid = std::process::id() % 100_000;
+        let name = format!("cfq{i}-{pid}");
+        let (host_if, ns_if) = (format!("cfq{i}h{pid}"), format!("cfq{i}n{pid}"));
+        let net = format!("127.0.{}", 10 + i);
+        let n = Netns {
+            name: name.clone(),
+            host_if: host_if.clone(),
+            host_ip: format!("{net}.1"),
+        };
+        n.remove();
+        sh_ok(&format!(
+            "set -e; ip netns add {name}; ip link add {host_if} type veth peer name {ns_if}; \
+             ip link set {ns_if} netns {name}; \
+             sysctl -qw net.ipv4.conf.{host_if}.route_localnet=1; \
+             ip addr add {net}.1/30 dev {host_if}; ip link set {host_if} up; \
+             ip netns exec {name} sysctl -qw net.ipv4.conf.all.route_localnet=1; \
+             ip netns exec {name} sysctl -qw net.ipv4.conf.{ns_if}.route_localnet=1; \
+             ip netns exec {name} ip addr add {net}.2/30 dev {ns_if}; \
+             ip netns exec {name} ip link set {ns_if} up; ip netns exec {name} ip link set lo up"
+        ));
+        n
+    }
+
+    fn link(&self, up: bool) {
+        sh_ok(&format!(
+            "ip link set {} {}",
+            self.host_if,
+            if up { "up" } else { "down" }
+        ));
+    }
+
+    fn remove(&self) {
+        let _ = sh(&format!(
+            "ip link del {} 2>/dev/null; ip netns del {} 2>/dev/null",
+            self.host_if, self.name
+        ));
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        self.remove();
+    }
+}
+
+/// A child process killed (SIGKILL, by pid) and reaped when dropped.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Proc {
+    fn stderr(&mut self) -> String {
+        let mut s = String::new();
+        if let Some(e) = self.0.stderr.as_mut() {
+            let _ = e.read_to_string(&mut s);
+        }
+        s
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn bits(path: &Path) -> Vec<Vec<u32>> {
+    let f = ResultsFile::open(path).unwrap();
+    let mut all = Vec::new();
+    for c in &f.header().configs {
+        for name in DATASETS {
+            all.push(f.dataset_bits(c.id, name).unwrap().values);
+        }
+    }
+    all
+}
+
+fn redis_cli(port: u16, args: &[&str]) -> String {
+    let o = Command::new("redis-cli")
+        .args(["-p", &port.to_string()])
+        .args(args)
+        .output()
+        .expect("redis-cli runs");
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Consumers holding units (XPENDING's summary), as `name count` lines.
+fn holders(port: u16) -> String {
+    let key = redis_cli(port, &["GET", "capfarm:queue:current"]);
+    let key = format!("capfarm:q:{}:units", key.trim());
+    redis_cli(port, &["XPENDING", &key, "workers"])
+}
+
+fn worker(ns: Option<&Netns>, url: &str) -> Proc {
+    let mut c = match ns {
+        Some(n) => {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", &n.name, env!("CARGO_BIN_EXE_capfarm")]);
+            c
+        }
+        None => Command::new(env!("CARGO_BIN_EXE_capfarm")),
+    };
+    c.args(["worker", "--queue", url, "--workers", "1"])
+        .current_dir(repo())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    Proc(c.spawn().unwrap())
+}
+
+fn wait_for(what: &str, secs: u64, mut cond: impl FnMut() -> bool) {
+    let t = Instant::now();
+    while !cond() {
+        assert!(t.elapsed() < Duration::from_secs(secs), "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
+    let dir = scratch("queue");
+    let store = dir.join("policies.zarr");
+    let reference = dir.join("ref.h5");
+    let o = run(capfarm()
+        .args(["sweep", GRID, "--workers", "2", "--quiet"])
+        .args(SETS)
+        .arg("--out")
+        .arg(&reference)
+        .arg("--store")
+        .arg(&store));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let (a, b) = (Netns::new(1), Netns::new(2));
+    let port = free_port();
+    let _redis = Proc(
+        Command::new("redis-server")
+            .args(["--port", &port.to_string(), "--save", "", "--appendonly", "no"])
+            .args(["--bind", "127.0.0.1", &a.host_ip, &b.host_ip])
+            .args(["--dir"])
+            .arg(&dir)
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("redis-server runs"),
+    );
+    wait_for("redis", 10, || redis_cli(port, &["PING"]).contains("PONG"));
+
+    let out = dir.join("queue.h5");
+    let mut coord = Proc(
+        capfarm()
+            .args(["sweep", GRID])
+            .args(SETS)
+            .arg("--queue")
+            .arg(format!("redis://127.0.0.1:{port}/0"))
+            .arg("--out")
+            .arg(&out)
+            .arg("--store")
+            .arg(&store)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let mut wa = worker(Some(&a), &format!("redis://{}:{port}/0", a.host_ip));
+    let mut wb = worker(Some(&b), &format!("redis://{}:{port}/0", b.host_ip));
+    let (pa, pb) = (wa.0.id(), wb.0.id());
+    // Both hold a unit: mid-unit, A is killed and B cut off.
+    wait_for("both workers holding units", 60, || {
+        let h = holders(port);
+        h.contains(&format!("-{pa}\n")) && h.contains(&format!("-{pb}\n"))
+    });
+    Command::new("kill").args(["-9", &pa.to_string()]).status().unwrap();
+    b.link(false);
+    let mut wc = worker(None, &format!("redis://127.0.0.1:{port}/0"));
+    let status = {
+        let t = Instant::now();
+        loop {
+            if let Some(s) = coord.0.try_wait().unwrap() {
+                break s;
+            }
+            assert!(t.elapsed() < Duration::from_secs(120), "the sweep did not finish");
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    };
+    let err = coord.stderr();
+    assert!(status.success(), "the queue sweep failed: {err}");
+    assert!(err.contains("dead-letter stream: 0 units"), "{err}");
+    assert_eq!(bits(&out), bits(&reference), "the file differs from the local sweep");
+    let key = redis_cli(port, &["GET", "capfarm:queue:current"]);
+    let dead = redis_cli(port, &["XLEN", &format!("capfarm:q:{}:dead", key.trim())]);
+    assert_eq!(dead.trim(), "0", "dead-letter stream not empty");
+    // C reclaimed the units A and B held.
+    wait_for("worker C to exit", 30, || wc.0.try_wait().unwrap().is_some());
+    let c_err = wc.stderr();
+    assert!(c_err.contains("reclaimed unit"), "{c_err}");
+    // B, cut off, is still trying to send; it is killed with its namespace.
+    b.link(true);
+    let _ = (&mut wa, &mut wb);
+}

@@ -1,0 +1,360 @@
+//! Issue 14 on a real 2-node Slurm cluster (slurm-wlm's slurmctld, two
+//! slurmd, munged, all started and stopped by scripts/slurm-test-cluster.sh
+//! by pid): the real `capfarm` binary submits job arrays whose tasks run
+//! real worker processes over iceoryx2; the collected HDF5 file is compared
+//! bit for bit with a local `capfarm sweep` of the same grid. The tests
+//! share the one cluster, so they take turns (a lock), each on a fresh one.
+
+mod common;
+
+use capfarm_results::store::DATASETS;
+use capfarm_results::ResultsFile;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::time::{Duration, Instant};
+
+const GRID: &str = "configs/navigation_q.toml";
+
+/// 12 configurations × 2 trials = 24 units of about a second each.
+const SETS: &[&str] = &[
+    "--set",
+    "trials=2",
+    "--set",
+    "deploy.episodes=6000",
+    "--set",
+    "pretrain.episodes=3000",
+    "--set",
+    "sampling.episodes=300",
+    "--set",
+    "grid.estimators=[\"policy\"]",
+    "--set",
+    "grid.explorations=[\"rlc\"]",
+    "--set",
+    "expect_configs=12",
+];
+const UNITS: usize = 24;
+
+fn script() -> PathBuf {
+    repo().join("scripts/slurm-test-cluster.sh")
+}
+
+/// The test cluster, started fresh; stopped (every daemon and job process,
+/// by pid) when dropped.
+struct Cluster {
+    conf: String,
+    _turn: MutexGuard<'static, ()>,
+}
+
+impl Cluster {
+    fn start() -> Cluster {
+        static TURN: Mutex<()> = Mutex::new(());
+        let turn = TURN.lock().unwrap_or_else(|p| p.into_inner());
+        let o = Command::new("bash")
+            .arg(script())
+            .arg("start")
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success(),
+            "the test cluster did not start: {text} {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let conf = text
+            .trim()
+            .strip_prefix("export SLURM_CONF=")
+            .expect("the script prints SLURM_CONF")
+            .to_string();
+        Cluster { conf, _turn: turn }
+    }
+
+    fn script(&self, args: &[&str]) {
+        let o = Command::new("bash")
+            .arg(script())
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "slurm-test-cluster.sh {args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+
+    fn capfarm(&self) -> Command {
+        let mut c = capfarm();
+        c.env("SLURM_CONF", &self.conf);
+        c
+    }
+
+    fn slurm(&self, prog: &str, args: &[&str]) -> String {
+        let o = Command::new(prog)
+            .args(args)
+            .env("SLURM_CONF", &self.conf)
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    }
+
+    /// Requeued tasks are held ~2 minutes by Slurm: let them start now.
+    fn release(&self, job: &str) {
+        self.slurm("scontrol", &["update", &format!("jobid={job}"), "starttime=now"]);
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let _ = Command::new("bash").arg(script()).arg("stop").output();
+    }
+}
+
+fn ok(o: Output) -> Output {
+    assert!(
+        o.status.success(),
+        "capfarm failed: {}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+fn bits(path: &Path) -> Vec<Vec<u32>> {
+    let f = ResultsFile::open(path).unwrap();
+    let mut all = Vec::new();
+    for c in &f.header().configs {
+        for name in DATASETS {
+            all.push(f.dataset_bits(c.id, name).unwrap().values);
+        }
+    }
+    all
+}
+
+/// The local sweep of the grid and its store (the stages the cluster runs
+/// reuse).
+fn reference() -> &'static (PathBuf, PathBuf) {
+    static R: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    R.get_or_init(|| {
+        let dir = scratch("slurm-reference");
+        let (out, store) = (dir.join("ref.h5"), dir.join("policies.zarr"));
+        ok(run(capfarm()
+            .args(["sweep", GRID, "--workers", "2", "--quiet"])
+            .args(SETS)
+            .arg("--out")
+            .arg(&out)
+            .arg("--store")
+            .arg(&store)));
+        (out, store)
+    })
+}
+
+fn submit(c: &Cluster, out: &Path, extra: &[&str]) -> Command {
+    let (_, store) = reference();
+    let mut cmd = c.capfarm();
+    cmd.args(["submit", GRID, "--slurm"])
+        .args(SETS)
+        .arg("--out")
+        .arg(out)
+        .arg("--store")
+        .arg(store)
+        .args(extra);
+    cmd
+}
+
+fn sweep_dir(out: &Path) -> PathBuf {
+    PathBuf::from(format!("{}.cluster", out.display()))
+}
+
+fn count(dir: &Path) -> usize {
+    std::fs::read_dir(dir).map(|d| d.count()).unwrap_or(0)
+}
+
+/// Results finished so far (collected or not).
+fn finished(out: &Path) -> usize {
+    let d = sweep_dir(out);
+    count(&d.join("done")) + count(&d.join("merged"))
+}
+
+/// The job ids recorded in the sweep directory.
+fn jobs(out: &Path) -> Vec<String> {
+    std::fs::read_to_string(sweep_dir(out).join("jobs.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["job_id"].as_str().unwrap().to_string()
+        })
+        .collect()
+}
+
+/// Every task log, concatenated.
+fn logs(out: &Path) -> String {
+    let mut s = String::new();
+    for e in std::fs::read_dir(sweep_dir(out).join("logs")).unwrap().flatten() {
+        s.push_str(&std::fs::read_to_string(e.path()).unwrap_or_default());
+    }
+    s
+}
+
+/// Waits until `cond` holds (panics after `secs`, with the task logs).
+fn wait_for(what: &str, out: &Path, secs: u64, mut cond: impl FnMut() -> bool) {
+    let t = Instant::now();
+    while !cond() {
+        assert!(
+            t.elapsed() < Duration::from_secs(secs),
+            "timed out waiting for {what}; task logs:\n{}",
+            logs(out)
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// `capfarm collect` until every unit is in the file, releasing requeued
+/// tasks meanwhile.
+fn collect_all(c: &Cluster, out: &Path, secs: u64) {
+    let t = Instant::now();
+    loop {
+        let o = ok(run(c.capfarm().arg("collect").arg(out)));
+        let text = String::from_utf8_lossy(&o.stdout);
+        if text.contains(&format!("{UNITS} of {UNITS} units done")) {
+            return;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(secs),
+            "not every unit arrived: {text}; task logs:\n{}",
+            logs(out)
+        );
+        for j in jobs(out) {
+            c.release(&j);
+        }
+        std::thread::sleep(Duration::from_secs(1));
+    }
+}
+
+fn spawn(cmd: &mut Command) -> Child {
+    cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+}
+
+#[test]
+fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
+    let (reference, _) = reference();
+    let c = Cluster::start();
+    let dir = scratch("slurm-basic");
+    // --dry-run prints the script and writes nothing.
+    let dry = dir.join("dry.h5");
+    let o = ok(run(submit(&c, &dry, &["--units-per-task", "3", "--array-parallelism", "3", "--dry-run"])));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("#SBATCH --array=0-7%3"), "{text}");
+    assert!(text.contains("#SBATCH --requeue"), "{text}");
+    assert!(text.contains("worker --slurm-task"), "{text}");
+    assert!(!dry.exists() && !sweep_dir(&dry).exists(), "--dry-run wrote files");
+
+    let out = dir.join("slurm.h5");
+    let o = ok(run(submit(&c, &out, &["--units-per-task", "3", "--cpus-per-task", "2", "--wait"])));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("24 units to run in 8 tasks"), "{text}");
+    assert!(text.contains("all 24 units done"), "{text}");
+    assert_eq!(bits(&out), bits(reference), "the collected file differs from the local sweep");
+    let log = logs(&out);
+    assert!(log.contains("on node node1") && log.contains("on node node2"), "both nodes ran tasks: {log}");
+    assert!(log.contains("2 workers"), "one worker per allocated CPU: {log}");
+    let s = ok(run(c.capfarm().arg("status").arg(&out)));
+    let st = String::from_utf8_lossy(&s.stdout);
+    assert!(st.contains("24 units: 24 done, 0 finished (not collected), 0 running, 0 missing"), "{st}");
+    assert!(st.contains(&jobs(&out)[0]), "status names the job: {st}");
+    // Nothing is left to submit.
+    let o = ok(run(c.capfarm().arg("resume").arg(&out).arg("--slurm")));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("nothing to submit"));
+}
+
+#[test]
+fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
+    let (reference, _) = reference();
+    let c = Cluster::start();
+    let dir = scratch("slurm-node-fail");
+    let out = dir.join("slurm.h5");
+    // Two long tasks, one per node.
+    ok(run(submit(&c, &out, &["--units-per-task", "12"])));
+    let running_on_node1 = || {
+        std::fs::read_dir(sweep_dir(&out).join("running"))
+            .map(|d| {
+                d.flatten().any(|e| {
+                    std::fs::read_to_string(e.path())
+                        .unwrap_or_default()
+                        .contains("node1")
+                })
+            })
+            .unwrap_or(false)
+    };
+    wait_for("a task running on node1", &out, 60, running_on_node1);
+    c.script(&["kill-node", "1"]);
+    collect_all(&c, &out, 180);
+    assert_eq!(bits(&out), bits(reference), "the file differs from the local sweep");
+    let log = logs(&out);
+    assert!(log.contains("restart 1"), "no task was requeued: {log}");
+    // Each unit is in the file once, one copy kept; duplicates (the node's
+    // orphaned run and its requeue) were checked equal.
+    assert_eq!(count(&sweep_dir(&out).join("merged")), UNITS);
+    assert_eq!(count(&sweep_dir(&out).join("done")), 0);
+}
+
+#[test]
+fn a_restarted_slurmctld_loses_nothing() {
+    let (reference, _) = reference();
+    let c = Cluster::start();
+    let dir = scratch("slurm-ctld");
+    let out = dir.join("slurm.h5");
+    ok(run(submit(&c, &out, &["--units-per-task", "3", "--array-parallelism", "2"])));
+    wait_for("the first results", &out, 60, || finished(&out) > 0);
+    assert!(finished(&out) < UNITS, "the array ended before the restart");
+    c.script(&["restart-ctld"]);
+    collect_all(&c, &out, 180);
+    assert_eq!(bits(&out), bits(reference), "the file differs from the local sweep");
+    assert_eq!(jobs(&out).len(), 1, "nothing was resubmitted");
+}
+
+#[test]
+fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
+    let (reference, _) = reference();
+    let dir = scratch("slurm-stop");
+    let out = dir.join("slurm.h5");
+    {
+        let c = Cluster::start();
+        ok(run(submit(&c, &out, &["--units-per-task", "3", "--array-parallelism", "2"])));
+        wait_for("the first results", &out, 60, || finished(&out) >= 3);
+        // Dropping the cluster stops every daemon and kills every task.
+    }
+    let c = Cluster::start();
+    let before = finished(&out);
+    assert!(before < UNITS, "the array ended before the stop");
+    let mut child = spawn(c.capfarm().arg("resume").arg(&out).arg("--slurm").arg("--wait"));
+    // The fresh cluster has no state: the resumed tasks start at once.
+    let status = child.wait().unwrap();
+    let mut text = String::new();
+    std::io::Read::read_to_string(child.stdout.as_mut().unwrap(), &mut text).unwrap();
+    assert!(status.success(), "resume failed: {text}; logs:\n{}", logs(&out));
+    let missing = UNITS - before;
+    assert!(text.contains(&format!("{missing} units to run")), "{text}");
+    assert!(text.contains("all 24 units done"), "{text}");
+    assert_eq!(bits(&out), bits(reference), "the file differs from the local sweep");
+    // The resumed job's tasks ran exactly the missing units.
+    let resume_job = jobs(&out).last().unwrap().clone();
+    let mut ran = 0;
+    for e in std::fs::read_dir(sweep_dir(&out).join("logs")).unwrap().flatten() {
+        if !e.file_name().to_string_lossy().starts_with(&format!("{resume_job}_")) {
+            continue;
+        }
+        for line in std::fs::read_to_string(e.path()).unwrap().lines() {
+            if let Some(n) = line
+                .split(" units, ")
+                .nth(1)
+                .and_then(|r| r.split(' ').next())
+                .and_then(|n| n.parse::<usize>().ok())
+            {
+                ran += n;
+            }
+        }
+    }
+    assert_eq!(ran, missing, "the resumed tasks ran other units than the missing ones");
+}
