@@ -36,6 +36,28 @@ const SETS: &[&str] = &[
 ];
 const UNITS: usize = 24;
 
+/// For the node failure: 4 configurations × 2 trials = 8 units of several
+/// seconds each, so that a task outlives Slurm's detection of its dead
+/// slurmd (SlurmdTimeout, a few seconds) and is requeued.
+const SLOW: &[&str] = &[
+    "--set",
+    "trials=2",
+    "--set",
+    "deploy.episodes=400000",
+    "--set",
+    "pretrain.episodes=3000",
+    "--set",
+    "sampling.episodes=300",
+    "--set",
+    "grid.init_policies=[\"11\"]",
+    "--set",
+    "grid.estimators=[\"policy\"]",
+    "--set",
+    "grid.explorations=[\"rlc\"]",
+    "--set",
+    "expect_configs=4",
+];
+
 fn script() -> PathBuf {
     repo().join("scripts/slurm-test-cluster.sh")
 }
@@ -135,25 +157,30 @@ fn bits(path: &Path) -> Vec<Vec<u32>> {
 /// reuse).
 fn reference() -> &'static (PathBuf, PathBuf) {
     static R: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
-    R.get_or_init(|| {
-        let dir = scratch("slurm-reference");
-        let (out, store) = (dir.join("ref.h5"), dir.join("policies.zarr"));
-        ok(run(capfarm()
-            .args(["sweep", GRID, "--workers", "2", "--quiet"])
-            .args(SETS)
-            .arg("--out")
-            .arg(&out)
-            .arg("--store")
-            .arg(&store)));
-        (out, store)
-    })
+    R.get_or_init(|| local_sweep("slurm-reference", SETS))
+}
+
+fn local_sweep(name: &str, sets: &[&str]) -> (PathBuf, PathBuf) {
+    let dir = scratch(name);
+    let (out, store) = (dir.join("ref.h5"), dir.join("policies.zarr"));
+    ok(run(capfarm()
+        .args(["sweep", GRID, "--workers", "2", "--quiet"])
+        .args(sets)
+        .arg("--out")
+        .arg(&out)
+        .arg("--store")
+        .arg(&store)));
+    (out, store)
 }
 
 fn submit(c: &Cluster, out: &Path, extra: &[&str]) -> Command {
-    let (_, store) = reference();
+    submit_sets(c, out, SETS, &reference().1, extra)
+}
+
+fn submit_sets(c: &Cluster, out: &Path, sets: &[&str], store: &Path, extra: &[&str]) -> Command {
     let mut cmd = c.capfarm();
     cmd.args(["submit", GRID, "--slurm"])
-        .args(SETS)
+        .args(sets)
         .arg("--out")
         .arg(out)
         .arg("--store")
@@ -212,12 +239,12 @@ fn wait_for(what: &str, out: &Path, secs: u64, mut cond: impl FnMut() -> bool) {
 
 /// `capfarm collect` until every unit is in the file, releasing requeued
 /// tasks meanwhile.
-fn collect_all(c: &Cluster, out: &Path, secs: u64) {
+fn collect_all(c: &Cluster, out: &Path, units: usize, secs: u64) {
     let t = Instant::now();
     loop {
         let o = ok(run(c.capfarm().arg("collect").arg(out)));
         let text = String::from_utf8_lossy(&o.stdout);
-        if text.contains(&format!("{UNITS} of {UNITS} units done")) {
+        if text.contains(&format!("{units} of {units} units done")) {
             return;
         }
         assert!(
@@ -243,7 +270,7 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
     let dir = scratch("slurm-basic");
     // --dry-run prints the script and writes nothing.
     let dry = dir.join("dry.h5");
-    let o = ok(run(submit(&c, &dry, &["--units-per-task", "3", "--array-parallelism", "3", "--dry-run"])));
+    let o = ok(run(&mut submit(&c, &dry, &["--units-per-task", "3", "--array-parallelism", "3", "--dry-run"])));
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("#SBATCH --array=0-7%3"), "{text}");
     assert!(text.contains("#SBATCH --requeue"), "{text}");
@@ -251,7 +278,7 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
     assert!(!dry.exists() && !sweep_dir(&dry).exists(), "--dry-run wrote files");
 
     let out = dir.join("slurm.h5");
-    let o = ok(run(submit(&c, &out, &["--units-per-task", "3", "--cpus-per-task", "2", "--wait"])));
+    let o = ok(run(&mut submit(&c, &out, &["--units-per-task", "3", "--cpus-per-task", "2", "--wait"])));
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("24 units to run in 8 tasks"), "{text}");
     assert!(text.contains("all 24 units done"), "{text}");
@@ -270,12 +297,12 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
 
 #[test]
 fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
-    let (reference, _) = reference();
+    let (reference, store) = local_sweep("slurm-node-fail-reference", SLOW);
     let c = Cluster::start();
     let dir = scratch("slurm-node-fail");
     let out = dir.join("slurm.h5");
     // Two long tasks, one per node.
-    ok(run(submit(&c, &out, &["--units-per-task", "12"])));
+    ok(run(&mut submit_sets(&c, &out, SLOW, &store, &["--units-per-task", "4"])));
     let running_on_node1 = || {
         std::fs::read_dir(sweep_dir(&out).join("running"))
             .map(|d| {
@@ -289,13 +316,13 @@ fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
     };
     wait_for("a task running on node1", &out, 60, running_on_node1);
     c.script(&["kill-node", "1"]);
-    collect_all(&c, &out, 180);
-    assert_eq!(bits(&out), bits(reference), "the file differs from the local sweep");
+    collect_all(&c, &out, 8, 180);
+    assert_eq!(bits(&out), bits(&reference), "the file differs from the local sweep");
     let log = logs(&out);
     assert!(log.contains("restart 1"), "no task was requeued: {log}");
     // Each unit is in the file once, one copy kept; duplicates (the node's
     // orphaned run and its requeue) were checked equal.
-    assert_eq!(count(&sweep_dir(&out).join("merged")), UNITS);
+    assert_eq!(count(&sweep_dir(&out).join("merged")), 8);
     assert_eq!(count(&sweep_dir(&out).join("done")), 0);
 }
 
@@ -305,11 +332,11 @@ fn a_restarted_slurmctld_loses_nothing() {
     let c = Cluster::start();
     let dir = scratch("slurm-ctld");
     let out = dir.join("slurm.h5");
-    ok(run(submit(&c, &out, &["--units-per-task", "3", "--array-parallelism", "2"])));
+    ok(run(&mut submit(&c, &out, &["--units-per-task", "3", "--array-parallelism", "2"])));
     wait_for("the first results", &out, 60, || finished(&out) > 0);
     assert!(finished(&out) < UNITS, "the array ended before the restart");
     c.script(&["restart-ctld"]);
-    collect_all(&c, &out, 180);
+    collect_all(&c, &out, UNITS, 180);
     assert_eq!(bits(&out), bits(reference), "the file differs from the local sweep");
     assert_eq!(jobs(&out).len(), 1, "nothing was resubmitted");
 }
@@ -321,7 +348,7 @@ fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
     let out = dir.join("slurm.h5");
     {
         let c = Cluster::start();
-        ok(run(submit(&c, &out, &["--units-per-task", "3", "--array-parallelism", "2"])));
+        ok(run(&mut submit(&c, &out, &["--units-per-task", "3", "--array-parallelism", "2"])));
         wait_for("the first results", &out, 60, || finished(&out) >= 3);
         // Dropping the cluster stops every daemon and kills every task.
     }
