@@ -36,27 +36,6 @@ const SETS: &[&str] = &[
 ];
 const UNITS: usize = 24;
 
-/// For the node failure: 4 configurations × 2 trials = 8 units of several
-/// seconds each, so that a task outlives Slurm's detection of its dead
-/// slurmd (SlurmdTimeout, a few seconds) and is requeued.
-const SLOW: &[&str] = &[
-    "--set",
-    "trials=2",
-    "--set",
-    "deploy.episodes=400000",
-    "--set",
-    "pretrain.episodes=3000",
-    "--set",
-    "sampling.episodes=300",
-    "--set",
-    "grid.init_policies=[\"11\"]",
-    "--set",
-    "grid.estimators=[\"policy\"]",
-    "--set",
-    "grid.explorations=[\"rlc\"]",
-    "--set",
-    "expect_configs=4",
-];
 
 fn script() -> PathBuf {
     repo().join("scripts/slurm-test-cluster.sh")
@@ -238,14 +217,21 @@ fn wait_for(what: &str, out: &Path, secs: u64, mut cond: impl FnMut() -> bool) {
 }
 
 /// `capfarm collect` until every unit is in the file, releasing requeued
-/// tasks meanwhile.
-fn collect_all(c: &Cluster, out: &Path, units: usize, secs: u64) {
+/// tasks meanwhile; returns the duplicate copies it checked.
+fn collect_all(c: &Cluster, out: &Path, units: usize, secs: u64) -> usize {
     let t = Instant::now();
+    let mut dups = 0;
     loop {
         let o = ok(run(c.capfarm().arg("collect").arg(out)));
         let text = String::from_utf8_lossy(&o.stdout);
+        dups += text
+            .split(" units (")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|n| n.parse::<usize>().ok())
+            .unwrap_or(0);
         if text.contains(&format!("{units} of {units} units done")) {
-            return;
+            return dups;
         }
         assert!(
             t.elapsed() < Duration::from_secs(secs),
@@ -297,32 +283,52 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
 
 #[test]
 fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
-    let (reference, store) = local_sweep("slurm-node-fail-reference", SLOW);
+    let (reference, _) = reference();
     let c = Cluster::start();
     let dir = scratch("slurm-node-fail");
     let out = dir.join("slurm.h5");
-    // Two long tasks, one per node.
-    ok(run(&mut submit_sets(&c, &out, SLOW, &store, &["--units-per-task", "4"])));
-    let running_on_node1 = || {
-        std::fs::read_dir(sweep_dir(&out).join("running"))
-            .map(|d| {
-                d.flatten().any(|e| {
-                    std::fs::read_to_string(e.path())
-                        .unwrap_or_default()
-                        .contains("node1")
-                })
-            })
-            .unwrap_or(false)
+    // Two tasks, one per node (`--exclusive`, passed through to sbatch).
+    ok(run(&mut submit(&c, &out, &["--units-per-task", "12", "--", "--exclusive"])));
+    let on_node1 = || -> Option<u32> {
+        let d = std::fs::read_dir(sweep_dir(&out).join("running")).ok()?;
+        d.flatten().find_map(|e| {
+            let v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(e.path()).ok()?).ok()?;
+            v["host"]
+                .as_str()?
+                .starts_with("node1")
+                .then(|| v["pid"].as_u64().unwrap() as u32)
+        })
     };
-    wait_for("a task running on node1", &out, 60, running_on_node1);
+    wait_for("a task running on node1", &out, 60, || on_node1().is_some());
+    let task = on_node1().unwrap();
+    // The node fails: its slurmd is killed, and its task freezes (as on a
+    // node that hangs) until Slurm has requeued it elsewhere.
     c.script(&["kill-node", "1"]);
-    collect_all(&c, &out, 8, 180);
-    assert_eq!(bits(&out), bits(&reference), "the file differs from the local sweep");
-    let log = logs(&out);
-    assert!(log.contains("restart 1"), "no task was requeued: {log}");
-    // Each unit is in the file once, one copy kept; duplicates (the node's
-    // orphaned run and its requeue) were checked equal.
-    assert_eq!(count(&sweep_dir(&out).join("merged")), 8);
+    let frozen: Vec<u32> = std::iter::once(task).chain(children(task)).collect();
+    let signal = |sig: &str| {
+        for p in &frozen {
+            let _ = Command::new("kill").args([sig, &p.to_string()]).status();
+        }
+    };
+    signal("-STOP");
+    wait_for("the requeued task", &out, 120, || {
+        for j in jobs(&out) {
+            c.release(&j);
+        }
+        logs(&out).contains("restart 1")
+    });
+    // The node comes back: its old run finishes too, and writes copies of
+    // units the requeued run also wrote.
+    signal("-CONT");
+    wait_for("the old run to end", &out, 60, || {
+        !Path::new(&format!("/proc/{task}")).exists()
+    });
+    let dups = collect_all(&c, &out, UNITS, 180);
+    assert_eq!(bits(&out), bits(reference), "the file differs from the local sweep");
+    assert!(dups > 0, "no duplicate copies were made (and checked)");
+    // Each unit is in the file once, one copy kept.
+    assert_eq!(count(&sweep_dir(&out).join("merged")), UNITS);
     assert_eq!(count(&sweep_dir(&out).join("done")), 0);
 }
 

@@ -140,10 +140,12 @@ pub fn merge(out: &Path, m: &Manifest, spool: &Spool) -> Result<Merged> {
                     seeds.get(unit)
                 );
             }
-            merged.duplicates += copies.len() - 1;
             if store.is_done(r.id.config as usize, r.id.trial as usize) {
+                // Every copy is a late duplicate (checked against the kept one).
+                merged.duplicates += copies.len();
                 continue;
             }
+            merged.duplicates += copies.len() - 1;
             let res = capfarm_worker::wire::decode_result(&r.payload)
                 .map_err(|e| anyhow!("{}: {e}", copies[0].display()))?;
             let series = res.series.ok_or_else(|| {
