@@ -196,11 +196,21 @@ fn jobs(out: &Path) -> Vec<String> {
 
 /// Every task log, concatenated.
 fn logs(out: &Path) -> String {
-    let mut s = String::new();
-    for e in std::fs::read_dir(sweep_dir(out).join("logs")).unwrap().flatten() {
-        s.push_str(&std::fs::read_to_string(e.path()).unwrap_or_default());
-    }
-    s
+    log_files(out).into_values().collect::<Vec<_>>().concat()
+}
+
+/// Each task log's text, by file name.
+fn log_files(out: &Path) -> std::collections::BTreeMap<String, String> {
+    std::fs::read_dir(sweep_dir(out).join("logs"))
+        .unwrap()
+        .flatten()
+        .map(|e| {
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read_to_string(e.path()).unwrap_or_default(),
+            )
+        })
+        .collect()
 }
 
 /// Waits until `cond` holds (panics after `secs`, with the task logs).
@@ -361,6 +371,7 @@ fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
     let c = Cluster::start();
     let before = finished(&out);
     assert!(before < UNITS, "the array ended before the stop");
+    let before_logs = log_files(&out);
     let mut child = spawn(c.capfarm().arg("resume").arg(&out).arg("--slurm").arg("--wait"));
     // The fresh cluster has no state: the resumed tasks start at once.
     let status = child.wait().unwrap();
@@ -371,22 +382,21 @@ fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
     assert!(text.contains(&format!("{missing} units to run")), "{text}");
     assert!(text.contains("all 24 units done"), "{text}");
     assert_eq!(bits(&out), bits(reference), "the file differs from the local sweep");
-    // The resumed job's tasks ran exactly the missing units.
-    let resume_job = jobs(&out).last().unwrap().clone();
+    // The resumed job's tasks ran exactly the missing units (the fresh
+    // cluster numbers jobs from 1 again: only the log lines added count).
     let mut ran = 0;
-    for e in std::fs::read_dir(sweep_dir(&out).join("logs")).unwrap().flatten() {
-        if !e.file_name().to_string_lossy().starts_with(&format!("{resume_job}_")) {
-            continue;
-        }
-        for line in std::fs::read_to_string(e.path()).unwrap().lines() {
-            if let Some(n) = line
-                .split(" units, ")
-                .nth(1)
-                .and_then(|r| r.split(' ').next())
-                .and_then(|n| n.parse::<usize>().ok())
-            {
-                ran += n;
-            }
+    let added = log_files(&out).into_iter().flat_map(|(name, text)| {
+        let old = before_logs.get(&name).map_or(0, |t| t.lines().count());
+        text.lines().skip(old).map(str::to_string).collect::<Vec<_>>()
+    });
+    for line in added {
+        if let Some(n) = line
+            .split(" units, ")
+            .nth(1)
+            .and_then(|r| r.split(' ').next())
+            .and_then(|n| n.parse::<usize>().ok())
+        {
+            ran += n;
         }
     }
     assert_eq!(ran, missing, "the resumed tasks ran other units than the missing ones");
