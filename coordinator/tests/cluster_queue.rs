@@ -207,6 +207,8 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
     let _redis = Proc(
         Command::new("redis-server")
             .args(["--port", &port.to_string(), "--save", "", "--appendonly", "no"])
+            // Only loopback addresses of this machine and our namespaces.
+            .args(["--protected-mode", "no"])
             .args(["--bind", "127.0.0.1", &a.host_ip, &b.host_ip])
             .args(["--dir"])
             .arg(&dir)
