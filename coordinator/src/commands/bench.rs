@@ -31,6 +31,10 @@ pub enum Target {
     /// moments (stages and checkpoints included) and resumed; the results
     /// must equal an uninterrupted sweep bit for bit.
     Soak,
+    /// The cluster paths next to the local farm: `capfarm submit --slurm`
+    /// (`--bench-slurm`) and `capfarm sweep --queue` (`--bench-queue URL`);
+    /// units/s, time to the first result, per-unit overhead.
+    Cluster,
 }
 
 /// Arguments of `capfarm bench`.
@@ -60,6 +64,8 @@ pub struct BenchArgs {
     dqn: super::bench_dqn::DqnBenchArgs,
     #[command(flatten)]
     soak: super::bench_soak::SoakArgs,
+    #[command(flatten)]
+    cluster: super::bench_cluster::ClusterBenchArgs,
 }
 
 /// The soak's schedule when no `--set` is given: all 108 navigation
@@ -86,6 +92,9 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                 a.sets.clone()
             };
             super::bench_soak::run(&a.grid, &sets, &a.soak, a.json)
+        }
+        Target::Cluster => {
+            super::bench_cluster::run(&a.grid, &a.sets, &a.store, a.json, &a.cluster)
         }
     }
 }

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_cluster;
 #[cfg(feature = "dqn")]
 pub mod bench_dqn;
 pub mod bench_farm;
