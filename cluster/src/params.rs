@@ -62,11 +62,29 @@ impl ClusterParams {
             ))
         })?;
         check(file, "slurm.poll_secs", p.slurm.poll_secs, 0.1, 600.0)?;
-        check(file, "slurm.gone_polls", p.slurm.gone_polls.into(), 1.0, 1000.0)?;
+        check(
+            file,
+            "slurm.gone_polls",
+            p.slurm.gone_polls.into(),
+            1.0,
+            1000.0,
+        )?;
         let q = &p.queue;
         check(file, "queue.heartbeat_secs", q.heartbeat_secs, 0.05, 600.0)?;
-        check(file, "queue.reclaim_heartbeats", q.reclaim_heartbeats.into(), 2.0, 100.0)?;
-        check(file, "queue.max_deliveries", q.max_deliveries.into(), 1.0, 100.0)?;
+        check(
+            file,
+            "queue.reclaim_heartbeats",
+            q.reclaim_heartbeats.into(),
+            2.0,
+            100.0,
+        )?;
+        check(
+            file,
+            "queue.max_deliveries",
+            q.max_deliveries.into(),
+            1.0,
+            100.0,
+        )?;
         check(file, "queue.block_ms", q.block_ms as f64, 10.0, 10000.0)?;
         Ok(p)
     }
@@ -95,7 +113,10 @@ mod tests {
         assert!(p.reclaim_idle_ms() >= 100);
         let bad = text.replace("max_deliveries = 5", "max_deliveries = 0");
         let e = ClusterParams::parse(&bad, &f).unwrap_err().to_string();
-        assert!(e.contains("queue.max_deliveries = 0") && e.contains("1 ..= 100"), "{e}");
+        assert!(
+            e.contains("queue.max_deliveries = 0") && e.contains("1 ..= 100"),
+            "{e}"
+        );
         let unknown = text.replace("block_ms", "blok_ms");
         assert!(ClusterParams::parse(&unknown, &f).is_err());
     }

@@ -133,8 +133,10 @@ impl Queue {
             .client
             .get_connection_with_timeout(Duration::from_secs(5))
             .map_err(|e| self.err(e))?;
-        con.set_read_timeout(Some(io_timeout)).map_err(|e| self.err(e))?;
-        con.set_write_timeout(Some(io_timeout)).map_err(|e| self.err(e))?;
+        con.set_read_timeout(Some(io_timeout))
+            .map_err(|e| self.err(e))?;
+        con.set_write_timeout(Some(io_timeout))
+            .map_err(|e| self.err(e))?;
         self.con = con;
         Ok(())
     }
@@ -171,7 +173,13 @@ impl Queue {
 
     /// Coordinator: makes sweep `sweep` the one served, with its plan,
     /// tables and parameters; any earlier state of the same id is removed.
-    pub fn create(&mut self, sweep: &str, header: &[u8], tables: &[f32], p: &QueueParams) -> Result<()> {
+    pub fn create(
+        &mut self,
+        sweep: &str,
+        header: &[u8],
+        tables: &[f32],
+        p: &QueueParams,
+    ) -> Result<()> {
         self.prefix = format!("capfarm:q:{sweep}");
         let mut keys: Vec<String> = ["header", "params", "units", "results", "dead", "done"]
             .iter()
@@ -182,7 +190,11 @@ impl Queue {
         self.q::<()>(redis::cmd("DEL").arg(&keys))?;
         let bytes: Vec<u8> = tables.iter().flat_map(|v| v.to_le_bytes()).collect();
         for (i, piece) in bytes.chunks(PIECE).enumerate() {
-            self.q::<()>(redis::cmd("SET").arg(self.key(&format!("tables:{i}"))).arg(piece))?;
+            self.q::<()>(
+                redis::cmd("SET")
+                    .arg(self.key(&format!("tables:{i}")))
+                    .arg(piece),
+            )?;
         }
         let params = serde_json::json!({
             "heartbeat_secs": p.heartbeat_secs,
@@ -192,7 +204,11 @@ impl Queue {
             "pieces": bytes.len().div_ceil(PIECE),
             "values": tables.len(),
         });
-        self.q::<()>(redis::cmd("SET").arg(self.key("params")).arg(params.to_string()))?;
+        self.q::<()>(
+            redis::cmd("SET")
+                .arg(self.key("params"))
+                .arg(params.to_string()),
+        )?;
         self.q::<()>(redis::cmd("SET").arg(self.key("header")).arg(header))?;
         self.q::<()>(
             redis::cmd("XGROUP")
@@ -231,18 +247,21 @@ impl Queue {
 
     /// Coordinator: results after stream id `after` (`0` first), waiting up
     /// to `block_ms` when there are none.
-    pub fn read_results(&mut self, after: &str, count: usize, block_ms: u64) -> Result<Vec<ResultMsg>> {
+    pub fn read_results(
+        &mut self,
+        after: &str,
+        count: usize,
+        block_ms: u64,
+    ) -> Result<Vec<ResultMsg>> {
         let key = self.key("results");
-        let reply: Option<StreamReadReply> = self.q(
-            redis::cmd("XREAD")
-                .arg("COUNT")
-                .arg(count)
-                .arg("BLOCK")
-                .arg(block_ms)
-                .arg("STREAMS")
-                .arg(&key)
-                .arg(after),
-        )?;
+        let reply: Option<StreamReadReply> = self.q(redis::cmd("XREAD")
+            .arg("COUNT")
+            .arg(count)
+            .arg("BLOCK")
+            .arg(block_ms)
+            .arg("STREAMS")
+            .arg(&key)
+            .arg(after))?;
         let mut out = Vec::new();
         for k in reply.map(|r| r.keys).unwrap_or_default() {
             for id in k.ids {
@@ -286,12 +305,10 @@ impl Queue {
     pub fn dead(&mut self, after: &str) -> Result<Vec<(String, UnitId)>> {
         let key = self.key("dead");
         let start = format!("({after}");
-        let reply: redis::streams::StreamRangeReply = self.q(
-            redis::cmd("XRANGE")
-                .arg(&key)
-                .arg(if after == "0" { "-" } else { &start })
-                .arg("+"),
-        )?;
+        let reply: redis::streams::StreamRangeReply = self.q(redis::cmd("XRANGE")
+            .arg(&key)
+            .arg(if after == "0" { "-" } else { &start })
+            .arg("+"))?;
         Ok(reply
             .ids
             .iter()
@@ -331,10 +348,11 @@ impl Queue {
         };
         let header: Vec<u8> = self.q(redis::cmd("GET").arg(self.key("header")))?;
         let params: String = self.q(redis::cmd("GET").arg(self.key("params")))?;
-        let pj: serde_json::Value = serde_json::from_str(&params).map_err(|e| ClusterError::Queue {
-            url: self.shown.clone(),
-            what: format!("the sweep's parameters do not decode: {e}"),
-        })?;
+        let pj: serde_json::Value =
+            serde_json::from_str(&params).map_err(|e| ClusterError::Queue {
+                url: self.shown.clone(),
+                what: format!("the sweep's parameters do not decode: {e}"),
+            })?;
         let num = |k: &str| pj.get(k).and_then(|v| v.as_f64()).unwrap_or(0.0);
         let p = QueueParams {
             heartbeat_secs: num("heartbeat_secs"),
@@ -372,30 +390,33 @@ impl Queue {
     }
 
     fn deliveries(&mut self, entry: &str) -> Result<Option<(String, usize)>> {
-        let r: StreamPendingCountReply = self.q(
-            redis::cmd("XPENDING")
-                .arg(self.key("units"))
-                .arg(GROUP)
-                .arg(entry)
-                .arg(entry)
-                .arg(1),
-        )?;
-        Ok(r.ids.first().map(|p| (p.consumer.clone(), p.times_delivered)))
+        let r: StreamPendingCountReply = self.q(redis::cmd("XPENDING")
+            .arg(self.key("units"))
+            .arg(GROUP)
+            .arg(entry)
+            .arg(entry)
+            .arg(1))?;
+        Ok(r.ids
+            .first()
+            .map(|p| (p.consumer.clone(), p.times_delivered)))
     }
 
     /// Worker: takes over up to `count` units idle longer than `min_idle_ms`
     /// (their worker died or was cut off).
-    pub fn reclaim(&mut self, consumer: &str, min_idle_ms: u64, count: usize) -> Result<Vec<Delivery>> {
-        let r: StreamAutoClaimReply = self.q(
-            redis::cmd("XAUTOCLAIM")
-                .arg(self.key("units"))
-                .arg(GROUP)
-                .arg(consumer)
-                .arg(min_idle_ms)
-                .arg("0-0")
-                .arg("COUNT")
-                .arg(count),
-        )?;
+    pub fn reclaim(
+        &mut self,
+        consumer: &str,
+        min_idle_ms: u64,
+        count: usize,
+    ) -> Result<Vec<Delivery>> {
+        let r: StreamAutoClaimReply = self.q(redis::cmd("XAUTOCLAIM")
+            .arg(self.key("units"))
+            .arg(GROUP)
+            .arg(consumer)
+            .arg(min_idle_ms)
+            .arg("0-0")
+            .arg("COUNT")
+            .arg(count))?;
         let mut out = Vec::new();
         for id in &r.claimed {
             let Some(unit) = fields(id) else { continue };
@@ -410,20 +431,23 @@ impl Queue {
     }
 
     /// Worker: up to `count` new units, waiting up to `block_ms`.
-    pub fn read_new(&mut self, consumer: &str, count: usize, block_ms: u64) -> Result<Vec<Delivery>> {
-        let reply: Option<StreamReadReply> = self.q(
-            redis::cmd("XREADGROUP")
-                .arg("GROUP")
-                .arg(GROUP)
-                .arg(consumer)
-                .arg("COUNT")
-                .arg(count)
-                .arg("BLOCK")
-                .arg(block_ms)
-                .arg("STREAMS")
-                .arg(self.key("units"))
-                .arg(">"),
-        )?;
+    pub fn read_new(
+        &mut self,
+        consumer: &str,
+        count: usize,
+        block_ms: u64,
+    ) -> Result<Vec<Delivery>> {
+        let reply: Option<StreamReadReply> = self.q(redis::cmd("XREADGROUP")
+            .arg("GROUP")
+            .arg(GROUP)
+            .arg(consumer)
+            .arg("COUNT")
+            .arg(count)
+            .arg("BLOCK")
+            .arg(block_ms)
+            .arg("STREAMS")
+            .arg(self.key("units"))
+            .arg(">"))?;
         Ok(reply
             .map(|r| r.keys)
             .unwrap_or_default()
@@ -452,15 +476,13 @@ impl Queue {
             }
         }
         if !mine.is_empty() {
-            let _: Value = self.q(
-                redis::cmd("XCLAIM")
-                    .arg(self.key("units"))
-                    .arg(GROUP)
-                    .arg(consumer)
-                    .arg(0)
-                    .arg(&mine)
-                    .arg("JUSTID"),
-            )?;
+            let _: Value = self.q(redis::cmd("XCLAIM")
+                .arg(self.key("units"))
+                .arg(GROUP)
+                .arg(consumer)
+                .arg(0)
+                .arg(&mine)
+                .arg("JUSTID"))?;
         }
         Ok(mine)
     }
@@ -514,7 +536,12 @@ impl Queue {
                 .arg("deliveries")
                 .arg(d.deliveries),
         )?;
-        self.q::<()>(redis::cmd("XACK").arg(self.key("units")).arg(GROUP).arg(&d.entry))
+        self.q::<()>(
+            redis::cmd("XACK")
+                .arg(self.key("units"))
+                .arg(GROUP)
+                .arg(&d.entry),
+        )
     }
 }
 

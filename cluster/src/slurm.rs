@@ -89,7 +89,10 @@ pub fn script(
     o: &ScriptOptions,
 ) -> String {
     let mut s = String::from("#!/bin/bash\n");
-    s.push_str(&format!("#SBATCH --job-name={}\n", shell_quote(&o.job_name)));
+    s.push_str(&format!(
+        "#SBATCH --job-name={}\n",
+        shell_quote(&o.job_name)
+    ));
     let limit = if o.array_parallelism > 0 {
         format!("%{}", o.array_parallelism)
     } else {
@@ -97,7 +100,10 @@ pub fn script(
     };
     s.push_str(&format!("#SBATCH --array={array}{limit}\n"));
     s.push_str("#SBATCH --requeue\n");
-    s.push_str(&format!("#SBATCH --cpus-per-task={}\n", o.cpus_per_task.max(1)));
+    s.push_str(&format!(
+        "#SBATCH --cpus-per-task={}\n",
+        o.cpus_per_task.max(1)
+    ));
     s.push_str("#SBATCH --ntasks=1\n");
     if let Some(p) = &o.partition {
         s.push_str(&format!("#SBATCH --partition={}\n", shell_quote(p)));
@@ -259,9 +265,15 @@ mod tests {
         assert_eq!(jobs.len(), 3);
         assert_eq!(jobs[1].0, 1001);
         assert!(jobs.iter().all(|(_, idx)| idx.iter().all(|&i| i < 1001)));
-        let back: Vec<usize> = jobs.iter().flat_map(|(o, idx)| idx.iter().map(move |i| o + i)).collect();
+        let back: Vec<usize> = jobs
+            .iter()
+            .flat_map(|(o, idx)| idx.iter().map(move |i| o + i))
+            .collect();
         assert_eq!(back, tasks);
-        assert_eq!(split_jobs(&[3, 1500], 1001), vec![(0, vec![3]), (1001, vec![499])]);
+        assert_eq!(
+            split_jobs(&[3, 1500], 1001),
+            vec![(0, vec![3]), (1001, vec![499])]
+        );
     }
 
     #[test]
@@ -274,8 +286,14 @@ mod tests {
             _ => None,
         };
         let t = TaskEnv::from(env).unwrap();
-        assert_eq!((t.array_index, t.job.as_str(), t.restart, t.cpus), (4, "77_4", 1, Some(2)));
-        assert!(TaskEnv::from(|_| None).unwrap_err().to_string().contains("SLURM_ARRAY_TASK_ID"));
+        assert_eq!(
+            (t.array_index, t.job.as_str(), t.restart, t.cpus),
+            (4, "77_4", 1, Some(2))
+        );
+        assert!(TaskEnv::from(|_| None)
+            .unwrap_err()
+            .to_string()
+            .contains("SLURM_ARRAY_TASK_ID"));
     }
 
     #[test]
@@ -287,10 +305,18 @@ mod tests {
             partition: Some("cpu".into()),
             time: None,
         };
-        let s = script(Path::new("/bin/capfarm"), Path::new("/shared/x.h5.cluster"), 1001, "0-3", &o);
+        let s = script(
+            Path::new("/bin/capfarm"),
+            Path::new("/shared/x.h5.cluster"),
+            1001,
+            "0-3",
+            &o,
+        );
         assert!(s.contains("#SBATCH --array=0-3%4\n"), "{s}");
         assert!(s.contains("#SBATCH --requeue\n"));
         assert!(s.contains("--cpus-per-task=2"));
-        assert!(s.contains("exec /bin/capfarm worker --slurm-task /shared/x.h5.cluster --task-offset 1001\n"));
+        assert!(s.contains(
+            "exec /bin/capfarm worker --slurm-task /shared/x.h5.cluster --task-offset 1001\n"
+        ));
     }
 }

@@ -121,7 +121,10 @@ impl Spool {
     /// fsync'd, renamed.
     pub fn write(&self, id: &UnitId, payload: &[u8], tag: &str) -> Result<PathBuf> {
         let name = format!("u{:010}-{tag}.cfr", id.unit);
-        let tmp = self.root.join("tmp").join(format!("{name}.{}", std::process::id()));
+        let tmp = self
+            .root
+            .join("tmp")
+            .join(format!("{name}.{}", std::process::id()));
         let done = self.done_dir().join(&name);
         let bytes = encode(id, payload);
         let written = fs::File::create(&tmp)
@@ -194,7 +197,8 @@ impl Spool {
         let keep = self.root.join("merged").join(format!("u{unit:010}.cfr"));
         for (i, p) in copies.iter().enumerate() {
             if i == 0 && !keep.exists() {
-                fs::rename(p, &keep).map_err(ClusterError::io("move the merged result to", &keep))?;
+                fs::rename(p, &keep)
+                    .map_err(ClusterError::io("move the merged result to", &keep))?;
             } else {
                 fs::remove_file(p).map_err(ClusterError::io("remove the merged result", p))?;
             }
@@ -207,7 +211,10 @@ impl Spool {
     pub fn clean_tmp(&self) -> Result<usize> {
         let dir = self.root.join("tmp");
         let mut n = 0;
-        for e in fs::read_dir(&dir).map_err(ClusterError::io("list", &dir))?.flatten() {
+        for e in fs::read_dir(&dir)
+            .map_err(ClusterError::io("list", &dir))?
+            .flatten()
+        {
             let name = e.file_name().to_string_lossy().to_string();
             let pid = name.rsplit('.').next().and_then(|p| p.parse::<u32>().ok());
             let live = pid.is_some_and(|p| Path::new(&format!("/proc/{p}")).exists());
@@ -261,13 +268,21 @@ mod tests {
 
     #[test]
     fn a_result_file_round_trips_and_damage_is_found() {
-        let id = UnitId { unit: 7, config: 3, trial: 1, seed: 99 };
+        let id = UnitId {
+            unit: 7,
+            config: 3,
+            trial: 1,
+            seed: 99,
+        };
         let b = encode(&id, b"payload");
         let r = decode(&b, Path::new("x")).unwrap();
         assert_eq!((r.id, r.payload.as_slice()), (id, &b"payload"[..]));
         let mut bad = b.clone();
         bad[HEAD + 2] ^= 1;
-        assert!(decode(&bad, Path::new("x")).unwrap_err().to_string().contains("checksum"));
+        assert!(decode(&bad, Path::new("x"))
+            .unwrap_err()
+            .to_string()
+            .contains("checksum"));
         assert!(decode(&b[..b.len() - 1], Path::new("x")).is_err());
     }
 
@@ -275,7 +290,12 @@ mod tests {
     fn duplicates_are_grouped_checked_and_retired() {
         let d = tmpdir("dup");
         let s = Spool::open(&d).unwrap();
-        let id = UnitId { unit: 5, config: 1, trial: 0, seed: 1 };
+        let id = UnitId {
+            unit: 5,
+            config: 1,
+            trial: 0,
+            seed: 1,
+        };
         s.write(&id, b"same", "a").unwrap();
         s.write(&id, b"same", "b").unwrap();
         let scan = s.scan().unwrap();

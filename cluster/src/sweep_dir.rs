@@ -275,7 +275,12 @@ mod tests {
             units_per_task: per,
             chunks: capfarm_chunk_codec::ChunkLayout::new(10, 2, 6),
             units: (0..n as u64)
-                .map(|u| UnitId { unit: u, config: u as u32, trial: 0, seed: u })
+                .map(|u| UnitId {
+                    unit: u,
+                    config: u as u32,
+                    trial: 0,
+                    seed: u,
+                })
                 .collect(),
         }
     }
@@ -284,7 +289,9 @@ mod tests {
     fn tasks_cover_every_unit_once() {
         let m = m(10, 3);
         assert_eq!(m.tasks(), 4);
-        let all: Vec<u64> = (0..m.tasks()).flat_map(|i| m.task_units(i).iter().map(|u| u.unit)).collect();
+        let all: Vec<u64> = (0..m.tasks())
+            .flat_map(|i| m.task_units(i).iter().map(|u| u.unit))
+            .collect();
         assert_eq!(all, (0..10).collect::<Vec<_>>());
         assert_eq!(m.task_units(3).len(), 1);
         assert!(m.task_units(4).is_empty());

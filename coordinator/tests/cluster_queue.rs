@@ -183,7 +183,10 @@ fn worker(ns: Option<&Netns>, url: &str) -> Proc {
 fn wait_for(what: &str, secs: u64, mut cond: impl FnMut() -> bool) {
     let t = Instant::now();
     while !cond() {
-        assert!(t.elapsed() < Duration::from_secs(secs), "timed out waiting for {what}");
+        assert!(
+            t.elapsed() < Duration::from_secs(secs),
+            "timed out waiting for {what}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
 }
@@ -206,7 +209,14 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
     let port = free_port();
     let _redis = Proc(
         Command::new("redis-server")
-            .args(["--port", &port.to_string(), "--save", "", "--appendonly", "no"])
+            .args([
+                "--port",
+                &port.to_string(),
+                "--save",
+                "",
+                "--appendonly",
+                "no",
+            ])
             // Only loopback addresses of this machine and our namespaces.
             .args(["--protected-mode", "no"])
             .args(["--bind", "127.0.0.1", &a.host_ip, &b.host_ip])
@@ -242,7 +252,10 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
         let h = holders(port);
         h.contains(&format!("-{pa}\n")) && h.contains(&format!("-{pb}\n"))
     });
-    Command::new("kill").args(["-9", &pa.to_string()]).status().unwrap();
+    Command::new("kill")
+        .args(["-9", &pa.to_string()])
+        .status()
+        .unwrap();
     b.link(false);
     let mut wc = worker(None, &format!("redis://127.0.0.1:{port}/0"));
     let status = {
@@ -251,19 +264,28 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
             if let Some(s) = coord.0.try_wait().unwrap() {
                 break s;
             }
-            assert!(t.elapsed() < Duration::from_secs(120), "the sweep did not finish");
+            assert!(
+                t.elapsed() < Duration::from_secs(120),
+                "the sweep did not finish"
+            );
             std::thread::sleep(Duration::from_millis(200));
         }
     };
     let err = coord.stderr();
     assert!(status.success(), "the queue sweep failed: {err}");
     assert!(err.contains("dead-letter stream: 0 units"), "{err}");
-    assert_eq!(bits(&out), bits(&reference), "the file differs from the local sweep");
+    assert_eq!(
+        bits(&out),
+        bits(&reference),
+        "the file differs from the local sweep"
+    );
     let key = redis_cli(port, &["GET", "capfarm:queue:current"]);
     let dead = redis_cli(port, &["XLEN", &format!("capfarm:q:{}:dead", key.trim())]);
     assert_eq!(dead.trim(), "0", "dead-letter stream not empty");
     // C reclaimed the units A and B held.
-    wait_for("worker C to exit", 30, || wc.0.try_wait().unwrap().is_some());
+    wait_for("worker C to exit", 30, || {
+        wc.0.try_wait().unwrap().is_some()
+    });
     let c_err = wc.stderr();
     assert!(c_err.contains("reclaimed unit"), "{c_err}");
     // B, cut off, is still trying to send; it is killed with its namespace.

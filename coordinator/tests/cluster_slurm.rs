@@ -36,7 +36,6 @@ const SETS: &[&str] = &[
 ];
 const UNITS: usize = 24;
 
-
 fn script() -> PathBuf {
     repo().join("scripts/slurm-test-cluster.sh")
 }
@@ -101,7 +100,10 @@ impl Cluster {
 
     /// Requeued tasks are held ~2 minutes by Slurm: let them start now.
     fn release(&self, job: &str) {
-        self.slurm("scontrol", &["update", &format!("jobid={job}"), "starttime=now"]);
+        self.slurm(
+            "scontrol",
+            &["update", &format!("jobid={job}"), "starttime=now"],
+        );
     }
 }
 
@@ -256,7 +258,10 @@ fn collect_all(c: &Cluster, out: &Path, units: usize, secs: u64) -> usize {
 }
 
 fn spawn(cmd: &mut Command) -> Child {
-    cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+    cmd.stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
 }
 
 #[test]
@@ -266,25 +271,55 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
     let dir = scratch("slurm-basic");
     // --dry-run prints the script and writes nothing.
     let dry = dir.join("dry.h5");
-    let o = ok(run(&mut submit(&c, &dry, &["--units-per-task", "3", "--array-parallelism", "3", "--dry-run"])));
+    let o = ok(run(&mut submit(
+        &c,
+        &dry,
+        &[
+            "--units-per-task",
+            "3",
+            "--array-parallelism",
+            "3",
+            "--dry-run",
+        ],
+    )));
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("#SBATCH --array=0-7%3"), "{text}");
     assert!(text.contains("#SBATCH --requeue"), "{text}");
     assert!(text.contains("worker --slurm-task"), "{text}");
-    assert!(!dry.exists() && !sweep_dir(&dry).exists(), "--dry-run wrote files");
+    assert!(
+        !dry.exists() && !sweep_dir(&dry).exists(),
+        "--dry-run wrote files"
+    );
 
     let out = dir.join("slurm.h5");
-    let o = ok(run(&mut submit(&c, &out, &["--units-per-task", "3", "--cpus-per-task", "2", "--wait"])));
+    let o = ok(run(&mut submit(
+        &c,
+        &out,
+        &["--units-per-task", "3", "--cpus-per-task", "2", "--wait"],
+    )));
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("24 units to run in 8 tasks"), "{text}");
     assert!(text.contains("all 24 units done"), "{text}");
-    assert_eq!(bits(&out), bits(reference), "the collected file differs from the local sweep");
+    assert_eq!(
+        bits(&out),
+        bits(reference),
+        "the collected file differs from the local sweep"
+    );
     let log = logs(&out);
-    assert!(log.contains("on node node1") && log.contains("on node node2"), "both nodes ran tasks: {log}");
-    assert!(log.contains("2 workers"), "one worker per allocated CPU: {log}");
+    assert!(
+        log.contains("on node node1") && log.contains("on node node2"),
+        "both nodes ran tasks: {log}"
+    );
+    assert!(
+        log.contains("2 workers"),
+        "one worker per allocated CPU: {log}"
+    );
     let s = ok(run(c.capfarm().arg("status").arg(&out)));
     let st = String::from_utf8_lossy(&s.stdout);
-    assert!(st.contains("24 units: 24 done, 0 finished (not collected), 0 running, 0 missing"), "{st}");
+    assert!(
+        st.contains("24 units: 24 done, 0 finished (not collected), 0 running, 0 missing"),
+        "{st}"
+    );
     assert!(st.contains(&jobs(&out)[0]), "status names the job: {st}");
     // Nothing is left to submit.
     let o = ok(run(c.capfarm().arg("resume").arg(&out).arg("--slurm")));
@@ -298,7 +333,11 @@ fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
     let dir = scratch("slurm-node-fail");
     let out = dir.join("slurm.h5");
     // Two tasks, one per node (`--exclusive`, passed through to sbatch).
-    ok(run(&mut submit(&c, &out, &["--units-per-task", "12", "--", "--exclusive"])));
+    ok(run(&mut submit(
+        &c,
+        &out,
+        &["--units-per-task", "12", "--", "--exclusive"],
+    )));
     let on_node1 = || -> Option<u32> {
         let d = std::fs::read_dir(sweep_dir(&out).join("running")).ok()?;
         d.flatten().find_map(|e| {
@@ -335,7 +374,11 @@ fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
         !Path::new(&format!("/proc/{task}")).exists()
     });
     let dups = collect_all(&c, &out, UNITS, 180);
-    assert_eq!(bits(&out), bits(reference), "the file differs from the local sweep");
+    assert_eq!(
+        bits(&out),
+        bits(reference),
+        "the file differs from the local sweep"
+    );
     assert!(dups > 0, "no duplicate copies were made (and checked)");
     // Each unit is in the file once, one copy kept.
     assert_eq!(count(&sweep_dir(&out).join("merged")), UNITS);
@@ -348,12 +391,20 @@ fn a_restarted_slurmctld_loses_nothing() {
     let c = Cluster::start();
     let dir = scratch("slurm-ctld");
     let out = dir.join("slurm.h5");
-    ok(run(&mut submit(&c, &out, &["--units-per-task", "3", "--array-parallelism", "2"])));
+    ok(run(&mut submit(
+        &c,
+        &out,
+        &["--units-per-task", "3", "--array-parallelism", "2"],
+    )));
     wait_for("the first results", &out, 60, || finished(&out) > 0);
     assert!(finished(&out) < UNITS, "the array ended before the restart");
     c.script(&["restart-ctld"]);
     collect_all(&c, &out, UNITS, 180);
-    assert_eq!(bits(&out), bits(reference), "the file differs from the local sweep");
+    assert_eq!(
+        bits(&out),
+        bits(reference),
+        "the file differs from the local sweep"
+    );
     assert_eq!(jobs(&out).len(), 1, "nothing was resubmitted");
 }
 
@@ -364,7 +415,11 @@ fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
     let out = dir.join("slurm.h5");
     {
         let c = Cluster::start();
-        ok(run(&mut submit(&c, &out, &["--units-per-task", "3", "--array-parallelism", "2"])));
+        ok(run(&mut submit(
+            &c,
+            &out,
+            &["--units-per-task", "3", "--array-parallelism", "2"],
+        )));
         wait_for("the first results", &out, 60, || finished(&out) >= 3);
         // Dropping the cluster stops every daemon and kills every task.
     }
@@ -372,22 +427,39 @@ fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
     let before = finished(&out);
     assert!(before < UNITS, "the array ended before the stop");
     let before_logs = log_files(&out);
-    let mut child = spawn(c.capfarm().arg("resume").arg(&out).arg("--slurm").arg("--wait"));
+    let mut child = spawn(
+        c.capfarm()
+            .arg("resume")
+            .arg(&out)
+            .arg("--slurm")
+            .arg("--wait"),
+    );
     // The fresh cluster has no state: the resumed tasks start at once.
     let status = child.wait().unwrap();
     let mut text = String::new();
     std::io::Read::read_to_string(child.stdout.as_mut().unwrap(), &mut text).unwrap();
-    assert!(status.success(), "resume failed: {text}; logs:\n{}", logs(&out));
+    assert!(
+        status.success(),
+        "resume failed: {text}; logs:\n{}",
+        logs(&out)
+    );
     let missing = UNITS - before;
     assert!(text.contains(&format!("{missing} units to run")), "{text}");
     assert!(text.contains("all 24 units done"), "{text}");
-    assert_eq!(bits(&out), bits(reference), "the file differs from the local sweep");
+    assert_eq!(
+        bits(&out),
+        bits(reference),
+        "the file differs from the local sweep"
+    );
     // The resumed job's tasks ran exactly the missing units (the fresh
     // cluster numbers jobs from 1 again: only the log lines added count).
     let mut ran = 0;
     let added = log_files(&out).into_iter().flat_map(|(name, text)| {
         let old = before_logs.get(&name).map_or(0, |t| t.lines().count());
-        text.lines().skip(old).map(str::to_string).collect::<Vec<_>>()
+        text.lines()
+            .skip(old)
+            .map(str::to_string)
+            .collect::<Vec<_>>()
     });
     for line in added {
         if let Some(n) = line
@@ -399,5 +471,8 @@ fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
             ran += n;
         }
     }
-    assert_eq!(ran, missing, "the resumed tasks ran other units than the missing ones");
+    assert_eq!(
+        ran, missing,
+        "the resumed tasks ran other units than the missing ones"
+    );
 }

@@ -143,7 +143,13 @@ fn slurm(grid: &[String], out: &Path, store: &Path, c: &ClusterBenchArgs) -> Res
     })
 }
 
-fn queue(grid: &[String], out: &Path, store: &Path, url: &str, c: &ClusterBenchArgs) -> Result<Timed> {
+fn queue(
+    grid: &[String],
+    out: &Path,
+    store: &Path,
+    url: &str,
+    c: &ClusterBenchArgs,
+) -> Result<Timed> {
     let t = Instant::now();
     let coord = Command::new(exe()?)
         .arg("sweep")
@@ -160,7 +166,13 @@ fn queue(grid: &[String], out: &Path, store: &Path, url: &str, c: &ClusterBenchA
     for _ in 0..c.bench_queue_workers {
         workers.push(
             Command::new(exe()?)
-                .args(["worker", "--queue", url, "--workers", &c.bench_cpus.to_string()])
+                .args([
+                    "worker",
+                    "--queue",
+                    url,
+                    "--workers",
+                    &c.bench_cpus.to_string(),
+                ])
                 .stderr(Stdio::null())
                 .spawn()
                 .context("starting capfarm worker --queue")?,
@@ -207,14 +219,24 @@ fn bits(path: &Path) -> Result<Vec<Vec<u32>>> {
     let mut all = Vec::new();
     for c in &f.header().configs {
         for name in DATASETS {
-            all.push(f.dataset_bits(c.id, name).map_err(|e| anyhow!("{e}"))?.values);
+            all.push(
+                f.dataset_bits(c.id, name)
+                    .map_err(|e| anyhow!("{e}"))?
+                    .values,
+            );
         }
     }
     Ok(all)
 }
 
 /// Runs the cluster benchmark.
-pub fn run(grid: &Path, sets: &[String], store: &Path, json_out: bool, c: &ClusterBenchArgs) -> Result<()> {
+pub fn run(
+    grid: &Path,
+    sets: &[String],
+    store: &Path,
+    json_out: bool,
+    c: &ClusterBenchArgs,
+) -> Result<()> {
     let g = crate::grid::Grid::load(grid, sets)?;
     let units = g.configs.len() * g.trials;
     let dir = std::env::temp_dir().join(format!("capfarm-bench-cluster-{}", std::process::id()));
@@ -255,13 +277,19 @@ pub fn run(grid: &Path, sets: &[String], store: &Path, json_out: bool, c: &Clust
         })
         .collect();
     if json_out {
-        println!("{}", json!({ "grid": g.name, "units": units, "runs": rows, "identical": true }));
+        println!(
+            "{}",
+            json!({ "grid": g.name, "units": units, "runs": rows, "identical": true })
+        );
     } else {
         println!(
             "grid {} ({units} units), {} CPU(s) per task / worker machine; files bit-identical",
             g.name, c.bench_cpus
         );
-        println!("{:<12} {:>8} {:>9} {:>15} {:>22}", "path", "wall s", "units/s", "first result s", "overhead ms/unit vs local");
+        println!(
+            "{:<12} {:>8} {:>9} {:>15} {:>22}",
+            "path", "wall s", "units/s", "first result s", "overhead ms/unit vs local"
+        );
         for r in &runs {
             println!(
                 "{:<12} {:>8.2} {:>9.1} {:>15.2} {:>22.1}",

@@ -149,10 +149,7 @@ pub fn merge(out: &Path, m: &Manifest, spool: &Spool) -> Result<Merged> {
             let res = capfarm_worker::wire::decode_result(&r.payload)
                 .map_err(|e| anyhow!("{}: {e}", copies[0].display()))?;
             let series = res.series.ok_or_else(|| {
-                anyhow!(
-                    "{}: unit {unit} has no encoded series",
-                    copies[0].display()
-                )
+                anyhow!("{}: unit {unit} has no encoded series", copies[0].display())
             })?;
             let o = res.output;
             units.push(EncodedUnit {

@@ -31,7 +31,14 @@ fn digest(b: &[u8]) -> u64 {
 }
 
 /// Runs a queue sweep of `grid` into `out`; `configs` holds cluster.toml.
-pub fn run(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions, url: &str, configs: &Path) -> Result<()> {
+pub fn run(
+    grid: &Grid,
+    out: &Path,
+    fresh: bool,
+    o: &RunOptions,
+    url: &str,
+    configs: &Path,
+) -> Result<()> {
     let started = Instant::now();
     let params = ClusterParams::load(&configs.join("cluster.toml")).map_err(|e| anyhow!("{e}"))?;
     let out = &checks::real_out(out)?;
@@ -41,7 +48,8 @@ pub fn run(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions, url: &str, conf
     super::ensure_parent(&o.store)?;
     let mut cache = ZarrCache::open(&o.store)?;
     super::ensure_parent(out)?;
-    let mut store = ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
+    let mut store =
+        ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
     let pending = store.pending();
     let say = |m: String| {
         if !o.quiet {
@@ -58,7 +66,11 @@ pub fn run(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions, url: &str, conf
     } else {
         PlanCacheChoice::Off
     };
-    let plans = Arc::new(choice.connect(grid.task.name()).map_err(|e| anyhow!("{e}"))?);
+    let plans = Arc::new(
+        choice
+            .connect(grid.task.name())
+            .map_err(|e| anyhow!("{e}"))?,
+    );
     let staged = stages::stage(grid, &mut cache, &plans)?;
     let wh = WorkerHeader {
         plan: capfarm_worker::SweepPlan {
@@ -76,7 +88,8 @@ pub fn run(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions, url: &str, conf
     drop(staged);
     let json = serde_json::to_vec(&wh).context("encoding the sweep plan")?;
     let sweep_id = format!("{}-{}", grid.name, &grid.hash[..grid.hash.len().min(12)]);
-    q.create(&sweep_id, &json, &block, &params.queue).map_err(|e| anyhow!("{e}"))?;
+    q.create(&sweep_id, &json, &block, &params.queue)
+        .map_err(|e| anyhow!("{e}"))?;
     drop(block);
     capfarm_worker::release_freed_memory();
     let units: Vec<_> = pending
@@ -101,7 +114,8 @@ pub fn run(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions, url: &str, conf
 
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing the signal handlers")?;
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing the signal handlers")?;
     }
     let mut remaining: HashSet<u64> = units.iter().map(|u| u.unit).collect();
     let mut digests: HashMap<u64, u64> = HashMap::new();
@@ -120,7 +134,9 @@ pub fn run(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions, url: &str, conf
                 out.display()
             );
         }
-        let msgs = q.read_results(&last, 512, params.queue.block_ms).map_err(|e| anyhow!("{e}"))?;
+        let msgs = q
+            .read_results(&last, 512, params.queue.block_ms)
+            .map_err(|e| anyhow!("{e}"))?;
         let mut batch = Vec::new();
         let mut acks = Vec::new();
         for m in msgs {
@@ -142,12 +158,16 @@ pub fn run(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions, url: &str, conf
                             );
                         }
                         dups += 1;
-                    } else if store.is_done(u.config as usize, u.trial as usize) || !remaining.contains(&u.unit) {
+                    } else if store.is_done(u.config as usize, u.trial as usize)
+                        || !remaining.contains(&u.unit)
+                    {
                         dups += 1;
                     } else {
                         let r = capfarm_worker::wire::decode_result(payload)
                             .map_err(|e| anyhow!("unit {} from {}: {e}", u.unit, m.consumer))?;
-                        let series = r.series.ok_or_else(|| anyhow!("unit {} from {} has no encoded series", u.unit, m.consumer))?;
+                        let series = r.series.ok_or_else(|| {
+                            anyhow!("unit {} from {} has no encoded series", u.unit, m.consumer)
+                        })?;
                         let o = r.output;
                         batch.push(EncodedUnit {
                             config: u.config as usize,
@@ -166,7 +186,9 @@ pub fn run(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions, url: &str, conf
             acks.push(m);
         }
         if !batch.is_empty() {
-            store.write_encoded(&batch).map_err(|e| store_error(e, out))?;
+            store
+                .write_encoded(&batch)
+                .map_err(|e| store_error(e, out))?;
             written += batch.len();
             first.get_or_insert(started.elapsed().as_secs_f64());
         }
@@ -202,7 +224,11 @@ pub fn run(grid: &Grid, out: &Path, fresh: bool, o: &RunOptions, url: &str, conf
         eprintln!("failed: {f}");
     }
     if !failures.is_empty() {
-        bail!("{} units failed (listed above); the others are in {}", failures.len(), out.display());
+        bail!(
+            "{} units failed (listed above); the others are in {}",
+            failures.len(),
+            out.display()
+        );
     }
     Ok(())
 }

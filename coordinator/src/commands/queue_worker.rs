@@ -29,7 +29,12 @@ fn consumer_name() -> String {
 
 /// Runs `op` until it succeeds, reconnecting after each failure (a
 /// partition, a restarted Redis); gives up only when `stop` is set.
-fn retry<T>(q: &mut Queue, stop: &AtomicBool, what: &str, mut op: impl FnMut(&mut Queue) -> capfarm_cluster::Result<T>) -> Result<T> {
+fn retry<T>(
+    q: &mut Queue,
+    stop: &AtomicBool,
+    what: &str,
+    mut op: impl FnMut(&mut Queue) -> capfarm_cluster::Result<T>,
+) -> Result<T> {
     let mut said = false;
     loop {
         match op(q) {
@@ -80,7 +85,8 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
 
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(|e| anyhow!("installing the signal handlers: {e}"))?;
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .map_err(|e| anyhow!("installing the signal handlers: {e}"))?;
     }
     // The heartbeat thread: its own connection, the entries this machine
     // holds (running, or sent and not yet acknowledged).
@@ -110,7 +116,10 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
                 }
                 let Some(c) = q.as_mut() else { continue };
                 match c.heartbeat(&me, &entries) {
-                    Ok(mine) => held.lock().expect("heartbeat list").retain(|e| mine.contains(e) || !entries.contains(e)),
+                    Ok(mine) => held
+                        .lock()
+                        .expect("heartbeat list")
+                        .retain(|e| mine.contains(e) || !entries.contains(e)),
                     Err(_) => q = None,
                 }
             }
@@ -133,7 +142,9 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
             }
         }
         let mut batch: Vec<Delivery> = Vec::new();
-        for d in retry(&mut q, &stop, "reclaiming idle units", |q| q.reclaim(&me, reclaim_ms, n))? {
+        for d in retry(&mut q, &stop, "reclaiming idle units", |q| {
+            q.reclaim(&me, reclaim_ms, n)
+        })? {
             if d.deliveries > p.max_deliveries as usize {
                 eprintln!(
                     "capfarm worker {me}: unit {} (config {}, trial {}) was delivered {} times: dead-lettered",
@@ -150,13 +161,18 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
         }
         if batch.len() < n {
             let want = n - batch.len();
-            batch.extend(retry(&mut q, &stop, "reading units", |q| q.read_new(&me, want, p.block_ms))?);
+            batch.extend(retry(&mut q, &stop, "reading units", |q| {
+                q.read_new(&me, want, p.block_ms)
+            })?);
         }
         if batch.is_empty() {
             continue;
         }
-        held.lock().expect("heartbeat list").extend(batch.iter().map(|d| d.entry.clone()));
-        let by_unit: HashMap<u64, Delivery> = batch.iter().map(|d| (d.unit.unit, d.clone())).collect();
+        held.lock()
+            .expect("heartbeat list")
+            .extend(batch.iter().map(|d| d.entry.clone()));
+        let by_unit: HashMap<u64, Delivery> =
+            batch.iter().map(|d| (d.unit.unit, d.clone())).collect();
         let msgs = batch.iter().map(|d| cluster_farm::msg(&d.unit)).collect();
         let summary = pool.run(msgs, &tx, &stop).map_err(|e| anyhow!(e))?;
         for ev in rx.try_iter() {
@@ -164,12 +180,16 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
                 PoolEvent::Done(u, r) => {
                     let d = &by_unit[&u.unit];
                     let payload = cluster_farm::payload(r);
-                    retry(&mut q, &stop, "sending a result", |q| q.send_result(&me, d, Ok(&payload)))?;
+                    retry(&mut q, &stop, "sending a result", |q| {
+                        q.send_result(&me, d, Ok(&payload))
+                    })?;
                     done += 1;
                 }
                 PoolEvent::Failed(u, msg) => {
                     let d = &by_unit[&u.unit];
-                    retry(&mut q, &stop, "sending a failure", |q| q.send_result(&me, d, Err(msg)))?;
+                    retry(&mut q, &stop, "sending a failure", |q| {
+                        q.send_result(&me, d, Err(msg))
+                    })?;
                 }
                 PoolEvent::WorkerDied { .. } => {
                     eprintln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());

@@ -74,13 +74,19 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
         started_unix: capfarm_cluster::sweep_dir::now_unix(),
     })
     .map_err(|e| anyhow!("{e}"))?;
-    let grid = cluster_farm::grid_of(&dir.join("manifest.json"), &m.grid_toml, &m.configs_dir, &m.grid_hash)?;
+    let grid = cluster_farm::grid_of(
+        &dir.join("manifest.json"),
+        &m.grid_toml,
+        &m.configs_dir,
+        &m.grid_hash,
+    )?;
     capfarm_worker::init_warnings();
     let mut pool = cluster_farm::start(&grid, &m.store, m.chunks, workers.min(todo.len()))?;
     let stop = Arc::new(AtomicBool::new(false));
     // scancel and a requeue send SIGTERM: finished units are kept.
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing the signal handlers")?;
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing the signal handlers")?;
     }
     let (tx, rx) = crossbeam_channel::bounded::<PoolEvent>(256);
     let tag = format!("{}-r{}", env.job, env.restart);

@@ -113,7 +113,11 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
             store,
             out: out.clone(),
             units_per_task: per,
-            chunks: capfarm_results::ChunkLayout::new(grid.deploy.episodes, grid.capabilities.len(), 6),
+            chunks: capfarm_results::ChunkLayout::new(
+                grid.deploy.episodes,
+                grid.capabilities.len(),
+                6,
+            ),
             units,
         };
         let tasks: Vec<usize> = (0..m.tasks()).collect();
@@ -158,7 +162,11 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
         grid.name,
         m.store.display(),
         started.elapsed().as_secs_f64(),
-        if existed { "; the results file existed: only its missing units are submitted" } else { "" }
+        if existed {
+            "; the results file existed: only its missing units are submitted"
+        } else {
+            ""
+        }
     );
     dir.create().map_err(|e| anyhow!("{e}"))?;
     dir.save_manifest(&m).map_err(|e| anyhow!("{e}"))?;
@@ -209,7 +217,11 @@ fn submit_missing(
             out.display(),
             c.done + c.finished,
             c.total,
-            if c.finished > 0 { " (`capfarm collect` merges the rest)" } else { "" }
+            if c.finished > 0 {
+                " (`capfarm collect` merges the rest)"
+            } else {
+                ""
+            }
         );
         return Ok(());
     }
@@ -238,16 +250,25 @@ fn submit_tasks(
         cpus_per_task: o.cpus_per_task as usize,
         array_parallelism: o.array_parallelism,
     };
-    let max = if o.dry_run { 1001 } else { slurm::max_array_size() };
+    let max = if o.dry_run {
+        1001
+    } else {
+        slurm::max_array_size()
+    };
     for (offset, idx) in slurm::split_jobs(tasks, max) {
         let array = slurm::array_spec(&idx);
         let script = slurm::script(&exe, dir.root(), offset, &array, &so);
         if o.dry_run {
             let extra: Vec<String> = o.sbatch.iter().map(|s| slurm::shell_quote(s)).collect();
-            println!("# sbatch --parsable {} <<'EOF'\n{script}EOF", extra.join(" "));
+            println!(
+                "# sbatch --parsable {} <<'EOF'\n{script}EOF",
+                extra.join(" ")
+            );
             continue;
         }
-        let path = dir.root().join(format!("job-{kind}-{offset}-{}.sh", std::process::id()));
+        let path = dir
+            .root()
+            .join(format!("job-{kind}-{offset}-{}.sh", std::process::id()));
         capfarm_cluster::sweep_dir::write_atomic(&path, script.as_bytes())
             .map_err(|e| anyhow!("{e}"))?;
         let job = slurm::sbatch(&path, &o.sbatch).map_err(|e| anyhow!("{e}"))?;
@@ -297,7 +318,9 @@ fn wait(out: &Path, dir: &SweepDir, m: &Manifest, p: &ClusterParams) -> Result<(
                 out.display(),
                 c.total,
                 started.elapsed().as_secs_f64(),
-                first.map(|f| format!(", first result merged after {f:.1} s")).unwrap_or_default()
+                first
+                    .map(|f| format!(", first result merged after {f:.1} s"))
+                    .unwrap_or_default()
             );
             return Ok(());
         }
