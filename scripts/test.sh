@@ -7,6 +7,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh --test
+# slurm-wlm + munge for the cluster tests (apt, only when missing; the tests
+# start and stop their own 2-node cluster: scripts/slurm-test-cluster.sh).
+bash scripts/slurm-test-cluster.sh install
 # libtorch (≈ 8 min and 5.4 GB the first time; docs/dqn.md). One cargo
 # command with one feature set, so torch-sys builds once.
 # The torch venv's python goes first on PATH; the Zarr-interoperability

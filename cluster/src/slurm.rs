@@ -140,21 +140,63 @@ fn run(cmd: &mut Command, what: &str) -> Result<String> {
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
 }
 
-/// The cluster's MaxArraySize (`scontrol show config`); 1001, Slurm's
-/// default, when it cannot be read.
-pub fn max_array_size() -> usize {
-    run(
-        Command::new("scontrol").args(["show", "config"]),
-        "scontrol show config",
-    )
-    .ok()
-    .and_then(|t| {
-        t.lines()
-            .find(|l| l.trim_start().starts_with("MaxArraySize"))
-            .and_then(|l| l.split('=').nth(1))
-            .and_then(|v| v.trim().parse().ok())
-    })
-    .unwrap_or(1001)
+/// Checks that Slurm can be asked (its configuration exists, `scontrol`
+/// answers within 20 s) and returns the cluster's MaxArraySize (1001,
+/// Slurm's default, when the configuration does not say). Called before
+/// anything is written.
+pub fn probe() -> Result<usize> {
+    if let Some(conf) = std::env::var_os("SLURM_CONF") {
+        if !Path::new(&conf).exists() {
+            return Err(ClusterError::Slurm(format!(
+                "SLURM_CONF={}: no such file; point it at the cluster's slurm.conf (or unset it)",
+                Path::new(&conf).display()
+            )));
+        }
+    }
+    let mut child = Command::new("scontrol")
+        .args(["show", "config"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .map_err(|e| {
+            ClusterError::Slurm(format!(
+                "cannot run `scontrol`: {e}; is Slurm installed and on PATH (submit from a login node)?"
+            ))
+        })?;
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    loop {
+        match child.try_wait() {
+            Ok(Some(_)) => break,
+            Ok(None) if std::time::Instant::now() < deadline => {
+                std::thread::sleep(std::time::Duration::from_millis(50))
+            }
+            _ => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(ClusterError::Slurm(
+                    "`scontrol show config` did not answer in 20 s; is slurmctld reachable from here?".into(),
+                ));
+            }
+        }
+    }
+    let out = child
+        .wait_with_output()
+        .map_err(|e| ClusterError::Slurm(format!("scontrol: {e}")))?;
+    if !out.status.success() {
+        return Err(ClusterError::Slurm(format!(
+            "`scontrol show config` failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+                .trim()
+                .replace('\n', " ")
+        )));
+    }
+    Ok(String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .find(|l| l.trim_start().starts_with("MaxArraySize"))
+        .and_then(|l| l.split('=').nth(1))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(1001))
 }
 
 /// Submits `script` (a file) with extra sbatch options; returns the job id.

@@ -476,3 +476,42 @@ fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
         "the resumed tasks ran other units than the missing ones"
     );
 }
+
+// ---- bad input: one line, nothing written (no cluster needed) -------------
+
+#[test]
+fn cluster_commands_refuse_bad_input_in_one_line() {
+    let dir = scratch("cluster-bad-input");
+    let nothing = dir.join("none.h5");
+    let o = run(capfarm().arg("collect").arg(&nothing));
+    assert_one_line_error(&o, "no sweep directory");
+    let o = run(capfarm().arg("status").arg(&nothing));
+    assert_one_line_error(&o, "capfarm submit");
+    let o = run(capfarm()
+        .args(["worker", "--slurm-task"])
+        .arg(&dir)
+        .env_remove("SLURM_ARRAY_TASK_ID"));
+    assert_one_line_error(&o, "SLURM_ARRAY_TASK_ID is not set");
+    // An unreachable queue: one line, no results file.
+    let out = dir.join("q.h5");
+    let o = run(capfarm()
+        .args(["sweep", GRID, "--quiet"])
+        .args(SETS)
+        .args(["--queue", "redis://127.0.0.1:1/0", "--out"])
+        .arg(&out)
+        .arg("--store")
+        .arg(dir.join("s.zarr")));
+    assert_one_line_error(&o, "redis://127.0.0.1:1/0");
+    assert!(!out.exists(), "a results file was written");
+    // No Slurm to ask: one line, before anything is written.
+    let o = run(capfarm()
+        .args(["submit", GRID, "--slurm"])
+        .args(SETS)
+        .arg("--out")
+        .arg(dir.join("s.h5"))
+        .arg("--store")
+        .arg(dir.join("s.zarr"))
+        .env("SLURM_CONF", dir.join("no-such-slurm.conf")));
+    assert_one_line_error(&o, "SLURM_CONF=");
+    assert!(!dir.join("s.h5").exists(), "a results file was written");
+}

@@ -121,8 +121,18 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
             units,
         };
         let tasks: Vec<usize> = (0..m.tasks()).collect();
-        return submit_tasks(&dir, &m, &tasks, m.units.len(), &a.slurm_opts, "submit");
+        return submit_tasks(
+            &dir,
+            &m,
+            &tasks,
+            m.units.len(),
+            &a.slurm_opts,
+            "submit",
+            1001,
+        );
     }
+    // Slurm must answer before anything is written.
+    let max_array = slurm::probe().map_err(|e| anyhow!("{e}"))?;
     super::ensure_parent(&out)?;
     let existed = out.exists();
     let rstore = ResultsStore::open(&out, &super::sweep::header(&grid), false)
@@ -157,7 +167,7 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     };
     let started = Instant::now();
     cluster_farm::prepare_stages(&grid, &m.store)?;
-    eprintln!(
+    println!(
         "capfarm submit {}: stages ready in {} ({:.1} s){}",
         grid.name,
         m.store.display(),
@@ -170,7 +180,7 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     );
     dir.create().map_err(|e| anyhow!("{e}"))?;
     dir.save_manifest(&m).map_err(|e| anyhow!("{e}"))?;
-    submit_missing(&out, &dir, &m, &a.slurm_opts, &params, "submit")
+    submit_missing(&out, &dir, &m, &a.slurm_opts, &params, "submit", max_array)
 }
 
 /// Runs `capfarm resume OUT.h5 --slurm`.
@@ -182,13 +192,18 @@ pub fn resume(out: &Path, configs: &Path, a: &SlurmResumeArgs) -> Result<()> {
     } else {
         &m.configs_dir
     })?;
+    let max_array = if a.opts.dry_run {
+        1001
+    } else {
+        slurm::probe().map_err(|e| anyhow!("{e}"))?
+    };
     if !a.opts.dry_run {
         // Whatever finished is merged first: only the rest is submitted.
         let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
         spool.clean_tmp().map_err(|e| anyhow!("{e}"))?;
         merge(&out, &m, &spool)?;
     }
-    submit_missing(&out, &dir, &m, &a.opts, &params, "resume")
+    submit_missing(&out, &dir, &m, &a.opts, &params, "resume", max_array)
 }
 
 fn submit_missing(
@@ -198,6 +213,7 @@ fn submit_missing(
     o: &SlurmOptions,
     params: &ClusterParams,
     kind: &str,
+    max_array: usize,
 ) -> Result<()> {
     let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
     let c = counts(out, m, &spool)?;
@@ -225,7 +241,7 @@ fn submit_missing(
         );
         return Ok(());
     }
-    let jobs = submit_tasks(dir, m, &tasks, missing.len(), o, kind);
+    let jobs = submit_tasks(dir, m, &tasks, missing.len(), o, kind, max_array);
     jobs?;
     if o.wait && !o.dry_run {
         wait(out, dir, m, params)?;
@@ -240,6 +256,7 @@ fn submit_tasks(
     missing: usize,
     o: &SlurmOptions,
     kind: &str,
+    max_array: usize,
 ) -> Result<()> {
     let exe = std::env::current_exe()
         .map_err(|e| anyhow!("cannot find the capfarm executable for the array tasks: {e}"))?;
@@ -250,12 +267,7 @@ fn submit_tasks(
         cpus_per_task: o.cpus_per_task as usize,
         array_parallelism: o.array_parallelism,
     };
-    let max = if o.dry_run {
-        1001
-    } else {
-        slurm::max_array_size()
-    };
-    for (offset, idx) in slurm::split_jobs(tasks, max) {
+    for (offset, idx) in slurm::split_jobs(tasks, max_array) {
         let array = slurm::array_spec(&idx);
         let script = slurm::script(&exe, dir.root(), offset, &array, &so);
         if o.dry_run {
