@@ -1,0 +1,126 @@
+//! The Redis Streams protocol of pull mode against a real redis-server
+//! (started and stopped here, by pid, on a free loopback port): heartbeats
+//! (XCLAIM … JUSTID) keep a long unit from being reclaimed and count no
+//! delivery; a unit whose worker went silent is reclaimed (XAUTOCLAIM) with
+//! its delivery counted; acknowledged units leave the pending list; dead
+//! letters are listed.
+
+use capfarm_cluster::params::QueueParams;
+use capfarm_cluster::queue::Queue;
+use capfarm_cluster::UnitId;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+struct Redis(Child, u16);
+
+impl Redis {
+    fn start() -> Redis {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let child = Command::new("redis-server")
+            .args(["--port", &port.to_string(), "--bind", "127.0.0.1"])
+            .args(["--save", "", "--appendonly", "no"])
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("redis-server runs (scripts/setup.sh installs it)");
+        let r = Redis(child, port);
+        for _ in 0..100 {
+            if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
+                return r;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        panic!("redis-server did not come up");
+    }
+    fn url(&self) -> String {
+        format!("redis://127.0.0.1:{}/0", self.1)
+    }
+}
+
+impl Drop for Redis {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn params() -> QueueParams {
+    QueueParams {
+        heartbeat_secs: 0.2,
+        reclaim_heartbeats: 3,
+        max_deliveries: 2,
+        block_ms: 50,
+    }
+}
+
+#[test]
+fn heartbeats_keep_units_reclaim_takes_silent_ones_and_acks_end_them() {
+    let redis = Redis::start();
+    let io = Duration::from_secs(5);
+    let mut coord = Queue::connect(&redis.url(), io).unwrap();
+    coord.create("t", b"{}", &[1.0, 2.5], &params()).unwrap();
+    let units: Vec<UnitId> = (0..2)
+        .map(|u| UnitId {
+            unit: u,
+            config: u as u32,
+            trial: 0,
+            seed: 100 + u,
+        })
+        .collect();
+    coord.publish(&units).unwrap();
+
+    let mut a = Queue::connect(&redis.url(), io).unwrap();
+    let att = a.attach(Duration::from_secs(5)).unwrap();
+    assert_eq!(att.tables, vec![1.0, 2.5]);
+    assert_eq!(att.params, params());
+    let mut b = Queue::connect(&redis.url(), io).unwrap();
+    b.attach(Duration::from_secs(5)).unwrap();
+
+    let got = a.read_new("a", 2, 50).unwrap();
+    assert_eq!(got.len(), 2);
+    assert_eq!(got[0].unit, units[0]);
+    let entries: Vec<String> = got.iter().map(|d| d.entry.clone()).collect();
+    // A long unit: A heartbeats both for longer than the reclaim idle time
+    // (0.6 s); B may reclaim none of them.
+    for _ in 0..6 {
+        std::thread::sleep(Duration::from_millis(200));
+        assert_eq!(a.heartbeat("a", &entries).unwrap(), entries);
+        assert!(
+            b.reclaim("b", 600, 10).unwrap().is_empty(),
+            "a heartbeated unit was reclaimed"
+        );
+    }
+    // A finishes unit 0 (the coordinator acknowledges it) and goes silent
+    // on unit 1: B reclaims unit 1 alone, as its second delivery (the
+    // heartbeats counted none).
+    a.send_result("a", &got[0], Ok(b"result-0")).unwrap();
+    let results = coord.read_results("0", 10, 50).unwrap();
+    assert_eq!(results.len(), 1);
+    assert_eq!(results[0].outcome, Ok(b"result-0".to_vec()));
+    assert_eq!(results[0].unit, units[0]);
+    coord.ack(&results).unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    let re = b.reclaim("b", 600, 10).unwrap();
+    assert_eq!(re.len(), 1, "{re:?}");
+    assert_eq!((re[0].unit, re[0].deliveries), (units[1], 2));
+    // A's heartbeat now finds the unit is B's: A stops claiming it.
+    assert!(a.heartbeat("a", &entries).unwrap().is_empty());
+    // Silent again: the third delivery exceeds max_deliveries = 2; the
+    // worker dead-letters it, and the coordinator lists it.
+    std::thread::sleep(Duration::from_millis(700));
+    let again = a.reclaim("a", 600, 10).unwrap();
+    assert_eq!(again[0].deliveries, 3);
+    a.dead_letter(&again[0]).unwrap();
+    let dead = coord.dead("0").unwrap();
+    assert_eq!(dead.len(), 1);
+    assert_eq!(dead[0].1, units[1]);
+    assert!(
+        a.reclaim("a", 0, 10).unwrap().is_empty(),
+        "a dead letter stays pending"
+    );
+    coord.finish().unwrap();
+    assert!(a.is_done().unwrap());
+}
