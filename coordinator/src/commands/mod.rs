@@ -1,16 +1,23 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_cluster;
 #[cfg(feature = "dqn")]
 pub mod bench_dqn;
 pub mod bench_farm;
 pub mod bench_plan_cache;
 pub mod bench_soak;
+pub mod cluster_farm;
+pub mod collect;
 pub mod config;
 pub mod dry_run;
 pub mod grid;
 pub mod progress;
 pub mod provenance;
+pub mod queue_sweep;
+pub mod queue_worker;
+pub mod slurm_task;
+pub mod submit;
 pub mod sweep;
 pub mod sweep_checks;
 pub mod trial;

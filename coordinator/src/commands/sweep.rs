@@ -29,16 +29,16 @@ use std::time::{Duration, Instant};
 pub struct RunOptions {
     /// Worker processes (default: one per available core).
     #[arg(long)]
-    workers: Option<usize>,
+    pub(crate) workers: Option<usize>,
     /// The Zarr store of pre-trained tables.
     #[arg(long, default_value = "runs/policies.zarr")]
-    store: PathBuf,
+    pub(crate) store: PathBuf,
     /// No progress output.
     #[arg(long)]
-    quiet: bool,
+    pub(crate) quiet: bool,
     /// Seconds between checkpoints of the HDF5 file.
     #[arg(long, default_value_t = 30)]
-    checkpoint_secs: u64,
+    pub(crate) checkpoint_secs: u64,
     /// Where motion plans come from (tasks that plan): `off`, `memory`
     /// (in-process, per worker) or `redis://[user:password@]host:port/db`
     /// (in-process in front of Redis, shared by every worker). Never
@@ -62,6 +62,10 @@ pub struct SweepArgs {
     /// stage cache hits, estimated time) and write nothing.
     #[arg(long)]
     dry_run: bool,
+    /// Pull mode: publish the units on this Redis and let `capfarm worker
+    /// --queue URL` processes on any machines run them (docs/cluster.md).
+    #[arg(long, value_name = "redis://host:port/db")]
+    queue: Option<String>,
     #[command(flatten)]
     run: RunOptions,
 }
@@ -77,6 +81,8 @@ pub struct ResumeArgs {
     configs: PathBuf,
     #[command(flatten)]
     run: RunOptions,
+    #[command(flatten)]
+    slurm: super::submit::SlurmResumeArgs,
 }
 
 /// Runs `capfarm sweep`.
@@ -90,12 +96,19 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         let workers = checks::workers(a.run.workers)?;
         return super::print(&super::dry_run::report(&grid, &out, &a.run.store, workers)?);
     }
+    if let Some(url) = &a.queue {
+        let configs = a.source.grid.parent().unwrap_or(Path::new("."));
+        return super::queue_sweep::run(&grid, &out, a.fresh, &a.run, url, configs);
+    }
     let prov = super::provenance::collect(&a.source.grid, &a.source.sets, &grid.resolved_toml)?;
     execute(&grid, &out, a.fresh, &a.run, Some(&prov))
 }
 
 /// Runs `capfarm resume`.
 pub fn resume(a: &ResumeArgs) -> Result<()> {
+    if a.slurm.slurm {
+        return super::submit::resume(&a.file, &a.configs, &a.slurm);
+    }
     let file = ResultsFile::open(&a.file).map_err(|e| anyhow!("{e}"))?;
     let header = file.header().clone();
     let prov = file.provenance().map_err(|e| anyhow!("{e}"))?;
@@ -118,7 +131,8 @@ pub fn resume(a: &ResumeArgs) -> Result<()> {
     execute(&grid, &a.file, false, &a.run, None)
 }
 
-fn header(grid: &Grid) -> SweepHeader {
+/// The results file's header of `grid`.
+pub(crate) fn header(grid: &Grid) -> SweepHeader {
     let n = grid.capabilities.len();
     SweepHeader {
         capfarm_version: env!("CARGO_PKG_VERSION").into(),
