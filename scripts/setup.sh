@@ -12,14 +12,18 @@ pkgs=(libhdf5-dev pkg-config redis-server)
 for pkg in "${pkgs[@]}"; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
+if ((${#need[@]})) && [[ "${CAPFARM_NO_INSTALL:-0}" == 1 ]]; then
+  echo "capfarm setup: missing Debian packages ${need[*]}; CAPFARM_NO_INSTALL=1, so not installing them (the build or the tests will fail without them)" >&2
+  need=()
+fi
 if ((${#need[@]})); then
   sudo=""; [[ $(id -u) -eq 0 ]] || sudo="sudo"
-  echo "capfarm setup: installing ${need[*]}" >&2
+  echo "capfarm setup: installing ${need[*]} with ${sudo:-root} apt-get (libhdf5-dev, pkg-config: the results file; redis-server: the shared plan cache; chromium: the HTML report test). Set CAPFARM_NO_INSTALL=1 to skip." >&2
   $sudo apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${need[@]}" >/dev/null
 fi
 if [[ "${1:-}" == "--test" ]]; then
-  if ! python3 -c 'import zarr, numpy; assert int(zarr.__version__.split(".")[0]) >= 3' 2>/dev/null; then
+  if [[ "${CAPFARM_NO_INSTALL:-0}" != 1 ]] && ! python3 -c 'import zarr, numpy; assert int(zarr.__version__.split(".")[0]) >= 3' 2>/dev/null; then
     echo "capfarm setup: installing Python zarr (v3) for the interoperability test" >&2
     python3 -m pip install -q 'zarr>=3' numpy
   fi
