@@ -8,6 +8,7 @@
 //! order of [`Env::capability_names`]. A capability *combination* `k` (the
 //! Label Powerset class of thesis §4.4) is such a mask, `0..2^n`.
 
+pub mod action_table;
 pub mod env;
 pub mod manipulation;
 pub mod navigation;

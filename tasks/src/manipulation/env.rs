@@ -75,35 +75,12 @@ impl ManipulationEnv {
     /// cover exactly the nine actions, names an unknown capability, or a
     /// number is out of range.
     pub fn new(params: ManipulationParams, cache: Arc<PlanCache>) -> Result<Self, String> {
-        for name in params.actions.keys() {
-            if !ACTION_NAMES.contains(&name.as_str()) {
-                return Err(format!(
-                    "task.actions: unknown action `{name}`; the manipulation actions are {}",
-                    ACTION_NAMES.join(", ")
-                ));
-            }
-        }
-        let mut required = [0u32; 9];
-        for (a, name) in ACTION_NAMES.iter().enumerate() {
-            let caps = params.actions.get(*name).ok_or_else(|| {
-                format!(
-                    "task.actions must list all 9 actions; `{name}` is missing (valid: {})",
-                    ACTION_NAMES.join(", ")
-                )
-            })?;
-            for c in caps {
-                let bit = CAPABILITY_NAMES
-                    .iter()
-                    .position(|n| n == c)
-                    .ok_or_else(|| {
-                        format!(
-                            "task.actions.{name}: unknown capability `{c}` (valid: {})",
-                            CAPABILITY_NAMES.join(", ")
-                        )
-                    })?;
-                required[a] |= 1 << bit;
-            }
-        }
+        let required = crate::action_table::required_capabilities(
+            "manipulation",
+            &params.actions,
+            &ACTION_NAMES,
+            &CAPABILITY_NAMES,
+        )?;
         if params.max_empty_slots as usize > SLOTS {
             return Err(format!(
                 "task.max_empty_slots = {} exceeds the {SLOTS} slots",

@@ -79,35 +79,12 @@ impl NavigationEnv {
         params: NavigationParams,
     ) -> Result<Self, String> {
         let map: Arc<NavigationMap> = map.into();
-        let mut required = [0u32; 9];
-        for name in params.actions.keys() {
-            if !ACTION_NAMES.contains(&name.as_str()) {
-                return Err(format!(
-                    "task.actions: unknown action `{name}`; the navigation actions are {}",
-                    ACTION_NAMES.join(", ")
-                ));
-            }
-        }
-        for (a, name) in ACTION_NAMES.iter().enumerate() {
-            let caps = params.actions.get(*name).ok_or_else(|| {
-                format!(
-                    "task.actions must list all 9 actions; `{name}` is missing (valid: {})",
-                    ACTION_NAMES.join(", ")
-                )
-            })?;
-            for c in caps {
-                let bit = CAPABILITY_NAMES
-                    .iter()
-                    .position(|n| n == c)
-                    .ok_or_else(|| {
-                        format!(
-                            "task.actions.{name}: unknown capability `{c}` (valid: {})",
-                            CAPABILITY_NAMES.join(", ")
-                        )
-                    })?;
-                required[a] |= 1 << bit;
-            }
-        }
+        let required = crate::action_table::required_capabilities(
+            "navigation",
+            &params.actions,
+            &ACTION_NAMES,
+            &CAPABILITY_NAMES,
+        )?;
         if params.close_below >= params.far_above
             || params.close_below.is_nan()
             || params.far_above.is_nan()

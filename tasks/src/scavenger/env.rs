@@ -117,35 +117,12 @@ impl ScavengerEnv {
     /// probability outside [0, 1], or a placement that is not one
     /// non-negative weight per room with a positive sum.
     pub fn new(params: ScavengerParams) -> Result<Self, String> {
-        let mut required = [0u32; 6];
-        for name in params.actions.keys() {
-            if !ACTION_NAMES.contains(&name.as_str()) {
-                return Err(format!(
-                    "task.actions: unknown action `{name}`; the scavenger actions are {}",
-                    ACTION_NAMES.join(", ")
-                ));
-            }
-        }
-        for (a, name) in ACTION_NAMES.iter().enumerate() {
-            let caps = params.actions.get(*name).ok_or_else(|| {
-                format!(
-                    "task.actions must list all 6 actions; `{name}` is missing (valid: {})",
-                    ACTION_NAMES.join(", ")
-                )
-            })?;
-            for c in caps {
-                let bit = CAPABILITY_NAMES
-                    .iter()
-                    .position(|n| n == c)
-                    .ok_or_else(|| {
-                        format!(
-                            "task.actions.{name}: unknown capability `{c}` (valid: {})",
-                            CAPABILITY_NAMES.join(", ")
-                        )
-                    })?;
-                required[a] |= 1 << bit;
-            }
-        }
+        let required = crate::action_table::required_capabilities(
+            "scavenger",
+            &params.actions,
+            &ACTION_NAMES,
+            &CAPABILITY_NAMES,
+        )?;
         for (name, v) in [
             ("slow_walk_prob", params.slow_walk_prob),
             ("enter_miss_prob", params.enter_miss_prob),
