@@ -10,7 +10,7 @@
 //! tend to run episodes to their step limit, so the deployment figure
 //! leans high.
 
-use crate::grid::{combination_name, value_text, Algo, Configuration, Grid};
+use crate::grid::{combination_name, value_text, Configuration, Grid};
 use crate::stages::{self, StageKeys};
 use anyhow::{anyhow, Result};
 use capfarm_method::pretrain::{fill_tables, pretrain_all, sample_all, SampleCounts};
@@ -221,7 +221,7 @@ fn stage_line(
         );
         return Ok(0.0);
     };
-    let Algo::Q { pretrain, sampling } = &part.algo else {
+    let Some((pretrain, sampling)) = part.algo.tabular() else {
         unreachable!("a tabular grid has stage keys")
     };
     let has = |kind: &str, key: &str| known.contains(&(kind.to_string(), key.to_string()));
