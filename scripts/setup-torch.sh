@@ -19,12 +19,14 @@ set -euo pipefail
 venv="${CAPFARM_TORCH_VENV:-/opt/capfarm-torch}"
 version="2.15.0"
 py="$venv/bin/python"
-if ! "$py" -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '$version')" 2>/dev/null; then
+if [[ "${CAPFARM_NO_INSTALL:-0}" == 1 ]] && ! "$py" -c "import torch" 2>/dev/null; then
+  echo "capfarm setup-torch: no torch $version in $venv; CAPFARM_NO_INSTALL=1, so not installing it (the DQN crate will not build)" >&2
+elif ! "$py" -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '$version')" 2>/dev/null; then
   if [[ ! -x "$py" ]]; then
     command -v python3 >/dev/null || { echo "capfarm setup-torch: python3 not found; install Debian's python3 and python3-venv" >&2; exit 1; }
     if ! python3 -c 'import ensurepip' 2>/dev/null; then
       sudo=""; [[ $(id -u) -eq 0 ]] || sudo="sudo"
-      echo "capfarm setup-torch: installing python3-venv" >&2
+      echo "capfarm setup-torch: installing python3-venv with ${sudo:-root} apt-get (for the torch venv). Set CAPFARM_NO_INSTALL=1 to skip." >&2
       $sudo apt-get update -qq
       DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq python3-venv >/dev/null
     fi

@@ -32,9 +32,13 @@ install() {
   for pkg in slurm-wlm munge; do
     dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
   done
+  if ((${#need[@]})) && [[ "${CAPFARM_NO_INSTALL:-0}" == 1 ]]; then
+    echo "capfarm setup: missing ${need[*]} (the cluster tests' Slurm); CAPFARM_NO_INSTALL=1, so not installing them" >&2
+    return 0
+  fi
   if ((${#need[@]})); then
     local sudo=""; [[ $(id -u) -eq 0 ]] || sudo="sudo"
-    echo "capfarm setup: installing ${need[*]}" >&2
+    echo "capfarm setup: installing ${need[*]} with ${sudo:-root} apt-get (a local Slurm cluster for the cluster tests). Set CAPFARM_NO_INSTALL=1 to skip." >&2
     $sudo apt-get update -qq
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null
   fi
