@@ -2,7 +2,7 @@
 //! `Y` (capabilities whose belief is at least the threshold) and the true
 //! set `Z`, both as bit masks over `n` capabilities.
 //!
-//! **Choice** (SPEC §2): the thesis prints the denominators of Precision and
+//! **Choice** (docs/method.md): the thesis prints the denominators of Precision and
 //! Recall swapped; the standard ones are used, and every 0/0 is 1
 //! (scikit-learn's `average='samples'`, `zero_division=1`).
 
