@@ -1,4 +1,4 @@
-//! Past one machine (issue 14, docs/cluster.md): what the Slurm job-array
+//! Past one machine (docs/cluster.md): what the Slurm job-array
 //! path and the Redis Streams pull mode need besides the local farm.
 //!
 //! * [`sweep_dir`]: the sweep directory on the shared filesystem (unit

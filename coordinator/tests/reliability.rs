@@ -1,4 +1,4 @@
-//! The failures of the attack campaign of issue 12, each with the real
+//! The failures of the attack campaign in docs/reliability.md, each with the real
 //! binary, real worker processes, real Redis and real tmpfs mounts (in a
 //! private mount namespace, `unshare -m`, as root): bad parameters, a
 //! poisoned Redis, a stopped worker, too many workers, `--fresh`, the

@@ -253,7 +253,7 @@ pub fn linear(start: f64, end: f64, n: usize, episodes: usize) -> f64 {
     start + (end - start) * (n as f64 / (episodes - 1) as f64)
 }
 
-// Declared valid ranges (issue 12, item 3), checked when a grid is loaded.
+// Declared valid ranges (docs/reliability.md), checked when a grid is loaded.
 // Each `validate` names the first value out of range, prefixed with its
 // section, in one line.
 use capfarm_tasks::ranges::{check, check_int, Range};

@@ -20,7 +20,7 @@ fn password_span(url: &str) -> Option<(usize, usize)> {
     let auth_start = url.find("://")? + 3;
     let rest = &url[auth_start..];
     // The user information ends at the last `@`: a password may hold `/`,
-    // `?`, `#` or `@` (issue 12, item 8); a host, port and database never
+    // `?`, `#` or `@` (docs/reliability.md); a host, port and database never
     // hold `@`.
     let at = rest.rfind('@')?;
     let colon = rest[..at].find(':')?;

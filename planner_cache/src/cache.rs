@@ -233,7 +233,7 @@ impl PlanCache {
 /// answers for `q`: decoded, then compared with [`compute`]`(q)`. A value
 /// from outside is never trusted: a well-formed but incomplete list (one
 /// plan of several, or none) would change which move the seeded RNG picks,
-/// so checking each plan alone is not enough (issue 12, item 1). Every
+/// so checking each plan alone is not enough (docs/reliability.md). Every
 /// Redis value is checked once per process, on its first use; afterwards
 /// it lives in the in-process tier, so stages (coordinator) and units
 /// (workers) only ever see verified candidates. Cost: one planning

@@ -497,7 +497,7 @@ impl PolicyStore {
     /// Removes `.tmp-zarr.json-<pid>-…` files that a killed process left
     /// (in the root and the kind directories, where `zarr.json` files are
     /// written): only those whose writer `pid` no longer runs, so another
-    /// live saver's file is never touched (issue 12, item 11).
+    /// live saver's file is never touched (docs/reliability.md).
     fn remove_dead_tmp_json(&self) {
         let mut dirs = vec![self.root.clone()];
         if let Ok(rd) = fs::read_dir(&self.root) {

@@ -1,5 +1,5 @@
 //! Declared valid ranges of parameters, checked when a grid is loaded
-//! (issue 12, item 3): every check returns one line naming the parameter,
+//! (docs/reliability.md): every check returns one line naming the parameter,
 //! the value and what would be valid. Used by the tasks' and the method's
 //! parameter structs (`validate`).
 

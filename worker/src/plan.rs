@@ -169,7 +169,7 @@ impl PlanCacheChoice {
 }
 
 /// The environment variable that carries the Redis password from the
-/// coordinator to its worker processes (issue 12, item 8).
+/// coordinator to its worker processes (docs/reliability.md).
 pub const PASSWORD_ENV: &str = "CAPFARM_REDIS_PASSWORD";
 
 /// What the coordinator publishes in the table segment's header: the plan

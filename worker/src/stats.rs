@@ -91,7 +91,7 @@ impl StatsDir {
 }
 
 /// Removes the statistics directories of coordinators that no longer run
-/// (a SIGKILLed sweep cannot remove its own; issue 12, item 11).
+/// (a SIGKILLed sweep cannot remove its own; docs/reliability.md).
 fn remove_dead(base: &Path) {
     let Ok(rd) = std::fs::read_dir(base) else {
         return;

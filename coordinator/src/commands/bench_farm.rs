@@ -1,4 +1,4 @@
-//! `capfarm bench farm`: the farm's benchmarks (issue 3). Each part runs
+//! `capfarm bench farm`: the farm's benchmarks (README, Performance). Each part runs
 //! real `capfarm sweep` child processes of this executable, with their
 //! results files and Zarr stores in a temporary directory under
 //! `runs/bench/` that is removed afterwards, and prints what it measured.

@@ -3,7 +3,7 @@
 //! (pre-training and sampling included: every few kills start from an
 //! empty stage store; checkpoints every second) and resumed each time by
 //! re-running the command; at the end the results must equal the
-//! reference bit for bit. Real processes, real files (issue 12).
+//! reference bit for bit. Real processes, real files (docs/reliability.md).
 
 use crate::out::outln;
 use anyhow::{anyhow, bail, Context, Result};

@@ -298,7 +298,7 @@ fn execute(
     }
 
     let stats_dir = stats::StatsDir::create().map_err(|e| anyhow!(e))?;
-    // The password never enters shared memory (issue 12, item 8).
+    // The password never enters shared memory (docs/reliability.md).
     let (workers_cache, password) = o.plan_cache.without_password();
     let specs: Vec<_> = grid.configs.iter().map(|c| grid.spec(c)).collect();
     let unit_of = |(c, t): (usize, usize)| UnitMsg {
@@ -507,8 +507,8 @@ fn execute(
 }
 
 /// Refuses, before anything is allocated, a grid whose bookkeeping and
-/// per-worker series would not fit in the available memory (issue 12,
-/// item 7: `trials = 1000000000` used to abort on allocation).
+/// per-worker series would not fit in the available memory
+/// (docs/reliability.md: `trials = 1000000000` used to abort on allocation).
 fn check_memory(grid: &Grid, workers: usize) -> Result<()> {
     let units = (grid.configs.len() as u64).saturating_mul(grid.trials as u64);
     // A pending entry, a unit message and the done flags: ~64 bytes.

@@ -1,5 +1,5 @@
 //! Checks a sweep makes before it writes anything, and the wording of the
-//! failures it can meet while writing (issue 12: items 2, 5, 7, 9, 10, 11).
+//! failures it can meet while writing (docs/reliability.md).
 
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 /// Most worker processes per available core: more only add start-up and
 /// scheduling overhead (each worker maps the tables and runs one unit at
 /// a time), and thousands of processes exhaust the machine before any unit
-/// runs (issue 12, item 5).
+/// runs (docs/reliability.md).
 pub const MAX_WORKERS_PER_CORE: usize = 4;
 
 /// The number of workers: `--workers N` (1 ..= 4 × cores) or one per core.
@@ -29,7 +29,7 @@ pub fn workers(opt: Option<usize>) -> Result<usize> {
 /// The file a sweep really writes: `out` with every symbolic link resolved
 /// (also a link to a file that does not exist yet), so that writing
 /// replaces the link's target, not the link, and the lock is the target's
-/// (issue 12, item 9).
+/// (docs/reliability.md).
 pub fn real_out(out: &Path) -> Result<PathBuf> {
     let mut path = out.to_path_buf();
     for _ in 0..40 {
@@ -64,7 +64,7 @@ pub fn real_out(out: &Path) -> Result<PathBuf> {
 
 /// `--fresh` replaces a results file of a *different* grid. On a file of
 /// this very grid it would throw away finished units: refused, with the
-/// ways out (issue 12, item 2).
+/// ways out (docs/reliability.md).
 pub fn check_fresh(out: &Path, grid_hash: &str, fresh: bool) -> Result<()> {
     if !fresh || !out.exists() {
         return Ok(());
@@ -93,7 +93,7 @@ pub fn check_fresh(out: &Path, grid_hash: &str, fresh: bool) -> Result<()> {
 
 /// The files a sweep creates for a new results file; removed again when
 /// the sweep fails before its workers start, so a corrected command is not
-/// refused as "another grid" (issue 12, item 7/11).
+/// refused as "another grid" (docs/reliability.md).
 pub struct NewFileGuard {
     paths: Vec<PathBuf>,
     armed: bool,
@@ -155,7 +155,7 @@ pub fn free_bytes(path: &Path) -> Option<u64> {
 const NEARLY_FULL: u64 = 64 << 20;
 
 /// A results-file error, worded for the user: a full disk says so and how
-/// to go on (issue 12, item 10); finished units stay in the journal.
+/// to go on (docs/reliability.md); finished units stay in the journal.
 pub fn store_error(e: impl std::fmt::Display, out: &Path) -> anyhow::Error {
     let msg = e.to_string();
     let full = msg.contains("No space left")
@@ -182,7 +182,7 @@ pub fn available_memory() -> Option<u64> {
 }
 
 /// Refuses a sweep whose memory needs exceed the available RAM, before
-/// anything is allocated (issue 12, item 7): `fixed` bytes (the table
+/// anything is allocated (docs/reliability.md): `fixed` bytes (the table
 /// block), `per_unit` bytes per unit (the coordinator's unit bookkeeping)
 /// and `per_worker` bytes per worker process (one unit's series).
 pub fn check_memory(

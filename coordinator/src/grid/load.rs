@@ -166,11 +166,19 @@ fn coerce(key: &str, old: &Value, new: Value) -> Result<Value> {
         (Value::Float(_), Value::Integer(i)) => Value::Float(i as f64),
         (o, n) if std::mem::discriminant(o) == std::mem::discriminant(&n) => n,
         (o, n) => bail!(
-            "--set {key}: expected a {}, got {} `{n}`",
-            o.type_str(),
+            "--set {key}: expected {}, got {} `{n}`",
+            with_article(o.type_str()),
             n.type_str()
         ),
     })
+}
+
+/// "an integer", "a string": TOML's type names with their article.
+fn with_article(kind: &str) -> String {
+    match kind.chars().next() {
+        Some('a' | 'e' | 'i' | 'o' | 'u') => format!("an {kind}"),
+        _ => format!("a {kind}"),
+    }
 }
 
 /// The up-to-three valid keys closest to `key` (Jaro–Winkler, `strsim`).
@@ -243,6 +251,6 @@ mod tests {
         let err = apply_overrides(&mut t, &["trials=many".into()])
             .unwrap_err()
             .to_string();
-        assert!(err.contains("expected a integer"), "{err}");
+        assert!(err.contains("expected an integer"), "{err}");
     }
 }

@@ -139,7 +139,7 @@ const SHM_FIXED: u64 = 2 << 20;
 
 /// Refuses to publish when `/dev/shm` cannot hold the tables and the
 /// channels: iceoryx2 maps its segments sparse, so a full tmpfs would kill
-/// the coordinator with SIGBUS on first touch (issue 12, item 6).
+/// the coordinator with SIGBUS on first touch (docs/reliability.md).
 fn check_shm_space(len: usize, header: usize, workers: usize) -> Result<(), String> {
     let need = (len as u64 * 4)
         .saturating_add(header as u64)
@@ -285,7 +285,7 @@ impl WorkerPool {
             s.shutdown();
         }
         // One deadline for all: shutting down is as quick for 64 workers
-        // as for one (issue 12, item 5).
+        // as for one (docs/reliability.md).
         let deadline = std::time::Instant::now() + grace;
         while std::time::Instant::now() < deadline {
             self.slots.retain_mut(|s| s.exited().is_none());

@@ -43,8 +43,9 @@ impl Slot {
             .process_group(0);
         // No worker outlives the coordinator, not even one still waiting
         // to attach (it does not watch the coordinator yet): the kernel
-        // kills it when the spawning thread's process dies (issue 12,
-        // item 5). The pool lives on one thread for its whole life.
+        // kills it when the spawning thread's process dies
+        // (docs/reliability.md). The pool lives on one thread for its
+        // whole life.
         let parent = std::process::id();
         // SAFETY: only async-signal-safe calls (prctl, getppid, _exit)
         // between fork and exec.
