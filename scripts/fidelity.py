@@ -32,10 +32,14 @@ class Report:
                 [self.capfarm, "report", self.path, "--by", by, "--bootstrap", "0", "--format", "csv"],
                 check=True, capture_output=True, text=True).stdout
             t = {}
+            # The tidy CSV (docs/reports.md): one row per group, metric and
+            # interval, the `--by` factors as columns of their own.
+            factors = by.split(",")
             for r in csv.DictReader(io.StringIO(out)):
-                if r["statistic"] == "mean" and r["interval"].isdigit():
+                if r["interval"].isdigit():
                     f = lambda x: float(x) if x not in ("", "NaN") else float("nan")
-                    t[(r["config"], r["metric"], int(r["interval"]))] = (f(r["mean"]), f(r["ci_low"]), f(r["ci_high"]))
+                    cfg = ",".join(f"{k}={r[k]}" for k in factors)
+                    t[(cfg, r["metric"], int(r["interval"]))] = (f(r["mean"]), f(r["ci_low"]), f(r["ci_high"]))
             self.cache[by] = t
         return self.cache[by]
 
