@@ -96,6 +96,18 @@ pub fn redact(url: &str) -> String {
     }
 }
 
+/// Appends a unit's fields to an `XADD` (read back by [`fields`]).
+fn unit_fields<'a>(c: &'a mut redis::Cmd, u: &UnitId) -> &'a mut redis::Cmd {
+    c.arg("unit")
+        .arg(u.unit)
+        .arg("config")
+        .arg(u.config)
+        .arg("trial")
+        .arg(u.trial)
+        .arg("seed")
+        .arg(u.seed)
+}
+
 fn fields(id: &StreamId) -> Option<UnitId> {
     Some(UnitId {
         unit: id.get("unit")?,
@@ -227,18 +239,9 @@ impl Queue {
         for chunk in units.chunks(1000) {
             let mut p = redis::pipe();
             for u in chunk {
-                p.cmd("XADD")
-                    .arg(&key)
-                    .arg("*")
-                    .arg("unit")
-                    .arg(u.unit)
-                    .arg("config")
-                    .arg(u.config)
-                    .arg("trial")
-                    .arg(u.trial)
-                    .arg("seed")
-                    .arg(u.seed)
-                    .ignore();
+                let mut c = redis::cmd("XADD");
+                unit_fields(c.arg(&key).arg("*"), u);
+                p.add_command(c).ignore();
             }
             p.query::<()>(&mut self.con).map_err(|e| self.err(e))?;
         }
@@ -496,16 +499,7 @@ impl Queue {
     ) -> Result<()> {
         let u = &d.unit;
         let mut c = redis::cmd("XADD");
-        c.arg(self.key("results"))
-            .arg("*")
-            .arg("unit")
-            .arg(u.unit)
-            .arg("config")
-            .arg(u.config)
-            .arg("trial")
-            .arg(u.trial)
-            .arg("seed")
-            .arg(u.seed)
+        unit_fields(c.arg(self.key("results")).arg("*"), u)
             .arg("entry")
             .arg(&d.entry)
             .arg("consumer")
@@ -522,17 +516,7 @@ impl Queue {
     pub fn dead_letter(&mut self, d: &Delivery) -> Result<()> {
         let u = &d.unit;
         self.q::<Value>(
-            redis::cmd("XADD")
-                .arg(self.key("dead"))
-                .arg("*")
-                .arg("unit")
-                .arg(u.unit)
-                .arg("config")
-                .arg(u.config)
-                .arg("trial")
-                .arg(u.trial)
-                .arg("seed")
-                .arg(u.seed)
+            unit_fields(redis::cmd("XADD").arg(self.key("dead")).arg("*"), u)
                 .arg("deliveries")
                 .arg(d.deliveries),
         )?;

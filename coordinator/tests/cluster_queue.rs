@@ -17,25 +17,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const GRID: &str = "configs/navigation_q.toml";
-
-/// 12 configurations × 2 trials = 24 units of about a second each.
-const SETS: &[&str] = &[
-    "--set",
-    "trials=2",
-    "--set",
-    "deploy.episodes=6000",
-    "--set",
-    "pretrain.episodes=3000",
-    "--set",
-    "sampling.episodes=300",
-    "--set",
-    "grid.estimators=[\"policy\"]",
-    "--set",
-    "grid.explorations=[\"rlc\"]",
-    "--set",
-    "expect_configs=12",
-];
+use common::{CLUSTER_GRID as GRID, CLUSTER_SETS as SETS};
 
 fn sh(script: &str) -> std::process::Output {
     Command::new("bash")

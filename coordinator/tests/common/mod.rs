@@ -83,3 +83,24 @@ pub fn children(pid: u32) -> Vec<u32> {
     }
     out
 }
+
+/// The grid of the cluster tests (Slurm and queue): 12 configurations × 2
+/// trials = 24 units of about a second each.
+pub const CLUSTER_GRID: &str = "configs/navigation_q.toml";
+/// Its overrides.
+pub const CLUSTER_SETS: &[&str] = &[
+    "--set",
+    "trials=2",
+    "--set",
+    "deploy.episodes=6000",
+    "--set",
+    "pretrain.episodes=3000",
+    "--set",
+    "sampling.episodes=300",
+    "--set",
+    "grid.estimators=[\"policy\"]",
+    "--set",
+    "grid.explorations=[\"rlc\"]",
+    "--set",
+    "expect_configs=12",
+];
