@@ -23,7 +23,7 @@ use crate::params::{DqnTrialSpec, NetShape};
 use crate::pretrain::{per_state, single_threaded};
 use capfarm_method::estimation::{binary_estimate, CapabilityEstimate};
 use capfarm_method::exploration::{choose_action, Decision, EnabledActions};
-use capfarm_method::metrics::label_metrics;
+use capfarm_method::metrics::EpisodeMetrics;
 use capfarm_method::seed::stream;
 use capfarm_method::{BeliefPolicy, TablesView, TrialOutput};
 use capfarm_tasks::Env;
@@ -72,7 +72,7 @@ pub fn run_trial<E: Env>(
     env.set_capabilities(spec.true_capabilities);
 
     let mut out = TrialOutput::default();
-    let mut per_episode = [const { Vec::new() }; 4];
+    let mut metrics = EpisodeMetrics::default();
     let mut episode_end = Vec::new();
     let mut c_est = binary_estimate(estimate.marginals(), p.belief, &p.thresholds, || {
         rng.random()
@@ -133,22 +133,10 @@ pub fn run_trial<E: Env>(
         episode_end.push(taken);
         let beliefs = estimate.marginals();
         out.beliefs.extend(beliefs.iter().map(|&b| b as f32));
-        let predicted =
-            binary_estimate(beliefs, BeliefPolicy::Deterministic, &p.thresholds, || 0.0);
-        let m = label_metrics(predicted, spec.true_capabilities, n_caps);
-        for (v, x) in per_episode
-            .iter_mut()
-            .zip([m.accuracy, m.precision, m.recall, m.hamming])
-        {
-            v.push(x);
-        }
+        metrics.record(beliefs, &p.thresholds, spec.true_capabilities);
     }
-    let [acc, prec, rec, ham] = per_episode;
-    let means = |v: &[f64]| interval_means_by_steps(v, &episode_end, p.steps, p.intervals);
-    out.accuracy = means(&acc);
-    out.precision = means(&prec);
-    out.recall = means(&rec);
-    out.hamming = means(&ham);
+    [out.accuracy, out.precision, out.recall, out.hamming] =
+        metrics.interval_means(|v| interval_means_by_steps(v, &episode_end, p.steps, p.intervals));
     out.estimator_updates = estimate.updates();
     out
 }

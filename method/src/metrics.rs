@@ -6,6 +6,9 @@
 //! Recall swapped; the standard ones are used, and every 0/0 is 1
 //! (scikit-learn's `average='samples'`, `zero_division=1`).
 
+use crate::estimation::binary_estimate;
+use crate::BeliefPolicy;
+
 /// The four metrics of one episode.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct LabelMetrics {
@@ -59,42 +62,68 @@ pub fn interval_means(values: &[f64], intervals: usize) -> Vec<f32> {
         .collect()
 }
 
+/// Eqs. (5.1)–(5.4) of every episode of a trial, in episode order, read
+/// from the beliefs at each episode's end: `Y` is the deterministic binary
+/// estimate (eq. 4.11 with the thresholds `d_i`), whatever belief policy the
+/// agent explores with.
+#[derive(Debug, Default)]
+pub struct EpisodeMetrics {
+    accuracy: Vec<f64>,
+    precision: Vec<f64>,
+    recall: Vec<f64>,
+    hamming: Vec<f64>,
+}
+
+impl EpisodeMetrics {
+    /// Records the episode that ended with `beliefs` (one per capability).
+    pub fn record(&mut self, beliefs: &[f64], thresholds: &[f64], truth: u32) {
+        let predicted = binary_estimate(beliefs, BeliefPolicy::Deterministic, thresholds, || 0.0);
+        let m = label_metrics(predicted, truth, beliefs.len());
+        self.accuracy.push(m.accuracy);
+        self.precision.push(m.precision);
+        self.recall.push(m.recall);
+        self.hamming.push(m.hamming);
+    }
+
+    /// Each metric's per-interval means, `[accuracy, precision, recall,
+    /// hamming]`, by the trial's interval rule `means` (episodes for
+    /// Q-learning, [`interval_means`]; steps for DQN).
+    pub fn interval_means(&self, means: impl Fn(&[f64]) -> Vec<f32>) -> [Vec<f32>; 4] {
+        [&self.accuracy, &self.precision, &self.recall, &self.hamming].map(|v| means(v))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn hand_cases() {
-        // Y = {c0}, Z = {c0, c1}.
-        let m = label_metrics(0b01, 0b11, 2);
-        assert_eq!(
-            (m.accuracy, m.precision, m.recall, m.hamming),
-            (0.5, 1.0, 0.5, 0.5)
-        );
-        // Y = {c1}, Z = {c0}: disjoint.
-        let m = label_metrics(0b10, 0b01, 2);
-        assert_eq!(
-            (m.accuracy, m.precision, m.recall, m.hamming),
-            (0.0, 0.0, 0.0, 1.0)
-        );
-        // Both empty: every 0/0 is 1.
-        let m = label_metrics(0, 0, 2);
-        assert_eq!(
-            (m.accuracy, m.precision, m.recall, m.hamming),
-            (1.0, 1.0, 1.0, 0.0)
-        );
-        // Y empty, Z = {c1}: precision 0/0 = 1, recall 0.
-        let m = label_metrics(0, 0b10, 2);
-        assert_eq!(
-            (m.accuracy, m.precision, m.recall, m.hamming),
-            (0.0, 1.0, 0.0, 0.5)
-        );
-        // Y = {c0,c1,c2}, Z = {c2, c3} over 4.
-        let m = label_metrics(0b0111, 0b1100, 4);
-        assert_eq!(
-            (m.accuracy, m.precision, m.recall, m.hamming),
-            (0.25, 1.0 / 3.0, 0.5, 0.75)
-        );
+        // (Y, Z, n) → (accuracy, precision, recall, hamming); every 0/0 is 1.
+        let cases = [
+            ((0b01, 0b11, 2), (0.5, 1.0, 0.5, 0.5)), // Y = {c0}, Z = {c0, c1}
+            ((0b10, 0b01, 2), (0.0, 0.0, 0.0, 1.0)), // disjoint
+            ((0, 0, 2), (1.0, 1.0, 1.0, 0.0)),       // both empty
+            ((0, 0b10, 2), (0.0, 1.0, 0.0, 0.5)),    // Y empty: precision 0/0
+            ((0b0111, 0b1100, 4), (0.25, 1.0 / 3.0, 0.5, 0.75)),
+        ];
+        for ((y, z, n), want) in cases {
+            let m = label_metrics(y, z, n);
+            assert_eq!(
+                (m.accuracy, m.precision, m.recall, m.hamming),
+                want,
+                "Y={y:b} Z={z:b}"
+            );
+        }
+    }
+
+    #[test]
+    fn episode_metrics_read_the_thresholds_and_keep_episode_order() {
+        let mut e = EpisodeMetrics::default();
+        e.record(&[0.9, 0.2], &[0.5, 0.5], 0b01); // Y = {c0} = Z
+        e.record(&[0.9, 0.6], &[0.5, 0.7], 0b11); // c1 below its own threshold
+        let firsts = e.interval_means(|v| vec![v[0] as f32, v[1] as f32]);
+        assert_eq!(firsts, [[1.0, 0.5], [1.0, 1.0], [1.0, 0.5], [0.0, 0.5]]);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 
 use crate::estimation::{binary_estimate, CapabilityEstimate};
 use crate::exploration::{choose_action, Decision, EnabledActions};
-use crate::metrics::{interval_means, label_metrics};
+use crate::metrics::{interval_means, EpisodeMetrics};
 use crate::params::{linear, TrialSpec};
 use crate::qlearning;
 use crate::qtable::CowQTable;
@@ -86,7 +86,7 @@ pub fn run_trial<E: Env>(
         beliefs: Vec::with_capacity(p.episodes * n_caps),
         ..Default::default()
     };
-    let mut per_episode = [const { Vec::new() }; 4];
+    let mut metrics = EpisodeMetrics::default();
     let mut c_est = binary_estimate(estimate.marginals(), p.belief, &p.thresholds, || {
         rng.random()
     });
@@ -147,25 +147,10 @@ pub fn run_trial<E: Env>(
         out.steps.push(steps);
         let beliefs = estimate.marginals();
         out.beliefs.extend(beliefs.iter().map(|&b| b as f32));
-        let predicted = binary_estimate(
-            beliefs,
-            crate::BeliefPolicy::Deterministic,
-            &p.thresholds,
-            || 0.0,
-        );
-        let m = label_metrics(predicted, spec.true_capabilities, n_caps);
-        for (v, x) in per_episode
-            .iter_mut()
-            .zip([m.accuracy, m.precision, m.recall, m.hamming])
-        {
-            v.push(x);
-        }
+        metrics.record(beliefs, &p.thresholds, spec.true_capabilities);
     }
-    let [acc, prec, rec, ham] = per_episode;
-    out.accuracy = interval_means(&acc, p.intervals);
-    out.precision = interval_means(&prec, p.intervals);
-    out.recall = interval_means(&rec, p.intervals);
-    out.hamming = interval_means(&ham, p.intervals);
+    [out.accuracy, out.precision, out.recall, out.hamming] =
+        metrics.interval_means(|v| interval_means(v, p.intervals));
     out.estimator_updates = estimate.updates();
     out
 }
