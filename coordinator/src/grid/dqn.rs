@@ -21,7 +21,7 @@
 
 use super::{Algo, Configuration};
 use anyhow::Result;
-use capfarm_method::{BeliefPolicy, DeployParams, Estimator, KappaDecay};
+use capfarm_method::{DeployParams, Estimator};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use toml::Table;
@@ -40,30 +40,6 @@ pub struct DqnPretrain {
     pub steps: u64,
 }
 
-/// `[deploy]` of a DQN grid.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DqnDeploy {
-    /// Env steps per trial (the last episode is cut by the budget).
-    pub steps: u64,
-    /// κ of Algorithm 3.
-    pub kappa: f64,
-    /// κ_pre of Algorithm 3.
-    pub kappa_pre: f64,
-    /// Softmax temperature τ of `π*` (eq. 2.16).
-    pub tau: f64,
-    /// Batch length `l` of Algorithm 2.
-    pub batch_len: usize,
-    /// Thresholds `d_i` (eq. 4.11).
-    pub thresholds: Vec<f64>,
-    /// Deterministic (4.11) or stochastic (4.12) estimates.
-    pub belief: BeliefPolicy,
-    /// Mask exploitation by the estimates.
-    pub mask_exploitation: bool,
-    /// Learning-progress intervals of the metrics.
-    pub intervals: usize,
-}
-
 fn check_steps(what: &str, steps: u64, max: u64) -> Result<(), String> {
     if !(1..=max).contains(&steps) {
         return Err(format!("{what} = {steps}: must be in 1..={max}"));
@@ -71,24 +47,78 @@ fn check_steps(what: &str, steps: u64, max: u64) -> Result<(), String> {
     Ok(())
 }
 
-fn deploy_params(d: &DqnDeploy, lr: f64, gamma: f64, eps: (f64, f64)) -> DeployParams {
-    DeployParams {
-        episodes: d.steps as usize,
-        alpha: lr as f32,
-        gamma: gamma as f32,
-        epsilon_start: eps.0,
-        epsilon_end: eps.1,
-        kappa: d.kappa,
-        kappa_pre: d.kappa_pre,
-        // capfarm_dqn keeps κ constant (as the thesis's experiments).
-        kappa_decay: KappaDecay::None,
-        tau: d.tau,
-        batch_len: d.batch_len,
-        thresholds: d.thresholds.clone(),
-        belief: d.belief,
-        mask_exploitation: d.mask_exploitation,
-        intervals: d.intervals,
+/// The keys of a tabular `[deploy]` that a DQN grid takes from elsewhere:
+/// the budget is `steps`, and α, γ and ε are the learner's (`[dqn]`).
+const NOT_DQN_DEPLOY_KEYS: [&str; 6] = [
+    "episodes",
+    "alpha",
+    "gamma",
+    "epsilon_start",
+    "epsilon_end",
+    "kappa_decay",
+];
+
+/// `[deploy]` of a DQN grid as the method's `DeployParams` (one set of
+/// estimation and exploration keys, range-checked like Q-learning's):
+/// `episodes` = the step budget, α, γ and ε from the learner, κ constant
+/// (as in the thesis's experiments). Returns the budget beside it.
+fn deploy_params(
+    table: &Table,
+    learner: &capfarm_dqn::DqnParams,
+    path: &Path,
+) -> Result<(u64, DeployParams)> {
+    use super::section;
+    use toml::Value;
+    let f = path.display();
+    let mut deploy = match table.get("deploy") {
+        Some(Value::Table(t)) => t.clone(),
+        _ => anyhow::bail!("{f}: missing `deploy` (a table with `steps` and the estimation keys)"),
+    };
+    if let Some(k) = NOT_DQN_DEPLOY_KEYS
+        .iter()
+        .find(|k| deploy.contains_key(**k))
+    {
+        anyhow::bail!(
+            "{f}: in `deploy`: `{k}` is not a key of DQN grids (the budget is `deploy.steps`; α, γ and ε are `[dqn]`'s; κ is constant)"
+        );
     }
+    let steps = match deploy.remove("steps") {
+        Some(Value::Integer(n)) if n >= 0 => n as u64,
+        Some(v) => {
+            anyhow::bail!("{f}: deploy.steps = {v}: expected an integer in 1..={MAX_DEPLOY_STEPS}")
+        }
+        None => anyhow::bail!("{f}: in `deploy`: missing field `steps`"),
+    };
+    check_steps("steps", steps, MAX_DEPLOY_STEPS)
+        .map_err(|e| anyhow::anyhow!("{f}: deploy.{e}"))?;
+    for (k, v) in [
+        ("episodes", Value::Integer(steps as i64)),
+        ("alpha", Value::Float(learner.learning_rate)),
+        ("gamma", Value::Float(learner.gamma)),
+        (
+            "epsilon_start",
+            Value::Float(learner.exploration_initial_eps),
+        ),
+        ("epsilon_end", Value::Float(learner.exploration_final_eps)),
+        (
+            "kappa_decay",
+            Table::from_iter([("kind".to_string(), Value::String("none".into()))]).into(),
+        ),
+    ] {
+        deploy.insert(k.into(), v);
+    }
+    let params: DeployParams = section(
+        &Table::from_iter([("deploy".into(), deploy.into())]),
+        "deploy",
+        path,
+    )?;
+    if params.intervals as u64 > steps {
+        anyhow::bail!(
+            "{f}: deploy.intervals = {}: must be in 1..={steps} (deploy.steps)",
+            params.intervals
+        );
+    }
+    Ok((steps, params))
 }
 
 /// DQN grids estimate with EST-Policy only (thesis §5.2.2: "We tested all
@@ -136,29 +166,11 @@ pub fn load(table: &Table, path: &Path) -> Result<(Algo, DeployParams)> {
     let pretrain: DqnPretrain = section(table, "pretrain", path)?;
     check_steps("steps", pretrain.steps, MAX_PRETRAIN_STEPS)
         .map_err(|e| anyhow::anyhow!("{f}: pretrain.{e}"))?;
-    let deploy: DqnDeploy = section(table, "deploy", path)?;
-    check_steps("steps", deploy.steps, MAX_DEPLOY_STEPS)
-        .map_err(|e| anyhow::anyhow!("{f}: deploy.{e}"))?;
-    if deploy.intervals as u64 > deploy.steps {
-        anyhow::bail!(
-            "{f}: deploy.intervals = {}: must be in 1..={} (deploy.steps)",
-            deploy.intervals,
-            deploy.steps
-        );
-    }
-    let params = deploy_params(
-        &deploy,
-        learner.learning_rate,
-        learner.gamma,
-        (
-            learner.exploration_initial_eps,
-            learner.exploration_final_eps,
-        ),
-    );
+    let (deploy_steps, params) = deploy_params(table, &learner, path)?;
     let grid = DqnGrid {
         learner,
         pretrain,
-        deploy_steps: deploy.steps,
+        deploy_steps,
     };
     Ok((Algo::Dqn(grid), params))
 }
