@@ -46,13 +46,14 @@ pub fn run_trial<E: Env>(
     single_threaded();
     let p = &spec.deploy;
     let dims = tables.dims;
-    let (n_actions, n_caps) = (dims.n_actions, dims.n_caps);
+    let n_actions = dims.n_actions;
     assert_eq!(
         env.n_states(),
         dims.n_states,
         "tables were made for another task definition"
     );
     assert_eq!(env.n_actions(), n_actions);
+    assert_eq!(env.n_capabilities(), dims.n_caps);
 
     // The agent: a copy of one pre-trained network (§4.5.4), learning online.
     let shape = NetShape::of(env, &p.learner.hidden);
@@ -63,10 +64,7 @@ pub fn run_trial<E: Env>(
         per_state(env),
         stream(seed, 3),
     );
-    let required: Vec<u32> = (0..n_actions)
-        .map(|a| env.required_capabilities(a))
-        .collect();
-    let enabled = EnabledActions::new(&required, n_caps);
+    let enabled = EnabledActions::of_env(env);
     let mut estimate = CapabilityEstimate::new(spec.estimator, &spec.prior, p.batch_len);
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 2));
     env.set_capabilities(spec.true_capabilities);

@@ -11,6 +11,7 @@
 use crate::params::Exploration;
 use crate::qlearning::{argmax, argmax_masked};
 use crate::tables::TablesView;
+use capfarm_tasks::Env;
 use rand::Rng;
 
 /// The enabled actions of every binary estimate.
@@ -42,6 +43,14 @@ impl EnabledActions {
             bits,
             n_actions: required.len(),
         }
+    }
+
+    /// From the task's own `C(a)` (`Env::required_capabilities`).
+    pub fn of_env<E: Env + ?Sized>(env: &E) -> Self {
+        let required: Vec<u32> = (0..env.n_actions())
+            .map(|a| env.required_capabilities(a))
+            .collect();
+        Self::new(&required, env.n_capabilities())
     }
 
     /// The enabled actions under estimate `mask`.

@@ -65,6 +65,7 @@ pub fn run_trial<E: Env>(
         "tables were made for another task definition"
     );
     assert_eq!(env.n_actions(), n_actions);
+    assert_eq!(env.n_capabilities(), n_caps);
 
     // The agent: a copy of one pre-trained Q (§4.5.4), copy-on-write over
     // the shared table.
@@ -72,10 +73,7 @@ pub fn run_trial<E: Env>(
         tables.q_table(spec.init_policy.table_index(n_comb)),
         n_actions,
     );
-    let required: Vec<u32> = (0..n_actions)
-        .map(|a| env.required_capabilities(a))
-        .collect();
-    let enabled = EnabledActions::new(&required, n_caps);
+    let enabled = EnabledActions::of_env(env);
     let mut estimate = CapabilityEstimate::new(spec.estimator, &spec.prior, p.batch_len);
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 2));
     env.set_capabilities(spec.true_capabilities);
