@@ -59,14 +59,13 @@ fn read(path: &Path) -> toml::Table {
 }
 
 /// Decodes a state index (docs/scavenger.md, "State").
-fn decode(s: usize) -> (usize, usize, usize, usize, usize, usize) {
-    let seen = s % 2;
-    let dist = s / 2 % 3;
-    let answer = s / 6 % 3;
-    let target = s / 18 % 5;
-    let found = s / 90 % 16;
-    let room = s / 1440;
-    (room, found, target, answer, dist, seen)
+fn decode(s: usize) -> (usize, usize, usize, usize, usize) {
+    let dist = s % 3;
+    let answer = s / 3 % 3;
+    let target = s / 9 % 5;
+    let found = s / 45 % 16;
+    let room = s / 720;
+    (room, found, target, answer, dist)
 }
 
 fn mask_of(bits: &str) -> u32 {
@@ -179,15 +178,15 @@ fn main() {
 
     // Greedy actions of every table in the first decisions of room 1.
     println!("greedy action per table, room 1, nothing found, person close");
-    println!("| target | answer | seen | random | 0000 … 1111 |");
+    println!("| target | answer | random | 0000 … 1111 |");
     for (target, object) in OBJECT_NAMES.iter().enumerate() {
         for answer in 0..3 {
-            for seen in 0..2 {
+            {
                 let s = make().place(
                     1,
                     target,
                     [Answer::None, Answer::Yes, Answer::No][answer],
-                    seen == 1,
+                    false,
                 );
                 let g =
                     |i: usize| ACTION_NAMES[qlearning::argmax(&t.q_table(i)[s * na..(s + 1) * na])];
@@ -195,7 +194,7 @@ fn main() {
                     .map(|k| format!("{}:{}", name(k), &g(k)[..3]))
                     .collect();
                 println!(
-                    "| {} | {answer} | {seen} | {} | {} |",
+                    "| {} | {answer} | {} | {} |",
                     object,
                     g(nk),
                     row.join(" ")
@@ -203,8 +202,8 @@ fn main() {
             }
         }
     }
-    for (target, seen) in [(0usize, 0usize), (1, 0), (1, 1), (2, 0)] {
-        let s = make().place(1, target, Answer::None, seen == 1);
+    for target in 0..4 {
+        let s = make().place(1, target, Answer::None, false);
         let row: Vec<String> = (0..=nk)
             .map(|k| {
                 let r = &t.q_table(k)[s * na..(s + 1) * na];
@@ -217,13 +216,13 @@ fn main() {
             })
             .collect();
         println!(
-            "Q(ask)/Q(inform) {} seen {seen}: {}",
+            "Q(ask)/Q(inform) {}: {}",
             OBJECT_NAMES[target],
             row.join(" ")
         );
     }
     for dist in 0..3 {
-        let s = make().place(1, 4, Answer::None, false) + 2 * dist;
+        let s = make().place(1, 4, Answer::None, false) + dist;
         let g = |i: usize| {
             let r = &t.q_table(i)[s * na..(s + 1) * na];
             format!(
@@ -356,14 +355,14 @@ fn run(
             qlearning::update_cell(&mut q[s * na + a], step.reward, next, p.alpha, p.gamma);
             total += step.reward as f64;
             if !explored {
-                let (_, _, target, answer, dist, seen) = decode(s);
+                let (_, _, target, answer, dist) = decode(s);
                 let lp = |k: u32| tables.log_policy[(s * na + a) * nk + k as usize] as f64;
                 for i in 0..4 {
                     let cat = if a <= 1 {
                         format!("{}@d{dist}", ACTION_NAMES[a])
                     } else {
                         format!(
-                            "{}/{}/a{answer}s{seen}",
+                            "{}/{}/a{answer}",
                             ACTION_NAMES[a],
                             OBJECT_NAMES.get(target).unwrap_or(&"done")
                         )

@@ -418,20 +418,49 @@ fn the_same_seed_gives_the_same_episodes() {
 fn observations_are_distinct_states_in_range() {
     let mut e = env();
     let n = e.n_states();
-    assert_eq!(n, 6 * 16 * 5 * 3 * 3 * 2);
+    assert_eq!(n, 6 * 16 * 5 * 3 * 3);
     let mut seen = std::collections::HashSet::new();
     e.reset(Some(16));
     for room in 0..6 {
         for target in 0..5 {
             for answer in [Answer::None, Answer::Yes, Answer::No] {
-                for s in [false, true] {
-                    let obs = e.place(room, target, answer, s);
-                    assert!(obs < n);
-                    assert!(seen.insert(obs), "two situations share state {obs}");
-                }
+                let obs = e.place(room, target, answer, false);
+                assert!(obs < n);
+                assert!(seen.insert(obs), "two situations share state {obs}");
+                // What the robot saw on entering is not in the state
+                // (the thesis's state list, §5.4.2).
+                assert_eq!(e.place(room, target, answer, true), obs);
             }
         }
     }
+}
+
+#[test]
+fn after_an_answer_only_accept_and_reject_decide() {
+    // §5.4.2: "ask ... Then, the robot has two actions: accept and
+    // reject"; inform is the claim made without asking.
+    let mut e = exact();
+    e.set_capabilities(ALL);
+    e.reset(Some(17));
+    e.set_layout([2, 5, 5, 5], 0);
+    for answer in [Answer::Yes, Answer::No] {
+        for a in [ASK, INFORM] {
+            let obs = e.place(2, RED_BALL, answer, false);
+            let st = e.step(a);
+            assert_eq!(
+                (st.reward, st.obs, e.target(), e.answer(), e.found()),
+                (0.0, obs, RED_BALL, answer, 0),
+                "action {a} after answer {answer:?}"
+            );
+        }
+    }
+    // Before an answer, inform decides (60: the ball is here) and ask
+    // stores an answer.
+    e.place(2, RED_BALL, Answer::None, false);
+    assert_eq!(e.step(INFORM).reward, 60.0);
+    e.place(2, RED_BALL, Answer::None, false);
+    e.step(ASK);
+    assert_eq!(e.answer(), Answer::Yes);
 }
 
 #[test]

@@ -73,9 +73,10 @@ pub enum DistanceStatus {
 
 /// The Scavenger Hunt as an [`Env`].
 ///
-/// State index (`docs/scavenger.md`):
-/// `((((room·16 + found)·5 + target)·3 + answer)·3 + distance)·2 + seen`,
-/// so `|S| = rooms × 16 × 5 × 3 × 3 × 2` (8,640 for six rooms).
+/// State index (`docs/scavenger.md`), the thesis's state list (§5.4.2):
+/// `(((room·16 + found)·5 + target)·3 + answer)·3 + distance`, so
+/// `|S| = rooms × 16 × 5 × 3 × 3` (4,320 for six rooms). What the robot
+/// saw on entering is not in it: it acts only through the robot's claims.
 #[derive(Debug, Clone)]
 pub struct ScavengerEnv {
     p: Arc<ScavengerParams>,
@@ -228,7 +229,8 @@ impl ScavengerEnv {
     pub fn answer(&self) -> Answer {
         self.answer
     }
-    /// Whether the robot saw the target on entering (no scan).
+    /// Whether the robot saw the target on entering (no scan needed); not
+    /// part of the state.
     pub fn seen(&self) -> bool {
         self.seen
     }
@@ -267,7 +269,8 @@ impl ScavengerEnv {
     }
 
     /// Puts the episode in a given situation (for tests and examples):
-    /// the person right behind the robot, nothing found.
+    /// the person right behind the robot, nothing found; `seen` is what
+    /// the robot saw on entering (hidden from the state).
     pub fn place(&mut self, room: usize, target: usize, answer: Answer, seen: bool) -> usize {
         assert!(room < self.n_rooms && target <= ROOM_DONE);
         self.room = room;
@@ -282,7 +285,7 @@ impl ScavengerEnv {
     #[inline]
     fn obs(&self) -> usize {
         let i = ((self.room * 16 + self.found as usize) * 5 + self.target) * 3;
-        ((i + self.answer as usize) * 3 + self.status() as usize) * 2 + self.seen as usize
+        (i + self.answer as usize) * 3 + self.status() as usize
     }
 
     #[inline]
@@ -356,7 +359,7 @@ impl ScavengerEnv {
 
 impl Env for ScavengerEnv {
     fn n_states(&self) -> usize {
-        self.n_rooms * 16 * 5 * 3 * 3 * 2
+        self.n_rooms * 16 * 5 * 3 * 3
     }
     fn n_actions(&self) -> usize {
         ACTION_NAMES.len()
@@ -447,28 +450,33 @@ impl Env for ScavengerEnv {
             _ => {
                 // The person walks up to the robot while it talks or scans.
                 self.distance = self.p.follow_gap;
+                // Once the person has answered, "the robot has two actions:
+                // accept and reject" (§5.4.2): asking again and inform
+                // (the claim *without* asking) are no-ops until then.
+                let asked = self.answer != Answer::None;
                 if self.target < ROOM_DONE {
                     match action {
-                        ASK => {
+                        ASK if !asked => {
                             self.answer = if self.person_says_present() {
                                 Answer::Yes
                             } else {
                                 Answer::No
                             };
                         }
-                        INFORM => {
+                        INFORM if !asked => {
                             let says = self.robot_says_present();
                             reward = self.decide(says, r.located_inform, r.absent_inform);
                         }
-                        ACCEPT if self.answer != Answer::None => {
+                        ACCEPT if asked => {
                             let says = self.answer == Answer::Yes;
                             reward = self.decide(says, r.located_accept, r.absent_accept);
                         }
-                        REJECT if self.answer != Answer::None => {
+                        REJECT if asked => {
                             let says = self.robot_says_present();
                             reward = self.decide(says, r.located_reject, r.absent_reject);
                         }
-                        // accept / reject with nothing to accept or reject.
+                        // accept / reject with nothing to accept or reject;
+                        // ask / inform after an answer.
                         _ => {}
                     }
                 }
