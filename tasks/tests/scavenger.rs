@@ -220,13 +220,46 @@ fn a_room_is_done_after_four_decisions_and_the_hunt_ends_leaving_the_last_room()
         assert_eq!((st.reward, st.obs, st.terminated), (0.0, done, false));
     }
     assert_ne!(obs, done);
-    // Drives lead through the rooms; leaving the last one terminates.
+    // Drives lead through the rooms, where the first object not found
+    // yet is the target; leaving the last room terminates.
     for room in 1..6 {
         let st = e.step(DRIVE_SLOW);
         assert!(!st.terminated);
-        assert_eq!((e.room(), e.target()), (room, RED_BALL));
+        assert_eq!((e.room(), e.target()), (room, BREADSTICKS));
     }
     assert!(e.step(DRIVE_SLOW).terminated);
+}
+
+#[test]
+fn found_objects_are_not_searched_again_and_the_last_find_ends_the_hunt() {
+    let mut e = exact();
+    e.set_capabilities(ALL);
+    e.reset(Some(18));
+    // Red ball and breadsticks in room 1, chickpeas in 0, speaker in 2.
+    e.set_layout([1, 0, 1, 2], 0);
+    e.place(0, RED_BALL, Answer::None, false);
+    assert_eq!(e.step(INFORM).reward, 20.0, "no red ball in room 0");
+    assert_eq!(e.step(INFORM).reward, 60.0, "chickpeas found");
+    assert_eq!((e.found(), e.target()), (0b0010, BREADSTICKS));
+    e.step(INFORM);
+    e.step(INFORM);
+    assert_eq!(e.target(), 4);
+    // Room 1: the chickpeas are skipped, after the red ball comes the
+    // breadsticks.
+    e.step(DRIVE_SLOW);
+    assert_eq!(e.target(), RED_BALL);
+    assert_eq!(e.step(INFORM).reward, 60.0);
+    assert_eq!(e.target(), BREADSTICKS);
+    assert_eq!(e.step(INFORM).reward, 60.0);
+    assert_eq!((e.found(), e.target()), (0b0111, SPEAKER));
+    e.step(INFORM);
+    // Room 2: only the speaker is left; finding it ends the hunt.
+    let st = e.step(DRIVE_SLOW);
+    assert!(!st.terminated);
+    assert_eq!(e.target(), SPEAKER);
+    e.step(ASK);
+    let st = e.step(ACCEPT);
+    assert_eq!((st.reward, st.terminated, e.found()), (80.0, true, 0b1111));
 }
 
 #[test]

@@ -47,6 +47,8 @@ const BREADSTICKS: usize = 2;
 const SPEAKER: usize = 3;
 /// `target` value once every object has been decided in the room.
 const ROOM_DONE: usize = 4;
+/// `found` once all four objects are found: the hunt is over.
+const ALL_FOUND: u32 = 0b1111;
 const MAX_ROOMS: usize = 16;
 
 /// The person's latest answer about the current target in this room.
@@ -293,9 +295,15 @@ impl ScavengerEnv {
         self.target < ROOM_DONE && self.object_room[self.target] == self.room
     }
 
-    /// Makes object `t` the target in this room; the robot sees it on
-    /// entering with probability 1 − (ii) (the speaker: (iv)).
+    /// Makes the first object from `t` on that is not found yet the target
+    /// in this room (found objects are no longer searched for), or marks
+    /// the room done; the robot sees a present target on entering with
+    /// probability 1 − (ii) (the speaker: (iv)).
     fn begin_target(&mut self, t: usize) {
+        let mut t = t;
+        while t < ROOM_DONE && self.found & (1 << t) != 0 {
+            t += 1;
+        }
         self.target = t;
         self.answer = Answer::None;
         self.seen = if self.present() {
@@ -479,6 +487,8 @@ impl Env for ScavengerEnv {
                         // ask / inform after an answer.
                         _ => {}
                     }
+                    // Finding the last object ends the hunt.
+                    terminated = self.found == ALL_FOUND;
                 }
             }
         }
