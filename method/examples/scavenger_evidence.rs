@@ -1,5 +1,5 @@
 //! Where the EST-Policy evidence of a Scavenger Hunt deployment comes from
-//! (docs/scavenger.md, "Why the beliefs go wrong").
+//! (docs/scavenger.md, "The second model" and "The first model: why the beliefs …").
 //!
 //! ```text
 //! cargo run --release -p capfarm-method --example scavenger_evidence -- \
@@ -180,29 +180,19 @@ fn main() {
     println!("greedy action per table, room 1, nothing found, person close");
     println!("| target | answer | random | 0000 … 1111 |");
     for (target, object) in OBJECT_NAMES.iter().enumerate() {
-        for answer in 0..3 {
-            {
-                let s = make().place(
-                    1,
-                    target,
-                    [Answer::None, Answer::Yes, Answer::No][answer],
-                    false,
-                );
-                let g =
-                    |i: usize| ACTION_NAMES[qlearning::argmax(&t.q_table(i)[s * na..(s + 1) * na])];
-                let row: Vec<String> = (0..nk)
-                    .map(|k| format!("{}:{}", name(k), &g(k)[..3]))
-                    .collect();
-                println!(
-                    "| {} | {answer} | {} | {} |",
-                    object,
-                    g(nk),
-                    row.join(" ")
-                );
-            }
+        for (answer, given) in [Answer::None, Answer::Yes, Answer::No]
+            .into_iter()
+            .enumerate()
+        {
+            let s = make().place(1, target, given, false);
+            let g = |i: usize| ACTION_NAMES[qlearning::argmax(&t.q_table(i)[s * na..(s + 1) * na])];
+            let row: Vec<String> = (0..nk)
+                .map(|k| format!("{}:{}", name(k), &g(k)[..3]))
+                .collect();
+            println!("| {} | {answer} | {} | {} |", object, g(nk), row.join(" "));
         }
     }
-    for target in 0..4 {
+    for (target, object) in OBJECT_NAMES.iter().enumerate() {
         let s = make().place(1, target, Answer::None, false);
         let row: Vec<String> = (0..=nk)
             .map(|k| {
@@ -215,11 +205,7 @@ fn main() {
                 )
             })
             .collect();
-        println!(
-            "Q(ask)/Q(inform) {}: {}",
-            OBJECT_NAMES[target],
-            row.join(" ")
-        );
+        println!("Q(ask)/Q(inform) {object}: {}", row.join(" "));
     }
     for dist in 0..3 {
         let s = make().place(1, 4, Answer::None, false) + dist;

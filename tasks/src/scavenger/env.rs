@@ -40,12 +40,13 @@ pub const ACCEPT: usize = 4;
 /// Reject the person's answer and scan the room.
 pub const REJECT: usize = 5;
 
-/// The objects, in the order they are decided in every room.
+/// The objects, in the order they are decided in every room (those not
+/// found yet).
 pub const OBJECT_NAMES: [&str; 4] = ["red_ball", "chickpeas", "breadsticks", "speaker"];
 const RED_BALL: usize = 0;
 const BREADSTICKS: usize = 2;
 const SPEAKER: usize = 3;
-/// `target` value once every object has been decided in the room.
+/// `target` value once every object not found yet is decided in the room.
 const ROOM_DONE: usize = 4;
 /// `found` once all four objects are found: the hunt is over.
 const ALL_FOUND: u32 = 0b1111;

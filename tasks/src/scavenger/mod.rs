@@ -1,7 +1,7 @@
 //! The collaborative Scavenger Hunt (thesis §5.4), in simulation.
 //!
 //! The robot leads a person through six rooms and, in every room, decides
-//! for each of four objects whether it is there: by asking the person and
+//! for each object not found yet whether it is there: by asking the person and
 //! accepting or rejecting the answer, or by scanning itself (`inform`).
 //! Capabilities `c_fast` (bit 0), `c_color` (bit 1), `c_sight` (bit 2) and
 //! `c_sound` (bit 3). Every modelling choice the thesis leaves open is
