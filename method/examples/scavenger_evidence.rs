@@ -238,9 +238,10 @@ fn main() {
             let mut evidence: BTreeMap<(usize, String), f64> = BTreeMap::new();
             let mut finals = [0f64; 4];
             let mut ret = 0.0;
+            let (mut distinct, mut visits) = (0usize, 0u32);
             for trial in 0..trials {
                 let useed = unit_seed(seed, &format!("evidence/{truth}/{exploration:?}"), trial);
-                let (b, r) = run(
+                let (b, r, (d, v)) = run(
                     &mut make(),
                     &t,
                     &deploy,
@@ -254,11 +255,20 @@ fn main() {
                     finals[i] += b[i] / trials as f64;
                 }
                 ret += r / trials as f64;
+                distinct += d;
+                visits += v;
             }
             println!(
                 "\n{exploration:?} truth {}: final beliefs {:.2?}, mean return {ret:.1}",
                 name(truth as usize),
                 finals
+            );
+            // How often the agent meets each state that tells `c_sight`
+            // apart: the breadsticks decision before asking, rooms 1, 3, 5.
+            println!(
+                "  breadsticks decision states (rooms 1, 3, 5, not asked): {:.1} distinct a trial, {:.2} visits each",
+                distinct as f64 / trials as f64,
+                visits as f64 / distinct.max(1) as f64
             );
             for i in 0..4 {
                 let mut rows: Vec<_> = evidence
@@ -293,8 +303,9 @@ fn run(
     prior: &[f64],
     seed: u64,
     evidence: &mut BTreeMap<(usize, String), f64>,
-) -> ([f64; 4], f64) {
+) -> ([f64; 4], f64, (usize, u32)) {
     let na = tables.dims.n_actions;
+    let mut visits: BTreeMap<usize, u32> = BTreeMap::new();
     let nk = 16;
     let mut q = tables.q_table(nk).to_vec();
     let required: Vec<u32> = (0..na).map(|a| env.required_capabilities(a)).collect();
@@ -340,6 +351,10 @@ fn run(
             };
             qlearning::update_cell(&mut q[s * na + a], step.reward, next, p.alpha, p.gamma);
             total += step.reward as f64;
+            let (room, _, target, answer, _) = decode(s);
+            if target == 2 && answer == 0 && room % 2 == 1 {
+                *visits.entry(s).or_default() += 1;
+            }
             if !explored {
                 let (_, _, target, answer, dist) = decode(s);
                 let lp = |k: u32| tables.log_policy[(s * na + a) * nk + k as usize] as f64;
@@ -372,5 +387,9 @@ fn run(
     }
     let _ = rng.random::<u8>();
     let m = estimate.marginals();
-    ([m[0], m[1], m[2], m[3]], total / p.episodes as f64)
+    (
+        [m[0], m[1], m[2], m[3]],
+        total / p.episodes as f64,
+        (visits.len(), visits.values().sum()),
+    )
 }
