@@ -1,5 +1,5 @@
 //! Where the EST-Policy evidence of a Scavenger Hunt deployment comes from
-//! (docs/scavenger.md, "Why the beliefs go wrong").
+//! (docs/scavenger.md, "The second model" and "The first model: why the beliefs …").
 //!
 //! ```text
 //! cargo run --release -p capfarm-method --example scavenger_evidence -- \
@@ -59,14 +59,13 @@ fn read(path: &Path) -> toml::Table {
 }
 
 /// Decodes a state index (docs/scavenger.md, "State").
-fn decode(s: usize) -> (usize, usize, usize, usize, usize, usize) {
-    let seen = s % 2;
-    let dist = s / 2 % 3;
-    let answer = s / 6 % 3;
-    let target = s / 18 % 5;
-    let found = s / 90 % 16;
-    let room = s / 1440;
-    (room, found, target, answer, dist, seen)
+fn decode(s: usize) -> (usize, usize, usize, usize, usize) {
+    let dist = s % 3;
+    let answer = s / 3 % 3;
+    let target = s / 9 % 5;
+    let found = s / 45 % 16;
+    let room = s / 720;
+    (room, found, target, answer, dist)
 }
 
 fn mask_of(bits: &str) -> u32 {
@@ -179,32 +178,22 @@ fn main() {
 
     // Greedy actions of every table in the first decisions of room 1.
     println!("greedy action per table, room 1, nothing found, person close");
-    println!("| target | answer | seen | random | 0000 … 1111 |");
+    println!("| target | answer | random | 0000 … 1111 |");
     for (target, object) in OBJECT_NAMES.iter().enumerate() {
-        for answer in 0..3 {
-            for seen in 0..2 {
-                let s = make().place(
-                    1,
-                    target,
-                    [Answer::None, Answer::Yes, Answer::No][answer],
-                    seen == 1,
-                );
-                let g =
-                    |i: usize| ACTION_NAMES[qlearning::argmax(&t.q_table(i)[s * na..(s + 1) * na])];
-                let row: Vec<String> = (0..nk)
-                    .map(|k| format!("{}:{}", name(k), &g(k)[..3]))
-                    .collect();
-                println!(
-                    "| {} | {answer} | {seen} | {} | {} |",
-                    object,
-                    g(nk),
-                    row.join(" ")
-                );
-            }
+        for (answer, given) in [Answer::None, Answer::Yes, Answer::No]
+            .into_iter()
+            .enumerate()
+        {
+            let s = make().place(1, target, given, false);
+            let g = |i: usize| ACTION_NAMES[qlearning::argmax(&t.q_table(i)[s * na..(s + 1) * na])];
+            let row: Vec<String> = (0..nk)
+                .map(|k| format!("{}:{}", name(k), &g(k)[..3]))
+                .collect();
+            println!("| {} | {answer} | {} | {} |", object, g(nk), row.join(" "));
         }
     }
-    for (target, seen) in [(0usize, 0usize), (1, 0), (1, 1), (2, 0)] {
-        let s = make().place(1, target, Answer::None, seen == 1);
+    for (target, object) in OBJECT_NAMES.iter().enumerate() {
+        let s = make().place(1, target, Answer::None, false);
         let row: Vec<String> = (0..=nk)
             .map(|k| {
                 let r = &t.q_table(k)[s * na..(s + 1) * na];
@@ -216,14 +205,10 @@ fn main() {
                 )
             })
             .collect();
-        println!(
-            "Q(ask)/Q(inform) {} seen {seen}: {}",
-            OBJECT_NAMES[target],
-            row.join(" ")
-        );
+        println!("Q(ask)/Q(inform) {object}: {}", row.join(" "));
     }
     for dist in 0..3 {
-        let s = make().place(1, 4, Answer::None, false) + 2 * dist;
+        let s = make().place(1, 4, Answer::None, false) + dist;
         let g = |i: usize| {
             let r = &t.q_table(i)[s * na..(s + 1) * na];
             format!(
@@ -253,9 +238,10 @@ fn main() {
             let mut evidence: BTreeMap<(usize, String), f64> = BTreeMap::new();
             let mut finals = [0f64; 4];
             let mut ret = 0.0;
+            let (mut distinct, mut visits) = (0usize, 0u32);
             for trial in 0..trials {
                 let useed = unit_seed(seed, &format!("evidence/{truth}/{exploration:?}"), trial);
-                let (b, r) = run(
+                let (b, r, (d, v)) = run(
                     &mut make(),
                     &t,
                     &deploy,
@@ -269,11 +255,20 @@ fn main() {
                     finals[i] += b[i] / trials as f64;
                 }
                 ret += r / trials as f64;
+                distinct += d;
+                visits += v;
             }
             println!(
                 "\n{exploration:?} truth {}: final beliefs {:.2?}, mean return {ret:.1}",
                 name(truth as usize),
                 finals
+            );
+            // How often the agent meets each state that tells `c_sight`
+            // apart: the breadsticks decision before asking, rooms 1, 3, 5.
+            println!(
+                "  breadsticks decision states (rooms 1, 3, 5, not asked): {:.1} distinct a trial, {:.2} visits each",
+                distinct as f64 / trials as f64,
+                visits as f64 / distinct.max(1) as f64
             );
             for i in 0..4 {
                 let mut rows: Vec<_> = evidence
@@ -308,8 +303,9 @@ fn run(
     prior: &[f64],
     seed: u64,
     evidence: &mut BTreeMap<(usize, String), f64>,
-) -> ([f64; 4], f64) {
+) -> ([f64; 4], f64, (usize, u32)) {
     let na = tables.dims.n_actions;
+    let mut visits: BTreeMap<usize, u32> = BTreeMap::new();
     let nk = 16;
     let mut q = tables.q_table(nk).to_vec();
     let required: Vec<u32> = (0..na).map(|a| env.required_capabilities(a)).collect();
@@ -355,15 +351,19 @@ fn run(
             };
             qlearning::update_cell(&mut q[s * na + a], step.reward, next, p.alpha, p.gamma);
             total += step.reward as f64;
+            let (room, _, target, answer, _) = decode(s);
+            if target == 2 && answer == 0 && room % 2 == 1 {
+                *visits.entry(s).or_default() += 1;
+            }
             if !explored {
-                let (_, _, target, answer, dist, seen) = decode(s);
+                let (_, _, target, answer, dist) = decode(s);
                 let lp = |k: u32| tables.log_policy[(s * na + a) * nk + k as usize] as f64;
                 for i in 0..4 {
                     let cat = if a <= 1 {
                         format!("{}@d{dist}", ACTION_NAMES[a])
                     } else {
                         format!(
-                            "{}/{}/a{answer}s{seen}",
+                            "{}/{}/a{answer}",
                             ACTION_NAMES[a],
                             OBJECT_NAMES.get(target).unwrap_or(&"done")
                         )
@@ -387,5 +387,9 @@ fn run(
     }
     let _ = rng.random::<u8>();
     let m = estimate.marginals();
-    ([m[0], m[1], m[2], m[3]], total / p.episodes as f64)
+    (
+        [m[0], m[1], m[2], m[3]],
+        total / p.episodes as f64,
+        (visits.len(), visits.values().sum()),
+    )
 }

@@ -40,13 +40,16 @@ pub const ACCEPT: usize = 4;
 /// Reject the person's answer and scan the room.
 pub const REJECT: usize = 5;
 
-/// The objects, in the order they are decided in every room.
+/// The objects, in the order they are decided in every room (those not
+/// found yet).
 pub const OBJECT_NAMES: [&str; 4] = ["red_ball", "chickpeas", "breadsticks", "speaker"];
 const RED_BALL: usize = 0;
 const BREADSTICKS: usize = 2;
 const SPEAKER: usize = 3;
-/// `target` value once every object has been decided in the room.
+/// `target` value once every object not found yet is decided in the room.
 const ROOM_DONE: usize = 4;
+/// `found` once all four objects are found: the hunt is over.
+const ALL_FOUND: u32 = 0b1111;
 const MAX_ROOMS: usize = 16;
 
 /// The person's latest answer about the current target in this room.
@@ -73,9 +76,10 @@ pub enum DistanceStatus {
 
 /// The Scavenger Hunt as an [`Env`].
 ///
-/// State index (`docs/scavenger.md`):
-/// `((((room·16 + found)·5 + target)·3 + answer)·3 + distance)·2 + seen`,
-/// so `|S| = rooms × 16 × 5 × 3 × 3 × 2` (8,640 for six rooms).
+/// State index (`docs/scavenger.md`), the thesis's state list (§5.4.2):
+/// `(((room·16 + found)·5 + target)·3 + answer)·3 + distance`, so
+/// `|S| = rooms × 16 × 5 × 3 × 3` (4,320 for six rooms). What the robot
+/// saw on entering is not in it: it acts only through the robot's claims.
 #[derive(Debug, Clone)]
 pub struct ScavengerEnv {
     p: Arc<ScavengerParams>,
@@ -228,7 +232,8 @@ impl ScavengerEnv {
     pub fn answer(&self) -> Answer {
         self.answer
     }
-    /// Whether the robot saw the target on entering (no scan).
+    /// Whether the robot saw the target on entering (no scan needed); not
+    /// part of the state.
     pub fn seen(&self) -> bool {
         self.seen
     }
@@ -267,7 +272,8 @@ impl ScavengerEnv {
     }
 
     /// Puts the episode in a given situation (for tests and examples):
-    /// the person right behind the robot, nothing found.
+    /// the person right behind the robot, nothing found; `seen` is what
+    /// the robot saw on entering (hidden from the state).
     pub fn place(&mut self, room: usize, target: usize, answer: Answer, seen: bool) -> usize {
         assert!(room < self.n_rooms && target <= ROOM_DONE);
         self.room = room;
@@ -282,7 +288,7 @@ impl ScavengerEnv {
     #[inline]
     fn obs(&self) -> usize {
         let i = ((self.room * 16 + self.found as usize) * 5 + self.target) * 3;
-        ((i + self.answer as usize) * 3 + self.status() as usize) * 2 + self.seen as usize
+        (i + self.answer as usize) * 3 + self.status() as usize
     }
 
     #[inline]
@@ -290,9 +296,15 @@ impl ScavengerEnv {
         self.target < ROOM_DONE && self.object_room[self.target] == self.room
     }
 
-    /// Makes object `t` the target in this room; the robot sees it on
-    /// entering with probability 1 − (ii) (the speaker: (iv)).
+    /// Makes the first object from `t` on that is not found yet the target
+    /// in this room (found objects are no longer searched for), or marks
+    /// the room done; the robot sees a present target on entering with
+    /// probability 1 − (ii) (the speaker: (iv)).
     fn begin_target(&mut self, t: usize) {
+        let mut t = t;
+        while t < ROOM_DONE && self.found & (1 << t) != 0 {
+            t += 1;
+        }
         self.target = t;
         self.answer = Answer::None;
         self.seen = if self.present() {
@@ -356,7 +368,7 @@ impl ScavengerEnv {
 
 impl Env for ScavengerEnv {
     fn n_states(&self) -> usize {
-        self.n_rooms * 16 * 5 * 3 * 3 * 2
+        self.n_rooms * 16 * 5 * 3 * 3
     }
     fn n_actions(&self) -> usize {
         ACTION_NAMES.len()
@@ -447,30 +459,37 @@ impl Env for ScavengerEnv {
             _ => {
                 // The person walks up to the robot while it talks or scans.
                 self.distance = self.p.follow_gap;
+                // Once the person has answered, "the robot has two actions:
+                // accept and reject" (§5.4.2): asking again and inform
+                // (the claim *without* asking) are no-ops until then.
+                let asked = self.answer != Answer::None;
                 if self.target < ROOM_DONE {
                     match action {
-                        ASK => {
+                        ASK if !asked => {
                             self.answer = if self.person_says_present() {
                                 Answer::Yes
                             } else {
                                 Answer::No
                             };
                         }
-                        INFORM => {
+                        INFORM if !asked => {
                             let says = self.robot_says_present();
                             reward = self.decide(says, r.located_inform, r.absent_inform);
                         }
-                        ACCEPT if self.answer != Answer::None => {
+                        ACCEPT if asked => {
                             let says = self.answer == Answer::Yes;
                             reward = self.decide(says, r.located_accept, r.absent_accept);
                         }
-                        REJECT if self.answer != Answer::None => {
+                        REJECT if asked => {
                             let says = self.robot_says_present();
                             reward = self.decide(says, r.located_reject, r.absent_reject);
                         }
-                        // accept / reject with nothing to accept or reject.
+                        // accept / reject with nothing to accept or reject;
+                        // ask / inform after an answer.
                         _ => {}
                     }
+                    // Finding the last object ends the hunt.
+                    terminated = self.found == ALL_FOUND;
                 }
             }
         }
