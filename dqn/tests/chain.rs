@@ -11,6 +11,7 @@ use capfarm_method::pretrain::{build_tables, sample_all};
 use capfarm_method::qlearning::argmax;
 use capfarm_method::tables::TableDims;
 use capfarm_method::SamplingParams;
+use capfarm_tasks::env::Collaboration;
 use capfarm_tasks::{Env, Step};
 
 const N: usize = 6;
@@ -25,30 +26,18 @@ const LIMIT: u32 = 20;
 struct Chain {
     s: usize,
     t: u32,
-    caps: u32,
+    collab: Collaboration,
 }
 
 impl Env for Chain {
     fn n_states(&self) -> usize {
         N
     }
-    fn n_actions(&self) -> usize {
-        3
+    fn collaboration(&self) -> &Collaboration {
+        &self.collab
     }
-    fn capability_names(&self) -> &[&'static str] {
-        &["c_jump"]
-    }
-    fn action_names(&self) -> &[&'static str] {
-        &["left", "right", "jump"]
-    }
-    fn required_capabilities(&self, a: usize) -> u32 {
-        (a == 2) as u32
-    }
-    fn set_capabilities(&mut self, mask: u32) {
-        self.caps = mask;
-    }
-    fn capabilities(&self) -> u32 {
-        self.caps
+    fn collaboration_mut(&mut self) -> &mut Collaboration {
+        &mut self.collab
     }
     fn reset(&mut self, _seed: Option<u64>) -> usize {
         self.s = 0;
@@ -59,7 +48,7 @@ impl Env for Chain {
         self.s = match a {
             0 => self.s.saturating_sub(1),
             1 => self.s + 1,
-            _ if self.caps & 1 != 0 => (self.s + 2).min(N - 1),
+            _ if self.collab.capabilities & 1 != 0 => (self.s + 2).min(N - 1),
             _ => self.s,
         };
         self.t += 1;
@@ -74,7 +63,16 @@ impl Env for Chain {
 }
 
 fn chain(caps: u32) -> Chain {
-    Chain { s: 0, t: 0, caps }
+    Chain {
+        s: 0,
+        t: 0,
+        collab: Collaboration {
+            capability_names: &["c_jump"],
+            action_names: &["left", "right", "jump"],
+            required: vec![0, 0, 1],
+            capabilities: caps,
+        },
+    }
 }
 
 fn learner_params() -> DqnParams {

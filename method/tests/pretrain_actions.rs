@@ -2,47 +2,46 @@
 
 use capfarm_method::pretrain::{draw_combination, pretrain_one};
 use capfarm_method::{PretrainActions, PretrainParams, RandomCapabilities};
-use capfarm_tasks::env::Step;
+use capfarm_tasks::env::{Collaboration, Step};
 use capfarm_tasks::Env;
 
 /// One state; action 0 pays 1, action 1 (which needs capability 0) pays 2
 /// whatever the human can do. Every episode is one step.
 struct Toy {
-    caps: u32,
+    collab: Collaboration,
     taken: [u64; 2],
 }
 
 /// The toy task with two capabilities, counting the episodes of each
 /// human capability combination.
 struct TwoCaps {
-    caps: u32,
+    collab: Collaboration,
     episodes: [u64; 4],
+}
+
+impl TwoCaps {
+    fn collaboration() -> Collaboration {
+        Collaboration {
+            capability_names: &["a", "b"],
+            action_names: &["act"],
+            required: vec![0],
+            capabilities: 0,
+        }
+    }
 }
 
 impl Env for TwoCaps {
     fn n_states(&self) -> usize {
         1
     }
-    fn n_actions(&self) -> usize {
-        1
+    fn collaboration(&self) -> &Collaboration {
+        &self.collab
     }
-    fn capability_names(&self) -> &[&'static str] {
-        &["a", "b"]
-    }
-    fn action_names(&self) -> &[&'static str] {
-        &["act"]
-    }
-    fn required_capabilities(&self, _: usize) -> u32 {
-        0
-    }
-    fn set_capabilities(&mut self, mask: u32) {
-        self.caps = mask;
-    }
-    fn capabilities(&self) -> u32 {
-        self.caps
+    fn collaboration_mut(&mut self) -> &mut Collaboration {
+        &mut self.collab
     }
     fn reset(&mut self, _: Option<u64>) -> usize {
-        self.episodes[self.caps as usize] += 1;
+        self.episodes[self.collab.capabilities as usize] += 1;
         0
     }
     fn step(&mut self, _: usize) -> Step {
@@ -55,27 +54,26 @@ impl Env for TwoCaps {
     }
 }
 
+impl Toy {
+    fn collaboration() -> Collaboration {
+        Collaboration {
+            capability_names: &["c"],
+            action_names: &["free", "needs_c"],
+            required: vec![0, 1],
+            capabilities: 0,
+        }
+    }
+}
+
 impl Env for Toy {
     fn n_states(&self) -> usize {
         1
     }
-    fn n_actions(&self) -> usize {
-        2
+    fn collaboration(&self) -> &Collaboration {
+        &self.collab
     }
-    fn capability_names(&self) -> &[&'static str] {
-        &["c"]
-    }
-    fn action_names(&self) -> &[&'static str] {
-        &["free", "needs_c"]
-    }
-    fn required_capabilities(&self, a: usize) -> u32 {
-        a as u32
-    }
-    fn set_capabilities(&mut self, mask: u32) {
-        self.caps = mask;
-    }
-    fn capabilities(&self) -> u32 {
-        self.caps
+    fn collaboration_mut(&mut self) -> &mut Collaboration {
+        &mut self.collab
     }
     fn reset(&mut self, _: Option<u64>) -> usize {
         0
@@ -108,7 +106,7 @@ fn params(actions: PretrainActions) -> PretrainParams {
 #[test]
 fn enabled_pretraining_never_takes_a_disabled_action() {
     let mut env = Toy {
-        caps: 0,
+        collab: Toy::collaboration(),
         taken: [0; 2],
     };
     let (q, _) = pretrain_one(&mut env, &params(PretrainActions::Enabled), 0, 3);
@@ -117,7 +115,7 @@ fn enabled_pretraining_never_takes_a_disabled_action() {
     assert_eq!(q[1], q[0] - 7.0, "disabled action set gap below");
     // With the capability both are enabled and the better one wins.
     let mut env = Toy {
-        caps: 0,
+        collab: Toy::collaboration(),
         taken: [0; 2],
     };
     let (q, _) = pretrain_one(&mut env, &params(PretrainActions::Enabled), 1, 3);
@@ -127,7 +125,7 @@ fn enabled_pretraining_never_takes_a_disabled_action() {
 #[test]
 fn all_actions_pretraining_explores_everything() {
     let mut env = Toy {
-        caps: 0,
+        collab: Toy::collaboration(),
         taken: [0; 2],
     };
     let (q, _) = pretrain_one(&mut env, &params(PretrainActions::All), 0, 3);
@@ -139,7 +137,7 @@ fn random_policy_keeps_every_action_learned() {
     // Index 2 = `random`: action 1 is enabled in the episodes whose human
     // has the capability, and nothing is overwritten afterwards.
     let mut env = Toy {
-        caps: 0,
+        collab: Toy::collaboration(),
         taken: [0; 2],
     };
     let (q, _) = pretrain_one(&mut env, &params(PretrainActions::Enabled), 2, 3);
@@ -179,7 +177,7 @@ fn random_collaborators_follow_the_prior_or_are_uniform() {
     let mut p = params(PretrainActions::All);
     p.episodes = n;
     let mut env = TwoCaps {
-        caps: 0,
+        collab: TwoCaps::collaboration(),
         episodes: [0; 4],
     };
     pretrain_one(&mut env, &p, 4, 11);
@@ -195,7 +193,7 @@ fn random_collaborators_follow_the_prior_or_are_uniform() {
     let total = 0.8 + 3.0 * 0.06;
     p.random_weights = vec![0.06 / total, 0.06 / total, 0.06 / total, 0.8 / total];
     let mut env = TwoCaps {
-        caps: 0,
+        collab: TwoCaps::collaboration(),
         episodes: [0; 4],
     };
     pretrain_one(&mut env, &p, 4, 11);
@@ -209,7 +207,7 @@ fn random_collaborators_follow_the_prior_or_are_uniform() {
     }
     // A fixed combination ignores the prior.
     let mut env = TwoCaps {
-        caps: 0,
+        collab: TwoCaps::collaboration(),
         episodes: [0; 4],
     };
     pretrain_one(&mut env, &p, 1, 11);

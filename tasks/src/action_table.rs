@@ -2,7 +2,27 @@
 //! (thesis §4.3, Table 4.1; §5.3.2; §5.4.2), checked and turned into bit
 //! masks, one function for every task.
 
+use crate::env::Collaboration;
 use std::collections::BTreeMap;
+
+impl Collaboration {
+    /// A task's collaboration from its `[task.actions]` table (see
+    /// [`required_capabilities`]), with a human of no capability until
+    /// [`crate::Env::set_capabilities`].
+    pub fn new<const N: usize>(
+        task: &str,
+        table: &BTreeMap<String, Vec<String>>,
+        actions: &'static [&'static str; N],
+        capabilities: &'static [&'static str],
+    ) -> Result<Self, String> {
+        Ok(Collaboration {
+            required: required_capabilities(task, table, actions, capabilities)?.to_vec(),
+            capability_names: capabilities,
+            action_names: actions,
+            capabilities: 0,
+        })
+    }
+}
 
 /// The capability mask each of `actions` requires, in `actions`' order.
 /// `table` must list exactly `actions`, each with capabilities among

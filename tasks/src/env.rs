@@ -13,6 +13,22 @@ pub struct Step {
     pub truncated: bool,
 }
 
+/// Who can do what in a task: its capability and action names, `C(a)` of
+/// every action (thesis §4.3) and the simulated human's true capabilities.
+/// Every task holds one ([`Collaboration::new`] reads the task's
+/// `[task.actions]` table); [`Env`]'s accessors read it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Collaboration {
+    /// Capability names, in order (bit `i` of a mask).
+    pub capability_names: &'static [&'static str],
+    /// Action names, in action-index order.
+    pub action_names: &'static [&'static str],
+    /// `C(a)` of each action as a capability mask.
+    pub required: Vec<u32>,
+    /// The simulated human's true capabilities (a mask).
+    pub capabilities: u32,
+}
+
 /// A collaborative task with a simulated human of known (to the simulator)
 /// capabilities.
 ///
@@ -22,22 +38,39 @@ pub struct Step {
 pub trait Env {
     /// Number of discrete states `|S|`.
     fn n_states(&self) -> usize;
-    /// Number of actions `|A|`.
-    fn n_actions(&self) -> usize;
-    /// The task's capability names, in order (bit `i` of a mask).
-    fn capability_names(&self) -> &[&'static str];
-    /// Action names, in action-index order.
-    fn action_names(&self) -> &[&'static str];
-    /// `C(a)` as a capability bit mask: the capabilities action `a` requires.
-    fn required_capabilities(&self, action: usize) -> u32;
-    /// Sets the simulated human's true capabilities (a mask).
-    fn set_capabilities(&mut self, mask: u32);
-    /// The simulated human's current capabilities.
-    fn capabilities(&self) -> u32;
+    /// The task's names, `C(a)` and the human's capabilities.
+    fn collaboration(&self) -> &Collaboration;
+    /// The same, to set the human's capabilities.
+    fn collaboration_mut(&mut self) -> &mut Collaboration;
     /// Starts an episode; `Some(seed)` reseeds the environment's generator.
     fn reset(&mut self, seed: Option<u64>) -> usize;
     /// Applies action `a` and advances the simulation by one step.
     fn step(&mut self, action: usize) -> Step;
+
+    /// Number of actions `|A|`.
+    fn n_actions(&self) -> usize {
+        self.collaboration().action_names.len()
+    }
+    /// The task's capability names, in order (bit `i` of a mask).
+    fn capability_names(&self) -> &[&'static str] {
+        self.collaboration().capability_names
+    }
+    /// Action names, in action-index order.
+    fn action_names(&self) -> &[&'static str] {
+        self.collaboration().action_names
+    }
+    /// `C(a)` as a capability bit mask: the capabilities action `a` requires.
+    fn required_capabilities(&self, action: usize) -> u32 {
+        self.collaboration().required[action]
+    }
+    /// Sets the simulated human's true capabilities (a mask).
+    fn set_capabilities(&mut self, mask: u32) {
+        self.collaboration_mut().capabilities = mask;
+    }
+    /// The simulated human's current capabilities.
+    fn capabilities(&self) -> u32 {
+        self.collaboration().capabilities
+    }
 
     /// Number of capabilities `n`.
     fn n_capabilities(&self) -> usize {

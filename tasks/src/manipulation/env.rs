@@ -1,7 +1,7 @@
 //! The manipulation environment: board, robot, simulated human.
 
 use super::params::{ManipulationParams, Rewards};
-use crate::env::{Env, Step};
+use crate::env::{Collaboration, Env, Step};
 use capfarm_planner::board::{
     decode_index, index, l_e, on_table, Cell, Layout, BLUE, COLOURS, EMPTY, ORANGE, RED, SLOTS,
 };
@@ -62,8 +62,7 @@ impl ActionKind {
 pub struct ManipulationEnv {
     p: ManipulationParams,
     rewards: Rewards,
-    required: [u32; 9],
-    caps: u32,
+    collab: Collaboration,
     rng: Xoshiro256PlusPlus,
     cache: Arc<PlanCache>,
     layout: Layout,
@@ -75,7 +74,7 @@ impl ManipulationEnv {
     /// cover exactly the nine actions, names an unknown capability, or a
     /// number is out of range.
     pub fn new(params: ManipulationParams, cache: Arc<PlanCache>) -> Result<Self, String> {
-        let required = crate::action_table::required_capabilities(
+        let collab = Collaboration::new(
             "manipulation",
             &params.actions,
             &ACTION_NAMES,
@@ -99,8 +98,7 @@ impl ManipulationEnv {
         Ok(ManipulationEnv {
             rewards: params.rewards.clone(),
             p: params,
-            required,
-            caps: 0,
+            collab,
             rng: Xoshiro256PlusPlus::seed_from_u64(0),
             cache,
             layout: [EMPTY; SLOTS],
@@ -128,7 +126,7 @@ impl ManipulationEnv {
 
     /// How the human sees colours.
     fn human_view(&self) -> Perception {
-        if self.caps & C_GREEN != 0 {
+        if self.collab.capabilities & C_GREEN != 0 {
             Perception::Full
         } else {
             Perception::RedOrangeAlike
@@ -196,17 +194,11 @@ impl Env for ManipulationEnv {
     fn n_states(&self) -> usize {
         4usize.pow(SLOTS as u32)
     }
-    fn n_actions(&self) -> usize {
-        ACTION_NAMES.len()
+    fn collaboration(&self) -> &Collaboration {
+        &self.collab
     }
-    fn capability_names(&self) -> &[&'static str] {
-        &CAPABILITY_NAMES
-    }
-    fn action_names(&self) -> &[&'static str] {
-        &ACTION_NAMES
-    }
-    fn required_capabilities(&self, action: usize) -> u32 {
-        self.required[action]
+    fn collaboration_mut(&mut self) -> &mut Collaboration {
+        &mut self.collab
     }
     /// One-hot slots (thesis §5.3.2): each of the 6 slots is a one-hot of
     /// its 4 values (empty, red, orange, blue), `6 × 4 = 24` features.
@@ -219,12 +211,6 @@ impl Env for ManipulationEnv {
         out.clear();
         let layout = decode_index(state);
         out.extend((0..SLOTS).map(|i| (4 * i + layout[i] as usize) as u32));
-    }
-    fn set_capabilities(&mut self, mask: u32) {
-        self.caps = mask;
-    }
-    fn capabilities(&self) -> u32 {
-        self.caps
     }
 
     /// A random start (thesis §5.3.1): `n` objects on the board, `n` drawn
@@ -278,7 +264,7 @@ impl Env for ManipulationEnv {
             ActionKind::AskSwap(c) => {
                 // Answered only by a human who can swap (and finds a swap of
                 // what it takes to be colour `c`); that uses its turn.
-                if self.caps & C_SWAP != 0 && self.human_move(Command::Swap(c)) {
+                if self.collab.capabilities & C_SWAP != 0 && self.human_move(Command::Swap(c)) {
                     reward += self.rewards.ask_swap_answered;
                     human_done = true;
                 }
@@ -293,7 +279,7 @@ impl Env for ManipulationEnv {
         if !terminated && swap_took_turn {
             reward += self.rewards.human_idle;
         } else if !terminated && !human_done {
-            let swaps = self.caps & C_SWAP != 0;
+            let swaps = self.collab.capabilities & C_SWAP != 0;
             if !self.human_move(Command::AnyMove { swaps }) {
                 reward += self.rewards.human_idle;
             }

@@ -2,7 +2,7 @@
 
 use super::map::{Direction, NavigationMap};
 use super::params::{NavigationParams, Rewards};
-use crate::env::{Env, Step};
+use crate::env::{Collaboration, Env, Step};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use statrs::distribution::{ContinuousCDF, Normal};
@@ -51,8 +51,7 @@ pub struct NavigationEnv {
     map: Arc<NavigationMap>,
     p: Arc<NavigationParams>,
     rewards: Rewards,
-    required: [u32; 9],
-    caps: u32,
+    collab: Collaboration,
     rng: Xoshiro256PlusPlus,
     /// `moves[node * 8 + a]`: drive `a` (0–7) from `node` with every door
     /// open, packed as `reached << 10 | doors_entered << 2 | units` (see
@@ -79,7 +78,7 @@ impl NavigationEnv {
         params: NavigationParams,
     ) -> Result<Self, String> {
         let map: Arc<NavigationMap> = map.into();
-        let required = crate::action_table::required_capabilities(
+        let collab = Collaboration::new(
             "navigation",
             &params.actions,
             &ACTION_NAMES,
@@ -118,8 +117,7 @@ impl NavigationEnv {
             rewards: params.rewards.clone(),
             map,
             p: Arc::new(params),
-            required,
-            caps: 0,
+            collab,
             rng: Xoshiro256PlusPlus::seed_from_u64(0),
             node: 0,
             lag: 0,
@@ -254,23 +252,11 @@ impl Env for NavigationEnv {
     fn n_states(&self) -> usize {
         (self.map.nodes().len() * 3) << self.map.n_doors()
     }
-    fn n_actions(&self) -> usize {
-        ACTION_NAMES.len()
+    fn collaboration(&self) -> &Collaboration {
+        &self.collab
     }
-    fn capability_names(&self) -> &[&'static str] {
-        &CAPABILITY_NAMES
-    }
-    fn action_names(&self) -> &[&'static str] {
-        &ACTION_NAMES
-    }
-    fn required_capabilities(&self, action: usize) -> u32 {
-        self.required[action]
-    }
-    fn set_capabilities(&mut self, mask: u32) {
-        self.caps = mask;
-    }
-    fn capabilities(&self) -> u32 {
-        self.caps
+    fn collaboration_mut(&mut self) -> &mut Collaboration {
+        &mut self.collab
     }
 
     fn reset(&mut self, seed: Option<u64>) -> usize {
@@ -295,7 +281,7 @@ impl Env for NavigationEnv {
         if action == OPEN_DOOR {
             // Only the collaborator can open doors, and only those adjacent
             // to the robot; without a closed adjacent door this is a no-op.
-            if self.caps & C_OPEN != 0 {
+            if self.collab.capabilities & C_OPEN != 0 {
                 self.open |= self.map.adjacent_doors(self.node);
             }
         } else {
@@ -316,7 +302,7 @@ impl Env for NavigationEnv {
         // A person without `c_fast` follows one step behind at one unit per
         // step: the robot perceives the distance after its own move, before
         // the person's step.
-        let distance = if self.caps & C_FAST != 0 {
+        let distance = if self.collab.capabilities & C_FAST != 0 {
             if self.rng.random_bool(self.p.human_slow_step_prob) {
                 self.lag = (self.lag + moved).saturating_sub(1);
             } else {

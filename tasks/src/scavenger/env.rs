@@ -2,7 +2,7 @@
 //! the robot's camera and the simulated collaborator.
 
 use super::params::{Rewards, ScavengerParams};
-use crate::env::{Env, Step};
+use crate::env::{Collaboration, Env, Step};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::sync::Arc;
@@ -84,13 +84,12 @@ pub enum DistanceStatus {
 pub struct ScavengerEnv {
     p: Arc<ScavengerParams>,
     rewards: Rewards,
-    required: [u32; 6],
+    collab: Collaboration,
     /// Cumulative placement weights per object, normalised.
     cdf: Arc<[Vec<f64>; 4]>,
     /// Rooms where the `red_ball` may be (decoys go there).
     ball_rooms: u32,
     n_rooms: usize,
-    caps: u32,
     rng: Xoshiro256PlusPlus,
     // The referee's layout of this episode.
     object_room: [usize; 4],
@@ -121,7 +120,7 @@ impl ScavengerEnv {
     /// probability outside [0, 1], or a placement that is not one
     /// non-negative weight per room with a positive sum.
     pub fn new(params: ScavengerParams) -> Result<Self, String> {
-        let required = crate::action_table::required_capabilities(
+        let collab = Collaboration::new(
             "scavenger",
             &params.actions,
             &ACTION_NAMES,
@@ -198,11 +197,10 @@ impl ScavengerEnv {
         Ok(ScavengerEnv {
             rewards: params.rewards,
             p: Arc::new(params),
-            required,
+            collab,
             cdf: Arc::new(cdf),
             ball_rooms,
             n_rooms,
-            caps: 0,
             rng: Xoshiro256PlusPlus::seed_from_u64(0),
             object_room: [0; 4],
             decoys: 0,
@@ -341,9 +339,11 @@ impl ScavengerEnv {
     fn person_says_present(&mut self) -> bool {
         let present = self.present();
         let perceived = match self.target {
-            RED_BALL if self.caps & C_COLOR == 0 => present || self.decoys & (1 << self.room) != 0,
-            BREADSTICKS if self.caps & C_SIGHT == 0 => false,
-            SPEAKER if self.caps & C_SOUND == 0 => true,
+            RED_BALL if self.collab.capabilities & C_COLOR == 0 => {
+                present || self.decoys & (1 << self.room) != 0
+            }
+            BREADSTICKS if self.collab.capabilities & C_SIGHT == 0 => false,
+            SPEAKER if self.collab.capabilities & C_SOUND == 0 => true,
             _ => present,
         };
         perceived ^ self.rng.random_bool(self.p.answer_error_prob)
@@ -370,23 +370,11 @@ impl Env for ScavengerEnv {
     fn n_states(&self) -> usize {
         self.n_rooms * 16 * 5 * 3 * 3
     }
-    fn n_actions(&self) -> usize {
-        ACTION_NAMES.len()
+    fn collaboration(&self) -> &Collaboration {
+        &self.collab
     }
-    fn capability_names(&self) -> &[&'static str] {
-        &CAPABILITY_NAMES
-    }
-    fn action_names(&self) -> &[&'static str] {
-        &ACTION_NAMES
-    }
-    fn required_capabilities(&self, action: usize) -> u32 {
-        self.required[action]
-    }
-    fn set_capabilities(&mut self, mask: u32) {
-        self.caps = mask;
-    }
-    fn capabilities(&self) -> u32 {
-        self.caps
+    fn collaboration_mut(&mut self) -> &mut Collaboration {
+        &mut self.collab
     }
 
     fn reset(&mut self, seed: Option<u64>) -> usize {
@@ -430,7 +418,7 @@ impl Env for ScavengerEnv {
                 // further behind.
                 let p = &self.p;
                 if action == DRIVE_FAST {
-                    if self.caps & C_FAST == 0 {
+                    if self.collab.capabilities & C_FAST == 0 {
                         self.distance += p.slow_person_gap;
                     } else if self.rng.random_bool(p.slow_walk_prob) {
                         self.distance += p.slow_step_gap;
