@@ -8,7 +8,7 @@
 use capfarm_results::cli::{CompareArgs, ReportArgs, ReportFormat};
 use capfarm_results::report::format::Format;
 use capfarm_results::report::synth::{self, SynthSpec};
-use capfarm_results::report::{load, load::load_with};
+use capfarm_results::report::{load, load::load_with, FACTORS};
 use capfarm_results::store::{ConfigMeta, ResultsFile, ResultsStore, SweepHeader, UnitRecord};
 use serde_json::Value;
 use statrs::distribution::{ContinuousCDF, StudentsT};
@@ -505,27 +505,11 @@ fn markdown_and_csv_render_and_mark_incomplete() {
     .unwrap();
     let mut r = csv::Reader::from_path(&csv).unwrap();
     let head: Vec<String> = r.headers().unwrap().iter().map(str::to_owned).collect();
-    assert_eq!(
-        head,
-        [
-            "config",
-            "task",
-            "algorithm",
-            "init_policy",
-            "true_capabilities",
-            "estimator",
-            "exploration",
-            "metric",
-            "interval",
-            "final",
-            "n",
-            "trials",
-            "mean",
-            "ci_low",
-            "ci_high",
-            "clipped"
-        ]
-    );
+    // The configuration, its factors in report order, then the statistic.
+    let want = ["config"].into_iter().chain(FACTORS).chain([
+        "metric", "interval", "final", "n", "trials", "mean", "ci_low", "ci_high", "clipped",
+    ]);
+    assert_eq!(head, want.collect::<Vec<_>>());
     let recs: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
     // 2 groups × 2 metrics × intervals {0, K − 1}.
     assert_eq!(recs.len(), 2 * 2 * 2);

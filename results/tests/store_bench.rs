@@ -12,15 +12,12 @@ mod store_util;
 use std::time::{Duration, Instant};
 
 use capfarm_results::{ResultsStore, UnitRecord};
+use store_util::Unit;
 
-/// Data shaped like a navigation trial: small step counts, returns derived
-/// from them, beliefs drifting towards the truth.
-fn nav_unit(
-    config: usize,
-    trial: usize,
-    episodes: usize,
-    buf: &mut (Vec<f32>, Vec<u32>, Vec<f32>),
-) {
+/// Data shaped like a navigation trial, into `buf`: small step counts,
+/// returns derived from them, beliefs drifting towards the truth (the
+/// metrics are left as they are).
+fn nav_unit(config: usize, trial: usize, episodes: usize, buf: &mut Unit) {
     let mut s = (config as u64) << 32 | trial as u64 | 1;
     let mut next = || {
         s ^= s << 13;
@@ -28,7 +25,8 @@ fn nav_unit(
         s ^= s << 17;
         s
     };
-    let (r, st, b) = buf;
+    (buf.config, buf.trial) = (config, trial);
+    let (r, st, b) = (&mut buf.returns, &mut buf.steps, &mut buf.beliefs);
     r.clear();
     st.clear();
     b.clear();
@@ -74,26 +72,22 @@ fn full_navigation_scale() {
     println!("open (create) : {:.2?}", t0.elapsed());
 
     let metrics = vec![0.5f32; 20];
-    let mut buf = (Vec::new(), Vec::new(), Vec::new());
+    let mut buf = Unit {
+        config: 0,
+        trial: 0,
+        returns: Vec::new(),
+        steps: Vec::new(),
+        beliefs: Vec::new(),
+        metrics: [(); 4].map(|_| metrics.clone()),
+    };
     let mut writes = Vec::new();
     let mut checkpoints = Vec::new();
     let order = store_util::shuffled(store_util::all_units(&h), 5);
     let start = Instant::now();
     for (i, &(c, t)) in order.iter().enumerate() {
         nav_unit(c, t, episodes, &mut buf);
-        let rec = UnitRecord {
-            config: c,
-            trial: t,
-            returns: &buf.0,
-            steps: &buf.1,
-            beliefs: &buf.2,
-            accuracy: &metrics,
-            precision: &metrics,
-            recall: &metrics,
-            hamming: &metrics,
-        };
         let t1 = Instant::now();
-        s.write_unit(&rec).unwrap();
+        s.write_unit(&buf.rec()).unwrap();
         writes.push(t1.elapsed());
         if (i + 1) % 324 == 0 {
             let t2 = Instant::now();
@@ -129,18 +123,7 @@ fn full_navigation_scale() {
     let mut s = ResultsStore::open(&path, &h, false).unwrap();
     println!("open (resume, full file): {:.2?}", t4.elapsed());
     nav_unit(0, 0, episodes, &mut buf);
-    let rec = UnitRecord {
-        config: 0,
-        trial: 0,
-        returns: &buf.0,
-        steps: &buf.1,
-        beliefs: &buf.2,
-        accuracy: &metrics,
-        precision: &metrics,
-        recall: &metrics,
-        hamming: &metrics,
-    };
-    s.write_unit(&rec).unwrap();
+    s.write_unit(&buf.rec()).unwrap();
     let t5 = Instant::now();
     s.checkpoint().unwrap();
     println!(

@@ -88,30 +88,8 @@ pub(crate) fn read(f: &File, name: &str) -> Option<AttrValue> {
 #[cfg(test)]
 mod tests {
     use super::AttrValue;
-    use crate::store::{ConfigMeta, ResultsFile, ResultsStore, StoreError, SweepHeader};
-
-    fn header() -> SweepHeader {
-        SweepHeader {
-            capfarm_version: "test".into(),
-            grid: "g".into(),
-            grid_hash: "h".into(),
-            grid_toml: String::new(),
-            capabilities: vec!["c".into()],
-            configs: vec![ConfigMeta {
-                id: 0,
-                task: "manipulation".into(),
-                algorithm: "q".into(),
-                init_policy: "1".into(),
-                true_capabilities: vec![1],
-                estimator: "action".into(),
-                exploration: "rl".into(),
-                params: Vec::new(),
-            }],
-            trials: 1,
-            episodes: 1,
-            intervals: 1,
-        }
-    }
+    use crate::store::test_header::one_config as header;
+    use crate::store::{ResultsFile, ResultsStore, StoreError};
 
     #[test]
     fn root_attributes_reach_the_file_at_finish_and_can_be_replaced() {

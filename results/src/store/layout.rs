@@ -9,7 +9,7 @@ use std::path::Path;
 use hdf5::types::VarLenUnicode;
 use hdf5::{File, Group, Location};
 
-use super::{ConfigMeta, EncodedUnit, StoreError, SweepHeader};
+use super::{ConfigMeta, EncodedUnit, StoreError, SweepHeader, FACTORS};
 use capfarm_chunk_codec::ChunkLayout;
 
 /// Value of the root attribute `capfarm_results_format`.
@@ -142,11 +142,11 @@ pub(crate) fn validate_header(h: &SweepHeader) -> Result<(), StoreError> {
             return bad(format!("config id {} appears twice", c.id));
         }
         for (k, _) in &c.params {
-            if k.is_empty() || FIXED_ATTRS.contains(&k.as_str()) || k == PARAMS_ATTR {
+            if k.is_empty() || FACTORS.contains(&k.as_str()) || k == PARAMS_ATTR {
                 return bad(format!(
                     "config {}: `{k}` cannot name an extra axis (the configuration's attributes are {} and {PARAMS_ATTR})",
                     c.id,
-                    FIXED_ATTRS.join(", ")
+                    FACTORS.join(", ")
                 ));
             }
         }
@@ -339,15 +339,6 @@ fn get_str(loc: &Location, name: &str, path: &Path) -> Result<String, StoreError
 
 /// The attribute listing a configuration's extra-axis keys.
 const PARAMS_ATTR: &str = "params";
-/// The attributes of every configuration group.
-const FIXED_ATTRS: [&str; 6] = [
-    "task",
-    "algorithm",
-    "init_policy",
-    "true_capabilities",
-    "estimator",
-    "exploration",
-];
 
 /// The extra axes of `/configs/<name>` (none when it has no `params`).
 fn read_params(

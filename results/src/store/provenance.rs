@@ -77,30 +77,8 @@ pub(crate) fn read(f: &hdf5::File, path: &Path) -> Result<Option<Provenance>, St
 #[cfg(test)]
 mod tests {
     use super::{Provenance, SourceFile};
-    use crate::store::{ConfigMeta, ResultsFile, ResultsStore, StoreError, SweepHeader};
-
-    fn header() -> SweepHeader {
-        SweepHeader {
-            capfarm_version: "test".into(),
-            grid: "g".into(),
-            grid_hash: "h".into(),
-            grid_toml: "name = \"g\"\n".into(),
-            capabilities: vec!["c".into()],
-            configs: vec![ConfigMeta {
-                id: 0,
-                task: "navigation".into(),
-                algorithm: "q".into(),
-                init_policy: "1".into(),
-                true_capabilities: vec![1],
-                estimator: "action".into(),
-                exploration: "rl".into(),
-                params: Vec::new(),
-            }],
-            trials: 1,
-            episodes: 1,
-            intervals: 1,
-        }
-    }
+    use crate::store::test_header::one_config as header;
+    use crate::store::{ResultsFile, ResultsStore, StoreError};
 
     #[test]
     fn provenance_round_trips_and_is_not_an_ordinary_attribute() {
