@@ -11,11 +11,13 @@
 //! sends units only to a worker that is ready, and never more than the
 //! buffers hold (see `docs/farm.md`), so no message is ever dropped.
 
+use crate::service::{self, Shape};
 use crate::{node, Result, ShmError};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
 /// Messages a worker's unit buffer holds; the coordinator keeps fewer in
@@ -172,40 +174,39 @@ impl FromWorker {
 type UnitService = PortFactory<ipc::Service, WireToWorker, ()>;
 type ResultService = PortFactory<ipc::Service, [u8], ()>;
 
-fn service_name(name: &str) -> Result<ServiceName> {
-    ServiceName::new(name).map_err(|e| ShmError::new(format!("service name `{name}`"), e))
+/// A slot's channel: one worker subscribes, with a buffer of `buffer`.
+fn channel_shape(buffer: usize) -> Shape {
+    Shape {
+        history: 0,
+        buffer,
+        borrowed: None,
+        subscribers: 1,
+    }
 }
 
 fn unit_service(node: &Node<ipc::Service>, name: &str, create: bool) -> Result<UnitService> {
-    let b = node
-        .service_builder(&service_name(name)?)
-        .publish_subscribe::<WireToWorker>()
-        .history_size(0)
-        .subscriber_max_buffer_size(UNIT_BUFFER)
-        .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(2);
-    let r = if create {
-        b.create().map_err(|e| format!("{e:?}"))
-    } else {
-        b.open().map_err(|e| format!("{e:?}"))
-    };
-    r.map_err(|e| ShmError::msg(format!("service `{name}`"), e))
+    let b = service::builder::<WireToWorker>(node, name, &channel_shape(UNIT_BUFFER))?;
+    created_or_opened(name, create, b, |b| b.create(), |b| b.open())
 }
 
 fn result_service(node: &Node<ipc::Service>, name: &str, create: bool) -> Result<ResultService> {
-    let b = node
-        .service_builder(&service_name(name)?)
-        .publish_subscribe::<[u8]>()
-        .history_size(0)
-        .subscriber_max_buffer_size(RESULT_BUFFER)
-        .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(2);
+    let b = service::builder::<[u8]>(node, name, &channel_shape(RESULT_BUFFER))?;
+    created_or_opened(name, create, b, |b| b.create(), |b| b.open())
+}
+
+/// `create(b)` (the coordinator) or `open(b)` (a worker), its error as
+/// ours.
+fn created_or_opened<B, T, C: Debug, O: Debug>(
+    name: &str,
+    create: bool,
+    b: B,
+    created: impl FnOnce(B) -> std::result::Result<T, C>,
+    opened: impl FnOnce(B) -> std::result::Result<T, O>,
+) -> Result<T> {
     let r = if create {
-        b.create().map_err(|e| format!("{e:?}"))
+        created(b).map_err(|e| format!("{e:?}"))
     } else {
-        b.open().map_err(|e| format!("{e:?}"))
+        opened(b).map_err(|e| format!("{e:?}"))
     };
     r.map_err(|e| ShmError::msg(format!("service `{name}`"), e))
 }

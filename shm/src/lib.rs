@@ -14,6 +14,7 @@
 mod channel;
 mod error;
 mod names;
+mod service;
 mod tables;
 
 pub use channel::{

@@ -1,22 +1,20 @@
 //! Service names: every sweep has its own id, so two sweeps never collide.
 
+use std::collections::hash_map::RandomState;
+use std::hash::{BuildHasher, Hasher};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-/// A fresh sweep id: `<pid>-<random hex>`.
+/// A fresh sweep id: `<pid>-<random hex>`, the hex std's randomly keyed
+/// hash of the time (every `RandomState` has keys of its own), so that two
+/// sweeps, in one process or in two, get different ids.
 pub fn new_sweep_id() -> String {
     let nanos = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_nanos())
         .unwrap_or(0);
-    let addr = &nanos as *const u128 as usize as u128;
-    // SplitMix64 finaliser over time, pid and a stack address.
-    let mut z =
-        (nanos ^ (addr << 17) ^ u128::from(std::process::id()) << 64) as u64 ^ (nanos >> 64) as u64;
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^= z >> 31;
-    format!("{}-{:08x}", std::process::id(), z as u32)
+    let mut h = RandomState::new().build_hasher();
+    h.write_u128(nanos);
+    format!("{}-{:08x}", std::process::id(), h.finish() as u32)
 }
 
 /// The names of one sweep's services, all under `<prefix>/<sweep id>/`.

@@ -10,6 +10,7 @@
 //! once in memory however many workers map it.
 
 use crate::names::ServiceNames;
+use crate::service::{self, Shape};
 use crate::{node, Result, ShmError};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -36,10 +37,6 @@ pub struct TablePublisher {
     names: ServiceNames,
 }
 
-fn service_name(name: &str) -> Result<ServiceName> {
-    ServiceName::new(name).map_err(|e| ShmError::new(format!("service name `{name}`"), e))
-}
-
 impl TablePublisher {
     /// Publishes `header` and `block` under `base` (e.g.
     /// `capfarm/<sweep id>`) for at most `max_readers` readers at once.
@@ -64,27 +61,17 @@ impl TablePublisher {
     ) -> Result<Self> {
         let names = ServiceNames::new(base);
         let node = node("capfarm-coordinator")?;
-        let readers = max_readers.max(1);
-        let header_service = node
-            .service_builder(&service_name(&names.header())?)
-            .publish_subscribe::<[u8]>()
-            .history_size(1)
-            .subscriber_max_buffer_size(1)
-            .subscriber_max_borrowed_samples(1)
-            .max_publishers(1)
-            .max_subscribers(readers)
-            .max_nodes(readers + 1)
+        // History 1: a reader that joins later gets the one sample too.
+        let shape = Shape {
+            history: 1,
+            buffer: 1,
+            borrowed: Some(1),
+            subscribers: max_readers.max(1),
+        };
+        let header_service = service::builder::<[u8]>(&node, &names.header(), &shape)?
             .create()
             .map_err(|e| ShmError::new(format!("creating service `{}`", names.header()), e))?;
-        let block_service = node
-            .service_builder(&service_name(&names.block())?)
-            .publish_subscribe::<[f32]>()
-            .history_size(1)
-            .subscriber_max_buffer_size(1)
-            .subscriber_max_borrowed_samples(1)
-            .max_publishers(1)
-            .max_subscribers(readers)
-            .max_nodes(readers + 1)
+        let block_service = service::builder::<[f32]>(&node, &names.block(), &shape)?
             .create()
             .map_err(|e| ShmError::new(format!("creating service `{}`", names.block()), e))?;
 
@@ -213,7 +200,7 @@ fn open_retrying<T, E: std::fmt::Debug>(
     deadline: Instant,
     open: impl Fn(Builder) -> std::result::Result<T, E>,
 ) -> Result<T> {
-    let service = service_name(name)?;
+    let service = service::name(name)?;
     loop {
         match open(node.service_builder(&service)) {
             Ok(s) => return Ok(s),
