@@ -56,6 +56,28 @@ impl CacheStats {
     }
 }
 
+/// `N lookups: N in-process hits (x %), N Redis hits (x %), N planned
+/// (x %); N bad Redis entries rejected`, the shares with the formatter's
+/// precision (one decimal unless asked, e.g. `{:.3}`).
+impl std::fmt::Display for CacheStats {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let d = f.precision().unwrap_or(1);
+        let pct = |v: u64| 100.0 * v as f64 / self.lookups().max(1) as f64;
+        write!(
+            f,
+            "{} lookups: {} in-process hits ({:.d$} %), {} Redis hits ({:.d$} %), {} planned ({:.d$} %); {} bad Redis entries rejected",
+            self.lookups(),
+            self.local_hits,
+            pct(self.local_hits),
+            self.redis_hits,
+            pct(self.redis_hits),
+            self.misses,
+            pct(self.misses),
+            self.rejected
+        )
+    }
+}
+
 #[derive(Default)]
 struct Counters {
     local_hits: AtomicU64,

@@ -24,6 +24,20 @@ pub enum Command {
     },
 }
 
+impl Command {
+    /// Every command there is (colours [`RED`], [`ORANGE`], [`BLUE`]).
+    pub const ALL: [Command; 8] = [
+        Command::Place(RED),
+        Command::Place(ORANGE),
+        Command::Place(BLUE),
+        Command::Swap(RED),
+        Command::Swap(ORANGE),
+        Command::Swap(BLUE),
+        Command::AnyMove { swaps: false },
+        Command::AnyMove { swaps: true },
+    ];
+}
+
 /// What the acting party is trying to do to `L_e`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Intent {
@@ -137,17 +151,7 @@ impl Query {
     /// intents): what one batched cache round-trip fetches.
     pub fn family(&self) -> Vec<Query> {
         let mut out = Vec::with_capacity(16);
-        let cmds = [
-            Command::Place(RED),
-            Command::Place(ORANGE),
-            Command::Place(BLUE),
-            Command::Swap(RED),
-            Command::Swap(ORANGE),
-            Command::Swap(BLUE),
-            Command::AnyMove { swaps: false },
-            Command::AnyMove { swaps: true },
-        ];
-        for command in cmds {
+        for command in Command::ALL {
             for intent in [Intent::Improve, Intent::Worsen] {
                 let q = Query::new(&self.layout, self.perception, command, intent);
                 if !out.contains(&q) {

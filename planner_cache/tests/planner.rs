@@ -4,17 +4,6 @@ use capfarm_planner::board::{self, decode_index, is_valid, l_e, Layout, BLUE, EM
 use capfarm_planner::plan::{compute, is_legal};
 use capfarm_planner::{Command, Intent, Move, Perception, PlanCache, Query};
 
-const COMMANDS: [Command; 8] = [
-    Command::Place(RED),
-    Command::Place(ORANGE),
-    Command::Place(BLUE),
-    Command::Swap(RED),
-    Command::Swap(ORANGE),
-    Command::Swap(BLUE),
-    Command::AnyMove { swaps: false },
-    Command::AnyMove { swaps: true },
-];
-
 fn valid_layouts() -> impl Iterator<Item = Layout> {
     (0..4096).map(decode_index).filter(is_valid)
 }
@@ -41,7 +30,7 @@ fn candidates_are_legal_and_equally_good_and_greedy() {
     let mut checked = 0;
     for l in valid_layouts() {
         for p in [Perception::Full, Perception::RedOrangeAlike] {
-            for cmd in COMMANDS {
+            for cmd in Command::ALL {
                 let q = Query::new(&l, p, cmd, Intent::Improve);
                 let legal: Vec<Move> = moves.iter().copied().filter(|&m| is_legal(&q, m)).collect();
                 let best = legal.iter().map(|m| l_e(&m.apply(q.layout()), p)).min();
@@ -164,7 +153,7 @@ fn cached_equals_uncached() {
     let mut lookups = 0;
     for round in 0..2 {
         for l in valid_layouts().step_by(3) {
-            for cmd in COMMANDS {
+            for cmd in Command::ALL {
                 let q = Query::new(&l, Perception::RedOrangeAlike, cmd, Intent::Worsen);
                 assert_eq!(*cache.candidates(&q), *compute(&q), "round {round}");
                 lookups += 1;
