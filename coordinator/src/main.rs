@@ -6,6 +6,7 @@ mod commands;
 mod dqn_stages;
 mod exit;
 mod farm;
+mod farm_setup;
 mod grid;
 mod out;
 mod stage_store;

@@ -20,6 +20,6 @@ pub mod report;
 pub mod stats;
 
 pub use store::{
-    read_header, ChunkLayout, ConfigMeta, Data, EncodedSeries, EncodedUnit, Provenance,
-    ResultsFile, ResultsStore, SourceFile, StoreError, SweepHeader, UnitRecord,
+    read_header, ChunkLayout, ConfigMeta, Data, DatasetBits, EncodedSeries, EncodedUnit,
+    Provenance, ResultsFile, ResultsStore, SourceFile, StoreError, SweepHeader, UnitRecord,
 };

@@ -160,3 +160,11 @@ fn best_rate<E: capfarm_tasks::Env>(
     }
     Ok(best)
 }
+
+/// Every dataset of every configuration of the results file at `path`, as
+/// raw bits: what the benchmarks compare to find a determinism bug.
+pub fn result_bits(path: &std::path::Path) -> Result<Vec<capfarm_results::DatasetBits>> {
+    capfarm_results::ResultsFile::open(path)
+        .and_then(|f| f.all_bits())
+        .map_err(|e| anyhow!("{}: {e}", path.display()))
+}

@@ -6,9 +6,7 @@
 //! first result. The three files must be bit-identical.
 
 use crate::out::outln;
-use anyhow::{anyhow, bail, Context, Result};
-use capfarm_results::store::DATASETS;
-use capfarm_results::ResultsFile;
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -46,6 +44,19 @@ fn exe() -> Result<PathBuf> {
     std::env::current_exe().context("finding the capfarm executable")
 }
 
+/// `capfarm <command> <grid…> --out OUT --store STORE`; the caller adds
+/// the rest.
+fn capfarm(command: &str, grid: &[String], out: &Path, store: &Path) -> Result<Command> {
+    let mut c = Command::new(exe()?);
+    c.arg(command)
+        .args(grid)
+        .arg("--out")
+        .arg(out)
+        .arg("--store")
+        .arg(store);
+    Ok(c)
+}
+
 fn grid_args(grid: &Path, sets: &[String]) -> Vec<String> {
     let mut v = vec![grid.display().to_string()];
     for s in sets {
@@ -64,14 +75,8 @@ fn journal_len(out: &Path) -> Option<u64> {
 
 fn local(grid: &[String], out: &Path, store: &Path, workers: u32) -> Result<Timed> {
     let t = Instant::now();
-    let mut child = Command::new(exe()?)
-        .arg("sweep")
-        .args(grid)
+    let mut child = capfarm("sweep", grid, out, store)?
         .args(["--quiet", "--workers", &workers.to_string()])
-        .arg("--out")
-        .arg(out)
-        .arg("--store")
-        .arg(store)
         .stderr(Stdio::piped())
         .spawn()
         .context("starting capfarm sweep")?;
@@ -117,16 +122,10 @@ fn first_after(text: &str, marker: &str) -> Option<f64> {
 
 fn slurm(grid: &[String], out: &Path, store: &Path, c: &ClusterBenchArgs) -> Result<Timed> {
     let t = Instant::now();
-    let o = Command::new(exe()?)
-        .arg("submit")
-        .args(grid)
+    let o = capfarm("submit", grid, out, store)?
         .args(["--slurm", "--wait"])
         .args(["--units-per-task", &c.bench_units_per_task.to_string()])
         .args(["--cpus-per-task", &c.bench_cpus.to_string()])
-        .arg("--out")
-        .arg(out)
-        .arg("--store")
-        .arg(store)
         .output()
         .context("starting capfarm submit")?;
     let wall = t.elapsed().as_secs_f64();
@@ -152,14 +151,8 @@ fn queue(
     c: &ClusterBenchArgs,
 ) -> Result<Timed> {
     let t = Instant::now();
-    let coord = Command::new(exe()?)
-        .arg("sweep")
-        .args(grid)
+    let coord = capfarm("sweep", grid, out, store)?
         .args(["--queue", url])
-        .arg("--out")
-        .arg(out)
-        .arg("--store")
-        .arg(store)
         .stderr(Stdio::piped())
         .spawn()
         .context("starting capfarm sweep --queue")?;
@@ -215,21 +208,6 @@ impl WaitTimeout for std::process::Child {
     }
 }
 
-fn bits(path: &Path) -> Result<Vec<Vec<u32>>> {
-    let f = ResultsFile::open(path).map_err(|e| anyhow!("{e}"))?;
-    let mut all = Vec::new();
-    for c in &f.header().configs {
-        for name in DATASETS {
-            all.push(
-                f.dataset_bits(c.id, name)
-                    .map_err(|e| anyhow!("{e}"))?
-                    .values,
-            );
-        }
-    }
-    Ok(all)
-}
-
 /// Runs the cluster benchmark.
 pub fn run(
     grid: &Path,
@@ -257,9 +235,9 @@ pub fn run(
         runs.push(queue(&args, &dir.join("queue.h5"), &store, url, c)?);
         files.push(dir.join("queue.h5"));
     }
-    let reference = bits(&files[0])?;
+    let reference = super::bench::result_bits(&files[0])?;
     for f in &files[1..] {
-        if bits(f)? != reference {
+        if super::bench::result_bits(f)? != reference {
             bail!("{} differs from the local sweep's file", f.display());
         }
     }

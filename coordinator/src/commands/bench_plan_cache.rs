@@ -15,7 +15,6 @@ use crate::out::outln;
 use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
-use capfarm_results::store::{AttrValue, DATASETS};
 use capfarm_results::ResultsFile;
 use capfarm_worker::{CacheStats, PlanCacheChoice};
 use serde_json::json;
@@ -126,7 +125,7 @@ pub fn run(grid: &Path, sets: &[String], workers: Option<usize>, json_out: bool)
             );
         }
         let stats = read_stats(&out)?;
-        say(format!("{name:<13} {secs:>8.1} s  {}", rates(&stats)))?;
+        say(format!("{name:<13} {secs:>8.1} s  {stats:.3}"))?;
         modes.push((
             Mode {
                 name,
@@ -176,51 +175,13 @@ pub fn run(grid: &Path, sets: &[String], workers: Option<usize>, json_out: bool)
     Ok(())
 }
 
-fn rates(s: &CacheStats) -> String {
-    let pct = |v: u64| 100.0 * v as f64 / s.lookups().max(1) as f64;
-    format!(
-        "{} lookups: in-process {} ({:.3} %), Redis {} ({:.3} %), planned {} ({:.3} %), rejected {}",
-        s.lookups(),
-        s.local_hits,
-        pct(s.local_hits),
-        s.redis_hits,
-        pct(s.redis_hits),
-        s.misses,
-        pct(s.misses),
-        s.rejected
-    )
-}
-
 fn read_stats(out: &Path) -> Result<CacheStats> {
     let f = ResultsFile::open(out).map_err(|e| anyhow!("{e}"))?;
-    let [local_hits, redis_hits, misses, rejected] =
-        super::sweep::PLAN_CACHE_ATTRS.map(|n| match f.root_attribute(n) {
-            Some(AttrValue::U64(v)) => v,
-            _ => 0,
-        });
-    Ok(CacheStats {
-        local_hits,
-        redis_hits,
-        misses,
-        rejected,
-    })
+    Ok(super::sweep::stats_in(&f))
 }
 
 fn same_datasets(a: &Path, b: &Path) -> Result<bool> {
-    let (fa, fb) = (
-        ResultsFile::open(a).map_err(|e| anyhow!("{e}"))?,
-        ResultsFile::open(b).map_err(|e| anyhow!("{e}"))?,
-    );
-    for c in &fa.header().configs {
-        for name in DATASETS {
-            if fa.dataset_bits(c.id, name).map_err(|e| anyhow!("{e}"))?
-                != fb.dataset_bits(c.id, name).map_err(|e| anyhow!("{e}"))?
-            {
-                return Ok(false);
-            }
-        }
-    }
-    Ok(true)
+    Ok(super::bench::result_bits(a)? == super::bench::result_bits(b)?)
 }
 
 fn flush(url: &str) -> Result<()> {

@@ -7,7 +7,6 @@
 
 use crate::out::outln;
 use anyhow::{anyhow, bail, Context, Result};
-use capfarm_results::store::DATASETS;
 use capfarm_results::ResultsFile;
 use clap::Args;
 use rand::{Rng, SeedableRng};
@@ -118,8 +117,8 @@ fn soak(
         w,
     ))?;
     let cached = t.elapsed();
-    let want = bits(&reference)?;
-    if bits(&again)? != want {
+    let want = super::bench::result_bits(&reference)?;
+    if super::bench::result_bits(&again)? != want {
         bail!("bench soak: a sweep on cached stages differs from the reference");
     }
 
@@ -189,7 +188,7 @@ fn soak(
         }
         // It finished before its kill: check it, go on in a new file.
         tally.finished_early += 1;
-        if bits(&out)? != want {
+        if super::bench::result_bits(&out)? != want {
             bail!(
                 "bench soak: {} differs from the reference after {} kills",
                 out.display(),
@@ -201,7 +200,7 @@ fn soak(
     }
     // Resume the last one to its end.
     finish(&mut sweep(exe, grid, sets, &out, &store, w))?;
-    let identical = bits(&out)? == want;
+    let identical = super::bench::result_bits(&out)? == want;
     let secs = started.elapsed().as_secs_f64();
     if json {
         outln!(
@@ -258,16 +257,4 @@ fn done_units(path: &Path) -> Result<usize> {
             .count();
     }
     Ok(n)
-}
-
-/// Every dataset of every configuration, as raw bits.
-fn bits(path: &Path) -> Result<Vec<Vec<u32>>> {
-    let f = ResultsFile::open(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
-    let mut all = Vec::new();
-    for c in 0..f.header().configs.len() {
-        for name in DATASETS {
-            all.push(f.dataset_bits(c, name).map_err(|e| anyhow!("{e}"))?.values);
-        }
-    }
-    Ok(all)
 }

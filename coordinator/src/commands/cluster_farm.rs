@@ -5,15 +5,15 @@
 //! sweep does (docs/farm.md, docs/cluster.md).
 
 use crate::farm::{self, PoolEvent, UnitMsg, WorkerPool};
+use crate::farm_setup::{self, WorkerSide};
 use crate::grid::Grid;
 use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Result};
 use capfarm_cluster::UnitId;
 use capfarm_results::ChunkLayout;
-use capfarm_worker::{PlanCacheChoice, WorkerHeader};
+use capfarm_worker::PlanCacheChoice;
 use std::path::Path;
-use std::sync::Arc;
 
 /// Rebuilds the grid a manifest (or a queue's header) describes and checks
 /// its hash.
@@ -69,11 +69,7 @@ pub fn id(u: &UnitMsg) -> UnitId {
 pub fn prepare_stages(grid: &Grid, store: &Path) -> Result<()> {
     crate::commands::ensure_parent(store)?;
     let mut cache = ZarrCache::open(store)?;
-    let plans = Arc::new(
-        PlanCacheChoice::Memory
-            .connect(grid.task.name())
-            .map_err(|e| anyhow!("{e}"))?,
-    );
+    let (_, plans) = farm_setup::plan_cache(grid, &PlanCacheChoice::Memory)?;
     let staged = stages::stage(grid, &mut cache, &plans)?;
     drop(staged);
     capfarm_worker::release_freed_memory();
@@ -84,35 +80,16 @@ pub fn prepare_stages(grid: &Grid, store: &Path) -> Result<()> {
 /// from `store`; workers encode their series with `chunks`.
 pub fn start(grid: &Grid, store: &Path, chunks: ChunkLayout, workers: usize) -> Result<WorkerPool> {
     let mut cache = ZarrCache::open(store)?;
-    let plans = grid.task.uses_plan_cache();
-    let choice = if plans {
-        PlanCacheChoice::Memory
-    } else {
-        PlanCacheChoice::Off
-    };
-    let plan_cache = Arc::new(
-        choice
-            .connect(grid.task.name())
-            .map_err(|e| anyhow!("{e}"))?,
-    );
-    let staged = stages::stage(grid, &mut cache, &plan_cache)?;
-    capfarm_worker::release_freed_memory();
-    let header = WorkerHeader {
-        plan: capfarm_worker::SweepPlan {
-            task: grid.task.clone(),
-            dims: staged.dims,
-            specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
-            dqn: staged.dqn_plan(),
-        },
-        plan_cache: choice,
+    let (plan_cache, plans) = farm_setup::plan_cache(grid, &PlanCacheChoice::Memory)?;
+    let side = WorkerSide {
+        plan_cache,
         stats_dir: None,
-        chunks: Some(chunks),
+        chunks,
     };
+    let specs = grid.configs.iter().map(|c| grid.spec(c)).collect();
+    let (staged, header) = farm_setup::stage(grid, specs, &mut cache, &plans, side)?;
     let opts = farm::options(workers).map_err(|e| anyhow!(e))?;
-    let pool = farm::start_filled(opts, &header, |block| {
-        staged.fill(&mut cache, block).map_err(|e| format!("{e:#}"))
-    })
-    .map_err(|e| anyhow!(e));
+    let pool = farm_setup::start_staged(opts, &header, &staged, &mut cache).map_err(|e| anyhow!(e));
     drop(staged);
     capfarm_worker::release_freed_memory();
     pool

@@ -7,7 +7,7 @@
 use crate::out::outln;
 use anyhow::{anyhow, bail, Result};
 use capfarm_cluster::{Manifest, Spool, SweepDir};
-use capfarm_results::{EncodedUnit, ResultsFile, ResultsStore};
+use capfarm_results::{ResultsFile, ResultsStore};
 use clap::Args;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -149,19 +149,10 @@ pub fn merge(out: &Path, m: &Manifest, spool: &Spool) -> Result<Merged> {
             merged.duplicates += copies.len() - 1;
             let res = capfarm_worker::wire::decode_result(&r.payload)
                 .map_err(|e| anyhow!("{}: {e}", copies[0].display()))?;
-            let series = res.series.ok_or_else(|| {
+            let encoded = crate::farm_setup::encoded_unit(r.id.config, r.id.trial, res);
+            units.push(encoded.ok_or_else(|| {
                 anyhow!("{}: unit {unit} has no encoded series", copies[0].display())
-            })?;
-            let o = res.output;
-            units.push(EncodedUnit {
-                config: r.id.config as usize,
-                trial: r.id.trial as usize,
-                series,
-                accuracy: o.accuracy,
-                precision: o.precision,
-                recall: o.recall,
-                hamming: o.hamming,
-            });
+            })?);
         }
         store.write_encoded(&units).map_err(|e| anyhow!("{e}"))?;
         merged.written += units.len();

@@ -9,14 +9,14 @@
 
 use super::sweep::{header, RunOptions};
 use super::sweep_checks::{self as checks, store_error};
+use crate::farm_setup::{self, WorkerSide};
 use crate::grid::Grid;
 use crate::stage_store::ZarrCache;
-use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_cluster::params::ClusterParams;
 use capfarm_cluster::queue::Queue;
-use capfarm_results::{EncodedUnit, ResultsStore};
-use capfarm_worker::{PlanCacheChoice, WorkerHeader};
+use capfarm_results::ResultsStore;
+use capfarm_worker::PlanCacheChoice;
 use std::collections::{HashMap, HashSet};
 use std::hash::{Hash, Hasher};
 use std::path::Path;
@@ -61,28 +61,14 @@ pub fn run(
         say("nothing to do: every unit is done".into());
         return Ok(());
     }
-    let choice = if grid.task.uses_plan_cache() {
-        PlanCacheChoice::Memory
-    } else {
-        PlanCacheChoice::Off
-    };
-    let plans = Arc::new(
-        choice
-            .connect(grid.task.name())
-            .map_err(|e| anyhow!("{e}"))?,
-    );
-    let staged = stages::stage(grid, &mut cache, &plans)?;
-    let wh = WorkerHeader {
-        plan: capfarm_worker::SweepPlan {
-            task: grid.task.clone(),
-            dims: staged.dims,
-            specs: grid.configs.iter().map(|c| grid.spec(c)).collect(),
-            dqn: staged.dqn_plan(),
-        },
-        plan_cache: choice,
+    let (plan_cache, plans) = farm_setup::plan_cache(grid, &PlanCacheChoice::Memory)?;
+    let side = WorkerSide {
+        plan_cache,
         stats_dir: None,
-        chunks: Some(store.chunk_layout()),
+        chunks: store.chunk_layout(),
     };
+    let specs = grid.configs.iter().map(|c| grid.spec(c)).collect();
+    let (staged, wh) = farm_setup::stage(grid, specs, &mut cache, &plans, side)?;
     let mut block = vec![0f32; wh.plan.block_len()];
     staged.fill(&mut cache, &mut block)?;
     drop(staged);
@@ -165,19 +151,11 @@ pub fn run(
                     } else {
                         let r = capfarm_worker::wire::decode_result(payload)
                             .map_err(|e| anyhow!("unit {} from {}: {e}", u.unit, m.consumer))?;
-                        let series = r.series.ok_or_else(|| {
-                            anyhow!("unit {} from {} has no encoded series", u.unit, m.consumer)
-                        })?;
-                        let o = r.output;
-                        batch.push(EncodedUnit {
-                            config: u.config as usize,
-                            trial: u.trial as usize,
-                            series,
-                            accuracy: o.accuracy,
-                            precision: o.precision,
-                            recall: o.recall,
-                            hamming: o.hamming,
-                        });
+                        let unit =
+                            farm_setup::encoded_unit(u.config, u.trial, r).ok_or_else(|| {
+                                anyhow!("unit {} from {} has no encoded series", u.unit, m.consumer)
+                            })?;
+                        batch.push(unit);
                         digests.insert(u.unit, d);
                         remaining.remove(&u.unit);
                     }

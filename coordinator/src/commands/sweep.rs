@@ -11,13 +11,14 @@ use super::sweep_checks::{self as checks, store_error, NewFileGuard};
 use super::GridSource;
 use crate::exit::{BadInput, Interrupted};
 use crate::farm::{self, PoolEvent, UnitMsg};
+use crate::farm_setup::{self, WorkerSide};
 use crate::grid::{combination_name, value_text, Grid};
 use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_results::store::AttrValue;
 use capfarm_results::{ConfigMeta, EncodedUnit, ResultsFile, ResultsStore, SweepHeader};
-use capfarm_worker::{stats, CacheStats, PlanCacheChoice, WorkerHeader};
+use capfarm_worker::{stats, CacheStats, PlanCacheChoice};
 use clap::Args;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -194,12 +195,14 @@ fn stats_fields(s: &CacheStats) -> [u64; 4] {
 
 /// The plan-cache statistics earlier runs left in `out` (when resuming).
 fn earlier_stats(out: &Path, fresh: bool) -> CacheStats {
-    let Some(f) = (!fresh && out.exists())
+    (!fresh && out.exists())
         .then(|| ResultsFile::open(out).ok())
         .flatten()
-    else {
-        return CacheStats::default();
-    };
+        .map_or_else(CacheStats::default, |f| stats_in(&f))
+}
+
+/// The plan-cache statistics a results file holds (zero where absent).
+pub fn stats_in(f: &ResultsFile) -> CacheStats {
     let [local_hits, redis_hits, misses, rejected] =
         PLAN_CACHE_ATTRS.map(|n| match f.root_attribute(n) {
             Some(AttrValue::U64(v)) => v,
@@ -215,19 +218,7 @@ fn earlier_stats(out: &Path, fresh: bool) -> CacheStats {
 
 /// One line of plan-cache statistics.
 pub fn describe_stats(choice: &PlanCacheChoice, s: &CacheStats) -> String {
-    let pct = |v: u64| 100.0 * v as f64 / s.lookups().max(1) as f64;
-    format!(
-        "plan cache ({}): {} lookups: {} in-process hits ({:.1} %), {} Redis hits ({:.1} %), {} planned ({:.1} %); {} bad Redis entries rejected",
-        choice.describe(),
-        s.lookups(),
-        s.local_hits,
-        pct(s.local_hits),
-        s.redis_hits,
-        pct(s.redis_hits),
-        s.misses,
-        pct(s.misses),
-        s.rejected
-    )
+    format!("plan cache ({}): {s}", choice.describe())
 }
 
 /// Runs the sweep of `grid` into `out`; `prov`: the source files to store
@@ -252,16 +243,7 @@ fn execute(
     let plans = grid.task.uses_plan_cache();
     capfarm_worker::init_warnings();
     // Before anything is written: an unreachable Redis is one clear line.
-    let choice = if plans {
-        o.plan_cache.clone()
-    } else {
-        PlanCacheChoice::Off
-    };
-    let plan_cache = Arc::new(
-        choice
-            .connect(grid.task.name())
-            .map_err(|e| anyhow!("{e}"))?,
-    );
+    let (_, plan_cache) = farm_setup::plan_cache(grid, &o.plan_cache)?;
     let earlier = if plans {
         earlier_stats(out, fresh)
     } else {
@@ -343,26 +325,13 @@ fn execute(
                 continue;
             }
             let part = grid.at_variant(group[0]);
-            let staged = stages::stage(&part, &mut cache, &plan_cache)?;
-            // Parsing the grid and the map, and running the stages, left
-            // freed memory behind: give it back before the shared block is
-            // filled.
-            capfarm_worker::release_freed_memory();
-            let worker_header = WorkerHeader {
-                plan: capfarm_worker::SweepPlan {
-                    task: part.task.clone(),
-                    dims: staged.dims,
-                    specs: specs.clone(),
-                    dqn: staged.dqn_plan(),
-                },
+            let side = WorkerSide {
                 plan_cache: workers_cache.clone(),
                 stats_dir: plans.then(|| stats_dir.path().to_path_buf()),
-                // Workers compress their own series: the writer only
-                // stores chunks.
-                chunks: Some(chunk_layout),
+                chunks: chunk_layout,
             };
-            // The tables are assembled straight into shared memory: they
-            // exist once in RAM while the sweep runs.
+            let (staged, worker_header) =
+                farm_setup::stage(&part, specs.clone(), &mut cache, &plan_cache, side)?;
             let filling = Instant::now();
             let mut pool_opts = farm::options(n_workers).map_err(|e| anyhow!(e))?;
             if let Some(pw) = &password {
@@ -370,9 +339,7 @@ fn execute(
                     .env
                     .push((capfarm_worker::PASSWORD_ENV.to_string(), pw.clone()));
             }
-            let pool = farm::start_filled(pool_opts, &worker_header, |block| {
-                staged.fill(&mut cache, block).map_err(|e| format!("{e:#}"))
-            });
+            let pool = farm_setup::start_staged(pool_opts, &worker_header, &staged, &mut cache);
             let stage_secs = staged.compute_secs + filling.elapsed().as_secs_f64();
             let (pretrain_cached, sampling_cached) =
                 (staged.pretrain_cached, staged.sampling_cached);
@@ -595,19 +562,9 @@ fn write_results(
             let units: Vec<EncodedUnit> = batch
                 .drain(..)
                 .map(|(u, r)| {
-                    let series = r.series.ok_or_else(|| {
-                        anyhow!("a worker sent unit {} without its encoded series", u.unit)
-                    })?;
                     env_steps.push(r.output.env_steps);
-                    let o = r.output;
-                    Ok(EncodedUnit {
-                        config: u.config as usize,
-                        trial: u.trial as usize,
-                        series,
-                        accuracy: o.accuracy,
-                        precision: o.precision,
-                        recall: o.recall,
-                        hamming: o.hamming,
+                    farm_setup::encoded_unit(u.config, u.trial, *r).ok_or_else(|| {
+                        anyhow!("a worker sent unit {} without its encoded series", u.unit)
                     })
                 })
                 .collect::<Result<_>>()?;

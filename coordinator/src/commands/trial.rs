@@ -48,12 +48,7 @@ pub fn run(a: &TrialArgs) -> Result<()> {
     if plans {
         capfarm_worker::init_warnings();
     }
-    let choice = if plans {
-        a.plan_cache.clone()
-    } else {
-        PlanCacheChoice::Off
-    };
-    let cache = Arc::new(choice.connect(g.task.name()).map_err(|e| anyhow!("{e}"))?);
+    let (choice, cache) = crate::farm_setup::plan_cache(&g, &a.plan_cache)?;
     super::ensure_parent(&a.store)?;
     let mut store = crate::stage_store::ZarrCache::open(&a.store)?;
     // The block a sweep publishes (tables, and DQN weights), so the unit

@@ -23,6 +23,8 @@ mod error;
 mod journal;
 mod layout;
 mod provenance;
+#[cfg(test)]
+mod test_header;
 
 use std::collections::HashMap;
 use std::fs::{self, OpenOptions};
@@ -1000,6 +1002,41 @@ impl ResultsFile {
             }
         }
     }
+}
+
+impl ResultsFile {
+    /// Every dataset of every configuration as raw bits and shape
+    /// ([`Self::dataset_bits`]), configurations in id order, datasets in
+    /// [`DATASETS`] order: two files hold the same results exactly when
+    /// these are equal.
+    pub fn all_bits(&self) -> Result<Vec<DatasetBits>, StoreError> {
+        let mut all = Vec::with_capacity(self.header.configs.len() * DATASETS.len());
+        for c in &self.header.configs {
+            for name in DATASETS {
+                let d = self.dataset_bits(c.id, name)?;
+                all.push(DatasetBits {
+                    config: c.id,
+                    name,
+                    shape: d.shape,
+                    values: d.values,
+                });
+            }
+        }
+        Ok(all)
+    }
+}
+
+/// One dataset of one configuration as raw bits ([`ResultsFile::all_bits`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DatasetBits {
+    /// The configuration's id.
+    pub config: usize,
+    /// The dataset, one of [`DATASETS`].
+    pub name: &'static str,
+    /// Its shape.
+    pub shape: Vec<usize>,
+    /// Its values, one `u32` each.
+    pub values: Vec<u32>,
 }
 
 /// Reads the header of the results file at `path` (root and group
