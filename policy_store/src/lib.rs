@@ -88,13 +88,6 @@ impl ArrayData {
             ArrayData::U64(_) => 8,
         }
     }
-    /// The Zarr v3 data type name.
-    pub fn zarr_data_type(&self) -> &'static str {
-        match self {
-            ArrayData::F32(_) => "float32",
-            ArrayData::U64(_) => "uint64",
-        }
-    }
     /// Element bytes, uncompressed.
     pub fn raw_bytes(&self) -> u64 {
         self.len() as u64 * self.element_size()

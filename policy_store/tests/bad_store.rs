@@ -33,7 +33,7 @@ fn random_bytes_in_root_zarr_json() {
         .unwrap()
         .save(&small_stage("k"))
         .unwrap();
-    let mut rng = Rng(99);
+    let mut rng = Rng::new(99);
     let junk: Vec<u8> = (0..257).map(|_| rng.next_u64() as u8).collect();
     fs::write(root.join("zarr.json"), &junk).unwrap();
     let msg = refused(&root, "zarr.json is not valid JSON");

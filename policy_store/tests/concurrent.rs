@@ -94,11 +94,18 @@ fn now_ms() -> u128 {
         .as_millis()
 }
 
-/// Not a test on its own: the body of the child processes below.
+/// The child process of the tests below: saves the big stage into the
+/// store at `$CAPFARM_POLICY_STORE_TEST_ROOT` at the agreed moment and says
+/// so. Run on its own (no such variable), it saves into a fresh store, from
+/// which the stage must load bit for bit.
 #[test]
-#[ignore = "run as a child process by the tests in this file"]
 fn child_saver() {
     let Ok(root) = std::env::var(CHILD_ROOT) else {
+        let dir = tempfile::tempdir().unwrap();
+        let store = PolicyStore::open(&dir.path().join("p.zarr")).unwrap();
+        let stage = big_stage("samekey");
+        store.save(&stage).unwrap();
+        assert_bit_exact(&stage, &store.load("pretrain", "samekey").unwrap().unwrap());
         return;
     };
     let start: u128 = std::env::var(CHILD_START_MS).unwrap().parse().unwrap();
@@ -118,7 +125,6 @@ fn spawn_child(root: &Path, start_ms: u128) -> Child {
         .args([
             "--exact",
             "child_saver",
-            "--ignored",
             "--nocapture",
             "--test-threads",
             "1",

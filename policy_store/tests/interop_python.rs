@@ -64,7 +64,7 @@ fn zarr_python_reads_the_store() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path().join("policies.zarr");
     let store = PolicyStore::open(&root).unwrap();
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     let stages = [
         Stage {
             kind: "pretrain".into(),

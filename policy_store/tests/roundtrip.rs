@@ -15,7 +15,7 @@ fn store() -> (tempfile::TempDir, PolicyStore) {
 #[test]
 fn round_trip_is_bit_exact_for_many_shapes() {
     let (_dir, store) = store();
-    let mut rng = Rng(42);
+    let mut rng = Rng::new(42);
     // Awkward f32 values: signed zero, subnormal, extremes, infinities, NaN payloads.
     let special = vec![
         0.0f32,
@@ -249,7 +249,7 @@ fn saved_size_counts_element_bytes() {
 #[test]
 fn load_f32_into_reads_chunk_by_chunk_bit_exactly() {
     let (_dir, store) = store();
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     // [1, 29127, 9] chunks: 3 × 2 chunks, the second of each row partial.
     let data: Vec<f32> = (0..3 * 40_000 * 9)
         .map(|_| f32::from_bits(rng.next_u64() as u32))

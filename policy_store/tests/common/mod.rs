@@ -6,17 +6,18 @@ use std::fs;
 use std::path::Path;
 
 use capfarm_policy_store::{ArrayData, NamedArray, Stage};
+use rand_xoshiro::rand_core::{RngCore, SeedableRng};
+use rand_xoshiro::SplitMix64;
 use serde_json::{json, Map, Value};
 
-/// SplitMix64: a tiny deterministic generator for test data.
-pub struct Rng(pub u64);
+/// A tiny deterministic generator for test data (SplitMix64).
+pub struct Rng(SplitMix64);
 impl Rng {
+    pub fn new(seed: u64) -> Rng {
+        Rng(SplitMix64::seed_from_u64(seed))
+    }
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
     /// Uniform in [0, 1).
     pub fn unit(&mut self) -> f64 {
@@ -42,7 +43,7 @@ pub fn qlike(
     let side = (cells as f64).sqrt().ceil() as usize;
     let (gamma, step, goal) = (0.95f64, -1.0f64, 10.0f64);
     let value = |n: f64| gamma.powf(n) * goal + step * (1.0 - gamma.powf(n)) / (1.0 - gamma);
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     let mut out = Vec::with_capacity(p * cells * headings * actions);
     for pi in 0..p {
         let (gx, gy) = (side - 1 - pi % 2, side - 1 - pi / 2 % 2);
@@ -68,7 +69,7 @@ pub fn qlike(
 
 /// Sampling-count-like data `[K, n]`: most entries 0, the rest small counts.
 pub fn countlike(k: usize, n: usize, nonzero: f64, seed: u64) -> Vec<u64> {
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     (0..k * n)
         .map(|_| {
             if rng.unit() < nonzero {
@@ -102,7 +103,7 @@ pub fn attrs(v: Value) -> Map<String, Value> {
 
 /// A small pre-training stage with a few arrays.
 pub fn small_stage(key: &str) -> Stage {
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     Stage {
         kind: "pretrain".into(),
         key: key.into(),

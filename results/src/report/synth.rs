@@ -51,11 +51,9 @@ impl SynthSpec {
 
 /// Uniform noise in [-1, 1) from a counter (SplitMix64).
 fn noise(seed: u64, a: u64, b: u64) -> f32 {
-    let mut z =
-        seed ^ a.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.wrapping_mul(0xD1B5_4A32_D192_ED03);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^= z >> 31;
+    let z = crate::stats::mix64(
+        seed ^ a.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.wrapping_mul(0xD1B5_4A32_D192_ED03),
+    );
     (z >> 40) as f32 / (1u64 << 23) as f32 - 1.0
 }
 

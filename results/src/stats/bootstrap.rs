@@ -24,10 +24,7 @@ pub struct BootstrapCi {
 /// The seed of resample `r`: SplitMix64 of the run seed and `r`, so every
 /// resample is the same whatever the number of threads.
 fn resample_seed(seed: u64, r: usize) -> u64 {
-    let mut z = seed ^ (r as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    super::mix64(seed ^ (r as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
 }
 
 /// Stratified bootstrap of `stat` over `strata` (each resampled on its

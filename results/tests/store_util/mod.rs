@@ -5,6 +5,8 @@
 use std::path::Path;
 
 use capfarm_results::{ConfigMeta, ResultsFile, SweepHeader, UnitRecord};
+use rand_xoshiro::rand_core::{RngCore, SeedableRng};
+use rand_xoshiro::SplitMix64;
 
 pub const CAPS: [&str; 2] = ["c_fast", "c_open"];
 
@@ -32,14 +34,6 @@ pub fn header(configs: usize, trials: usize, episodes: usize, hash: &str) -> Swe
         episodes,
         intervals: 20,
     }
-}
-
-fn splitmix(x: &mut u64) -> u64 {
-    *x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *x;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 /// A unit's data, owned.
@@ -73,18 +67,18 @@ impl Unit {
 /// than `episodes` (to exercise padding), a signalling-NaN payload and -0.0
 /// (to exercise bit-exactness).
 pub fn unit(h: &SweepHeader, config: usize, trial: usize) -> Unit {
-    let mut s = (config as u64) << 32 | trial as u64;
+    let mut s = SplitMix64::seed_from_u64((config as u64) << 32 | trial as u64);
     let n = if (config + trial) % 4 == 3 {
         h.episodes - 1 - (trial % 5)
     } else {
         h.episodes
     };
     let mut returns: Vec<f32> = (0..n)
-        .map(|i| (splitmix(&mut s) % 2000) as f32 * 0.01 - 5.0 + (i % 7) as f32)
+        .map(|i| (s.next_u64() % 2000) as f32 * 0.01 - 5.0 + (i % 7) as f32)
         .collect();
-    let steps = (0..n).map(|_| (splitmix(&mut s) % 300) as u32).collect();
+    let steps = (0..n).map(|_| (s.next_u64() % 300) as u32).collect();
     let mut beliefs: Vec<f32> = (0..n * CAPS.len())
-        .map(|_| (splitmix(&mut s) >> 40) as f32 / (1u64 << 24) as f32)
+        .map(|_| (s.next_u64() >> 40) as f32 / (1u64 << 24) as f32)
         .collect();
     if n > 2 {
         returns[1] =
@@ -92,9 +86,9 @@ pub fn unit(h: &SweepHeader, config: usize, trial: usize) -> Unit {
         returns[2] = -0.0;
         beliefs[0] = f32::NAN;
     }
-    let m = |s: &mut u64| -> Vec<f32> {
+    let m = |s: &mut SplitMix64| -> Vec<f32> {
         (0..h.intervals)
-            .map(|_| (splitmix(s) % 1001) as f32 / 1000.0)
+            .map(|_| (s.next_u64() % 1001) as f32 / 1000.0)
             .collect()
     };
     let metrics = [m(&mut s), m(&mut s), m(&mut s), m(&mut s)];
@@ -118,9 +112,9 @@ pub fn all_units(h: &SweepHeader) -> Vec<(usize, usize)> {
 
 /// A deterministic shuffle.
 pub fn shuffled<T>(mut v: Vec<T>, seed: u64) -> Vec<T> {
-    let mut s = seed;
+    let mut s = SplitMix64::seed_from_u64(seed);
     for i in (1..v.len()).rev() {
-        let j = (splitmix(&mut s) % (i as u64 + 1)) as usize;
+        let j = (s.next_u64() % (i as u64 + 1)) as usize;
         v.swap(i, j);
     }
     v
