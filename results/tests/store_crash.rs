@@ -31,21 +31,33 @@ fn reference(path: &Path, h: &SweepHeader) {
     s.finish().unwrap();
 }
 
-/// The child: resumes the sweep at `$CAPFARM_STORE_CRASH_CHILD` and writes
-/// the remaining units in a shuffled order, in batches of 1–3, checkpointing
-/// every third write. Run by the parent test only.
+/// The child of `killed_writer_never_corrupts_and_resume_is_bit_identical`:
+/// resumes the sweep at `$CAPFARM_STORE_CRASH_CHILD` and writes the
+/// remaining units in a shuffled order, in batches of 1–3, checkpointing
+/// every third write. Run on its own (no such variable), it writes a whole
+/// sweep that way, which must equal the reference written in order.
 #[test]
-#[ignore = "child process of `killed_writer_never_corrupts_and_resume_is_bit_identical`"]
 fn crash_child() {
     let Ok(path) = std::env::var(CHILD_ENV) else {
+        let dir = tempfile::tempdir().unwrap();
+        let (out, refp) = (dir.path().join("shuffled.h5"), dir.path().join("ref.h5"));
+        write_rest(&out, 3);
+        reference(&refp, &sweep());
+        assert_identical(&out, &refp);
         return;
     };
     let seed: u64 = std::env::var(ORDER_ENV)
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(1);
+    write_rest(Path::new(&path), seed);
+}
+
+/// Opens (or resumes) the sweep at `path` and writes the units not yet
+/// done in the order `seed` shuffles them (see [`crash_child`]).
+fn write_rest(path: &Path, seed: u64) {
     let h = sweep();
-    let mut s = ResultsStore::open(Path::new(&path), &h, false).unwrap();
+    let mut s = ResultsStore::open(path, &h, false).unwrap();
     let todo: Vec<_> = shuffled(all_units(&h), seed)
         .into_iter()
         .filter(|&(c, t)| !s.is_done(c, t))
@@ -74,17 +86,11 @@ fn crash_child() {
 
 fn child(path: &Path, order: u64) -> Command {
     let mut cmd = Command::new(std::env::current_exe().unwrap());
-    cmd.args([
-        "crash_child",
-        "--exact",
-        "--ignored",
-        "--nocapture",
-        "--test-threads=1",
-    ])
-    .env(CHILD_ENV, path)
-    .env(ORDER_ENV, order.to_string())
-    .stdout(Stdio::null())
-    .stderr(Stdio::piped());
+    cmd.args(["crash_child", "--exact", "--nocapture", "--test-threads=1"])
+        .env(CHILD_ENV, path)
+        .env(ORDER_ENV, order.to_string())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
     cmd
 }
 

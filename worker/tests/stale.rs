@@ -24,19 +24,31 @@ fn shm_files() -> BTreeSet<String> {
         .collect()
 }
 
-/// In the child process: start a pool and wait to be killed.
+/// The child process of `a_killed_pool_does_not_block_the_next`: starts a
+/// pool under `$CAPFARM_STALE_CHILD`, says `READY <worker pids>` once its
+/// two workers are, and waits to be killed. Run on its own (no such
+/// variable), it starts the same pool, which must get ready, and shuts it
+/// down: the workers are reaped.
 #[test]
 fn child_pool_entry() {
-    let Ok(id) = std::env::var(CHILD_ENV) else {
-        return;
-    };
+    let id = std::env::var(CHILD_ENV).ok();
+    let is_child = id.is_some();
     let plan = small_plan(2);
     let block = random_tables(plan.dims, 2);
     let mut opts = pool_options(2);
-    opts.sweep_id = Some(id);
+    opts.sweep_id = id;
     let mut pool = WorkerPool::start(opts, &serde_json::to_vec(&plan).unwrap(), &block).unwrap();
     pool.wait_ready(Duration::from_secs(30)).unwrap();
-    let pids: Vec<String> = pool.worker_pids().iter().map(|p| p.1.to_string()).collect();
+    let pids = pool.worker_pids();
+    assert_eq!(pids.len(), 2, "both workers are ready");
+    if !is_child {
+        drop(pool);
+        for (_, pid) in pids {
+            assert!(!process_exists(pid), "worker {pid} was reaped");
+        }
+        return;
+    }
+    let pids: Vec<String> = pids.iter().map(|p| p.1.to_string()).collect();
     println!("READY {}", pids.join(" "));
     std::thread::sleep(Duration::from_secs(120));
 }
