@@ -9,11 +9,8 @@
 
 mod common;
 
-use capfarm_results::store::DATASETS;
-use capfarm_results::ResultsFile;
 use common::*;
 use std::io::Read;
-use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -109,25 +106,6 @@ impl Proc {
         }
         s
     }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn bits(path: &Path) -> Vec<Vec<u32>> {
-    let f = ResultsFile::open(path).unwrap();
-    let mut all = Vec::new();
-    for c in &f.header().configs {
-        for name in DATASETS {
-            all.push(f.dataset_bits(c.id, name).unwrap().values);
-        }
-    }
-    all
 }
 
 fn redis_cli(port: u16, args: &[&str]) -> String {
@@ -256,11 +234,7 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
     let err = coord.stderr();
     assert!(status.success(), "the queue sweep failed: {err}");
     assert!(err.contains("dead-letter stream: 0 units"), "{err}");
-    assert_eq!(
-        bits(&out),
-        bits(&reference),
-        "the file differs from the local sweep"
-    );
+    assert_same_bits(&out, &bits(&reference), "from the local sweep");
     let key = redis_cli(port, &["GET", "capfarm:queue:current"]);
     let dead = redis_cli(port, &["XLEN", &format!("capfarm:q:{}:dead", key.trim())]);
     assert_eq!(dead.trim(), "0", "dead-letter stream not empty");

@@ -7,8 +7,6 @@
 
 mod common;
 
-use capfarm_results::store::DATASETS;
-use capfarm_results::ResultsFile;
 use common::*;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -103,17 +101,6 @@ fn ok(o: Output) -> Output {
         String::from_utf8_lossy(&o.stderr)
     );
     o
-}
-
-fn bits(path: &Path) -> Vec<Vec<u32>> {
-    let f = ResultsFile::open(path).unwrap();
-    let mut all = Vec::new();
-    for c in &f.header().configs {
-        for name in DATASETS {
-            all.push(f.dataset_bits(c.id, name).unwrap().values);
-        }
-    }
-    all
 }
 
 /// The local sweep of the grid and its store (the stages the cluster runs
@@ -282,11 +269,7 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("24 units to run in 8 tasks"), "{text}");
     assert!(text.contains("all 24 units done"), "{text}");
-    assert_eq!(
-        bits(&out),
-        bits(reference),
-        "the collected file differs from the local sweep"
-    );
+    assert_same_bits(&out, &bits(reference), "from the local sweep (collected)");
     let log = logs(&out);
     assert!(
         log.contains("on node node1") && log.contains("on node node2"),
@@ -356,11 +339,7 @@ fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
         !Path::new(&format!("/proc/{task}")).exists()
     });
     let dups = collect_all(&c, &out, UNITS, 180);
-    assert_eq!(
-        bits(&out),
-        bits(reference),
-        "the file differs from the local sweep"
-    );
+    assert_same_bits(&out, &bits(reference), "from the local sweep");
     assert!(dups > 0, "no duplicate copies were made (and checked)");
     // Each unit is in the file once, one copy kept.
     assert_eq!(count(&sweep_dir(&out).join("merged")), UNITS);
@@ -382,11 +361,7 @@ fn a_restarted_slurmctld_loses_nothing() {
     assert!(finished(&out) < UNITS, "the array ended before the restart");
     c.script(&["restart-ctld"]);
     collect_all(&c, &out, UNITS, 180);
-    assert_eq!(
-        bits(&out),
-        bits(reference),
-        "the file differs from the local sweep"
-    );
+    assert_same_bits(&out, &bits(reference), "from the local sweep");
     assert_eq!(jobs(&out).len(), 1, "nothing was resubmitted");
 }
 
@@ -428,11 +403,7 @@ fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
     let missing = UNITS - before;
     assert!(text.contains(&format!("{missing} units to run")), "{text}");
     assert!(text.contains("all 24 units done"), "{text}");
-    assert_eq!(
-        bits(&out),
-        bits(reference),
-        "the file differs from the local sweep"
-    );
+    assert_same_bits(&out, &bits(reference), "from the local sweep");
     // The resumed job's tasks ran exactly the missing units (the fresh
     // cluster numbers jobs from 1 again: only the log lines added count).
     let mut ran = 0;

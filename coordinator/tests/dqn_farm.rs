@@ -10,13 +10,12 @@
 
 mod common;
 
-use capfarm_results::store::DATASETS;
 use capfarm_results::ResultsFile;
 use common::*;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// A tiny DQN grid: navigation_dqn_small restricted to 6 configurations,
 /// 2 trials, short runs (seconds on two cores).
@@ -38,62 +37,30 @@ const TINY: &[&str] = &[
 ];
 
 fn sweep(out: &Path, store: &Path, workers: usize) -> Command {
-    let mut c = capfarm();
-    c.args([
-        "sweep",
-        "configs/navigation_dqn_small.toml",
-        "--quiet",
-        "--checkpoint-secs",
-        "1",
-        "--workers",
-    ]);
-    c.arg(workers.to_string())
-        .args(TINY)
-        .arg("--out")
-        .arg(out)
-        .arg("--store")
-        .arg(store);
+    let grid = "configs/navigation_dqn_small.toml";
+    let mut c = sweep_command(grid, workers, TINY, out, store);
+    c.args(["--checkpoint-secs", "1"]);
     c
 }
 
 /// The reference sweep (2 workers) and how long it took with cached stages.
 fn reference() -> &'static (PathBuf, PathBuf, Duration) {
     static R: OnceLock<(PathBuf, PathBuf, Duration)> = OnceLock::new();
-    R.get_or_init(|| {
-        let dir = scratch("dqn-reference");
-        let (out, store) = (dir.join("ref.h5"), dir.join("policies.zarr"));
-        let o = run(&mut sweep(&out, &store, 2));
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let again = dir.join("again.h5");
-        let t = Instant::now();
-        let o = run(&mut sweep(&again, &store, 2));
-        let took = t.elapsed();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        assert!(
-            bits(&again) == bits(&out),
-            "weights from the store give the same datasets as pre-trained ones"
-        );
-        (out, store, took)
-    })
+    R.get_or_init(|| reference_sweep("dqn-reference", |out, store| sweep(out, store, 2)))
 }
 
-fn bits(path: &Path) -> Vec<(usize, &'static str, Vec<u32>)> {
-    let f = ResultsFile::open(path).unwrap();
-    let mut all = Vec::new();
-    for c in 0..f.header().configs.len() {
-        for name in DATASETS {
-            all.push((c, name, f.dataset_bits(c, name).unwrap().values));
-        }
-    }
-    all
-}
-
-fn assert_same_bits(out: &Path, want: &[(usize, &'static str, Vec<u32>)], when: &str) {
-    let got = bits(out);
-    assert_eq!(got.len(), want.len());
-    for ((c, name, g), (_, _, w)) in got.iter().zip(want) {
-        assert!(g == w, "config {c} dataset {name} differs {when}");
-    }
+/// `capfarm trial --json` of configuration `config` of the tiny grid
+/// (`extra` added), with the policy store `store`: its JSON.
+fn trial_json(config: usize, extra: &[&str], store: &Path) -> serde_json::Value {
+    let o = run(capfarm()
+        .args(["trial", "configs/navigation_dqn_small.toml", "--json"])
+        .args(["--config", &config.to_string()])
+        .args(TINY)
+        .args(extra)
+        .arg("--store")
+        .arg(store));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
 }
 
 /// Entries of kind `kind` in a policy store.
@@ -193,22 +160,7 @@ fn capfarm_trial_reproduces_a_unit_of_the_sweep() {
     let (ref_out, store, _) = reference().clone();
     let f = ResultsFile::open(&ref_out).unwrap();
     for (config, trial) in [(5usize, 1usize), (0, 0)] {
-        let mut c = capfarm();
-        c.args([
-            "trial",
-            "configs/navigation_dqn_small.toml",
-            "--json",
-            "--config",
-            &config.to_string(),
-            "--trial",
-            &trial.to_string(),
-        ])
-        .args(TINY)
-        .arg("--store")
-        .arg(&store);
-        let o = run(&mut c);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let v = trial_json(config, &["--trial", &trial.to_string()], &store);
         let n = f.dataset_u32(config, "episodes").unwrap().values[trial];
         assert_eq!(v["episodes"].as_u64(), Some(n as u64));
         assert_eq!(v["env_steps"].as_u64(), Some(1500));
@@ -245,18 +197,7 @@ fn killed_coordinator_resumes_to_bit_identical_datasets() {
     let out = scratch("dqn-killed").join("int.h5");
     let mut interrupted = 0;
     for fraction in [0.3, 0.6] {
-        let child = sweep(&out, &store, 2)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        std::thread::sleep(took.mul_f64(fraction));
-        Command::new("kill")
-            .args(["-9", &child.id().to_string()])
-            .status()
-            .unwrap();
-        let mut child = child;
-        child.wait().unwrap();
+        kill_after(sweep(&out, &store, 2), took.mul_f64(fraction));
         if !out.exists() {
             interrupted += 1;
             continue;
@@ -267,36 +208,14 @@ fn killed_coordinator_resumes_to_bit_identical_datasets() {
         }
     }
     assert!(interrupted >= 1, "a kill should land part-way");
-    let o = run(capfarm()
-        .args(["resume"])
-        .arg(&out)
-        .args(["--workers", "2", "--quiet", "--store"])
-        .arg(&store));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_same_bits(&out, &want, "after kill and resume");
+    resume_to(&out, &store, &want);
 }
 
 #[test]
 fn weights_are_stored_keyed_by_what_determines_them() {
     let dir = scratch("dqn-store");
     let store = dir.join("policies.zarr");
-    let trial = |extra: &[&str]| {
-        let mut c = capfarm();
-        c.args([
-            "trial",
-            "configs/navigation_dqn_small.toml",
-            "--json",
-            "--config",
-            "1",
-        ])
-        .args(TINY)
-        .args(extra)
-        .arg("--store")
-        .arg(&store);
-        let o = run(&mut c);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
-    };
+    let trial = |extra: &[&str]| trial_json(1, extra, &store);
     let first = trial(&[]);
     let stored = entries(&store, "dqn_pretrain");
     assert_eq!(stored.len(), 1, "one entry of pre-trained weights");

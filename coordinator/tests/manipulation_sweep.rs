@@ -5,27 +5,18 @@
 //! nothing. Needs `CAPFARM_TEST_REDIS_URL` (`scripts/test.sh` starts a
 //! redis-server and exports it) and `redis-server` / `redis-cli` on PATH.
 
+mod common;
+
 use capfarm_plan_redis::PrivateRedis;
 use capfarm_results::store::{AttrValue, DATASETS};
 use capfarm_results::ResultsFile;
+use common::*;
 use std::io::Read;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 const GRID: &str = "configs/manipulation_q.toml";
-
-/// All 72 configurations, short schedules.
-const SMALL: &[&str] = &[
-    "--set",
-    "trials=2",
-    "--set",
-    "deploy.episodes=200",
-    "--set",
-    "pretrain.episodes=20000",
-    "--set",
-    "sampling.episodes=2000",
-];
 
 /// Long enough that Redis can be killed while the workers run.
 const LONGER: &[&str] = &[
@@ -39,109 +30,18 @@ const LONGER: &[&str] = &[
     "sampling.episodes=2000",
 ];
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = repo()
-        .join("target")
-        .join("test-scratch")
-        .join(format!("manip-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 /// `capfarm sweep` of the manipulation grid into `out`, stages under `store`.
 fn sweep(out: &Path, store: &Path, cache: &str, sets: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_capfarm"));
-    c.current_dir(repo())
-        .args([
-            "sweep",
-            GRID,
-            "--workers",
-            "2",
-            "--quiet",
-            "--plan-cache",
-            cache,
-        ])
-        .args(sets)
-        .arg("--out")
-        .arg(out)
-        .arg("--store")
-        .arg(store);
+    let mut c = sweep_command(GRID, 2, sets, out, store);
+    c.args(["--plan-cache", cache]);
     c
 }
 
-fn ok(mut c: Command) -> Output {
-    let o = c.output().expect("capfarm runs");
-    assert!(
-        o.status.success(),
-        "capfarm failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
-}
-
-/// The URL of the shared test Redis, on database 3 (this test's own).
-fn test_redis() -> String {
-    let url = std::env::var("CAPFARM_TEST_REDIS_URL")
-        .expect("CAPFARM_TEST_REDIS_URL is not set: start Redis with `eval \"$(bash scripts/redis-test-server.sh start)\"`");
-    let base = match url.rsplit_once('/') {
-        Some((head, db))
-            if db.chars().all(|c| c.is_ascii_digit()) && head.len() > "redis://".len() =>
-        {
-            head
-        }
-        _ => url.trim_end_matches('/'),
-    };
-    format!("{base}/3")
-}
-
-fn redis_cli(url: &str, args: &[&str]) -> String {
-    let o = Command::new("redis-cli")
-        .args(["-u", url])
-        .args(args)
-        .output()
-        .expect("redis-cli runs");
-    assert!(
-        o.status.success(),
-        "redis-cli {args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).trim().to_string()
-}
-
-/// Every dataset of every configuration, as bits.
-fn datasets(path: &Path) -> Vec<(usize, &'static str, Vec<usize>, Vec<u32>)> {
-    let f = ResultsFile::open(path).unwrap();
-    let mut all = Vec::new();
-    for c in &f.header().configs {
-        for name in DATASETS {
-            let d = f.dataset_bits(c.id, name).unwrap();
-            all.push((c.id, name, d.shape, d.values));
-        }
-    }
-    assert_eq!(all.len(), 72 * DATASETS.len());
-    all
-}
-
+/// Asserts that `b` holds the datasets of `a` (all 72 configurations).
 fn assert_same(a: &Path, b: &Path) {
-    let (x, y) = (datasets(a), datasets(b));
-    for (p, q) in x.iter().zip(&y) {
-        assert!(
-            p == q,
-            "{} and {} differ in /configs/{:04}/{}",
-            a.display(),
-            b.display(),
-            p.0,
-            p.1
-        );
-    }
+    let want = bits(a);
+    assert_eq!(want.len(), 72 * DATASETS.len());
+    assert_same_bits(b, &want, &format!("from {}", a.display()));
 }
 
 fn attr_u64(path: &Path, name: &str) -> u64 {
@@ -160,16 +60,16 @@ fn attr_str(path: &Path, name: &str) -> String {
 
 #[test]
 fn off_memory_and_redis_give_the_same_datasets_and_a_poisoned_entry_is_rejected() {
-    let dir = scratch("tiers");
-    let url = test_redis();
+    let dir = scratch("manip-tiers");
+    let url = test_redis(3);
     redis_cli(&url, &["FLUSHDB"]);
     let store = dir.join("policies.zarr");
     let off = dir.join("off.h5");
     let memory = dir.join("memory.h5");
     let redis = dir.join("redis.h5");
-    ok(sweep(&off, &store, "off", SMALL));
-    ok(sweep(&memory, &store, "memory", SMALL));
-    ok(sweep(&redis, &store, &url, SMALL));
+    ok(&mut sweep(&off, &store, "off", &SHORT));
+    ok(&mut sweep(&memory, &store, "memory", &SHORT));
+    ok(&mut sweep(&redis, &store, &url, &SHORT));
     assert_same(&off, &memory);
     assert_same(&off, &redis);
 
@@ -213,7 +113,7 @@ fn off_memory_and_redis_give_the_same_datasets_and_a_poisoned_entry_is_rejected(
         .to_string();
     assert_eq!(redis_cli(&url, &["SET", &key, "not a plan list"]), "OK");
     let poisoned = dir.join("poisoned.h5");
-    ok(sweep(&poisoned, &dir.join("fresh.zarr"), &url, SMALL));
+    ok(&mut sweep(&poisoned, &dir.join("fresh.zarr"), &url, &SHORT));
     assert_same(&off, &poisoned);
     assert!(
         attr_u64(&poisoned, "plan_cache_rejected") >= 1,
@@ -227,28 +127,12 @@ fn off_memory_and_redis_give_the_same_datasets_and_a_poisoned_entry_is_rejected(
     );
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn journal_units_written(out: &Path) -> bool {
-    let mut j = out.as_os_str().to_owned();
-    j.push(".journal");
-    std::fs::metadata(PathBuf::from(j))
-        .map(|m| m.len() > 24)
-        .unwrap_or(false)
-}
-
 #[test]
 fn redis_killed_mid_sweep_changes_nothing() {
-    let dir = scratch("kill");
+    let dir = scratch("manip-kill");
     let store = dir.join("policies.zarr");
     let reference = dir.join("memory.h5");
-    ok(sweep(&reference, &store, "memory", LONGER));
+    ok(&mut sweep(&reference, &store, "memory", LONGER));
 
     let mut redis = PrivateRedis::start(&[]).unwrap();
     let url = redis.url();
@@ -259,13 +143,7 @@ fn redis_killed_mid_sweep_changes_nothing() {
         .stderr(Stdio::piped());
     let mut child = c.spawn().unwrap();
     // Once the first unit is in the journal the workers are running.
-    while !journal_units_written(&out) {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the sweep ended before it wrote a unit"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_units(&mut child, &out);
     std::thread::sleep(Duration::from_millis(300));
     let running = child.try_wait().unwrap().is_none();
     redis.kill();
@@ -303,11 +181,11 @@ fn redis_killed_mid_sweep_changes_nothing() {
 
 #[test]
 fn unreachable_redis_is_one_line_before_anything_is_written() {
-    let dir = scratch("unreachable");
+    let dir = scratch("manip-unreachable");
     let out = dir.join("never.h5");
     let port = free_port();
     let url = format!("redis://user:hunter2@127.0.0.1:{port}/0");
-    let o = sweep(&out, &dir.join("p.zarr"), &url, SMALL)
+    let o = sweep(&out, &dir.join("p.zarr"), &url, &SHORT)
         .output()
         .unwrap();
     assert!(!o.status.success());
@@ -319,7 +197,7 @@ fn unreachable_redis_is_one_line_before_anything_is_written() {
     );
     assert!(!err.contains("hunter2"), "the password leaked: {err}");
     assert!(!out.exists(), "a results file was written");
-    let bad = sweep(&out, &dir.join("p.zarr"), "memcached://x", SMALL)
+    let bad = sweep(&out, &dir.join("p.zarr"), "memcached://x", &SHORT)
         .output()
         .unwrap();
     assert!(!bad.status.success());

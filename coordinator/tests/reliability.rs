@@ -7,7 +7,6 @@
 
 mod common;
 
-use capfarm_results::store::DATASETS;
 use capfarm_results::ResultsFile;
 use common::*;
 use std::path::{Path, PathBuf};
@@ -30,54 +29,8 @@ const TINY: &[&str] = &[
     "sampling.episodes=300",
 ];
 
-/// A small manipulation sweep (all 72 configurations).
-const MANIP_SMALL: &[&str] = &[
-    "--set",
-    "trials=2",
-    "--set",
-    "deploy.episodes=200",
-    "--set",
-    "pretrain.episodes=20000",
-    "--set",
-    "sampling.episodes=2000",
-];
-
 fn sweep(grid: &str, sets: &[&str], out: &Path, store: &Path) -> Command {
-    let mut c = capfarm();
-    c.args(["sweep", grid, "--workers", "2", "--quiet"])
-        .args(sets)
-        .arg("--out")
-        .arg(out)
-        .arg("--store")
-        .arg(store);
-    c
-}
-
-fn ok(c: &mut Command) -> std::process::Output {
-    let o = run(c);
-    assert!(
-        o.status.success(),
-        "capfarm failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
-}
-
-fn bits(path: &Path) -> Vec<Vec<u32>> {
-    let f = ResultsFile::open(path).unwrap();
-    let mut all = Vec::new();
-    for c in 0..f.header().configs.len() {
-        for name in DATASETS {
-            all.push(f.dataset_bits(c, name).unwrap().values);
-        }
-    }
-    all
-}
-
-fn sibling(p: &Path, ext: &str) -> PathBuf {
-    let mut s = p.as_os_str().to_owned();
-    s.push(ext);
-    PathBuf::from(s)
+    sweep_command(grid, 2, sets, out, store)
 }
 
 /// The uninterrupted SMALL navigation sweep and its store.
@@ -193,49 +146,20 @@ fn a_huge_bootstrap_count_is_refused_not_overflowed() {
 
 // ---- item 1: a poisoned Redis changes nothing, stages included ---------
 
-fn test_redis() -> String {
-    let url = std::env::var("CAPFARM_TEST_REDIS_URL").expect(
-        "CAPFARM_TEST_REDIS_URL is not set: `eval \"$(bash scripts/redis-test-server.sh start)\"`",
-    );
-    let base = match url.rsplit_once('/') {
-        Some((head, db)) if db.chars().all(|c| c.is_ascii_digit()) && head.len() > 8 => head,
-        _ => url.trim_end_matches('/'),
-    };
-    format!("{base}/5")
-}
-
-fn redis_cli(url: &str, args: &[&str]) -> String {
-    let o = Command::new("redis-cli")
-        .args(["-u", url])
-        .args(args)
-        .output()
-        .expect("redis-cli runs");
-    assert!(o.status.success(), "redis-cli {args:?}");
-    String::from_utf8_lossy(&o.stdout).trim().to_string()
-}
-
 #[test]
 fn a_poisoned_redis_changes_no_result_and_no_stage() {
     let dir = scratch("rel-poison");
-    let url = test_redis();
+    let url = test_redis(5);
     redis_cli(&url, &["FLUSHDB"]);
     let reference = dir.join("memory.h5");
-    ok(&mut sweep(
-        MANIP,
-        MANIP_SMALL,
-        &reference,
-        &dir.join("a.zarr"),
-    ));
+    ok(&mut sweep(MANIP, &SHORT, &reference, &dir.join("a.zarr")));
     // Fill Redis, then rewrite every value as a well-formed candidate list
     // with no plan in it (decodes; each of its plans is legal: there are
     // none), as the campaign did.
-    ok(sweep(
-        MANIP,
-        MANIP_SMALL,
-        &dir.join("fill.h5"),
-        &dir.join("b.zarr"),
-    )
-    .args(["--plan-cache", &url]));
+    ok(
+        sweep(MANIP, &SHORT, &dir.join("fill.h5"), &dir.join("b.zarr"))
+            .args(["--plan-cache", &url]),
+    );
     let keys = redis_cli(
         &url,
         &["--scan", "--pattern", "capfarm:plan:v*:manipulation:*"],
@@ -267,7 +191,7 @@ fn a_poisoned_redis_changes_no_result_and_no_stage() {
     // go through the poisoned values.
     let store = dir.join("c.zarr");
     let poisoned = dir.join("poisoned.h5");
-    ok(sweep(MANIP, MANIP_SMALL, &poisoned, &store).args(["--plan-cache", &url]));
+    ok(sweep(MANIP, &SHORT, &poisoned, &store).args(["--plan-cache", &url]));
     assert!(
         bits(&poisoned) == bits(&reference),
         "a poisoned Redis changed results"
@@ -284,7 +208,7 @@ fn a_poisoned_redis_changes_no_result_and_no_stage() {
     // flushed, gives the reference too.
     redis_cli(&url, &["FLUSHDB"]);
     let after = dir.join("after.h5");
-    ok(&mut sweep(MANIP, MANIP_SMALL, &after, &store));
+    ok(&mut sweep(MANIP, &SHORT, &after, &store));
     assert!(
         bits(&after) == bits(&reference),
         "a poisoned stage entered the store"
@@ -318,20 +242,13 @@ fn a_stopped_worker_is_detected_replaced_and_its_units_rerun() {
     let ref_out = dir.join("ref.h5");
     ok(&mut sweep(NAV, LONG, &ref_out, &store));
     let out = dir.join("s.h5");
-    let child = sweep(NAV, LONG, &out, &store)
+    let mut child = sweep(NAV, LONG, &out, &store)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     // Once units are being written, stop every worker for good.
-    let t = Instant::now();
-    while !std::fs::metadata(sibling(&out, ".journal")).is_ok_and(|m| m.len() > 24) {
-        assert!(
-            t.elapsed() < Duration::from_secs(120),
-            "no unit was written"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_units(&mut child, &out);
     let victims = children(child.id());
     assert_eq!(victims.len(), 2, "two workers: {victims:?}");
     for &v in &victims {
@@ -452,10 +369,9 @@ fn the_redis_password_stays_out_of_output_and_shared_memory() {
     // A raw `/` in the password: the URL does not parse; the error must
     // not show the password (redaction used to stop at the first `/`).
     let raw = format!("redis://:{password}@127.0.0.1:{port}/0");
-    let o = run(
-        sweep(MANIP, MANIP_SMALL, &dir.join("x.h5"), &dir.join("p.zarr"))
-            .args(["--plan-cache", &raw]),
-    );
+    let o =
+        run(sweep(MANIP, &SHORT, &dir.join("x.h5"), &dir.join("p.zarr"))
+            .args(["--plan-cache", &raw]));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!err.contains("s3cr"), "the password leaked: {err}");
     // Percent-encoded it works; SIGKILL the sweep while it runs and read
@@ -467,18 +383,13 @@ fn the_redis_password_stays_out_of_output_and_shared_memory() {
         .flatten()
         .map(|e| e.path())
         .collect();
-    let mut child = sweep(MANIP, MANIP_SMALL, &out, &dir.join("p.zarr"))
+    let mut child = sweep(MANIP, &SHORT, &out, &dir.join("p.zarr"))
         .args(["--plan-cache", &url])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let t = Instant::now();
-    while !std::fs::metadata(sibling(&out, ".journal")).is_ok_and(|m| m.len() > 24) {
-        assert!(child.try_wait().unwrap().is_none(), "the sweep ended early");
-        assert!(t.elapsed() < Duration::from_secs(120));
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_units(&mut child, &out);
     signal(child.id(), "-KILL");
     let o = child.wait_with_output().unwrap();
     let mut leaked = Vec::new();
@@ -500,7 +411,7 @@ fn the_redis_password_stays_out_of_output_and_shared_memory() {
     // Resumed to the end (not quiet), the output shows no password either.
     let o = ok(capfarm()
         .args(["sweep", MANIP, "--workers", "2", "--plan-cache", &url])
-        .args(MANIP_SMALL)
+        .args(&SHORT)
         .arg("--out")
         .arg(&out)
         .arg("--store")
@@ -642,7 +553,7 @@ fn litter_of_dead_runs_is_removed() {
         .join("pretrain")
         .join(format!(".tmp-zarr.json-{dead}-0-2"));
     std::fs::write(&stale_kind, b"{").unwrap();
-    ok(sweep(MANIP, MANIP_SMALL, &dir.join("m.h5"), &store2).env("TMPDIR", &tmp));
+    ok(sweep(MANIP, &SHORT, &dir.join("m.h5"), &store2).env("TMPDIR", &tmp));
     assert!(!tmp.join(format!("capfarm-plan-stats-{dead}-0")).exists());
     assert!(live.exists(), "a live process's directory was removed");
     assert!(

@@ -22,28 +22,14 @@ fn t_interval(xs: &[f64]) -> (f64, f64, f64) {
 fn report_matches_the_datasets_and_plots_render() {
     let dir = scratch("report");
     let (out, store) = (dir.join("nav.h5"), dir.join("policies.zarr"));
-    let o = run(capfarm()
-        .args([
-            "sweep",
-            "configs/navigation_q.toml",
-            "--quiet",
-            "--workers",
-            "2",
-        ])
-        .args([
-            "--set",
-            "trials=3",
-            "--set",
-            "deploy.episodes=200",
-            "--set",
-            "pretrain.episodes=20000",
-            "--set",
-            "sampling.episodes=2000",
-        ])
-        .arg("--out")
-        .arg(&out)
-        .arg("--store")
-        .arg(&store));
+    let mut sweep = sweep_command(
+        "configs/navigation_q.toml",
+        2,
+        &["--set", "trials=3"],
+        &out,
+        &store,
+    );
+    let o = run(sweep.args(SHORT_SCHEDULES));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = run(capfarm().arg("report").arg(&out).args(["--format", "json"]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -136,17 +122,12 @@ fn report_matches_the_datasets_and_plots_render() {
 fn non_default_intervals_go_through_every_command() {
     let dir = scratch("intervals10");
     let (out, store) = (dir.join("nav10.h5"), dir.join("policies.zarr"));
-    let o = run(capfarm()
-        .args(["sweep", "configs/navigation_q.toml", "--quiet"])
-        .args(["--workers", "2"])
-        .args(["--set", "trials=3", "--set", "deploy.episodes=150"])
-        .args(["--set", "deploy.intervals=10"])
-        .args(["--set", "pretrain.episodes=20000"])
-        .args(["--set", "sampling.episodes=2000"])
-        .arg("--out")
-        .arg(&out)
-        .arg("--store")
-        .arg(&store));
+    let sets = ["--set", "trials=3", "--set", "deploy.intervals=10"];
+    let mut sweep = sweep_command("configs/navigation_q.toml", 2, &sets, &out, &store);
+    // 150 episodes, after the short schedules' 200 (overrides apply in order).
+    let o = run(sweep
+        .args(SHORT_SCHEDULES)
+        .args(["--set", "deploy.episodes=150"]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let f = ResultsFile::open(&out).unwrap();
     assert_eq!(f.header().intervals, 10);

@@ -71,18 +71,9 @@ fn html_report_loads_in_headless_chromium_with_every_figure_and_provenance() {
         std::fs::create_dir_all(cfg.join(f).parent().unwrap()).unwrap();
         std::fs::copy(repo().join("configs").join(f), cfg.join(f)).unwrap();
     }
-    let o = run(capfarm()
-        .arg("sweep")
-        .arg(cfg.join("navigation_q.toml"))
-        .arg("--quiet")
-        .args(["--workers", "2"])
-        .args(["--set", "trials=3", "--set", "deploy.episodes=200"])
-        .args(["--set", "pretrain.episodes=20000"])
-        .args(["--set", "sampling.episodes=2000"])
-        .arg("--out")
-        .arg(&out)
-        .arg("--store")
-        .arg(&store));
+    let grid = cfg.join("navigation_q.toml");
+    let mut sweep = sweep_command(grid, 2, &["--set", "trials=3"], &out, &store);
+    let o = run(sweep.args(SHORT_SCHEDULES));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let map_text = std::fs::read_to_string(cfg.join("maps/navigation.toml")).unwrap();
     let grid_text = std::fs::read_to_string(cfg.join("navigation_q.toml")).unwrap();

@@ -5,30 +5,16 @@
 
 mod common;
 
-use capfarm_results::store::DATASETS;
 use capfarm_results::ResultsFile;
 use common::*;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 fn sweep(out: &Path, store: &Path) -> Command {
-    let mut c = capfarm();
-    c.args([
-        "sweep",
-        "configs/navigation_q.toml",
-        "--workers",
-        "2",
-        "--quiet",
-        "--checkpoint-secs",
-        "1",
-    ]);
-    c.args(SMALL)
-        .arg("--out")
-        .arg(out)
-        .arg("--store")
-        .arg(store);
+    let mut c = sweep_command("configs/navigation_q.toml", 2, SMALL, out, store);
+    c.args(["--checkpoint-secs", "1"]);
     c
 }
 
@@ -37,20 +23,7 @@ fn sweep(out: &Path, store: &Path) -> Command {
 fn reference() -> &'static (PathBuf, PathBuf, Duration) {
     static R: OnceLock<(PathBuf, PathBuf, Duration)> = OnceLock::new();
     R.get_or_init(|| {
-        let dir = scratch("reference");
-        let (out, store) = (dir.join("ref.h5"), dir.join("policies.zarr"));
-        let o = run(&mut sweep(&out, &store));
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        // Again, from the cached stages, into another file: the same numbers.
-        let again = dir.join("again.h5");
-        let t = Instant::now();
-        let o = run(&mut sweep(&again, &store));
-        let took = t.elapsed();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        assert!(
-            bits(&again) == bits(&out),
-            "cached stages give the same datasets as computed ones"
-        );
+        let (out, store, took) = reference_sweep("reference", sweep);
         // Re-running a finished sweep has nothing to do and changes nothing.
         let before = std::fs::read(&out).unwrap();
         let o = run(&mut sweep(&out, &store));
@@ -58,54 +31,6 @@ fn reference() -> &'static (PathBuf, PathBuf, Duration) {
         assert_eq!(std::fs::read(&out).unwrap(), before);
         (out, store, took)
     })
-}
-
-/// Every dataset of every configuration, as raw bits.
-fn bits(path: &Path) -> Vec<(usize, &'static str, Vec<u32>)> {
-    let f = ResultsFile::open(path).unwrap();
-    let n = f.header().configs.len();
-    let mut all = Vec::new();
-    for c in 0..n {
-        for name in DATASETS {
-            all.push((c, name, f.dataset_bits(c, name).unwrap().values));
-        }
-    }
-    all
-}
-
-/// Asserts that every dataset of `out` has the bits of `want`.
-fn assert_same_bits(out: &Path, want: &[(usize, &'static str, Vec<u32>)], when: &str) {
-    let got = bits(out);
-    assert_eq!(got.len(), want.len());
-    for ((c, name, g), (_, _, w)) in got.iter().zip(want) {
-        assert!(g == w, "config {c} dataset {name} differs {when}");
-    }
-}
-
-fn wait(mut child: Child, limit: Duration) -> std::process::ExitStatus {
-    let t = Instant::now();
-    loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        assert!(t.elapsed() < limit, "timed out");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// Starts the sweep into `out` and SIGKILLs its coordinator after `after`.
-fn kill_sweep_after(out: &Path, store: &Path, after: Duration) {
-    let child = sweep(out, store)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(after);
-    Command::new("kill")
-        .args(["-9", &child.id().to_string()])
-        .status()
-        .unwrap();
-    wait(child, Duration::from_secs(30));
 }
 
 #[test]
@@ -118,7 +43,7 @@ fn killed_coordinator_resumes_to_bit_identical_datasets() {
     // command each time; then once more by `capfarm resume`.
     let mut interrupted = 0;
     for fraction in [0.25, 0.5, 0.8] {
-        kill_sweep_after(&out, &store, took.mul_f64(fraction));
+        kill_after(sweep(&out, &store), took.mul_f64(fraction));
         if !out.exists() {
             interrupted += 1;
         } else {
@@ -135,9 +60,9 @@ fn killed_coordinator_resumes_to_bit_identical_datasets() {
                 let got = f.dataset_bits(c, "return").unwrap().values;
                 let reference = &want
                     .iter()
-                    .find(|(cc, n, _)| *cc == c && *n == "return")
+                    .find(|b| b.config == c && b.name == "return")
                     .unwrap()
-                    .2;
+                    .values;
                 let per_trial = got.len() / done.len();
                 for (t, &d) in done.iter().enumerate() {
                     if d == 1 {
@@ -154,13 +79,7 @@ fn killed_coordinator_resumes_to_bit_identical_datasets() {
         interrupted >= 2,
         "the kills should land part-way ({interrupted} of 3 did)"
     );
-    let o = run(capfarm()
-        .args(["resume"])
-        .arg(&out)
-        .args(["--workers", "2", "--quiet", "--store"])
-        .arg(&store));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_same_bits(&out, &want, "after kill and resume");
+    resume_to(&out, &store, &want);
 }
 
 #[test]
@@ -259,7 +178,7 @@ fn a_damaged_stage_store_is_one_line_and_damages_no_results() {
     let out = dir.join("partial.h5");
     let partial = [0.4, 0.2, 0.1].into_iter().any(|fraction| {
         let _ = std::fs::remove_file(&out);
-        kill_sweep_after(&out, &store, took.mul_f64(fraction));
+        kill_after(sweep(&out, &store), took.mul_f64(fraction));
         out.exists() && {
             let f = ResultsFile::open(&out).unwrap();
             (0..f.header().configs.len()).any(|c| f.done(c).unwrap().contains(&0))

@@ -4,7 +4,7 @@
 
 mod common;
 
-use capfarm_worker::pool::{PoolEvent, WorkerPool};
+use capfarm_worker::pool::{PoolEvent, RunSummary, WorkerPool};
 use common::*;
 use crossbeam_channel::unbounded;
 use std::collections::HashMap;
@@ -35,30 +35,34 @@ fn check_all_equal(events: &[PoolEvent], reference: &[capfarm_method::TrialOutpu
     assert_eq!(seen.len(), n, "every unit has a result");
 }
 
-#[test]
-fn two_workers_match_the_in_process_results_bit_for_bit() {
-    let plan = small_plan(12);
-    let block = random_tables(plan.dims, 7);
-    let units = units(&plan, 3);
-    let reference = reference(&plan, &block, &units);
-    let json = serde_json::to_vec(&plan).unwrap();
-    let mut pool = WorkerPool::start(pool_options(2), &json, &block).unwrap();
+/// Runs every unit of `case` on `pool`; every result must equal the
+/// in-process one.
+fn run_all(case: &Case, pool: &mut WorkerPool) -> RunSummary {
     let (tx, rx) = unbounded();
     let summary = pool
-        .run(units.clone(), &tx, &AtomicBool::new(false))
+        .run(case.units.clone(), &tx, &AtomicBool::new(false))
         .unwrap();
     let events: Vec<PoolEvent> = rx.try_iter().collect();
-    check_all_equal(&events, &reference, units.len());
+    check_all_equal(&events, &case.reference, case.units.len());
+    summary
+}
+
+#[test]
+fn two_workers_match_the_in_process_results_bit_for_bit() {
+    let case = Case::new(12, 7, 3);
+    let mut pool = case.start(pool_options(2));
+    let summary = run_all(&case, &mut pool);
     assert_eq!(
         (summary.done, summary.failed, summary.deaths),
-        (units.len(), 0, 0)
+        (case.units.len(), 0, 0)
     );
     // Both workers took part.
     let pids = pool.worker_pids();
     assert_eq!(pids.len(), 2);
     // A second run on the same pool works too.
+    let (tx, _rx) = unbounded();
     let again = pool
-        .run(units[..4].to_vec(), &tx, &AtomicBool::new(false))
+        .run(case.units[..4].to_vec(), &tx, &AtomicBool::new(false))
         .unwrap();
     assert_eq!(again.done, 4);
     drop(pool);
@@ -69,15 +73,12 @@ fn two_workers_match_the_in_process_results_bit_for_bit() {
 
 #[test]
 fn a_killed_worker_has_its_unit_rerun_elsewhere() {
-    let plan = small_plan(80);
-    let block = random_tables(plan.dims, 11);
     // Many units, so worker 0 is surely busy when the first result is in.
-    let units = units(&plan, 6);
-    let reference = reference(&plan, &block, &units);
-    let json = serde_json::to_vec(&plan).unwrap();
+    let case = Case::new(80, 11, 6);
+    let (units, reference) = (&case.units, &case.reference);
     let mut opts = pool_options(2);
     opts.respawn = false;
-    let mut pool = WorkerPool::start(opts, &json, &block).unwrap();
+    let mut pool = case.start(opts);
     pool.wait_ready(Duration::from_secs(30)).unwrap();
     let victim = pool.worker_pids()[0].1;
     let (tx, rx) = unbounded();
@@ -120,7 +121,7 @@ fn a_killed_worker_has_its_unit_rerun_elsewhere() {
         }
         _ => unreachable!(),
     }
-    check_all_equal(&events, &reference, units.len());
+    check_all_equal(&events, reference, units.len());
     assert_eq!(summary.deaths, 1);
     assert!(summary.requeued >= 1);
     assert_eq!(pool.worker_pids().len(), 1, "went on with fewer workers");
@@ -128,24 +129,15 @@ fn a_killed_worker_has_its_unit_rerun_elsewhere() {
 
 #[test]
 fn a_killed_worker_is_respawned() {
-    let plan = small_plan(100);
-    let block = random_tables(plan.dims, 5);
-    let units = units(&plan, 2);
-    let reference = reference(&plan, &block, &units);
-    let json = serde_json::to_vec(&plan).unwrap();
-    let mut pool = WorkerPool::start(pool_options(2), &json, &block).unwrap();
+    let case = Case::new(100, 5, 2);
+    let mut pool = case.start(pool_options(2));
     pool.wait_ready(Duration::from_secs(30)).unwrap();
     let victim = pool.worker_pids()[1].1;
     std::process::Command::new("kill")
         .args(["-9", &victim.to_string()])
         .status()
         .unwrap();
-    let (tx, rx) = unbounded();
-    let summary = pool
-        .run(units.clone(), &tx, &AtomicBool::new(false))
-        .unwrap();
-    let events: Vec<PoolEvent> = rx.try_iter().collect();
-    check_all_equal(&events, &reference, units.len());
+    let summary = run_all(&case, &mut pool);
     assert_eq!(summary.deaths, 1);
     let pids = pool.worker_pids();
     assert_eq!(pids.len(), 2, "respawned");
@@ -154,12 +146,9 @@ fn a_killed_worker_is_respawned() {
 
 #[test]
 fn the_stop_flag_stops_cleanly() {
-    let plan = small_plan(60);
-    let block = random_tables(plan.dims, 3);
-    let units = units(&plan, 4);
-    let reference = reference(&plan, &block, &units);
-    let json = serde_json::to_vec(&plan).unwrap();
-    let mut pool = WorkerPool::start(pool_options(2), &json, &block).unwrap();
+    let case = Case::new(60, 3, 4);
+    let (units, reference) = (&case.units, &case.reference);
+    let mut pool = case.start(pool_options(2));
     let pids = pool.worker_pids();
     let stop = Arc::new(AtomicBool::new(false));
     let (tx, rx) = unbounded();

@@ -2,8 +2,10 @@
 
 #![allow(dead_code)]
 
+use capfarm_results::{DatasetBits, ResultsFile};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 /// The `capfarm` binary under test.
 pub fn capfarm() -> Command {
@@ -47,6 +49,17 @@ pub const SMALL: &[&str] = &[
 /// Runs the command and returns its output.
 pub fn run(c: &mut Command) -> Output {
     c.output().expect("capfarm runs")
+}
+
+/// Runs the command, which must succeed, and returns its output.
+pub fn ok(c: &mut Command) -> Output {
+    let o = run(c);
+    assert!(
+        o.status.success(),
+        "capfarm failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
 }
 
 /// Asserts a failed command: exit ≠ 0, one line on stderr naming `needle`,
@@ -104,3 +117,190 @@ pub const CLUSTER_SETS: &[&str] = &[
     "--set",
     "expect_configs=12",
 ];
+
+/// Short schedules of either task: a sweep of every configuration in
+/// seconds on two cores (give the trials beside them).
+pub const SHORT_SCHEDULES: [&str; 6] = [
+    "--set",
+    "deploy.episodes=200",
+    "--set",
+    "pretrain.episodes=20000",
+    "--set",
+    "sampling.episodes=2000",
+];
+
+/// A small sweep: 2 trials of [`SHORT_SCHEDULES`].
+pub const SHORT: [&str; 8] = {
+    let mut a = ["--set", "trials=2", "", "", "", "", "", ""];
+    let mut i = 0;
+    while i < SHORT_SCHEDULES.len() {
+        a[2 + i] = SHORT_SCHEDULES[i];
+        i += 1;
+    }
+    a
+};
+
+/// Every dataset of every configuration of the results file at `path`, as
+/// raw bits (and shapes): equal exactly when the results are.
+pub fn bits(path: &Path) -> Vec<DatasetBits> {
+    ResultsFile::open(path)
+        .and_then(|f| f.all_bits())
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Asserts that every dataset of `out` has the bits of `want`, naming the
+/// first that differs; `when` says after what.
+pub fn assert_same_bits(out: &Path, want: &[DatasetBits], when: &str) {
+    let got = bits(out);
+    assert_eq!(got.len(), want.len(), "{}: datasets {when}", out.display());
+    for (g, w) in got.iter().zip(want) {
+        assert!(
+            g == w,
+            "{}: /configs/{:04}/{} differs {when}",
+            out.display(),
+            g.config,
+            g.name
+        );
+    }
+}
+
+/// `path` with `ext` appended (`r.h5` → `r.h5.journal`).
+pub fn sibling(path: &Path, ext: &str) -> PathBuf {
+    let mut s = path.as_os_str().to_owned();
+    s.push(ext);
+    PathBuf::from(s)
+}
+
+/// Waits until the sweep `child` writing `out` has journaled a unit (its
+/// workers are running then); fails if it ends first or takes two minutes.
+pub fn wait_for_units(child: &mut Child, out: &Path) {
+    let journal = sibling(out, ".journal");
+    let t = Instant::now();
+    // The journal starts as a 24-byte header; units follow it.
+    while !std::fs::metadata(&journal).is_ok_and(|m| m.len() > 24) {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the sweep ended before it wrote a unit"
+        );
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "no unit was written"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// The URL of the shared test Redis (`CAPFARM_TEST_REDIS_URL`, started by
+/// `scripts/redis-test-server.sh`) on database `db`: each test binary has
+/// its own.
+pub fn test_redis(db: u32) -> String {
+    let url = std::env::var("CAPFARM_TEST_REDIS_URL").expect(
+        "CAPFARM_TEST_REDIS_URL is not set: `eval \"$(bash scripts/redis-test-server.sh start)\"`",
+    );
+    let base = match url.rsplit_once('/') {
+        Some((head, db)) if db.chars().all(|c| c.is_ascii_digit()) && head.len() > 8 => head,
+        _ => url.trim_end_matches('/'),
+    };
+    format!("{base}/{db}")
+}
+
+/// `redis-cli -u url args…`, which must succeed; its output, trimmed.
+pub fn redis_cli(url: &str, args: &[&str]) -> String {
+    let o = Command::new("redis-cli")
+        .args(["-u", url])
+        .args(args)
+        .output()
+        .expect("redis-cli runs");
+    assert!(
+        o.status.success(),
+        "redis-cli {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).trim().to_string()
+}
+
+/// A TCP port free on this machine just now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A reference sweep: `sweep(out, store)` into `<dir>/ref.h5`, then again
+/// from the stages it cached into `<dir>/again.h5`, which must give the
+/// same datasets. Returns the first file, the store and how long the sweep
+/// with cached stages took.
+pub fn reference_sweep(
+    dir: &str,
+    sweep: impl Fn(&Path, &Path) -> Command,
+) -> (PathBuf, PathBuf, Duration) {
+    let dir = scratch(dir);
+    let (out, store) = (dir.join("ref.h5"), dir.join("policies.zarr"));
+    let o = run(&mut sweep(&out, &store));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let again = dir.join("again.h5");
+    let t = Instant::now();
+    let o = run(&mut sweep(&again, &store));
+    let took = t.elapsed();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        bits(&again) == bits(&out),
+        "cached stages give the same datasets as computed ones"
+    );
+    (out, store, took)
+}
+
+/// `capfarm sweep <grid> --workers N --quiet <sets…> --out OUT --store
+/// STORE`; the caller adds the rest.
+pub fn sweep_command(
+    grid: impl AsRef<std::ffi::OsStr>,
+    workers: usize,
+    sets: &[&str],
+    out: &Path,
+    store: &Path,
+) -> Command {
+    let mut c = capfarm();
+    c.arg("sweep")
+        .arg(grid)
+        .args(["--workers", &workers.to_string(), "--quiet"])
+        .args(sets)
+        .arg("--out")
+        .arg(out)
+        .arg("--store")
+        .arg(store);
+    c
+}
+
+/// Runs `c` (its output discarded) and SIGKILLs it after `after`; waits
+/// (at most 30 s) until it is gone.
+pub fn kill_after(mut c: Command, after: Duration) {
+    let mut child = c
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(after);
+    Command::new("kill")
+        .args(["-9", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let t = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        assert!(t.elapsed() < Duration::from_secs(30), "timed out");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `capfarm resume OUT` with two workers and the policy store `store`,
+/// which must succeed; then every dataset of `out` must have the bits of
+/// `want`.
+pub fn resume_to(out: &Path, store: &Path, want: &[DatasetBits]) {
+    ok(capfarm()
+        .arg("resume")
+        .arg(out)
+        .args(["--workers", "2", "--quiet", "--store"])
+        .arg(store));
+    assert_same_bits(out, want, "after kill and resume");
+}

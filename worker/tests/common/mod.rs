@@ -9,7 +9,7 @@ use capfarm_method::tables::TableDims;
 use capfarm_method::{TablesView, TrialOutput};
 use capfarm_tasks::navigation::{NavigationMap, NavigationParams, Rewards};
 use capfarm_tasks::{Env, TaskDef};
-use capfarm_worker::pool::PoolOptions;
+use capfarm_worker::pool::{PoolOptions, WorkerPool};
 use capfarm_worker::{run_unit, SweepPlan, UnitMsg};
 use std::collections::BTreeMap;
 
@@ -216,24 +216,41 @@ pub fn pool_options(workers: usize) -> PoolOptions {
     o
 }
 
-/// The bit patterns of a result, for exact comparison (NaN included).
-pub fn bits(o: &TrialOutput) -> (Vec<u32>, Vec<u32>, [u64; 3]) {
-    let f: Vec<u32> = [
-        &o.returns,
-        &o.beliefs,
-        &o.accuracy,
-        &o.precision,
-        &o.recall,
-        &o.hamming,
-    ]
-    .iter()
-    .flat_map(|a| a.iter().map(|v| v.to_bits()))
-    .collect();
-    (
-        f,
-        o.steps.clone(),
-        [o.env_steps, o.estimator_updates, o.estimated_steps],
-    )
+/// A result as bytes, for exact comparison (NaN payloads included): its
+/// wire encoding, which holds every field bit for bit.
+pub fn bits(o: &TrialOutput) -> Vec<u8> {
+    capfarm_worker::wire::encode(o)
+}
+
+/// A test sweep: the plan, random tables, `trials` units of every
+/// configuration and their in-process results.
+pub struct Case {
+    pub plan: SweepPlan,
+    pub block: Vec<f32>,
+    pub units: Vec<UnitMsg>,
+    pub reference: Vec<TrialOutput>,
+}
+
+impl Case {
+    /// [`small_plan`] of `episodes`, tables from `table_seed`.
+    pub fn new(episodes: usize, table_seed: u64, trials: u32) -> Case {
+        let plan = small_plan(episodes);
+        let block = random_tables(plan.dims, table_seed);
+        let units = units(&plan, trials);
+        let reference = reference(&plan, &block, &units);
+        Case {
+            plan,
+            block,
+            units,
+            reference,
+        }
+    }
+
+    /// A pool of `opts` serving this sweep.
+    pub fn start(&self, opts: PoolOptions) -> WorkerPool {
+        let json = serde_json::to_vec(&self.plan).unwrap();
+        WorkerPool::start(opts, &json, &self.block).unwrap()
+    }
 }
 
 /// Whether process `pid` still exists (a zombie counts).
