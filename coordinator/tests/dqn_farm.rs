@@ -247,16 +247,7 @@ fn weights_are_stored_keyed_by_what_determines_them() {
         );
     }
     // A damaged weights chunk is one line naming the entry.
-    let mut chunk = stored[0].join("weights").join("c");
-    while chunk.is_dir() {
-        chunk = std::fs::read_dir(&chunk)
-            .unwrap()
-            .flatten()
-            .next()
-            .unwrap()
-            .path();
-    }
-    std::fs::write(&chunk, b"not zstd").unwrap();
+    std::fs::write(a_chunk(&stored[0].join("weights")), b"not zstd").unwrap();
     let mut c = capfarm();
     c.args([
         "trial",

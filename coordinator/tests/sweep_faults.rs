@@ -154,16 +154,7 @@ fn a_q_chunk(store: &Path) -> PathBuf {
         .find(|e| e.file_type().unwrap().is_dir())
         .expect("a pre-training entry")
         .path();
-    let mut p = entry.join("q").join("c");
-    while p.is_dir() {
-        p = std::fs::read_dir(&p)
-            .unwrap()
-            .flatten()
-            .next()
-            .unwrap()
-            .path();
-    }
-    p
+    a_chunk(&entry.join("q"))
 }
 
 #[test]

@@ -304,3 +304,18 @@ pub fn resume_to(out: &Path, store: &Path, want: &[DatasetBits]) {
         .arg(store));
     assert_same_bits(out, want, "after kill and resume");
 }
+
+/// A chunk file of Zarr array `array` (its `c/…` tree: the first file
+/// down it).
+pub fn a_chunk(array: &Path) -> PathBuf {
+    let mut p = array.join("c");
+    while p.is_dir() {
+        p = std::fs::read_dir(&p)
+            .unwrap()
+            .flatten()
+            .next()
+            .unwrap()
+            .path();
+    }
+    p
+}
