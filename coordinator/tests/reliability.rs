@@ -411,7 +411,7 @@ fn the_redis_password_stays_out_of_output_and_shared_memory() {
     // Resumed to the end (not quiet), the output shows no password either.
     let o = ok(capfarm()
         .args(["sweep", MANIP, "--workers", "2", "--plan-cache", &url])
-        .args(&SHORT)
+        .args(SHORT)
         .arg("--out")
         .arg(&out)
         .arg("--store")

@@ -16,6 +16,10 @@ use std::time::Duration;
 
 const CHILD_ENV: &str = "CAPFARM_STALE_CHILD";
 
+/// The two tests take turns: the parent counts this process's shared
+/// memory files, which a pool of the other would change.
+static TURNS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn shm_files() -> BTreeSet<String> {
     std::fs::read_dir("/dev/shm")
         .unwrap()
@@ -31,6 +35,7 @@ fn shm_files() -> BTreeSet<String> {
 /// down: the workers are reaped.
 #[test]
 fn child_pool_entry() {
+    let _turn = TURNS.lock().unwrap_or_else(|e| e.into_inner());
     let id = std::env::var(CHILD_ENV).ok();
     let is_child = id.is_some();
     let plan = small_plan(2);
@@ -55,6 +60,7 @@ fn child_pool_entry() {
 
 #[test]
 fn a_killed_pool_does_not_block_the_next() {
+    let _turn = TURNS.lock().unwrap_or_else(|e| e.into_inner());
     let id = format!("stale-{}", std::process::id());
     let before = shm_files();
     let mut child = Command::new(std::env::current_exe().unwrap())
