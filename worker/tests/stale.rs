@@ -101,9 +101,10 @@ fn a_killed_pool_does_not_block_the_next() {
         .unwrap();
     child.wait().unwrap();
     std::thread::sleep(Duration::from_millis(300));
+    let gone: Vec<_> = left.difference(&shm_files()).cloned().collect();
     assert!(
-        shm_files().is_superset(&left),
-        "SIGKILL left the shared memory behind"
+        gone.is_empty(),
+        "SIGKILL leaves the shared memory behind, yet these went: {gone:?}"
     );
 
     // The next pool, same names: starts, runs, and the stale files go.
