@@ -344,11 +344,8 @@ fn run(
                 &mut rng,
             );
             let step = env.step(a);
-            let next = if step.terminated {
-                0.0
-            } else {
-                qlearning::max(&q[step.obs * na..(step.obs + 1) * na])
-            };
+            let next =
+                qlearning::bootstrap(step.terminated, &q[step.obs * na..(step.obs + 1) * na]);
             qlearning::update_cell(&mut q[s * na + a], step.reward, next, p.alpha, p.gamma);
             total += step.reward as f64;
             let (room, _, target, answer, _) = decode(s);

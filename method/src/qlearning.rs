@@ -42,6 +42,18 @@ pub fn max(row: &[f32]) -> f32 {
     m
 }
 
+/// The bootstrap term of eq. (2.12) after a step into the state whose row
+/// is `next_row`: `max_a' Q(s', a')`, or 0 when the step `terminated` (a
+/// truncated episode still bootstraps, as in Gymnasium).
+#[inline]
+pub fn bootstrap(terminated: bool, next_row: &[f32]) -> f32 {
+    if terminated {
+        0.0
+    } else {
+        max(next_row)
+    }
+}
+
 /// One Q-learning update, `Q(s,a) ← Q(s,a) + α [r + γ max_a' Q(s',a') − Q(s,a)]`
 /// (Watkins; thesis eq. 2.12), with no bootstrap from a terminal state.
 #[inline]

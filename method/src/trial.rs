@@ -120,11 +120,7 @@ pub fn run_trial<E: Env>(
             );
             let step = env.step(a);
             // Q-learning (eq. 2.12), no bootstrap from a terminal state.
-            let next = if step.terminated {
-                0.0
-            } else {
-                qlearning::max(q.row(step.obs))
-            };
+            let next = qlearning::bootstrap(step.terminated, q.row(step.obs));
             qlearning::update_cell(&mut q.row_mut(s)[a], step.reward, next, p.alpha, p.gamma);
             if !explored {
                 out.estimated_steps += 1;

@@ -4,48 +4,13 @@ use capfarm_method::identifiability::measure;
 use capfarm_method::qlearning::log_policy_table;
 use capfarm_method::tables::TableDims;
 use capfarm_method::{Estimator, PolicyTables};
-use capfarm_tasks::env::{Collaboration, Step};
-use capfarm_tasks::Env;
+
+mod common;
+use common::OneStep;
 
 /// One state, two actions, one capability; every episode is one step.
-struct Bandit {
-    collab: Collaboration,
-}
-
-impl Bandit {
-    fn new() -> Self {
-        Bandit {
-            collab: Collaboration {
-                capability_names: &["c"],
-                action_names: &["a0", "a1"],
-                required: vec![0, 0],
-                capabilities: 0,
-            },
-        }
-    }
-}
-
-impl Env for Bandit {
-    fn n_states(&self) -> usize {
-        1
-    }
-    fn collaboration(&self) -> &Collaboration {
-        &self.collab
-    }
-    fn collaboration_mut(&mut self) -> &mut Collaboration {
-        &mut self.collab
-    }
-    fn reset(&mut self, _: Option<u64>) -> usize {
-        0
-    }
-    fn step(&mut self, _: usize) -> Step {
-        Step {
-            obs: 0,
-            reward: 0.0,
-            terminated: true,
-            truncated: false,
-        }
-    }
+fn bandit() -> OneStep {
+    OneStep::new(&["c"], &["a0", "a1"], &[0, 0], &[0.0, 0.0])
 }
 
 /// Tables from the two combinations' Q rows (τ = 1) and `P(a|k)`.
@@ -70,7 +35,7 @@ fn opposite_policies_give_the_known_log_ratio() {
     // action 0, log π*(0|0) − log π*(0|1) = 1 exactly; P(a|k) 3:1 gives ln 3.
     let t = tables([1.0, 0.0], [0.0, 1.0], [[0.75, 0.25], [0.25, 0.75]]);
     let kinds = [Estimator::Policy, Estimator::StatePolicy, Estimator::Action];
-    let m = measure(&mut Bandit::new(), &t.view(), &t.block[..4], &kinds, 100, 7);
+    let m = measure(&mut bandit(), &t.view(), &t.block[..4], &kinds, 100, 7);
     for (i, want) in [1.0, 1.0, 3f64.ln()].iter().enumerate() {
         assert!((m[i].llr(0, 1) - want).abs() < 1e-6, "{:?}", m[i]);
         assert!((m[i].llr(1, 0) - want).abs() < 1e-6, "{:?}", m[i]);
@@ -86,7 +51,7 @@ fn opposite_policies_give_the_known_log_ratio() {
 fn identical_policies_carry_no_evidence() {
     let t = tables([2.0, 0.5], [2.0, 0.5], [[0.6, 0.4], [0.6, 0.4]]);
     let m = measure(
-        &mut Bandit::new(),
+        &mut bandit(),
         &t.view(),
         &t.block[..4],
         &[Estimator::Policy, Estimator::Action],
@@ -104,7 +69,7 @@ fn same_greedy_action_but_sharper_policy_is_weak_evidence() {
     // Both pick action 0; the truth is sharper: log-ratio = log σ(3) − log σ(1).
     let t = tables([3.0, 0.0], [1.0, 0.0], [[0.5, 0.5], [0.5, 0.5]]);
     let m = measure(
-        &mut Bandit::new(),
+        &mut bandit(),
         &t.view(),
         &t.block[..4],
         &[Estimator::Policy],
@@ -123,7 +88,7 @@ fn the_agent_is_its_behaviour_table_not_the_tables() {
     let t = tables([1.0, 0.0], [0.0, 1.0], [[0.75, 0.25], [0.25, 0.75]]);
     let behaviour = [0.0, 1.0, 0.0, 1.0];
     let m = measure(
-        &mut Bandit::new(),
+        &mut bandit(),
         &t.view(),
         &behaviour,
         &[Estimator::Policy],

@@ -2,91 +2,20 @@
 
 use capfarm_method::pretrain::{draw_combination, pretrain_one};
 use capfarm_method::{PretrainActions, PretrainParams, RandomCapabilities};
-use capfarm_tasks::env::{Collaboration, Step};
-use capfarm_tasks::Env;
+
+mod common;
+use common::OneStep;
 
 /// One state; action 0 pays 1, action 1 (which needs capability 0) pays 2
 /// whatever the human can do. Every episode is one step.
-struct Toy {
-    collab: Collaboration,
-    taken: [u64; 2],
+fn toy() -> OneStep {
+    OneStep::new(&["c"], &["free", "needs_c"], &[0, 1], &[1.0, 2.0])
 }
 
 /// The toy task with two capabilities, counting the episodes of each
 /// human capability combination.
-struct TwoCaps {
-    collab: Collaboration,
-    episodes: [u64; 4],
-}
-
-impl TwoCaps {
-    fn collaboration() -> Collaboration {
-        Collaboration {
-            capability_names: &["a", "b"],
-            action_names: &["act"],
-            required: vec![0],
-            capabilities: 0,
-        }
-    }
-}
-
-impl Env for TwoCaps {
-    fn n_states(&self) -> usize {
-        1
-    }
-    fn collaboration(&self) -> &Collaboration {
-        &self.collab
-    }
-    fn collaboration_mut(&mut self) -> &mut Collaboration {
-        &mut self.collab
-    }
-    fn reset(&mut self, _: Option<u64>) -> usize {
-        self.episodes[self.collab.capabilities as usize] += 1;
-        0
-    }
-    fn step(&mut self, _: usize) -> Step {
-        Step {
-            obs: 0,
-            reward: 0.0,
-            terminated: true,
-            truncated: false,
-        }
-    }
-}
-
-impl Toy {
-    fn collaboration() -> Collaboration {
-        Collaboration {
-            capability_names: &["c"],
-            action_names: &["free", "needs_c"],
-            required: vec![0, 1],
-            capabilities: 0,
-        }
-    }
-}
-
-impl Env for Toy {
-    fn n_states(&self) -> usize {
-        1
-    }
-    fn collaboration(&self) -> &Collaboration {
-        &self.collab
-    }
-    fn collaboration_mut(&mut self) -> &mut Collaboration {
-        &mut self.collab
-    }
-    fn reset(&mut self, _: Option<u64>) -> usize {
-        0
-    }
-    fn step(&mut self, a: usize) -> Step {
-        self.taken[a] += 1;
-        Step {
-            obs: 0,
-            reward: 1.0 + a as f32,
-            terminated: true,
-            truncated: false,
-        }
-    }
+fn two_caps() -> OneStep {
+    OneStep::new(&["a", "b"], &["act"], &[0], &[0.0])
 }
 
 fn params(actions: PretrainActions) -> PretrainParams {
@@ -105,29 +34,20 @@ fn params(actions: PretrainActions) -> PretrainParams {
 
 #[test]
 fn enabled_pretraining_never_takes_a_disabled_action() {
-    let mut env = Toy {
-        collab: Toy::collaboration(),
-        taken: [0; 2],
-    };
+    let mut env = toy();
     let (q, _) = pretrain_one(&mut env, &params(PretrainActions::Enabled), 0, 3);
     assert_eq!(env.taken[1], 0, "combination 0 does not enable action 1");
     assert!(q[0] > 0.9, "action 0 learned: {q:?}");
     assert_eq!(q[1], q[0] - 7.0, "disabled action set gap below");
     // With the capability both are enabled and the better one wins.
-    let mut env = Toy {
-        collab: Toy::collaboration(),
-        taken: [0; 2],
-    };
+    let mut env = toy();
     let (q, _) = pretrain_one(&mut env, &params(PretrainActions::Enabled), 1, 3);
     assert!(env.taken[1] > 0 && q[1] > q[0], "{q:?}");
 }
 
 #[test]
 fn all_actions_pretraining_explores_everything() {
-    let mut env = Toy {
-        collab: Toy::collaboration(),
-        taken: [0; 2],
-    };
+    let mut env = toy();
     let (q, _) = pretrain_one(&mut env, &params(PretrainActions::All), 0, 3);
     assert!(env.taken[1] > 0 && q[1] > q[0], "{q:?}");
 }
@@ -136,10 +56,7 @@ fn all_actions_pretraining_explores_everything() {
 fn random_policy_keeps_every_action_learned() {
     // Index 2 = `random`: action 1 is enabled in the episodes whose human
     // has the capability, and nothing is overwritten afterwards.
-    let mut env = Toy {
-        collab: Toy::collaboration(),
-        taken: [0; 2],
-    };
+    let mut env = toy();
     let (q, _) = pretrain_one(&mut env, &params(PretrainActions::Enabled), 2, 3);
     assert!(env.taken[1] > 0 && q[1] > q[0], "{q:?}");
 }
@@ -176,10 +93,7 @@ fn random_collaborators_follow_the_prior_or_are_uniform() {
     let n = 40_000;
     let mut p = params(PretrainActions::All);
     p.episodes = n;
-    let mut env = TwoCaps {
-        collab: TwoCaps::collaboration(),
-        episodes: [0; 4],
-    };
+    let mut env = two_caps();
     pretrain_one(&mut env, &p, 4, 11);
     for k in 0..4 {
         assert_freq(
@@ -192,10 +106,7 @@ fn random_collaborators_follow_the_prior_or_are_uniform() {
     p.random_capabilities = RandomCapabilities::Prior;
     let total = 0.8 + 3.0 * 0.06;
     p.random_weights = vec![0.06 / total, 0.06 / total, 0.06 / total, 0.8 / total];
-    let mut env = TwoCaps {
-        collab: TwoCaps::collaboration(),
-        episodes: [0; 4],
-    };
+    let mut env = two_caps();
     pretrain_one(&mut env, &p, 4, 11);
     for k in 0..4 {
         assert_freq(
@@ -206,10 +117,7 @@ fn random_collaborators_follow_the_prior_or_are_uniform() {
         );
     }
     // A fixed combination ignores the prior.
-    let mut env = TwoCaps {
-        collab: TwoCaps::collaboration(),
-        episodes: [0; 4],
-    };
+    let mut env = two_caps();
     pretrain_one(&mut env, &p, 1, 11);
     assert_eq!(env.episodes, [0, n, 0, 0]);
 }

@@ -13,6 +13,29 @@ pub struct Step {
     pub truncated: bool,
 }
 
+/// Gymnasium's `reset(seed)`: `Some(seed)` reseeds a task's generator,
+/// `None` continues its stream.
+pub fn reseed(rng: &mut rand_xoshiro::Xoshiro256PlusPlus, seed: Option<u64>) {
+    if let Some(s) = seed {
+        *rng = rand::SeedableRng::seed_from_u64(s);
+    }
+}
+
+/// The human–robot distance as a task's state sees it, in three bands
+/// (navigation, thesis §5.2.1: close, safe, far; the Scavenger Hunt,
+/// §5.4.2: right behind the robot, lagging within `d_max`, beyond it).
+/// Each task says where its bands begin.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DistanceStatus {
+    /// Close to the robot.
+    Close = 0,
+    /// Further, but not far (navigation: "safe"; Scavenger Hunt: lagging
+    /// within `d_max`).
+    Safe = 1,
+    /// Far from the robot.
+    Far = 2,
+}
+
 /// Who can do what in a task: its capability and action names, `C(a)` of
 /// every action (thesis §4.3) and the simulated human's true capabilities.
 /// Every task holds one ([`Collaboration::new`] reads the task's
@@ -27,6 +50,20 @@ pub struct Collaboration {
     pub required: Vec<u32>,
     /// The simulated human's true capabilities (a mask).
     pub capabilities: u32,
+}
+
+impl Step {
+    /// A step of an episode with a step limit (Gymnasium's `TimeLimit`):
+    /// truncated when the `steps`-th step reaches `max_steps` without
+    /// terminating.
+    pub fn limited(obs: usize, reward: f32, terminated: bool, steps: u32, max_steps: u32) -> Step {
+        Step {
+            obs,
+            reward,
+            terminated,
+            truncated: !terminated && steps >= max_steps,
+        }
+    }
 }
 
 /// A collaborative task with a simulated human of known (to the simulator)

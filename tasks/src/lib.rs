@@ -16,5 +16,5 @@ pub mod ranges;
 pub mod scavenger;
 pub mod task_def;
 
-pub use env::{Collaboration, Env, Step};
+pub use env::{Collaboration, DistanceStatus, Env, Step};
 pub use task_def::TaskDef;

@@ -13,7 +13,8 @@ const RIGHT_FAST: usize = 7;
 const C_FAST: u32 = 1;
 const C_OPEN: u32 = 2;
 
-fn env() -> NavigationEnv {
+/// The shipped task's parameters and map (`configs/base/navigation.toml`).
+fn shipped() -> (NavigationParams, NavigationMap) {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/");
     let base: toml::Table = std::fs::read_to_string(format!("{root}base/navigation.toml"))
         .unwrap()
@@ -25,6 +26,11 @@ fn env() -> NavigationEnv {
     let map =
         NavigationMap::parse(&std::fs::read_to_string(format!("{root}{}", params.map)).unwrap())
             .unwrap();
+    (params, map)
+}
+
+fn env() -> NavigationEnv {
+    let (params, map) = shipped();
     NavigationEnv::new(map, params).unwrap()
 }
 
@@ -153,17 +159,7 @@ fn same_seed_same_episode() {
 
 #[test]
 fn action_table_must_cover_nine_actions() {
-    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/");
-    let base: toml::Table = std::fs::read_to_string(format!("{root}base/navigation.toml"))
-        .unwrap()
-        .parse()
-        .unwrap();
-    let mut task = base["task"].as_table().unwrap().clone();
-    task.remove("name");
-    let mut params: NavigationParams = toml::Value::Table(task).try_into().unwrap();
-    let map =
-        NavigationMap::parse(&std::fs::read_to_string(format!("{root}{}", params.map)).unwrap())
-            .unwrap();
+    let (mut params, map) = shipped();
     params.actions.remove("open_door");
     let err = NavigationEnv::new(map.clone(), params.clone()).unwrap_err();
     assert!(err.contains("`open_door` is missing"), "{err}");

@@ -94,7 +94,7 @@ fn a_fast_person_walks_slowly_one_drive_in_ten() {
         e.place(0, 0, Answer::None, false);
         let st = e.step(DRIVE_FAST);
         assert_eq!(st.reward, -1.0);
-        if e.status() == DistanceStatus::Behind {
+        if e.status() == DistanceStatus::Safe {
             assert_eq!(e.distance(), 4.0);
             behind += 1;
         }

@@ -194,12 +194,6 @@ impl Env for ManipulationEnv {
     fn n_states(&self) -> usize {
         4usize.pow(SLOTS as u32)
     }
-    fn collaboration(&self) -> &Collaboration {
-        &self.collab
-    }
-    fn collaboration_mut(&mut self) -> &mut Collaboration {
-        &mut self.collab
-    }
     /// One-hot slots (thesis §5.3.2): each of the 6 slots is a one-hot of
     /// its 4 values (empty, red, orange, blue), `6 × 4 = 24` features.
     fn n_features(&self) -> usize {
@@ -218,9 +212,7 @@ impl Env for ManipulationEnv {
     /// their slots uniformly at random, the rest on the table; a start that
     /// is already a goal layout is drawn again.
     fn reset(&mut self, seed: Option<u64>) -> usize {
-        if let Some(s) = seed {
-            self.rng = Xoshiro256PlusPlus::seed_from_u64(s);
-        }
+        crate::env::reseed(&mut self.rng, seed);
         let min_on_board = SLOTS - self.p.max_empty_slots as usize;
         loop {
             let n = self.rng.random_range(min_on_board..=SLOTS);
@@ -289,11 +281,19 @@ impl Env for ManipulationEnv {
             reward += self.rewards.goal;
         }
         self.steps += 1;
-        Step {
-            obs: index(&self.layout),
+        Step::limited(
+            index(&self.layout),
             reward,
             terminated,
-            truncated: !terminated && self.steps >= self.p.max_steps,
-        }
+            self.steps,
+            self.p.max_steps,
+        )
+    }
+
+    fn collaboration(&self) -> &Collaboration {
+        &self.collab
+    }
+    fn collaboration_mut(&mut self) -> &mut Collaboration {
+        &mut self.collab
     }
 }

@@ -2,7 +2,7 @@
 
 use super::map::{Direction, NavigationMap};
 use super::params::{NavigationParams, Rewards};
-use crate::env::{Collaboration, Env, Step};
+use crate::env::{Collaboration, DistanceStatus, Env, Step};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use statrs::distribution::{ContinuousCDF, Normal};
@@ -28,17 +28,6 @@ pub const ACTION_NAMES: [&str; 9] = [
 ];
 /// Index of `open_door`.
 pub const OPEN_DOOR: usize = 8;
-
-/// The robot's perceived human–robot distance, discretised.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DistanceStatus {
-    /// Perceived distance below `close_below`.
-    Close = 0,
-    /// In between.
-    Safe = 1,
-    /// Perceived distance above `far_above` (more than 1 unit apart).
-    Far = 2,
-}
 
 /// The navigation task as an [`Env`].
 ///
@@ -252,17 +241,9 @@ impl Env for NavigationEnv {
     fn n_states(&self) -> usize {
         (self.map.nodes().len() * 3) << self.map.n_doors()
     }
-    fn collaboration(&self) -> &Collaboration {
-        &self.collab
-    }
-    fn collaboration_mut(&mut self) -> &mut Collaboration {
-        &mut self.collab
-    }
 
     fn reset(&mut self, seed: Option<u64>) -> usize {
-        if let Some(s) = seed {
-            self.rng = Xoshiro256PlusPlus::seed_from_u64(s);
-        }
+        crate::env::reseed(&mut self.rng, seed);
         self.open = 0;
         for d in 0..self.map.n_doors() {
             if self.rng.random_bool(self.p.door_open_prob) {
@@ -325,11 +306,13 @@ impl Env for NavigationEnv {
         if self.status == DistanceStatus::Far {
             reward += self.rewards.far;
         }
-        Step {
-            obs: self.obs(),
-            reward,
-            terminated,
-            truncated: !terminated && self.steps >= self.p.max_steps,
-        }
+        Step::limited(self.obs(), reward, terminated, self.steps, self.p.max_steps)
+    }
+
+    fn collaboration(&self) -> &Collaboration {
+        &self.collab
+    }
+    fn collaboration_mut(&mut self) -> &mut Collaboration {
+        &mut self.collab
     }
 }

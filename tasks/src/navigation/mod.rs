@@ -9,6 +9,7 @@ mod env;
 mod map;
 mod params;
 
-pub use env::{DistanceStatus, NavigationEnv, ACTION_NAMES, CAPABILITY_NAMES, OPEN_DOOR};
+pub use crate::env::DistanceStatus;
+pub use env::{NavigationEnv, ACTION_NAMES, CAPABILITY_NAMES, OPEN_DOOR};
 pub use map::{Direction, MapError, NavigationMap, Node, NodeTable};
 pub use params::{NavigationParams, Rewards};

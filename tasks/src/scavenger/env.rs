@@ -2,7 +2,7 @@
 //! the robot's camera and the simulated collaborator.
 
 use super::params::{Rewards, ScavengerParams};
-use crate::env::{Collaboration, Env, Step};
+use crate::env::{Collaboration, DistanceStatus, Env, Step};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::sync::Arc;
@@ -50,7 +50,6 @@ const SPEAKER: usize = 3;
 const ROOM_DONE: usize = 4;
 /// `found` once all four objects are found: the hunt is over.
 const ALL_FOUND: u32 = 0b1111;
-const MAX_ROOMS: usize = 16;
 
 /// The person's latest answer about the current target in this room.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,16 +62,8 @@ pub enum Answer {
     No = 2,
 }
 
-/// The human–robot distance, discretised for the state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DistanceStatus {
-    /// Right behind the robot (`≤ follow_gap`).
-    Close = 0,
-    /// Lagging, but within `d_max`.
-    Behind = 1,
-    /// Beyond `d_max`.
-    Far = 2,
-}
+/// The most rooms a map may have.
+const MAX_ROOMS: usize = 16;
 
 /// The Scavenger Hunt as an [`Env`].
 ///
@@ -248,7 +239,7 @@ impl ScavengerEnv {
         if self.distance <= self.p.follow_gap {
             DistanceStatus::Close
         } else if self.distance <= self.p.d_max {
-            DistanceStatus::Behind
+            DistanceStatus::Safe
         } else {
             DistanceStatus::Far
         }
@@ -370,17 +361,9 @@ impl Env for ScavengerEnv {
     fn n_states(&self) -> usize {
         self.n_rooms * 16 * 5 * 3 * 3
     }
-    fn collaboration(&self) -> &Collaboration {
-        &self.collab
-    }
-    fn collaboration_mut(&mut self) -> &mut Collaboration {
-        &mut self.collab
-    }
 
     fn reset(&mut self, seed: Option<u64>) -> usize {
-        if let Some(s) = seed {
-            self.rng = Xoshiro256PlusPlus::seed_from_u64(s);
-        }
+        crate::env::reseed(&mut self.rng, seed);
         // The referee's layout: one of each object, room drawn from its
         // placement weights; decoys where the ball may be but is not.
         for o in 0..4 {
@@ -482,11 +465,13 @@ impl Env for ScavengerEnv {
             }
         }
         self.steps += 1;
-        Step {
-            obs: self.obs(),
-            reward,
-            terminated,
-            truncated: !terminated && self.steps >= self.p.max_steps,
-        }
+        Step::limited(self.obs(), reward, terminated, self.steps, self.p.max_steps)
+    }
+
+    fn collaboration(&self) -> &Collaboration {
+        &self.collab
+    }
+    fn collaboration_mut(&mut self) -> &mut Collaboration {
+        &mut self.collab
     }
 }

@@ -10,8 +10,9 @@
 mod env;
 mod params;
 
+pub use crate::env::DistanceStatus;
 pub use env::{
-    Answer, DistanceStatus, ScavengerEnv, ACCEPT, ACTION_NAMES, ASK, CAPABILITY_NAMES, C_COLOR,
-    C_FAST, C_SIGHT, C_SOUND, DRIVE_FAST, DRIVE_SLOW, INFORM, OBJECT_NAMES, REJECT,
+    Answer, ScavengerEnv, ACCEPT, ACTION_NAMES, ASK, CAPABILITY_NAMES, C_COLOR, C_FAST, C_SIGHT,
+    C_SOUND, DRIVE_FAST, DRIVE_SLOW, INFORM, OBJECT_NAMES, REJECT,
 };
 pub use params::{Placement, Rewards, ScavengerParams};
