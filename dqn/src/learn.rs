@@ -23,12 +23,12 @@
 //!   it; **clipping** of the global gradient norm at `max_grad_norm`
 //!   (`clip_grad_norm_`).
 
+use crate::adam::{clip_grad_norm, Adam};
 use crate::net::{forward, to_flat, to_tensors};
 use crate::params::{DqnParams, NetShape};
 use capfarm_tasks::Env;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use tch::nn::{self, OptimizerConfig};
 use tch::{Kind, Reduction, Tensor};
 
 /// One transition, with states as indices (the replay buffer keeps
@@ -137,11 +137,10 @@ pub struct Learner {
     p: DqnParams,
     shape: NetShape,
     per_state: i64,
-    /// Owns the online parameters for the optimiser.
-    _vs: nn::VarStore,
+    /// Leaves that require gradients.
     online: Vec<Tensor>,
     target: Vec<Tensor>,
-    opt: nn::Optimizer,
+    opt: Adam,
     buffer: ReplayBuffer,
     rng: Xoshiro256PlusPlus,
     steps: u64,
@@ -160,22 +159,17 @@ impl Learner {
         per_state: usize,
         seed: u64,
     ) -> Self {
-        let vs = nn::VarStore::new(tch::Device::Cpu);
         let online: Vec<Tensor> = to_tensors(shape, weights)
-            .iter()
-            .enumerate()
-            .map(|(i, t)| vs.root().var_copy(&format!("p{i}"), t))
+            .into_iter()
+            .map(|t| t.set_requires_grad(true))
             .collect();
         let target = to_tensors(shape, weights);
         // SB3: `optimizer_class = th.optim.Adam`, no kwargs → torch defaults.
-        let opt = nn::Adam::default()
-            .build(&vs, p.learning_rate)
-            .expect("Adam over CPU tensors");
+        let opt = Adam::new(&online, p.learning_rate);
         Learner {
             p: p.clone(),
             shape: shape.clone(),
             per_state: per_state as i64,
-            _vs: vs,
             online,
             target,
             opt,
@@ -258,10 +252,10 @@ impl Learner {
             .gather(1, &Tensor::from_slice(&actions).unsqueeze(1), false)
             .squeeze_dim(1);
         let loss = huber(&q, &y);
-        self.opt.zero_grad();
-        loss.backward();
-        self.opt.clip_grad_norm(self.p.max_grad_norm);
-        self.opt.step();
+        // Fresh gradients (no zero_grad, no accumulation), clipped, Adam.
+        let mut grads = Tensor::run_backward(&[&loss], &self.online, false, false);
+        clip_grad_norm(&mut grads, self.p.max_grad_norm);
+        self.opt.step(&mut self.online, &grads);
         self.updates += 1;
         f64::try_from(loss.to_kind(Kind::Double)).expect("scalar loss")
     }

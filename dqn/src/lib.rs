@@ -5,6 +5,7 @@
 //! * [`params`] — hyperparameters ([`DqnParams`], SB3 names), the network's
 //!   shape, the deployment parameters;
 //! * [`net`] — the MLP over one-hot features and its flat weight layout;
+//! * [`adam`] — clipping and Adam (torch's defaults) on owned tensors;
 //! * [`learn`] — the learner, top to bottom: replay buffer, ε schedule, TD
 //!   target, Huber loss, Adam, clipping, target sync;
 //! * [`pretrain`] — pre-training of one policy and the Q-table of every
@@ -14,6 +15,7 @@
 //!
 //! Every computation is single-threaded ([`pretrain::single_threaded`]).
 
+pub mod adam;
 pub mod learn;
 pub mod net;
 pub mod params;
