@@ -26,8 +26,9 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Bump when DQN pre-training's code (here or in `capfarm_dqn`) changes
-/// what it computes: old store entries are then never reused.
-pub const DQN_PRETRAIN_CODE_VERSION: u32 = 1;
+/// what it computes: old store entries are then never reused. v2: Adam
+/// and clipping written out (`capfarm_dqn::adam`), other rounding.
+pub const DQN_PRETRAIN_CODE_VERSION: u32 = 2;
 
 /// A DQN grid's stages, done: the plan's network part, the weights of the
 /// `K + 1` networks (`[K+1][n_params]`) and their Q-tables (`[K+1][S][A]`).
