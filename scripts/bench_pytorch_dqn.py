@@ -7,7 +7,8 @@ index for navigation, one-hot per slot for manipulation, as dense floats).
 
     /opt/capfarm-torch/bin/python scripts/bench_pytorch_dqn.py [--threads 1] [--json]
 
-Prints updates/s for fp32 and for bf16 autocast (torch.autocast("cpu")).
+Prints updates/s for fp32 and for bf16 autocast (torch.autocast("cpu")),
+per wall second and per CPU second of the measuring thread.
 """
 import argparse
 import json
@@ -69,14 +70,18 @@ def bench(name, inputs, slots, values, hidden, actions, gamma, batch, seconds, b
 
     for _ in range(3):
         update()
-    best = 0.0
+    # Best of three windows, per wall second and per CPU second of this
+    # thread (with 1 thread torch runs every op in the caller), as
+    # `capfarm bench dqn` measures.
+    best, best_cpu = 0.0, 0.0
     for _ in range(3):
-        t, k = time.perf_counter(), 0
+        t, c, k = time.perf_counter(), time.thread_time(), 0
         while time.perf_counter() - t < seconds / 3:
             update()
             k += 1
         best = max(best, k / (time.perf_counter() - t))
-    return best
+        best_cpu = max(best_cpu, k / (time.thread_time() - c))
+    return best, best_cpu
 
 
 def main():
@@ -95,16 +100,18 @@ def main():
     }
     out = {"torch": torch.__version__, "threads": a.threads, "batch": a.batch}
     for precision in ["fp32", "bf16"]:
-        out[precision] = {
-            name: bench(name, *spec, a.batch, a.seconds, precision == "bf16")
-            for name, spec in nets.items()
-        }
+        out[precision], out[precision + "_per_cpu_sec"] = {}, {}
+        for name, spec in nets.items():
+            wall, cpu = bench(name, *spec, a.batch, a.seconds, precision == "bf16")
+            out[precision][name] = wall
+            out[precision + "_per_cpu_sec"][name] = cpu
     if a.json:
         print(json.dumps(out))
     else:
         for precision in ["fp32", "bf16"]:
             for name, v in out[precision].items():
-                print(f"pytorch {precision} {name:<13} {v:8.1f} updates/s ({a.threads} thread(s))")
+                cpu = out[precision + "_per_cpu_sec"][name]
+                print(f"pytorch {precision} {name:<13} {v:8.1f} updates/s, {cpu:8.1f} per CPU second ({a.threads} thread(s))")
 
 
 if __name__ == "__main__":

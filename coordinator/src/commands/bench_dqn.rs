@@ -2,7 +2,9 @@
 //!
 //! * updates/s of both thesis networks (navigation 3 × 64, manipulation 2 ×
 //!   1024) at batch 2048: one update = online forward + target forward +
-//!   Huber + backward + clipping + Adam, fp32 and bf16;
+//!   Huber + backward + clipping + Adam, fp32 and bf16, per wall second and
+//!   per CPU second of the measuring thread (a fair figure on a shared
+//!   machine; `scripts/bench_pytorch_dqn.py` reports both the same way);
 //! * env steps/s of a deployment trial (env + Algorithm 3 + estimation +
 //!   learning every `train_freq` steps), one thread;
 //! * the projected wall time of each full DQN grid with 2 worker processes
@@ -127,30 +129,36 @@ fn measure<E: Env>(
         for _ in 0..3 {
             l.update(&c.env); // warm-up
         }
-        let mut best = 0f64;
+        // Best of three windows, per wall second and per CPU second of this
+        // thread (with 1 thread libtorch runs every op in the caller, so the
+        // CPU rate is what a busy machine's other processes do not change).
+        let (mut best, mut best_cpu) = (0f64, 0f64);
         for _ in 0..3 {
-            let (t, mut k) = (Instant::now(), 0u64);
+            let (t, cpu, mut k) = (Instant::now(), thread_cpu_secs(), 0u64);
             while t.elapsed().as_secs_f64() < a.seconds / 3.0 {
                 l.update(&c.env);
                 k += 1;
             }
             best = best.max(k as f64 / t.elapsed().as_secs_f64());
+            best_cpu = best_cpu.max(k as f64 / (thread_cpu_secs() - cpu));
         }
-        let key = match precision {
-            Precision::F32 => "updates_per_sec",
-            Precision::Bf16 => "updates_per_sec_bf16",
+        let (key, cpu_key) = match precision {
+            Precision::F32 => ("updates_per_sec", "updates_per_cpu_sec"),
+            Precision::Bf16 => ("updates_per_sec_bf16", "updates_per_cpu_sec_bf16"),
         };
         if !json_out {
             outln!(
-                "{:<13} {:?}  {:>8.1} updates/s  (batch 2048, {} thread(s), {} parameters)",
+                "{:<13} {:?}  {:>8.1} updates/s, {:>8.1} per CPU second  (batch 2048, {} thread(s), {} parameters)",
                 c.name,
                 precision,
                 best,
+                best_cpu,
                 a.threads,
                 shape.n_params()
             );
         }
         rates.insert(key.into(), json!(best));
+        rates.insert(cpu_key.into(), json!(best_cpu));
     }
     // The numeric difference of bf16: the same start, the same minibatches
     // (same seed, same buffer), `compare_updates` updates each, then
@@ -261,6 +269,18 @@ fn measure<E: Env>(
         }),
     );
     Ok(Value::Object(rates))
+}
+
+/// CPU seconds this thread has run (`CLOCK_THREAD_CPUTIME_ID`).
+fn thread_cpu_secs() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec for the call.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
 /// A learner from fixed weights whose replay buffer holds the same 5,000
