@@ -54,7 +54,12 @@ impl Adam {
         let bc2_sqrt = (1.0 - BETA2.powi(self.t)).sqrt();
         let step_size = self.lr / bc1;
         tch::no_grad(|| {
-            for (((p, g), m), v) in params.iter_mut().zip(grads).zip(&mut self.m).zip(&mut self.v) {
+            for (((p, g), m), v) in params
+                .iter_mut()
+                .zip(grads)
+                .zip(&mut self.m)
+                .zip(&mut self.v)
+            {
                 let _ = m.lerp_(g, 1.0 - BETA1);
                 let _ = v.lerp_(&g.square(), 1.0 - BETA2);
                 // θ += m / d with d = −(√v / √bc₂ + eps) / step_size.
@@ -113,7 +118,10 @@ mod tests {
     #[test]
     fn clipping_scales_to_the_global_norm_only_above_it() {
         // Global norm of (3, 4) and (12) is 13.
-        let mut g = [Tensor::from_slice(&[3f32, 4.0]), Tensor::from_slice(&[12f32])];
+        let mut g = [
+            Tensor::from_slice(&[3f32, 4.0]),
+            Tensor::from_slice(&[12f32]),
+        ];
         assert!((clip_grad_norm(&mut g, 26.0) - 13.0).abs() < 1e-5);
         assert_eq!(Vec::<f32>::try_from(&g[0]).unwrap(), [3.0, 4.0]);
         clip_grad_norm(&mut g, 6.5);
