@@ -3,7 +3,10 @@
 //! ends with every belief on the correct side of 0.5, for each of the four
 //! true capability combinations. The configurations run are exactly the
 //! grid's (same parameters, same unit seeds: a unit's seed depends on its
-//! configuration's content, not on which others run).
+//! configuration's content, not on which others run). Pre-training the 5
+//! networks is most of its time; `CAPFARM_DQN_SMALL_STORE=<dir>` reuses
+//! the Zarr store of an earlier run (its entry is keyed by every value
+//! that shapes the weights, docs/dqn-farm.md), a fresh store otherwise.
 
 #![cfg(feature = "dqn")]
 
@@ -13,7 +16,6 @@ use capfarm_results::ResultsFile;
 use common::*;
 
 #[test]
-#[ignore = "navigation_dqn_small is not yet tuned to converge (docs/dqn-farm.md); run with --ignored"]
 fn navigation_dqn_small_rlc_policy_from_random_ends_with_correct_beliefs() {
     let dir = scratch("dqn-small");
     let out = dir.join("small.h5");
@@ -34,7 +36,10 @@ fn navigation_dqn_small_rlc_policy_from_random_ends_with_correct_beliefs() {
         ])
         .arg(&out)
         .arg("--store")
-        .arg(dir.join("policies.zarr")));
+        .arg(
+            std::env::var_os("CAPFARM_DQN_SMALL_STORE")
+                .map_or(dir.join("policies.zarr"), Into::into),
+        ));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let f = ResultsFile::open(&out).unwrap();
     let h = f.header();
