@@ -159,11 +159,11 @@ impl Learner {
         per_state: usize,
         seed: u64,
     ) -> Self {
-        let online: Vec<Tensor> = to_tensors(shape, weights)
+        let online: Vec<Tensor> = to_tensors(shape, weights, per_state)
             .into_iter()
             .map(|t| t.set_requires_grad(true))
             .collect();
-        let target = to_tensors(shape, weights);
+        let target = to_tensors(shape, weights, per_state);
         // SB3: `optimizer_class = th.optim.Adam`, no kwargs → torch defaults.
         let opt = Adam::new(&online, p.learning_rate);
         Learner {
@@ -262,12 +262,12 @@ impl Learner {
 
     /// The online network's weights (flat layout).
     pub fn weights(&self) -> Vec<f32> {
-        to_flat(&self.online)
+        to_flat(&self.online, &self.shape, self.per_state as usize)
     }
 
     /// The target network's weights (flat layout).
     pub fn target_weights(&self) -> Vec<f32> {
-        to_flat(&self.target)
+        to_flat(&self.target, &self.shape, self.per_state as usize)
     }
 
     /// The network's shape.

@@ -126,7 +126,6 @@ pub fn q_table<E: Env>(shape: &NetShape, weights: &[f32], env: &E) -> Vec<f32> {
         env.n_actions(),
         "network made for other actions"
     );
-    let params = to_tensors(shape, weights);
     let (mut scratch, mut active) = (Vec::new(), Vec::new());
     let per = active_features(
         |s, f| env.features(s, f),
@@ -134,6 +133,7 @@ pub fn q_table<E: Env>(shape: &NetShape, weights: &[f32], env: &E) -> Vec<f32> {
         &mut scratch,
         &mut active,
     );
+    let params = to_tensors(shape, weights, per as usize);
     let q = tch::no_grad(|| forward(&params, &Tensor::from_slice(&active), per, Precision::F32));
     Vec::<f32>::try_from(q.contiguous().view([-1])).expect("f32 Q-values")
 }
