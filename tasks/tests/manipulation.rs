@@ -164,6 +164,34 @@ fn the_first_model_lets_the_human_move_after_a_robot_swap() {
 }
 
 #[test]
+fn a_swapper_swaps_on_its_own_turn_unless_it_swaps_only_when_asked() {
+    // Full, unsorted board; the robot's `place_red` is a no-op (−1 −10).
+    let l = [R, B, O, B, R, O];
+    // Default reading: the human's own turn may be a swap (greedy: sorted).
+    let mut env = careful(ALL);
+    env.place(l);
+    let s = env.step(act("place_red"));
+    assert_eq!(s.reward, -1.0 - 10.0 + 50.0);
+    assert!(s.terminated);
+    // `human_swaps_only_when_asked`: its own turn is a placement or
+    // nothing; on a full board it is idle (−5, §5.3.2 (v)).
+    let mut p = params();
+    p.human_improve_prob = 1.0;
+    p.human_swaps_only_when_asked = true;
+    let mut env = env_with(p.clone(), ALL, PlanCache::in_process(1 << 16));
+    env.place(l);
+    let s = env.step(act("place_red"));
+    assert_eq!(s.reward, -1.0 - 10.0 - 5.0);
+    assert_eq!(*env.layout(), l, "nobody moved");
+    // A request is still answered: −0.1, and the swap sorts the board.
+    let mut env = env_with(p, ALL, PlanCache::in_process(1 << 16));
+    env.place(l);
+    let s = env.step(act("ask_swap_red"));
+    assert!((s.reward - (-0.1 + 50.0)).abs() < 1e-4, "{}", s.reward);
+    assert!(s.terminated);
+}
+
+#[test]
 fn answered_request_costs_a_tenth_and_uses_the_human_turn() {
     let mut env = careful(ALL);
     let l = [R, B, E, B, R, E];

@@ -293,7 +293,7 @@ impl Env for ManipulationEnv {
         if !terminated && swap_took_turn {
             reward += self.rewards.human_idle;
         } else if !terminated && !human_done {
-            let swaps = self.caps & C_SWAP != 0;
+            let swaps = self.caps & C_SWAP != 0 && !self.p.human_swaps_only_when_asked;
             if !self.human_move(Command::AnyMove { swaps }) {
                 reward += self.rewards.human_idle;
             }

@@ -39,6 +39,11 @@ pub struct ManipulationParams {
     /// after a robot swap as after a placement (the first model).
     #[serde(default)]
     pub robot_swap_takes_human_turn: bool,
+    /// Whether the human swaps only when the robot asks (`ask_swap_*`,
+    /// thesis §5.3.2 (iii)): its own turn is then a placement or nothing.
+    /// `false`: a human with `c_swap` may also swap on its own turn.
+    #[serde(default)]
+    pub human_swaps_only_when_asked: bool,
     /// Reward terms.
     pub rewards: Rewards,
     /// The action table: every action's required capabilities `C(a)`.
