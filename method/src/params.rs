@@ -84,7 +84,7 @@ pub enum BeliefPolicy {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum KappaDecay {
-    /// κ stays constant (the thesis's experiments).
+    /// κ stays constant.
     None,
     /// κ falls linearly to `end` at the last episode.
     Linear {
