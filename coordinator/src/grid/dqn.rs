@@ -47,6 +47,7 @@ fn check_steps(what: &str, steps: u64, max: u64) -> Result<(), String> {
     Ok(())
 }
 
+#[cfg(feature = "dqn")]
 /// The keys of a tabular `[deploy]` that a DQN grid takes from elsewhere:
 /// the budget is `steps`, and α, γ and ε are the learner's (`[dqn]`).
 const NOT_DQN_DEPLOY_KEYS: [&str; 6] = [
@@ -62,6 +63,7 @@ const NOT_DQN_DEPLOY_KEYS: [&str; 6] = [
 /// estimation and exploration keys, range-checked like Q-learning's):
 /// `episodes` = the step budget, α, γ and ε from the learner, κ constant
 /// (as in the thesis's experiments). Returns the budget beside it.
+#[cfg(feature = "dqn")]
 fn deploy_params(
     table: &Table,
     learner: &capfarm_dqn::DqnParams,
