@@ -19,6 +19,9 @@ eval "$(bash scripts/setup-torch.sh --env)"
 eval "$(bash scripts/redis-test-server.sh start)"
 trap 'bash scripts/redis-test-server.sh stop' EXIT
 echo "redis for tests: $CAPFARM_TEST_REDIS_URL" >&2
+# The tabular build (`make sweep`: no DQN feature) must compile too; the
+# tests below all run with the feature on.
+cargo check --all-targets
 # The test profile is optimised (opt-level 2, no LTO: see Cargo.toml), so
 # the long-running end-to-end tests are fast without a release build.
 cargo test --workspace --features capfarm/dqn "$@"
