@@ -25,31 +25,8 @@ use capfarm_tasks::Env;
 use std::path::Path;
 use std::sync::Arc;
 
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
-fn read(path: &Path) -> toml::Table {
-    let mut t: toml::Table = std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-        .parse()
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    match t.remove("include") {
-        Some(toml::Value::String(rel)) => {
-            let mut base = read(&path.parent().unwrap().join(rel));
-            merge(&mut base, t);
-            base
-        }
-        _ => t,
-    }
-}
+mod common;
+use common::read;
 
 fn run<E: Env + Send>(
     make: impl Fn() -> E + Sync,
@@ -138,16 +115,8 @@ fn print<E: Env>(env: &E, m: &[Identifiability]) {
 }
 
 fn main() {
-    let mut argv = std::env::args().skip(1);
-    let path = argv
-        .next()
-        .expect("usage: identifiability GRID.toml [key=value…]");
-    let args: Vec<(String, usize)> = argv
-        .map(|a| {
-            let (k, v) = a.split_once('=').expect("key=value");
-            (k.to_string(), v.replace('_', "").parse().expect("a number"))
-        })
-        .collect();
+    let (path, args) = common::command_line("usage: identifiability GRID.toml [key=value…]");
+    let args: Vec<(String, usize)> = args.into_iter().map(|(k, v)| (k, v as usize)).collect();
     let grid = read(Path::new(&path));
     let mut task = grid["task"].as_table().unwrap().clone();
     let name = task.remove("name").unwrap();

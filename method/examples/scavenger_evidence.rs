@@ -32,31 +32,8 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
-fn read(path: &Path) -> toml::Table {
-    let mut t: toml::Table = std::fs::read_to_string(path)
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-        .parse()
-        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    match t.remove("include") {
-        Some(toml::Value::String(rel)) => {
-            let mut base = read(&path.parent().unwrap().join(rel));
-            merge(&mut base, t);
-            base
-        }
-        _ => t,
-    }
-}
+mod common;
+use common::read;
 
 /// Decodes a state index (docs/scavenger.md, "State").
 fn decode(s: usize) -> (usize, usize, usize, usize, usize) {
@@ -81,14 +58,8 @@ fn name(k: usize) -> String {
 }
 
 fn main() {
-    let mut argv = std::env::args().skip(1);
-    let path = argv.next().expect("usage: scavenger_evidence GRID.toml");
-    let args: BTreeMap<String, u64> = argv
-        .map(|a| {
-            let (k, v) = a.split_once('=').expect("key=value");
-            (k.to_string(), v.replace('_', "").parse().expect("a number"))
-        })
-        .collect();
+    let (path, args) = common::command_line("usage: scavenger_evidence GRID.toml [key=value…]");
+    let args: BTreeMap<String, u64> = args.into_iter().collect();
     let grid = read(Path::new(&path));
     let mut task = grid["task"].as_table().unwrap().clone();
     task.remove("name");
