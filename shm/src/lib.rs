@@ -54,7 +54,24 @@ pub(crate) fn node(name: &str) -> Result<Node<ipc::Service>> {
 /// Removes the shared memory and other resources of every iceoryx2 node
 /// whose process is dead (e.g. a SIGKILLed sweep or worker). Returns how
 /// many dead nodes were cleaned up. Safe to call at any time.
+///
+/// Bounded by [`CLEANUP_TIMEOUT`]: iceoryx2 0.10 can wait without end while
+/// opening a dead node's half-created connection (seen once in CI, in the
+/// pool's clean-up at the end of a sweep). The clean-up then returns 0 and
+/// leaves the rest to the next one; its thread stays parked until the
+/// process exits.
 pub fn cleanup_dead_nodes() -> Result<u64> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(cleanup_dead_nodes_unbounded());
+    });
+    rx.recv_timeout(CLEANUP_TIMEOUT).unwrap_or(Ok(0))
+}
+
+/// How long [`cleanup_dead_nodes`] may take.
+pub const CLEANUP_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+fn cleanup_dead_nodes_unbounded() -> Result<u64> {
     init_logging();
     let mut cleaned = 0;
     Node::<ipc::Service>::list(Config::global_config(), |state| {
