@@ -14,7 +14,6 @@ import argparse
 import json
 import time
 
-import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -43,20 +42,19 @@ def bench(name, inputs, slots, values, hidden, actions, gamma, batch, seconds, b
     q_target.load_state_dict(q.state_dict())
     opt = torch.optim.Adam(q.parameters(), lr=1e-3)
     n_states = values**slots
-    rng = np.random.default_rng(0)
+    g = torch.Generator().manual_seed(0)
     size = 100_000
-    obs = rng.integers(0, n_states, size)
-    nxt = rng.integers(0, n_states, size)
-    act = rng.integers(0, actions, size)
-    rew = rng.standard_normal(size).astype(np.float32)
-    done = (rng.random(size) < 0.01).astype(np.float32)
+    obs = torch.randint(0, n_states, (size,), generator=g)
+    nxt = torch.randint(0, n_states, (size,), generator=g)
+    act = torch.randint(0, actions, (size,), generator=g)
+    rew = torch.randn(size, generator=g)
+    done = (torch.rand(size, generator=g) < 0.01).float()
 
     def update():
-        i = rng.integers(0, size, batch)
-        o = encode(torch.from_numpy(obs[i]), slots, values)
-        n = encode(torch.from_numpy(nxt[i]), slots, values)
-        a = torch.from_numpy(act[i]).long()
-        r, d = torch.from_numpy(rew[i]), torch.from_numpy(done[i])
+        i = torch.randint(0, size, (batch,), generator=g)
+        o = encode(obs[i], slots, values)
+        n = encode(nxt[i], slots, values)
+        a, r, d = act[i], rew[i], done[i]
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
             with torch.no_grad():
                 next_q = q_target(n).float().max(dim=1).values

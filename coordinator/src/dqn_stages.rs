@@ -28,8 +28,10 @@ use std::time::Instant;
 /// Bump when DQN pre-training's code (here or in `capfarm_dqn`) changes
 /// what it computes: old store entries are then never reused. v2: Adam
 /// and clipping written out (`capfarm_dqn::adam`), other rounding; v3: dense
-/// nets keep `W` as `[out, in]` (`capfarm_dqn::net::dense_first`).
-pub const DQN_PRETRAIN_CODE_VERSION: u32 = 3;
+/// nets keep `W` as `[out, in]` (`capfarm_dqn::net::dense_first`); v4: each
+/// distinct state of a minibatch forwarded once (`Learner::update`), other
+/// rounding.
+pub const DQN_PRETRAIN_CODE_VERSION: u32 = 4;
 
 /// A DQN grid's stages, done: the plan's network part, the weights of the
 /// `K + 1` networks (`[K+1][n_params]`) and their Q-tables (`[K+1][S][A]`).

@@ -213,26 +213,47 @@ impl Learner {
     }
 
     /// One gradient step on a minibatch of `batch_size`; returns the loss.
+    ///
+    /// **Each distinct state is forwarded once.** A minibatch of 2,048
+    /// draws repeats states (uniform draws over manipulation's 4,096
+    /// states leave ≈ 1,610 distinct, over navigation's map ≈ 300), so
+    /// both networks run on the distinct `s` (and `s'`) only and each draw
+    /// reads its row back: `Q(s_i, a_i)` = `Q_u[inv_i, a_i]`, `max Q⁻(s'_i)`
+    /// = `max Q⁻_u[inv'_i]`. The loss and its gradient are the batch's
+    /// own (autograd sums the draws of a repeated state into its row before
+    /// the GEMMs), so this is SB3's update with fewer rows in each GEMM; only
+    /// the order of float additions differs (docs/dqn.md, *Speed*).
     pub fn update<E: Env>(&mut self, env: &E) -> f64 {
-        let n = self.p.batch_size;
+        let batch: Vec<Transition> = self
+            .buffer
+            .sample(self.p.batch_size, &mut self.rng)
+            .copied()
+            .collect();
+        let (loss, mut grads) = self.loss_and_grads(env, &batch);
+        clip_grad_norm(&mut grads, self.p.max_grad_norm);
+        self.opt.step(&mut self.online, &grads);
+        self.updates += 1;
+        loss
+    }
+
+    /// The Huber loss of `batch` and its gradient with respect to the online
+    /// network's tensors (fresh tensors: no `zero_grad`, no accumulation),
+    /// forwarding each distinct state once (see [`Learner::update`]).
+    pub fn loss_and_grads<E: Env>(&mut self, env: &E, batch: &[Transition]) -> (f64, Vec<Tensor>) {
         let (scratch, obs, next) = &mut self.scratch;
-        let (mut actions, mut rewards, mut not_term) = (
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-        );
-        let mut next_states = Vec::with_capacity(n);
-        let mut states = Vec::with_capacity(n);
-        for t in self.buffer.sample(n, &mut self.rng) {
-            states.push(t.obs as usize);
-            next_states.push(t.next_obs as usize);
-            actions.push(t.action as i64);
-            rewards.push(t.reward);
-            not_term.push(if t.terminated { 0f32 } else { 1.0 });
-        }
+        let states: Vec<u32> = batch.iter().map(|t| t.obs).collect();
+        let next_states: Vec<u32> = batch.iter().map(|t| t.next_obs).collect();
+        let rewards: Vec<f32> = batch.iter().map(|t| t.reward).collect();
+        let not_term: Vec<f32> = batch
+            .iter()
+            .map(|t| if t.terminated { 0.0 } else { 1.0 })
+            .collect();
+        let (distinct_s, inv) = distinct(&states);
+        let (distinct_next, next_inv) = distinct(&next_states);
         let f = |s: usize, out: &mut Vec<u32>| env.features(s, out);
-        crate::net::active_features(f, states, scratch, obs);
-        crate::net::active_features(f, next_states, scratch, next);
+        let as_usize = |v: &[u32]| v.iter().map(|&s| s as usize).collect::<Vec<_>>();
+        crate::net::active_features(f, as_usize(&distinct_s), scratch, obs);
+        crate::net::active_features(f, as_usize(&distinct_next), scratch, next);
         let prec = self.p.precision;
         let y = tch::no_grad(|| {
             let next_q = forward(
@@ -244,20 +265,26 @@ impl Learner {
             td_target(
                 &Tensor::from_slice(&rewards),
                 &Tensor::from_slice(&not_term),
-                &next_q,
+                &next_q.index_select(0, &Tensor::from_slice(&next_inv)),
                 self.p.gamma,
             )
         });
+        // Row `inv_i` and column `a_i` of `Q_u`, as one flat index.
+        let n_actions = self.shape.outputs as i64;
+        let cell: Vec<i64> = inv
+            .iter()
+            .zip(batch)
+            .map(|(&i, t)| i * n_actions + t.action as i64)
+            .collect();
         let q = forward(&self.online, &Tensor::from_slice(obs), self.per_state, prec)
-            .gather(1, &Tensor::from_slice(&actions).unsqueeze(1), false)
-            .squeeze_dim(1);
+            .view([-1])
+            .index_select(0, &Tensor::from_slice(&cell));
         let loss = huber(&q, &y);
-        // Fresh gradients (no zero_grad, no accumulation), clipped, Adam.
-        let mut grads = Tensor::run_backward(&[&loss], &self.online, false, false);
-        clip_grad_norm(&mut grads, self.p.max_grad_norm);
-        self.opt.step(&mut self.online, &grads);
-        self.updates += 1;
-        f64::try_from(loss.to_kind(Kind::Double)).expect("scalar loss")
+        let grads = Tensor::run_backward(&[&loss], &self.online, false, false);
+        (
+            f64::try_from(loss.to_kind(Kind::Double)).expect("scalar loss"),
+            grads,
+        )
     }
 
     /// The online network's weights (flat layout).
@@ -284,6 +311,19 @@ impl Learner {
     pub fn updates(&self) -> u64 {
         self.updates
     }
+}
+
+/// The distinct values of `xs` in ascending order, and for each `x` its
+/// position among them (`xs[i] == distinct[inv[i]]`).
+pub fn distinct(xs: &[u32]) -> (Vec<u32>, Vec<i64>) {
+    let mut d = xs.to_vec();
+    d.sort_unstable();
+    d.dedup();
+    let inv = xs
+        .iter()
+        .map(|x| d.binary_search(x).expect("a value of xs") as i64)
+        .collect();
+    (d, inv)
 }
 
 #[cfg(test)]
@@ -351,6 +391,16 @@ mod tests {
         let m = DqnParams::manipulation();
         assert_eq!(epsilon(&m, 800, 1000), 0.0);
         assert!((0..=1000).all(|t| (0.0..=0.8).contains(&epsilon(&m, t, 1000))));
+    }
+
+    #[test]
+    fn distinct_values_and_their_positions() {
+        let xs = [5u32, 2, 5, 9, 2, 2];
+        let (d, inv) = distinct(&xs);
+        assert_eq!(d, [2, 5, 9]);
+        assert_eq!(inv, [1, 0, 1, 2, 0, 0]);
+        assert!(xs.iter().zip(&inv).all(|(&x, &i)| d[i as usize] == x));
+        assert_eq!(distinct(&[]), (vec![], vec![]));
     }
 
     #[test]

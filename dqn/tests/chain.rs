@@ -244,3 +244,82 @@ fn a_trial_is_bit_identical_given_its_seed() {
     assert_eq!(a.beliefs.len(), a.returns.len());
     assert!(a.estimator_updates > 0);
 }
+
+#[test]
+fn forwarding_each_distinct_state_once_gives_the_full_batchs_loss_and_gradient() {
+    use capfarm_dqn::learn::{huber, td_target};
+    use capfarm_dqn::net::{forward, to_tensors};
+    use capfarm_dqn::params::Precision;
+    use capfarm_dqn::tch::Tensor;
+    let p = learner_params();
+    let env = chain(1);
+    let shape = NetShape::of(&env, &p.hidden);
+    let mut l = Learner::new(&shape, &p, &init_weights(&shape, 3), 1, 9);
+    // 40 draws over 6 states: every state repeated, actions and ends mixed.
+    let batch: Vec<Transition> = (0..40u32)
+        .map(|i| Transition {
+            obs: (i * 7) % 5,
+            action: (i % 3) as u8,
+            reward: i as f32 * 0.1 - 1.0,
+            next_obs: (i * 3) % 6,
+            terminated: i % 4 == 0,
+        })
+        .collect();
+    let (loss, grads) = l.loss_and_grads(&env, &batch);
+
+    // The reference: every draw through both networks, as SB3 does it.
+    let online: Vec<Tensor> = to_tensors(&shape, &l.weights(), 1)
+        .into_iter()
+        .map(|t| t.set_requires_grad(true))
+        .collect();
+    let target = to_tensors(&shape, &l.target_weights(), 1);
+    let col =
+        |f: fn(&Transition) -> i64| Tensor::from_slice(&batch.iter().map(f).collect::<Vec<_>>());
+    let next_q = capfarm_dqn::tch::no_grad(|| {
+        forward(&target, &col(|t| t.next_obs as i64), 1, Precision::F32)
+    });
+    let r: Vec<f32> = batch.iter().map(|t| t.reward).collect();
+    let nt: Vec<f32> = batch
+        .iter()
+        .map(|t| if t.terminated { 0.0 } else { 1.0 })
+        .collect();
+    let y = td_target(
+        &Tensor::from_slice(&r),
+        &Tensor::from_slice(&nt),
+        &next_q,
+        p.gamma,
+    );
+    let q = forward(&online, &col(|t| t.obs as i64), 1, Precision::F32)
+        .gather(1, &col(|t| t.action as i64).unsqueeze(1), false)
+        .squeeze_dim(1);
+    let want_loss = huber(&q, &y);
+    let want = Tensor::run_backward(&[&want_loss], &online, false, false);
+
+    let want_loss = f64::try_from(want_loss).unwrap();
+    assert!(
+        (loss - want_loss).abs() < 1e-6 * want_loss.abs().max(1.0),
+        "{loss} vs {want_loss}"
+    );
+    assert_eq!(grads.len(), want.len());
+    let mut nonzero = 0;
+    for (g, w) in grads.iter().zip(&want) {
+        let (g, w) = (
+            Vec::<f32>::try_from(g.reshape([-1])).unwrap(),
+            Vec::<f32>::try_from(w.reshape([-1])).unwrap(),
+        );
+        assert_eq!(g.len(), w.len());
+        // Float additions in another order: equal to ~1e-6 of the scale.
+        let scale = w.iter().fold(0f32, |m, x| m.max(x.abs()));
+        for (x, y) in g.iter().zip(&w) {
+            assert!(
+                (x - y).abs() <= 1e-5 * scale,
+                "gradient {x} vs {y} (scale {scale})"
+            );
+            nonzero += (*y != 0.0) as usize;
+        }
+    }
+    assert!(
+        nonzero > 100,
+        "the gradient must not be trivially zero ({nonzero})"
+    );
+}

@@ -6,11 +6,14 @@
 //!   per CPU second of the measuring thread (a fair figure on a shared
 //!   machine; `scripts/bench_pytorch_dqn.py` reports both the same way);
 //! * env steps/s of a deployment trial (env + Algorithm 3 + estimation +
-//!   learning every `train_freq` steps), one thread;
+//!   learning every `train_freq` steps), one thread, and of the same trial
+//!   with learning off;
 //! * the projected wall time of each full DQN grid with 2 worker processes
 //!   (one thread each): pre-training 2,000,000 steps × (2^n + 1) networks,
 //!   then 36 × 20 trials × 350,000 steps (navigation) and 24 × 20 ×
-//!   200,000 (manipulation).
+//!   200,000 (manipulation), each step costing a step without learning
+//!   plus `1/train_freq` of an fp32 update at the measured rate (an upper
+//!   bound: see `measure`).
 
 use crate::grid::Grid;
 use crate::out::outln;
@@ -125,7 +128,7 @@ fn measure<E: Env>(
     let mut rates = serde_json::Map::new();
     for precision in [Precision::F32, Precision::Bf16] {
         capfarm_dqn::tch::set_num_threads(a.threads);
-        let mut l = filled(&mut c.env, &shape, &c.learner, precision, per);
+        let mut l = filled(&c.env, &shape, &c.learner, precision, per);
         for _ in 0..3 {
             l.update(&c.env); // warm-up
         }
@@ -166,7 +169,7 @@ fn measure<E: Env>(
     capfarm_dqn::tch::set_num_threads(1);
     let mut qs = Vec::new();
     for precision in [Precision::F32, Precision::Bf16] {
-        let mut l = filled(&mut c.env, &shape, &c.learner, precision, per);
+        let mut l = filled(&c.env, &shape, &c.learner, precision, per);
         for _ in 0..a.compare_updates {
             l.update(&c.env);
         }
@@ -226,27 +229,45 @@ fn measure<E: Env>(
             intervals: 20,
         },
     };
-    let t = Instant::now();
-    let o = run_trial(
-        &mut c.env,
-        &init_weights(&shape, k as u64),
-        &tables.view(),
-        &spec,
-        1,
-    );
-    let steps_per_sec = o.env_steps as f64 / t.elapsed().as_secs_f64();
-    // Projection: pre-training (2^n + 1 nets × 2 M steps) and deployment
-    // (configs × trials × steps), both at the measured deployment rate
-    // (the same cadence: one update per `train_freq` steps), on 2 workers.
+    // The deployment's rate, and its rate with learning off (env,
+    // Algorithm 3, estimation and the action's forward pass only).
+    let mut trial_rate = |learning: bool| {
+        let mut spec = spec.clone();
+        if !learning {
+            spec.deploy.learner.learning_starts = u64::MAX;
+        }
+        let t = Instant::now();
+        let o = run_trial(
+            &mut c.env,
+            &init_weights(&shape, k as u64),
+            &tables.view(),
+            &spec,
+            1,
+        );
+        (o.env_steps as f64 / t.elapsed().as_secs_f64(), o.env_steps)
+    };
+    let (steps_per_sec, env_steps) = trial_rate(true);
+    let (no_learning_per_sec, _) = trial_rate(false);
+    // Projection: every step of pre-training (2^n + 1 nets × 2 M steps)
+    // and deployment (configs × trials × steps) costs one step without
+    // learning plus 1/train_freq of an update at the rate measured above.
+    // That rate is on minibatches of uniform draws over every state, the
+    // most distinct states a minibatch can hold: a long run's buffer holds
+    // the visited states only, so this bounds its cost from above (the
+    // short trial's buffer holds fewer still, hence its higher rate).
+    let fp32_rate = rates["updates_per_sec"].as_f64().expect("measured");
+    let per_step = 1.0 / no_learning_per_sec + 1.0 / (c.learner.train_freq as f64 * fp32_rate);
     let pretrain_steps = (k as u64 + 1) * 2_000_000;
     let deploy_total = c.configs * c.trials * c.steps;
-    let hours = |steps: u64| steps as f64 / (2.0 * steps_per_sec) / 3600.0;
+    let hours = |steps: u64| steps as f64 * per_step / 2.0 / 3600.0;
     if !json_out {
         outln!(
-            "{:<13} deployment {:>8.1} env steps/s (1 thread; {} steps)",
+            "{:<13} deployment {:>8.1} env steps/s (1 thread; {} steps, learning every {} steps), {:.1} without learning",
             c.name,
             steps_per_sec,
-            o.env_steps
+            env_steps,
+            c.learner.train_freq,
+            no_learning_per_sec
         );
         outln!(
             "{:<13} projected on 2 workers: pre-training {:.1} h + {} × {} × {} steps {:.1} h = {:.1} h",
@@ -259,6 +280,10 @@ fn measure<E: Env>(
             hours(pretrain_steps + deploy_total)
         );
     }
+    rates.insert(
+        "deploy_steps_per_sec_no_learning".into(),
+        json!(no_learning_per_sec),
+    );
     rates.insert("deploy_steps_per_sec".into(), json!(steps_per_sec));
     rates.insert(
         "projected_hours".into(),
@@ -283,10 +308,15 @@ fn thread_cpu_secs() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
-/// A learner from fixed weights whose replay buffer holds the same 5,000
-/// real transitions (random actions, the environment seeded) every time.
+/// A learner from fixed weights whose replay buffer holds the same 100,000
+/// transitions every time, drawn as `scripts/bench_pytorch_dqn.py` draws
+/// them: `s` and `s'` uniform over the task's states, actions uniform,
+/// rewards in ±1, 1 % terminal. The minibatches then repeat states exactly
+/// as the reference's do (2,048 uniform draws over manipulation's 4,096
+/// states: ≈ 1,610 distinct), so the two programs do the same work
+/// (`Learner::update` forwards each distinct state once).
 fn filled<E: Env>(
-    env: &mut E,
+    env: &E,
     shape: &NetShape,
     learner: &DqnParams,
     precision: Precision,
@@ -296,28 +326,23 @@ fn filled<E: Env>(
     let p = DqnParams {
         precision,
         learning_starts: u64::MAX,
+        buffer_size: 100_000,
         ..learner.clone()
     };
     let mut l = Learner::new(shape, &p, &init_weights(shape, 7), per, 3);
-    let mut s = env.reset(Some(5));
-    for i in 0..5_000u64 {
-        let act = (splitmix64(i) % env.n_actions() as u64) as usize;
-        let st = env.step(act);
+    let (n_states, n_actions) = (env.n_states() as u64, env.n_actions() as u64);
+    for i in 0..100_000u64 {
+        let r = |k: u64| splitmix64(4 * i + k);
         l.observe(
             env,
             Transition {
-                obs: s as u32,
-                action: act as u8,
-                reward: st.reward,
-                next_obs: st.obs as u32,
-                terminated: st.terminated,
+                obs: (r(0) % n_states) as u32,
+                action: (r(1) % n_actions) as u8,
+                reward: (r(2) % 2001) as f32 / 1000.0 - 1.0,
+                next_obs: (r(3) % n_states) as u32,
+                terminated: r(2) % 100 == 0,
             },
         );
-        s = if st.terminated || st.truncated {
-            env.reset(None)
-        } else {
-            st.obs
-        };
     }
     l
 }
