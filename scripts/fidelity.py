@@ -119,11 +119,24 @@ def main():
     row("navigation: EST-Action with init {0,0} has a slightly lower Recall in the beginning (interval 0)",
         "§5.2.3", nav.command(by), f"{fmt(act00)} vs ≥ {fmt(others)} elsewhere", act00 < others)
     by = "estimator,init_policy,exploration"
-    for est, metric in (("policy", "recall"), ("action", "recall"), ("policy", "accuracy")):
-        v = {key(c, "exploration"): x for c, x in nav.get(by, metric, 4, estimator=est, init_policy="random").items()}
-        row(f"navigation: initial stage, RLC-Policy significantly better than RLC (EST-{est}, init random, {metric} at interval 4)",
-            "§5.2.3", nav.command(by), f"RLC {fmt(v['rlc'][0])} [{fmt(v['rlc'][1])}, {fmt(v['rlc'][2])}], RLC-Policy {fmt(v['rlc_policy'][0])} [{fmt(v['rlc_policy'][1])}, {fmt(v['rlc_policy'][2])}]",
-            v["rlc_policy"][1] > v["rlc"][2])
+    # "The initial stage of the learning process" (§5.2.3) is not given in
+    # intervals; read as intervals 0-4 (the first 25 %, x = 0..4 of Figs.
+    # 5.4-5.6). Holds iff RLC-Policy's mean is at least RLC's at every one
+    # of them and its 95 % interval lies above RLC's at one or more
+    # (docs/fidelity.md, "initial stage").
+    early = range(5)
+    for est, metric in (("policy", "recall"), ("action", "recall"), ("policy", "accuracy"), ("action", "accuracy")):
+        v = {i: {key(c, "exploration"): x for c, x in nav.get(by, metric, i, estimator=est, init_policy="random").items()}
+             for i in early}
+        ge = all(v[i]["rlc_policy"][0] >= v[i]["rlc"][0] for i in early)
+        sig = [i for i in early if v[i]["rlc_policy"][1] > v[i]["rlc"][2]]
+        row(f"navigation: initial stage, RLC-Policy significantly better than RLC (EST-{est}, init random, {metric}, intervals 0–4)",
+            "§5.2.3", nav.command(by),
+            "RLC " + " ".join(fmt(v[i]["rlc"][0]) for i in early) + "; RLC-Policy "
+            + " ".join(fmt(v[i]["rlc_policy"][0]) for i in early)
+            + f"; RLC-Policy significantly above at {sig if sig else 'none'}, below in mean at "
+            + f"{[i for i in early if v[i]['rlc_policy'][0] < v[i]['rlc'][0]] or 'none'}",
+            ge and bool(sig))
     by = "estimator,init_policy,exploration"
     w = {}
     for est in ("action", "state_policy", "policy"):
