@@ -216,8 +216,8 @@ impl Learner {
     ///
     /// **Each distinct state is forwarded once.** A minibatch of 2,048
     /// draws repeats states (uniform draws over manipulation's 4,096
-    /// states leave ≈ 1,610 distinct, over navigation's map ≈ 300), so
-    /// both networks run on the distinct `s` (and `s'`) only and each draw
+    /// states leave ≈ 1,610 distinct, over navigation's 300 states ≈ 300),
+    /// so both networks run on the distinct `s` (and `s'`) only and each draw
     /// reads its row back: `Q(s_i, a_i)` = `Q_u[inv_i, a_i]`, `max Q⁻(s'_i)`
     /// = `max Q⁻_u[inv'_i]`. The loss and its gradient are the batch's
     /// own (autograd sums the draws of a repeated state into its row before
