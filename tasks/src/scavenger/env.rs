@@ -130,6 +130,7 @@ impl ScavengerEnv {
         }
         for (name, v) in [
             ("follow_gap", params.follow_gap),
+            ("point_gap", params.point_gap),
             ("slow_step_gap", params.slow_step_gap),
             ("slow_person_gap", params.slow_person_gap),
         ] {
@@ -143,6 +144,12 @@ impl ScavengerEnv {
             return Err(format!(
                 "task.d_max = {}: must be at least follow_gap = {}",
                 params.d_max, params.follow_gap
+            ));
+        }
+        if !(params.point_gap > params.follow_gap && params.point_gap <= params.d_max) {
+            return Err(format!(
+                "task.point_gap = {}: must be above follow_gap = {} and at most d_max = {} (the person stands apart, within d_max)",
+                params.point_gap, params.follow_gap, params.d_max
             ));
         }
         if params.max_steps == 0 {
@@ -325,19 +332,26 @@ impl ScavengerEnv {
         self.rng.random_bool(p)
     }
 
-    /// The person's answer: what their capabilities let them perceive,
-    /// reversed with (vi).
-    fn person_says_present(&mut self) -> bool {
+    /// The person's answer to `ask`: what their capabilities let them
+    /// perceive, reversed with (vi); and whether they *located* an object
+    /// (then they walk to it, `point_gap`, §5.4.1 "the person identifying
+    /// objects"). Without `c_sound` the music is heard but not located:
+    /// a "yes" without a walk.
+    fn person_answers(&mut self) -> (bool, bool) {
         let present = self.present();
-        let perceived = match self.target {
+        let (perceived, located) = match self.target {
             RED_BALL if self.collab.capabilities & C_COLOR == 0 => {
-                present || self.decoys & (1 << self.room) != 0
+                let ball = present || self.decoys & (1 << self.room) != 0;
+                (ball, ball)
             }
-            BREADSTICKS if self.collab.capabilities & C_SIGHT == 0 => false,
-            SPEAKER if self.collab.capabilities & C_SOUND == 0 => true,
-            _ => present,
+            BREADSTICKS if self.collab.capabilities & C_SIGHT == 0 => (false, false),
+            SPEAKER if self.collab.capabilities & C_SOUND == 0 => (true, false),
+            _ => (present, present),
         };
-        perceived ^ self.rng.random_bool(self.p.answer_error_prob)
+        (
+            perceived ^ self.rng.random_bool(self.p.answer_error_prob),
+            located,
+        )
     }
 
     /// The referee judges the robot's claim about the target; the next
@@ -428,7 +442,8 @@ impl Env for ScavengerEnv {
                 }
             }
             _ => {
-                // The person walks up to the robot while it talks or scans.
+                // The person walks up to the robot while it talks or scans
+                // (after answering `ask`: below).
                 self.distance = self.p.follow_gap;
                 // Once the person has answered, "the robot has two actions:
                 // accept and reject" (§5.4.2): asking again and inform
@@ -437,11 +452,13 @@ impl Env for ScavengerEnv {
                 if self.target < ROOM_DONE {
                     match action {
                         ASK if !asked => {
-                            self.answer = if self.person_says_present() {
-                                Answer::Yes
-                            } else {
-                                Answer::No
-                            };
+                            let (says, located) = self.person_answers();
+                            self.answer = if says { Answer::Yes } else { Answer::No };
+                            // A person who located the object walks to it
+                            // to show it; they come back on the next action.
+                            if located {
+                                self.distance = self.p.point_gap;
+                            }
                         }
                         INFORM if !asked => {
                             let says = self.robot_says_present();

@@ -67,6 +67,9 @@ pub struct ScavengerParams {
     pub d_max: f64,
     /// Distance of a person who keeps up: right behind the robot (m).
     pub follow_gap: f64,
+    /// Distance (m) from the robot of a person who, asked about the target,
+    /// located it and walked to it (above `follow_gap`, at most `d_max`).
+    pub point_gap: f64,
     /// Metres a `c_fast` person falls further behind on a fast drive when
     /// walking slowly (noise (i)).
     pub slow_step_gap: f64,
