@@ -518,4 +518,107 @@ fn bad_parameters_are_rejected_with_the_key() {
     p.actions.insert("ask".into(), vec!["c_smell".into()]);
     let err = ScavengerEnv::new(p).unwrap_err();
     assert!(err.contains("c_smell"), "{err}");
+    for gap in [1.0, 4.5] {
+        let mut p = params();
+        p.point_gap = gap;
+        let err = ScavengerEnv::new(p).unwrap_err();
+        assert!(err.contains("task.point_gap"), "{err}");
+    }
+}
+
+#[test]
+fn a_person_who_locates_the_target_walks_to_it() {
+    // §5.4.1 "the person identifying objects": asked about the target, a
+    // person who located it walks to it (point_gap = 3 m, "safe"); one who
+    // did not stays by the robot. Without c_sound the music is heard but
+    // not located: "yes", and no walk.
+    let mut e = exact();
+    e.reset(Some(19));
+    // Red ball in room 0, a decoy in room 1; chickpeas in 2; breadsticks
+    // and speaker in 1.
+    e.set_layout([0, 2, 1, 1], 0b10);
+    let ask = |e: &mut ScavengerEnv, room, target| {
+        e.place(room, target, Answer::None, false);
+        e.step(ASK);
+        (e.answer(), e.status())
+    };
+    let (yes, no) = (Answer::Yes, Answer::No);
+    let (close, safe) = (DistanceStatus::Close, DistanceStatus::Safe);
+    e.set_capabilities(ALL);
+    assert_eq!(ask(&mut e, 2, CHICKPEAS), (yes, safe));
+    assert_eq!(e.distance(), 3.0);
+    assert_eq!(ask(&mut e, 1, CHICKPEAS), (no, close));
+    assert_eq!(ask(&mut e, 1, SPEAKER), (yes, safe));
+    assert_eq!(ask(&mut e, 2, SPEAKER), (no, close));
+    assert_eq!(ask(&mut e, 1, BREADSTICKS), (yes, safe));
+    // Without c_sound: "yes" everywhere, never a walk.
+    e.set_capabilities(ALL & !C_SOUND);
+    assert_eq!(ask(&mut e, 1, SPEAKER), (yes, close));
+    assert_eq!(ask(&mut e, 2, SPEAKER), (yes, close));
+    // Without c_sight: the far box is not seen, no walk.
+    e.set_capabilities(ALL & !C_SIGHT);
+    assert_eq!(ask(&mut e, 1, BREADSTICKS), (no, close));
+    // Without c_color: the decoy is taken for the red ball and shown.
+    e.set_capabilities(ALL & !C_COLOR);
+    assert_eq!(ask(&mut e, 1, RED_BALL), (yes, safe));
+    e.set_capabilities(ALL);
+    assert_eq!(ask(&mut e, 1, RED_BALL), (no, close));
+    // The walk is part of the state: (yes, safe) and (yes, close) differ.
+    e.set_capabilities(ALL);
+    e.place(1, SPEAKER, Answer::None, false);
+    let shown = e.step(ASK).obs;
+    e.set_capabilities(ALL & !C_SOUND);
+    e.place(1, SPEAKER, Answer::None, false);
+    let heard = e.step(ASK).obs;
+    assert_ne!(shown, heard);
+    // The person comes back on the next action: accepting, 80, close.
+    e.set_capabilities(ALL);
+    e.place(2, CHICKPEAS, Answer::None, false);
+    e.step(ASK);
+    assert_eq!(e.step(ACCEPT).reward, 80.0);
+    assert_eq!(e.status(), close);
+    // A drive straight after the answer: the gap (3 m) is within d_max.
+    e.place(2, CHICKPEAS, Answer::None, false);
+    e.step(ASK);
+    assert_eq!(e.step(DRIVE_SLOW).reward, -2.0);
+    assert_eq!(e.distance(), 3.0);
+    // Asking again (a no-op once answered) moves no one.
+    e.place(2, CHICKPEAS, Answer::Yes, false);
+    e.step(ASK);
+    assert_eq!(e.status(), close);
+}
+
+#[test]
+fn a_wrong_answer_does_not_change_the_walk() {
+    // Noise (vi) reverses the answer, not what the person located.
+    let mut p = params();
+    p.answer_error_prob = 1.0;
+    p.enter_miss_prob = 1.0;
+    let mut e = ScavengerEnv::new(p).unwrap();
+    e.set_capabilities(ALL);
+    e.reset(Some(20));
+    e.set_layout([0, 2, 1, 1], 0);
+    e.place(2, CHICKPEAS, Answer::None, false);
+    e.step(ASK);
+    assert_eq!((e.answer(), e.status()), (Answer::No, DistanceStatus::Safe));
+    e.place(1, CHICKPEAS, Answer::None, false);
+    e.step(ASK);
+    assert_eq!(
+        (e.answer(), e.status()),
+        (Answer::Yes, DistanceStatus::Close)
+    );
+    // Over many draws with (vi) = 0.1, a walk comes with "yes" 9 times in 10.
+    let mut e = env();
+    e.set_capabilities(ALL);
+    e.reset(Some(21));
+    e.set_layout([0, 2, 1, 1], 0);
+    let (n, mut walked, mut yes) = (20_000, 0, 0);
+    for _ in 0..n {
+        e.place(2, CHICKPEAS, Answer::None, false);
+        e.step(ASK);
+        walked += (e.status() == DistanceStatus::Safe) as usize;
+        yes += (e.answer() == Answer::Yes) as usize;
+    }
+    assert_eq!(walked, n);
+    assert_freq(yes, n, 0.9, "yes of a person who located the target");
 }
