@@ -1,5 +1,6 @@
 //! Where the EST-Policy evidence of a Scavenger Hunt deployment comes from
-//! (docs/scavenger.md, "The second model" and "The first model: why the beliefs …").
+//! (docs/scavenger.md, "The third model", "The second model" and "The first
+//! model: why the beliefs …").
 //!
 //! ```text
 //! cargo run --release -p capfarm-method --example scavenger_evidence -- \
@@ -12,8 +13,8 @@
 //! `run_trial` does (EST-Policy; RL and RLC-Policy) for the grid's true
 //! combinations and sums, per capability `i`, the log-likelihood ratio of
 //! the truth `k` against `k` with bit `i` flipped, by (action, target,
-//! answer) of the non-exploratory steps: the categories that push a belief
-//! to the wrong side are the negative ones.
+//! answer, distance) of the non-exploratory steps: the categories that
+//! push a belief to the wrong side are the negative ones.
 
 use capfarm_method::estimation::{binary_estimate, CapabilityEstimate};
 use capfarm_method::exploration::{choose_action, Decision, EnabledActions};
@@ -151,16 +152,25 @@ fn main() {
     println!("greedy action per table, room 1, nothing found, person close");
     println!("| target | answer | random | 0000 … 1111 |");
     for (target, object) in OBJECT_NAMES.iter().enumerate() {
-        for (answer, given) in [Answer::None, Answer::Yes, Answer::No]
-            .into_iter()
-            .enumerate()
-        {
-            let s = make().place(1, target, given, false);
+        // (answer, distance): the person stays close, or (after a "yes")
+        // walked to what they located ("safe", docs/scavenger.md).
+        for (answer, given, dist) in [
+            (0, Answer::None, 0),
+            (1, Answer::Yes, 0),
+            (1, Answer::Yes, 1),
+            (2, Answer::No, 0),
+        ] {
+            let s = make().place(1, target, given, false) + dist;
             let g = |i: usize| ACTION_NAMES[qlearning::argmax(&t.q_table(i)[s * na..(s + 1) * na])];
             let row: Vec<String> = (0..nk)
                 .map(|k| format!("{}:{}", name(k), &g(k)[..3]))
                 .collect();
-            println!("| {} | {answer} | {} | {} |", object, g(nk), row.join(" "));
+            println!(
+                "| {} | {answer} d{dist} | {} | {} |",
+                object,
+                g(nk),
+                row.join(" ")
+            );
         }
     }
     for (target, object) in OBJECT_NAMES.iter().enumerate() {
@@ -331,7 +341,7 @@ fn run(
                         format!("{}@d{dist}", ACTION_NAMES[a])
                     } else {
                         format!(
-                            "{}/{}/a{answer}",
+                            "{}/{}/a{answer}d{dist}",
                             ACTION_NAMES[a],
                             OBJECT_NAMES.get(target).unwrap_or(&"done")
                         )
