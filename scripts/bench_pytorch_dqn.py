@@ -13,6 +13,10 @@ per wall second and per CPU second of the measuring thread.
 import argparse
 import json
 import time
+import warnings
+
+# torch 2.15 warns once that it has no NumPy; the script does not use it.
+warnings.filterwarnings("ignore", message="Failed to initialize NumPy")
 
 import torch
 import torch.nn as nn
