@@ -692,7 +692,9 @@ fn parse_sweep_output(text: &str) -> Result<SweepRun> {
         .next()
         .and_then(|n| n.parse().ok())
         .ok_or_else(|| anyhow!("cannot read the unit count in `{summary}`"))?;
+    // `progress::rate_text`: "21.3 M env steps/s", or "3210 env steps/s".
     let msteps = between(summary, " s (", " M env")
+        .or_else(|| between(summary, " s (", " env steps/s").map(|r| r / 1e6))
         .ok_or_else(|| anyhow!("cannot read the rate in `{summary}`"))?;
     Ok(SweepRun {
         stage_secs,
@@ -814,6 +816,8 @@ mod tests {
         assert_eq!((r.stage_secs, r.msteps), (12.5, 21.3));
         let cached = parse_sweep_output(&text.replace("computed", "cached")).unwrap();
         assert!(cached.stages_cached);
+        let slow = parse_sweep_output(&text.replace("21.3 M env", "4200 env")).unwrap();
+        assert_eq!(slow.msteps, 0.0042);
     }
 
     #[test]

@@ -43,8 +43,8 @@ impl Progress {
         }
     }
 
-    fn rate(&self) -> f64 {
-        self.env_steps as f64 / self.started.elapsed().as_secs_f64().max(1e-9) / 1e6
+    fn rate(&self) -> String {
+        rate_text(self.env_steps as f64 / self.started.elapsed().as_secs_f64().max(1e-9))
     }
 
     /// One unit finished with `env_steps` steps.
@@ -53,7 +53,7 @@ impl Progress {
         self.env_steps += env_steps;
         if let Some(b) = &self.bar {
             b.inc(1);
-            b.set_message(format!("{:.1} M env steps/s", self.rate()));
+            b.set_message(self.rate());
         }
     }
 
@@ -82,7 +82,7 @@ impl Progress {
                 f64::NAN
             };
             eprintln!(
-                "progress: {}/{} units, {:.1} M env steps/s, ETA {eta:.0} s",
+                "progress: {}/{} units, {}, ETA {eta:.0} s",
                 self.done,
                 self.todo,
                 self.rate()
@@ -95,5 +95,28 @@ impl Progress {
         if let Some(b) = &self.bar {
             b.finish_and_clear();
         }
+    }
+}
+
+/// An env-step rate for people: `21.3 M env steps/s` for the tabular
+/// farm's millions, `3210 env steps/s` below 100,000 (a DQN sweep, whose
+/// rate would read `0.0 M`).
+pub fn rate_text(steps_per_sec: f64) -> String {
+    if steps_per_sec >= 1e5 {
+        format!("{:.1} M env steps/s", steps_per_sec / 1e6)
+    } else {
+        format!("{steps_per_sec:.0} env steps/s")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rate_text;
+
+    #[test]
+    fn rates_read_in_millions_or_in_steps() {
+        assert_eq!(rate_text(21.34e6), "21.3 M env steps/s");
+        assert_eq!(rate_text(1e5), "0.1 M env steps/s");
+        assert_eq!(rate_text(3210.4), "3210 env steps/s");
     }
 }

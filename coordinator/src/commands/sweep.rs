@@ -6,7 +6,7 @@
 //! journals each unit as it arrives and checkpoints the HDF5 file every
 //! `--checkpoint-secs` and at the end (docs/results.md).
 
-use super::progress::Progress;
+use super::progress::{rate_text, Progress};
 use super::sweep_checks::{self as checks, store_error, NewFileGuard};
 use super::GridSource;
 use crate::exit::{BadInput, Interrupted};
@@ -442,13 +442,21 @@ fn execute(
 
     let secs = started.elapsed().as_secs_f64();
     say(format!(
-        "{} units written in {secs:.1} s ({:.1} M env steps/s); {} failed, {} worker deaths ({} units re-run){}",
+        "{} units written in {secs:.1} s ({}); {} failed, {} worker deaths ({} units re-run){}",
         written.units,
-        written.env_steps as f64 / secs / 1e6,
+        rate_text(written.env_steps as f64 / secs),
         summary.failed,
         summary.deaths,
         summary.requeued,
-        if summary.stopped { format!("; stopped, {} units left for `capfarm resume {}`", summary.not_run, out.display()) } else { String::new() }
+        if summary.stopped {
+            format!(
+                "; stopped, {} units left for `capfarm resume {}`",
+                summary.not_run,
+                out.display()
+            )
+        } else {
+            String::new()
+        }
     ));
     if plans {
         say(describe_stats(&o.plan_cache, &cache_stats));
