@@ -251,9 +251,8 @@ impl Learner {
         let (distinct_s, inv) = distinct(&states);
         let (distinct_next, next_inv) = distinct(&next_states);
         let f = |s: usize, out: &mut Vec<u32>| env.features(s, out);
-        let as_usize = |v: &[u32]| v.iter().map(|&s| s as usize).collect::<Vec<_>>();
-        crate::net::active_features(f, as_usize(&distinct_s), scratch, obs);
-        crate::net::active_features(f, as_usize(&distinct_next), scratch, next);
+        crate::net::active_features(f, distinct_s.iter().map(|&s| s as usize), scratch, obs);
+        crate::net::active_features(f, distinct_next.iter().map(|&s| s as usize), scratch, next);
         let prec = self.p.precision;
         let y = tch::no_grad(|| {
             let next_q = forward(

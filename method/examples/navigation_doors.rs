@@ -16,7 +16,6 @@
 
 use capfarm_method::estimation::{binary_estimate, CapabilityEstimate};
 use capfarm_method::exploration::{choose_action, Decision, EnabledActions};
-use capfarm_method::params::linear;
 use capfarm_method::pretrain::{build_tables, pretrain_all, sample_all};
 use capfarm_method::qlearning;
 use capfarm_method::qtable::CowQTable;
@@ -128,13 +127,7 @@ fn evidence(
     let mut c_est = binary_estimate(est.marginals(), p.belief, &p.thresholds, || 0.0);
     let (mut llr, mut n) = ([0f64; 6], [0u64; 6]);
     for episode in 0..limit.min(p.episodes) {
-        let d = Decision {
-            epsilon: linear(p.epsilon_start, p.epsilon_end, episode, p.episodes),
-            kappa: p.kappa_decay.kappa(p.kappa, episode, p.episodes),
-            kappa_pre: p.kappa_pre,
-            estimate: 0,
-            mask_exploitation: p.mask_exploitation,
-        };
+        let d = Decision::of_episode(p, episode, 0);
         let mut s = env.reset((episode == 0).then(|| stream(seed, 1)));
         loop {
             let d = Decision {

@@ -18,7 +18,6 @@
 
 use capfarm_method::estimation::{binary_estimate, CapabilityEstimate};
 use capfarm_method::exploration::{choose_action, Decision, EnabledActions};
-use capfarm_method::params::linear;
 use capfarm_method::pretrain::{build_tables, pretrain_all, SampleCounts};
 use capfarm_method::qlearning;
 use capfarm_method::seed::{stream, unit_seed};
@@ -302,13 +301,7 @@ fn run(
     );
     let mut total = 0.0;
     for episode in 0..p.episodes {
-        let d0 = Decision {
-            epsilon: linear(p.epsilon_start, p.epsilon_end, episode, p.episodes),
-            kappa: p.kappa,
-            kappa_pre: p.kappa_pre,
-            estimate: 0,
-            mask_exploitation: p.mask_exploitation,
-        };
+        let d0 = Decision::of_episode(p, episode, 0);
         let mut s = env.reset((episode == 0).then(|| stream(seed, 1)));
         loop {
             let d = Decision {

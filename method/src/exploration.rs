@@ -8,7 +8,7 @@
 //! RLC-Policy, with probability κ, either (with probability κ_pre) an enabled
 //! action or `a ~ π*(a|s, c_est)`, else any action.
 
-use crate::params::Exploration;
+use crate::params::{linear, DeployParams, Exploration};
 use crate::qlearning::{argmax, argmax_masked};
 use crate::tables::TablesView;
 use capfarm_tasks::Env;
@@ -104,6 +104,21 @@ pub struct Decision {
     pub estimate: u32,
     /// Mask greedy actions by the estimate (default off).
     pub mask_exploitation: bool,
+}
+
+impl Decision {
+    /// The inputs of episode `episode` of a deployment `p` under estimate
+    /// `estimate`: ε linear over the episodes, κ after `decay(n)`
+    /// (Algorithm 3).
+    pub fn of_episode(p: &DeployParams, episode: usize, estimate: u32) -> Self {
+        Decision {
+            epsilon: linear(p.epsilon_start, p.epsilon_end, episode, p.episodes),
+            kappa: p.kappa_decay.kappa(p.kappa, episode, p.episodes),
+            kappa_pre: p.kappa_pre,
+            estimate,
+            mask_exploitation: p.mask_exploitation,
+        }
+    }
 }
 
 /// Picks an action for state `s` from Q-row `q_row`. Returns the action and

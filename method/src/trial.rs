@@ -6,7 +6,7 @@
 use crate::estimation::{binary_estimate, CapabilityEstimate};
 use crate::exploration::{choose_action, Decision, EnabledActions};
 use crate::metrics::{interval_means, EpisodeMetrics};
-use crate::params::{linear, TrialSpec};
+use crate::params::TrialSpec;
 use crate::qlearning;
 use crate::qtable::CowQTable;
 use crate::seed::stream;
@@ -90,13 +90,7 @@ pub fn run_trial<E: Env>(
     });
 
     for episode in 0..p.episodes {
-        let decision_base = Decision {
-            epsilon: linear(p.epsilon_start, p.epsilon_end, episode, p.episodes),
-            kappa: p.kappa_decay.kappa(p.kappa, episode, p.episodes),
-            kappa_pre: p.kappa_pre,
-            estimate: 0,
-            mask_exploitation: p.mask_exploitation,
-        };
+        let decision_base = Decision::of_episode(p, episode, 0);
         let mut s = env.reset((episode == 0).then(|| stream(seed, 1)));
         let (mut ret, mut steps) = (0f32, 0u32);
         loop {
