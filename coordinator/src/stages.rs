@@ -16,7 +16,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// Bump when pre-training's code changes what it computes.
-pub const PRETRAIN_CODE_VERSION: u32 = 3;
+pub const PRETRAIN_CODE_VERSION: u32 = 4;
 /// Bump when sampling's code changes what it computes.
 pub const SAMPLING_CODE_VERSION: u32 = 1;
 

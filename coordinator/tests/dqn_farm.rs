@@ -110,6 +110,15 @@ fn bad_dqn_parameters_are_one_line() {
         ]));
         assert_one_line_error(&o, needle);
     }
+    // The Scavenger Hunt is Q-learning only (thesis §5.4.8).
+    let o = run(capfarm().args([
+        "grid",
+        "configs/scavenger_q.toml",
+        "--count",
+        "--set",
+        "algorithm=dqn",
+    ]));
+    assert_one_line_error(&o, "the Scavenger Hunt has no DQN grid");
 }
 
 #[test]

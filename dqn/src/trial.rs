@@ -93,6 +93,7 @@ pub fn run_trial<E: Env>(
                 kappa_pre: p.kappa_pre,
                 estimate: c_est,
                 mask_exploitation: p.mask_exploitation,
+                legal: env.legal_actions(s),
             };
             active_features(|s, f| env.features(s, f), [s], &mut features, &mut active);
             learner.q_row(&active, &mut q);

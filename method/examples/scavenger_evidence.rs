@@ -306,6 +306,7 @@ fn run(
         loop {
             let d = Decision {
                 estimate: c_est,
+                legal: env.legal_actions(s),
                 ..d0
             };
             let (a, explored) = choose_action(

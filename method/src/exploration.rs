@@ -11,6 +11,7 @@
 use crate::params::{linear, DeployParams, Exploration};
 use crate::qlearning::{argmax, argmax_masked};
 use crate::tables::TablesView;
+use capfarm_tasks::env::all_actions;
 use capfarm_tasks::Env;
 use rand::Rng;
 
@@ -63,13 +64,47 @@ impl EnabledActions {
         self.bits[mask as usize]
     }
 
-    fn uniform_enabled(&self, mask: u32, rng: &mut impl Rng) -> usize {
+    /// Uniform over the actions enabled under `mask` that are available
+    /// (`legal`); over the available ones if none is enabled.
+    fn uniform_enabled(&self, mask: u32, legal: u32, rng: &mut impl Rng) -> usize {
         let list = &self.lists[mask as usize];
-        if list.is_empty() {
-            rng.random_range(0..self.n_actions)
+        if legal & self.bits[mask as usize] == self.bits[mask as usize] {
+            // Every enabled action is available (always so for a task
+            // whose action set is the same in every state).
+            if list.is_empty() {
+                uniform_in(legal, self.n_actions, rng)
+            } else {
+                list[rng.random_range(0..list.len())] as usize
+            }
         } else {
-            list[rng.random_range(0..list.len())] as usize
+            let both = legal & self.bits[mask as usize];
+            if both == 0 {
+                uniform_in(legal, self.n_actions, rng)
+            } else {
+                uniform_in(both, self.n_actions, rng)
+            }
         }
+    }
+}
+
+/// Uniform over the actions in `mask` (of `n_actions`; not empty). With
+/// every action in it, one draw `0..n_actions`.
+#[inline]
+pub fn uniform_in(mask: u32, n_actions: usize, rng: &mut impl Rng) -> usize {
+    let mask = mask & all_actions(n_actions);
+    if mask == all_actions(n_actions) {
+        return rng.random_range(0..n_actions);
+    }
+    debug_assert!(mask != 0, "no available action");
+    let mut j = rng.random_range(0..mask.count_ones());
+    let mut m = mask;
+    loop {
+        let a = m.trailing_zeros();
+        if j == 0 {
+            return a as usize;
+        }
+        j -= 1;
+        m &= m - 1;
     }
 }
 
@@ -104,6 +139,8 @@ pub struct Decision {
     pub estimate: u32,
     /// Mask greedy actions by the estimate (default off).
     pub mask_exploitation: bool,
+    /// The actions available in this state (`Env::legal_actions`).
+    pub legal: u32,
 }
 
 impl Decision {
@@ -117,6 +154,7 @@ impl Decision {
             kappa_pre: p.kappa_pre,
             estimate,
             mask_exploitation: p.mask_exploitation,
+            legal: u32::MAX,
         }
     }
 }
@@ -135,8 +173,11 @@ pub fn choose_action(
     rng: &mut impl Rng,
 ) -> (usize, bool) {
     if !rng.random_bool(d.epsilon) {
-        let a = if d.mask_exploitation {
-            argmax_masked(q_row, enabled.bits(d.estimate))
+        let legal = d.legal & all_actions(q_row.len());
+        let a = if d.mask_exploitation && enabled.bits(d.estimate) & legal != 0 {
+            argmax_masked(q_row, enabled.bits(d.estimate) & legal)
+        } else if legal != all_actions(q_row.len()) {
+            argmax_masked(q_row, legal)
         } else {
             argmax(q_row)
         };
@@ -144,23 +185,24 @@ pub fn choose_action(
     }
     let n_actions = q_row.len();
     let a = match kind {
-        Exploration::Rl => rng.random_range(0..n_actions),
+        Exploration::Rl => uniform_in(d.legal, n_actions, rng),
         Exploration::Rlc => {
             if rng.random::<f64>() < d.kappa {
-                enabled.uniform_enabled(d.estimate, rng)
+                enabled.uniform_enabled(d.estimate, d.legal, rng)
             } else {
-                rng.random_range(0..n_actions)
+                uniform_in(d.legal, n_actions, rng)
             }
         }
         Exploration::RlcPolicy => {
             if rng.random::<f64>() < d.kappa {
                 if rng.random::<f64>() < d.kappa_pre {
-                    enabled.uniform_enabled(d.estimate, rng)
+                    enabled.uniform_enabled(d.estimate, d.legal, rng)
                 } else {
+                    // Unavailable actions have probability 0 (log −∞).
                     sample_policy(tables, s, d.estimate, rng)
                 }
             } else {
-                rng.random_range(0..n_actions)
+                uniform_in(d.legal, n_actions, rng)
             }
         }
     };
@@ -170,6 +212,75 @@ pub fn choose_action(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn uniform_in_draws_only_the_mask_and_all_of_it_like_one_range_draw() {
+        use rand::SeedableRng;
+        use rand_xoshiro::Xoshiro256PlusPlus;
+        // Every action in the mask: the very draw `random_range(0..n)`.
+        let (mut a, mut b) = (
+            Xoshiro256PlusPlus::seed_from_u64(5),
+            Xoshiro256PlusPlus::seed_from_u64(5),
+        );
+        for _ in 0..100 {
+            assert_eq!(uniform_in(u32::MAX, 6, &mut a), b.random_range(0..6));
+        }
+        // A part: only its actions, each about equally often.
+        let mut counts = [0u32; 6];
+        for _ in 0..30_000 {
+            counts[uniform_in(0b10_0110, 6, &mut a)] += 1;
+        }
+        assert_eq!([counts[0], counts[3], counts[4]], [0, 0, 0]);
+        for c in [counts[1], counts[2], counts[5]] {
+            assert!((9_500..10_500).contains(&c), "{counts:?}");
+        }
+    }
+
+    #[test]
+    fn no_exploration_takes_an_unavailable_action() {
+        use crate::tables::TableDims;
+        use rand::SeedableRng;
+        use rand_xoshiro::Xoshiro256PlusPlus;
+        // One state, 3 actions, 1 capability; action 1 is unavailable
+        // (its value −∞, as pre-training leaves it, and log π* = −∞).
+        let dims = TableDims {
+            n_states: 1,
+            n_actions: 3,
+            n_caps: 1,
+        };
+        let q = [0.0, f32::NEG_INFINITY, 1.0].repeat(3);
+        let half = 0.5f32.ln();
+        let lp = [half, f32::NEG_INFINITY, half]
+            .iter()
+            .flat_map(|&v| [v, v])
+            .collect::<Vec<f32>>();
+        let (la, ls) = (vec![0f32; 6], vec![0f32; 2]);
+        let tables = TablesView {
+            dims,
+            q: &q,
+            log_policy: &lp,
+            log_p_action: &la,
+            log_p_state: &ls,
+        };
+        let enabled = EnabledActions::new(&[0, 0, 1], 1);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(6);
+        for kind in [Exploration::Rl, Exploration::Rlc, Exploration::RlcPolicy] {
+            let d = Decision {
+                epsilon: 1.0,
+                kappa: 0.5,
+                kappa_pre: 0.5,
+                estimate: 0,
+                mask_exploitation: false,
+                legal: 0b101,
+            };
+            let mut seen = [0u32; 3];
+            for _ in 0..3_000 {
+                seen[choose_action(kind, &q[..3], 0, &d, &enabled, &tables, &mut rng).0] += 1;
+            }
+            assert_eq!(seen[1], 0, "{kind:?}: {seen:?}");
+            assert!(seen[2] > 0, "{kind:?}: {seen:?}");
+        }
+    }
 
     #[test]
     fn enabled_actions_follow_required_capabilities() {

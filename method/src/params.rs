@@ -147,6 +147,17 @@ pub struct PretrainParams {
     /// (not read from the grid file; part of the stage key).
     #[serde(skip_deserializing, skip_serializing_if = "Vec::is_empty")]
     pub random_weights: Vec<f64>,
+    /// The fraction of the final episodes over which the Q iterates are
+    /// averaged (Polyak–Ruppert) to give the pre-trained table; 0 (the
+    /// default): the last iterate. With a constant α the last iterate
+    /// carries the noise of its last few updates, which EST-Policy reads as
+    /// evidence (docs/method.md, docs/scavenger.md).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub iterate_average: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// The capabilities of the simulated human of `π*(random)`.
@@ -279,7 +290,12 @@ impl PretrainParams {
             self.epsilon_start,
             Range::PROBABILITY,
         )?;
-        check("pretrain.epsilon_end", self.epsilon_end, Range::PROBABILITY)
+        check("pretrain.epsilon_end", self.epsilon_end, Range::PROBABILITY)?;
+        check(
+            "pretrain.iterate_average",
+            self.iterate_average,
+            Range::PROBABILITY,
+        )
     }
 }
 

@@ -14,6 +14,7 @@
 //! (eq. 2.21). The 2^n + 1 pre-trainings, and the samplings, run in
 //! parallel with rayon.
 
+use crate::exploration::uniform_in;
 use crate::params::{linear, PretrainActions, PretrainParams, SamplingParams};
 use crate::qlearning::{self, log_softmax, write_log_policy_table};
 use crate::seed::stream;
@@ -31,18 +32,33 @@ pub fn pretrain_one<E: Env>(
     seed: u64,
 ) -> (Vec<f32>, u64) {
     let (ns, na, n_comb) = (env.n_states(), env.n_actions(), env.n_combinations());
+    // An action unavailable in a state (`Env::legal_actions`) is worth −∞
+    // there: never greedy, never the bootstrap maximum, probability 0 in
+    // the softmax (eq. 2.16); exploration draws only available ones.
+    let legal: Vec<u32> = (0..ns).map(|s| env.legal_actions(s)).collect();
     let mut q = vec![0f32; ns * na];
+    for (row, &m) in q.chunks_exact_mut(na).zip(&legal) {
+        for (a, v) in row.iter_mut().enumerate() {
+            if m & 1 << a == 0 {
+                *v = f32::NEG_INFINITY;
+            }
+        }
+    }
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 200 + index as u64));
     let episodes = p.episodes as usize;
     let restrict = p.actions == PretrainActions::Enabled;
-    // `enabled[caps]`: the actions whose C(a) ⊆ caps (§4.2), as a list.
-    let enabled: Vec<Vec<usize>> = (0..n_comb as u32)
+    // `enabled[caps]`: the actions whose C(a) ⊆ caps (§4.2), as a bit mask.
+    let enabled: Vec<u32> = (0..n_comb as u32)
         .map(|caps| {
             (0..na)
                 .filter(|&a| !restrict || env.required_capabilities(a) & !caps == 0)
-                .collect()
+                .fold(0, |m, a| m | 1 << a)
         })
         .collect();
+    // The Q iterates are averaged over the last `iterate_average` of the
+    // episodes (Polyak–Ruppert; docs/method.md), or the last one is kept.
+    let average_from = episodes - (p.iterate_average * episodes as f64).round() as usize;
+    let mut average = IterateAverage::new(if p.iterate_average > 0.0 { q.len() } else { 0 });
     let mut env_steps = 0u64;
     for ep in 0..episodes {
         let caps = if index < n_comb {
@@ -53,44 +69,47 @@ pub fn pretrain_one<E: Env>(
             draw_combination(&p.random_weights, rng.random())
         };
         env.set_capabilities(caps);
-        let allowed = &enabled[caps as usize];
         let mut s = env.reset((ep == 0).then(|| stream(seed, 100 + index as u64)));
         let eps = linear(p.epsilon_start, p.epsilon_end, ep, episodes);
+        let averaging = !average.sum.is_empty() && ep >= average_from;
         loop {
+            let row = &q[s * na..(s + 1) * na];
             let a = if !restrict {
                 // Every action (the first model; kept bit for bit).
                 if rng.random_bool(eps) {
-                    rng.random_range(0..na)
+                    uniform_in(legal[s], na, &mut rng)
                 } else {
-                    qlearning::argmax(&q[s * na..(s + 1) * na])
+                    qlearning::argmax(row)
                 }
-            } else if rng.random_bool(eps) {
-                allowed[rng.random_range(0..allowed.len())]
             } else {
-                best_of(&q[s * na..(s + 1) * na], allowed).0
+                // The enabled actions available here (all available ones
+                // if none is).
+                let choice = match enabled[caps as usize] & legal[s] {
+                    0 => legal[s],
+                    m => m,
+                };
+                if rng.random_bool(eps) {
+                    uniform_in(choice, na, &mut rng)
+                } else {
+                    qlearning::argmax_masked(row, choice)
+                }
             };
             let st = env.step(a);
-            if !restrict {
-                qlearning::update(
-                    &mut q,
-                    na,
-                    s,
-                    a,
-                    st.reward,
-                    st.obs,
-                    st.terminated,
-                    p.alpha,
-                    p.gamma,
-                );
-            } else {
-                // Bootstrap over the actions the policy may take.
-                let next = if st.terminated {
-                    0.0
-                } else {
-                    best_of(&q[st.obs * na..(st.obs + 1) * na], allowed).1
-                };
-                qlearning::update_cell(&mut q[s * na + a], st.reward, next, p.alpha, p.gamma);
+            if averaging {
+                average.before_update(s * na + a, q[s * na + a]);
             }
+            // Bootstrap over the actions the policy may take (an
+            // unavailable action's −∞ never wins).
+            let next_row = &q[st.obs * na..(st.obs + 1) * na];
+            let next = match (st.terminated, restrict) {
+                (true, _) => 0.0,
+                (false, false) => qlearning::max(next_row),
+                (false, true) => match qlearning::max_masked(next_row, enabled[caps as usize]) {
+                    f32::NEG_INFINITY => qlearning::max(next_row),
+                    v => v,
+                },
+            };
+            qlearning::update_cell(&mut q[s * na + a], st.reward, next, p.alpha, p.gamma);
             env_steps += 1;
             s = st.obs;
             if st.terminated || st.truncated {
@@ -98,18 +117,64 @@ pub fn pretrain_one<E: Env>(
             }
         }
     }
+    average.finish(&mut q);
     if restrict && index < n_comb {
-        let allowed = &enabled[index];
+        let allowed = enabled[index];
         for row in q.chunks_exact_mut(na) {
-            let floor = best_of(row, allowed).2 - p.disabled_gap;
+            let floor = qlearning::min_finite_masked(row, allowed) - p.disabled_gap;
             for (a, v) in row.iter_mut().enumerate() {
-                if !allowed.contains(&a) {
+                if allowed & 1 << a == 0 && v.is_finite() {
                     *v = floor;
                 }
             }
         }
     }
     (q, env_steps)
+}
+
+/// The time average of every Q-table cell over the steps since averaging
+/// began (Polyak–Ruppert averaging of a constant-step-size iterate),
+/// kept lazily: a cell's old value is weighted by the steps it held when
+/// the cell is about to change, and the rest at the end.
+struct IterateAverage {
+    /// Σ value × steps held, per cell.
+    sum: Vec<f64>,
+    /// The step at which each cell took its current value.
+    since: Vec<u64>,
+    /// Steps since averaging began.
+    t: u64,
+}
+
+impl IterateAverage {
+    fn new(cells: usize) -> Self {
+        IterateAverage {
+            sum: vec![0.0; cells],
+            since: vec![0; cells],
+            t: 0,
+        }
+    }
+
+    /// Cell `c`, holding `value`, is updated at this step.
+    #[inline]
+    fn before_update(&mut self, c: usize, value: f32) {
+        self.sum[c] += value as f64 * (self.t - self.since[c]) as f64;
+        self.since[c] = self.t;
+        self.t += 1;
+    }
+
+    /// Replaces every finite cell of `q` by its average (nothing if
+    /// averaging never began).
+    fn finish(self, q: &mut [f32]) {
+        if self.t == 0 {
+            return;
+        }
+        for (c, v) in q.iter_mut().enumerate() {
+            if v.is_finite() {
+                let sum = self.sum[c] + *v as f64 * (self.t - self.since[c]) as f64;
+                *v = (sum / self.t as f64) as f32;
+            }
+        }
+    }
 }
 
 /// The combination whose cumulative weight first exceeds `u · Σw`
@@ -123,19 +188,6 @@ pub fn draw_combination(weights: &[f64], u: f64) -> u32 {
         left -= w;
     }
     (weights.len() - 1) as u32
-}
-
-/// Over the actions in `allowed` (never empty): the first greedy action,
-/// its value, and the smallest value.
-fn best_of(row: &[f32], allowed: &[usize]) -> (usize, f32, f32) {
-    let (mut best, mut best_v, mut min_v) = (allowed[0], row[allowed[0]], row[allowed[0]]);
-    for &a in &allowed[1..] {
-        if row[a] > best_v {
-            (best, best_v) = (a, row[a]);
-        }
-        min_v = min_v.min(row[a]);
-    }
-    (best, best_v, min_v)
 }
 
 /// Counts of the sampling stage: `actions[k][a]`, `states[k][s]`.
@@ -280,6 +332,29 @@ pub fn fill_tables(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_iterate_average_weights_each_value_by_the_steps_it_held() {
+        // Pinned: cell 0 holds 1.0 for steps 0-2, becomes 4.0 at step 3 and
+        // holds it to the end (step 4); cell 1 never changes (2.0); cell 2
+        // is unavailable (−∞) and stays so.
+        let mut avg = IterateAverage::new(3);
+        let mut q = [1.0f32, 2.0, f32::NEG_INFINITY];
+        avg.before_update(1, 2.0); // step 0: cell 1 updated to the same value
+        avg.before_update(1, 2.0); // step 1
+        avg.before_update(1, 2.0); // step 2
+        avg.before_update(0, 1.0); // step 3: cell 0 was 1.0 for 3 steps
+        q[0] = 4.0;
+        avg.finish(&mut q);
+        // t = 4 steps: cell 0 = (1.0 · 3 + 4.0 · 1) / 4.
+        assert_eq!(q[0], 1.75);
+        assert_eq!(q[1], 2.0);
+        assert_eq!(q[2], f32::NEG_INFINITY);
+        // Averaging never begun: the last iterate.
+        let mut q = [5.0f32];
+        IterateAverage::new(1).finish(&mut q);
+        assert_eq!(q, [5.0]);
+    }
 
     #[test]
     fn laplace_smoothing_matches_eq_2_21() {

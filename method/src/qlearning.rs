@@ -42,6 +42,31 @@ pub fn max(row: &[f32]) -> f32 {
     m
 }
 
+/// The largest value of `row` among the actions in `allowed` (−∞ if none).
+#[inline]
+pub fn max_masked(row: &[f32], allowed: u32) -> f32 {
+    let mut m = f32::NEG_INFINITY;
+    for (a, &v) in row.iter().enumerate() {
+        if allowed & (1 << a) != 0 && v > m {
+            m = v;
+        }
+    }
+    m
+}
+
+/// The smallest finite value of `row` among the actions in `allowed`
+/// (+∞ if none).
+#[inline]
+pub fn min_finite_masked(row: &[f32], allowed: u32) -> f32 {
+    let mut m = f32::INFINITY;
+    for (a, &v) in row.iter().enumerate() {
+        if allowed & (1 << a) != 0 && v.is_finite() && v < m {
+            m = v;
+        }
+    }
+    m
+}
+
 /// The bootstrap term of eq. (2.12) after a step into the state whose row
 /// is `next_row`: `max_a' Q(s', a')`, or 0 when the step `terminated` (a
 /// truncated episode still bootstraps, as in Gymnasium).

@@ -101,6 +101,7 @@ pub fn run_trial<E: Env>(
             }
             let d = Decision {
                 estimate: c_est,
+                legal: env.legal_actions(s),
                 ..decision_base
             };
             let (a, explored) = choose_action(

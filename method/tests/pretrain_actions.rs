@@ -29,6 +29,7 @@ fn params(actions: PretrainActions) -> PretrainParams {
         disabled_gap: 7.0,
         random_capabilities: RandomCapabilities::Uniform,
         random_weights: Vec::new(),
+        iterate_average: 0.0,
     }
 }
 

@@ -66,6 +66,13 @@ impl Step {
     }
 }
 
+/// Every one of `n_actions` actions, as a bit mask (at most 32 actions).
+#[inline]
+pub fn all_actions(n_actions: usize) -> u32 {
+    debug_assert!(n_actions <= 32, "at most 32 actions");
+    (u64::MAX >> (64 - n_actions)) as u32
+}
+
 /// A collaborative task with a simulated human of known (to the simulator)
 /// capabilities.
 ///
@@ -99,6 +106,16 @@ pub trait Env {
     /// `C(a)` as a capability bit mask: the capabilities action `a` requires.
     fn required_capabilities(&self, action: usize) -> u32 {
         self.collaboration().required[action]
+    }
+    /// The actions available in `state`, as a bit mask over actions (bit
+    /// `a` set: `a` may be taken). By default every action, in every state.
+    /// A task whose action set depends on the state (the Scavenger Hunt:
+    /// `accept` / `reject` only after an answer, §5.4.2) narrows it; the
+    /// method then never takes, explores or scores an unavailable action
+    /// (its pre-trained value is −∞, docs/method.md).
+    fn legal_actions(&self, state: usize) -> u32 {
+        let _ = state;
+        all_actions(self.n_actions())
     }
     /// Sets the simulated human's true capabilities (a mask).
     fn set_capabilities(&mut self, mask: u32) {

@@ -296,8 +296,10 @@ fn the_person_perceives_what_their_capabilities_allow() {
     // Chickpeas: anyone.
     assert_eq!(ask(&mut e, 2, CHICKPEAS), Answer::Yes);
     assert_eq!(ask(&mut e, 1, CHICKPEAS), Answer::No);
-    // Breadsticks need c_sight: without, never seen.
-    assert_eq!(ask(&mut e, 1, BREADSTICKS), Answer::No);
+    // Breadsticks: without c_sight the person looks round the room (below,
+    // a_person_without_c_sight_looks_round_the_room) and finds them.
+    assert_eq!(ask(&mut e, 1, BREADSTICKS), Answer::Yes);
+    assert_eq!(ask(&mut e, 2, BREADSTICKS), Answer::No);
     e.set_capabilities(C_SIGHT);
     assert_eq!(ask(&mut e, 1, BREADSTICKS), Answer::Yes);
     assert_eq!(ask(&mut e, 2, BREADSTICKS), Answer::No);
@@ -524,6 +526,109 @@ fn bad_parameters_are_rejected_with_the_key() {
         let err = ScavengerEnv::new(p).unwrap_err();
         assert!(err.contains("task.point_gap"), "{err}");
     }
+    for gap in [4.0, 2.0] {
+        let mut p = params();
+        p.search_gap = gap;
+        let err = ScavengerEnv::new(p).unwrap_err();
+        assert!(err.contains("task.search_gap"), "{err}");
+    }
+}
+
+#[test]
+fn a_person_without_c_sight_looks_round_the_room() {
+    // The box is far from the room's centre (§5.4.4): a person without
+    // c_sight cannot see it from beside the robot, walks round the room to
+    // look (search_gap = 6 m, beyond d_max: "far") and finds it if it is
+    // there. A capable person sees it from the centre.
+    let mut e = exact();
+    e.reset(Some(22));
+    // Breadsticks in room 1.
+    e.set_layout([0, 2, 1, 4], 0);
+    let ask = |e: &mut ScavengerEnv, room| {
+        e.place(room, BREADSTICKS, Answer::None, false);
+        e.step(ASK);
+        (e.answer(), e.status(), e.distance())
+    };
+    let far = DistanceStatus::Far;
+    e.set_capabilities(ALL & !C_SIGHT);
+    assert_eq!(ask(&mut e, 1), (Answer::Yes, far, 6.0));
+    assert_eq!(ask(&mut e, 3), (Answer::No, far, 6.0));
+    // Only the breadsticks send them round the room.
+    e.place(2, CHICKPEAS, Answer::None, false);
+    e.step(ASK);
+    assert_eq!(
+        (e.answer(), e.status()),
+        (Answer::Yes, DistanceStatus::Safe)
+    );
+    e.set_capabilities(ALL);
+    assert_eq!(ask(&mut e, 1), (Answer::Yes, DistanceStatus::Safe, 3.0));
+    assert_eq!(ask(&mut e, 3), (Answer::No, DistanceStatus::Close, 1.0));
+    // The states after the look are the person's own: (no, far) and
+    // (no, close) differ.
+    e.set_capabilities(ALL & !C_SIGHT);
+    e.place(3, BREADSTICKS, Answer::None, false);
+    let looked = e.step(ASK).obs;
+    e.set_capabilities(ALL);
+    e.place(3, BREADSTICKS, Answer::None, false);
+    let seen = e.step(ASK).obs;
+    assert_ne!(looked, seen);
+    // They come back on the next action: accepting the "no" of an empty
+    // room pays 30 and the person is close again.
+    e.set_capabilities(ALL & !C_SIGHT);
+    e.place(3, BREADSTICKS, Answer::None, false);
+    e.step(ASK);
+    assert_eq!(e.step(ACCEPT).reward, 30.0);
+    assert_eq!(e.status(), DistanceStatus::Close);
+    // A drive straight after the look leaves them beyond d_max: -10 slow.
+    e.place(3, BREADSTICKS, Answer::None, false);
+    e.step(ASK);
+    assert_eq!(e.step(DRIVE_SLOW).reward, -10.0);
+    // Noise (vi) reverses the answer, not the walk: by frequency, "yes"
+    // one time in ten in a room without the box.
+    let mut e = env();
+    e.set_capabilities(ALL & !C_SIGHT);
+    e.reset(Some(23));
+    e.set_layout([0, 2, 1, 4], 0);
+    let (n, mut yes, mut far_count) = (20_000, 0, 0);
+    for _ in 0..n {
+        e.place(3, BREADSTICKS, Answer::None, false);
+        e.step(ASK);
+        yes += (e.answer() == Answer::Yes) as usize;
+        far_count += (e.status() == far) as usize;
+    }
+    assert_eq!(far_count, n);
+    assert_freq(yes, n, 0.1, "yes after looking round an empty room");
+}
+
+#[test]
+fn a_done_room_offers_only_the_drives() {
+    // With nothing left to decide there is no target to ask about,
+    // inform on, accept or reject: only the two drives are available.
+    let mut e = exact();
+    e.set_capabilities(ALL);
+    e.reset(Some(24));
+    let drives = 1 << DRIVE_SLOW | 1 << DRIVE_FAST;
+    let all = (1 << 6) - 1;
+    for room in 0..e.n_rooms() {
+        for answer in [Answer::None, Answer::Yes, Answer::No] {
+            for target in 0..4 {
+                let s = e.place(room, target, answer, false);
+                assert_eq!(e.legal_actions(s), all, "room {room} target {target}");
+            }
+            let s = e.place(room, 4, answer, false);
+            assert_eq!(e.legal_actions(s), drives, "room {room} done");
+        }
+    }
+    // Deciding the last object of a room leads into a done state.
+    e.set_layout([2, 5, 5, 5], 0);
+    e.place(2, RED_BALL, Answer::None, false);
+    e.step(INFORM); // red ball, found
+    for _ in 0..3 {
+        e.step(INFORM);
+    }
+    assert_eq!(e.target(), 4);
+    let next = e.step(DRIVE_SLOW).obs;
+    assert_eq!(e.legal_actions(next), all);
 }
 
 #[test]
@@ -555,9 +660,9 @@ fn a_person_who_locates_the_target_walks_to_it() {
     e.set_capabilities(ALL & !C_SOUND);
     assert_eq!(ask(&mut e, 1, SPEAKER), (yes, close));
     assert_eq!(ask(&mut e, 2, SPEAKER), (yes, close));
-    // Without c_sight: the far box is not seen, no walk.
+    // Without c_sight: the person looks round the room (far), below.
     e.set_capabilities(ALL & !C_SIGHT);
-    assert_eq!(ask(&mut e, 1, BREADSTICKS), (no, close));
+    assert_eq!(ask(&mut e, 1, BREADSTICKS), (yes, DistanceStatus::Far));
     // Without c_color: the decoy is taken for the red ball and shown.
     e.set_capabilities(ALL & !C_COLOR);
     assert_eq!(ask(&mut e, 1, RED_BALL), (yes, safe));

@@ -451,6 +451,11 @@ impl Grid {
         let capabilities: Vec<String> = shape.capabilities.iter().map(|s| s.to_string()).collect();
         let n = capabilities.len();
 
+        if algorithm == "dqn" && task_name == "scavenger" {
+            // Its done rooms offer only the drives (`Env::legal_actions`),
+            // which DQN's update does not read.
+            bail!("{f}: the Scavenger Hunt has no DQN grid (thesis §5.4.8: Q-learning only); use algorithm = \"q\"");
+        }
         let (algo, deploy) = if algorithm == "dqn" {
             dqn::load(&table, path)?
         } else {

@@ -13,6 +13,8 @@ pub struct OneStep {
     pub taken: Vec<u64>,
     /// Episodes per human capability combination.
     pub episodes: Vec<u64>,
+    /// The actions the state offers (`Env::legal_actions`; all by default).
+    pub legal: u32,
 }
 
 impl OneStep {
@@ -33,6 +35,7 @@ impl OneStep {
             rewards: rewards.to_vec(),
             taken: vec![0; actions.len()],
             episodes: vec![0; 1 << capabilities.len()],
+            legal: u32::MAX >> (32 - actions.len()),
         }
     }
 }
@@ -46,6 +49,9 @@ impl Env for OneStep {
     }
     fn collaboration_mut(&mut self) -> &mut Collaboration {
         &mut self.collab
+    }
+    fn legal_actions(&self, _: usize) -> u32 {
+        self.legal
     }
     fn reset(&mut self, _: Option<u64>) -> usize {
         self.episodes[self.collab.capabilities as usize] += 1;

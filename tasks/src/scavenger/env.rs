@@ -62,6 +62,17 @@ pub enum Answer {
     No = 2,
 }
 
+/// Where the person stands when answering `ask`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Walk {
+    /// By the robot (`follow_gap`).
+    Stay,
+    /// By the object they located, to show it (`point_gap`).
+    Show,
+    /// On the far side of the room, after looking round it (`search_gap`).
+    Search,
+}
+
 /// The most rooms a map may have.
 const MAX_ROOMS: usize = 16;
 
@@ -131,6 +142,7 @@ impl ScavengerEnv {
         for (name, v) in [
             ("follow_gap", params.follow_gap),
             ("point_gap", params.point_gap),
+            ("search_gap", params.search_gap),
             ("slow_step_gap", params.slow_step_gap),
             ("slow_person_gap", params.slow_person_gap),
         ] {
@@ -150,6 +162,12 @@ impl ScavengerEnv {
             return Err(format!(
                 "task.point_gap = {}: must be above follow_gap = {} and at most d_max = {} (the person stands apart, within d_max)",
                 params.point_gap, params.follow_gap, params.d_max
+            ));
+        }
+        if params.search_gap <= params.d_max {
+            return Err(format!(
+                "task.search_gap = {}: must be above d_max = {} (the person looked round the room, far from the robot)",
+                params.search_gap, params.d_max
             ));
         }
         if params.max_steps == 0 {
@@ -333,24 +351,29 @@ impl ScavengerEnv {
     }
 
     /// The person's answer to `ask`: what their capabilities let them
-    /// perceive, reversed with (vi); and whether they *located* an object
-    /// (then they walk to it, `point_gap`, §5.4.1 "the person identifying
-    /// objects"). Without `c_sound` the music is heard but not located:
-    /// a "yes" without a walk.
-    fn person_answers(&mut self) -> (bool, bool) {
+    /// perceive, reversed with (vi), and where they stand when answering
+    /// (docs/scavenger.md, "The person"). A person who *located* the
+    /// target walks to it to show it (`point_gap`, §5.4.1 "the person
+    /// identifying objects"); without `c_sight` the far box is not seen
+    /// from the room's centre, so the person walks round the room to look
+    /// (`search_gap`, beyond `d_max`) and finds it if it is there; without
+    /// `c_sound` the music is heard but not located: "yes", and no walk.
+    fn person_answers(&mut self) -> (bool, Walk) {
         let present = self.present();
-        let (perceived, located) = match self.target {
-            RED_BALL if self.collab.capabilities & C_COLOR == 0 => {
+        let caps = self.collab.capabilities;
+        let shown = |seen: bool| if seen { Walk::Show } else { Walk::Stay };
+        let (perceived, walk) = match self.target {
+            RED_BALL if caps & C_COLOR == 0 => {
                 let ball = present || self.decoys & (1 << self.room) != 0;
-                (ball, ball)
+                (ball, shown(ball))
             }
-            BREADSTICKS if self.collab.capabilities & C_SIGHT == 0 => (false, false),
-            SPEAKER if self.collab.capabilities & C_SOUND == 0 => (true, false),
-            _ => (present, present),
+            BREADSTICKS if caps & C_SIGHT == 0 => (present, Walk::Search),
+            SPEAKER if caps & C_SOUND == 0 => (true, Walk::Stay),
+            _ => (present, shown(present)),
         };
         (
             perceived ^ self.rng.random_bool(self.p.answer_error_prob),
-            located,
+            walk,
         )
     }
 
@@ -374,6 +397,17 @@ impl ScavengerEnv {
 impl Env for ScavengerEnv {
     fn n_states(&self) -> usize {
         self.n_rooms * 16 * 5 * 3 * 3
+    }
+
+    /// A room with nothing left to decide offers only the drives (there is
+    /// no target to ask about, inform on, accept or reject); every other
+    /// state all six actions (docs/scavenger.md, "What the actions do").
+    fn legal_actions(&self, state: usize) -> u32 {
+        if state / 9 % 5 == ROOM_DONE {
+            1 << DRIVE_SLOW | 1 << DRIVE_FAST
+        } else {
+            crate::env::all_actions(ACTION_NAMES.len())
+        }
     }
 
     fn reset(&mut self, seed: Option<u64>) -> usize {
@@ -452,13 +486,14 @@ impl Env for ScavengerEnv {
                 if self.target < ROOM_DONE {
                     match action {
                         ASK if !asked => {
-                            let (says, located) = self.person_answers();
+                            let (says, walk) = self.person_answers();
                             self.answer = if says { Answer::Yes } else { Answer::No };
-                            // A person who located the object walks to it
-                            // to show it; they come back on the next action.
-                            if located {
-                                self.distance = self.p.point_gap;
-                            }
+                            // They come back on the next action.
+                            self.distance = match walk {
+                                Walk::Stay => self.p.follow_gap,
+                                Walk::Show => self.p.point_gap,
+                                Walk::Search => self.p.search_gap,
+                            };
                         }
                         INFORM if !asked => {
                             let says = self.robot_says_present();

@@ -70,6 +70,10 @@ pub struct ScavengerParams {
     /// Distance (m) from the robot of a person who, asked about the target,
     /// located it and walked to it (above `follow_gap`, at most `d_max`).
     pub point_gap: f64,
+    /// Distance (m) from the robot of a person without `c_sight` who,
+    /// asked about the breadsticks, walked round the room to look (above
+    /// `d_max`).
+    pub search_gap: f64,
     /// Metres a `c_fast` person falls further behind on a fast drive when
     /// walking slowly (noise (i)).
     pub slow_step_gap: f64,
