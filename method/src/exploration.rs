@@ -18,9 +18,7 @@ use rand::Rng;
 /// The enabled actions of every binary estimate.
 #[derive(Debug, Clone)]
 pub struct EnabledActions {
-    /// `lists[mask]`: actions whose `C(a)` ⊆ mask.
-    lists: Vec<Vec<u8>>,
-    /// `bits[mask]`: the same as a bit mask over actions.
+    /// `bits[mask]`: the actions whose `C(a)` ⊆ mask, as a bit mask.
     bits: Vec<u32>,
     n_actions: usize,
 }
@@ -29,18 +27,14 @@ impl EnabledActions {
     /// From `C(a)` of every action, for `n_caps` capabilities.
     pub fn new(required: &[u32], n_caps: usize) -> Self {
         assert!(required.len() <= 32, "at most 32 actions");
-        let mut lists = Vec::with_capacity(1 << n_caps);
-        let mut bits = Vec::with_capacity(1 << n_caps);
-        for mask in 0..1u32 << n_caps {
-            let list: Vec<u8> = (0..required.len())
-                .filter(|&a| required[a] & !mask == 0)
-                .map(|a| a as u8)
-                .collect();
-            bits.push(list.iter().fold(0u32, |b, &a| b | 1 << a));
-            lists.push(list);
-        }
+        let bits = (0..1u32 << n_caps)
+            .map(|mask| {
+                (0..required.len())
+                    .filter(|&a| required[a] & !mask == 0)
+                    .fold(0u32, |b, a| b | 1 << a)
+            })
+            .collect();
         EnabledActions {
-            lists,
             bits,
             n_actions: required.len(),
         }
@@ -54,35 +48,18 @@ impl EnabledActions {
         Self::new(&required, env.n_capabilities())
     }
 
-    /// The enabled actions under estimate `mask`.
-    pub fn list(&self, mask: u32) -> &[u8] {
-        &self.lists[mask as usize]
-    }
-
     /// The enabled actions under estimate `mask`, as a bit mask.
     pub fn bits(&self, mask: u32) -> u32 {
         self.bits[mask as usize]
     }
 
     /// Uniform over the actions enabled under `mask` that are available
-    /// (`legal`); over the available ones if none is enabled.
+    /// (`legal`); over the available ones if none is enabled. With every
+    /// action available it is the draw the method always made.
     fn uniform_enabled(&self, mask: u32, legal: u32, rng: &mut impl Rng) -> usize {
-        let list = &self.lists[mask as usize];
-        if legal & self.bits[mask as usize] == self.bits[mask as usize] {
-            // Every enabled action is available (always so for a task
-            // whose action set is the same in every state).
-            if list.is_empty() {
-                uniform_in(legal, self.n_actions, rng)
-            } else {
-                list[rng.random_range(0..list.len())] as usize
-            }
-        } else {
-            let both = legal & self.bits[mask as usize];
-            if both == 0 {
-                uniform_in(legal, self.n_actions, rng)
-            } else {
-                uniform_in(both, self.n_actions, rng)
-            }
+        match self.bits[mask as usize] & legal {
+            0 => uniform_in(legal, self.n_actions, rng),
+            both => uniform_in(both, self.n_actions, rng),
         }
     }
 }
@@ -287,9 +264,9 @@ mod tests {
         // Navigation's C(a): 4 slow (none), 4 fast (c_fast), open_door (c_open).
         let req = [0, 0, 0, 0, 1, 1, 1, 1, 2];
         let e = EnabledActions::new(&req, 2);
-        assert_eq!(e.list(0b00), &[0, 1, 2, 3]);
-        assert_eq!(e.list(0b01), &[0, 1, 2, 3, 4, 5, 6, 7]);
-        assert_eq!(e.list(0b10), &[0, 1, 2, 3, 8]);
+        assert_eq!(e.bits(0b00), 0b1111);
+        assert_eq!(e.bits(0b01), 0xff);
+        assert_eq!(e.bits(0b10), 0b1_0000_1111);
         assert_eq!(e.bits(0b11), 0x1ff);
     }
 }

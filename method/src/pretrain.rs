@@ -14,7 +14,7 @@
 //! (eq. 2.21). The 2^n + 1 pre-trainings, and the samplings, run in
 //! parallel with rayon.
 
-use crate::exploration::uniform_in;
+use crate::exploration::{uniform_in, EnabledActions};
 use crate::params::{linear, PretrainActions, PretrainParams, SamplingParams};
 use crate::qlearning::{self, log_softmax, write_log_policy_table};
 use crate::seed::stream;
@@ -47,14 +47,8 @@ pub fn pretrain_one<E: Env>(
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 200 + index as u64));
     let episodes = p.episodes as usize;
     let restrict = p.actions == PretrainActions::Enabled;
-    // `enabled[caps]`: the actions whose C(a) ⊆ caps (§4.2), as a bit mask.
-    let enabled: Vec<u32> = (0..n_comb as u32)
-        .map(|caps| {
-            (0..na)
-                .filter(|&a| !restrict || env.required_capabilities(a) & !caps == 0)
-                .fold(0, |m, a| m | 1 << a)
-        })
-        .collect();
+    // The actions whose C(a) ⊆ caps (§4.2), with `actions = "enabled"`.
+    let enabled = EnabledActions::of_env(env);
     // The Q iterates are averaged over the last `iterate_average` of the
     // episodes (Polyak–Ruppert; docs/method.md), or the last one is kept.
     let average_from = episodes - (p.iterate_average * episodes as f64).round() as usize;
@@ -84,7 +78,7 @@ pub fn pretrain_one<E: Env>(
             } else {
                 // The enabled actions available here (all available ones
                 // if none is).
-                let choice = match enabled[caps as usize] & legal[s] {
+                let choice = match enabled.bits(caps) & legal[s] {
                     0 => legal[s],
                     m => m,
                 };
@@ -104,7 +98,7 @@ pub fn pretrain_one<E: Env>(
             let next = match (st.terminated, restrict) {
                 (true, _) => 0.0,
                 (false, false) => qlearning::max(next_row),
-                (false, true) => match qlearning::max_masked(next_row, enabled[caps as usize]) {
+                (false, true) => match qlearning::max_masked(next_row, enabled.bits(caps)) {
                     f32::NEG_INFINITY => qlearning::max(next_row),
                     v => v,
                 },
@@ -119,7 +113,7 @@ pub fn pretrain_one<E: Env>(
     }
     average.finish(&mut q);
     if restrict && index < n_comb {
-        let allowed = enabled[index];
+        let allowed = enabled.bits(index as u32);
         for row in q.chunks_exact_mut(na) {
             let floor = qlearning::min_finite_masked(row, allowed) - p.disabled_gap;
             for (a, v) in row.iter_mut().enumerate() {
