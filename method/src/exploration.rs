@@ -53,14 +53,20 @@ impl EnabledActions {
         self.bits[mask as usize]
     }
 
-    /// Uniform over the actions enabled under `mask` that are available
-    /// (`legal`); over the available ones if none is enabled. With every
-    /// action available it is the draw the method always made.
-    fn uniform_enabled(&self, mask: u32, legal: u32, rng: &mut impl Rng) -> usize {
+    /// The actions enabled under `mask` that are available (`legal`), or
+    /// the available ones if none is enabled.
+    #[inline]
+    pub fn available(&self, mask: u32, legal: u32) -> u32 {
         match self.bits[mask as usize] & legal {
-            0 => uniform_in(legal, self.n_actions, rng),
-            both => uniform_in(both, self.n_actions, rng),
+            0 => legal,
+            both => both,
         }
+    }
+
+    /// Uniform over [`available`](Self::available). With every action
+    /// available it is the draw the method always made.
+    fn uniform_enabled(&self, mask: u32, legal: u32, rng: &mut impl Rng) -> usize {
+        uniform_in(self.available(mask, legal), self.n_actions, rng)
     }
 }
 
@@ -150,10 +156,11 @@ pub fn choose_action(
     rng: &mut impl Rng,
 ) -> (usize, bool) {
     if !rng.random_bool(d.epsilon) {
-        let legal = d.legal & all_actions(q_row.len());
-        let a = if d.mask_exploitation && enabled.bits(d.estimate) & legal != 0 {
-            argmax_masked(q_row, enabled.bits(d.estimate) & legal)
-        } else if legal != all_actions(q_row.len()) {
+        let all = all_actions(q_row.len());
+        let legal = d.legal & all;
+        let a = if d.mask_exploitation {
+            argmax_masked(q_row, enabled.available(d.estimate, legal))
+        } else if legal != all {
             argmax_masked(q_row, legal)
         } else {
             argmax(q_row)

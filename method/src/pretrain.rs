@@ -65,7 +65,7 @@ pub fn pretrain_one<E: Env>(
         env.set_capabilities(caps);
         let mut s = env.reset((ep == 0).then(|| stream(seed, 100 + index as u64)));
         let eps = linear(p.epsilon_start, p.epsilon_end, ep, episodes);
-        let averaging = !average.sum.is_empty() && ep >= average_from;
+        let averaging = p.iterate_average > 0.0 && ep >= average_from;
         loop {
             let row = &q[s * na..(s + 1) * na];
             let a = if !restrict {
@@ -76,12 +76,7 @@ pub fn pretrain_one<E: Env>(
                     qlearning::argmax(row)
                 }
             } else {
-                // The enabled actions available here (all available ones
-                // if none is).
-                let choice = match enabled.bits(caps) & legal[s] {
-                    0 => legal[s],
-                    m => m,
-                };
+                let choice = enabled.available(caps, legal[s]);
                 if rng.random_bool(eps) {
                     uniform_in(choice, na, &mut rng)
                 } else {
@@ -98,10 +93,9 @@ pub fn pretrain_one<E: Env>(
             let next = match (st.terminated, restrict) {
                 (true, _) => 0.0,
                 (false, false) => qlearning::max(next_row),
-                (false, true) => match qlearning::max_masked(next_row, enabled.bits(caps)) {
-                    f32::NEG_INFINITY => qlearning::max(next_row),
-                    v => v,
-                },
+                (false, true) => {
+                    qlearning::max_masked(next_row, enabled.available(caps, legal[st.obs]))
+                }
             };
             qlearning::update_cell(&mut q[s * na + a], st.reward, next, p.alpha, p.gamma);
             env_steps += 1;

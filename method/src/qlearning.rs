@@ -79,29 +79,6 @@ pub fn bootstrap(terminated: bool, next_row: &[f32]) -> f32 {
     }
 }
 
-/// One Q-learning update, `Q(s,a) ← Q(s,a) + α [r + γ max_a' Q(s',a') − Q(s,a)]`
-/// (Watkins; thesis eq. 2.12), with no bootstrap from a terminal state.
-#[inline]
-#[allow(clippy::too_many_arguments)]
-pub fn update(
-    q: &mut [f32],
-    n_actions: usize,
-    s: usize,
-    a: usize,
-    r: f32,
-    s2: usize,
-    terminal: bool,
-    alpha: f32,
-    gamma: f32,
-) {
-    let next = if terminal {
-        0.0
-    } else {
-        max(&q[s2 * n_actions..(s2 + 1) * n_actions])
-    };
-    update_cell(&mut q[s * n_actions + a], r, next, alpha, gamma);
-}
-
 /// The update of one cell given `max_a' Q(s',a')` (`next`, 0 at a terminal
 /// state): `Q ← Q + α (r + γ·next − Q)` (eq. 2.12).
 #[inline]
@@ -179,6 +156,23 @@ mod tests {
         log_softmax(&row, 1.0, &mut out);
         let z: f64 = row.iter().map(|&v| (v as f64).exp()).sum();
         assert!((out[0] - (1.0 - z.ln())).abs() < 1e-12);
+    }
+
+    /// Eq. 2.12 on a flat table, as pre-training and a trial apply it.
+    #[allow(clippy::too_many_arguments)]
+    fn update(
+        q: &mut [f32],
+        na: usize,
+        s: usize,
+        a: usize,
+        r: f32,
+        s2: usize,
+        terminal: bool,
+        alpha: f32,
+        gamma: f32,
+    ) {
+        let next = bootstrap(terminal, &q[s2 * na..(s2 + 1) * na]);
+        update_cell(&mut q[s * na + a], r, next, alpha, gamma);
     }
 
     #[test]

@@ -299,6 +299,12 @@ impl ScavengerEnv {
         self.obs()
     }
 
+    /// The `target` part of a state index (the inverse of [`obs`](Self::obs)).
+    #[inline]
+    fn target_of(state: usize) -> usize {
+        state / 9 % 5
+    }
+
     #[inline]
     fn obs(&self) -> usize {
         let i = ((self.room * 16 + self.found as usize) * 5 + self.target) * 3;
@@ -403,7 +409,7 @@ impl Env for ScavengerEnv {
     /// no target to ask about, inform on, accept or reject); every other
     /// state all six actions (docs/scavenger.md, "What the actions do").
     fn legal_actions(&self, state: usize) -> u32 {
-        if state / 9 % 5 == ROOM_DONE {
+        if Self::target_of(state) == ROOM_DONE {
             1 << DRIVE_SLOW | 1 << DRIVE_FAST
         } else {
             crate::env::all_actions(ACTION_NAMES.len())
