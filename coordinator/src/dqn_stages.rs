@@ -123,11 +123,7 @@ impl WithEnv for DqnStages<'_> {
         let DqnStages { grid, d, cache } = self;
         let started = Instant::now();
         let env = make_env();
-        let dims = TableDims {
-            n_states: env.n_states(),
-            n_actions: env.n_actions(),
-            n_caps: env.n_capabilities(),
-        };
+        let dims = TableDims::of_env(&env);
         let shape = NetShape::of(&env, &d.learner.hidden);
         let n_params = shape.n_params();
         let policies = dims.n_combinations() + 1;

@@ -288,11 +288,7 @@ impl WithEnv for Stages<'_> {
             unreachable!("a tabular grid")
         };
         let env = make_env();
-        let dims = TableDims {
-            n_states: env.n_states(),
-            n_actions: env.n_actions(),
-            n_caps: env.n_capabilities(),
-        };
+        let dims = TableDims::of_env(&env);
         let started = Instant::now();
         let pretrain_cached = cache.has_q(&keys.pretrain, dims)?;
         let cached_counts = cache.load_counts(&keys.sampling, dims)?;

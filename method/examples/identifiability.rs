@@ -41,11 +41,7 @@ fn run<E: Env + Send>(
     let tau = grid["deploy"]["tau"].as_float().unwrap();
     let seed = grid["seed"].as_integer().unwrap() as u64;
     let env = make();
-    let dims = TableDims {
-        n_states: env.n_states(),
-        n_actions: env.n_actions(),
-        n_caps: env.n_capabilities(),
-    };
+    let dims = TableDims::of_env(&env);
     let (q, _) = pretrain_all(&make, &pre, seed);
     // The deployed agent's own Q: the same pre-training from another seed.
     let (behaviour, _) = pretrain_all(&make, &pre, seed ^ 0x5eed);

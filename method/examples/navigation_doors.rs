@@ -191,11 +191,7 @@ fn main() {
     let deploy: DeployParams = grid["deploy"].clone().try_into().unwrap();
     let seed = grid["seed"].as_integer().unwrap() as u64;
     let env = make();
-    let dims = TableDims {
-        n_states: env.n_states(),
-        n_actions: env.n_actions(),
-        n_caps: env.n_capabilities(),
-    };
+    let dims = TableDims::of_env(&env);
     let (q, _) = pretrain_all(make, &pre, seed);
     let counts = sample_all(make, &q, &samp, seed);
     let tables = build_tables(dims, &q, &counts, samp.laplace, deploy.tau);

@@ -27,6 +27,15 @@ pub struct TableDims {
 }
 
 impl TableDims {
+    /// The dimensions of `env`'s tables: its states, actions and
+    /// capabilities.
+    pub fn of_env<E: capfarm_tasks::Env + ?Sized>(env: &E) -> Self {
+        TableDims {
+            n_states: env.n_states(),
+            n_actions: env.n_actions(),
+            n_caps: env.n_capabilities(),
+        }
+    }
     /// `K = 2^n`.
     pub fn n_combinations(&self) -> usize {
         1 << self.n_caps

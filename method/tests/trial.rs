@@ -8,7 +8,6 @@ use capfarm_method::{
     SamplingParams, TrialSpec,
 };
 use capfarm_tasks::navigation::{NavigationEnv, NavigationMap, NavigationParams};
-use capfarm_tasks::Env;
 use std::sync::OnceLock;
 
 struct Setup {
@@ -55,11 +54,7 @@ fn setup() -> &'static Setup {
         let z: f64 = prior.iter().sum();
         prior.iter_mut().for_each(|p| *p /= z);
         let env = make();
-        let dims = TableDims {
-            n_states: env.n_states(),
-            n_actions: env.n_actions(),
-            n_caps: 2,
-        };
+        let dims = TableDims::of_env(&env);
         let (q, _) = pretrain_all(make, &pre, 2024);
         let counts = sample_all(make, &q, &samp, 2024);
         let tables = build_tables(dims, &q, &counts, samp.laplace, deploy.tau);

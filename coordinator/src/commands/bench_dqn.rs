@@ -196,11 +196,7 @@ fn measure<E: Env>(
     );
     // A deployment trial, one thread, on tables made from untrained nets
     // (their values do not change the work done per step).
-    let dims = TableDims {
-        n_states: c.env.n_states(),
-        n_actions: c.env.n_actions(),
-        n_caps: c.env.n_capabilities(),
-    };
+    let dims = TableDims::of_env(&c.env);
     let k = dims.n_combinations();
     let q: Vec<f32> = (0..=k)
         .flat_map(|i| q_table(&shape, &init_weights(&shape, i as u64), &c.env))

@@ -31,7 +31,6 @@ use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_method::tables::TableDims;
-use capfarm_tasks::Env;
 use clap::{Args, ValueEnum};
 use serde_json::{json, Map, Value};
 use std::io::Read;
@@ -515,11 +514,7 @@ impl Bench {
         ]);
         let g = Grid::load(&grid_file, &sets)?;
         let env = g.task.navigation().map_err(|e| anyhow!(e))?;
-        let dims = TableDims {
-            n_states: env.n_states(),
-            n_actions: env.n_actions(),
-            n_caps: env.n_capabilities(),
-        };
+        let dims = TableDims::of_env(&env);
         drop(env);
         let table_bytes = dims.block_len() as u64 * 4;
         self.note(format!(

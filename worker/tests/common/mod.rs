@@ -8,7 +8,7 @@ use capfarm_method::params::{
 use capfarm_method::tables::TableDims;
 use capfarm_method::{TablesView, TrialOutput};
 use capfarm_tasks::navigation::{NavigationMap, NavigationParams, Rewards};
-use capfarm_tasks::{Env, TaskDef};
+use capfarm_tasks::TaskDef;
 use capfarm_worker::pool::{PoolOptions, WorkerPool};
 use capfarm_worker::{run_unit, SweepPlan, UnitMsg};
 use std::collections::BTreeMap;
@@ -96,11 +96,7 @@ pub fn plan(map_text: String, max_steps: u32, episodes: usize) -> SweepPlan {
         map: std::sync::Arc::new(NavigationMap::parse(&map_text).expect("a valid map")),
     };
     let env = task.navigation().expect("a valid task");
-    let dims = TableDims {
-        n_states: env.n_states(),
-        n_actions: env.n_actions(),
-        n_caps: 2,
-    };
+    let dims = TableDims::of_env(&env);
     let inits = [
         InitPolicy::Combination(3),
         InitPolicy::Combination(0),
