@@ -35,6 +35,28 @@ use std::path::Path;
 mod common;
 use common::read;
 
+/// The drives of a trial: what `c_fast` is read from (docs/scavenger.md,
+/// "What this simulator shows").
+#[derive(Default)]
+struct Drives {
+    /// Distinct states in which the agent drove.
+    states: usize,
+    /// Greedy slow and fast drives.
+    greedy: [u32; 2],
+    /// Exploratory slow and fast drives.
+    explored: [u32; 2],
+}
+
+impl Drives {
+    fn add(&mut self, o: &Drives) {
+        self.states += o.states;
+        for i in 0..2 {
+            self.greedy[i] += o.greedy[i];
+            self.explored[i] += o.explored[i];
+        }
+    }
+}
+
 /// Decodes a state index (docs/scavenger.md, "State").
 fn decode(s: usize) -> (usize, usize, usize, usize, usize) {
     let dist = s % 3;
@@ -89,11 +111,7 @@ fn main() {
     let trials = *args.get("trials").unwrap_or(&20);
     let seed = grid["seed"].as_integer().unwrap() as u64;
     let env = make();
-    let dims = TableDims {
-        n_states: env.n_states(),
-        n_actions: env.n_actions(),
-        n_caps: 4,
-    };
+    let dims = TableDims::of_env(&env);
     let nk = 16;
     let (q, _) = pretrain_all(make, &pre, seed);
     if args.contains_key("seeds") {
@@ -219,9 +237,10 @@ fn main() {
             let mut finals = [0f64; 4];
             let mut ret = 0.0;
             let (mut distinct, mut visits) = (0usize, 0u32);
+            let mut drives = Drives::default();
             for trial in 0..trials {
                 let useed = unit_seed(seed, &format!("evidence/{truth}/{exploration:?}"), trial);
-                let (b, r, (d, v)) = run(
+                let (b, r, (d, v), dr) = run(
                     &mut make(),
                     &t,
                     &deploy,
@@ -237,6 +256,7 @@ fn main() {
                 ret += r / trials as f64;
                 distinct += d;
                 visits += v;
+                drives.add(&dr);
             }
             println!(
                 "\n{exploration:?} truth {}: final beliefs {:.2?}, mean return {ret:.1}",
@@ -249,6 +269,15 @@ fn main() {
                 "  breadsticks decision states (rooms 1, 3, 5, not asked): {:.1} distinct a trial, {:.2} visits each",
                 distinct as f64 / trials as f64,
                 visits as f64 / distinct.max(1) as f64
+            );
+            let per = |x: u32| x as f64 / trials as f64;
+            println!(
+                "  drives a trial: in {:.1} distinct states; greedy slow {:.1}, fast {:.1}; exploratory slow {:.1}, fast {:.1}",
+                drives.states as f64 / trials as f64,
+                per(drives.greedy[0]),
+                per(drives.greedy[1]),
+                per(drives.explored[0]),
+                per(drives.explored[1])
             );
             for i in 0..4 {
                 let mut rows: Vec<_> = evidence
@@ -283,9 +312,11 @@ fn run(
     prior: &[f64],
     seed: u64,
     evidence: &mut BTreeMap<(usize, String), f64>,
-) -> ([f64; 4], f64, (usize, u32)) {
+) -> ([f64; 4], f64, (usize, u32), Drives) {
     let na = tables.dims.n_actions;
     let mut visits: BTreeMap<usize, u32> = BTreeMap::new();
+    let mut drives = Drives::default();
+    let mut drive_states = std::collections::BTreeSet::new();
     let nk = 16;
     let mut q = tables.q_table(nk).to_vec();
     let required: Vec<u32> = (0..na).map(|a| env.required_capabilities(a)).collect();
@@ -318,6 +349,15 @@ fn run(
                 tables,
                 &mut rng,
             );
+            if a <= 1 {
+                drive_states.insert(s);
+                let count = if explored {
+                    &mut drives.explored
+                } else {
+                    &mut drives.greedy
+                };
+                count[a] += 1;
+            }
             let step = env.step(a);
             let next =
                 qlearning::bootstrap(step.terminated, &q[step.obs * na..(step.obs + 1) * na]);
@@ -359,9 +399,11 @@ fn run(
     }
     let _ = rng.random::<u8>();
     let m = estimate.marginals();
+    drives.states = drive_states.len();
     (
         [m[0], m[1], m[2], m[3]],
         total / p.episodes as f64,
         (visits.len(), visits.values().sum()),
+        drives,
     )
 }
