@@ -35,6 +35,43 @@ fn grid_lists_108_configurations() {
 }
 
 #[test]
+fn a_key_the_file_leaves_at_its_default_can_be_set_and_swept() {
+    // `navigation_q.toml` does not name `pretrain.actions` (default "all").
+    let o = run(capfarm().args([
+        "config",
+        "configs/navigation_q.toml",
+        "--set",
+        "pretrain.actions=enabled",
+    ]));
+    let resolved: toml::Table = String::from_utf8_lossy(&o.stdout).parse().unwrap();
+    assert_eq!(resolved["pretrain"]["actions"].as_str(), Some("enabled"));
+    let o = run(capfarm().args([
+        "grid",
+        "configs/navigation_q.toml",
+        "--sweep",
+        "pretrain.iterate_average=0,0.5",
+        "--count",
+    ]));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "216");
+    // Misspelt, or out of range: the table's own check, one line.
+    for (args, needle) in [
+        (
+            ["--sweep", "pretrain.actons=all,enabled"],
+            "unknown field `actons`, expected one of",
+        ),
+        (
+            ["--set", "pretrain.iterate_average=2"],
+            "--set pretrain.iterate_average: configs/navigation_q.toml: pretrain.iterate_average = 2: must be in [0, 1]",
+        ),
+    ] {
+        let o = run(capfarm()
+            .args(["grid", "configs/navigation_q.toml"])
+            .args(args));
+        assert_one_line_error(&o, needle);
+    }
+}
+
+#[test]
 fn scavenger_grids_list_6_and_144_configurations_and_a_trial_has_4_beliefs() {
     let o = run(capfarm().args(["grid", "configs/scavenger_q.toml", "--count"]));
     assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "6");
@@ -120,7 +157,25 @@ fn bad_input_gets_one_clear_line() {
                 "--set".into(),
                 "deploy.episode=5".into(),
             ],
-            "deploy.episodes",
+            "--set deploy.episode: configs/navigation_q.toml: in `deploy`: unknown field `episode`, expected one of `episodes`",
+        ),
+        (
+            vec![
+                "grid".into(),
+                "configs/navigation_q.toml".into(),
+                "--set".into(),
+                "deplo.episodes=5".into(),
+            ],
+            "nearest valid keys: deploy.episodes",
+        ),
+        (
+            vec![
+                "grid".into(),
+                "configs/navigation_q.toml".into(),
+                "--set".into(),
+                "pretrain.actions=some".into(),
+            ],
+            "--set pretrain.actions",
         ),
         (
             vec![

@@ -108,7 +108,8 @@ fn coerce(key: &str, old: &Value, v: Value) -> Result<Value, String> {
 
 /// Takes the extra axes out of `grid` (the `[grid]` table: every key but
 /// the four thesis axes), checking each against the grid file `table`:
-/// the key must name a scalar of the file that may vary, the values be a
+/// the key must name a scalar of the file that may vary (or a key of one
+/// of its tables at its default there), the values be a
 /// non-empty array of that type without repeats. Errors are one line,
 /// without the file name.
 pub fn take(grid: &mut Table, table: &Table) -> Result<Vec<Axis>, String> {
@@ -124,7 +125,7 @@ pub fn take(grid: &mut Table, table: &Table) -> Result<Vec<Axis>, String> {
         let Value::Array(items) = raw else {
             return Err(format!(
                 "\"{key}\": an axis is an array of values, e.g. \"{key}\" = [{}, …]",
-                old
+                old.map_or("…".to_string(), |v| v.to_string())
             ));
         };
         if items.is_empty() {
@@ -132,7 +133,11 @@ pub fn take(grid: &mut Table, table: &Table) -> Result<Vec<Axis>, String> {
         }
         let mut values: Vec<Value> = Vec::with_capacity(items.len());
         for v in items {
-            let v = coerce(&key, old, v)?;
+            let v = match old {
+                Some(old) => coerce(&key, old, v)?,
+                // A key at its default: its table's check takes the value.
+                None => v,
+            };
             if values.iter().any(|x| text(x) == text(&v)) {
                 return Err(format!("\"{key}\": the value {v} appears twice"));
             }
@@ -143,8 +148,11 @@ pub fn take(grid: &mut Table, table: &Table) -> Result<Vec<Axis>, String> {
     Ok(axes)
 }
 
-/// The grid file's value at `key`, if `key` may be an axis.
-fn check_key<'a>(key: &str, table: &'a Table) -> Result<&'a Value, String> {
+/// The grid file's value at `key`, if `key` may be an axis: `None` for a
+/// key of one of the file's tables that the file leaves at its default
+/// (`pretrain.actions`), whose table's own check at load takes each value
+/// or names the valid keys.
+fn check_key<'a>(key: &str, table: &'a Table) -> Result<Option<&'a Value>, String> {
     if let Some((_, why)) = FIXED.iter().find(|(k, _)| *k == key) {
         return Err(format!("\"{key}\" cannot be an axis: {why}"));
     }
@@ -154,7 +162,11 @@ fn check_key<'a>(key: &str, table: &'a Table) -> Result<&'a Value, String> {
             THESIS_AXES.join(", ")
         ));
     }
+    let parent = key.rsplit_once('.').map(|(p, _)| p);
     let Some(v) = leaf(table, key) else {
+        if parent.is_some_and(|p| matches!(leaf(table, p), Some(Value::Table(_)))) {
+            return Ok(None);
+        }
         let all: Vec<String> = key_paths(table)
             .into_iter()
             .filter(|k| !k.starts_with("grid"))
@@ -167,7 +179,7 @@ fn check_key<'a>(key: &str, table: &'a Table) -> Result<&'a Value, String> {
         ));
     };
     match v {
-        Value::String(_) | Value::Integer(_) | Value::Float(_) | Value::Boolean(_) => Ok(v),
+        Value::String(_) | Value::Integer(_) | Value::Float(_) | Value::Boolean(_) => Ok(Some(v)),
         other => Err(format!(
             "\"{key}\" is {} {}; only a single value (number, string, boolean) can be an axis",
             if matches!(other, Value::Array(_)) {
@@ -261,9 +273,13 @@ mod tests {
                 values: vec![Value::Float(0.0), Value::Float(0.7)]
             }]
         );
+        // A key of `[deploy]` the file leaves at its default may vary; its
+        // table's check at load takes each value or names the valid keys.
+        let a = axes("\"deploy.tau\" = [0.1, 1]\n").unwrap();
+        assert_eq!(a[0].values, vec![Value::Float(0.1), Value::Integer(1)]);
         for (g, want) in [
-            ("\"deploy.kapa\" = [1]", "nearest valid keys: init_policies"),
-            ("\"deploy.kapa\" = [1]", "deploy.kappa"),
+            ("\"deplo.kappa\" = [1]", "nearest valid keys: init_policies"),
+            ("\"deplo.kappa\" = [1]", "deploy.kappa"),
             ("\"deploy.episodes\" = [1, 2]", "cannot be an axis"),
             ("trials = [1, 2]", "cannot be an axis"),
             ("\"deploy.thresholds\" = [[0.1]]", "only a single value"),

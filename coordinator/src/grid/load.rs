@@ -119,8 +119,13 @@ pub fn key_paths(t: &Table) -> Vec<String> {
 }
 
 /// Applies `key=value` overrides. The value is TOML (`3`, `0.5`, `"x"`,
-/// `[0.5, 0.5]`); a bare word is taken as a string.
-pub fn apply_overrides(t: &mut Table, sets: &[String]) -> Result<()> {
+/// `[0.5, 0.5]`); a bare word is taken as a string. A key the file sets
+/// keeps its type; a key the file leaves at its default (`pretrain.actions`
+/// in a grid that does not name it) is added to its table, whose own check
+/// at load then takes it, or names it and the valid keys. Returns the keys
+/// added that way.
+pub fn apply_overrides(t: &mut Table, sets: &[String]) -> Result<Vec<String>> {
+    let mut added = Vec::new();
     for set in sets {
         let (key, raw) = set
             .split_once('=')
@@ -132,6 +137,12 @@ pub fn apply_overrides(t: &mut Table, sets: &[String]) -> Result<()> {
         let parts: Vec<&str> = key.split('.').collect();
         for (i, part) in parts.iter().enumerate() {
             let last = i + 1 == parts.len();
+            if last && i > 0 && !cur.contains_key(*part) {
+                // A leaf of a table the file has, at its default there.
+                cur.insert(part.to_string(), value.clone());
+                added.push(key.to_string());
+                break;
+            }
             if !cur.contains_key(*part) {
                 bail!(
                     "--set {key}: unknown key; nearest valid keys: {}",
@@ -150,7 +161,7 @@ pub fn apply_overrides(t: &mut Table, sets: &[String]) -> Result<()> {
             }
         }
     }
-    Ok(())
+    Ok(added)
 }
 
 pub(crate) fn parse_value(raw: &str) -> Value {
@@ -244,10 +255,20 @@ mod tests {
         assert_eq!(t["trials"].as_integer(), Some(3));
         assert_eq!(t["deploy"]["alpha"].as_float(), Some(1.0));
         assert_eq!(t["deploy"]["belief"].as_str(), Some("stochastic"));
-        let err = apply_overrides(&mut t, &["deploy.episode=5".into()])
+        // A key of an existing table the file leaves out is added (its
+        // table's check at load takes it or refuses it); one under a table
+        // the file does not have, or at the top, is refused here.
+        let added = apply_overrides(&mut t, &["deploy.kappa=0.4".into()]).unwrap();
+        assert_eq!(added, ["deploy.kappa"]);
+        assert_eq!(t["deploy"]["kappa"].as_float(), Some(0.4));
+        let err = apply_overrides(&mut t, &["deplo.episodes=5".into()])
             .unwrap_err()
             .to_string();
         assert!(err.contains("deploy.episodes"), "{err}");
+        let err = apply_overrides(&mut t, &["trails=5".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("nearest valid keys: trials"), "{err}");
         let err = apply_overrides(&mut t, &["trials=many".into()])
             .unwrap_err()
             .to_string();

@@ -220,19 +220,42 @@ impl Grid {
     /// (exit status 2).
     pub fn load_with(path: &Path, sets: &[String], sweeps: &[String]) -> Result<Grid> {
         let load = || {
-            let table = Self::resolve(path, sets, sweeps)?;
+            let (table, added) = Self::resolve_added(path, sets, sweeps)?;
             let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-            Self::from_table(path, &base_dir, table)
+            Self::from_table(path, &base_dir, table).map_err(|e| {
+                // A key `--set` added that its table refuses: say so.
+                let msg = format!("{e:#}");
+                match added.iter().find(|k| {
+                    let (table, leaf) = k.rsplit_once('.').unwrap_or(("", k));
+                    msg.contains(&format!("`{leaf}`"))
+                        || msg.contains(k.as_str())
+                        || msg.contains(&format!("in `{table}`"))
+                }) {
+                    Some(k) => anyhow::anyhow!("--set {k}: {msg}"),
+                    None => e,
+                }
+            })
         };
         load().map_err(crate::exit::BadInput::wrap)
     }
 
     /// The grid file after includes, `--set` and `--sweep`, unchecked.
+    #[cfg(test)]
     pub fn resolve(path: &Path, sets: &[String], sweeps: &[String]) -> Result<Table> {
+        Ok(Self::resolve_added(path, sets, sweeps)?.0)
+    }
+
+    /// The grid file after includes, `--set` and `--sweep`, unchecked, and
+    /// the keys `--set` added to the file.
+    fn resolve_added(
+        path: &Path,
+        sets: &[String],
+        sweeps: &[String],
+    ) -> Result<(Table, Vec<String>)> {
         let mut table = load::read_with_includes(path)?;
-        apply_overrides(&mut table, sets)?;
+        let added = apply_overrides(&mut table, sets)?;
         axes::apply_sweeps(&mut table, sweeps)?;
-        Ok(table)
+        Ok((table, added))
     }
 
     /// Rebuilds a grid from its resolved TOML (as stored in a results file
