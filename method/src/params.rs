@@ -268,6 +268,7 @@ pub fn linear(start: f64, end: f64, n: usize, episodes: usize) -> f64 {
 // Each `validate` names the first value out of range, prefixed with its
 // section, in one line.
 use capfarm_tasks::ranges::{check, check_int, Range};
+use capfarm_tasks::ParamError;
 
 /// Valid softmax temperatures: positive, and not so small or large that
 /// `q/τ` leaves the range where `log_softmax` is exact.
@@ -281,7 +282,7 @@ pub const MAX_DEPLOY_EPISODES: u64 = 100_000_000;
 
 impl PretrainParams {
     /// Checks every value against its declared range.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ParamError> {
         check_int("pretrain.episodes", self.episodes, 1, MAX_STAGE_EPISODES)?;
         check("pretrain.alpha", self.alpha.into(), Range::LEARNING_RATE)?;
         check("pretrain.gamma", self.gamma.into(), GAMMA)?;
@@ -303,11 +304,11 @@ impl SamplingParams {
     /// Checks every value against its declared range. `needed`: whether
     /// an estimator of the grid reads the sampled distributions; if none
     /// does, `episodes = 0` (no sampling stage) is valid too.
-    pub fn validate(&self, needed: bool) -> Result<(), String> {
+    pub fn validate(&self, needed: bool) -> Result<(), ParamError> {
         if needed && self.episodes == 0 {
             return Err(format!(
                 "sampling.episodes = 0 (no sampling stage), but the estimators `action` and `state_policy` need sampled distributions: use 1 to {MAX_STAGE_EPISODES}"
-            ));
+            ).into());
         }
         check_int("sampling.episodes", self.episodes, 0, MAX_STAGE_EPISODES)?;
         check("sampling.tau", self.tau, TAU)?;
@@ -323,7 +324,7 @@ impl SamplingParams {
 impl DeployParams {
     /// Checks every value against its declared range; `n_caps` is the
     /// task's number of capabilities (one threshold each).
-    pub fn validate(&self, n_caps: usize) -> Result<(), String> {
+    pub fn validate(&self, n_caps: usize) -> Result<(), ParamError> {
         check_int(
             "deploy.episodes",
             self.episodes as u64,
@@ -358,7 +359,8 @@ impl DeployParams {
             return Err(format!(
                 "deploy.thresholds: {} given, the task has {n_caps} capabilities",
                 self.thresholds.len()
-            ));
+            )
+            .into());
         }
         for (i, &d) in self.thresholds.iter().enumerate() {
             check(&format!("deploy.thresholds[{i}]"), d, Range::PROBABILITY)?;

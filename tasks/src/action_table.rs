@@ -3,6 +3,7 @@
 //! masks, one function for every task.
 
 use crate::env::Collaboration;
+use crate::error::ParamError;
 use std::collections::BTreeMap;
 
 impl Collaboration {
@@ -14,7 +15,7 @@ impl Collaboration {
         table: &BTreeMap<String, Vec<String>>,
         actions: &'static [&'static str; N],
         capabilities: &'static [&'static str],
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ParamError> {
         Ok(Collaboration {
             required: required_capabilities(task, table, actions, capabilities)?.to_vec(),
             capability_names: capabilities,
@@ -33,13 +34,14 @@ pub fn required_capabilities<const N: usize>(
     table: &BTreeMap<String, Vec<String>>,
     actions: &[&str; N],
     capabilities: &[&str],
-) -> Result<[u32; N], String> {
+) -> Result<[u32; N], ParamError> {
     for name in table.keys() {
         if !actions.contains(&name.as_str()) {
             return Err(format!(
                 "task.actions: unknown action `{name}`; the {task} actions are {}",
                 actions.join(", ")
-            ));
+            )
+            .into());
         }
     }
     let mut required = [0u32; N];
@@ -90,12 +92,15 @@ mod tests {
             &acts,
             &caps,
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(
             e.contains("unknown action `x`") && e.contains("toy actions"),
             "{e}"
         );
-        let e = required_capabilities("toy", &table(&[("go", &[])]), &acts, &caps).unwrap_err();
+        let e = required_capabilities("toy", &table(&[("go", &[])]), &acts, &caps)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("all 2 actions; `jump` is missing"), "{e}");
         let e = required_capabilities(
             "toy",
@@ -103,7 +108,8 @@ mod tests {
             &acts,
             &caps,
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(
             e.contains("task.actions.jump: unknown capability `z`"),
             "{e}"

@@ -10,6 +10,7 @@
 
 pub mod action_table;
 pub mod env;
+pub mod error;
 pub mod manipulation;
 pub mod navigation;
 pub mod ranges;
@@ -17,4 +18,5 @@ pub mod scavenger;
 pub mod task_def;
 
 pub use env::{Collaboration, DistanceStatus, Env, Step};
+pub use error::ParamError;
 pub use task_def::TaskDef;

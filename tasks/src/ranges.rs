@@ -3,12 +3,14 @@
 //! the value and what would be valid. Used by the tasks' and the method's
 //! parameter structs (`validate`).
 
+use crate::error::ParamError;
+
 /// The largest magnitude accepted for a reward term: Q-values stay finite
 /// in `f32` for any discount below 1 and any episode length.
 pub const MAX_REWARD: f64 = 1e6;
 
 /// A closed or half-open interval of `f64`.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Range {
     /// Lower bound.
     pub lo: f64,
@@ -76,20 +78,29 @@ impl std::fmt::Display for Range {
 }
 
 /// `name = v` must lie in `r`.
-pub fn check(name: &str, v: f64, r: Range) -> Result<(), String> {
+pub fn check(name: &str, v: f64, r: Range) -> Result<(), ParamError> {
     if r.contains(v) {
         Ok(())
     } else {
-        Err(format!("{name} = {v}: must be in {r}"))
+        Err(ParamError::OutOfRange {
+            key: name.to_string(),
+            value: v,
+            range: r,
+        })
     }
 }
 
 /// `name = v` must be an integer in `lo..=hi`.
-pub fn check_int(name: &str, v: u64, lo: u64, hi: u64) -> Result<(), String> {
+pub fn check_int(name: &str, v: u64, lo: u64, hi: u64) -> Result<(), ParamError> {
     if (lo..=hi).contains(&v) {
         Ok(())
     } else {
-        Err(format!("{name} = {v}: must be an integer in {lo}..={hi}"))
+        Err(ParamError::IntOutOfRange {
+            key: name.to_string(),
+            value: v,
+            lo,
+            hi,
+        })
     }
 }
 
@@ -103,7 +114,9 @@ mod tests {
         assert!(check("a", 0.0, Range::LEARNING_RATE).is_err());
         assert!(check("a", 1.0, Range::LEARNING_RATE).is_ok());
         assert_eq!(
-            check("deploy.alpha", 2.0, Range::LEARNING_RATE).unwrap_err(),
+            check("deploy.alpha", 2.0, Range::LEARNING_RATE)
+                .unwrap_err()
+                .to_string(),
             "deploy.alpha = 2: must be in (0, 1]"
         );
         assert!(check("r", f64::INFINITY, Range::REWARD).is_err());

@@ -6,6 +6,7 @@
 //! [`TaskDef::with_env`].
 
 use crate::env::Env;
+use crate::error::ParamError;
 use crate::manipulation::{ManipulationEnv, ManipulationParams, PlanCache};
 use crate::navigation::{NavigationEnv, NavigationMap, NavigationParams};
 use crate::scavenger::{ScavengerEnv, ScavengerParams};
@@ -65,30 +66,39 @@ impl TaskDef {
 
     /// Builds the navigation environment (errors name the reason; another
     /// task is an error).
-    pub fn navigation(&self) -> Result<NavigationEnv, String> {
+    pub fn navigation(&self) -> Result<NavigationEnv, ParamError> {
         match self {
             TaskDef::Navigation { params, map } => {
                 NavigationEnv::new(Arc::clone(map), params.clone())
             }
-            other => Err(format!("the task is `{}`, not navigation", other.name())),
+            other => Err(ParamError::WrongTask {
+                is: other.name(),
+                wanted: "navigation",
+            }),
         }
     }
 
     /// Builds the manipulation environment on `cache` (errors name the
     /// reason; another task is an error).
-    pub fn manipulation(&self, cache: Arc<PlanCache>) -> Result<ManipulationEnv, String> {
+    pub fn manipulation(&self, cache: Arc<PlanCache>) -> Result<ManipulationEnv, ParamError> {
         match self {
             TaskDef::Manipulation { params } => ManipulationEnv::new(params.clone(), cache),
-            other => Err(format!("the task is `{}`, not manipulation", other.name())),
+            other => Err(ParamError::WrongTask {
+                is: other.name(),
+                wanted: "manipulation",
+            }),
         }
     }
 
     /// Builds the Scavenger Hunt environment (errors name the reason;
     /// another task is an error).
-    pub fn scavenger(&self) -> Result<ScavengerEnv, String> {
+    pub fn scavenger(&self) -> Result<ScavengerEnv, ParamError> {
         match self {
             TaskDef::Scavenger { params } => ScavengerEnv::new(params.clone()),
-            other => Err(format!("the task is `{}`, not scavenger", other.name())),
+            other => Err(ParamError::WrongTask {
+                is: other.name(),
+                wanted: "scavenger",
+            }),
         }
     }
 
@@ -99,13 +109,13 @@ impl TaskDef {
         &self,
         cache: &Arc<PlanCache>,
         work: W,
-    ) -> Result<W::Output, String> {
+    ) -> Result<W::Output, ParamError> {
         Ok(self.prototype(cache)?.with_env(work))
     }
 
     /// Builds the task's environment once (parsing and validating it), to
     /// be cloned for every trial: see [`EnvPrototype`].
-    pub fn prototype(&self, cache: &Arc<PlanCache>) -> Result<EnvPrototype, String> {
+    pub fn prototype(&self, cache: &Arc<PlanCache>) -> Result<EnvPrototype, ParamError> {
         Ok(match self {
             TaskDef::Navigation { .. } => EnvPrototype::Navigation(self.navigation()?),
             TaskDef::Manipulation { .. } => {
@@ -116,7 +126,7 @@ impl TaskDef {
     }
 
     /// The task's shape: (states, actions, capability names).
-    pub fn shape(&self) -> Result<TaskShape, String> {
+    pub fn shape(&self) -> Result<TaskShape, ParamError> {
         // Building a manipulation environment computes no plan: a cache
         // that holds nothing is enough.
         Ok(self.prototype(&Arc::new(PlanCache::in_process(0)))?.shape())

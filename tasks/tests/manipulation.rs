@@ -382,12 +382,15 @@ fn deterministic_for_a_seed_whatever_the_cache() {
 fn bad_params_are_one_line_errors() {
     let mut p = params();
     p.actions.insert("fly".into(), vec![]);
-    let e = ManipulationEnv::new(p, Arc::new(PlanCache::in_process(0))).unwrap_err();
+    let e = ManipulationEnv::new(p, Arc::new(PlanCache::in_process(0)))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("fly") && !e.contains('\n'), "{e}");
     let mut p = params();
     p.actions.insert("swap_red".into(), vec!["c_fly".into()]);
     assert!(ManipulationEnv::new(p, Arc::new(PlanCache::in_process(0)))
         .unwrap_err()
+        .to_string()
         .contains("c_fly"));
     let mut p = params();
     p.human_improve_prob = 1.5;

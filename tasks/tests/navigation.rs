@@ -161,12 +161,14 @@ fn same_seed_same_episode() {
 fn action_table_must_cover_nine_actions() {
     let (mut params, map) = shipped();
     params.actions.remove("open_door");
-    let err = NavigationEnv::new(map.clone(), params.clone()).unwrap_err();
+    let err = NavigationEnv::new(map.clone(), params.clone())
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("`open_door` is missing"), "{err}");
     params
         .actions
         .insert("open_door".into(), vec!["c_teleport".into()]);
-    let err = NavigationEnv::new(map, params).unwrap_err();
+    let err = NavigationEnv::new(map, params).unwrap_err().to_string();
     assert!(err.contains("unknown capability `c_teleport`"), "{err}");
 }
 

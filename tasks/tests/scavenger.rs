@@ -6,7 +6,7 @@ use capfarm_tasks::scavenger::{
     Answer, DistanceStatus, ScavengerEnv, ScavengerParams, ACCEPT, ASK, C_COLOR, C_FAST, C_SIGHT,
     C_SOUND, DRIVE_FAST, DRIVE_SLOW, INFORM, REJECT,
 };
-use capfarm_tasks::Env;
+use capfarm_tasks::{Env, ParamError};
 
 const RED_BALL: usize = 0;
 const CHICKPEAS: usize = 1;
@@ -502,34 +502,38 @@ fn after_an_answer_only_accept_and_reject_decide() {
 fn bad_parameters_are_rejected_with_the_key() {
     let mut p = params();
     p.placement.speaker.pop();
-    let err = ScavengerEnv::new(p).unwrap_err();
+    let err = ScavengerEnv::new(p).unwrap_err().to_string();
     assert!(err.contains("task.placement.speaker"), "{err}");
     let mut p = params();
     p.scan_miss_prob = 1.5;
     let err = ScavengerEnv::new(p).unwrap_err();
-    assert!(err.contains("task.scan_miss_prob"), "{err}");
+    assert!(
+        matches!(&err, ParamError::OutOfRange { key, value, .. }
+            if key == "task.scan_miss_prob" && *value == 1.5),
+        "{err}"
+    );
     let mut p = params();
     p.placement.chickpeas = vec![0.0; 6];
-    let err = ScavengerEnv::new(p).unwrap_err();
+    let err = ScavengerEnv::new(p).unwrap_err().to_string();
     assert!(err.contains("sum to 0"), "{err}");
     let mut p = params();
     p.actions.remove("reject");
-    let err = ScavengerEnv::new(p).unwrap_err();
+    let err = ScavengerEnv::new(p).unwrap_err().to_string();
     assert!(err.contains("`reject` is missing"), "{err}");
     let mut p = params();
     p.actions.insert("ask".into(), vec!["c_smell".into()]);
-    let err = ScavengerEnv::new(p).unwrap_err();
+    let err = ScavengerEnv::new(p).unwrap_err().to_string();
     assert!(err.contains("c_smell"), "{err}");
     for gap in [1.0, 4.5] {
         let mut p = params();
         p.point_gap = gap;
-        let err = ScavengerEnv::new(p).unwrap_err();
+        let err = ScavengerEnv::new(p).unwrap_err().to_string();
         assert!(err.contains("task.point_gap"), "{err}");
     }
     for gap in [4.0, 2.0] {
         let mut p = params();
         p.search_gap = gap;
-        let err = ScavengerEnv::new(p).unwrap_err();
+        let err = ScavengerEnv::new(p).unwrap_err().to_string();
         assert!(err.contains("task.search_gap"), "{err}");
     }
 }

@@ -146,7 +146,7 @@ fn navigation(a: &BenchArgs) -> Result<()> {
 
 /// Env steps per second of one trial: a warm-up, then the best of three.
 fn best_rate<E: capfarm_tasks::Env>(
-    env: Result<E, String>,
+    env: Result<E, capfarm_tasks::ParamError>,
     view: &capfarm_method::TablesView<'_>,
     spec: &capfarm_method::TrialSpec,
 ) -> Result<f64> {

@@ -2,6 +2,7 @@
 
 use super::params::{ManipulationParams, Rewards};
 use crate::env::{Collaboration, Env, Step};
+use crate::error::ParamError;
 use capfarm_planner::board::{
     decode_index, index, l_e, on_table, Cell, Layout, BLUE, COLOURS, EMPTY, ORANGE, RED, SLOTS,
 };
@@ -73,7 +74,7 @@ impl ManipulationEnv {
     /// Builds the task; fails (one line) when the action table does not
     /// cover exactly the nine actions, names an unknown capability, or a
     /// number is out of range.
-    pub fn new(params: ManipulationParams, cache: Arc<PlanCache>) -> Result<Self, String> {
+    pub fn new(params: ManipulationParams, cache: Arc<PlanCache>) -> Result<Self, ParamError> {
         let collab = Collaboration::new(
             "manipulation",
             &params.actions,
@@ -84,13 +85,15 @@ impl ManipulationEnv {
             return Err(format!(
                 "task.max_empty_slots = {} exceeds the {SLOTS} slots",
                 params.max_empty_slots
-            ));
+            )
+            .into());
         }
         if !(0.0..=1.0).contains(&params.human_improve_prob) {
             return Err(format!(
                 "task.human_improve_prob = {} is not a probability",
                 params.human_improve_prob
-            ));
+            )
+            .into());
         }
         if params.max_steps == 0 {
             return Err("task.max_steps must be at least 1".into());

@@ -3,6 +3,7 @@
 use super::map::{Direction, NavigationMap};
 use super::params::{NavigationParams, Rewards};
 use crate::env::{Collaboration, DistanceStatus, Env, Step};
+use crate::error::ParamError;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use statrs::distribution::{ContinuousCDF, Normal};
@@ -65,7 +66,7 @@ impl NavigationEnv {
     pub fn new(
         map: impl Into<Arc<NavigationMap>>,
         params: NavigationParams,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, ParamError> {
         let map: Arc<NavigationMap> = map.into();
         let collab = Collaboration::new(
             "navigation",
@@ -90,7 +91,8 @@ impl NavigationEnv {
                 "map `{}`: {} nodes; the navigation task handles at most {MAX_NODES}",
                 params.map,
                 map.nodes().len()
-            ));
+            )
+            .into());
         }
         let all_open = (1u32 << map.n_doors()) - 1;
         let moves = (0..map.nodes().len() * 8)

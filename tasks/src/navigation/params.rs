@@ -1,5 +1,6 @@
 //! Parameters of the navigation task, read from the grid file's `[task]`.
 
+use crate::error::ParamError;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -42,7 +43,7 @@ pub struct NavigationParams {
 impl NavigationParams {
     /// Checks every value against its declared range (one line naming the
     /// first that is out, `task.` prefixed).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ParamError> {
         use crate::ranges::{check, check_int, Range};
         check_int("task.max_steps", self.max_steps.into(), 1, 1_000_000)?;
         check(

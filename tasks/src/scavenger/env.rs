@@ -3,6 +3,7 @@
 
 use super::params::{Rewards, ScavengerParams};
 use crate::env::{Collaboration, DistanceStatus, Env, Step};
+use crate::error::ParamError;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use std::sync::Arc;
@@ -106,14 +107,12 @@ pub struct ScavengerEnv {
     steps: u32,
 }
 
-fn prob(name: &str, v: f64) -> Result<(), String> {
-    if (0.0..=1.0).contains(&v) {
-        Ok(())
-    } else {
-        Err(format!(
-            "task.{name} = {v}: a probability must be in [0, 1]"
-        ))
-    }
+fn prob(name: &str, v: f64) -> Result<(), ParamError> {
+    crate::ranges::check(
+        &format!("task.{name}"),
+        v,
+        crate::ranges::Range::PROBABILITY,
+    )
 }
 
 impl ScavengerEnv {
@@ -121,7 +120,7 @@ impl ScavengerEnv {
     /// not list exactly the six actions, an unknown capability, a
     /// probability outside [0, 1], or a placement that is not one
     /// non-negative weight per room with a positive sum.
-    pub fn new(params: ScavengerParams) -> Result<Self, String> {
+    pub fn new(params: ScavengerParams) -> Result<Self, ParamError> {
         let collab = Collaboration::new(
             "scavenger",
             &params.actions,
@@ -147,28 +146,29 @@ impl ScavengerEnv {
             ("slow_person_gap", params.slow_person_gap),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!(
-                    "task.{name} = {v}: must be a non-negative distance (m)"
-                ));
+                return Err(
+                    format!("task.{name} = {v}: must be a non-negative distance (m)").into(),
+                );
             }
         }
         if !(params.d_max.is_finite() && params.d_max >= params.follow_gap) {
             return Err(format!(
                 "task.d_max = {}: must be at least follow_gap = {}",
                 params.d_max, params.follow_gap
-            ));
+            )
+            .into());
         }
         if !(params.point_gap > params.follow_gap && params.point_gap <= params.d_max) {
             return Err(format!(
                 "task.point_gap = {}: must be above follow_gap = {} and at most d_max = {} (the person stands apart, within d_max)",
                 params.point_gap, params.follow_gap, params.d_max
-            ));
+            ).into());
         }
         if params.search_gap <= params.d_max {
             return Err(format!(
                 "task.search_gap = {}: must be above d_max = {} (the person looked round the room, far from the robot)",
                 params.search_gap, params.d_max
-            ));
+            ).into());
         }
         if params.max_steps == 0 {
             return Err("task.max_steps must be at least 1".into());
@@ -178,7 +178,7 @@ impl ScavengerEnv {
         if !(1..=MAX_ROOMS).contains(&n_rooms) {
             return Err(format!(
                 "task.placement.red_ball: {n_rooms} rooms; give one weight per room, 1 to {MAX_ROOMS} rooms"
-            ));
+            ).into());
         }
         let mut cdf: [Vec<f64>; 4] = Default::default();
         for (o, w) in lists.iter().enumerate() {
@@ -187,16 +187,18 @@ impl ScavengerEnv {
                 return Err(format!(
                     "{key}: {} weights, but red_ball has {n_rooms} (one weight per room)",
                     w.len()
-                ));
+                )
+                .into());
             }
             if w.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
-                return Err(format!("{key}: weights must be non-negative numbers"));
+                return Err(format!("{key}: weights must be non-negative numbers").into());
             }
             let total: f64 = w.iter().sum();
             if total <= 0.0 {
                 return Err(format!(
                     "{key}: the weights sum to 0; the object must fit in some room"
-                ));
+                )
+                .into());
             }
             let mut c = 0.0;
             cdf[o] = w
