@@ -31,5 +31,5 @@ pub use params::{
     BeliefPolicy, DeployParams, Estimator, Exploration, InitPolicy, KappaDecay, PretrainActions,
     PretrainParams, RandomCapabilities, SamplingParams, TrialSpec,
 };
-pub use tables::{PolicyTables, TablesView};
+pub use tables::{PolicyTables, TablesError, TablesView};
 pub use trial::{run_trial, TrialOutput};

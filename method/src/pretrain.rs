@@ -18,7 +18,7 @@ use crate::exploration::{uniform_in, EnabledActions};
 use crate::params::{linear, PretrainActions, PretrainParams, SamplingParams};
 use crate::qlearning::{self, log_softmax, write_log_policy_table};
 use crate::seed::stream;
-use crate::tables::{PolicyTables, TableDims};
+use crate::tables::{PolicyTables, TableDims, TablesError};
 use capfarm_tasks::Env;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -297,16 +297,15 @@ pub fn fill_tables(
     laplace: f64,
     tau: f64,
     block: &mut [f32],
-) -> Result<(), String> {
+) -> Result<(), TablesError> {
     let (ns, na, k) = (dims.n_states, dims.n_actions, dims.n_combinations());
     if counts.actions.len() != k * na || counts.states.len() != k * ns {
-        return Err(format!(
-            "sampling counts hold {} action and {} state entries, the tables need {} and {}",
-            counts.actions.len(),
-            counts.states.len(),
-            k * na,
-            k * ns
-        ));
+        return Err(TablesError::CountsLength {
+            actions: counts.actions.len(),
+            states: counts.states.len(),
+            need_actions: k * na,
+            need_states: k * ns,
+        });
     }
     let [q, log_policy, la, ls] = dims.split_mut(block)?;
     write_log_policy_table(q, ns, na, k, tau, log_policy);

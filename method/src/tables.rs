@@ -15,6 +15,34 @@
 
 use serde::{Deserialize, Serialize};
 
+/// A table block, or the sampling counts that fill it, of the wrong size
+/// for its dimensions.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TablesError {
+    /// The block's length is not [`TableDims::block_len`].
+    #[error("table block holds {have} values, its dimensions need {need}")]
+    BlockLength {
+        /// Values in the block.
+        have: usize,
+        /// Values the dimensions need.
+        need: usize,
+    },
+    /// The sampling counts are not `K·A` action and `K·S` state entries.
+    #[error(
+        "sampling counts hold {actions} action and {states} state entries, the tables need {need_actions} and {need_states}"
+    )]
+    CountsLength {
+        /// Action entries given.
+        actions: usize,
+        /// State entries given.
+        states: usize,
+        /// Action entries needed, `K·A`.
+        need_actions: usize,
+        /// State entries needed, `K·S`.
+        need_states: usize,
+    },
+}
+
 /// The dimensions of a table block.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct TableDims {
@@ -57,12 +85,12 @@ impl TableDims {
         self.offsets()[4]
     }
 
-    fn check_len(&self, len: usize) -> Result<(), String> {
+    fn check_len(&self, len: usize) -> Result<(), TablesError> {
         if len != self.block_len() {
-            return Err(format!(
-                "table block holds {len} values, its dimensions need {}",
-                self.block_len()
-            ));
+            return Err(TablesError::BlockLength {
+                have: len,
+                need: self.block_len(),
+            });
         }
         Ok(())
     }
@@ -70,7 +98,7 @@ impl TableDims {
     /// Splits a writable block into its four parts, in layout order
     /// (`q`, `log_policy`, `log_p_action`, `log_p_state`); fails if its
     /// length does not match.
-    pub fn split_mut<'b>(&self, block: &'b mut [f32]) -> Result<[&'b mut [f32]; 4], String> {
+    pub fn split_mut<'b>(&self, block: &'b mut [f32]) -> Result<[&'b mut [f32]; 4], TablesError> {
         self.check_len(block.len())?;
         let o = self.offsets();
         let (q, rest) = block.split_at_mut(o[1]);
@@ -97,7 +125,7 @@ pub struct TablesView<'a> {
 
 impl<'a> TablesView<'a> {
     /// Splits a block; fails if its length does not match `dims`.
-    pub fn new(dims: TableDims, block: &'a [f32]) -> Result<Self, String> {
+    pub fn new(dims: TableDims, block: &'a [f32]) -> Result<Self, TablesError> {
         dims.check_len(block.len())?;
         let o = dims.offsets();
         Ok(TablesView {
@@ -133,7 +161,7 @@ impl PolicyTables {
         log_policy: &[f32],
         log_p_action: &[f32],
         log_p_state: &[f32],
-    ) -> Result<Self, String> {
+    ) -> Result<Self, TablesError> {
         let mut block = Vec::with_capacity(dims.block_len());
         for part in [q, log_policy, log_p_action, log_p_state] {
             block.extend_from_slice(part);
@@ -145,5 +173,42 @@ impl PolicyTables {
     /// Borrows the tables.
     pub fn view(&self) -> TablesView<'_> {
         TablesView::new(self.dims, &self.block).expect("length checked at construction")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pretrain::{fill_tables, SampleCounts};
+
+    #[test]
+    fn blocks_and_counts_of_the_wrong_size_are_refused_with_both_sizes() {
+        // S = 2, A = 3, n = 1: K = 2; q 3·2·3, log π 2·3·2, P(a) 3·2, P(s) 2·2.
+        let dims = TableDims {
+            n_states: 2,
+            n_actions: 3,
+            n_caps: 1,
+        };
+        assert_eq!(dims.block_len(), 18 + 12 + 6 + 4);
+        let short = vec![0.0; 39];
+        assert_eq!(
+            TablesView::new(dims, &short).unwrap_err(),
+            TablesError::BlockLength { have: 39, need: 40 }
+        );
+        let mut block = vec![0.0; 40];
+        assert!(TablesView::new(dims, &block).is_ok());
+        let counts = SampleCounts {
+            actions: vec![1; 6],
+            states: vec![1; 3],
+        };
+        assert_eq!(
+            fill_tables(dims, &counts, 1.0, 1.0, &mut block).unwrap_err(),
+            TablesError::CountsLength {
+                actions: 6,
+                states: 3,
+                need_actions: 6,
+                need_states: 4
+            }
+        );
     }
 }

@@ -82,7 +82,10 @@ impl SweepPlan {
             ));
         }
         let (tables, weights) = block.split_at(self.dims.block_len());
-        Ok((TablesView::new(self.dims, tables)?, weights))
+        Ok((
+            TablesView::new(self.dims, tables).map_err(|e| e.to_string())?,
+            weights,
+        ))
     }
 }
 
@@ -207,7 +210,7 @@ impl<'p> UnitRunner<'p> {
     /// A runner on `cache` (used only by tasks that plan). Checks that the
     /// plan's task matches its table dimensions.
     pub fn new(plan: &'p SweepPlan, cache: Arc<PlanCache>) -> Result<Self, String> {
-        let proto = plan.task.prototype(&cache)?;
+        let proto = plan.task.prototype(&cache).map_err(|e| e.to_string())?;
         let shape = proto.shape();
         if shape.n_states != plan.dims.n_states || shape.n_actions != plan.dims.n_actions {
             return Err(format!(
