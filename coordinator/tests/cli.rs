@@ -57,7 +57,7 @@ fn a_key_the_file_leaves_at_its_default_can_be_set_and_swept() {
     for (args, needle) in [
         (
             ["--sweep", "pretrain.actons=all,enabled"],
-            "unknown field `actons`, expected one of",
+            "--sweep pretrain.actons: unknown key; nearest valid keys: pretrain.actions",
         ),
         (
             ["--set", "pretrain.iterate_average=2"],
@@ -157,7 +157,7 @@ fn bad_input_gets_one_clear_line() {
                 "--set".into(),
                 "deploy.episode=5".into(),
             ],
-            "--set deploy.episode: configs/navigation_q.toml: in `deploy`: unknown field `episode`, expected one of `episodes`",
+            "--set deploy.episode: unknown key; nearest valid keys: deploy.episodes",
         ),
         (
             vec![

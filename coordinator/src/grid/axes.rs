@@ -70,7 +70,7 @@ pub fn text(v: &Value) -> String {
 }
 
 /// The leaf at dotted `key` of `t`, if any.
-fn leaf<'a>(t: &'a Table, key: &str) -> Option<&'a Value> {
+pub(crate) fn leaf<'a>(t: &'a Table, key: &str) -> Option<&'a Value> {
     let mut parts = key.split('.');
     let mut v = t.get(parts.next()?)?;
     for p in parts {

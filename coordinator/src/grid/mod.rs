@@ -222,19 +222,7 @@ impl Grid {
         let load = || {
             let (table, added) = Self::resolve_added(path, sets, sweeps)?;
             let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-            Self::from_table(path, &base_dir, table).map_err(|e| {
-                // A key `--set` added that its table refuses: say so.
-                let msg = format!("{e:#}");
-                match added.iter().find(|k| {
-                    let (table, leaf) = k.rsplit_once('.').unwrap_or(("", k));
-                    msg.contains(&format!("`{leaf}`"))
-                        || msg.contains(k.as_str())
-                        || msg.contains(&format!("in `{table}`"))
-                }) {
-                    Some(k) => anyhow::anyhow!("--set {k}: {msg}"),
-                    None => e,
-                }
-            })
+            Self::from_table(path, &base_dir, table).map_err(|e| blame_added(e, &added))
         };
         load().map_err(crate::exit::BadInput::wrap)
     }
@@ -246,14 +234,26 @@ impl Grid {
     }
 
     /// The grid file after includes, `--set` and `--sweep`, unchecked, and
-    /// the keys `--set` added to the file.
+    /// the keys the options add to the file (`("--set", key)`, `("--sweep",
+    /// key)`: keys the file leaves at their default).
     fn resolve_added(
         path: &Path,
         sets: &[String],
         sweeps: &[String],
-    ) -> Result<(Table, Vec<String>)> {
+    ) -> Result<(Table, Vec<(&'static str, String)>)> {
         let mut table = load::read_with_includes(path)?;
-        let added = apply_overrides(&mut table, sets)?;
+        let mut added: Vec<(&'static str, String)> = apply_overrides(&mut table, sets)?
+            .into_iter()
+            .map(|k| ("--set", k))
+            .collect();
+        for s in sweeps {
+            if let Some((key, _)) = s.split_once('=') {
+                let key = key.trim();
+                if axes::leaf(&table, key).is_none() {
+                    added.push(("--sweep", key.to_string()));
+                }
+            }
+        }
         axes::apply_sweeps(&mut table, sweeps)?;
         Ok((table, added))
     }
@@ -717,6 +717,39 @@ fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
         return Err("the grid expands to no configuration (an axis is empty)".into());
     }
     Ok(out)
+}
+
+/// An error of the grid's own checks that concerns a key an option added
+/// (a key the file leaves at its default): says which option, and for an
+/// unknown key the nearest valid ones of its table, as for a key the file
+/// has.
+fn blame_added(e: anyhow::Error, added: &[(&'static str, String)]) -> anyhow::Error {
+    let msg = format!("{e:#}");
+    for (option, key) in added {
+        let (table, leaf) = key.rsplit_once('.').unwrap_or(("", key));
+        if msg.contains(&format!("unknown field `{leaf}`")) {
+            // serde names the valid fields: "expected one of `a`, `b`".
+            let valid: Vec<String> = msg
+                .split_once("expected")
+                .map_or("", |(_, rest)| rest)
+                .split('`')
+                .skip(1)
+                .step_by(2)
+                .map(|f| format!("{table}.{f}"))
+                .collect();
+            return anyhow::anyhow!(
+                "{option} {key}: unknown key; nearest valid keys: {}",
+                nearest(key, &valid).join(", ")
+            );
+        }
+        if msg.contains(&format!("`{leaf}`"))
+            || msg.contains(key.as_str())
+            || msg.contains(&format!("in `{table}`"))
+        {
+            return anyhow::anyhow!("{option} {key}: {msg}");
+        }
+    }
+    e
 }
 
 #[cfg(test)]
