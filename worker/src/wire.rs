@@ -21,6 +21,29 @@
 use capfarm_chunk_codec::EncodedSeries;
 use capfarm_method::TrialOutput;
 
+/// Why a message is not a trial result.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WireError {
+    /// It does not start with `CFT1` or `CFT2`.
+    #[error("trial result: not a capfarm trial result (bad magic)")]
+    BadMagic,
+    /// It ends inside a field.
+    #[error("trial result: truncated message")]
+    Truncated,
+    /// An array's length runs past the message.
+    #[error("trial result: array of {0} values does not fit the message")]
+    ArrayTooLong(usize),
+    /// A chunk's length runs past the message.
+    #[error("trial result: chunk does not fit the message")]
+    ChunkTooLong,
+    /// More episodes than this machine can index.
+    #[error("trial result: too many episodes")]
+    TooManyEpisodes,
+    /// Bytes left after the last field.
+    #[error("trial result: {0} unexpected bytes at the end")]
+    TrailingBytes(usize),
+}
+
 const MAGIC: &[u8; 4] = b"CFT1";
 const MAGIC_SERIES: &[u8; 4] = b"CFT2";
 
@@ -66,7 +89,7 @@ pub fn encode_result(out: &TrialOutput, series: Option<&EncodedSeries>) -> Vec<u
 
 /// Decodes what [`encode`] or [`encode_result`] wrote; a malformed message
 /// is an error.
-pub fn decode_result(bytes: &[u8]) -> Result<UnitResult, String> {
+pub fn decode_result(bytes: &[u8]) -> Result<UnitResult, WireError> {
     if bytes.get(..4) != Some(MAGIC_SERIES) {
         return Ok(UnitResult {
             output: decode(bytes)?,
@@ -75,7 +98,7 @@ pub fn decode_result(bytes: &[u8]) -> Result<UnitResult, String> {
     }
     let mut r = Reader(&bytes[4..]);
     let output = decode_body(&mut r)?;
-    let episodes = usize::try_from(r.u64()?).map_err(|_| "trial result: too many episodes")?;
+    let episodes = usize::try_from(r.u64()?).map_err(|_| WireError::TooManyEpisodes)?;
     let mut series = EncodedSeries {
         episodes,
         ..Default::default()
@@ -85,7 +108,7 @@ pub fn decode_result(bytes: &[u8]) -> Result<UnitResult, String> {
         for _ in 0..n {
             let len = u32::from_le_bytes(r.take()?) as usize;
             if r.0.len() < len {
-                return Err("trial result: chunk does not fit the message".into());
+                return Err(WireError::ChunkTooLong);
             }
             let (c, rest) = r.0.split_at(len);
             chunks.push(c.to_vec());
@@ -93,10 +116,7 @@ pub fn decode_result(bytes: &[u8]) -> Result<UnitResult, String> {
         }
     }
     if !r.0.is_empty() {
-        return Err(format!(
-            "trial result: {} unexpected bytes at the end",
-            r.0.len()
-        ));
+        return Err(WireError::TrailingBytes(r.0.len()));
     }
     Ok(UnitResult {
         output,
@@ -139,51 +159,46 @@ fn put_f32(b: &mut Vec<u8>, a: &[f32]) {
 struct Reader<'a>(&'a [u8]);
 
 impl Reader<'_> {
-    fn take<const N: usize>(&mut self) -> Result<[u8; N], String> {
+    fn take<const N: usize>(&mut self) -> Result<[u8; N], WireError> {
         if self.0.len() < N {
-            return Err("trial result: truncated message".into());
+            return Err(WireError::Truncated);
         }
         let mut a = [0u8; N];
         a.copy_from_slice(&self.0[..N]);
         self.0 = &self.0[N..];
         Ok(a)
     }
-    fn u64(&mut self) -> Result<u64, String> {
+    fn u64(&mut self) -> Result<u64, WireError> {
         self.take().map(u64::from_le_bytes)
     }
-    fn u32s(&mut self) -> Result<Vec<u32>, String> {
+    fn u32s(&mut self) -> Result<Vec<u32>, WireError> {
         let n = u32::from_le_bytes(self.take()?) as usize;
         if self.0.len() < n.saturating_mul(4) {
-            return Err(format!(
-                "trial result: array of {n} values does not fit the message"
-            ));
+            return Err(WireError::ArrayTooLong(n));
         }
         (0..n)
             .map(|_| self.take().map(u32::from_le_bytes))
             .collect()
     }
-    fn f32s(&mut self) -> Result<Vec<f32>, String> {
+    fn f32s(&mut self) -> Result<Vec<f32>, WireError> {
         Ok(self.u32s()?.into_iter().map(f32::from_bits).collect())
     }
 }
 
 /// Decodes what [`encode`] wrote; a malformed message is an error.
-pub fn decode(bytes: &[u8]) -> Result<TrialOutput, String> {
+pub fn decode(bytes: &[u8]) -> Result<TrialOutput, WireError> {
     let mut r = Reader(bytes);
     if &r.take::<4>()? != MAGIC {
-        return Err("trial result: not a capfarm trial result (bad magic)".into());
+        return Err(WireError::BadMagic);
     }
     let out = decode_body(&mut r)?;
     if !r.0.is_empty() {
-        return Err(format!(
-            "trial result: {} unexpected bytes at the end",
-            r.0.len()
-        ));
+        return Err(WireError::TrailingBytes(r.0.len()));
     }
     Ok(out)
 }
 
-fn decode_body(r: &mut Reader<'_>) -> Result<TrialOutput, String> {
+fn decode_body(r: &mut Reader<'_>) -> Result<TrialOutput, WireError> {
     let (env_steps, estimator_updates, estimated_steps) = (r.u64()?, r.u64()?, r.u64()?);
     let out = TrialOutput {
         returns: r.f32s()?,
@@ -277,13 +292,21 @@ mod tests {
     #[test]
     fn malformed_messages_are_errors() {
         let b = encode(&sample());
-        assert!(decode(&b[..b.len() - 1]).is_err());
+        // The last array (Hamming loss) now claims more values than follow.
+        assert_eq!(
+            decode(&b[..b.len() - 1]),
+            Err(WireError::ArrayTooLong(sample().hamming.len()))
+        );
+        assert_eq!(decode(&b[..10]), Err(WireError::Truncated));
         let mut extra = b.clone();
         extra.push(0);
-        assert!(decode(&extra).is_err());
-        assert!(decode(b"XXXX").is_err());
+        assert_eq!(decode(&extra), Err(WireError::TrailingBytes(1)));
+        assert_eq!(decode(b"XXXX"), Err(WireError::BadMagic));
         let mut huge = b[..28].to_vec();
         huge.extend_from_slice(&u32::MAX.to_le_bytes());
-        assert!(decode(&huge).is_err());
+        assert_eq!(
+            decode(&huge),
+            Err(WireError::ArrayTooLong(u32::MAX as usize))
+        );
     }
 }

@@ -88,7 +88,10 @@ impl WorkerPool {
                         s.ready = true;
                         continue;
                     }
-                    FromWorker::Done { unit, payload } => (unit, wire::decode_result(&payload)),
+                    FromWorker::Done { unit, payload } => (
+                        unit,
+                        wire::decode_result(&payload).map_err(|e| e.to_string()),
+                    ),
                     FromWorker::Failed { unit, message } => (unit, Err(message)),
                 };
                 let Some(pos) = s.in_flight.iter().position(|u| u.unit == unit) else {
