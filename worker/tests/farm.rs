@@ -4,7 +4,7 @@
 
 mod common;
 
-use capfarm_worker::pool::{PoolEvent, RunSummary, WorkerPool};
+use capfarm_worker::pool::{PoolError, PoolEvent, RunSummary, WorkerPool};
 use common::*;
 use crossbeam_channel::unbounded;
 use std::collections::HashMap;
@@ -204,5 +204,6 @@ fn zero_workers_is_refused() {
     let err = WorkerPool::start(pool_options(0), b"{}", &block)
         .err()
         .unwrap();
-    assert!(err.contains("at least 1"), "{err}");
+    assert!(matches!(err, PoolError::NoWorkers), "{err}");
+    assert_eq!(err.to_string(), "--workers must be at least 1");
 }

@@ -34,7 +34,7 @@ pub fn start_filled(
 ) -> Result<WorkerPool, String> {
     let json =
         serde_json::to_vec(header).map_err(|e| format!("cannot encode the sweep plan: {e}"))?;
-    WorkerPool::start_with(opts, &json, header.plan.block_len(), fill)
+    WorkerPool::start_with(opts, &json, header.plan.block_len(), fill).map_err(|e| e.to_string())
 }
 
 /// The `capfarm worker` subcommand: `--service NAME --index I`, with

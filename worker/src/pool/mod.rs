@@ -12,8 +12,11 @@
 //! A pool lives on one thread (iceoryx2 `ipc` ports are not `Send`): create
 //! and run it on the IPC thread, consume the events on another.
 
+mod error;
 mod run;
 mod slot;
+
+pub use error::PoolError;
 
 use crate::wire::UnitResult;
 use capfarm_shm::{cleanup_dead_nodes, new_sweep_id, CoordinatorNode, TablePublisher, UnitMsg};
@@ -140,7 +143,7 @@ const SHM_FIXED: u64 = 2 << 20;
 /// Refuses to publish when `/dev/shm` cannot hold the tables and the
 /// channels: iceoryx2 maps its segments sparse, so a full tmpfs would kill
 /// the coordinator with SIGBUS on first touch (docs/reliability.md).
-fn check_shm_space(len: usize, header: usize, workers: usize) -> Result<(), String> {
+fn check_shm_space(len: usize, header: usize, workers: usize) -> Result<(), PoolError> {
     let need = (len as u64 * 4)
         .saturating_add(header as u64)
         .saturating_add(SHM_FIXED)
@@ -150,12 +153,13 @@ fn check_shm_space(len: usize, header: usize, workers: usize) -> Result<(), Stri
     };
     if need > free {
         let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
-        return Err(format!(
-            "{SHM_DIR} has {:.1} MiB free, this sweep's shared memory needs about {:.1} MiB (tables {:.1} MiB, channels of {workers} workers); free space there (stale iox2_* files of dead sweeps go at the next start) or enlarge it (mount -o remount,size=… {SHM_DIR})",
-            mib(free),
-            mib(need),
-            mib(len as u64 * 4)
-        ));
+        return Err(PoolError::NoShmSpace {
+            dir: SHM_DIR,
+            free_mib: mib(free),
+            need_mib: mib(need),
+            tables_mib: mib(len as u64 * 4),
+            workers,
+        });
     }
     Ok(())
 }
@@ -178,7 +182,7 @@ const SPARE_READERS: usize = 8;
 impl WorkerPool {
     /// Cleans up what dead iceoryx2 processes left, publishes `plan_json`
     /// and `block`, and spawns the workers.
-    pub fn start(opts: PoolOptions, plan_json: &[u8], block: &[f32]) -> Result<Self, String> {
+    pub fn start(opts: PoolOptions, plan_json: &[u8], block: &[f32]) -> Result<Self, PoolError> {
         Self::start_with(opts, plan_json, block.len(), |dst| {
             dst.copy_from_slice(block);
             Ok(())
@@ -192,11 +196,11 @@ impl WorkerPool {
         plan_json: &[u8],
         len: usize,
         fill: impl FnOnce(&mut [f32]) -> Result<(), String>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, PoolError> {
         if opts.workers == 0 {
-            return Err("--workers must be at least 1".into());
+            return Err(PoolError::NoWorkers);
         }
-        cleanup_dead_nodes().map_err(|e| e.to_string())?;
+        cleanup_dead_nodes()?;
         check_shm_space(len, plan_json.len(), opts.workers)?;
         let id = opts.sweep_id.clone().unwrap_or_else(new_sweep_id);
         let base = format!("{}/{id}", opts.service_prefix);
@@ -210,8 +214,11 @@ impl WorkerPool {
             opts.workers + SPARE_READERS,
             |dst| fill(dst).inspect_err(|e| fill_error = Some(e.clone())),
         )
-        .map_err(|e| fill_error.take().unwrap_or_else(|| e.to_string()))?;
-        let node = CoordinatorNode::new().map_err(|e| e.to_string())?;
+        .map_err(|e| match fill_error.take() {
+            Some(f) => PoolError::Fill(f),
+            None => PoolError::Shm(e),
+        })?;
+        let node = CoordinatorNode::new()?;
         let respawns_left = if opts.respawn {
             3 * opts.workers + 2
         } else {
@@ -232,7 +239,7 @@ impl WorkerPool {
         Ok(pool)
     }
 
-    fn spawn(&mut self, index: usize) -> Result<(), String> {
+    fn spawn(&mut self, index: usize) -> Result<(), PoolError> {
         let slot = Slot::spawn(&self.node, &self.base, index, self.next_slot, &self.opts)?;
         self.next_slot += 1;
         self.slots.push(slot);
@@ -251,26 +258,24 @@ impl WorkerPool {
 
     /// Waits until every worker is ready (attached); mostly for tests and
     /// measurements, [`WorkerPool::run`] does not need it.
-    pub fn wait_ready(&mut self, timeout: Duration) -> Result<(), String> {
+    pub fn wait_ready(&mut self, timeout: Duration) -> Result<(), PoolError> {
         let deadline = std::time::Instant::now() + timeout;
         while self.slots.iter().any(|s| !s.ready) {
             if std::time::Instant::now() > deadline {
-                return Err("workers were not ready in time".into());
+                return Err(PoolError::NotReady);
             }
-            self.tables
-                .update_connections()
-                .map_err(|e| e.to_string())?;
+            self.tables.update_connections()?;
             for s in &mut self.slots {
-                while let Some(m) = s.link.try_recv().map_err(|e| e.to_string())? {
+                while let Some(m) = s.link.try_recv()? {
                     if matches!(m, capfarm_shm::FromWorker::Ready { .. }) {
                         s.ready = true;
                     }
                 }
                 if let Some(st) = s.exited() {
-                    return Err(format!(
-                        "worker {} exited before it was ready ({st})",
-                        s.index
-                    ));
+                    return Err(PoolError::ExitedEarly {
+                        index: s.index,
+                        status: st.to_string(),
+                    });
                 }
             }
             std::thread::sleep(Duration::from_micros(200));

@@ -1,6 +1,6 @@
 //! The pool's run loop: hand out, collect, recover, stop.
 
-use super::{PoolEvent, RunSummary, WorkerPool};
+use super::{PoolError, PoolEvent, RunSummary, WorkerPool};
 use crate::run::idle_wait;
 use crate::wire;
 use capfarm_shm::{FromWorker, ToWorker, UnitMsg};
@@ -23,10 +23,8 @@ struct RunState<'a> {
 }
 
 impl RunState<'_> {
-    fn emit(&self, e: PoolEvent) -> Result<(), String> {
-        self.events
-            .send(e)
-            .map_err(|_| "the pool's event receiver is gone".to_string())
+    fn emit(&self, e: PoolEvent) -> Result<(), PoolError> {
+        self.events.send(e).map_err(|_| PoolError::EventsGone)
     }
 }
 
@@ -40,7 +38,7 @@ impl WorkerPool {
         units: Vec<UnitMsg>,
         events: &Sender<PoolEvent>,
         stop: &AtomicBool,
-    ) -> Result<RunSummary, String> {
+    ) -> Result<RunSummary, PoolError> {
         let mut st = RunState {
             queue: units.into(),
             deaths: HashMap::new(),
@@ -62,10 +60,9 @@ impl WorkerPool {
                 return Ok(st.summary);
             }
             if self.slots.is_empty() {
-                return Err(format!(
-                    "every worker died and none may be respawned; the last: {}",
-                    st.last_death
-                ));
+                return Err(PoolError::AllDead {
+                    last: st.last_death,
+                });
             }
             idle = if busy { 0 } else { idle.saturating_add(1) };
             idle_wait(idle);
@@ -73,15 +70,13 @@ impl WorkerPool {
     }
 
     /// Reads every waiting message; true if there was any.
-    fn collect(&mut self, st: &mut RunState<'_>) -> Result<bool, String> {
+    fn collect(&mut self, st: &mut RunState<'_>) -> Result<bool, PoolError> {
         if self.slots.iter().any(|s| !s.ready) {
-            self.tables
-                .update_connections()
-                .map_err(|e| e.to_string())?;
+            self.tables.update_connections()?;
         }
         let mut any = false;
         for s in &mut self.slots {
-            while let Some(msg) = s.link.try_recv().map_err(|e| e.to_string())? {
+            while let Some(msg) = s.link.try_recv()? {
                 any = true;
                 let (unit, outcome) = match msg {
                     FromWorker::Ready { .. } => {
@@ -117,7 +112,7 @@ impl WorkerPool {
     }
 
     /// Tops every ready worker up to `max_in_flight`; true if it sent any.
-    fn hand_out(&mut self, st: &mut RunState<'_>) -> Result<bool, String> {
+    fn hand_out(&mut self, st: &mut RunState<'_>) -> Result<bool, PoolError> {
         let mut any = false;
         let cap = self
             .opts
@@ -135,7 +130,7 @@ impl WorkerPool {
                 if s.in_flight.is_empty() {
                     s.last_progress = Instant::now();
                 }
-                s.link.send(ToWorker::Unit(u)).map_err(|e| e.to_string())?;
+                s.link.send(ToWorker::Unit(u))?;
                 s.in_flight.push(u);
                 any = true;
             }
@@ -145,7 +140,7 @@ impl WorkerPool {
 
     /// Finds dead (or never-ready) workers, re-queues their units, reports
     /// the death and respawns.
-    fn check_deaths(&mut self, st: &mut RunState<'_>) -> Result<(), String> {
+    fn check_deaths(&mut self, st: &mut RunState<'_>) -> Result<(), PoolError> {
         let hang_limit = st.slowest.map(|t| {
             t.saturating_mul(self.opts.hang_factor)
                 .max(self.opts.hang_min)
@@ -214,7 +209,7 @@ impl WorkerPool {
 
     /// Stop: no new units; in-flight units may finish within the grace,
     /// then every worker is shut down and reaped.
-    fn stop(&mut self, mut st: RunState<'_>) -> Result<RunSummary, String> {
+    fn stop(&mut self, mut st: RunState<'_>) -> Result<RunSummary, PoolError> {
         st.summary.stopped = true;
         st.summary.not_run += st.queue.len();
         st.queue.clear();

@@ -1,6 +1,6 @@
 //! One worker process and its channels.
 
-use super::PoolOptions;
+use super::{PoolError, PoolOptions};
 use capfarm_shm::{CoordinatorLink, CoordinatorNode, ToWorker, UnitMsg};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -30,8 +30,8 @@ impl Slot {
         index: usize,
         slot: usize,
         opts: &PoolOptions,
-    ) -> Result<Self, String> {
-        let link = CoordinatorLink::create(node, base, slot).map_err(|e| e.to_string())?;
+    ) -> Result<Self, PoolError> {
+        let link = CoordinatorLink::create(node, base, slot)?;
         let mut cmd = Command::new(&opts.exe);
         cmd.args(&opts.args_before)
             .args(["--service", base, "--index", &slot.to_string()])
@@ -60,9 +60,10 @@ impl Slot {
                 Ok(())
             });
         }
-        let child = cmd
-            .spawn()
-            .map_err(|e| format!("cannot start worker `{}`: {e}", opts.exe.display()))?;
+        let child = cmd.spawn().map_err(|source| PoolError::Spawn {
+            exe: opts.exe.clone(),
+            source,
+        })?;
         Ok(Slot {
             index,
             child,
