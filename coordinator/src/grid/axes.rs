@@ -194,8 +194,9 @@ fn check_key<'a>(key: &str, table: &'a Table) -> Result<Option<&'a Value>, Strin
 
 /// Applies `--sweep key=v1,v2,…` options: each writes `"key" = [v1, v2, …]`
 /// into `[grid]` (values as in `--set`: TOML, a bare word is a string);
-/// checked with the file's axes by [`take`].
-pub fn apply_sweeps(t: &mut Table, sweeps: &[String]) -> Result<()> {
+/// checked with the file's axes by [`take`]. Returns the keys written.
+pub fn apply_sweeps(t: &mut Table, sweeps: &[String]) -> Result<Vec<String>> {
+    let mut keys = Vec::with_capacity(sweeps.len());
     for s in sweeps {
         let Some((key, raw)) = s.split_once('=') else {
             bail!(
@@ -228,8 +229,9 @@ pub fn apply_sweeps(t: &mut Table, sweeps: &[String]) -> Result<()> {
                 *e = *e / replaced * n;
             }
         }
+        keys.push(key.to_string());
     }
-    Ok(())
+    Ok(keys)
 }
 
 /// Every combination of the axes' values, the first axis slowest: `(key,

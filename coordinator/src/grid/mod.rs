@@ -246,15 +246,13 @@ impl Grid {
             .into_iter()
             .map(|k| ("--set", k))
             .collect();
-        for s in sweeps {
-            if let Some((key, _)) = s.split_once('=') {
-                let key = key.trim();
-                if axes::leaf(&table, key).is_none() {
-                    added.push(("--sweep", key.to_string()));
-                }
+        // A swept key goes into `[grid]`, not to its dotted place: the
+        // file's own tables still tell which keys it leaves at default.
+        for key in axes::apply_sweeps(&mut table, sweeps)? {
+            if axes::leaf(&table, &key).is_none() {
+                added.push(("--sweep", key));
             }
         }
-        axes::apply_sweeps(&mut table, sweeps)?;
         Ok((table, added))
     }
 

@@ -107,14 +107,6 @@ pub struct ScavengerEnv {
     steps: u32,
 }
 
-fn prob(name: &str, v: f64) -> Result<(), ParamError> {
-    crate::ranges::check(
-        &format!("task.{name}"),
-        v,
-        crate::ranges::Range::PROBABILITY,
-    )
-}
-
 impl ScavengerEnv {
     /// Builds the task; fails (naming the key) on an action table that does
     /// not list exactly the six actions, an unknown capability, a
@@ -136,7 +128,11 @@ impl ScavengerEnv {
             ("answer_error_prob", params.answer_error_prob),
             ("decoy_prob", params.decoy_prob),
         ] {
-            prob(name, v)?;
+            crate::ranges::check(
+                &format!("task.{name}"),
+                v,
+                crate::ranges::Range::PROBABILITY,
+            )?;
         }
         for (name, v) in [
             ("follow_gap", params.follow_gap),
