@@ -30,7 +30,6 @@ use std::collections::HashMap;
 use std::fs::{self, OpenOptions};
 use std::io;
 use std::os::unix::fs::{FileExt, MetadataExt};
-use std::os::unix::io::AsRawFd;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
@@ -325,14 +324,13 @@ fn take_lock(lock_path: &Path, path: &Path, creating: bool) -> Result<fs::File, 
         // closes them.
         let mut tries = 0;
         loop {
-            // SAFETY: flock on a descriptor we own.
-            let rc = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-            if rc == 0 {
-                break;
-            }
-            let e = io::Error::last_os_error();
-            if e.kind() != io::ErrorKind::WouldBlock {
-                return Err(StoreError::io("lock", lock_path)(e));
+            // std's `try_lock` is flock(2) with LOCK_EX | LOCK_NB on Linux.
+            match f.try_lock() {
+                Ok(()) => break,
+                Err(fs::TryLockError::WouldBlock) => {}
+                Err(fs::TryLockError::Error(e)) => {
+                    return Err(StoreError::io("lock", lock_path)(e))
+                }
             }
             tries += 1;
             if tries > 25 {
