@@ -3,36 +3,47 @@
 //! the same thing as a subcommand).
 
 use capfarm_worker::{worker_main_with, WorkerOptions};
+use clap::Parser;
 use std::process::ExitCode;
 
-fn parse(args: &[String]) -> Result<(String, usize, WorkerOptions), String> {
-    let usage = "usage: capfarm-worker --service NAME --index I [--prefault]";
-    let (mut service, mut index, mut opts) = (None, None, WorkerOptions::default());
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        match a.as_str() {
-            "--service" => service = it.next().cloned(),
-            "--index" => {
-                let v = it.next().ok_or(usage)?;
-                index = Some(
-                    v.parse::<usize>()
-                        .map_err(|_| format!("--index: `{v}` is not a number; {usage}"))?,
-                );
-            }
-            "--prefault" => opts.prefault = true,
-            other => return Err(format!("unknown argument `{other}`; {usage}")),
-        }
-    }
-    match (service, index) {
-        (Some(s), Some(i)) => Ok((s, i, opts)),
-        _ => Err(usage.into()),
-    }
+/// One worker process of a local sweep (spawned by the coordinator).
+#[derive(Parser)]
+#[command(name = "capfarm-worker", version)]
+struct Args {
+    /// The sweep's service base name (set by the coordinator).
+    #[arg(long)]
+    service: String,
+    /// This worker's slot.
+    #[arg(long)]
+    index: usize,
+    /// Touch every page of the shared tables before the first unit.
+    #[arg(long)]
+    prefault: bool,
 }
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let result = parse(&args).and_then(|(s, i, o)| worker_main_with(&s, i, &o));
-    match result {
+    let args = match Args::try_parse() {
+        Ok(a) => a,
+        // --help and --version print as clap prints them; a usage error
+        // is one line and exit 2.
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            // clap's message up to its usage hint, on one line.
+            let text = e.to_string();
+            let what = text.split("\n\n").next().unwrap_or_default();
+            let line: Vec<&str> = what.lines().map(str::trim).collect();
+            let line = line.join(" ");
+            eprintln!("capfarm-worker: {}", line.trim_start_matches("error: "));
+            return ExitCode::from(2);
+        }
+    };
+    let opts = WorkerOptions {
+        prefault: args.prefault,
+    };
+    match worker_main_with(&args.service, args.index, &opts) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("capfarm-worker: {e}");

@@ -187,14 +187,22 @@ fn the_stop_flag_stops_cleanly() {
 
 #[test]
 fn bad_arguments_give_one_line() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_capfarm-worker"))
-        .args(["--index", "x"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8(out.stderr).unwrap();
-    assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(err.contains("--index"), "{err}");
+    // A bad value, a missing argument, an unknown one: one line naming
+    // it, exit 2 (bad input, as `capfarm`).
+    for (args, names) in [
+        (&["--service", "s", "--index", "x"][..], "--index"),
+        (&["--service", "s"][..], "--index"),
+        (&["--index", "0", "--bogus"][..], "--bogus"),
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_capfarm-worker"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(names), "{args:?}: {err}");
+    }
 }
 
 #[test]
