@@ -81,16 +81,16 @@ impl ChunkLayout {
         returns: &[f32],
         steps: &[u32],
         beliefs: &[f32],
-    ) -> Result<EncodedSeries, String> {
+    ) -> Result<EncodedSeries, SeriesMismatch> {
         let n = returns.len();
         if n > self.episodes || steps.len() != n || beliefs.len() != n * self.n_caps {
-            return Err(format!(
-                "{n} returns, {} steps, {} beliefs do not fit {} episodes × {} capabilities",
-                steps.len(),
-                beliefs.len(),
-                self.episodes,
-                self.n_caps
-            ));
+            return Err(SeriesMismatch {
+                returns: n,
+                steps: steps.len(),
+                beliefs: beliefs.len(),
+                episodes: self.episodes,
+                n_caps: self.n_caps,
+            });
         }
         let bits: Vec<u32> = returns.iter().map(|v| v.to_bits()).collect();
         let belief_bits: Vec<u32> = beliefs.iter().map(|v| v.to_bits()).collect();
@@ -112,6 +112,22 @@ impl ChunkLayout {
             beliefs: cut(&belief_bits, nb, self.belief_chunks(), nan),
         })
     }
+}
+
+/// A unit's series that do not fit the layout ([`ChunkLayout::encode`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{returns} returns, {steps} steps, {beliefs} beliefs do not fit {episodes} episodes × {n_caps} capabilities")]
+pub struct SeriesMismatch {
+    /// Returns given.
+    pub returns: usize,
+    /// Steps given.
+    pub steps: usize,
+    /// Beliefs given.
+    pub beliefs: usize,
+    /// Episodes of the layout.
+    pub episodes: usize,
+    /// Capabilities of the layout.
+    pub n_caps: usize,
 }
 
 /// One chunk of 4-byte values: `values` padded with `fill` to `len`,

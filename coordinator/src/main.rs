@@ -144,7 +144,7 @@ fn main() -> ExitCode {
             (Some(dir), _, _, _) => commands::slurm_task::run(dir, a.task_offset),
             (_, Some(url), _, _) => commands::queue_worker::run(url, a.workers),
             (_, _, Some(service), Some(index)) => {
-                farm::worker(service, index, a.prefault).map_err(anyhow::Error::msg)
+                farm::worker(service, index, a.prefault).map_err(|e| anyhow::anyhow!("{e}"))
             }
             _ => Err(anyhow::anyhow!(
                 "capfarm worker: give --service and --index, --slurm-task or --queue"

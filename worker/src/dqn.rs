@@ -3,6 +3,7 @@
 //! borrowed read-only from the shared block; it learns in private memory.
 
 use crate::plan::DqnPlan;
+use crate::UnitError;
 use capfarm_dqn::{DqnParams, DqnTrialSpec};
 use capfarm_method::{TablesView, TrialOutput, TrialSpec};
 use capfarm_tasks::task_def::WithEnv;
@@ -25,19 +26,19 @@ impl<'a, 'b> DqnUnit<'a, 'b> {
         tables: &'a TablesView<'b>,
         weights: &'a [f32],
         spec: &TrialSpec,
-    ) -> Result<Self, String> {
-        let learner: DqnParams = serde_json::from_value(plan.learner.clone())
-            .map_err(|e| format!("the plan's DQN learner does not decode: {e}"))?;
+    ) -> Result<Self, UnitError> {
+        let learner: DqnParams =
+            serde_json::from_value(plan.learner.clone()).map_err(UnitError::DqnLearner)?;
         let k = tables.dims.n_combinations();
         let index = spec.init_policy.table_index(k);
         let n = plan.n_params;
         if weights.len() != (k + 1) * n {
-            return Err(format!(
-                "the shared block holds {} weights, {} networks of {n} need {}",
-                weights.len(),
-                k + 1,
-                (k + 1) * n
-            ));
+            return Err(UnitError::DqnWeights {
+                have: weights.len(),
+                networks: k + 1,
+                n_params: n,
+                need: (k + 1) * n,
+            });
         }
         Ok(DqnUnit {
             tables,

@@ -18,6 +18,7 @@
 
 #[cfg(feature = "dqn")]
 mod dqn;
+mod error;
 mod plan;
 pub mod pool;
 mod run;
@@ -26,6 +27,7 @@ pub mod wire;
 
 pub use capfarm_planner::CacheStats;
 pub use capfarm_shm::UnitMsg;
+pub use error::{StatsError, UnitError, WorkerError};
 pub use plan::{
     run_unit, DqnPlan, PlanCacheChoice, SweepPlan, UnitRunner, WorkerHeader,
     DEFAULT_LOCAL_CAPACITY, NO_DQN, PASSWORD_ENV,

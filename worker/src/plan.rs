@@ -1,6 +1,7 @@
 //! The sweep plan shared with every worker, the plan-cache choice, and the
 //! [`UnitRunner`] a process runs its units with.
 
+use crate::UnitError;
 use capfarm_method::tables::TableDims;
 use capfarm_method::{run_trial, TablesView, TrialOutput, TrialSpec};
 use capfarm_plan_redis::CacheError;
@@ -71,21 +72,20 @@ impl SweepPlan {
 
     /// Splits a shared block into the tables and the pre-trained weights
     /// (empty unless DQN); fails if its length does not match the plan.
-    pub fn split_block<'b>(&self, block: &'b [f32]) -> Result<(TablesView<'b>, &'b [f32]), String> {
+    pub fn split_block<'b>(
+        &self,
+        block: &'b [f32],
+    ) -> Result<(TablesView<'b>, &'b [f32]), UnitError> {
         if block.len() != self.block_len() {
-            return Err(format!(
-                "the shared block holds {} values, the plan needs {} ({} of tables, {} of weights)",
-                block.len(),
-                self.block_len(),
-                self.dims.block_len(),
-                self.weights_len()
-            ));
+            return Err(UnitError::BlockLength {
+                have: block.len(),
+                need: self.block_len(),
+                tables: self.dims.block_len(),
+                weights: self.weights_len(),
+            });
         }
         let (tables, weights) = block.split_at(self.dims.block_len());
-        Ok((
-            TablesView::new(self.dims, tables).map_err(|e| e.to_string())?,
-            weights,
-        ))
+        Ok((TablesView::new(self.dims, tables)?, weights))
     }
 }
 
@@ -209,14 +209,16 @@ pub struct UnitRunner<'p> {
 impl<'p> UnitRunner<'p> {
     /// A runner on `cache` (used only by tasks that plan). Checks that the
     /// plan's task matches its table dimensions.
-    pub fn new(plan: &'p SweepPlan, cache: Arc<PlanCache>) -> Result<Self, String> {
-        let proto = plan.task.prototype(&cache).map_err(|e| e.to_string())?;
+    pub fn new(plan: &'p SweepPlan, cache: Arc<PlanCache>) -> Result<Self, UnitError> {
+        let proto = plan.task.prototype(&cache)?;
         let shape = proto.shape();
         if shape.n_states != plan.dims.n_states || shape.n_actions != plan.dims.n_actions {
-            return Err(format!(
-                "the shared tables were made for {} states × {} actions, the plan's task has {} × {}",
-                plan.dims.n_states, plan.dims.n_actions, shape.n_states, shape.n_actions
-            ));
+            return Err(UnitError::Shape {
+                tables_states: plan.dims.n_states,
+                tables_actions: plan.dims.n_actions,
+                task_states: shape.n_states,
+                task_actions: shape.n_actions,
+            });
         }
         Ok(UnitRunner { plan, cache, proto })
     }
@@ -227,9 +229,9 @@ impl<'p> UnitRunner<'p> {
         tables: &TablesView<'_>,
         config: usize,
         seed: u64,
-    ) -> Result<TrialOutput, String> {
+    ) -> Result<TrialOutput, UnitError> {
         if self.plan.dqn.is_some() {
-            return Err("a DQN unit needs the pre-trained weights: run it with run_block".into());
+            return Err(UnitError::NeedsWeights);
         }
         let spec = self.spec(config)?;
         Ok(self.proto.with_env(Trial { tables, spec, seed }))
@@ -243,7 +245,7 @@ impl<'p> UnitRunner<'p> {
         block: &[f32],
         config: usize,
         seed: u64,
-    ) -> Result<TrialOutput, String> {
+    ) -> Result<TrialOutput, UnitError> {
         let (tables, weights) = self.plan.split_block(block)?;
         match &self.plan.dqn {
             None => self.run(&tables, config, seed),
@@ -259,7 +261,7 @@ impl<'p> UnitRunner<'p> {
         weights: &[f32],
         config: usize,
         seed: u64,
-    ) -> Result<TrialOutput, String> {
+    ) -> Result<TrialOutput, UnitError> {
         let spec = self.spec(config)?;
         let unit = crate::dqn::DqnUnit::new(dqn, tables, weights, spec)?;
         Ok(self.proto.with_env(unit.with_seed(seed)))
@@ -273,16 +275,14 @@ impl<'p> UnitRunner<'p> {
         _: &[f32],
         _: usize,
         _: u64,
-    ) -> Result<TrialOutput, String> {
-        Err(NO_DQN.into())
+    ) -> Result<TrialOutput, UnitError> {
+        Err(UnitError::NoDqn)
     }
 
-    fn spec(&self, config: usize) -> Result<&TrialSpec, String> {
-        self.plan.specs.get(config).ok_or_else(|| {
-            format!(
-                "configuration {config} is not in the plan (0..{})",
-                self.plan.specs.len()
-            )
+    fn spec(&self, config: usize) -> Result<&TrialSpec, UnitError> {
+        self.plan.specs.get(config).ok_or(UnitError::UnknownConfig {
+            config,
+            n: self.plan.specs.len(),
         })
     }
 
@@ -314,7 +314,7 @@ pub fn run_unit(
     tables: &TablesView<'_>,
     config: usize,
     seed: u64,
-) -> Result<TrialOutput, String> {
+) -> Result<TrialOutput, UnitError> {
     UnitRunner::new(
         plan,
         Arc::new(PlanCache::in_process(DEFAULT_LOCAL_CAPACITY)),

@@ -1,7 +1,7 @@
 //! The worker process loop.
 
 use crate::plan::{PlanCacheChoice, UnitRunner, WorkerHeader};
-use crate::{stats, wire};
+use crate::{stats, wire, UnitError, WorkerError};
 use capfarm_shm::{FromWorker, TableSubscriber, ToWorker, WorkerLink};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
@@ -25,20 +25,24 @@ pub struct WorkerOptions {
 /// Runs worker slot `index` of the sweep whose services live under
 /// `service`: attaches the shared tables, then runs units until the
 /// coordinator says shutdown or is gone. Errors are one line.
-pub fn worker_main(service: &str, index: usize) -> Result<(), String> {
+pub fn worker_main(service: &str, index: usize) -> Result<(), WorkerError> {
     worker_main_with(service, index, &WorkerOptions::default())
 }
 
 /// [`worker_main`] with options.
-pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Result<(), String> {
+pub fn worker_main_with(
+    service: &str,
+    index: usize,
+    opts: &WorkerOptions,
+) -> Result<(), WorkerError> {
     crate::init_warnings();
-    let tables = TableSubscriber::attach(service, ATTACH_TIMEOUT).map_err(|e| e.to_string())?;
+    let unit_error = |source| WorkerError::Unit { index, source };
+    let tables = TableSubscriber::attach(service, ATTACH_TIMEOUT)?;
     let header: WorkerHeader = serde_json::from_slice(tables.header())
-        .map_err(|e| format!("worker {index}: the shared plan does not decode: {e}"))?;
+        .map_err(|source| WorkerError::Plan { index, source })?;
     let plan = &header.plan;
     // Checks the block's length against the plan (tables, DQN weights).
-    plan.split_block(tables.block())
-        .map_err(|e| format!("worker {index}: {e}"))?;
+    plan.split_block(tables.block()).map_err(unit_error)?;
     let cache = if plan.task.uses_plan_cache() {
         connect_cache(
             &header.plan_cache.with_password_from_env(),
@@ -46,12 +50,9 @@ pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Re
             index,
         )
     } else {
-        PlanCacheChoice::Off
-            .connect(plan.task.name())
-            .map_err(|e| e.to_string())?
+        PlanCacheChoice::Off.connect(plan.task.name())?
     };
-    let runner =
-        UnitRunner::new(plan, Arc::new(cache)).map_err(|e| format!("worker {index}: {e}"))?;
+    let runner = UnitRunner::new(plan, Arc::new(cache)).map_err(unit_error)?;
     // Building the environment parsed the task (the map's TOML): give that
     // transient memory back, so a worker's private memory stays small.
     crate::release_freed_memory();
@@ -64,47 +65,46 @@ pub fn worker_main_with(service: &str, index: usize, opts: &WorkerOptions) -> Re
         prefault(tables.block());
     }
     let coordinator = Liveness::new(tables.publisher_pid());
-    let mut link = WorkerLink::open(service, index, ATTACH_TIMEOUT).map_err(|e| e.to_string())?;
+    let mut link = WorkerLink::open(service, index, ATTACH_TIMEOUT)?;
     link.send(&FromWorker::Ready {
         pid: std::process::id(),
-    })
-    .map_err(|e| e.to_string())?;
+    })?;
 
     let mut idle = 0u32;
     let mut last_check = Instant::now();
     loop {
-        match link.try_recv().map_err(|e| e.to_string())? {
+        match link.try_recv()? {
             Some(ToWorker::Unit(u)) => {
                 idle = 0;
                 let result = catch_unwind(AssertUnwindSafe(|| {
                     runner.run_block(tables.block(), u.config as usize, u.seed)
                 }))
-                .unwrap_or_else(|p| Err(panic_message(&p)));
+                .unwrap_or_else(|p| Err(UnitError::Panicked(panic_message(&p))));
                 if let Some(f) = &stats_file {
                     // Before the result is sent: once the coordinator has
                     // every result, every worker's file is up to date.
                     stats::write(f, &runner.cache_stats())
-                        .map_err(|e| format!("worker {index}: {e}"))?;
+                        .map_err(|source| WorkerError::Stats { index, source })?;
                 }
                 // Compressing the series here, in parallel with the other
                 // workers, spares the coordinator's single writer.
                 let result = result.and_then(|out| match &header.chunks {
                     None => Ok((out, None)),
-                    Some(l) => l
+                    Some(l) => Ok(l
                         .encode(&out.returns, &out.steps, &out.beliefs)
-                        .map(|series| (out, Some(series))),
+                        .map(|series| (out, Some(series)))?),
                 });
                 let msg = match result {
                     Ok((out, series)) => FromWorker::Done {
                         unit: u.unit,
                         payload: wire::encode_result(&out, series.as_ref()),
                     },
-                    Err(message) => FromWorker::Failed {
+                    Err(e) => FromWorker::Failed {
                         unit: u.unit,
-                        message,
+                        message: e.to_string(),
                     },
                 };
-                link.send(&msg).map_err(|e| e.to_string())?;
+                link.send(&msg)?;
             }
             Some(ToWorker::Shutdown) => return Ok(()),
             None => {

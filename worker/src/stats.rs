@@ -6,6 +6,7 @@
 //! leaves the figures of its last finished unit. The directory is private
 //! to one sweep run ([`StatsDir`]) and removed with it.
 
+use crate::StatsError;
 use capfarm_planner::CacheStats;
 use std::path::{Path, PathBuf};
 
@@ -16,42 +17,30 @@ pub fn worker_file(dir: &Path, pid: u32) -> PathBuf {
 
 /// Replaces `path` with `stats` (write a sibling, rename over), so a
 /// reader sees the old or the new figures, never a torn file.
-pub fn write(path: &Path, stats: &CacheStats) -> Result<(), String> {
+pub fn write(path: &Path, stats: &CacheStats) -> Result<(), StatsError> {
     let tmp = path.with_extension("json.tmp");
-    let json = serde_json::to_vec(stats).map_err(|e| format!("plan-cache statistics: {e}"))?;
+    let json = serde_json::to_vec(stats).expect("plan-cache statistics serialise");
     std::fs::write(&tmp, json)
         .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| {
-            format!(
-                "cannot write plan-cache statistics `{}`: {e}",
-                path.display()
-            )
-        })
+        .map_err(StatsError::io("cannot write plan-cache statistics", path))
 }
 
 /// The sum of every worker's statistics in `dir` (an absent directory
 /// sums to zero).
-pub fn collect(dir: &Path) -> Result<CacheStats, String> {
+pub fn collect(dir: &Path) -> Result<CacheStats, StatsError> {
     let mut total = CacheStats::default();
+    let what = "cannot read plan-cache statistics in";
     let entries = match std::fs::read_dir(dir) {
         Ok(e) => e,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(total),
-        Err(e) => {
-            return Err(format!(
-                "cannot read plan-cache statistics in `{}`: {e}",
-                dir.display()
-            ))
-        }
+        Err(e) => return Err(StatsError::io(what, dir)(e)),
     };
     for entry in entries {
-        let path = entry
-            .map_err(|e| format!("`{}`: {e}", dir.display()))?
-            .path();
+        let path = entry.map_err(StatsError::io(what, dir))?.path();
         if path.extension().is_some_and(|x| x == "json") {
-            let text = std::fs::read(&path)
-                .map_err(|e| format!("cannot read `{}`: {e}", path.display()))?;
+            let text = std::fs::read(&path).map_err(StatsError::io("cannot read", &path))?;
             let s: CacheStats = serde_json::from_slice(&text)
-                .map_err(|e| format!("`{}` does not decode: {e}", path.display()))?;
+                .map_err(|source| StatsError::Decode { path, source })?;
             total.merge(&s);
         }
     }
@@ -67,7 +56,7 @@ pub struct StatsDir {
 
 impl StatsDir {
     /// Creates `capfarm-plan-stats-<pid>-<n>` in the temporary directory.
-    pub fn create() -> Result<StatsDir, String> {
+    pub fn create() -> Result<StatsDir, StatsError> {
         let base = std::env::temp_dir();
         remove_dead(&base);
         for n in 0..1000u32 {
@@ -75,13 +64,10 @@ impl StatsDir {
             match std::fs::create_dir(&path) {
                 Ok(()) => return Ok(StatsDir { path }),
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-                Err(e) => return Err(format!("cannot create `{}`: {e}", path.display())),
+                Err(e) => return Err(StatsError::io("cannot create", &path)(e)),
             }
         }
-        Err(format!(
-            "cannot create a plan-statistics directory in `{}`",
-            base.display()
-        ))
+        Err(StatsError::NoDirectory { base })
     }
 
     /// Its path.

@@ -663,7 +663,7 @@ impl Bench {
         for c in &g.configs {
             for t in 0..g.trials {
                 capfarm_worker::run_unit(&plan, &view, c.id, g.unit_seed(c, t))
-                    .map_err(|e| anyhow!(e))?;
+                    .map_err(|e| anyhow!("{e}"))?;
             }
         }
         Ok(started.elapsed().as_secs_f64())

@@ -339,7 +339,8 @@ fn deploy_secs_per_unit(grid: &Grid) -> Result<Option<f64>> {
             dqn: None,
         };
         let t = Instant::now();
-        capfarm_worker::run_unit(&plan, &view, id, grid.unit_seed(c, 0)).map_err(|e| anyhow!(e))?;
+        capfarm_worker::run_unit(&plan, &view, id, grid.unit_seed(c, 0))
+            .map_err(|e| anyhow!("{e}"))?;
         per_unit += t.elapsed().as_secs_f64() * episodes as f64 / short.max(1) as f64;
     }
     Ok(Some(per_unit / picks.len().max(1) as f64))

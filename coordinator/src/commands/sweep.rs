@@ -279,7 +279,7 @@ fn execute(
         return Ok(());
     }
 
-    let stats_dir = stats::StatsDir::create().map_err(|e| anyhow!(e))?;
+    let stats_dir = stats::StatsDir::create().map_err(|e| anyhow!("{e}"))?;
     // The password never enters shared memory (docs/reliability.md).
     let (workers_cache, password) = o.plan_cache.without_password();
     let specs: Vec<_> = grid.configs.iter().map(|c| grid.spec(c)).collect();
@@ -417,7 +417,7 @@ fn execute(
     let mut cache_stats = earlier;
     if plans && ran.is_ok() {
         cache_stats.merge(&plan_cache.stats());
-        cache_stats.merge(&stats::collect(stats_dir.path()).map_err(|e| anyhow!(e))?);
+        cache_stats.merge(&stats::collect(stats_dir.path()).map_err(|e| anyhow!("{e}"))?);
         let mut attrs: Vec<(&'static str, AttrValue)> =
             vec![("plan_cache", AttrValue::Str(o.plan_cache.describe()))];
         attrs.extend(

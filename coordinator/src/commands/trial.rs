@@ -62,10 +62,10 @@ pub fn run(a: &TrialArgs) -> Result<()> {
         dqn: prepared.dqn,
     };
     let seed = g.unit_seed(&c, a.trial);
-    let runner = UnitRunner::new(&plan, Arc::clone(&cache)).map_err(|e| anyhow!(e))?;
+    let runner = UnitRunner::new(&plan, Arc::clone(&cache)).map_err(|e| anyhow!("{e}"))?;
     let out = runner
         .run_block(&prepared.block, c.id, seed)
-        .map_err(|e| anyhow!(e))?;
+        .map_err(|e| anyhow!("{e}"))?;
     let cache_line = plans.then(|| super::sweep::describe_stats(&choice, &cache.stats()));
     let n = g.capabilities.len();
     let finals = out.final_beliefs(n);

@@ -39,6 +39,10 @@ pub fn start_filled(
 
 /// The `capfarm worker` subcommand: `--service NAME --index I`, with
 /// `prefault` for `--prefault`.
-pub fn worker(service: &str, index: usize, prefault: bool) -> Result<(), String> {
+pub fn worker(
+    service: &str,
+    index: usize,
+    prefault: bool,
+) -> Result<(), capfarm_worker::WorkerError> {
     capfarm_worker::worker_main_with(service, index, &capfarm_worker::WorkerOptions { prefault })
 }
