@@ -111,9 +111,14 @@ fn results_file(path: &std::path::Path) -> anyhow::Result<()> {
         .map_err(|e| exit::BadInput::wrap(anyhow::anyhow!("{e}")))
 }
 
-/// A results command's one-line error.
-fn run_results(r: Result<(), String>) -> anyhow::Result<()> {
-    r.map_err(anyhow::Error::msg)
+/// A results command's one-line error: an option that does not fit the
+/// file (`--by`, `--metric`, `--interval`, two files that cannot be
+/// compared) is bad input (exit 2), the rest a failed run (exit 1).
+fn run_results(r: Result<(), capfarm_results::ReportError>) -> anyhow::Result<()> {
+    r.map_err(|e| match e {
+        capfarm_results::ReportError::Invalid(_) => exit::BadInput::wrap(anyhow::anyhow!("{e}")),
+        e => anyhow::anyhow!("{e}"),
+    })
 }
 
 /// The man page: clap's, with the exit codes as a section of their own.
@@ -162,7 +167,7 @@ fn main() -> ExitCode {
                 .and_then(|t| Ok(out::text(&t)?))
         }),
         Command::Ls(a) => capfarm_results::info::ls(&a.dir)
-            .map_err(anyhow::Error::msg)
+            .map_err(|e| anyhow::anyhow!("{e}"))
             .and_then(|t| Ok(out::text(&t)?)),
         Command::Completions { shell } => {
             let mut script = Vec::new();

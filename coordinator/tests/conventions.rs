@@ -159,9 +159,20 @@ fn exit_codes_are_the_documented_ones() {
         assert_eq!(c, Some(2), "`capfarm {}`: {err}", args.join(" "));
         assert!(!err.contains("panicked"), "{err}");
     }
+    // 2 too: an option that does not fit the results file.
+    let (file, dir) = results();
+    let f = file.to_str().unwrap();
+    for args in [
+        vec!["report", f, "--by", "no_such_factor"],
+        vec!["report", f, "--metric", "no_such_metric"],
+        vec!["report", f, "--interval", "999"],
+    ] {
+        let (c, err) = code(capfarm().args(&args));
+        assert_eq!(c, Some(2), "`capfarm {}`: {err}", args.join(" "));
+        assert_eq!(err.lines().count(), 1, "{err}");
+    }
     // 1: the input was fine, the run failed (here: the figures cannot be
     // written under a regular file).
-    let (file, dir) = results();
     let blocker = dir.join("not-a-directory");
     std::fs::write(&blocker, b"x").unwrap();
     let (c, err) = code(

@@ -4,6 +4,7 @@
 
 use crate::plot::{self, ImageFormat};
 use crate::report::{self, compare, format::Format, Options};
+use crate::ReportError;
 use clap::Args;
 use std::path::{Path, PathBuf};
 
@@ -64,7 +65,7 @@ pub enum ReportFormat {
 
 impl ReportArgs {
     /// Run the command.
-    pub fn run(&self) -> Result<(), String> {
+    pub fn run(&self) -> Result<(), ReportError> {
         let sweep = report::load(&self.file)?;
         let by = self
             .by
@@ -117,18 +118,17 @@ impl ReportArgs {
 
 /// Where `--format html --out OUT` writes: `OUT` itself when it ends in
 /// `.html` or `.htm`, else `OUT/<stem of FILE>.html` (`OUT` created).
-fn html_path(out: &Path, file: &Path) -> Result<PathBuf, String> {
+fn html_path(out: &Path, file: &Path) -> Result<PathBuf, ReportError> {
     if out
         .extension()
         .is_some_and(|x| x.eq_ignore_ascii_case("html") || x.eq_ignore_ascii_case("htm"))
     {
         if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+            std::fs::create_dir_all(dir).map_err(ReportError::io("create", dir))?;
         }
         return Ok(out.to_path_buf());
     }
-    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(ReportError::io("create", out))?;
     let stem = file
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -156,7 +156,7 @@ pub struct PlotArgs {
 
 impl PlotArgs {
     /// Run the command; prints the files written, one a line.
-    pub fn run(&self) -> Result<(), String> {
+    pub fn run(&self) -> Result<(), ReportError> {
         let sweep = report::load(&self.file)?;
         let files = plot::plot_all(&sweep, &self.out, &self.format, self.zoom)?;
         let list: String = files.iter().map(|f| format!("{}\n", f.display())).collect();
@@ -182,7 +182,7 @@ pub struct CompareArgs {
 
 impl CompareArgs {
     /// Run the command.
-    pub fn run(&self) -> Result<(), String> {
+    pub fn run(&self) -> Result<(), ReportError> {
         let a = report::load(&self.a)?;
         let b = report::load(&self.b)?;
         let rows = compare::compare(&a, &b)?;
@@ -202,7 +202,7 @@ impl CompareArgs {
 
 /// `--metric a,b`: names of the file's metrics; an unknown one is a
 /// one-line error listing them.
-fn parse_metrics(list: &str, sweep: &report::Sweep) -> Result<Vec<String>, String> {
+fn parse_metrics(list: &str, sweep: &report::Sweep) -> Result<Vec<String>, ReportError> {
     let known = sweep.metric_names();
     let out: Vec<String> = list
         .split(',')
@@ -212,24 +212,24 @@ fn parse_metrics(list: &str, sweep: &report::Sweep) -> Result<Vec<String>, Strin
         .collect();
     for m in &out {
         if !known.contains(m) {
-            return Err(format!(
+            return Err(ReportError::Invalid(format!(
                 "unknown --metric `{m}`; this file's metrics: {}",
                 known.join(", ")
-            ));
+            )));
         }
     }
     if out.is_empty() {
-        return Err(format!(
+        return Err(ReportError::Invalid(format!(
             "--metric needs a name; this file's metrics: {}",
             known.join(", ")
-        ));
+        )));
     }
     Ok(out)
 }
 
 /// `--interval 0,9,final`: integers below the file's interval count, or
 /// `final`.
-fn parse_intervals(list: &str, k: usize) -> Result<Vec<report::Interval>, String> {
+fn parse_intervals(list: &str, k: usize) -> Result<Vec<report::Interval>, ReportError> {
     let mut out = Vec::new();
     for x in list.split(',').map(str::trim).filter(|x| !x.is_empty()) {
         if x == "final" {
@@ -239,33 +239,32 @@ fn parse_intervals(list: &str, k: usize) -> Result<Vec<report::Interval>, String
         match x.parse::<usize>() {
             Ok(i) if i < k => out.push(report::Interval::At(i)),
             _ => {
-                return Err(format!(
+                return Err(ReportError::Invalid(format!(
                     "--interval `{x}`: this file has intervals 0 to {} (or `final`)",
                     k - 1
-                ))
+                )))
             }
         }
     }
     if out.is_empty() {
-        return Err(format!("--interval needs 0 to {} or `final`", k - 1));
+        return Err(ReportError::Invalid(format!(
+            "--interval needs 0 to {} or `final`",
+            k - 1
+        )));
     }
     Ok(out)
 }
 
 /// Write `text` to `out` (or standard output), one-line errors. A closed
 /// standard output (`capfarm report … | head`) is not an error.
-fn emit(text: &str, out: Option<&Path>) -> Result<(), String> {
+fn emit(text: &str, out: Option<&Path>) -> Result<(), ReportError> {
     match out {
-        Some(p) => {
-            std::fs::write(p, text).map_err(|e| format!("cannot write {}: {e}", p.display()))
-        }
+        Some(p) => std::fs::write(p, text).map_err(ReportError::io("write", p)),
         None => {
             use std::io::Write;
             let mut so = std::io::stdout().lock();
             match so.write_all(text.as_bytes()).and_then(|_| so.flush()) {
-                Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
-                    Err(format!("cannot write to standard output: {e}"))
-                }
+                Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(ReportError::Stdout(e)),
                 _ => Ok(()),
             }
         }

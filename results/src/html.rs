@@ -10,6 +10,7 @@
 
 use crate::plot::{self, panel};
 use crate::report::{format, Report, Sweep};
+use crate::ReportError;
 use std::fmt::Write;
 
 /// Escapes text for HTML element content and attribute values.
@@ -48,14 +49,14 @@ const SCRIPT: &str = "(function(){var f=document.querySelectorAll('figure.figure
 
 /// The page of `sweep` with the report `r` (its rows decide the summary
 /// table); every figure is drawn.
-pub fn page(r: &Report, sweep: &Sweep) -> Result<String, String> {
+pub fn page(r: &Report, sweep: &Sweep) -> Result<String, ReportError> {
     let figures = plot::figures(sweep, false)?;
     let svgs = {
         use rayon::prelude::*;
         figures
             .par_iter()
             .map(panel::render_svg)
-            .collect::<Result<Vec<String>, String>>()?
+            .collect::<Result<Vec<String>, ReportError>>()?
     };
     let mut o = String::new();
     let title = format!("capfarm report: {}", r.grid);

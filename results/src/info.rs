@@ -2,6 +2,7 @@
 //! them (`capfarm ls DIR`), read through the store ([`ResultsFile`]).
 
 use crate::store::{AttrValue, ResultsFile, StoreError};
+use crate::ReportError;
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
@@ -137,8 +138,8 @@ pub fn info(path: &Path) -> Result<String, StoreError> {
 /// `capfarm ls DIR`: one line per results file in `dir` (sorted by name):
 /// grid, units done of total, size. Files that are not capfarm results
 /// files are listed as such.
-pub fn ls(dir: &Path) -> Result<String, String> {
-    let rd = std::fs::read_dir(dir).map_err(|e| format!("cannot list {}: {e}", dir.display()))?;
+pub fn ls(dir: &Path) -> Result<String, ReportError> {
+    let rd = std::fs::read_dir(dir).map_err(ReportError::io("list", dir))?;
     let mut paths: Vec<PathBuf> = rd
         .flatten()
         .map(|e| e.path())

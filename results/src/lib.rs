@@ -12,6 +12,9 @@
 
 pub mod store;
 
+mod error;
+pub use error::ReportError;
+
 pub mod cli;
 pub mod html;
 pub mod info;

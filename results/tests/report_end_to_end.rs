@@ -10,6 +10,7 @@ use capfarm_results::report::format::Format;
 use capfarm_results::report::synth::{self, SynthSpec};
 use capfarm_results::report::{load, load::load_with, FACTORS};
 use capfarm_results::store::{ConfigMeta, ResultsFile, ResultsStore, SweepHeader, UnitRecord};
+use capfarm_results::ReportError;
 use serde_json::Value;
 use statrs::distribution::{ContinuousCDF, StudentsT};
 use std::path::{Path, PathBuf};
@@ -588,13 +589,13 @@ fn compare_matches_configs_by_attributes_and_gives_welch_differences() {
     );
 }
 
-fn one_line_err(r: Result<(), String>) -> String {
-    let e = r.unwrap_err();
+fn one_line_err(r: Result<(), ReportError>) -> String {
+    let e = r.unwrap_err().to_string();
     assert!(!e.contains('\n') && !e.is_empty(), "{e:?}");
     e
 }
 
-fn report(file: &Path, by: Option<&str>, out: Option<PathBuf>) -> Result<(), String> {
+fn report(file: &Path, by: Option<&str>, out: Option<PathBuf>) -> Result<(), ReportError> {
     ReportArgs {
         file: file.into(),
         format: ReportFormat::Md,
@@ -615,6 +616,20 @@ fn bad_input_is_one_clear_line() {
     let text = dir.path().join("notes.h5");
     std::fs::write(&text, "hello").unwrap();
     assert!(one_line_err(report(&text, None, None)).contains("not an HDF5 file"));
+    // Each failure is its own kind: the binary tells bad options (exit 2)
+    // from unreadable files (exit 1) by it.
+    assert!(matches!(
+        report(&text, None, None),
+        Err(ReportError::NotHdf5 { .. })
+    ));
+    assert!(matches!(
+        report(&dir.path().join("missing.h5"), None, None),
+        Err(ReportError::NoSuchFile { .. })
+    ));
+    assert!(matches!(
+        report(&h5, Some("colour"), None),
+        Err(ReportError::Invalid(_))
+    ));
     assert!(
         one_line_err(report(&dir.path().join("missing.h5"), None, None)).contains("no such file")
     );

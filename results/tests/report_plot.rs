@@ -85,7 +85,9 @@ fn unwritable_out_is_one_line_error() {
     let sweep = load(&h5).unwrap();
     let blocker = dir.path().join("file");
     std::fs::write(&blocker, b"x").unwrap();
-    let e = plot_all(&sweep, &blocker.join("sub"), &[ImageFormat::Png], false).unwrap_err();
+    let e = plot_all(&sweep, &blocker.join("sub"), &[ImageFormat::Png], false)
+        .unwrap_err()
+        .to_string();
     assert!(e.starts_with("cannot create"), "{e}");
     assert!(!e.contains('\n'));
 }

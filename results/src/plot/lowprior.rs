@@ -15,15 +15,16 @@ use super::families::capability_look;
 use super::panel::{Figure, Panel, Series};
 use crate::report::Sweep;
 use crate::stats::t::mean_ci;
+use crate::ReportError;
 
 /// The two ranges of episodes, as in the thesis (first 50, then 50–800).
 const RANGES: [(usize, usize); 2] = [(0, 50), (50, 800)];
 
 /// The figure for EST-Policy / RLC-Policy / init `random`, if the sweep has
 /// those configurations.
-pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
+pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, ReportError> {
     let (est, init, ex) = ("policy", "random", "rlc_policy");
-    let file = crate::store::ResultsFile::open(&sweep.path).map_err(|e| e.to_string())?;
+    let file = crate::store::ResultsFile::open(&sweep.path)?;
     let n_caps = sweep.capabilities.len();
     let trials = file.header().trials;
     // Only the episodes the panels show are read.
@@ -34,9 +35,7 @@ pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, String> {
             && c.meta.factor("init_policy") == init
             && c.meta.factor("exploration") == ex
     }) {
-        let beliefs = file
-            .series_block(cfg.meta.id, "belief", 0..trials, 0..episodes)
-            .map_err(|e| e.to_string())?;
+        let beliefs = file.series_block(cfg.meta.id, "belief", 0..trials, 0..episodes)?;
         let done: Vec<usize> = (0..cfg.trials()).filter(|&t| cfg.done[t]).collect();
         let truth: Vec<String> = sweep
             .capabilities

@@ -2,6 +2,7 @@
 //! manipulation counterparts) as PNG, SVG and PDF, drawn with plotters and
 //! the embedded DejaVu Sans font (no system font needed).
 
+use crate::ReportError;
 pub mod families;
 pub mod font;
 pub mod lowprior;
@@ -37,7 +38,7 @@ impl ImageFormat {
 /// Every figure of `sweep`, in order (the families, then the low-prior
 /// ones); bounded metrics on their natural range unless `zoom`; an error
 /// when there is none.
-pub fn figures(sweep: &Sweep, zoom: bool) -> Result<Vec<panel::Figure>, String> {
+pub fn figures(sweep: &Sweep, zoom: bool) -> Result<Vec<panel::Figure>, ReportError> {
     let mut figures = Vec::new();
     for (suffix, slice) in slices(sweep) {
         let mut some = families::all(&slice, zoom);
@@ -51,7 +52,9 @@ pub fn figures(sweep: &Sweep, zoom: bool) -> Result<Vec<panel::Figure>, String> 
         figures.extend(some);
     }
     if figures.is_empty() {
-        return Err(format!("{}: nothing to plot", sweep.path.display()));
+        return Err(ReportError::NothingToPlot {
+            path: sweep.path.clone(),
+        });
     }
     Ok(figures)
 }
@@ -63,10 +66,10 @@ pub fn plot_all(
     dir: &Path,
     formats: &[ImageFormat],
     zoom: bool,
-) -> Result<Vec<PathBuf>, String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+) -> Result<Vec<PathBuf>, ReportError> {
+    std::fs::create_dir_all(dir).map_err(ReportError::io("create", dir))?;
     let probe = dir.join(".capfarm-write-test");
-    std::fs::write(&probe, b"").map_err(|e| format!("cannot write into {}: {e}", dir.display()))?;
+    std::fs::write(&probe, b"").map_err(ReportError::io("write into", dir))?;
     let _ = std::fs::remove_file(&probe);
     let figures = figures(sweep, zoom)?;
     let jobs: Vec<(usize, ImageFormat)> = (0..figures.len())

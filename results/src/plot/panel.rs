@@ -5,6 +5,7 @@
 use super::font::{self, FAMILY};
 use super::ImageFormat;
 use crate::stats::Estimate;
+use crate::ReportError;
 use plotters::coord::Shift;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
@@ -179,10 +180,13 @@ fn canvas(fig: &Figure) -> (u32, u32, usize, usize) {
 }
 
 /// Render `fig` to `path`.
-pub fn render(fig: &Figure, path: &Path, format: ImageFormat) -> Result<(), String> {
+pub fn render(fig: &Figure, path: &Path, format: ImageFormat) -> Result<(), ReportError> {
     font::ensure();
     let (w, h, rows, cols) = canvas(fig);
-    let err = |e: String| format!("cannot draw {}: {e}", path.display());
+    let err = |why: String| ReportError::Draw {
+        what: path.display().to_string(),
+        why,
+    };
     match format {
         ImageFormat::Png => {
             let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
@@ -202,15 +206,18 @@ pub fn render(fig: &Figure, path: &Path, format: ImageFormat) -> Result<(), Stri
 }
 
 /// `fig` as an SVG document in a string (for pages that inline it).
-pub fn render_svg(fig: &Figure) -> Result<String, String> {
+pub fn render_svg(fig: &Figure) -> Result<String, ReportError> {
     font::ensure();
     let (w, h, rows, cols) = canvas(fig);
+    let err = |why: String| ReportError::Draw {
+        what: fig.name.clone(),
+        why,
+    };
     let mut out = String::new();
     {
         let root = SVGBackend::with_string(&mut out, (w, h)).into_drawing_area();
-        draw(&root, fig, rows, cols).map_err(|e| format!("cannot draw {}: {e}", fig.name))?;
-        root.present()
-            .map_err(|e| format!("cannot draw {}: {e}", fig.name))?;
+        draw(&root, fig, rows, cols).map_err(err)?;
+        root.present().map_err(|e| err(e.to_string()))?;
     }
     Ok(out)
 }

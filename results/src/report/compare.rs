@@ -6,6 +6,7 @@ use super::format::{num, Format};
 use super::load::Sweep;
 use super::table::Interval;
 use crate::stats::{welch_diff, Difference, LEVEL};
+use crate::ReportError;
 use serde_json::{json, Value};
 use std::fmt::Write;
 
@@ -79,15 +80,15 @@ pub fn parameter_differences(a: &Sweep, b: &Sweep) -> Option<Vec<String>> {
 /// Compare two sweeps; an error where they share no configuration, or
 /// where their learning intervals differ (interval x would not mean the
 /// same share of the episodes).
-pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, String> {
+pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, ReportError> {
     if a.intervals != b.intervals {
-        return Err(format!(
+        return Err(ReportError::Invalid(format!(
             "{} has {} learning intervals, {} has {}: interval x is not the same share of learning; compare files of one deploy.intervals",
             a.path.display(),
             a.intervals,
             b.path.display(),
             b.intervals
-        ));
+        )));
     }
     let k = a.intervals;
     let metrics: Vec<String> = a
@@ -119,11 +120,11 @@ pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, String> {
         }
     }
     if rows.is_empty() {
-        return Err(format!(
+        return Err(ReportError::Invalid(format!(
             "{} and {} share no configuration (matched by task, algorithm, init_policy, true_capabilities, estimator, exploration)",
             a.path.display(),
             b.path.display()
-        ));
+        )));
     }
     Ok(rows)
 }

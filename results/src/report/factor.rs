@@ -4,28 +4,29 @@
 //! their names in figures and tables.
 
 pub use crate::store::FACTORS;
+use crate::ReportError;
 
 /// Parse a `--by` list (`estimator,init_policy`, `deploy.kappa`) against
 /// the file's factors `valid`; an unknown factor is a one-line error
 /// listing the valid ones.
-pub fn parse_by(by: &str, valid: &[String]) -> Result<Vec<String>, String> {
+pub fn parse_by(by: &str, valid: &[String]) -> Result<Vec<String>, ReportError> {
     let mut out: Vec<String> = Vec::new();
     for f in by.split(',').map(str::trim).filter(|f| !f.is_empty()) {
         if !valid.iter().any(|v| v == f) {
-            return Err(format!(
+            return Err(ReportError::Invalid(format!(
                 "unknown --by factor `{f}`; valid factors: {}",
                 valid.join(", ")
-            ));
+            )));
         }
         if !out.iter().any(|o| o == f) {
             out.push(f.to_owned());
         }
     }
     if out.is_empty() {
-        return Err(format!(
+        return Err(ReportError::Invalid(format!(
             "--by needs at least one factor; valid factors: {}",
             valid.join(", ")
-        ));
+        )));
     }
     Ok(out)
 }

@@ -6,6 +6,7 @@
 //! along its chunks, in parallel across configurations (rayon).
 
 use crate::store::{AttrValue, ConfigMeta, Provenance, ResultsFile, StoreError, SweepHeader};
+use crate::ReportError;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -112,37 +113,38 @@ impl Sweep {
 
 /// Read a results file; one-line errors: not HDF5, not capfarm's, a
 /// damaged layout, an empty sweep (no configuration, or no trial done).
-pub fn load(path: &Path) -> Result<Sweep, String> {
+pub fn load(path: &Path) -> Result<Sweep, ReportError> {
     load_with(path, BLOCK_BYTES)
 }
 
 /// [`load`] reading per-episode datasets in blocks of about `block_bytes`
 /// (rounded to whole chunks); the result does not depend on it.
-pub fn load_with(path: &Path, block_bytes: usize) -> Result<Sweep, String> {
-    let shown = path.display();
+pub fn load_with(path: &Path, block_bytes: usize) -> Result<Sweep, ReportError> {
+    let path_buf = || path.to_path_buf();
     if !path.is_file() {
-        return Err(format!("{shown}: no such file"));
+        return Err(ReportError::NoSuchFile { path: path_buf() });
     }
     let file = ResultsFile::open(path).map_err(|e| match e {
-        StoreError::NotHdf5 { .. } => format!("{shown}: not an HDF5 file"),
-        StoreError::NotCapfarm { what, .. } => {
-            format!("{shown}: not a capfarm results file ({what})")
-        }
-        e => e.to_string(),
+        StoreError::NotHdf5 { .. } => ReportError::NotHdf5 { path: path_buf() },
+        StoreError::NotCapfarm { what, .. } => ReportError::NotCapfarm {
+            path: path_buf(),
+            what,
+        },
+        e => e.into(),
     })?;
     let header = file.header().clone();
     if header.configs.is_empty() {
-        return Err(format!(
-            "{shown}: empty sweep (no configuration in /configs)"
-        ));
+        return Err(ReportError::Empty {
+            path: path_buf(),
+            why: "no configuration in /configs",
+        });
     }
     let configs = header
         .configs
         .par_iter()
         .map(|c| read_config(&file, c, block_bytes))
-        .collect::<Result<Vec<_>, StoreError>>()
-        .map_err(|e| e.to_string())?;
-    let provenance = file.provenance().map_err(|e| e.to_string())?;
+        .collect::<Result<Vec<_>, StoreError>>()?;
+    let provenance = file.provenance()?;
     let attributes = crate::info::PLAN_CACHE_ATTRS
         .iter()
         .filter_map(|n| {
@@ -163,7 +165,10 @@ pub fn load_with(path: &Path, block_bytes: usize) -> Result<Sweep, String> {
         configs,
     };
     if sweep.n_done() == 0 {
-        return Err(format!("{shown}: empty sweep (no trial done yet)"));
+        return Err(ReportError::Empty {
+            path: path_buf(),
+            why: "no trial done yet",
+        });
     }
     Ok(sweep)
 }
