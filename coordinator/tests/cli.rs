@@ -72,13 +72,25 @@ fn a_key_the_file_leaves_at_its_default_can_be_set_and_swept() {
 }
 
 #[test]
-fn scavenger_grids_list_6_and_144_configurations_and_a_trial_has_4_beliefs() {
+fn scavenger_grids_list_6_6_and_144_configurations_and_a_trial_has_4_beliefs() {
     let o = run(capfarm().args(["grid", "configs/scavenger_q.toml", "--count"]));
     assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "6");
     let o = run(capfarm().args(["grid", "configs/scavenger_q_wide.toml", "--count"]));
     assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "144");
     let o = run(capfarm().args(["grid", "configs/scavenger_q.toml", "--json"]));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // scavenger_q_long: the same 6 configurations, 100 deployment episodes.
+    let long = run(capfarm().args(["grid", "configs/scavenger_q_long.toml", "--json"]));
+    let long: serde_json::Value = serde_json::from_slice(&long.stdout).unwrap();
+    assert_eq!(long, v);
+    let o = run(capfarm().args(["config", "configs/scavenger_q_long.toml"]));
+    let config = String::from_utf8_lossy(&o.stdout);
+    let deploy = config
+        .split("\n[deploy]\n")
+        .nth(1)
+        .expect("a [deploy] table");
+    let deploy = deploy.split("\n[").next().unwrap_or_default();
+    assert!(deploy.contains("episodes = 100"), "{config}");
     // {c_color, c_sound}: bits in the order c_fast, c_color, c_sight, c_sound.
     let caps = &v[0]["true_capabilities"];
     assert_eq!(
