@@ -84,13 +84,8 @@ fn scavenger_grids_list_6_6_and_144_configurations_and_a_trial_has_4_beliefs() {
     let long: serde_json::Value = serde_json::from_slice(&long.stdout).unwrap();
     assert_eq!(long, v);
     let o = run(capfarm().args(["config", "configs/scavenger_q_long.toml"]));
-    let config = String::from_utf8_lossy(&o.stdout);
-    let deploy = config
-        .split("\n[deploy]\n")
-        .nth(1)
-        .expect("a [deploy] table");
-    let deploy = deploy.split("\n[").next().unwrap_or_default();
-    assert!(deploy.contains("episodes = 100"), "{config}");
+    let config: toml::Table = String::from_utf8_lossy(&o.stdout).parse().unwrap();
+    assert_eq!(config["deploy"]["episodes"].as_integer(), Some(100));
     // {c_color, c_sound}: bits in the order c_fast, c_color, c_sight, c_sound.
     let caps = &v[0]["true_capabilities"];
     assert_eq!(

@@ -90,9 +90,10 @@ pub fn worker_main_with(
                 // workers, spares the coordinator's single writer.
                 let result = result.and_then(|out| match &header.chunks {
                     None => Ok((out, None)),
-                    Some(l) => Ok(l
+                    Some(l) => l
                         .encode(&out.returns, &out.steps, &out.beliefs)
-                        .map(|series| (out, Some(series)))?),
+                        .map(|series| (out, Some(series)))
+                        .map_err(UnitError::from),
                 });
                 let msg = match result {
                     Ok((out, series)) => FromWorker::Done {
