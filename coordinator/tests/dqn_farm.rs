@@ -91,10 +91,19 @@ fn dqn_grids_have_the_thesis_counts() {
 #[test]
 fn bad_dqn_parameters_are_one_line() {
     for (set, needle) in [
-        ("dqn.gamma=1.5", "dqn.gamma = 1.5 is out of range"),
-        ("dqn.batch_size=0", "dqn.batch_size = 0 is out of range"),
-        ("pretrain.steps=0", "pretrain.steps = 0: must be in 1..="),
-        ("deploy.steps=0", "deploy.steps = 0: must be in 1..="),
+        ("dqn.gamma=1.5", "dqn.gamma = 1.5: must be in [0, 1]"),
+        (
+            "dqn.batch_size=0",
+            "dqn.batch_size = 0: must be an integer in 1..=1048576",
+        ),
+        (
+            "pretrain.steps=0",
+            "pretrain.steps = 0: must be an integer in 1..=",
+        ),
+        (
+            "deploy.steps=0",
+            "deploy.steps = 0: must be an integer in 1..=",
+        ),
         ("deploy.tau=0", "deploy.tau = 0"),
         (
             "grid.estimators=[\"action\"]",

@@ -3,8 +3,17 @@
 //! and the network's shape.
 
 use capfarm_method::params::{BeliefPolicy, Estimator, Exploration, InitPolicy};
-use capfarm_tasks::Env;
+use capfarm_tasks::ranges::{check, check_int, Range};
+use capfarm_tasks::{Env, ParamError};
 use serde::{Deserialize, Serialize};
+
+/// The largest hidden layer.
+const MAX_LAYER: usize = 65_536;
+/// The longest `train_freq` and `target_update_interval`, in steps (as
+/// many as a network's longest pre-training).
+const MAX_INTERVAL: u64 = 1_000_000_000;
+/// Valid gradient-norm clips: positive and finite.
+const MAX_GRAD_NORM: Range = Range::open_closed(0.0, 1e6);
 
 /// Arithmetic of the network's matrix products.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -93,89 +102,44 @@ impl DqnParams {
         }
     }
 
-    /// Checks every value; one line per bad key: what, where, valid range.
-    pub fn validate(&self, section: &str) -> Result<(), String> {
-        let mut bad = Vec::new();
-        let mut check = |ok: bool, key: &str, value: String, valid: &str| {
-            if !ok {
-                bad.push(format!(
-                    "{section}.{key} = {value} is out of range (valid: {valid})"
-                ));
-            }
-        };
+    /// Checks every value against its valid range; the first bad one is
+    /// the error (one line: `<section>.<key> = value` and what would be
+    /// valid), in the one error type of parameter checking.
+    pub fn validate(&self, section: &str) -> Result<(), ParamError> {
+        let key = |k: &str| format!("{section}.{k}");
+        if self.hidden.is_empty() || !self.hidden.iter().all(|&h| (1..=MAX_LAYER).contains(&h)) {
+            return Err(ParamError::Invalid(format!(
+                "{} = {:?}: must be a non-empty list of layer sizes in 1..={MAX_LAYER}",
+                key("hidden"),
+                self.hidden
+            )));
+        }
         check(
-            !self.hidden.is_empty() && self.hidden.iter().all(|&h| (1..=65_536).contains(&h)),
-            "hidden",
-            format!("{:?}", self.hidden),
-            "a non-empty list of layer sizes in 1..=65536",
-        );
-        let unit = |x: f64| (0.0..=1.0).contains(&x);
-        check(
-            self.learning_rate > 0.0 && self.learning_rate <= 1.0,
-            "learning_rate",
-            self.learning_rate.to_string(),
-            "0 < lr ≤ 1",
-        );
-        check(
-            unit(self.gamma),
-            "gamma",
-            self.gamma.to_string(),
-            "0 ≤ γ ≤ 1",
-        );
-        check(
-            (1..=1 << 20).contains(&self.batch_size),
-            "batch_size",
-            self.batch_size.to_string(),
-            "1..=1048576",
-        );
-        check(
-            (1..=1 << 30).contains(&self.buffer_size),
-            "buffer_size",
-            self.buffer_size.to_string(),
-            "1..=1073741824",
-        );
-        check(
-            self.train_freq >= 1,
-            "train_freq",
-            self.train_freq.to_string(),
-            "≥ 1 step",
-        );
-        check(
-            (1..=1000).contains(&self.gradient_steps),
-            "gradient_steps",
-            self.gradient_steps.to_string(),
-            "1..=1000",
-        );
-        check(
-            self.target_update_interval >= 1,
-            "target_update_interval",
-            self.target_update_interval.to_string(),
-            "≥ 1 step",
-        );
-        check(
-            self.polyak > 0.0 && self.polyak <= 1.0,
-            "polyak",
-            self.polyak.to_string(),
-            "0 < polyak ≤ 1",
-        );
-        check(
-            self.max_grad_norm > 0.0 && self.max_grad_norm.is_finite(),
-            "max_grad_norm",
-            self.max_grad_norm.to_string(),
-            "a finite number > 0",
-        );
-        for (key, v) in [
+            &key("learning_rate"),
+            self.learning_rate,
+            Range::LEARNING_RATE,
+        )?;
+        check(&key("gamma"), self.gamma, Range::PROBABILITY)?;
+        check_int(&key("batch_size"), self.batch_size as u64, 1, 1 << 20)?;
+        check_int(&key("buffer_size"), self.buffer_size as u64, 1, 1 << 30)?;
+        check_int(&key("train_freq"), self.train_freq, 1, MAX_INTERVAL)?;
+        check_int(&key("gradient_steps"), self.gradient_steps as u64, 1, 1000)?;
+        check_int(
+            &key("target_update_interval"),
+            self.target_update_interval,
+            1,
+            MAX_INTERVAL,
+        )?;
+        check(&key("polyak"), self.polyak, Range::LEARNING_RATE)?;
+        check(&key("max_grad_norm"), self.max_grad_norm, MAX_GRAD_NORM)?;
+        for (k, v) in [
             ("exploration_initial_eps", self.exploration_initial_eps),
             ("exploration_final_eps", self.exploration_final_eps),
             ("exploration_fraction", self.exploration_fraction),
         ] {
-            check(unit(v), key, v.to_string(), "0..=1");
+            check(&key(k), v, Range::PROBABILITY)?;
         }
-        if bad.is_empty() {
-            Ok(())
-        } else {
-            Err(bad.join("\n"))
-        }
+        Ok(())
     }
 }
 
@@ -278,16 +242,47 @@ mod tests {
     }
 
     #[test]
-    fn validation_names_every_bad_key() {
+    fn validation_names_the_bad_key_and_its_valid_range_on_one_line() {
         assert!(DqnParams::navigation().validate("pretrain.dqn").is_ok());
-        let p = DqnParams {
-            gamma: 1.5,
-            batch_size: 0,
-            ..DqnParams::manipulation()
-        };
-        let e = p.validate("pretrain.dqn").unwrap_err();
-        assert_eq!(e.lines().count(), 2, "{e}");
-        assert!(e.contains("pretrain.dqn.gamma = 1.5"), "{e}");
-        assert!(e.contains("pretrain.dqn.batch_size = 0"), "{e}");
+        assert!(DqnParams::manipulation().validate("dqn").is_ok());
+        for (p, line) in [
+            (
+                DqnParams {
+                    gamma: 1.5,
+                    ..DqnParams::manipulation()
+                },
+                "pretrain.dqn.gamma = 1.5: must be in [0, 1]",
+            ),
+            (
+                DqnParams {
+                    batch_size: 0,
+                    ..DqnParams::manipulation()
+                },
+                "pretrain.dqn.batch_size = 0: must be an integer in 1..=1048576",
+            ),
+            (
+                DqnParams {
+                    hidden: vec![],
+                    ..DqnParams::manipulation()
+                },
+                "pretrain.dqn.hidden = []: must be a non-empty list of layer sizes in 1..=65536",
+            ),
+            (
+                DqnParams {
+                    max_grad_norm: f64::INFINITY,
+                    ..DqnParams::manipulation()
+                },
+                "pretrain.dqn.max_grad_norm = inf: must be in (0, 1000000]",
+            ),
+            (
+                DqnParams {
+                    exploration_fraction: f64::NAN,
+                    ..DqnParams::manipulation()
+                },
+                "pretrain.dqn.exploration_fraction = NaN: must be in [0, 1]",
+            ),
+        ] {
+            assert_eq!(p.validate("pretrain.dqn").unwrap_err().to_string(), line);
+        }
     }
 }

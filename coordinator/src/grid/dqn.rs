@@ -22,6 +22,8 @@
 use super::{Algo, Configuration};
 use anyhow::Result;
 use capfarm_method::{DeployParams, Estimator};
+#[cfg(feature = "dqn")]
+use capfarm_tasks::ranges::check_int;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use toml::Table;
@@ -38,13 +40,6 @@ pub const MAX_PRETRAIN_STEPS: u64 = 1_000_000_000;
 pub struct DqnPretrain {
     /// Env steps per pre-trained network.
     pub steps: u64,
-}
-
-fn check_steps(what: &str, steps: u64, max: u64) -> Result<(), String> {
-    if !(1..=max).contains(&steps) {
-        return Err(format!("{what} = {steps}: must be in 1..={max}"));
-    }
-    Ok(())
 }
 
 #[cfg(feature = "dqn")]
@@ -91,8 +86,8 @@ fn deploy_params(
         }
         None => anyhow::bail!("{f}: in `deploy`: missing field `steps`"),
     };
-    check_steps("steps", steps, MAX_DEPLOY_STEPS)
-        .map_err(|e| anyhow::anyhow!("{f}: deploy.{e}"))?;
+    check_int("deploy.steps", steps, 1, MAX_DEPLOY_STEPS)
+        .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
     for (k, v) in [
         ("episodes", Value::Integer(steps as i64)),
         ("alpha", Value::Float(learner.learning_rate)),
@@ -166,8 +161,8 @@ pub fn load(table: &Table, path: &Path) -> Result<(Algo, DeployParams)> {
         .validate("dqn")
         .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
     let pretrain: DqnPretrain = section(table, "pretrain", path)?;
-    check_steps("steps", pretrain.steps, MAX_PRETRAIN_STEPS)
-        .map_err(|e| anyhow::anyhow!("{f}: pretrain.{e}"))?;
+    check_int("pretrain.steps", pretrain.steps, 1, MAX_PRETRAIN_STEPS)
+        .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
     let (deploy_steps, params) = deploy_params(table, &learner, path)?;
     let grid = DqnGrid {
         learner,
