@@ -3,7 +3,7 @@
 //! every process of a sweep. It stores candidate lists, never choices, so
 //! results do not depend on it.
 
-use crate::codec;
+use crate::codec::{self, RejectedValue};
 use crate::plan::{compute, Plan, Query};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -198,7 +198,7 @@ impl PlanCache {
                 Ok(plans) => Some(plans),
                 Err(why) => {
                     self.counters.rejected.fetch_add(1, Relaxed);
-                    tracing::debug!(code, why, "plan cache: rejected a shared-tier entry");
+                    tracing::debug!(code, %why, "plan cache: rejected a shared-tier entry");
                     None
                 }
             });
@@ -261,15 +261,14 @@ impl PlanCache {
 /// (workers) only ever see verified candidates. Cost: one planning
 /// (≈ 1.5 µs) per fetched entry, next to the ≈ 56 µs `MGET` round trip
 /// that brought its family (docs/manipulation.md).
-fn verify(q: &Query, bytes: &[u8]) -> Result<Vec<Plan>, String> {
+fn verify(q: &Query, bytes: &[u8]) -> Result<Vec<Plan>, RejectedValue> {
     let plans = codec::decode(bytes)?;
     let want = compute(q);
     if plans != want {
-        return Err(format!(
-            "{} plans stored where the planner gives {} (or different ones)",
-            plans.len(),
-            want.len()
-        ));
+        return Err(RejectedValue::NotThePlannersAnswer {
+            stored: plans.len(),
+            want: want.len(),
+        });
     }
     Ok(plans)
 }

@@ -6,6 +6,37 @@
 
 use crate::plan::{Move, Plan};
 
+/// Why a value read from the shared tier was not used (it is then
+/// recomputed and written back, docs/reliability.md).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RejectedValue {
+    /// No bytes at all.
+    #[error("empty value")]
+    Empty,
+    /// A format byte this version does not write.
+    #[error("unknown format byte {0}")]
+    UnknownFormat(u8),
+    /// The format byte and nothing else.
+    #[error("truncated value")]
+    Truncated,
+    /// The plan count does not match the length.
+    #[error("length {len} does not hold {n} plans")]
+    Length {
+        /// The value's length in bytes.
+        len: usize,
+        /// The plan count it records.
+        n: u8,
+    },
+    /// Well-formed, but not what the planner answers for the query.
+    #[error("{stored} plans stored where the planner gives {want} (or different ones)")]
+    NotThePlannersAnswer {
+        /// Plans in the value.
+        stored: usize,
+        /// Plans the planner gives.
+        want: usize,
+    },
+}
+
 /// Format byte leading every value.
 const FORMAT: u8 = 1;
 
@@ -25,14 +56,17 @@ pub fn encode(plans: &[Plan]) -> Vec<u8> {
 }
 
 /// Decodes a value; `Err` says why it is not one.
-pub fn decode(bytes: &[u8]) -> Result<Vec<Plan>, String> {
-    let (&format, rest) = bytes.split_first().ok_or("empty value")?;
+pub fn decode(bytes: &[u8]) -> Result<Vec<Plan>, RejectedValue> {
+    let (&format, rest) = bytes.split_first().ok_or(RejectedValue::Empty)?;
     if format != FORMAT {
-        return Err(format!("unknown format byte {format}"));
+        return Err(RejectedValue::UnknownFormat(format));
     }
-    let (&n, body) = rest.split_first().ok_or("truncated value")?;
+    let (&n, body) = rest.split_first().ok_or(RejectedValue::Truncated)?;
     if body.len() != 2 * n as usize {
-        return Err(format!("length {} does not hold {n} plans", bytes.len()));
+        return Err(RejectedValue::Length {
+            len: bytes.len(),
+            n,
+        });
     }
     Ok(body
         .chunks_exact(2)
@@ -71,10 +105,17 @@ mod tests {
     }
 
     #[test]
-    fn garbage_is_rejected() {
-        assert!(decode(b"").is_err());
-        assert!(decode(b"\x02\x00").is_err());
-        assert!(decode(b"\x01\x03\x00").is_err());
-        assert!(decode(b"hello world").is_err());
+    fn garbage_is_rejected_with_the_reason() {
+        assert_eq!(decode(b""), Err(RejectedValue::Empty));
+        assert_eq!(decode(b"\x02\x00"), Err(RejectedValue::UnknownFormat(2)));
+        assert_eq!(decode(b"\x01"), Err(RejectedValue::Truncated));
+        assert_eq!(
+            decode(b"\x01\x03\x00"),
+            Err(RejectedValue::Length { len: 3, n: 3 })
+        );
+        assert_eq!(
+            decode(b"hello world"),
+            Err(RejectedValue::UnknownFormat(b'h'))
+        );
     }
 }

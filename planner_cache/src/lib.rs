@@ -19,5 +19,5 @@ pub mod plan;
 
 pub use board::{Layout, Perception};
 pub use cache::{CacheSettings, CacheStats, Candidates, PlanCache, SharedTier};
-pub use codec::{decode as decode_value, encode as encode_value};
+pub use codec::{decode as decode_value, encode as encode_value, RejectedValue};
 pub use plan::{Command, Intent, Move, Plan, Query, PLANNER_VERSION};

@@ -240,36 +240,6 @@ pub fn compute(q: &Query) -> Vec<Plan> {
     }
 }
 
-/// Checks a candidate list that came from outside (the Redis tier): every
-/// plan legal for the query, its recorded `L_e` right, the list sorted
-/// without repeats, all equally good (`Improve`) or none improving
-/// (`Worsen`). Does not re-check that the list is complete.
-pub fn validate(q: &Query, plans: &[Plan]) -> Result<(), String> {
-    let before = l_e(&q.layout, q.perception);
-    for (i, p) in plans.iter().enumerate() {
-        if !is_legal(q, p.mv) {
-            return Err(format!(
-                "plan {i} ({:?}) is illegal for this layout and command",
-                p.mv
-            ));
-        }
-        if l_e(&p.mv.apply(&q.layout), q.perception) != p.l_e_after {
-            return Err(format!("plan {i} records a wrong L_e"));
-        }
-        if i > 0 && plans[i - 1].mv >= p.mv {
-            return Err("plans not in canonical order".into());
-        }
-        match q.intent {
-            Intent::Improve if p.l_e_after != plans[0].l_e_after => {
-                return Err("plans not equally good".into());
-            }
-            Intent::Worsen if p.l_e_after < before => return Err(format!("plan {i} improves L_e")),
-            _ => {}
-        }
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
