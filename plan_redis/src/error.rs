@@ -25,3 +25,22 @@ pub enum CacheError {
         reason: String,
     },
 }
+
+/// Why a private `redis-server` ([`crate::PrivateRedis`]) did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    /// The system gave no free loopback port.
+    #[error("no free loopback port: {0}")]
+    NoFreePort(#[source] std::io::Error),
+    /// `redis-server` could not be run.
+    #[error("cannot start redis-server ({0}); install it (Debian: redis-server)")]
+    CannotStart(#[source] std::io::Error),
+    /// It ran but did not accept connections in time.
+    #[error("redis-server on port {port} did not come up in {seconds} s")]
+    NotUp {
+        /// Its port on 127.0.0.1.
+        port: u16,
+        /// How long it was given.
+        seconds: u64,
+    },
+}

@@ -14,7 +14,7 @@ pub mod server;
 mod tier;
 mod url;
 
-pub use error::CacheError;
+pub use error::{CacheError, ServerError};
 pub use server::PrivateRedis;
 pub use url::redact as redact_url;
 pub use url::{split_password, with_password};

@@ -3,8 +3,12 @@
 //! own (to kill it mid-run, or to give it a password). The shared test
 //! server of `make test` is `scripts/redis-test-server.sh`.
 
+use crate::ServerError;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+
+/// How long a private server is given to accept connections.
+const STARTUP: Duration = Duration::from_secs(5);
 
 /// A running private server.
 pub struct PrivateRedis {
@@ -15,10 +19,10 @@ pub struct PrivateRedis {
 impl PrivateRedis {
     /// Starts `redis-server` (no persistence) with `extra` arguments, e.g.
     /// `["--requirepass", "pw"]`, and waits until it accepts connections.
-    pub fn start(extra: &[&str]) -> Result<PrivateRedis, String> {
+    pub fn start(extra: &[&str]) -> Result<PrivateRedis, ServerError> {
         let port = std::net::TcpListener::bind("127.0.0.1:0")
             .and_then(|l| l.local_addr())
-            .map_err(|e| format!("no free loopback port: {e}"))?
+            .map_err(ServerError::NoFreePort)?
             .port();
         let child = Command::new("redis-server")
             .args(["--port", &port.to_string(), "--bind", "127.0.0.1"])
@@ -27,16 +31,15 @@ impl PrivateRedis {
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
-            .map_err(|e| {
-                format!("cannot start redis-server ({e}); install it (Debian: redis-server)")
-            })?;
+            .map_err(ServerError::CannotStart)?;
         let server = PrivateRedis { child, port };
-        let deadline = Instant::now() + Duration::from_secs(5);
+        let deadline = Instant::now() + STARTUP;
         while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
             if Instant::now() > deadline {
-                return Err(format!(
-                    "redis-server on port {port} did not come up in 5 s"
-                ));
+                return Err(ServerError::NotUp {
+                    port,
+                    seconds: STARTUP.as_secs(),
+                });
             }
             std::thread::sleep(Duration::from_millis(20));
         }
