@@ -80,13 +80,20 @@ struct LsArgs {
     dir: std::path::PathBuf,
 }
 
+/// `capfarm worker`: a local farm's slot (the arguments of
+/// [`capfarm_worker::WorkerSlot`], which the pool writes), a Slurm array
+/// task or a queue worker. The slot's arguments are declared again here,
+/// optional, because clap cannot yet flatten an optional struct whose
+/// arguments are required (clap-rs/clap#5092).
 #[derive(clap::Args)]
 struct WorkerArgs {
     /// The local farm's services (set by the coordinator).
     #[arg(long, required_unless_present_any = ["slurm_task", "queue"])]
     service: Option<String>,
+    /// This worker's slot.
     #[arg(long, required_unless_present_any = ["slurm_task", "queue"])]
     index: Option<usize>,
+    /// Touch every page of the shared tables before the first unit.
     #[arg(long)]
     prefault: bool,
     /// Run one Slurm array task of the sweep directory (docs/cluster.md).
@@ -148,9 +155,12 @@ fn main() -> ExitCode {
         Command::Worker(a) => match (&a.slurm_task, &a.queue, &a.service, a.index) {
             (Some(dir), _, _, _) => commands::slurm_task::run(dir, a.task_offset),
             (_, Some(url), _, _) => commands::queue_worker::run(url, a.workers),
-            (_, _, Some(service), Some(index)) => {
-                farm::worker(service, index, a.prefault).map_err(|e| anyhow::anyhow!("{e}"))
-            }
+            (_, _, Some(service), Some(index)) => farm::worker(&capfarm_worker::WorkerSlot {
+                service: service.clone(),
+                index,
+                prefault: a.prefault,
+            })
+            .map_err(|e| anyhow::anyhow!("{e}")),
             _ => Err(anyhow::anyhow!(
                 "capfarm worker: give --service and --index, --slurm-task or --queue"
             )),

@@ -22,6 +22,7 @@ mod error;
 mod plan;
 pub mod pool;
 mod run;
+mod slot_args;
 pub mod stats;
 pub mod wire;
 
@@ -33,6 +34,7 @@ pub use plan::{
     DEFAULT_LOCAL_CAPACITY, NO_DQN, PASSWORD_ENV,
 };
 pub use run::{worker_main, worker_main_with, WorkerOptions};
+pub use slot_args::WorkerSlot;
 
 /// Sends warnings of the libraries (e.g. the plan cache's "lost Redis") to
 /// standard error, one line each; does nothing if a subscriber is set.

@@ -2,7 +2,7 @@
 //! process of a sweep (the coordinator spawns these; `capfarm worker` is
 //! the same thing as a subcommand).
 
-use capfarm_worker::{worker_main_with, WorkerOptions};
+use capfarm_worker::{worker_main_with, WorkerSlot};
 use clap::Parser;
 use std::process::ExitCode;
 
@@ -10,15 +10,8 @@ use std::process::ExitCode;
 #[derive(Parser)]
 #[command(name = "capfarm-worker", version)]
 struct Args {
-    /// The sweep's service base name (set by the coordinator).
-    #[arg(long)]
-    service: String,
-    /// This worker's slot.
-    #[arg(long)]
-    index: usize,
-    /// Touch every page of the shared tables before the first unit.
-    #[arg(long)]
-    prefault: bool,
+    #[command(flatten)]
+    slot: WorkerSlot,
 }
 
 fn main() -> ExitCode {
@@ -40,10 +33,8 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let opts = WorkerOptions {
-        prefault: args.prefault,
-    };
-    match worker_main_with(&args.service, args.index, &opts) {
+    let slot = args.slot;
+    match worker_main_with(&slot.service, slot.index, &slot.options()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("capfarm-worker: {e}");

@@ -56,7 +56,7 @@ fn two_workers_share_one_copy_of_the_tables() {
     assert!(table_kib >= 64 * 1024, "{table_kib} KiB");
     let json = serde_json::to_vec(&plan).unwrap();
     let mut opts = pool_options(2);
-    opts.extra_args = vec!["--prefault".into()];
+    opts.prefault = true;
     let mut pool = WorkerPool::start(opts, &json, &block).unwrap();
     drop(block); // only the shared copy is left
     pool.wait_ready(Duration::from_secs(60)).unwrap();

@@ -37,12 +37,8 @@ pub fn start_filled(
     WorkerPool::start_with(opts, &json, header.plan.block_len(), fill).map_err(|e| e.to_string())
 }
 
-/// The `capfarm worker` subcommand: `--service NAME --index I`, with
-/// `prefault` for `--prefault`.
-pub fn worker(
-    service: &str,
-    index: usize,
-    prefault: bool,
-) -> Result<(), capfarm_worker::WorkerError> {
-    capfarm_worker::worker_main_with(service, index, &capfarm_worker::WorkerOptions { prefault })
+/// The `capfarm worker` subcommand: `--service NAME --index I
+/// [--prefault]`.
+pub fn worker(slot: &capfarm_worker::WorkerSlot) -> Result<(), capfarm_worker::WorkerError> {
+    capfarm_worker::worker_main_with(&slot.service, slot.index, &slot.options())
 }

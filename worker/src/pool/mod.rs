@@ -35,11 +35,12 @@ pub struct PoolOptions {
     pub sweep_id: Option<String>,
     /// The executable to spawn.
     pub exe: PathBuf,
-    /// Arguments before `--service NAME --index I` (e.g. `["worker"]` for
-    /// `capfarm worker`).
+    /// Arguments before the [`crate::WorkerSlot`] ones (e.g. `["worker"]`
+    /// for `capfarm worker`).
     pub args_before: Vec<String>,
-    /// Arguments after them (e.g. `["--prefault"]`).
-    pub extra_args: Vec<String>,
+    /// Workers touch every page of the shared tables before their first
+    /// unit (`--prefault`).
+    pub prefault: bool,
     /// Units in flight per worker (2 hides the round trip).
     pub max_in_flight: usize,
     /// Respawn a worker that dies (otherwise go on with fewer).
@@ -70,7 +71,7 @@ impl PoolOptions {
             sweep_id: None,
             exe: exe.into(),
             args_before: Vec::new(),
-            extra_args: Vec::new(),
+            prefault: false,
             max_in_flight: 2,
             respawn: true,
             start_timeout: Duration::from_secs(60),

@@ -1,6 +1,7 @@
 //! One worker process and its channels.
 
 use super::{PoolError, PoolOptions};
+use crate::WorkerSlot;
 use capfarm_shm::{CoordinatorLink, CoordinatorNode, ToWorker, UnitMsg};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -33,9 +34,13 @@ impl Slot {
     ) -> Result<Self, PoolError> {
         let link = CoordinatorLink::create(node, base, slot)?;
         let mut cmd = Command::new(&opts.exe);
+        let args = WorkerSlot {
+            service: base.to_string(),
+            index: slot,
+            prefault: opts.prefault,
+        };
         cmd.args(&opts.args_before)
-            .args(["--service", base, "--index", &slot.to_string()])
-            .args(&opts.extra_args)
+            .args(args.to_args())
             .envs(opts.env.iter().map(|(k, v)| (k, v)))
             .stdin(Stdio::null())
             // Own process group: a terminal's Ctrl-C reaches only the

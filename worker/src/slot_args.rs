@@ -1,0 +1,68 @@
+//! The command line of one local worker process, defined once: parsed by
+//! `capfarm-worker` and by `capfarm worker` (flattened into their clap
+//! commands), written by the pool that spawns them ([`WorkerSlot::to_args`]).
+
+use crate::WorkerOptions;
+
+/// `--service NAME --index I [--prefault]`: which sweep's services to
+/// attach and which slot to serve.
+#[derive(Debug, Clone, PartialEq, Eq, clap::Args)]
+pub struct WorkerSlot {
+    /// The sweep's service base name (set by the coordinator).
+    #[arg(long)]
+    pub service: String,
+    /// This worker's slot.
+    #[arg(long)]
+    pub index: usize,
+    /// Touch every page of the shared tables before the first unit.
+    #[arg(long)]
+    pub prefault: bool,
+}
+
+impl WorkerSlot {
+    /// The arguments that parse back to `self`.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut args = vec![
+            "--service".to_string(),
+            self.service.clone(),
+            "--index".to_string(),
+            self.index.to_string(),
+        ];
+        if self.prefault {
+            args.push("--prefault".into());
+        }
+        args
+    }
+
+    /// The options beyond service and slot.
+    pub fn options(&self) -> WorkerOptions {
+        WorkerOptions {
+            prefault: self.prefault,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        slot: WorkerSlot,
+    }
+
+    #[test]
+    fn to_args_parses_back_to_the_same_slot() {
+        for prefault in [false, true] {
+            let slot = WorkerSlot {
+                service: "capfarm/123-abc".into(),
+                index: 7,
+                prefault,
+            };
+            let argv = std::iter::once("capfarm-worker".to_string()).chain(slot.to_args());
+            assert_eq!(Cli::try_parse_from(argv).unwrap().slot, slot);
+        }
+    }
+}
