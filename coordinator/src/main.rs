@@ -155,12 +155,14 @@ fn main() -> ExitCode {
         Command::Worker(a) => match (&a.slurm_task, &a.queue, &a.service, a.index) {
             (Some(dir), _, _, _) => commands::slurm_task::run(dir, a.task_offset),
             (_, Some(url), _, _) => commands::queue_worker::run(url, a.workers),
-            (_, _, Some(service), Some(index)) => farm::worker(&capfarm_worker::WorkerSlot {
-                service: service.clone(),
-                index,
-                prefault: a.prefault,
-            })
-            .map_err(|e| anyhow::anyhow!("{e}")),
+            (_, _, Some(service), Some(index)) => {
+                capfarm_worker::worker_main(&capfarm_worker::WorkerSlot {
+                    service: service.clone(),
+                    index,
+                    prefault: a.prefault,
+                })
+                .map_err(|e| anyhow::anyhow!("{e}"))
+            }
             _ => Err(anyhow::anyhow!(
                 "capfarm worker: give --service and --index, --slurm-task or --queue"
             )),

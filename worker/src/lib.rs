@@ -33,7 +33,7 @@ pub use plan::{
     run_unit, DqnPlan, PlanCacheChoice, SweepPlan, UnitRunner, WorkerHeader,
     DEFAULT_LOCAL_CAPACITY, NO_DQN, PASSWORD_ENV,
 };
-pub use run::{worker_main, worker_main_with, WorkerOptions};
+pub use run::worker_main;
 pub use slot_args::WorkerSlot;
 
 /// Sends warnings of the libraries (e.g. the plan cache's "lost Redis") to

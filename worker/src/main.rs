@@ -2,7 +2,7 @@
 //! process of a sweep (the coordinator spawns these; `capfarm worker` is
 //! the same thing as a subcommand).
 
-use capfarm_worker::{worker_main_with, WorkerSlot};
+use capfarm_worker::{worker_main, WorkerSlot};
 use clap::Parser;
 use std::process::ExitCode;
 
@@ -33,8 +33,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let slot = args.slot;
-    match worker_main_with(&slot.service, slot.index, &slot.options()) {
+    match worker_main(&args.slot) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("capfarm-worker: {e}");

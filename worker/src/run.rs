@@ -1,7 +1,7 @@
 //! The worker process loop.
 
 use crate::plan::{PlanCacheChoice, UnitRunner, WorkerHeader};
-use crate::{stats, wire, UnitError, WorkerError};
+use crate::{stats, wire, UnitError, WorkerError, WorkerSlot};
 use capfarm_shm::{FromWorker, TableSubscriber, ToWorker, WorkerLink};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
@@ -13,28 +13,13 @@ const ATTACH_TIMEOUT: Duration = Duration::from_secs(60);
 /// How often an idle worker checks that the coordinator is alive.
 const LIVENESS_EVERY: Duration = Duration::from_millis(100);
 
-/// Options of a worker process beyond its service and slot.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct WorkerOptions {
-    /// Read every page of the table block once after attaching, so the
-    /// first units pay no page faults (and memory figures show the whole
-    /// mapping).
-    pub prefault: bool,
-}
-
-/// Runs worker slot `index` of the sweep whose services live under
-/// `service`: attaches the shared tables, then runs units until the
-/// coordinator says shutdown or is gone. Errors are one line.
-pub fn worker_main(service: &str, index: usize) -> Result<(), WorkerError> {
-    worker_main_with(service, index, &WorkerOptions::default())
-}
-
-/// [`worker_main`] with options.
-pub fn worker_main_with(
-    service: &str,
-    index: usize,
-    opts: &WorkerOptions,
-) -> Result<(), WorkerError> {
+/// Runs worker slot `slot.index` of the sweep whose services live under
+/// `slot.service`: attaches the shared tables (with `slot.prefault`, reads
+/// every page once, so the first units pay no page faults and memory
+/// figures show the whole mapping), then runs units until the coordinator
+/// says shutdown or is gone. Errors are one line.
+pub fn worker_main(slot: &WorkerSlot) -> Result<(), WorkerError> {
+    let (service, index) = (slot.service.as_str(), slot.index);
     crate::init_warnings();
     let unit_error = |source| WorkerError::Unit { index, source };
     let tables = TableSubscriber::attach(service, ATTACH_TIMEOUT)?;
@@ -61,7 +46,7 @@ pub fn worker_main_with(
         .as_deref()
         .filter(|_| plan.task.uses_plan_cache())
         .map(|d| stats::worker_file(d, std::process::id()));
-    if opts.prefault {
+    if slot.prefault {
         prefault(tables.block());
     }
     let coordinator = Liveness::new(tables.publisher_pid());

@@ -2,8 +2,6 @@
 //! `capfarm-worker` and by `capfarm worker` (flattened into their clap
 //! commands), written by the pool that spawns them ([`WorkerSlot::to_args`]).
 
-use crate::WorkerOptions;
-
 /// `--service NAME --index I [--prefault]`: which sweep's services to
 /// attach and which slot to serve.
 #[derive(Debug, Clone, PartialEq, Eq, clap::Args)]
@@ -14,7 +12,8 @@ pub struct WorkerSlot {
     /// This worker's slot.
     #[arg(long)]
     pub index: usize,
-    /// Touch every page of the shared tables before the first unit.
+    /// Touch every page of the shared tables before the first unit
+    /// ([`crate::worker_main`]).
     #[arg(long)]
     pub prefault: bool,
 }
@@ -32,13 +31,6 @@ impl WorkerSlot {
             args.push("--prefault".into());
         }
         args
-    }
-
-    /// The options beyond service and slot.
-    pub fn options(&self) -> WorkerOptions {
-        WorkerOptions {
-            prefault: self.prefault,
-        }
     }
 }
 

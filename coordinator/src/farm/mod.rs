@@ -10,7 +10,8 @@
 //! drop(pool); // workers shut down and reaped, shared memory released
 //! ```
 //! and for the subcommand: `capfarm worker --service NAME --index I
-//! [--prefault]` → [`worker`]. Protocol and fault model: `docs/farm.md`.
+//! [--prefault]` → [`capfarm_worker::worker_main`]. Protocol and fault
+//! model: `docs/farm.md`.
 
 pub use capfarm_worker::pool::{PoolEvent, PoolOptions, WorkerPool};
 pub use capfarm_worker::{UnitMsg, WorkerHeader};
@@ -35,10 +36,4 @@ pub fn start_filled(
     let json =
         serde_json::to_vec(header).map_err(|e| format!("cannot encode the sweep plan: {e}"))?;
     WorkerPool::start_with(opts, &json, header.plan.block_len(), fill).map_err(|e| e.to_string())
-}
-
-/// The `capfarm worker` subcommand: `--service NAME --index I
-/// [--prefault]`.
-pub fn worker(slot: &capfarm_worker::WorkerSlot) -> Result<(), capfarm_worker::WorkerError> {
-    capfarm_worker::worker_main_with(&slot.service, slot.index, &slot.options())
 }
