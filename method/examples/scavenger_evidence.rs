@@ -57,6 +57,21 @@ impl Drives {
     }
 }
 
+/// Q(ask) − Q(inform) in the red ball's decision states (before an
+/// answer) that the agent visited at least 20 times: the deployed agent's
+/// values at the end of a trial against the pre-trained tables'.
+#[derive(Default)]
+struct AskGap {
+    states: usize,
+    agent: f64,
+    agent_positive: usize,
+    truth: f64,
+    flipped: f64,
+    random: f64,
+    greedy_ask: u32,
+    greedy_inform: u32,
+}
+
 /// Decodes a state index (docs/scavenger.md, "State").
 fn decode(s: usize) -> (usize, usize, usize, usize, usize) {
     let dist = s % 3;
@@ -238,6 +253,7 @@ fn main() {
             let mut ret = 0.0;
             let (mut distinct, mut visits) = (0usize, 0u32);
             let mut drives = Drives::default();
+            let mut gap = AskGap::default();
             for trial in 0..trials {
                 let useed = unit_seed(seed, &format!("evidence/{truth}/{exploration:?}"), trial);
                 let (b, r, (d, v), dr) = run(
@@ -249,6 +265,7 @@ fn main() {
                     &prior,
                     useed,
                     &mut evidence,
+                    &mut gap,
                 );
                 for i in 0..4 {
                     finals[i] += b[i] / trials as f64;
@@ -279,6 +296,18 @@ fn main() {
                 per(drives.explored[0]),
                 per(drives.explored[1])
             );
+            let n = gap.states.max(1) as f64;
+            println!(
+                "  red ball, before an answer, states visited >= 20 times: {:.1} a trial; Q(ask) - Q(inform): agent {:+.2} (> 0 in {:.0} %), truth's table {:+.2}, with c_color flipped {:+.2}, random {:+.2}; greedy asks {:.1} / informs {:.1} a trial there",
+                gap.states as f64 / trials as f64,
+                gap.agent / n,
+                100.0 * gap.agent_positive as f64 / n,
+                gap.truth / n,
+                gap.flipped / n,
+                gap.random / n,
+                per(gap.greedy_ask),
+                per(gap.greedy_inform)
+            );
             for i in 0..4 {
                 let mut rows: Vec<_> = evidence
                     .iter()
@@ -289,7 +318,7 @@ fn main() {
                 rows.sort_by(|a, b| a.1.abs().total_cmp(&b.1.abs()).reverse());
                 let top: Vec<String> = rows
                     .iter()
-                    .take(6)
+                    .take(if i == 1 { 14 } else { 6 })
                     .map(|(c, v)| format!("{c} {v:+.1}"))
                     .collect();
                 println!(
@@ -312,9 +341,11 @@ fn run(
     prior: &[f64],
     seed: u64,
     evidence: &mut BTreeMap<(usize, String), f64>,
+    gap: &mut AskGap,
 ) -> ([f64; 4], f64, (usize, u32), Drives) {
     let na = tables.dims.n_actions;
     let mut visits: BTreeMap<usize, u32> = BTreeMap::new();
+    let mut seen: BTreeMap<usize, u32> = BTreeMap::new();
     let mut drives = Drives::default();
     let mut drive_states = std::collections::BTreeSet::new();
     let nk = 16;
@@ -358,6 +389,8 @@ fn run(
                 };
                 count[a] += 1;
             }
+            let before = *seen.get(&s).unwrap_or(&0);
+            *seen.entry(s).or_default() += 1;
             let step = env.step(a);
             let next =
                 qlearning::bootstrap(step.terminated, &q[step.obs * na..(step.obs + 1) * na]);
@@ -369,9 +402,22 @@ fn run(
             }
             if !explored {
                 let (_, _, target, answer, dist) = decode(s);
+                if target == 0 && answer == 0 && before >= 20 {
+                    gap.greedy_ask += (a == 2) as u32;
+                    gap.greedy_inform += (a == 3) as u32;
+                }
                 let lp = |k: u32| tables.log_policy[(s * na + a) * nk + k as usize] as f64;
                 for i in 0..4 {
-                    let cat = if a <= 1 {
+                    let bucket = match before {
+                        0 => "v0",
+                        1 => "v1",
+                        2..=4 => "v2-4",
+                        5..=19 => "v5-19",
+                        _ => "v20+",
+                    };
+                    let cat = if target == 0 && i == 1 && a > 1 {
+                        format!("{}/red_ball/a{answer}d{dist}/{bucket}", ACTION_NAMES[a])
+                    } else if a <= 1 {
                         format!("{}@d{dist}", ACTION_NAMES[a])
                     } else {
                         format!(
@@ -395,6 +441,19 @@ fn run(
             if step.terminated || step.truncated {
                 break;
             }
+        }
+    }
+    for (&st, &n) in &seen {
+        let (_, _, target, answer, _) = decode(st);
+        if target == 0 && answer == 0 && n >= 20 {
+            let d = |r: &[f32]| (r[st * na + 2] - r[st * na + 3]) as f64;
+            let agent = d(&q);
+            gap.states += 1;
+            gap.agent += agent;
+            gap.agent_positive += (agent > 0.0) as usize;
+            gap.truth += d(tables.q_table(truth as usize));
+            gap.flipped += d(tables.q_table((truth ^ 2) as usize));
+            gap.random += d(tables.q_table(nk));
         }
     }
     let _ = rng.random::<u8>();
