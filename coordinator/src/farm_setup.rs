@@ -85,7 +85,9 @@ pub fn start_staged(
     cache: &mut dyn StageCache,
 ) -> Result<WorkerPool, String> {
     farm::start_filled(opts, header, |block| {
-        staged.fill(cache, block).map_err(|e| format!("{e:#}"))
+        staged
+            .fill(cache, block)
+            .map_err(|e| format!("{e:#}").into())
     })
 }
 

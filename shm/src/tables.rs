@@ -42,7 +42,7 @@ impl TablePublisher {
     /// `capfarm/<sweep id>`) for at most `max_readers` readers at once.
     /// Fails if a live process already publishes under that name.
     pub fn publish(base: &str, header: &[u8], block: &[f32], max_readers: usize) -> Result<Self> {
-        Self::publish_with(base, header, block.len(), max_readers, |dst| {
+        Self::publish_with::<ShmError>(base, header, block.len(), max_readers, |dst| {
             dst.copy_from_slice(block);
             Ok(())
         })
@@ -50,15 +50,16 @@ impl TablePublisher {
 
     /// [`Self::publish`] of a block of `len` values written by `fill`
     /// straight into the shared memory (zeroed first), so that the
-    /// publisher never holds a second copy. An error of `fill` is returned
-    /// as is, and nothing is published.
-    pub fn publish_with(
+    /// publisher never holds a second copy. The error type is the
+    /// caller's (`E`, which a shared-memory failure converts into): an
+    /// error of `fill` is returned as is, and nothing is published.
+    pub fn publish_with<E: From<ShmError>>(
         base: &str,
         header: &[u8],
         len: usize,
         max_readers: usize,
-        fill: impl FnOnce(&mut [f32]) -> std::result::Result<(), String>,
-    ) -> Result<Self> {
+        fill: impl FnOnce(&mut [f32]) -> std::result::Result<(), E>,
+    ) -> std::result::Result<Self, E> {
         let names = ServiceNames::new(base);
         let node = node("capfarm-coordinator")?;
         // History 1: a reader that joins later gets the one sample too.
@@ -112,8 +113,7 @@ impl TablePublisher {
             )
         })?;
         let mut sample = sample.write_from_fn(|_| 0.0);
-        fill(sample.payload_mut())
-            .map_err(|e| ShmError::msg("loading the tables into shared memory", e))?;
+        fill(sample.payload_mut())?;
         sample
             .send()
             .map_err(|e| ShmError::new("publishing the tables", e))?;

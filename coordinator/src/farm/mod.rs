@@ -13,7 +13,7 @@
 //! [--prefault]` → [`capfarm_worker::worker_main`]. Protocol and fault
 //! model: `docs/farm.md`.
 
-pub use capfarm_worker::pool::{PoolEvent, PoolOptions, WorkerPool};
+pub use capfarm_worker::pool::{FillError, PoolEvent, PoolOptions, WorkerPool};
 pub use capfarm_worker::{UnitMsg, WorkerHeader};
 
 /// Pool options whose workers are this executable's `worker` subcommand.
@@ -31,7 +31,7 @@ pub fn options(workers: usize) -> Result<PoolOptions, String> {
 pub fn start_filled(
     opts: PoolOptions,
     header: &WorkerHeader,
-    fill: impl FnOnce(&mut [f32]) -> Result<(), String>,
+    fill: impl FnOnce(&mut [f32]) -> Result<(), FillError>,
 ) -> Result<WorkerPool, String> {
     let json =
         serde_json::to_vec(header).map_err(|e| format!("cannot encode the sweep plan: {e}"))?;

@@ -3,6 +3,10 @@
 use capfarm_shm::ShmError;
 use std::path::PathBuf;
 
+/// Why the caller's `fill` of the table block failed: the caller's own
+/// error (e.g. a damaged stage store), whatever its type.
+pub type FillError = Box<dyn std::error::Error + Send + Sync>;
+
 /// A failure of the pool itself (a unit's own failure is a
 /// [`super::PoolEvent::Failed`], not an error).
 #[derive(Debug, thiserror::Error)]
@@ -27,10 +31,10 @@ pub enum PoolError {
         /// Workers whose channels count.
         workers: usize,
     },
-    /// The caller's `fill` of the table block failed, with its own message
+    /// The caller's `fill` of the table block failed, with its own error
     /// (e.g. a damaged stage store).
     #[error("{0}")]
-    Fill(String),
+    Fill(FillError),
     /// Shared memory (iceoryx2).
     #[error(transparent)]
     Shm(#[from] ShmError),

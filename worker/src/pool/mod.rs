@@ -16,7 +16,7 @@ mod error;
 mod run;
 mod slot;
 
-pub use error::PoolError;
+pub use error::{FillError, PoolError};
 
 use crate::wire::UnitResult;
 use capfarm_shm::{cleanup_dead_nodes, new_sweep_id, CoordinatorNode, TablePublisher, UnitMsg};
@@ -196,7 +196,7 @@ impl WorkerPool {
         opts: PoolOptions,
         plan_json: &[u8],
         len: usize,
-        fill: impl FnOnce(&mut [f32]) -> Result<(), String>,
+        fill: impl FnOnce(&mut [f32]) -> Result<(), FillError>,
     ) -> Result<Self, PoolError> {
         if opts.workers == 0 {
             return Err(PoolError::NoWorkers);
@@ -207,18 +207,13 @@ impl WorkerPool {
         let base = format!("{}/{id}", opts.service_prefix);
         // An error of `fill` (e.g. a damaged stage store) reaches the
         // caller as it is, not as a shared-memory failure.
-        let mut fill_error = None;
-        let tables = TablePublisher::publish_with(
+        let tables = TablePublisher::publish_with::<PoolError>(
             &base,
             plan_json,
             len,
             opts.workers + SPARE_READERS,
-            |dst| fill(dst).inspect_err(|e| fill_error = Some(e.clone())),
-        )
-        .map_err(|e| match fill_error.take() {
-            Some(f) => PoolError::Fill(f),
-            None => PoolError::Shm(e),
-        })?;
+            |dst| fill(dst).map_err(PoolError::Fill),
+        )?;
         let node = CoordinatorNode::new()?;
         let respawns_left = if opts.respawn {
             3 * opts.workers + 2
