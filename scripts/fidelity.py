@@ -1,9 +1,14 @@
 #!/usr/bin/env python3
 """The table of docs/fidelity.md: every qualitative claim of thesis
-§5.2-§5.3, measured on real sweeps with `capfarm report`.
+§5.2-§5.4, measured on real sweeps with `capfarm report`.
 
     python3 scripts/fidelity.py [--capfarm target/release/capfarm] \
-        runs/navigation_q.h5 runs/navigation_q_lowprior.h5 runs/manipulation_q.h5
+        [runs/navigation_q.h5 runs/navigation_q_lowprior.h5 runs/manipulation_q.h5] \
+        [--scavenger runs/scavenger_q.h5 [--scavenger runs/scavenger_q_long.h5 …]]
+
+The three positional files go together (§5.2-§5.3); each `--scavenger`
+file (a sweep of `scavenger_q` or a variant of it) adds the rows of
+§5.4.9-§5.4.10.
 
 Prints the Markdown table (claim, section, report command, our number,
 holds). Only the Python standard library; every number comes from
@@ -101,14 +106,73 @@ def estimation_claims(rep, task, caps, sec_est, sec_belief):
         not wrong)
 
 
+SCAVENGER_CAPS = ["c_fast", "c_color", "c_sight", "c_sound"]
+
+
+def scavenger_claims(rep):
+    """§5.4.9 and §5.4.10 on one sweep of `scavenger_q` (or a variant:
+    more trials, longer deployments): EST-Policy, init random."""
+    by = "estimator,exploration,true_capabilities"
+    wrong, n, shown = [], 0, {}
+    for ci, cap in enumerate(SCAVENGER_CAPS):
+        for cfg, v in rep.get(by, f"belief_{cap}", LAST, estimator="policy", exploration="rlc_policy").items():
+            n += 1
+            t = key(cfg, "true_capabilities")
+            shown.setdefault(t, [None] * 4)[ci] = v[0]
+            if (v[0] > 0.5) != (t[ci] == "1"):
+                wrong.append(f"{t} {cap} {fmt(v[0])}")
+    beliefs = "; ".join(f"{t} " + " / ".join(f"{x:.2f}" for x in b) for t, b in sorted(shown.items()))
+    row(f"{rep.path}: EST-Policy + RLC-Policy, final mean belief of every capability on the correct side of 0.5, every true combination",
+        "§5.4.9 (Fig. 5.48)", rep.command(by),
+        f"{n - len(wrong)}/{n} correct (c_fast / c_color / c_sight / c_sound: {beliefs})"
+        + (f"; wrong: {'; '.join(wrong)}" if wrong else ""), not wrong)
+    # "Higher Return than the normal RL", read off the Fig. 5.49 curves,
+    # which span the deployment: the mean over every interval (equal-sized
+    # intervals, so the mean over the episodes), per true combination;
+    # the final interval is shown beside it (docs/scavenger.md, "Which
+    # Return §5.4.10 compares").
+    by = "estimator,exploration,true_capabilities"
+    mean, final = {}, {}
+    for i in range(LAST + 1):
+        for cfg, v in rep.get(by, "return", i, estimator="policy").items():
+            k = (key(cfg, "true_capabilities"), key(cfg, "exploration"))
+            mean[k] = mean.get(k, 0.0) + v[0] / (LAST + 1)
+            if i == LAST:
+                final[k] = v[0]
+    trues = sorted({t for t, _ in mean})
+    above = [t for t in trues if mean[(t, "rlc_policy")] > mean[(t, "rl")]]
+    row(f"{rep.path}: RLC-Policy's Return above RL's, every true combination (mean over the deployment)",
+        "§5.4.10 (Fig. 5.49)", rep.command(by),
+        "; ".join(f"{t} RL {mean[(t, 'rl')]:.1f}, RLC-Policy {mean[(t, 'rlc_policy')]:.1f} (final {final[(t, 'rl')]:.1f} vs {final[(t, 'rlc_policy')]:.1f})"
+                  for t in trues), len(above) == len(trues))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--capfarm", default="target/release/capfarm")
-    ap.add_argument("navigation")
-    ap.add_argument("lowprior")
-    ap.add_argument("manipulation")
+    ap.add_argument("navigation", nargs="?")
+    ap.add_argument("lowprior", nargs="?")
+    ap.add_argument("manipulation", nargs="?")
+    ap.add_argument("--scavenger", action="append", default=[], metavar="FILE",
+                    help="a sweep of scavenger_q (or a variant): adds the rows of §5.4.9-§5.4.10")
     a = ap.parse_args()
-    nav, lp, man = (Report(a.capfarm, p) for p in (a.navigation, a.lowprior, a.manipulation))
+    given = [a.navigation, a.lowprior, a.manipulation]
+    if any(given) and not all(given):
+        ap.error("the navigation, low-prior and manipulation files go together: give all three or none")
+    if not any(given) and not a.scavenger:
+        ap.error("nothing to measure: give the three §5.2-§5.3 files, --scavenger FILE, or both")
+    if all(given):
+        thesis_5_2_and_5_3(*(Report(a.capfarm, p) for p in given))
+    for path in a.scavenger:
+        scavenger_claims(Report(a.capfarm, path))
+
+    print("| claim | thesis | command | ours | verdict |")
+    print("|---|---|---|---|---|")
+    for r in ROWS:
+        print("| " + " | ".join(r) + " |")
+
+
+def thesis_5_2_and_5_3(nav, lp, man):
 
     # ---- navigation, §5.2.3
     estimation_claims(nav, "navigation", ["c_fast", "c_open"], "§5.2.3", "§5.2.3 (Figs. 5.10–5.12)")
@@ -220,11 +284,6 @@ def main():
     sp = max(v[0] for v in r.values()) - min(v[0] for v in r.values())
     row("manipulation: the estimator has minimal impact on RL performance (final Return within 1)", "§5.3.8",
         man.command(by), ", ".join(f"{k} {fmt(v[0])}" for k, v in sorted(r.items())), sp <= 1.0)
-
-    print("| claim | thesis | command | ours | verdict |")
-    print("|---|---|---|---|---|")
-    for r in ROWS:
-        print("| " + " | ".join(r) + " |")
 
 
 if __name__ == "__main__":
