@@ -119,7 +119,10 @@ def scavenger_claims(rep):
             n += 1
             t = key(cfg, "true_capabilities")
             shown.setdefault(t, [None] * 4)[ci] = v[0]
-            if (v[0] > 0.5) != (t[ci] == "1"):
+            # A mean within 1e-6 of 0.5 is on neither side: trials sure
+            # both ways (beliefs within an f32 rounding of 1 and of 0)
+            # average a hair off 0.5, which is no evidence.
+            if not (v[0] > 0.5 + 1e-6 if t[ci] == "1" else v[0] < 0.5 - 1e-6):
                 wrong.append(f"{t} {cap} {fmt(v[0])}")
     beliefs = "; ".join(f"{t} " + " / ".join(f"{x:.2f}" for x in b) for t, b in sorted(shown.items()))
     row(f"{rep.path}: EST-Policy + RLC-Policy, final mean belief of every capability on the correct side of 0.5, every true combination",
