@@ -134,7 +134,6 @@ def scavenger_claims(rep):
     # intervals, so the mean over the episodes), per true combination;
     # the final interval is shown beside it (docs/scavenger.md, "Which
     # Return §5.4.10 compares").
-    by = "estimator,exploration,true_capabilities"
     mean, final = {}, {}
     for i in range(LAST + 1):
         for cfg, v in rep.get(by, "return", i, estimator="policy").items():
@@ -176,7 +175,7 @@ def main():
 
 
 def thesis_5_2_and_5_3(nav, lp, man):
-
+    """The rows of §5.2-§5.3 (navigation, its low prior, manipulation)."""
     # ---- navigation, §5.2.3
     estimation_claims(nav, "navigation", ["c_fast", "c_open"], "§5.2.3", "§5.2.3 (Figs. 5.10–5.12)")
     by = "estimator,init_policy"
