@@ -6,8 +6,13 @@
 //!
 //! ```text
 //! cargo run --release -p capfarm-results --example four_trials -- \
-//!     runs/scavenger_q_40.h5 [k=4] [draws=20000] [estimator=policy] [exploration=rlc_policy]
+//!     runs/scavenger_q_40.h5 [k=4] [draws=20000] [estimator=policy] [exploration=rlc_policy] \
+//!     [at=5,10,20]
 //! ```
+//!
+//! With `at=E1,E2,…` it also prints, per capability, the fraction of
+//! trials whose belief after episode `E` is on the wrong side of 0.5 (or
+//! at it): how the trials cross over.
 //!
 //! A trial's final belief is its belief after its last episode. Each draw
 //! takes `k` trials of every chosen configuration, with replacement,
@@ -26,7 +31,7 @@ const TIE: f64 = 1e-6;
 
 fn main() {
     let mut argv = std::env::args().skip(1);
-    let usage = "usage: four_trials FILE.h5 [k=4] [draws=20000] [estimator=policy] [exploration=rlc_policy]";
+    let usage = "usage: four_trials FILE.h5 [k=4] [draws=20000] [estimator=policy] [exploration=rlc_policy] [at=5,10,20]";
     let path = argv.next().expect(usage);
     let opts: BTreeMap<String, String> = argv
         .map(|a| {
@@ -38,29 +43,41 @@ fn main() {
     let k: usize = get("k", "4").parse().expect("k: a number");
     let draws: usize = get("draws", "20000").parse().expect("draws: a number");
     let (estimator, exploration) = (get("estimator", "policy"), get("exploration", "rlc_policy"));
+    let at: Vec<usize> = opts
+        .get("at")
+        .map(|v| {
+            v.split(',')
+                .map(|e| e.parse().expect("at: episode numbers from 1"))
+                .collect()
+        })
+        .unwrap_or_default();
 
     let file = ResultsFile::open(Path::new(&path)).unwrap_or_else(|e| panic!("{path}: {e}"));
     let h = file.header();
     let caps = h.capabilities.len();
-    // Per chosen configuration: its truth and every trial's final beliefs.
+    // Per chosen configuration: its truth, every trial's final beliefs and
+    // its beliefs after each episode (`[episodes][caps]`).
     let mut chosen: Vec<(String, Vec<bool>, Vec<Vec<f32>>)> = Vec::new();
+    let mut series: Vec<Vec<Vec<f32>>> = Vec::new();
     for c in &h.configs {
         if c.estimator != estimator || c.exploration != exploration {
             continue;
         }
         let episodes = file.episodes(c.id).expect("episode counts");
-        let mut finals = Vec::new();
+        let (mut finals, mut all) = (Vec::new(), Vec::new());
         for (t, &e) in episodes.iter().enumerate() {
             if e == 0 {
                 continue; // not done
             }
             let b = file
-                .series_block(c.id, "belief", t..t + 1, e - 1..e)
+                .series_block(c.id, "belief", t..t + 1, 0..e)
                 .expect("beliefs");
-            finals.push(b);
+            finals.push(b[(e - 1) * caps..].to_vec());
+            all.push(b);
         }
         let truth = c.true_capabilities.iter().map(|&x| x == 1).collect();
         chosen.push((c.caps_bits(), truth, finals));
+        series.push(all);
     }
     assert!(
         !chosen.is_empty(),
@@ -93,6 +110,34 @@ fn main() {
             })
             .collect();
         println!("| {name} | {} | {} |", finals.len(), cells.join(" | "));
+    }
+
+    if !at.is_empty() {
+        let heads: Vec<String> = at.iter().map(|e| format!("e = {e}")).collect();
+        println!("\nfraction of trials on the wrong side of 0.5 (or at it) after episode e");
+        println!("| true | capability | {} |", heads.join(" | "));
+        println!("|---|---|{}", "---|".repeat(at.len()));
+        for ((name, truth, _), trials) in chosen.iter().zip(&series) {
+            for (i, cap) in h.capabilities.iter().enumerate() {
+                let cells: Vec<String> = at
+                    .iter()
+                    .map(|&e| {
+                        let seen: Vec<f64> = trials
+                            .iter()
+                            .filter(|b| e >= 1 && b.len() >= e * caps)
+                            .map(|b| b[(e - 1) * caps + i] as f64)
+                            .collect();
+                        if seen.is_empty() {
+                            return "".to_string();
+                        }
+                        let wrong = seen.iter().filter(|&&x| !right(truth[i], x)).count();
+                        format!("{:.2}", wrong as f64 / seen.len() as f64)
+                    })
+                    .collect();
+                println!("| {name} | {cap} | {} |", cells.join(" | "));
+            }
+        }
+        println!();
     }
 
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
