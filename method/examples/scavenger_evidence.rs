@@ -344,7 +344,7 @@ fn run(
     gap: &mut AskGap,
 ) -> ([f64; 4], f64, (usize, u32), Drives) {
     let na = tables.dims.n_actions;
-    let mut visits: BTreeMap<usize, u32> = BTreeMap::new();
+    // Visits of each state so far.
     let mut seen: BTreeMap<usize, u32> = BTreeMap::new();
     let mut drives = Drives::default();
     let mut drive_states = std::collections::BTreeSet::new();
@@ -389,17 +389,14 @@ fn run(
                 };
                 count[a] += 1;
             }
-            let before = *seen.get(&s).unwrap_or(&0);
-            *seen.entry(s).or_default() += 1;
+            let visits = seen.entry(s).or_default();
+            let before = *visits;
+            *visits += 1;
             let step = env.step(a);
             let next =
                 qlearning::bootstrap(step.terminated, &q[step.obs * na..(step.obs + 1) * na]);
             qlearning::update_cell(&mut q[s * na + a], step.reward, next, p.alpha, p.gamma);
             total += step.reward as f64;
-            let (room, _, target, answer, _) = decode(s);
-            if target == 2 && answer == 0 && room % 2 == 1 {
-                *visits.entry(s).or_default() += 1;
-            }
             if !explored {
                 let (_, _, target, answer, dist) = decode(s);
                 if target == 0 && answer == 0 && before >= 20 {
@@ -407,14 +404,14 @@ fn run(
                     gap.greedy_inform += (a == 3) as u32;
                 }
                 let lp = |k: u32| tables.log_policy[(s * na + a) * nk + k as usize] as f64;
+                let bucket = match before {
+                    0 => "v0",
+                    1 => "v1",
+                    2..=4 => "v2-4",
+                    5..=19 => "v5-19",
+                    _ => "v20+",
+                };
                 for i in 0..4 {
-                    let bucket = match before {
-                        0 => "v0",
-                        1 => "v1",
-                        2..=4 => "v2-4",
-                        5..=19 => "v5-19",
-                        _ => "v20+",
-                    };
                     let cat = if target == 0 && i == 1 && a > 1 {
                         format!("{}/red_ball/a{answer}d{dist}/{bucket}", ACTION_NAMES[a])
                     } else if a <= 1 {
@@ -443,8 +440,15 @@ fn run(
             }
         }
     }
+    // The breadsticks decision states before asking (rooms 1, 3, 5) that
+    // the agent met, and how often.
+    let (mut distinct, mut visits) = (0usize, 0u32);
     for (&st, &n) in &seen {
-        let (_, _, target, answer, _) = decode(st);
+        let (room, _, target, answer, _) = decode(st);
+        if target == 2 && answer == 0 && room % 2 == 1 {
+            distinct += 1;
+            visits += n;
+        }
         if target == 0 && answer == 0 && n >= 20 {
             let d = |r: &[f32]| (r[st * na + 2] - r[st * na + 3]) as f64;
             let agent = d(&q);
@@ -462,7 +466,7 @@ fn run(
     (
         [m[0], m[1], m[2], m[3]],
         total / p.episodes as f64,
-        (visits.len(), visits.values().sum()),
+        (distinct, visits),
         drives,
     )
 }
