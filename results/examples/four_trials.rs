@@ -55,16 +55,15 @@ fn main() {
     let file = ResultsFile::open(Path::new(&path)).unwrap_or_else(|e| panic!("{path}: {e}"));
     let h = file.header();
     let caps = h.capabilities.len();
-    // Per chosen configuration: its truth, every trial's final beliefs and
-    // its beliefs after each episode (`[episodes][caps]`).
+    // Per chosen configuration: its truth and every trial's beliefs after
+    // each of its episodes (`[episodes][caps]`; the last row is final).
     let mut chosen: Vec<(String, Vec<bool>, Vec<Vec<f32>>)> = Vec::new();
-    let mut series: Vec<Vec<Vec<f32>>> = Vec::new();
     for c in &h.configs {
         if c.estimator != estimator || c.exploration != exploration {
             continue;
         }
         let episodes = file.episodes(c.id).expect("episode counts");
-        let (mut finals, mut all) = (Vec::new(), Vec::new());
+        let mut trials = Vec::new();
         for (t, &e) in episodes.iter().enumerate() {
             if e == 0 {
                 continue; // not done
@@ -72,12 +71,10 @@ fn main() {
             let b = file
                 .series_block(c.id, "belief", t..t + 1, 0..e)
                 .expect("beliefs");
-            finals.push(b[(e - 1) * caps..].to_vec());
-            all.push(b);
+            trials.push(b);
         }
         let truth = c.true_capabilities.iter().map(|&x| x == 1).collect();
-        chosen.push((c.caps_bits(), truth, finals));
-        series.push(all);
+        chosen.push((c.caps_bits(), truth, trials));
     }
     assert!(
         !chosen.is_empty(),
@@ -87,6 +84,7 @@ fn main() {
     // A mean within 1e-6 of 0.5 is on neither side: trials that are sure
     // both ways (beliefs within an f32 rounding of 1 and of 0) average
     // a hair off 0.5 to one side or the other, which is no evidence.
+    let last = |b: &[f32], i: usize| b[b.len() - caps + i] as f64;
     let right = |truth: bool, mean: f64| {
         if truth {
             mean > 0.5 + TIE
@@ -97,19 +95,19 @@ fn main() {
     println!("{path}: EST-{estimator} + {exploration}, final beliefs");
     println!("| true | trials | {} |", h.capabilities.join(" | "));
     println!("|---|---|{}", "---|".repeat(caps));
-    for (name, truth, finals) in &chosen {
+    for (name, truth, trials) in &chosen {
         let cells: Vec<String> = (0..caps)
             .map(|i| {
-                let n = finals.len() as f64;
-                let mean = finals.iter().map(|b| b[i] as f64).sum::<f64>() / n;
-                let wrong = finals
+                let n = trials.len() as f64;
+                let mean = trials.iter().map(|b| last(b, i)).sum::<f64>() / n;
+                let wrong = trials
                     .iter()
-                    .filter(|b| !right(truth[i], b[i] as f64))
+                    .filter(|b| !right(truth[i], last(b, i)))
                     .count();
                 format!("mean {mean:.2}, wrong in {:.0} %", 100.0 * wrong as f64 / n)
             })
             .collect();
-        println!("| {name} | {} | {} |", finals.len(), cells.join(" | "));
+        println!("| {name} | {} | {} |", trials.len(), cells.join(" | "));
     }
 
     if !at.is_empty() {
@@ -117,7 +115,7 @@ fn main() {
         println!("\nfraction of trials on the wrong side of 0.5 (or at it) after episode e");
         println!("| true | capability | {} |", heads.join(" | "));
         println!("|---|---|{}", "---|".repeat(at.len()));
-        for ((name, truth, _), trials) in chosen.iter().zip(&series) {
+        for (name, truth, trials) in &chosen {
             for (i, cap) in h.capabilities.iter().enumerate() {
                 let cells: Vec<String> = at
                     .iter()
@@ -143,12 +141,12 @@ fn main() {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
     let mut all_right = 0usize;
     for _ in 0..draws {
-        let ok = chosen.iter().all(|(_, truth, finals)| {
+        let ok = chosen.iter().all(|(_, truth, trials)| {
             let mut sum = vec![0f64; caps];
             for _ in 0..k {
-                let b = &finals[rng.random_range(0..finals.len())];
-                for (s, &x) in sum.iter_mut().zip(b) {
-                    *s += x as f64;
+                let b = &trials[rng.random_range(0..trials.len())];
+                for (i, s) in sum.iter_mut().enumerate() {
+                    *s += last(b, i);
                 }
             }
             (0..caps).all(|i| right(truth[i], sum[i] / k as f64))
