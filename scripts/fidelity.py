@@ -69,6 +69,37 @@ def fmt(v):
 ROWS = []
 
 
+def above_half(truth, mean):
+    """The §5.2-§5.3 rows' side rule: present iff the mean is above 0.5."""
+    return (mean > 0.5) == truth
+
+
+def clear_of_half(truth, mean):
+    """The Scavenger rows' side rule: a mean within 1e-6 of 0.5 is on
+    neither side (trials sure both ways, beliefs within an f32 rounding of
+    1 and of 0, average a hair off 0.5, which is no evidence)."""
+    return mean > 0.5 + 1e-6 if truth else mean < 0.5 - 1e-6
+
+
+def belief_sides(rep, by, caps, label, correct=above_half, **fixed):
+    """Every final mean belief of `caps` in the groups of `by` matching
+    `fixed`: (count, the wrong ones as "<label(cfg)> <cap> <mean>",
+    {true combination: [mean per capability]})."""
+    wrong, n, shown = [], 0, {}
+    for ci, cap in enumerate(caps):
+        for cfg, v in rep.get(by, f"belief_{cap}", LAST, **fixed).items():
+            n += 1
+            t = key(cfg, "true_capabilities")
+            shown.setdefault(t, [None] * len(caps))[ci] = v[0]
+            if not correct(t[ci] == "1", v[0]):
+                wrong.append(f"{label(cfg)} {cap} {fmt(v[0])}")
+    return n, wrong, shown
+
+
+def counted(n, wrong):
+    return f"{n - len(wrong)}/{n} correct" + (f"; wrong: {'; '.join(wrong)}" if wrong else "")
+
+
 def row(claim, section, cmd, number, holds):
     ROWS.append((claim, section, f"`{cmd}`", number, "holds" if holds else "**does not hold**"))
 
@@ -93,17 +124,10 @@ def estimation_claims(rep, task, caps, sec_est, sec_belief):
         rep.command(by), f"min {fmt(worst[1][0])} ({worst[0]}); {sum(v[0] >= 0.9 for v in acc.values())}/{len(acc)} groups ≥ 0.9",
         worst[1][0] >= 0.9)
     by = "estimator,init_policy,exploration,true_capabilities"
-    wrong = []
-    n = 0
-    for ci, cap in enumerate(caps):
-        for cfg, v in rep.get(by, f"belief_{cap}", LAST, init_policy="random", exploration="rlc_policy").items():
-            n += 1
-            truth = key(cfg, "true_capabilities")[ci] == "1"
-            if (v[0] > 0.5) != truth:
-                wrong.append(f"{key(cfg, 'estimator')}/{key(cfg, 'true_capabilities')} {cap} {fmt(v[0])}")
+    n, wrong, _ = belief_sides(rep, by, caps, lambda c: f"{key(c, 'estimator')}/{key(c, 'true_capabilities')}",
+                               init_policy="random", exploration="rlc_policy")
     row(f"{task}: init random + RLC-Policy, final mean belief of every capability on the correct side of 0.5, every true combination and estimator",
-        sec_belief, rep.command(by), f"{n - len(wrong)}/{n} correct" + (f"; wrong: {'; '.join(wrong)}" if wrong else ""),
-        not wrong)
+        sec_belief, rep.command(by), counted(n, wrong), not wrong)
 
 
 SCAVENGER_CAPS = ["c_fast", "c_color", "c_sight", "c_sound"]
@@ -113,17 +137,8 @@ def scavenger_claims(rep):
     """§5.4.9 and §5.4.10 on one sweep of `scavenger_q` (or a variant:
     more trials, longer deployments): EST-Policy, init random."""
     by = "estimator,exploration,true_capabilities"
-    wrong, n, shown = [], 0, {}
-    for ci, cap in enumerate(SCAVENGER_CAPS):
-        for cfg, v in rep.get(by, f"belief_{cap}", LAST, estimator="policy", exploration="rlc_policy").items():
-            n += 1
-            t = key(cfg, "true_capabilities")
-            shown.setdefault(t, [None] * 4)[ci] = v[0]
-            # A mean within 1e-6 of 0.5 is on neither side: trials sure
-            # both ways (beliefs within an f32 rounding of 1 and of 0)
-            # average a hair off 0.5, which is no evidence.
-            if not (v[0] > 0.5 + 1e-6 if t[ci] == "1" else v[0] < 0.5 - 1e-6):
-                wrong.append(f"{t} {cap} {fmt(v[0])}")
+    n, wrong, shown = belief_sides(rep, by, SCAVENGER_CAPS, lambda c: key(c, "true_capabilities"),
+                                   correct=clear_of_half, estimator="policy", exploration="rlc_policy")
     beliefs = "; ".join(f"{t} " + " / ".join(f"{x:.2f}" for x in b) for t, b in sorted(shown.items()))
     row(f"{rep.path}: EST-Policy + RLC-Policy, final mean belief of every capability on the correct side of 0.5, every true combination",
         "§5.4.9 (Fig. 5.48)", rep.command(by),
@@ -238,14 +253,10 @@ def thesis_5_2_and_5_3(nav, lp, man):
         nav.command(by), ", ".join(f"{k} {fmt(v[0])}" for k, v in sorted(r.items())), sp <= 1.0)
     # ---- navigation low prior, §5.2.5
     by = "init_policy,exploration,true_capabilities"
-    wrong, n = [], 0
-    for ci, cap in enumerate(["c_fast", "c_open"]):
-        for cfg, v in lp.get(by, f"belief_{cap}", LAST, init_policy="random", exploration="rlc_policy").items():
-            n += 1
-            if (v[0] > 0.5) != (key(cfg, "true_capabilities")[ci] == "1"):
-                wrong.append(f"{key(cfg, 'true_capabilities')} {cap} {fmt(v[0])}")
+    n, wrong, _ = belief_sides(lp, by, ["c_fast", "c_open"], lambda c: key(c, "true_capabilities"),
+                               init_policy="random", exploration="rlc_policy")
     row("navigation, low prior: beliefs converge to the correct side (EST-Policy, init random, RLC-Policy, final)",
-        "§5.2.5 (Figs. 5.20, 5.21)", lp.command(by), f"{n - len(wrong)}/{n} correct" + (f"; wrong: {'; '.join(wrong)}" if wrong else ""), not wrong)
+        "§5.2.5 (Figs. 5.20, 5.21)", lp.command(by), counted(n, wrong), not wrong)
     by = "exploration"
     m = {x: sum(lp.get(by, "return", i)[f"exploration={x}"][0] for i in range(20)) / 20 for x in ("rl", "rlc", "rlc_policy")}
     row("navigation, low prior: RLC and RLC-Policy still better than RL, RLC-Policy better than RLC (Return averaged over the 20 intervals)",
