@@ -430,6 +430,33 @@ fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
     );
 }
 
+/// A `deploy.tau` axis needs a table block per value (the log-policies are
+/// taken at τ): every block is staged by `submit`, and a task whose units
+/// span both runs a pool on each, so the file equals the local sweep's,
+/// which runs one pool per block too (docs/grids.md, docs/cluster.md).
+#[test]
+fn a_grid_with_two_table_blocks_runs_each_unit_on_its_own_blocks_tables() {
+    let axis: Vec<&str> = SETS
+        .iter()
+        .copied()
+        .chain(["--set", "trials=1", "--sweep", "deploy.tau=0.01,0.5"])
+        .collect();
+    let (reference, store) = local_sweep("slurm-blocks-reference", &axis);
+    let c = Cluster::start();
+    let out = scratch("slurm-blocks").join("slurm.h5");
+    // 24 units, 5 a task: task 2 holds units of both blocks.
+    let o = ok(run(&mut submit_sets(
+        &c,
+        &out,
+        &axis,
+        &store,
+        &["--units-per-task", "5", "--cpus-per-task", "2", "--wait"],
+    )));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("all 24 units done"), "{text}");
+    assert_same_bits(&out, &bits(&reference), "from the local sweep (collected)");
+}
+
 // ---- bad input: one line, nothing written (no cluster needed) -------------
 
 #[test]
@@ -455,6 +482,18 @@ fn cluster_commands_refuse_bad_input_in_one_line() {
         .arg("--store")
         .arg(dir.join("s.zarr")));
     assert_one_line_error(&o, "redis://127.0.0.1:1/0");
+    assert!(!out.exists(), "a results file was written");
+    // A grid needing two table blocks: the queue serves one (exit 2).
+    let o = run(capfarm()
+        .args(["sweep", GRID, "--quiet"])
+        .args(SETS)
+        .args(["--sweep", "deploy.tau=0.01,0.5"])
+        .args(["--queue", "redis://127.0.0.1:1/0", "--out"])
+        .arg(&out)
+        .arg("--store")
+        .arg(dir.join("s.zarr")));
+    assert_one_line_error(&o, "needs 2 table blocks");
+    assert_eq!(o.status.code(), Some(2), "bad input exits 2");
     assert!(!out.exists(), "a results file was written");
     // No Slurm to ask: one line, before anything is written.
     let o = run(capfarm()

@@ -64,30 +64,65 @@ pub fn id(u: &UnitMsg) -> UnitId {
     }
 }
 
-/// Runs (or finds cached) the stages of `grid` in `store`, so that every
-/// node finds them there.
+/// Runs (or finds cached) the stages of `grid` in `store`, every table
+/// block's (one per group of [`stages::block_groups`]), so that every node
+/// finds them there.
 pub fn prepare_stages(grid: &Grid, store: &Path) -> Result<()> {
     crate::commands::ensure_parent(store)?;
     let mut cache = ZarrCache::open(store)?;
-    let (_, plans) = farm_setup::plan_cache(grid, &PlanCacheChoice::Memory)?;
-    let staged = stages::stage(grid, &mut cache, &plans)?;
-    drop(staged);
-    capfarm_worker::release_freed_memory();
+    for group in stages::block_groups(grid) {
+        let part = grid.at_variant(group[0]);
+        let (_, plans) = farm_setup::plan_cache(&part, &PlanCacheChoice::Memory)?;
+        let staged = stages::stage(&part, &mut cache, &plans)?;
+        drop(staged);
+        capfarm_worker::release_freed_memory();
+    }
     Ok(())
 }
 
-/// Starts `workers` worker processes on this node with `grid`'s tables
-/// from `store`; workers encode their series with `chunks`.
-pub fn start(grid: &Grid, store: &Path, chunks: ChunkLayout, workers: usize) -> Result<WorkerPool> {
+/// `units` split by table block: each group of [`stages::block_groups`]
+/// with its units (in their order), groups without units left out. A node
+/// runs one pool per block, one after the other, as a local sweep does
+/// (docs/grids.md).
+pub fn by_block<'a>(grid: &Grid, units: &[&'a UnitId]) -> Vec<(Vec<usize>, Vec<&'a UnitId>)> {
+    let mut out: Vec<(Vec<usize>, Vec<&UnitId>)> = stages::block_groups(grid)
+        .into_iter()
+        .map(|g| (g, Vec::new()))
+        .collect();
+    for &u in units {
+        let v = grid.configs[u.config as usize].variant;
+        let g = out
+            .iter_mut()
+            .find(|(g, _)| g.contains(&v))
+            .expect("every variant has a group");
+        g.1.push(u);
+    }
+    out.retain(|(_, us)| !us.is_empty());
+    out
+}
+
+/// Starts `workers` worker processes on this node with the tables of the
+/// table block `group` (variants of [`stages::block_groups`]) from
+/// `store`; workers encode their series with `chunks`.
+pub fn start(
+    grid: &Grid,
+    group: &[usize],
+    store: &Path,
+    chunks: ChunkLayout,
+    workers: usize,
+) -> Result<WorkerPool> {
+    let part = grid.at_variant(group[0]);
     let mut cache = ZarrCache::open(store)?;
-    let (plan_cache, plans) = farm_setup::plan_cache(grid, &PlanCacheChoice::Memory)?;
+    let (plan_cache, plans) = farm_setup::plan_cache(&part, &PlanCacheChoice::Memory)?;
     let side = WorkerSide {
         plan_cache,
         stats_dir: None,
         chunks,
     };
+    // Every configuration's spec (a unit message names its configuration),
+    // each with its own variant's deployment parameters.
     let specs = grid.configs.iter().map(|c| grid.spec(c)).collect();
-    let (staged, header) = farm_setup::stage(grid, specs, &mut cache, &plans, side)?;
+    let (staged, header) = farm_setup::stage(&part, specs, &mut cache, &plans, side)?;
     let opts = farm::options(workers).map_err(|e| anyhow!(e))?;
     let pool = farm_setup::start_staged(opts, &header, &staged, &mut cache).map_err(|e| anyhow!(e));
     drop(staged);

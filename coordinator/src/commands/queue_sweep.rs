@@ -9,6 +9,7 @@
 
 use super::sweep::{header, RunOptions};
 use super::sweep_checks::{self as checks, store_error};
+use crate::exit::{BadInput, Interrupted};
 use crate::farm_setup::{self, WorkerSide};
 use crate::grid::Grid;
 use crate::stage_store::ZarrCache;
@@ -41,8 +42,18 @@ pub fn run(
 ) -> Result<()> {
     let started = Instant::now();
     let params = ClusterParams::load(&configs.join("cluster.toml")).map_err(|e| anyhow!("{e}"))?;
-    let out = &checks::real_out(out)?;
-    checks::check_fresh(out, &grid.hash, fresh)?;
+    let out = &checks::real_out(out).map_err(BadInput::wrap)?;
+    checks::check_fresh(out, &grid.hash, fresh).map_err(BadInput::wrap)?;
+    // The queue carries one plan and one table block; a grid whose extra
+    // axes need several (a `pretrain.*`, `task.*` or `deploy.tau` axis)
+    // would run every unit on the first one's tables.
+    let blocks = crate::stages::block_groups(grid).len();
+    if blocks > 1 {
+        return Err(BadInput::wrap(anyhow!(
+            "--queue: grid `{}` needs {blocks} table blocks (its extra axes change the pre-trained tables or deploy.tau), and a queue sweep serves one; run it with `capfarm sweep` or `capfarm submit --slurm`, or as one queue sweep per value (docs/cluster.md)",
+            grid.name
+        )));
+    }
     // An unreachable Redis is one line before anything is written.
     let mut q = Queue::connect(url, Duration::from_secs(10)).map_err(|e| anyhow!("{e}"))?;
     super::ensure_parent(&o.store)?;
@@ -114,11 +125,12 @@ pub fn run(
     while !remaining.is_empty() {
         if stop.load(Ordering::Relaxed) {
             store.finish().map_err(|e| store_error(e, out))?;
-            bail!(
+            return Err(Interrupted(format!(
                 "interrupted; {} finished units are kept in {} (run the same sweep again to go on)",
                 written,
                 out.display()
-            );
+            ))
+            .into());
         }
         let msgs = q
             .read_results(&last, 512, params.queue.block_ms)

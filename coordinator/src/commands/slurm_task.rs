@@ -81,7 +81,6 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
         &m.grid_hash,
     )?;
     capfarm_worker::init_warnings();
-    let mut pool = cluster_farm::start(&grid, &m.store, m.chunks, workers.min(todo.len()))?;
     let stop = Arc::new(AtomicBool::new(false));
     // scancel and a requeue send SIGTERM: finished units are kept.
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -115,15 +114,35 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
         }
         Ok(failed)
     });
-    let msgs = todo.iter().map(|u| cluster_farm::msg(u)).collect();
-    let summary = pool.run(msgs, &tx, &stop);
-    drop(pool);
+    // One pool per table block, one after the other (the thesis grids
+    // have one; docs/grids.md).
+    let run_blocks = || -> Result<capfarm_worker::pool::RunSummary> {
+        let mut total = capfarm_worker::pool::RunSummary::default();
+        for (group, units) in cluster_farm::by_block(&grid, &todo) {
+            if total.stopped || stop.load(std::sync::atomic::Ordering::SeqCst) {
+                total.stopped = true;
+                total.not_run += units.len();
+                continue;
+            }
+            let mut pool =
+                cluster_farm::start(&grid, &group, &m.store, m.chunks, workers.min(units.len()))?;
+            let msgs = units.iter().map(|u| cluster_farm::msg(u)).collect();
+            let s = pool.run(msgs, &tx, &stop).map_err(|e| anyhow!(e))?;
+            drop(pool);
+            total.done += s.done;
+            total.not_run += s.not_run;
+            total.stopped |= s.stopped;
+        }
+        Ok(total)
+    };
+    let summary = run_blocks();
     drop(tx);
     let failed = writer
         .join()
         .map_err(|_| anyhow!("the result writer thread panicked"))??;
-    let summary = summary.map_err(|e| anyhow!(e))?;
+    // The task no longer runs, whatever the outcome.
     sd.clear_running(task);
+    let summary = summary?;
     if failed > 0 {
         bail!("task {task}: {failed} units failed (listed above)");
     }
