@@ -21,5 +21,14 @@ pub mod spool;
 pub mod sweep_dir;
 
 pub use error::{ClusterError, Result};
+
+/// This machine's host name (`/proc/sys/kernel/hostname`; `?` when
+/// unreadable): names a node in logs and tells apart the temporary files
+/// of processes on different nodes of a shared filesystem.
+pub fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "?".into())
+}
 pub use spool::{Spool, UnitId};
 pub use sweep_dir::{JobRecord, Manifest, Running, SweepDir};

@@ -121,10 +121,13 @@ impl Spool {
     /// fsync'd, renamed.
     pub fn write(&self, id: &UnitId, payload: &[u8], tag: &str) -> Result<PathBuf> {
         let name = format!("u{:010}-{tag}.cfr", id.unit);
-        let tmp = self
-            .root
-            .join("tmp")
-            .join(format!("{name}.{}", std::process::id()));
+        // `<name>.<pid>.<host>`: the sweep directory is shared by every
+        // node, and a pid is unique only on its own (see `clean_tmp`).
+        let tmp = self.root.join("tmp").join(format!(
+            "{name}.{}.{}",
+            std::process::id(),
+            crate::hostname()
+        ));
         let done = self.done_dir().join(&name);
         let bytes = encode(id, payload);
         let written = fs::File::create(&tmp)
@@ -206,25 +209,43 @@ impl Spool {
         Ok(())
     }
 
-    /// Removes `tmp/` files of processes that no longer run (a killed
-    /// task's partial output).
+    /// Removes the `tmp/` files of processes that no longer run (a killed
+    /// task's partial output): this node's whose process is gone, and any
+    /// node's older than [`STALE_TMP`] (a unit's file is written and
+    /// renamed in milliseconds). Another node's recent files are left
+    /// alone: its pids cannot be checked from here, and it may be writing
+    /// them now.
     pub fn clean_tmp(&self) -> Result<usize> {
         let dir = self.root.join("tmp");
+        let host = crate::hostname();
         let mut n = 0;
         for e in fs::read_dir(&dir)
             .map_err(ClusterError::io("list", &dir))?
             .flatten()
         {
             let name = e.file_name().to_string_lossy().to_string();
-            let pid = name.rsplit('.').next().and_then(|p| p.parse::<u32>().ok());
-            let live = pid.is_some_and(|p| Path::new(&format!("/proc/{p}")).exists());
-            if !live && fs::remove_file(e.path()).is_ok() {
+            let writer = name
+                .split_once(".cfr.")
+                .and_then(|(_, w)| w.split_once('.'))
+                .and_then(|(pid, h)| Some((pid.parse::<u32>().ok()?, h)));
+            let dead_here = writer
+                .is_some_and(|(pid, h)| h == host && !Path::new(&format!("/proc/{pid}")).exists());
+            let stale = e
+                .metadata()
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.elapsed().ok())
+                .is_some_and(|age| age > STALE_TMP);
+            if (dead_here || stale) && fs::remove_file(e.path()).is_ok() {
                 n += 1;
             }
         }
         Ok(n)
     }
 }
+
+/// Age past which a `tmp/` file of any node counts as left behind.
+pub const STALE_TMP: std::time::Duration = std::time::Duration::from_secs(3600);
 
 fn scan_dir(dir: &Path) -> Result<Scan> {
     let mut out = Scan::new();
@@ -284,6 +305,45 @@ mod tests {
             .to_string()
             .contains("checksum"));
         assert!(decode(&b[..b.len() - 1], Path::new("x")).is_err());
+    }
+
+    #[test]
+    fn clean_tmp_removes_only_what_no_node_can_still_be_writing() {
+        let d = tmpdir("clean");
+        let s = Spool::open(&d).unwrap();
+        let host = crate::hostname();
+        let tmp = |n: &str| d.join("tmp").join(n);
+        let me = std::process::id();
+        let files = [
+            format!("u0000000001-a.cfr.{me}.{host}"),       // live, here
+            format!("u0000000002-a.cfr.4000000000.{host}"), // dead, here
+            "u0000000003-a.cfr.4000000000.node-b.lan".to_string(), // another node
+            "u0000000004-a.cfr.4000000000.node-b.lan".to_string(), // another node, old
+        ];
+        for f in &files {
+            fs::write(tmp(f), b"partial").unwrap();
+        }
+        let old = std::time::SystemTime::now() - 2 * STALE_TMP;
+        fs::File::options()
+            .write(true)
+            .open(tmp(&files[3]))
+            .unwrap()
+            .set_modified(old)
+            .unwrap();
+        assert_eq!(s.clean_tmp().unwrap(), 2);
+        let left: Vec<bool> = files.iter().map(|f| tmp(f).exists()).collect();
+        assert_eq!(left, [true, false, true, false]);
+        // A written unit leaves nothing in tmp/ and names its node there
+        // while it is written.
+        let id = UnitId {
+            unit: 9,
+            config: 0,
+            trial: 0,
+            seed: 1,
+        };
+        s.write(&id, b"x", "t").unwrap();
+        assert_eq!(fs::read_dir(d.join("tmp")).unwrap().count(), 2);
+        let _ = fs::remove_dir_all(&d);
     }
 
     #[test]

@@ -107,7 +107,8 @@ pub fn now_unix() -> u64 {
 
 /// Writes `bytes` to `path` atomically (temporary file, fsync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!("tmp.{}", std::process::id()));
+    // Unique on a filesystem that several nodes share.
+    let tmp = path.with_extension(format!("tmp.{}.{}", std::process::id(), crate::hostname()));
     let r = fs::File::create(&tmp).and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()));
     if let Err(e) = r {
         let _ = fs::remove_file(&tmp);
