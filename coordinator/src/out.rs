@@ -33,3 +33,20 @@ macro_rules! outln {
     };
 }
 pub(crate) use outln;
+
+/// Writes one line to standard error and ignores a failure: progress and
+/// warnings must never stop a run whose standard error was closed
+/// (`capfarm sweep … 2>&- `, a terminal that went away). `errln!` would
+/// panic instead.
+pub fn err_line(args: std::fmt::Arguments<'_>) {
+    let mut se = std::io::stderr().lock();
+    let _ = se.write_fmt(args).and_then(|()| se.write_all(b"\n"));
+}
+
+/// `errln!` for commands, quiet on a closed standard error.
+macro_rules! errln {
+    ($($arg:tt)*) => {
+        $crate::out::err_line(format_args!($($arg)*))
+    };
+}
+pub(crate) use errln;

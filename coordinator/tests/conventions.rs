@@ -134,6 +134,30 @@ fn every_command_ends_quietly_on_a_closed_pipe() {
     }
 }
 
+/// Progress and warnings go to standard error; a sweep whose standard
+/// error is closed (a terminal that went away) still finishes, quietly,
+/// with the same results.
+#[test]
+fn a_sweep_with_its_standard_error_closed_finishes_with_the_same_results() {
+    let (want, dir) = results();
+    let out = dir.join("closed-stderr.h5");
+    let mut child = capfarm()
+        .args(["sweep", NAV, "--workers", "1"])
+        .args(TINY)
+        .arg("--out")
+        .arg(&out)
+        .arg("--store")
+        .arg(dir.join("stages.zarr"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stderr.take());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(0), "sweep with a closed stderr");
+    common::assert_same_bits(&out, &common::bits(want), "with stderr closed");
+}
+
 fn code(c: &mut Command) -> (Option<i32>, String) {
     let o = run(c);
     (o.status.code(), String::from_utf8_lossy(&o.stderr).into())
@@ -152,7 +176,11 @@ fn exit_codes_are_the_documented_ones() {
         vec!["grid", "configs/no-such-grid.toml"],
         vec!["grid", NAV, "--set", "deploy.kappa=7"],
         vec!["sweep", NAV, "--workers", "0"],
+        vec!["sweep", NAV, "--dry-run", "--workers", "0"],
         vec!["report", "configs/navigation_q.toml"],
+        vec!["resume", "runs/no-such-file.h5"],
+        vec!["trial", NAV, "--config", "999"],
+        vec!["trial", NAV, "--config", "0", "--trial", "99"],
     ];
     for args in bad_input {
         let (c, err) = code(capfarm().args(&args));

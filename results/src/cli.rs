@@ -6,6 +6,7 @@ use crate::plot::{self, ImageFormat};
 use crate::report::{self, compare, format::Format, Options};
 use crate::ReportError;
 use clap::Args;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// `capfarm report FILE`: per configuration or group, metric and interval:
@@ -187,7 +188,9 @@ impl CompareArgs {
         let b = report::load(&self.b)?;
         let rows = compare::compare(&a, &b)?;
         if let Some(d) = compare::parameter_differences(&a, &b).filter(|d| !d.is_empty()) {
-            eprintln!(
+            // Quiet on a closed standard error, as every capfarm message.
+            let _ = writeln!(
+                std::io::stderr(),
                 "capfarm compare: warning: the files' parameters differ in {} place(s): {}",
                 d.len(),
                 d.join("; ")
@@ -261,7 +264,6 @@ fn emit(text: &str, out: Option<&Path>) -> Result<(), ReportError> {
     match out {
         Some(p) => std::fs::write(p, text).map_err(ReportError::io("write", p)),
         None => {
-            use std::io::Write;
             let mut so = std::io::stdout().lock();
             match so.write_all(text.as_bytes()).and_then(|_| so.flush()) {
                 Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(ReportError::Stdout(e)),

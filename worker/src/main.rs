@@ -4,6 +4,7 @@
 
 use capfarm_worker::{worker_main, WorkerSlot};
 use clap::Parser;
+use std::io::Write;
 use std::process::ExitCode;
 
 /// One worker process of a local sweep (spawned by the coordinator).
@@ -29,14 +30,18 @@ fn main() -> ExitCode {
             let what = text.split("\n\n").next().unwrap_or_default();
             let line: Vec<&str> = what.lines().map(str::trim).collect();
             let line = line.join(" ");
-            eprintln!("capfarm-worker: {}", line.trim_start_matches("error: "));
+            let _ = writeln!(
+                std::io::stderr(),
+                "capfarm-worker: {}",
+                line.trim_start_matches("error: ")
+            );
             return ExitCode::from(2);
         }
     };
     match worker_main(&args.slot) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("capfarm-worker: {e}");
+            let _ = writeln!(std::io::stderr(), "capfarm-worker: {e}");
             ExitCode::FAILURE
         }
     }

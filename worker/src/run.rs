@@ -3,6 +3,7 @@
 use crate::plan::{PlanCacheChoice, UnitRunner, WorkerHeader};
 use crate::{stats, wire, UnitError, WorkerError, WorkerSlot};
 use capfarm_shm::{FromWorker, TableSubscriber, ToWorker, WorkerLink};
+use std::io::Write;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;
 use std::sync::Arc;
@@ -121,7 +122,8 @@ pub(crate) fn idle_wait(idle: u32) {
 /// (results do not change) rather than fail the sweep.
 fn connect_cache(choice: &PlanCacheChoice, task: &str, index: usize) -> capfarm_planner::PlanCache {
     choice.connect(task).unwrap_or_else(|e| {
-        eprintln!(
+        let _ = writeln!(
+            std::io::stderr(),
             "warning: worker {index}: {e}; using the in-process cache only (results unchanged)"
         );
         capfarm_planner::PlanCache::in_process(crate::plan::DEFAULT_LOCAL_CAPACITY)

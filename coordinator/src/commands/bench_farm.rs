@@ -26,7 +26,7 @@
 //!   (wall − stage time − compute / workers) / units (goal ≤ 1 ms).
 
 use crate::grid::Grid;
-use crate::out::outln;
+use crate::out::{errln, outln};
 use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
@@ -278,7 +278,7 @@ struct Bench {
 impl Bench {
     fn note(&self, msg: String) {
         if self.say {
-            eprintln!("bench farm: {msg}");
+            errln!("bench farm: {msg}");
         }
     }
 

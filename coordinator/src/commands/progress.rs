@@ -1,6 +1,7 @@
 //! Progress of a sweep: an indicatif bar on a terminal, plain periodic
 //! lines otherwise, nothing with `--quiet`.
 
+use crate::out::errln;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::time::{Duration, Instant};
@@ -66,7 +67,7 @@ impl Progress {
     pub fn note(&self, msg: String) {
         match &self.bar {
             Some(b) => b.println(msg),
-            None => eprintln!("{msg}"),
+            None => errln!("{msg}"),
         }
     }
 
@@ -81,7 +82,7 @@ impl Progress {
             } else {
                 f64::NAN
             };
-            eprintln!(
+            errln!(
                 "progress: {}/{} units, {}, ETA {eta:.0} s",
                 self.done,
                 self.todo,

@@ -12,6 +12,7 @@ use super::sweep_checks::{self as checks, store_error};
 use crate::exit::{BadInput, Interrupted};
 use crate::farm_setup::{self, WorkerSide};
 use crate::grid::Grid;
+use crate::out::errln;
 use crate::stage_store::ZarrCache;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_cluster::params::ClusterParams;
@@ -64,7 +65,7 @@ pub fn run(
     let pending = store.pending();
     let say = |m: String| {
         if !o.quiet {
-            eprintln!("{m}");
+            errln!("{m}");
         }
     };
     if pending.is_empty() {
@@ -211,7 +212,7 @@ pub fn run(
         first.unwrap_or(0.0) - published
     ));
     for f in &failures {
-        eprintln!("failed: {f}");
+        errln!("failed: {f}");
     }
     if !failures.is_empty() {
         bail!(

@@ -8,6 +8,7 @@
 
 use super::cluster_farm;
 use crate::farm::{self, PoolEvent, WorkerPool};
+use crate::out::errln;
 use anyhow::{anyhow, Result};
 use capfarm_cluster::queue::{Delivery, Queue};
 use capfarm_worker::WorkerHeader;
@@ -21,10 +22,7 @@ const IO_TIMEOUT: Duration = Duration::from_secs(10);
 const ATTACH_TIMEOUT: Duration = Duration::from_secs(600);
 
 fn consumer_name() -> String {
-    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|s| s.trim().to_string())
-        .unwrap_or_else(|_| "host".into());
-    format!("{host}-{}", std::process::id())
+    format!("{}-{}", capfarm_cluster::hostname(), std::process::id())
 }
 
 /// Runs `op` until it succeeds, reconnecting after each failure (a
@@ -40,7 +38,7 @@ fn retry<T>(
         match op(q) {
             Ok(v) => {
                 if said {
-                    eprintln!("capfarm worker: {} reachable again", q.shown());
+                    errln!("capfarm worker: {} reachable again", q.shown());
                 }
                 return Ok(v);
             }
@@ -49,7 +47,7 @@ fn retry<T>(
                     return Err(anyhow!("{e}"));
                 }
                 if !said {
-                    eprintln!("capfarm worker: {what}: {e}; retrying");
+                    errln!("capfarm worker: {what}: {e}; retrying");
                     said = true;
                 }
                 std::thread::sleep(Duration::from_millis(500));
@@ -68,7 +66,7 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
     let header: WorkerHeader = serde_json::from_slice(&att.header)
         .map_err(|e| anyhow!("{}: the sweep's plan does not decode: {e}", q.shown()))?;
     let me = consumer_name();
-    eprintln!(
+    errln!(
         "capfarm worker {me}: serving sweep {} from {} with {n} workers",
         att.sweep,
         q.shown()
@@ -146,15 +144,18 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
             q.reclaim(&me, reclaim_ms, n)
         })? {
             if d.deliveries > p.max_deliveries as usize {
-                eprintln!(
+                errln!(
                     "capfarm worker {me}: unit {} (config {}, trial {}) was delivered {} times: dead-lettered",
                     d.unit.unit, d.unit.config, d.unit.trial, d.deliveries
                 );
                 retry(&mut q, &stop, "dead-lettering", |q| q.dead_letter(&d))?;
             } else {
-                eprintln!(
+                errln!(
                     "capfarm worker {me}: reclaimed unit {} (config {}, trial {}), delivery {}",
-                    d.unit.unit, d.unit.config, d.unit.trial, d.deliveries
+                    d.unit.unit,
+                    d.unit.config,
+                    d.unit.trial,
+                    d.deliveries
                 );
                 batch.push(d);
             }
@@ -192,7 +193,7 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
                     })?;
                 }
                 PoolEvent::WorkerDied { .. } => {
-                    eprintln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());
+                    errln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());
                 }
             }
         }
@@ -202,6 +203,6 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
     }
     stop.store(true, Ordering::Relaxed);
     drop(pool);
-    eprintln!("capfarm worker {me}: {done} units done");
+    errln!("capfarm worker {me}: {done} units done");
     Ok(())
 }

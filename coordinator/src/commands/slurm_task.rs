@@ -8,6 +8,7 @@
 
 use super::cluster_farm;
 use crate::farm::PoolEvent;
+use crate::out::errln;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_cluster::slurm::TaskEnv;
 use capfarm_cluster::{Running, SweepDir};
@@ -15,12 +16,6 @@ use std::collections::HashSet;
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
-
-fn host() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|s| s.trim().to_string())
-        .unwrap_or_else(|_| "?".into())
-}
 
 /// Runs one array task.
 pub fn run(dir: &Path, offset: usize) -> Result<()> {
@@ -53,12 +48,12 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
             .map(|n| n.get())
             .unwrap_or(1)
     });
-    eprintln!(
+    errln!(
         "capfarm task {task} (job {}, restart {}) on node {} ({}): {} units, {} to run, {workers} workers",
         env.job,
         env.restart,
         env.node,
-        host(),
+        capfarm_cluster::hostname(),
         units.len(),
         todo.len()
     );
@@ -69,7 +64,7 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
         task,
         job: env.job.clone(),
         restart: env.restart,
-        host: format!("{} ({})", env.node, host()),
+        host: format!("{} ({})", env.node, capfarm_cluster::hostname()),
         pid: std::process::id(),
         started_unix: capfarm_cluster::sweep_dir::now_unix(),
     })
@@ -102,13 +97,13 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
                 }
                 PoolEvent::Failed(u, msg) => {
                     failed += 1;
-                    eprintln!("failed: config {} trial {}: {msg}", u.config, u.trial);
+                    errln!("failed: config {} trial {}: {msg}", u.config, u.trial);
                     writer_dir
                         .record_failure(u.unit, msg)
                         .map_err(|e| anyhow!("{e}"))?;
                 }
                 PoolEvent::WorkerDied { .. } => {
-                    eprintln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());
+                    errln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());
                 }
             }
         }
@@ -152,6 +147,6 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
             summary.not_run
         );
     }
-    eprintln!("capfarm task {task}: {} units done", summary.done);
+    errln!("capfarm task {task}: {} units done", summary.done);
     Ok(())
 }

@@ -13,6 +13,7 @@ use crate::exit::{BadInput, Interrupted};
 use crate::farm::{self, PoolEvent, UnitMsg};
 use crate::farm_setup::{self, WorkerSide};
 use crate::grid::{combination_name, value_text, Grid};
+use crate::out::errln;
 use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
@@ -110,7 +111,8 @@ pub fn resume(a: &ResumeArgs) -> Result<()> {
     if a.slurm.slurm {
         return super::submit::resume(&a.file, &a.configs, &a.slurm);
     }
-    let file = ResultsFile::open(&a.file).map_err(|e| anyhow!("{e}"))?;
+    // A file that is missing or is no results file: nothing was run (2).
+    let file = ResultsFile::open(&a.file).map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
     let header = file.header().clone();
     let prov = file.provenance().map_err(|e| anyhow!("{e}"))?;
     drop(file);
@@ -232,7 +234,7 @@ fn execute(
 ) -> Result<()> {
     let started = Instant::now();
     // Refusals before anything runs are bad input (exit 2).
-    let n_workers = checks::workers(o.workers).map_err(BadInput::wrap)?;
+    let n_workers = checks::workers(o.workers)?;
     let out = &checks::real_out(out).map_err(BadInput::wrap)?;
     checks::check_fresh(out, &grid.hash, fresh).map_err(BadInput::wrap)?;
     check_memory(grid, n_workers).map_err(BadInput::wrap)?;
@@ -261,7 +263,7 @@ fn execute(
     let total = grid.configs.len() * grid.trials;
     let say = |msg: String| {
         if !o.quiet {
-            eprintln!("{msg}");
+            errln!("{msg}");
         }
     };
     say(format!(
@@ -462,7 +464,7 @@ fn execute(
         say(describe_stats(&o.plan_cache, &cache_stats));
     }
     for f in &written.failures {
-        eprintln!("failed: {f}");
+        errln!("failed: {f}");
     }
     if summary.failed > 0 {
         bail!(

@@ -1,6 +1,7 @@
 //! Checks a sweep makes before it writes anything, and the wording of the
 //! failures it can meet while writing (docs/reliability.md).
 
+use crate::exit::BadInput;
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 
@@ -10,8 +11,13 @@ use std::path::{Path, PathBuf};
 /// runs (docs/reliability.md).
 pub const MAX_WORKERS_PER_CORE: usize = 4;
 
-/// The number of workers: `--workers N` (1 ..= 4 × cores) or one per core.
+/// The number of workers: `--workers N` (1 ..= 4 × cores) or one per core;
+/// any other `N` is bad input (exit 2).
 pub fn workers(opt: Option<usize>) -> Result<usize> {
+    worker_count(opt).map_err(BadInput::wrap)
+}
+
+fn worker_count(opt: Option<usize>) -> Result<usize> {
     let cores = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);

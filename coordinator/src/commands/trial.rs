@@ -1,6 +1,7 @@
 //! `capfarm trial`: run one unit in this process.
 
 use super::GridSource;
+use crate::exit::BadInput;
 use crate::out::outln;
 use crate::stages;
 use anyhow::{anyhow, Result};
@@ -35,14 +36,14 @@ pub struct TrialArgs {
 /// Runs `capfarm trial`.
 pub fn run(a: &TrialArgs) -> Result<()> {
     let g = a.source.load()?;
-    let c = g.config(a.config)?.clone();
+    let c = g.config(a.config).map_err(BadInput::wrap)?.clone();
     if a.trial >= g.trials {
-        return Err(anyhow!(
+        return Err(BadInput::wrap(anyhow!(
             "--trial {} is out of range: grid `{}` has trials 0..={}",
             a.trial,
             g.name,
             g.trials - 1
-        ));
+        )));
     }
     let plans = g.task.uses_plan_cache();
     if plans {
