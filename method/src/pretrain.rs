@@ -17,7 +17,7 @@
 use crate::exploration::{uniform_in, EnabledActions};
 use crate::params::{linear, PretrainActions, PretrainParams, SamplingParams};
 use crate::qlearning::{self, log_softmax, write_log_policy_table};
-use crate::seed::stream;
+use crate::seed::table_stream;
 use crate::tables::{PolicyTables, TableDims, TablesError};
 use capfarm_tasks::Env;
 use rand::{Rng, SeedableRng};
@@ -44,7 +44,7 @@ pub fn pretrain_one<E: Env>(
             }
         }
     }
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 200 + index as u64));
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(table_stream(seed, 2, index));
     let episodes = p.episodes as usize;
     let restrict = p.actions == PretrainActions::Enabled;
     // The actions whose C(a) ⊆ caps (§4.2), with `actions = "enabled"`.
@@ -63,7 +63,7 @@ pub fn pretrain_one<E: Env>(
             draw_combination(&p.random_weights, rng.random())
         };
         env.set_capabilities(caps);
-        let mut s = env.reset((ep == 0).then(|| stream(seed, 100 + index as u64)));
+        let mut s = env.reset((ep == 0).then(|| table_stream(seed, 1, index)));
         let eps = linear(p.epsilon_start, p.epsilon_end, ep, episodes);
         let averaging = p.iterate_average > 0.0 && ep >= average_from;
         loop {
@@ -107,11 +107,15 @@ pub fn pretrain_one<E: Env>(
     }
     average.finish(&mut q);
     if restrict && index < n_comb {
-        let allowed = enabled.bits(index as u32);
-        for row in q.chunks_exact_mut(na) {
-            let floor = qlearning::min_finite_masked(row, allowed) - p.disabled_gap;
+        for (row, &l) in q.chunks_exact_mut(na).zip(&legal) {
+            // The actions pre-training chose among here: the enabled
+            // available ones, or every available one where none is
+            // enabled (then nothing is set below, and the row keeps what
+            // it learned).
+            let chosen = enabled.available(index as u32, l);
+            let floor = qlearning::min_finite_masked(row, chosen) - p.disabled_gap;
             for (a, v) in row.iter_mut().enumerate() {
-                if allowed & 1 << a == 0 && v.is_finite() {
+                if chosen & 1 << a == 0 && v.is_finite() {
                     *v = floor;
                 }
             }
@@ -199,6 +203,9 @@ pub fn sample_one<E: Env>(
     let (ns, na) = (env.n_states(), env.n_actions());
     // Cumulative behaviour distribution per state, computed once.
     let mut cdf = vec![0f64; ns * na];
+    // Where rounding leaves `u` above a row's total: its last action of
+    // positive probability (never an unavailable one).
+    let mut last = vec![na - 1; ns];
     let mut buf = vec![0f64; na];
     for s in 0..ns {
         log_softmax(&q_k[s * na..(s + 1) * na], p.tau, &mut buf);
@@ -207,16 +214,19 @@ pub fn sample_one<E: Env>(
             c += buf[a].exp();
             cdf[s * na + a] = c;
         }
+        if let Some(a) = (0..na).rev().find(|&a| buf[a] > f64::NEG_INFINITY) {
+            last[s] = a;
+        }
     }
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 400 + k as u64));
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(table_stream(seed, 4, k));
     let (mut actions, mut states) = (vec![0u64; na], vec![0u64; ns]);
     env.set_capabilities(k as u32);
     for ep in 0..p.episodes {
-        let mut s = env.reset((ep == 0).then(|| stream(seed, 300 + k as u64)));
+        let mut s = env.reset((ep == 0).then(|| table_stream(seed, 3, k)));
         loop {
             let u: f64 = rng.random();
             let row = &cdf[s * na..(s + 1) * na];
-            let a = row.iter().position(|&c| u < c).unwrap_or(na - 1);
+            let a = row.iter().position(|&c| u < c).unwrap_or(last[s]);
             actions[a] += 1;
             states[s] += 1;
             let st = env.step(a);

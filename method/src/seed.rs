@@ -30,9 +30,46 @@ pub fn stream(seed: u64, which: u64) -> u64 {
     splitmix64(seed ^ splitmix64(which.wrapping_add(0x5EED)))
 }
 
+/// Ids per stream family of the pre-trained tables: table `index` (one of
+/// the 2^n combinations, or `random` = 2^n) draws from stream
+/// `family · 100 + index` — pre-training's environment (family 1) and
+/// agent (2), sampling's environment (3) and behaviour (4), a DQN net's
+/// initial weights (5) and minibatches (6). Distinct for every table of up
+/// to 6 capabilities (2^6 + 1 = 65 < 100).
+pub const TABLE_STREAM_IDS: u64 = 100;
+
+/// The stream of family `family` for pre-trained table `index` (see
+/// [`TABLE_STREAM_IDS`]).
+///
+/// # Panics
+/// If `index` ≥ [`TABLE_STREAM_IDS`] (a task with 7 or more capabilities):
+/// its streams would be another table's.
+pub fn table_stream(seed: u64, family: u64, index: usize) -> u64 {
+    assert!(
+        (index as u64) < TABLE_STREAM_IDS,
+        "table {index}: the seed streams of pre-training serve at most {TABLE_STREAM_IDS} tables (6 capabilities)"
+    );
+    stream(seed, family * TABLE_STREAM_IDS + index as u64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn table_streams_are_the_historical_ids_and_never_collide() {
+        // Bit-compatible with the ids pre-training always used.
+        assert_eq!(table_stream(9, 2, 5), stream(9, 205));
+        assert_eq!(table_stream(9, 1, 64), stream(9, 164));
+        let mut ids: Vec<u64> = (1..=6)
+            .flat_map(|f| (0..65).map(move |i| f * TABLE_STREAM_IDS + i))
+            .collect();
+        let n = ids.len();
+        ids.sort();
+        ids.dedup();
+        assert_eq!(ids.len(), n);
+        assert!(std::panic::catch_unwind(|| table_stream(9, 1, 100)).is_err());
+    }
 
     #[test]
     fn seeds_differ_by_trial_and_config_and_are_stable() {

@@ -47,6 +47,20 @@ fn enabled_pretraining_never_takes_a_disabled_action() {
 }
 
 #[test]
+fn a_state_without_an_available_enabled_action_keeps_what_it_learned() {
+    // Only `needs_c` is available, and combination 0 does not enable it:
+    // pre-training takes it anyway (the available actions), and no floor
+    // is set from the row's enabled values, which are all unavailable
+    // (−∞): the table stays finite where the action is available.
+    let mut env = toy();
+    env.legal = 0b10;
+    let (q, _) = pretrain_one(&mut env, &params(PretrainActions::Enabled), 0, 3);
+    assert_eq!(env.taken[0], 0, "action 0 is not available");
+    assert_eq!(q[0], f32::NEG_INFINITY);
+    assert!(q[1] > 1.9 && q[1] <= 2.0, "action 1 learned: {q:?}");
+}
+
+#[test]
 fn all_actions_pretraining_explores_everything() {
     let mut env = toy();
     let (q, _) = pretrain_one(&mut env, &params(PretrainActions::All), 0, 3);
