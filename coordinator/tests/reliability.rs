@@ -279,6 +279,42 @@ fn a_stopped_worker_is_detected_replaced_and_its_units_rerun() {
 // ---- item 5: worker counts are bounded; shutdown leaves no process -----
 
 #[test]
+fn a_signal_while_the_stages_are_computed_exits_130_and_removes_the_new_file() {
+    // Pre-training of a few seconds in a fresh store: the signal comes
+    // while the coordinator computes the stages, before any pool.
+    const SLOW_STAGES: &[&str] = &["--set", "trials=1", "--set", "pretrain.episodes=3000000"];
+    let dir = scratch("rel-signal-stages");
+    for sig in ["-TERM", "-INT"] {
+        let out = dir.join(format!("s{sig}.h5"));
+        let child = sweep(NAV, SLOW_STAGES, &out, &dir.join(format!("st{sig}.zarr")))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t = Instant::now();
+        while !out.exists() {
+            assert!(t.elapsed() < Duration::from_secs(60), "no results file");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        assert!(children(child.id()).is_empty(), "no worker runs yet");
+        signal(child.id(), sig);
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(130), "{sig}: {err}");
+        assert_eq!(err.lines().count(), 1, "{sig}: {err}");
+        assert!(err.contains("interrupted before any unit ran"), "{err}");
+        for f in [
+            out.clone(),
+            sibling(&out, ".journal"),
+            sibling(&out, ".lock"),
+        ] {
+            assert!(!f.exists(), "{sig}: {} left behind", f.display());
+        }
+    }
+}
+
+#[test]
 fn too_many_workers_are_refused_with_a_reason() {
     let dir = scratch("rel-many");
     let out = dir.join("m.h5");

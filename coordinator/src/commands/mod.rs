@@ -12,6 +12,7 @@ pub mod collect;
 pub mod config;
 pub mod dry_run;
 pub mod grid;
+pub mod interrupt;
 pub mod progress;
 pub mod provenance;
 pub mod queue_sweep;

@@ -7,8 +7,9 @@
 //! it is durable in the file. Units delivered too often arrive on the
 //! dead-letter stream and are reported as failed.
 
+use super::interrupt::Interrupts;
 use super::sweep::{header, RunOptions};
-use super::sweep_checks::{self as checks, store_error};
+use super::sweep_checks::{self as checks, store_error, NewFileGuard};
 use crate::exit::{BadInput, Interrupted};
 use crate::farm_setup::{self, WorkerSide};
 use crate::grid::Grid;
@@ -60,8 +61,11 @@ pub fn run(
     super::ensure_parent(&o.store)?;
     let mut cache = ZarrCache::open(&o.store)?;
     super::ensure_parent(out)?;
+    let existed = out.exists();
     let mut store =
         ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
+    // Armed only once we hold the lock: a refused open touches nothing.
+    let mut new_file = NewFileGuard::new(out, !existed);
     let pending = store.pending();
     let say = |m: String| {
         if !o.quiet {
@@ -69,10 +73,26 @@ pub fn run(
         }
     };
     if pending.is_empty() {
+        new_file.disarm();
         store.finish().map_err(|e| store_error(e, out))?;
         say("nothing to do: every unit is done".into());
         return Ok(());
     }
+    // Ctrl-C or SIGTERM while the tables are staged and published: exit
+    // 130 at once (a new file goes again); then a resumable stop.
+    let stop = Arc::new(AtomicBool::new(false));
+    let interrupts = Interrupts::install(
+        Arc::clone(&stop),
+        new_file.files(),
+        format!(
+            "interrupted before any unit was published; {}",
+            if existed {
+                format!("{} is kept as it was", out.display())
+            } else {
+                format!("{} is removed again", out.display())
+            }
+        ),
+    )?;
     let (plan_cache, plans) = farm_setup::plan_cache(grid, &PlanCacheChoice::Memory)?;
     let side = WorkerSide {
         plan_cache,
@@ -100,6 +120,10 @@ pub fn run(
         })
         .collect();
     q.publish(&units).map_err(|e| anyhow!("{e}"))?;
+    // Workers may now send results: the file stays, a signal stops the
+    // sweep resumably.
+    interrupts.units_may_run();
+    new_file.disarm();
     let published = started.elapsed().as_secs_f64();
     say(format!(
         "capfarm sweep {} --queue {}: {} units published as sweep {sweep_id} ({published:.1} s); workers: `capfarm worker --queue {}` on any machine → {}",
@@ -110,11 +134,6 @@ pub fn run(
         out.display()
     ));
 
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing the signal handlers")?;
-    }
     let mut remaining: HashSet<u64> = units.iter().map(|u| u.unit).collect();
     let mut digests: HashMap<u64, u64> = HashMap::new();
     let (mut last, mut dead_last) = ("0".to_string(), "0".to_string());

@@ -6,6 +6,7 @@
 //! journals each unit as it arrives and checkpoints the HDF5 file every
 //! `--checkpoint-secs` and at the end (docs/results.md).
 
+use super::interrupt::Interrupts;
 use super::progress::{rate_text, Progress};
 use super::sweep_checks::{self as checks, store_error, NewFileGuard};
 use super::GridSource;
@@ -281,6 +282,25 @@ fn execute(
         return Ok(());
     }
 
+    // Ctrl-C or SIGTERM from here on: exit 130 at once while the sweep
+    // prepares (a new file goes again), a resumable stop once units run.
+    let stop = Arc::new(AtomicBool::new(false));
+    let interrupts = Interrupts::install(
+        Arc::clone(&stop),
+        new_file.files(),
+        if existed {
+            format!(
+                "interrupted before any unit ran; {} finished units are kept, `capfarm resume {}` goes on",
+                total - pending.len(),
+                out.display()
+            )
+        } else {
+            format!(
+                "interrupted before any unit ran; {} is removed again",
+                out.display()
+            )
+        },
+    )?;
     let stats_dir = stats::StatsDir::create().map_err(|e| anyhow!("{e}"))?;
     // The password never enters shared memory (docs/reliability.md).
     let (workers_cache, password) = o.plan_cache.without_password();
@@ -304,8 +324,6 @@ fn execute(
         group_units[g].push(unit_of((c, t)));
     }
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let mut signals = false;
     let (tx, rx) = crossbeam_channel::bounded::<PoolEvent>(256);
     let mut progress = Some(Progress::new(pending.len(), total - pending.len(), o.quiet));
     let checkpoint_every = Duration::from_secs(o.checkpoint_secs.max(1));
@@ -348,15 +366,8 @@ fn execute(
             drop(staged);
             capfarm_worker::release_freed_memory();
             let mut pool = pool.map_err(|e| anyhow!(e))?;
-            // From the first pool on, Ctrl-C stops the sweep (resumably)
-            // instead of killing it.
-            if !signals {
-                for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-                    signal_hook::flag::register(sig, Arc::clone(&stop))
-                        .context("installing the signal handlers")?;
-                }
-                signals = true;
-            }
+            // From the first pool on, Ctrl-C stops the sweep resumably.
+            interrupts.units_may_run();
             let is_dqn = worker_header.plan.dqn.is_some();
             say(format!(
                 "stages{}: {} {}, sampling {} ({stage_secs:.1} s){}",

@@ -119,6 +119,15 @@ impl NewFileGuard {
         }
     }
 
+    /// The files removed on drop while armed (none otherwise).
+    pub fn files(&self) -> Vec<PathBuf> {
+        if self.armed {
+            self.paths.clone()
+        } else {
+            Vec::new()
+        }
+    }
+
     /// Keeps the files (units may now be written).
     pub fn disarm(&mut self) {
         self.armed = false;
