@@ -121,17 +121,23 @@ fn put_u64(loc: &Location, name: &str, v: u64) -> hdf5::Result<()> {
         .write_scalar(&v)
 }
 
-/// Checks what the layout needs of a header.
-pub(crate) fn validate_header(h: &SweepHeader) -> Result<(), StoreError> {
-    let bad = |m: String| Err(StoreError::BadHeader(m));
-    if h.trials == 0 || h.episodes == 0 || h.intervals == 0 {
-        return bad(format!(
-            "trials ({}), episodes ({}) and intervals ({}) must all be at least 1",
-            h.trials, h.episodes, h.intervals
+/// What is wrong with a header's dimensions, if anything: every one of
+/// trials, episodes and intervals at least 1, at least one capability.
+fn dims_problem(trials: usize, episodes: usize, intervals: usize, caps: usize) -> Option<String> {
+    if trials == 0 || episodes == 0 || intervals == 0 {
+        return Some(format!(
+            "trials ({trials}), episodes ({episodes}) and intervals ({intervals}) must all be at least 1"
         ));
     }
-    if h.capabilities.is_empty() {
-        return bad("no capabilities".into());
+    (caps == 0).then(|| "no capabilities (at least one is needed)".into())
+}
+
+/// Checks what the layout needs of a header (when a file is created, and
+/// when one is opened: [`read_info`]).
+pub(crate) fn validate_header(h: &SweepHeader) -> Result<(), StoreError> {
+    let bad = |m: String| Err(StoreError::BadHeader(m));
+    if let Some(m) = dims_problem(h.trials, h.episodes, h.intervals, h.capabilities.len()) {
+        return bad(m);
     }
     if h.grid_hash.is_empty() {
         return bad("empty grid_hash".into());
@@ -396,6 +402,10 @@ pub(crate) fn read_info(f: &File, path: &Path, with_done: bool) -> Result<FileIn
     let episodes = usize_of(get_u64(root, "episodes", path)?, "episodes", path)?;
     let intervals = usize_of(get_u64(root, "intervals", path)?, "intervals", path)?;
     let n = capabilities.len();
+    // Before the datasets: a shape with a 0 in it would match them.
+    if let Some(m) = dims_problem(trials, episodes, intervals, n) {
+        return Err(layout(format!("root attributes: {m}")));
+    }
 
     let configs_g = f
         .group("configs")
@@ -473,6 +483,12 @@ pub(crate) fn read_info(f: &File, path: &Path, with_done: bool) -> Result<FileIn
         episodes,
         intervals,
     };
+    // What the store refuses to create, it refuses to read (a configuration
+    // whose true capabilities do not match the capabilities, …).
+    validate_header(&header).map_err(|e| match e {
+        StoreError::BadHeader(m) => layout(format!("header: {m}")),
+        e => e,
+    })?;
     Ok(FileInfo {
         header,
         store_id,

@@ -25,6 +25,8 @@ mod layout;
 mod provenance;
 #[cfg(test)]
 mod test_header;
+#[cfg(test)]
+mod test_open;
 
 use std::collections::HashMap;
 use std::fs::{self, OpenOptions};
