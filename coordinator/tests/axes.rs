@@ -417,3 +417,51 @@ fn a_pretrain_axis_runs_a_pool_per_value() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A `task.map` axis: both maps are stored in the results file, so an
+/// interrupted sweep resumes after its configs are gone, bit for bit.
+#[test]
+fn a_map_axis_resumes_without_its_configs() {
+    let dir = scratch("axes-map");
+    let configs = dir.join("configs");
+    for sub in ["base", "maps"] {
+        std::fs::create_dir_all(configs.join(sub)).unwrap();
+    }
+    let src = repo().join("configs");
+    for f in [
+        "navigation_q.toml",
+        "base/navigation.toml",
+        "maps/navigation.toml",
+    ] {
+        std::fs::copy(src.join(f), configs.join(f)).unwrap();
+    }
+    std::fs::copy(
+        src.join("maps/navigation.toml"),
+        configs.join("maps/other.toml"),
+    )
+    .unwrap();
+    let grid = configs.join("navigation_q.toml");
+    let mut sets: Vec<&str> = NAV_SMALL.to_vec();
+    sets.extend(["--set", "deploy.episodes=3000"]);
+    sets.extend(["--sweep", "task.map=maps/navigation.toml,maps/other.toml"]);
+    let store = dir.join("policies.zarr");
+    let reference = dir.join("ref.h5");
+    ok(&run(&mut sweep_command(
+        &grid, 2, &sets, &reference, &store,
+    )));
+    let out = dir.join("s.h5");
+    let mut child = sweep_command(&grid, 2, &sets, &out, &store)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_units(&mut child, &out);
+    std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "the sweep was interrupted");
+    std::fs::remove_dir_all(&configs).unwrap();
+    resume_to(&out, &store, &bits(&reference));
+}

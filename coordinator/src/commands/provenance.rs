@@ -14,7 +14,7 @@ use std::path::{Component, Path, PathBuf};
 pub fn collect(grid_path: &Path, sets: &[String], resolved_toml: &str) -> Result<Provenance> {
     let mut files = Vec::new();
     walk(grid_path, "grid", &mut files, 0)?;
-    if let Some(map) = map_path(resolved_toml) {
+    for map in map_paths(resolved_toml) {
         let dir = grid_path.parent().unwrap_or(Path::new("."));
         let text = std::fs::read_to_string(dir.join(&map))
             .with_context(|| format!("cannot read the map `{}`", dir.join(&map).display()))?;
@@ -30,10 +30,26 @@ pub fn collect(grid_path: &Path, sets: &[String], resolved_toml: &str) -> Result
     })
 }
 
-/// `task.map` of a resolved grid, if it names one.
-fn map_path(resolved_toml: &str) -> Option<String> {
-    let t: toml::Table = resolved_toml.parse().ok()?;
-    t.get("task")?.get("map")?.as_str().map(str::to_owned)
+/// Every map a resolved grid names: `task.map`, then the values of a
+/// `task.map` axis (`[grid] "task.map" = [...]`, docs/grids.md), each once.
+fn map_paths(resolved_toml: &str) -> Vec<String> {
+    let Ok(t) = resolved_toml.parse::<toml::Table>() else {
+        return Vec::new();
+    };
+    let base = t.get("task").and_then(|x| x.get("map")).into_iter();
+    let axis = t
+        .get("grid")
+        .and_then(|g| g.get("task.map"))
+        .and_then(|v| v.as_array())
+        .into_iter()
+        .flatten();
+    let mut maps: Vec<String> = Vec::new();
+    for m in base.chain(axis).filter_map(|v| v.as_str()) {
+        if !maps.iter().any(|x| x == m) {
+            maps.push(m.to_owned());
+        }
+    }
+    maps
 }
 
 /// `path` and, depth first in the order listed, the files it includes
@@ -78,27 +94,30 @@ pub struct StoredMap {
 }
 
 impl StoredMap {
-    /// Writes the map of `p`, if any, under a fresh scratch directory.
+    /// Writes the maps of `p` (the grid's and those of a `task.map` axis),
+    /// if any, under a fresh scratch directory.
     pub fn write(p: &Provenance) -> Result<Option<StoredMap>> {
-        let Some(map) = p.file("map") else {
-            return Ok(None);
+        let maps: Vec<&SourceFile> = p.files.iter().filter(|f| f.role == "map").collect();
+        let inside = |m: &&SourceFile| {
+            Path::new(&m.path)
+                .components()
+                .all(|c| matches!(c, Component::Normal(_) | Component::CurDir))
         };
-        let rel = Path::new(&map.path);
-        if rel
-            .components()
-            .any(|c| !matches!(c, Component::Normal(_) | Component::CurDir))
-        {
+        if maps.is_empty() || !maps.iter().all(inside) {
             return Ok(None);
         }
         let dir = std::env::temp_dir().join(format!("capfarm-resume-{}", std::process::id()));
-        let path = dir.join(rel);
-        if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent)
-                .with_context(|| format!("cannot create `{}`", parent.display()))?;
+        let stored = StoredMap { dir };
+        for map in maps {
+            let path = stored.dir.join(&map.path);
+            if let Some(parent) = path.parent() {
+                std::fs::create_dir_all(parent)
+                    .with_context(|| format!("cannot create `{}`", parent.display()))?;
+            }
+            std::fs::write(&path, &map.text)
+                .with_context(|| format!("cannot write `{}`", path.display()))?;
         }
-        std::fs::write(&path, &map.text)
-            .with_context(|| format!("cannot write `{}`", path.display()))?;
-        Ok(Some(StoredMap { dir }))
+        Ok(Some(stored))
     }
 
     /// The directory to resolve the grid's relative paths from.
