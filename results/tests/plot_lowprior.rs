@@ -51,3 +51,63 @@ fn no_such_configurations_no_figure() {
     write(&h5, &spec).unwrap();
     assert!(figures(&load(&h5).unwrap()).unwrap().is_empty());
 }
+
+#[test]
+fn belief_bands_stay_in_zero_one_as_the_reports_clip_them() {
+    use capfarm_results::report::table::bounded;
+    use capfarm_results::stats::{mean_ci, LEVEL};
+    let dir = tempfile::tempdir().unwrap();
+    let h5 = dir.path().join("band.h5");
+    // Beliefs that settle at 0 or 1 with noise (clamped there), over 4
+    // trials: their t interval reaches past [0, 1].
+    let trials = 4;
+    write(&h5, &SynthSpec::navigation(trials, 120)).unwrap();
+    let sweep = load(&h5).unwrap();
+    let f = &figures(&sweep).unwrap()[0];
+    let b: Vec<f32> = {
+        let file = capfarm_results::ResultsFile::open(&h5).unwrap();
+        let cfgs: Vec<_> = sweep
+            .configs
+            .iter()
+            .filter(|c| {
+                c.meta.factor("estimator") == "policy"
+                    && c.meta.factor("init_policy") == "random"
+                    && c.meta.factor("exploration") == "rlc_policy"
+            })
+            .collect();
+        assert_eq!(cfgs.len() * 2, f.panels.len());
+        cfgs.iter()
+            .flat_map(|c| {
+                file.series_block(c.meta.id, "belief", 0..trials, 0..120)
+                    .unwrap()
+            })
+            .collect()
+    };
+    let n_caps = sweep.capabilities.len();
+    let per_cfg = trials * 120 * n_caps;
+    let mut past = 0;
+    for (p, panel) in f.panels.iter().enumerate() {
+        let lo = if p % 2 == 0 { 0 } else { 50 };
+        for (c, s) in panel.series.iter().enumerate() {
+            for (j, got) in s.points.iter().enumerate() {
+                let e = lo + j;
+                let xs: Vec<f64> = (0..trials)
+                    .map(|t| b[(p / 2) * per_cfg + (t * 120 + e) * n_caps + c] as f64)
+                    .collect();
+                let raw = mean_ci(&xs, LEVEL);
+                if raw.ci_low.is_some_and(|v| v < 0.0) || raw.ci_high.is_some_and(|v| v > 1.0) {
+                    past += 1;
+                }
+                let name = format!("belief_{}", sweep.capabilities[c]);
+                assert_eq!(*got, bounded(&name, raw).0, "panel {p} cap {c} episode {e}");
+                for v in [got.ci_low, got.ci_high].into_iter().flatten() {
+                    assert!((0.0..=1.0).contains(&v), "band end {v} outside [0, 1]");
+                }
+            }
+        }
+    }
+    assert!(
+        past > 0,
+        "no raw interval left [0, 1]: the test tests nothing"
+    );
+}

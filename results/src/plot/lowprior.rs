@@ -2,7 +2,8 @@
 //! EST-Policy, RLC-Policy, initial policy `random`; one row per true
 //! capability combination, the left panel over the first 50 episodes, the
 //! right one over episodes 50–800, one line per capability's belief (mean
-//! over trials per episode, 95 % t interval).
+//! over trials per episode, 95 % t interval, clipped to [0, 1] by the
+//! reports' one rule, [`bounded`]: a belief is a probability).
 //!
 //! Unlike the other families these read the per-episode `belief` dataset
 //! (the first 800 episodes of each trial, through the store's reader
@@ -13,8 +14,9 @@
 
 use super::families::capability_look;
 use super::panel::{Figure, Panel, Series};
+use crate::report::table::bounded;
 use crate::report::Sweep;
-use crate::stats::t::mean_ci;
+use crate::stats::{mean_ci, LEVEL};
 use crate::ReportError;
 
 /// The two ranges of episodes, as in the thesis (first 50, then 50–800).
@@ -49,21 +51,24 @@ pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, ReportError> {
                 .capabilities
                 .iter()
                 .enumerate()
-                .map(|(c, name)| Series {
-                    label: format!("P({name} = 1)"),
-                    color: capability_look(c).0,
-                    dash: capability_look(c).1,
-                    note: None,
-                    x: (lo..hi).map(|e| (e + 1) as f64).collect(),
-                    points: (lo..hi)
-                        .map(|e| {
-                            let xs: Vec<f64> = done
-                                .iter()
-                                .map(|&t| beliefs[(t * episodes + e) * n_caps + c] as f64)
-                                .collect();
-                            mean_ci(&xs, 0.95)
-                        })
-                        .collect(),
+                .map(|(c, name)| {
+                    let metric = format!("belief_{name}");
+                    Series {
+                        label: format!("P({name} = 1)"),
+                        color: capability_look(c).0,
+                        dash: capability_look(c).1,
+                        note: None,
+                        x: (lo..hi).map(|e| (e + 1) as f64).collect(),
+                        points: (lo..hi)
+                            .map(|e| {
+                                let xs: Vec<f64> = done
+                                    .iter()
+                                    .map(|&t| beliefs[(t * episodes + e) * n_caps + c] as f64)
+                                    .collect();
+                                bounded(&metric, mean_ci(&xs, LEVEL)).0
+                            })
+                            .collect(),
+                    }
                 })
                 .collect();
             let i = panels.len();
