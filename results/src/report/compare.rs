@@ -77,9 +77,11 @@ pub fn parameter_differences(a: &Sweep, b: &Sweep) -> Option<Vec<String>> {
     )
 }
 
-/// Compare two sweeps; an error where they share no configuration, or
-/// where their learning intervals differ (interval x would not mean the
-/// same share of the episodes).
+/// Compare two sweeps; an error where they share no configuration, where
+/// their learning intervals differ (interval x would not mean the same
+/// share of the episodes), or where their capabilities differ in name or
+/// order (`true_capabilities` bit `i` and `belief_<capability>` would not
+/// mean the same).
 pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, ReportError> {
     if a.intervals != b.intervals {
         return Err(ReportError::Invalid(format!(
@@ -88,6 +90,15 @@ pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, ReportError> {
             a.intervals,
             b.path.display(),
             b.intervals
+        )));
+    }
+    if a.capabilities != b.capabilities {
+        return Err(ReportError::Invalid(format!(
+            "{} has capabilities [{}], {} has [{}]: true_capabilities and the beliefs would not mean the same capability; compare files of the same capabilities in the same order",
+            a.path.display(),
+            a.capabilities.join(", "),
+            b.path.display(),
+            b.capabilities.join(", ")
         )));
     }
     let k = a.intervals;
