@@ -2,8 +2,9 @@
 //! store's reader ([`ResultsFile`], the one owner of the layout of
 //! `docs/results.md`): every dimension (trials, episodes, intervals,
 //! capabilities) comes from the file. Each per-episode dataset is reduced to
-//! the means of the file's learning intervals as it is read, block by block
-//! along its chunks, in parallel across configurations (rayon).
+//! the means of the file's learning intervals (by episode, or by steps for
+//! DQN: [`super::bins`]) as it is read, block by block along its chunks, in
+//! parallel across configurations (rayon).
 
 use crate::store::{AttrValue, ConfigMeta, Provenance, ResultsFile, StoreError, SweepHeader};
 use crate::ReportError;
@@ -205,11 +206,11 @@ fn read_config(
             values,
         });
     }
+    let bounds = super::bins::trial_bounds(f, meta, &done, &episodes, k, block_bytes)?;
     let plan = Plan {
         file: f,
         config: id,
-        done: &done,
-        episodes: &episodes,
+        bounds: &bounds,
         intervals: k,
         block_bytes,
     };
@@ -235,13 +236,13 @@ fn read_config(
     })
 }
 
-/// Which trials of one configuration to reduce, how many episodes each has,
-/// and into how many intervals.
+/// Which trials of one configuration to reduce, and which of their episodes
+/// make up each of the intervals ([`super::bins`]).
 struct Plan<'a> {
     file: &'a ResultsFile,
     config: usize,
-    done: &'a [bool],
-    episodes: &'a [usize],
+    /// Per trial, the `intervals + 1` episode boundaries (`None`: not done).
+    bounds: &'a [Option<Vec<usize>>],
     intervals: usize,
     block_bytes: usize,
 }
@@ -249,12 +250,13 @@ struct Plan<'a> {
 impl Plan<'_> {
     /// Interval means of episode series `name` with `cols` values per
     /// episode (1, or the capabilities for `belief`):
-    /// `out[col][trial][interval]`. Interval `i` of a trial with `E`
-    /// episodes holds episodes `[i·E/K, (i+1)·E/K)` (K intervals); NaN
-    /// values (padding) are skipped.
+    /// `out[col][trial][interval]`. Interval `i` of trial `t` holds its
+    /// episodes `bounds[t][i]..bounds[t][i + 1]` (by episode for
+    /// Q-learning, by steps for DQN: [`super::bins`]); an interval with no
+    /// episode, and NaN values (padding), give no value.
     fn reduce(&self, name: &str, cols: usize) -> Result<Vec<Vec<Vec<f64>>>, StoreError> {
         let k = self.intervals;
-        let trials = self.done.len();
+        let trials = self.bounds.len();
         let layout = self.file.chunk_layout();
         let ce = if name == "belief" {
             layout.belief_chunk
@@ -266,12 +268,11 @@ impl Plan<'_> {
         let be = (self.block_bytes / per_ep.max(1)).max(1).div_ceil(ce) * ce;
         let mut sums = vec![vec![0.0f64; k]; trials * cols];
         let mut counts = vec![vec![0u32; k]; trials * cols];
-        for t in 0..trials {
-            if !self.done[t] {
+        for (t, bounds) in self.bounds.iter().enumerate() {
+            let Some(bounds) = bounds else {
                 continue;
-            }
-            let n = self.episodes[t];
-            let bounds: Vec<usize> = (0..=k).map(|i| i * n / k).collect();
+            };
+            let n = bounds[k];
             let mut i = 0;
             for e0 in (0..n).step_by(be) {
                 let e1 = (e0 + be).min(n);

@@ -2,6 +2,7 @@
 //! metric and interval, n, mean and 95 % t interval; plus the rliable
 //! statistics (IQM, probability of improvement). See `docs/reports.md`.
 
+pub mod bins;
 pub mod compare;
 pub mod factor;
 pub mod format;

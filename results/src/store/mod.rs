@@ -935,6 +935,22 @@ impl ResultsFile {
         Ok(block.as_standard_layout().iter().copied().collect())
     }
 
+    /// One block of `/configs/<config>/steps` as stored (u32): trial
+    /// `trial`, episodes `episodes`.
+    pub fn steps_block(
+        &self,
+        config: usize,
+        trial: usize,
+        episodes: std::ops::Range<usize>,
+    ) -> Result<Vec<u32>, StoreError> {
+        use ndarray::IxDyn;
+        let block = self
+            .dataset(config, "steps")?
+            .read_slice::<u32, _, IxDyn>((trial..trial + 1, episodes))
+            .map_err(StoreError::h5("read a dataset of", &self.path))?;
+        Ok(block.as_standard_layout().iter().copied().collect())
+    }
+
     fn dataset(&self, config: usize, name: &str) -> Result<hdf5::Dataset, StoreError> {
         self.file
             .dataset(&format!("{}/{name}", layout::group_name(config)))
