@@ -12,7 +12,7 @@ use crate::learn::{epsilon, Learner, Transition};
 use crate::net::{active_features, forward, init_weights, to_tensors};
 use crate::params::{DqnParams, NetShape, Precision};
 use capfarm_method::qlearning::argmax;
-use capfarm_method::seed::stream;
+use capfarm_method::seed::table_stream;
 use capfarm_tasks::Env;
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -43,9 +43,9 @@ pub fn per_state<E: Env>(env: &E) -> usize {
 
 /// Pre-trains policy `index` (`k < 2^n`: combination `k`; `2^n`: random)
 /// for `steps` environment steps. Deterministic in `seed`: the weights
-/// start from stream 500 + index, the agent draws from stream 200 + index,
-/// the environment from stream 100 + index (as the tabular pre-training),
-/// minibatches from stream 600 + index.
+/// start from table stream family 5, the agent draws from family 2, the
+/// environment from family 1 (as the tabular pre-training), minibatches
+/// from family 6 (`capfarm_method::seed::table_stream`).
 pub fn pretrain<E: Env>(
     env: &mut E,
     p: &DqnParams,
@@ -56,15 +56,14 @@ pub fn pretrain<E: Env>(
     single_threaded();
     let (n_actions, n_comb) = (env.n_actions(), env.n_combinations());
     let shape = NetShape::of(env, &p.hidden);
-    let i = index as u64;
     let mut learner = Learner::new(
         &shape,
         p,
-        &init_weights(&shape, stream(seed, 500 + i)),
+        &init_weights(&shape, table_stream(seed, 5, index)),
         per_state(env),
-        stream(seed, 600 + i),
+        table_stream(seed, 6, index),
     );
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(stream(seed, 200 + i));
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(table_stream(seed, 2, index));
     let (mut features, mut active, mut q) = (Vec::new(), Vec::new(), vec![0f32; n_actions]);
     let mut taken = 0u64;
     let mut episode = 0u64;
@@ -75,7 +74,7 @@ pub fn pretrain<E: Env>(
             rng.random_range(0..n_comb as u32)
         };
         env.set_capabilities(caps);
-        let mut s = env.reset((episode == 0).then(|| stream(seed, 100 + i)));
+        let mut s = env.reset((episode == 0).then(|| table_stream(seed, 1, index)));
         loop {
             // SB3: uniformly random before `learning_starts`, then ε-greedy.
             let explore = rng.random_bool(epsilon(p, taken, steps));

@@ -10,9 +10,10 @@
 //!   episodes varies per trial);
 //! * ε follows SB3's schedule over the trial's steps (0.8 → 0 at 85 % / 80
 //!   % of them), per step;
-//! * the metrics' intervals are formed by steps: an episode belongs to the
-//!   interval `⌊I·t_end / steps⌋` in which its last step falls (an empty
-//!   interval is NaN);
+//! * the metrics' intervals are formed by steps: an episode whose last
+//!   step is step `t_end` (1-based) belongs to interval
+//!   `⌊I·(t_end − 1) / steps⌋`, the one in which that step falls (an
+//!   empty interval is NaN; docs/dqn.md);
 //! * actions come from Algorithm 3 from the first step (the net is
 //!   pre-trained; SB3's random warm-up is for pre-training), gradient steps
 //!   begin after `learning_starts` steps as in SB3.
