@@ -144,3 +144,38 @@ fn a_dqn_trial_short_of_its_step_budget_is_a_damaged_file() {
     write(&p, &header("q"), 4);
     load(&p).unwrap();
 }
+
+#[test]
+fn a_dqn_files_curves_are_placed_by_step_a_q_files_by_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut axes = Vec::new();
+    for algorithm in ["dqn", "q"] {
+        let p = dir.path().join(format!("{algorithm}.h5"));
+        let mut h = header(algorithm);
+        h.configs[1].algorithm = algorithm.into();
+        write(&p, &h, 5);
+        let sweep = load(&p).unwrap();
+        let figures = capfarm_results::plot::figures(&sweep, false).unwrap();
+        let interval_panels: Vec<_> = figures
+            .iter()
+            .filter(|f| !f.name.starts_with("beliefs_early"))
+            .flat_map(|f| &f.panels)
+            .collect();
+        assert!(!interval_panels.is_empty(), "{algorithm}: no figure");
+        for panel in interval_panels {
+            for s in &panel.series {
+                axes.push((algorithm, panel.x_label.clone(), s.x.clone()));
+            }
+        }
+    }
+    // DQN: the middle step of each of the K intervals of the budget T = 20;
+    // Q: the middle episode of the most episodes any trial has (6).
+    for (algorithm, label, x) in axes {
+        let (want_label, want_x) = match algorithm {
+            "dqn" => ("Step", [2.5, 7.5, 12.5, 17.5]),
+            _ => ("Episode", [0.75, 2.25, 3.75, 5.25]),
+        };
+        assert_eq!(label, want_label, "{algorithm}");
+        assert_eq!(x, want_x, "{algorithm}");
+    }
+}

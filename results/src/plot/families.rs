@@ -64,8 +64,14 @@ fn select(sweep: &Sweep, fixed: &[(&str, &str)]) -> Option<Unit> {
     })
 }
 
-/// The x of the file's interval points: the interval's middle episode.
+/// The x of the file's interval points: the interval's middle episode, or
+/// for a DQN file (intervals of steps, docs/dqn.md) its middle step.
 fn xs(sweep: &Sweep, unit: &Unit) -> Vec<f64> {
+    let k = sweep.intervals;
+    if is_dqn(sweep) {
+        let t = sweep.header.episodes as f64;
+        return (0..k).map(|i| (i as f64 + 0.5) * t / k as f64).collect();
+    }
     let e = unit
         .configs
         .iter()
@@ -79,7 +85,6 @@ fn xs(sweep: &Sweep, unit: &Unit) -> Vec<f64> {
         })
         .max()
         .unwrap_or(sweep.intervals) as f64;
-    let k = sweep.intervals;
     (0..k).map(|i| (i as f64 + 0.5) * e / k as f64).collect()
 }
 
@@ -174,7 +179,7 @@ fn by_init_figure(
                     title_of(m),
                     pretty("init_policy", &init)
                 ),
-                x_label: X_LABEL.into(),
+                x_label: x_label(sweep).into(),
                 y_label: if m == "steps" {
                     "Steps per episode".into()
                 } else {
@@ -246,7 +251,7 @@ fn beliefs_figure(sweep: &Sweep, est: &str, init: &str, zoom: bool) -> Option<Fi
         let i = panels.len();
         panels.push(Panel {
             title: format!("({}) true {{{}}}", letter(i), truth.join(", ")),
-            x_label: X_LABEL.into(),
+            x_label: x_label(sweep).into(),
             y_label: "Belief".into(),
             y_range: (!zoom).then_some((-0.02, 1.02)),
             series: lines,
@@ -274,8 +279,26 @@ fn beliefs_figure(sweep: &Sweep, est: &str, init: &str, zoom: bool) -> Option<Fi
 }
 
 /// The x-axis of every family: episodes (a point per learning interval,
-/// at the interval's middle episode).
-pub const X_LABEL: &str = "Episode";
+/// at the interval's middle episode), or steps for a DQN file, whose
+/// intervals are formed by steps (its root `episodes` is the step budget).
+pub fn x_label(sweep: &Sweep) -> &'static str {
+    if is_dqn(sweep) {
+        "Step"
+    } else {
+        "Episode"
+    }
+}
+
+/// Whether the file's configurations are all DQN ones (a file mixing
+/// algorithms, which no grid writes, keeps episodes).
+fn is_dqn(sweep: &Sweep) -> bool {
+    !sweep.header.configs.is_empty()
+        && sweep
+            .header
+            .configs
+            .iter()
+            .all(|c| c.algorithm == crate::report::bins::DQN)
+}
 
 /// The look of capability `j`'s belief line.
 pub fn capability_look(j: usize) -> Look {

@@ -79,7 +79,8 @@ pub fn figures(sweep: &Sweep) -> Result<Vec<Figure>, ReportError> {
                     truth.join(", "),
                     lo + 1
                 ),
-                x_label: super::families::X_LABEL.into(),
+                // Per episode, whatever the algorithm (not per interval).
+                x_label: "Episode".into(),
                 y_label: "Belief".into(),
                 y_range: Some((-0.02, 1.02)),
                 series,
