@@ -143,7 +143,7 @@ fn every_family_has_the_same_x_axis() {
     let sweep = sweep(dir.path());
     for f in figures(&sweep, false).unwrap() {
         for p in &f.panels {
-            assert_eq!(p.x_label, families::X_LABEL, "{}", f.name);
+            assert_eq!(p.x_label, families::x_label(&sweep), "{}", f.name);
         }
     }
 }
