@@ -117,6 +117,36 @@ fn out_of_range_parameters_are_one_line_and_write_nothing() {
         assert_one_line_error(&run(&mut c), needle);
         assert!(!out.exists(), "--set {set}: a results file was written");
     }
+    // The Scavenger Hunt's rewards too: a non-finite one would also name
+    // the same stage-cache entry as any other (JSON writes it `null`).
+    for (set, needle) in [
+        (
+            "task.rewards.located_accept=inf",
+            "task.rewards.located_accept",
+        ),
+        (
+            "task.rewards.drive_fast_far=nan",
+            "task.rewards.drive_fast_far",
+        ),
+        (
+            "task.rewards.absent_reject=-1e9",
+            "task.rewards.absent_reject",
+        ),
+    ] {
+        let mut c = sweep("configs/scavenger_q.toml", &[], &out, &store);
+        c.args(["--set", set]);
+        assert_one_line_error(&run(&mut c), needle);
+        assert!(!out.exists(), "--set {set}: a results file was written");
+        let o = run(capfarm().args([
+            "trial",
+            "configs/scavenger_q.toml",
+            "--config",
+            "0",
+            "--set",
+            set,
+        ]));
+        assert_one_line_error(&o, needle);
+    }
     // `capfarm trial` reads grids the same way.
     let o = run(capfarm().args([
         "trial",
@@ -583,18 +613,38 @@ fn litter_of_dead_runs_is_removed() {
     std::fs::create_dir_all(&live).unwrap();
     let store2 = dir.join("s.zarr");
     ok(&mut sweep(NAV, TINY, &dir.join("a.h5"), &store2));
+    // Temporary zarr.json files of a dead pid, written two minutes ago;
+    // a fresh one of the same pid may be another node's, in flight.
+    let two_minutes_ago = std::time::SystemTime::now() - Duration::from_secs(120);
+    let tmp_json = |p: &Path, old: bool| {
+        std::fs::write(p, b"{").unwrap();
+        if old {
+            std::fs::File::options()
+                .write(true)
+                .open(p)
+                .unwrap()
+                .set_modified(two_minutes_ago)
+                .unwrap();
+        }
+    };
     let stale_json = store2.join(format!(".tmp-zarr.json-{dead}-0-1"));
-    std::fs::write(&stale_json, b"{").unwrap();
+    tmp_json(&stale_json, true);
     let stale_kind = store2
         .join("pretrain")
         .join(format!(".tmp-zarr.json-{dead}-0-2"));
-    std::fs::write(&stale_kind, b"{").unwrap();
+    tmp_json(&stale_kind, true);
+    let in_flight = store2.join(format!(".tmp-zarr.json-{dead}-0-3"));
+    tmp_json(&in_flight, false);
     ok(sweep(MANIP, &SHORT, &dir.join("m.h5"), &store2).env("TMPDIR", &tmp));
     assert!(!tmp.join(format!("capfarm-plan-stats-{dead}-0")).exists());
     assert!(live.exists(), "a live process's directory was removed");
     assert!(
         !stale_json.exists() && !stale_kind.exists(),
         "stale temporary zarr.json kept"
+    );
+    assert!(
+        in_flight.exists(),
+        "a recent temporary zarr.json was removed"
     );
     let _ = store;
 }

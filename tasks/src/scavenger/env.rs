@@ -110,7 +110,8 @@ pub struct ScavengerEnv {
 impl ScavengerEnv {
     /// Builds the task; fails (naming the key) on an action table that does
     /// not list exactly the six actions, an unknown capability, a
-    /// probability outside [0, 1], or a placement that is not one
+    /// probability outside [0, 1], a reward that is not finite (or beyond
+    /// ±10^6), or a placement that is not one
     /// non-negative weight per room with a positive sum.
     pub fn new(params: ScavengerParams) -> Result<Self, ParamError> {
         let collab = Collaboration::new(
@@ -132,6 +133,25 @@ impl ScavengerEnv {
                 &format!("task.{name}"),
                 v,
                 crate::ranges::Range::PROBABILITY,
+            )?;
+        }
+        let r = &params.rewards;
+        for (name, v) in [
+            ("drive_slow_near", r.drive_slow_near),
+            ("drive_fast_near", r.drive_fast_near),
+            ("drive_slow_far", r.drive_slow_far),
+            ("drive_fast_far", r.drive_fast_far),
+            ("located_accept", r.located_accept),
+            ("located_inform", r.located_inform),
+            ("located_reject", r.located_reject),
+            ("absent_accept", r.absent_accept),
+            ("absent_inform", r.absent_inform),
+            ("absent_reject", r.absent_reject),
+        ] {
+            crate::ranges::check(
+                &format!("task.rewards.{name}"),
+                v.into(),
+                crate::ranges::Range::REWARD,
             )?;
         }
         for (name, v) in [
