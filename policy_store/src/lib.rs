@@ -235,6 +235,10 @@ fn plain_group_document() -> Value {
 /// Prefix of a `zarr.json` being written (then renamed into place).
 const TMP_JSON_PREFIX: &str = ".tmp-zarr.json-";
 
+/// Age past which a temporary `zarr.json` of a process that does not run
+/// here is litter (see `PolicyStore::remove_dead_tmp_json`).
+pub const TMP_JSON_STALE: std::time::Duration = std::time::Duration::from_secs(60);
+
 static UNIQUE: AtomicU64 = AtomicU64::new(0);
 
 /// A name no other saver (thread or process) uses.
@@ -489,8 +493,11 @@ impl PolicyStore {
 
     /// Removes `.tmp-zarr.json-<pid>-…` files that a killed process left
     /// (in the root and the kind directories, where `zarr.json` files are
-    /// written): only those whose writer `pid` no longer runs, so another
-    /// live saver's file is never touched (docs/reliability.md).
+    /// written): only those whose writer `pid` does not run here and that
+    /// are older than [`TMP_JSON_STALE`], so another live saver's file is
+    /// never touched — also one on another node of a shared filesystem,
+    /// whose pid this node cannot check (a writer renames its file within
+    /// milliseconds; docs/reliability.md).
     fn remove_dead_tmp_json(&self) {
         let mut dirs = vec![self.root.clone()];
         if let Ok(rd) = fs::read_dir(&self.root) {
@@ -508,9 +515,16 @@ impl PolicyStore {
                     continue;
                 };
                 let pid = rest.split('-').next().and_then(|p| p.parse::<u32>().ok());
-                let dead = pid.is_some_and(|pid| {
-                    pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists()
-                });
+                let old = e
+                    .metadata()
+                    .and_then(|m| m.modified())
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .is_some_and(|age| age > TMP_JSON_STALE);
+                let dead = old
+                    && pid.is_some_and(|pid| {
+                        pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists()
+                    });
                 if dead {
                     let _ = fs::remove_file(e.path());
                 }
