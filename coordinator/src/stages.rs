@@ -15,10 +15,14 @@ use capfarm_worker::DEFAULT_LOCAL_CAPACITY;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Bump when pre-training's code changes what it computes.
-pub const PRETRAIN_CODE_VERSION: u32 = 4;
-/// Bump when sampling's code changes what it computes.
-pub const SAMPLING_CODE_VERSION: u32 = 1;
+/// Bump when pre-training's code changes what it computes (and record the
+/// new output in `tests::STAGES_FINGERPRINT`, which fails until then).
+/// 5: enabled-action pre-training keeps a state without an available
+/// enabled action as learned (it was +∞ there).
+pub const PRETRAIN_CODE_VERSION: u32 = 5;
+/// Bump when sampling's code changes what it computes (likewise).
+/// 2: the rounding fallback is never an unavailable action.
+pub const SAMPLING_CODE_VERSION: u32 = 2;
 
 /// Cache keys of a grid's stages.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -387,6 +391,62 @@ mod tests {
 
     fn keys(sets: &[&str]) -> StageKeys {
         keys_of("manipulation_q.toml", sets)
+    }
+
+    /// What the stages compute on small grids of every task model (enabled
+    /// actions for the Scavenger Hunt, whose finished rooms offer only the
+    /// drives), pinned to the code versions that key the cache: a change in
+    /// what pre-training or sampling computes fails here until the version
+    /// is bumped and the new fingerprint recorded, so that no store serves
+    /// tables of the old code.
+    const STAGES_FINGERPRINT: (u32, u32, u64) = (
+        PRETRAIN_CODE_VERSION,
+        SAMPLING_CODE_VERSION,
+        0x5c3e_4405_c7b9_7534,
+    );
+
+    #[test]
+    fn what_the_stages_compute_is_pinned_to_their_code_versions() {
+        let cases: [(&str, &[&str]); 3] = [
+            (
+                "navigation_q.toml",
+                &["pretrain.episodes=2000", "sampling.episodes=200"],
+            ),
+            (
+                "manipulation_q.toml",
+                &["pretrain.episodes=300", "sampling.episodes=30"],
+            ),
+            (
+                "scavenger_q_wide.toml",
+                &[
+                    "pretrain.episodes=400",
+                    "pretrain.actions=enabled",
+                    "sampling.episodes=40",
+                ],
+            ),
+        ];
+        let dir = std::env::temp_dir().join(format!("capfarm-fingerprint-{}", std::process::id()));
+        let mut bits = String::new();
+        for (grid, sets) in cases {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../configs")
+                .join(grid);
+            let g = Grid::load(&path, &sets).unwrap();
+            let mut store = crate::stage_store::ZarrCache::open(&dir.join(grid)).unwrap();
+            let t = prepare(&g, &mut store).unwrap();
+            assert!(t.block.iter().all(|v| !v.is_nan()), "{grid}: a NaN table");
+            for v in &t.block {
+                bits.push_str(&format!("{:08x}", v.to_bits()));
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+        let got = (PRETRAIN_CODE_VERSION, SAMPLING_CODE_VERSION, fnv1a(&bits));
+        assert_eq!(
+            got, STAGES_FINGERPRINT,
+            "the stages compute something else: bump PRETRAIN_CODE_VERSION or SAMPLING_CODE_VERSION (whichever changed) and record {:#018x}",
+            got.2
+        );
     }
 
     #[test]
