@@ -78,10 +78,17 @@ pub fn pretrain_key(grid: &Grid, d: &DqnGrid, shape: &NetShape) -> (String, Map<
     let task = serde_json::to_string(&grid.task).expect("task serialises");
     let learner = serde_json::to_value(&d.learner).expect("params serialise");
     let net = json!({"inputs": shape.inputs, "hidden": shape.hidden, "outputs": shape.outputs});
+    // `random`'s collaborators, where not uniform (so the keys of the
+    // uniform model stay as they were).
+    let random = if d.pretrain.random_weights.is_empty() {
+        String::new()
+    } else {
+        format!("\0random {:?}", d.pretrain.random_weights)
+    };
     let key = format!(
         "{:016x}",
         fnv1a(&format!(
-            "dqn-pretrain v{DQN_PRETRAIN_CODE_VERSION}\0{task}\0{learner}\0{net}\0{}\0{}",
+            "dqn-pretrain v{DQN_PRETRAIN_CODE_VERSION}\0{task}\0{learner}\0{net}\0{}\0{}{random}",
             d.pretrain.steps, grid.seed
         ))
     );
@@ -91,6 +98,9 @@ pub fn pretrain_key(grid: &Grid, d: &DqnGrid, shape: &NetShape) -> (String, Map<
     m.insert("capabilities".into(), json!(grid.capabilities));
     m.insert("seed".into(), json!(grid.seed));
     m.insert("steps".into(), json!(d.pretrain.steps));
+    if !d.pretrain.random_weights.is_empty() {
+        m.insert("random_weights".into(), json!(d.pretrain.random_weights));
+    }
     m.insert("params".into(), learner);
     m.insert("net".into(), net);
     m.insert("code_version".into(), json!(DQN_PRETRAIN_CODE_VERSION));
@@ -193,7 +203,14 @@ fn pretrain_all<E: Env, F: Fn() -> E + Sync>(
                     break;
                 }
                 let mut env = make_env();
-                let p = capfarm_dqn::pretrain(&mut env, &d.learner, d.pretrain.steps, index, seed);
+                let p = capfarm_dqn::pretrain_with(
+                    &mut env,
+                    &d.learner,
+                    d.pretrain.steps,
+                    index,
+                    seed,
+                    &d.pretrain.random_weights,
+                );
                 out.lock().expect("no thread panicked")[index] = Some(p.weights);
             });
         }
@@ -215,4 +232,42 @@ fn pretrain_all<E: Env, F: Fn() -> E + Sync>(
         all.extend_from_slice(&w);
     }
     Ok(all)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::Algo;
+    use std::path::Path;
+
+    fn key_of(sets: &[&str]) -> String {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/manipulation_dqn.toml");
+        let g = Grid::load(&path, &sets).unwrap();
+        #[allow(irrefutable_let_patterns)]
+        let Algo::Dqn(d) = &g.algo
+        else {
+            panic!("a DQN grid")
+        };
+        let shape = NetShape {
+            inputs: 8,
+            hidden: d.learner.hidden.clone(),
+            outputs: 4,
+        };
+        pretrain_key(&g, d, &shape).0
+    }
+
+    #[test]
+    fn randoms_collaborators_are_part_of_the_pretraining_key() {
+        let uniform = key_of(&["pretrain.random_capabilities=uniform"]);
+        // The default, so the keys of existing stores stay valid.
+        assert_eq!(key_of(&[]), uniform);
+        let prior = key_of(&["pretrain.random_capabilities=prior"]);
+        assert_ne!(prior, uniform);
+        let other = key_of(&["pretrain.random_capabilities=prior", "prior.11=0.5"]);
+        assert_ne!(other, prior, "another prior, other collaborators");
+        // With uniform collaborators the prior is a deployment parameter.
+        let uniform_other = key_of(&["pretrain.random_capabilities=uniform", "prior.11=0.5"]);
+        assert_eq!(uniform_other, uniform);
+    }
 }

@@ -23,6 +23,6 @@ pub mod pretrain;
 pub mod trial;
 
 pub use params::{DqnDeployParams, DqnParams, DqnTrialSpec, NetShape, Precision};
-pub use pretrain::{pretrain, q_table, Pretrained};
+pub use pretrain::{pretrain, pretrain_with, q_table, Pretrained};
 pub use tch;
 pub use trial::run_trial;

@@ -3,14 +3,16 @@
 //!
 //! As the tabular pre-training (`capfarm_method::pretrain`): one network
 //! per capability combination `k` (the simulated human has exactly `k`)
-//! plus `random` (each capability redrawn uniformly at the start of every
-//! episode), ε-greedy over *all* actions, so the human's capabilities shape
+//! plus `random` (its collaborator redrawn at the start of every episode:
+//! uniformly over the combinations, or from the grid's prior with
+//! `pretrain.random_capabilities = "prior"`), ε-greedy over *all* actions, so the human's capabilities shape
 //! the rewards, never the action set. The run is `steps` environment steps
 //! (the thesis's 2,000,000); the step budget cuts the last episode.
 
 use crate::learn::{epsilon, Learner, Transition};
 use crate::net::{active_features, forward, init_weights, to_tensors};
 use crate::params::{DqnParams, NetShape, Precision};
+use capfarm_method::pretrain::draw_combination;
 use capfarm_method::qlearning::argmax;
 use capfarm_method::seed::table_stream;
 use capfarm_tasks::Env;
@@ -41,17 +43,32 @@ pub fn per_state<E: Env>(env: &E) -> usize {
     f.len()
 }
 
-/// Pre-trains policy `index` (`k < 2^n`: combination `k`; `2^n`: random)
-/// for `steps` environment steps. Deterministic in `seed`: the weights
-/// start from table stream family 5, the agent draws from family 2, the
-/// environment from family 1 (as the tabular pre-training), minibatches
-/// from family 6 (`capfarm_method::seed::table_stream`).
+/// Pre-trains policy `index` (`k < 2^n`: combination `k`; `2^n`: random,
+/// its collaborators uniform) for `steps` environment steps. Deterministic
+/// in `seed`: the weights start from table stream family 5, the agent
+/// draws from family 2, the environment from family 1 (as the tabular
+/// pre-training), minibatches from family 6
+/// (`capfarm_method::seed::table_stream`).
 pub fn pretrain<E: Env>(
     env: &mut E,
     p: &DqnParams,
     steps: u64,
     index: usize,
     seed: u64,
+) -> Pretrained {
+    pretrain_with(env, p, steps, index, seed, &[])
+}
+
+/// [`pretrain`], with `random`'s collaborators drawn from `random_weights`
+/// (by combination mask, as the tabular pre-training's prior weights;
+/// empty: uniform, the same draws as [`pretrain`]).
+pub fn pretrain_with<E: Env>(
+    env: &mut E,
+    p: &DqnParams,
+    steps: u64,
+    index: usize,
+    seed: u64,
+    random_weights: &[f64],
 ) -> Pretrained {
     single_threaded();
     let (n_actions, n_comb) = (env.n_actions(), env.n_combinations());
@@ -70,8 +87,10 @@ pub fn pretrain<E: Env>(
     while taken < steps {
         let caps = if index < n_comb {
             index as u32
-        } else {
+        } else if random_weights.is_empty() {
             rng.random_range(0..n_comb as u32)
+        } else {
+            draw_combination(random_weights, rng.random())
         };
         env.set_capabilities(caps);
         let mut s = env.reset((episode == 0).then(|| table_stream(seed, 1, index)));

@@ -5,7 +5,7 @@
 use capfarm_dqn::learn::{Learner, Transition};
 use capfarm_dqn::net::init_weights;
 use capfarm_dqn::params::{DqnDeployParams, DqnParams, DqnTrialSpec, NetShape};
-use capfarm_dqn::{pretrain, q_table, run_trial};
+use capfarm_dqn::{pretrain, pretrain_with, q_table, run_trial};
 use capfarm_method::params::{BeliefPolicy, Estimator, Exploration, InitPolicy};
 use capfarm_method::pretrain::{build_tables, sample_all};
 use capfarm_method::qlearning::argmax;
@@ -119,6 +119,27 @@ fn dqn_finds_the_optimal_return_on_a_chain() {
         assert!(
             (ret - optimal).abs() < 1e-5,
             "caps {caps}: greedy return {ret}, optimal {optimal}, Q {q:?}"
+        );
+    }
+}
+
+#[test]
+fn random_draws_its_collaborators_from_the_given_weights() {
+    let p = learner_params();
+    // `random` is index 2 of the one-capability chain. Without weights it
+    // is `pretrain`'s uniform draw, bit for bit.
+    let uniform = pretrain(&mut chain(0), &p, 300, 2, 5);
+    assert_eq!(pretrain_with(&mut chain(0), &p, 300, 2, 5, &[]), uniform);
+    // With all the weight on one combination, `random` learns that
+    // collaborator's optimal behaviour.
+    for (caps, weights, optimal) in [(0u32, [1.0, 0.0], 0.6f32), (1, [0.0, 1.0], 0.8)] {
+        let mut env = chain(caps);
+        let net = pretrain_with(&mut env, &p, 4000, 2, 11, &weights);
+        let shape = NetShape::of(&env, &p.hidden);
+        let ret = greedy_return(&q_table(&shape, &net.weights, &env), caps);
+        assert!(
+            (ret - optimal).abs() < 1e-5,
+            "weights {weights:?}: greedy return {ret} with collaborator {caps}, optimal {optimal}"
         );
     }
 }

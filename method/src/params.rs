@@ -172,7 +172,9 @@ pub enum RandomCapabilities {
 }
 
 impl RandomCapabilities {
-    fn is_uniform(&self) -> bool {
+    /// Whether it is [`RandomCapabilities::Uniform`] (the default, left out
+    /// when serialised, so stage keys of the first model stay as they were).
+    pub fn is_uniform(&self) -> bool {
         *self == RandomCapabilities::Uniform
     }
 }

@@ -21,7 +21,7 @@
 
 use super::{Algo, Configuration};
 use anyhow::Result;
-use capfarm_method::{DeployParams, Estimator};
+use capfarm_method::{DeployParams, Estimator, RandomCapabilities};
 #[cfg(feature = "dqn")]
 use capfarm_tasks::ranges::check_int;
 use serde::{Deserialize, Serialize};
@@ -40,6 +40,15 @@ pub const MAX_PRETRAIN_STEPS: u64 = 1_000_000_000;
 pub struct DqnPretrain {
     /// Env steps per pre-trained network.
     pub steps: u64,
+    /// The collaborators of `π*(random)`: `"uniform"` over the combinations
+    /// (the default) or `"prior"` (drawn from `[prior]`), as for
+    /// Q-learning (docs/method.md, docs/dqn.md).
+    #[serde(default, skip_serializing_if = "RandomCapabilities::is_uniform")]
+    pub random_capabilities: RandomCapabilities,
+    /// With `"prior"`: the normalised prior weights by combination mask,
+    /// filled in by the grid loader (not read from the file; in the key).
+    #[serde(skip_deserializing, skip_serializing_if = "Vec::is_empty")]
+    pub random_weights: Vec<f64>,
 }
 
 #[cfg(feature = "dqn")]

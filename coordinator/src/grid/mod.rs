@@ -538,6 +538,10 @@ impl Grid {
             {
                 pretrain.random_weights = prior.clone();
             }
+            #[cfg(feature = "dqn")]
+            Algo::Dqn(d) if d.pretrain.random_capabilities == RandomCapabilities::Prior => {
+                d.pretrain.random_weights = prior.clone();
+            }
             _ => {}
         }
 
