@@ -198,8 +198,33 @@ fn capfarm_trial_reproduces_a_unit_of_the_sweep() {
                 }
             }
         }
-        let beliefs = f.dataset_f32(config, "belief").unwrap().values;
+        // The last interval's mean return, binned by steps as the report
+        // bins it (docs/dqn.md): the episodes ending in the last 1/I of
+        // the 1,500 steps.
         let e = f.header().episodes;
+        let returns = &f.dataset_f32(config, "return").unwrap().values[trial * e..][..n as usize];
+        let steps = &f.dataset_u32(config, "steps").unwrap().values[trial * e..][..n as usize];
+        let mut end = 0u64;
+        let last: Vec<f64> = returns
+            .iter()
+            .zip(steps)
+            .filter_map(|(&r, &s)| {
+                end += s as u64;
+                ((i as u64 * (end - 1)) / 1500 == i as u64 - 1).then_some(r as f64)
+            })
+            .collect();
+        let got = v["mean_return_last_interval"].as_f64();
+        if last.is_empty() {
+            assert_eq!(got, None, "no episode ends in the last interval: null");
+        } else {
+            let want = last.iter().sum::<f64>() / last.len() as f64;
+            let got = got.expect("a mean");
+            assert!(
+                (got - want).abs() < 1e-4 * want.abs().max(1.0),
+                "last interval: {got} vs {want}"
+            );
+        }
+        let beliefs = f.dataset_f32(config, "belief").unwrap().values;
         let last = (trial * e + n as usize - 1) * 2;
         for (k, name) in ["c_fast", "c_open"].iter().enumerate() {
             let got = v["final_beliefs"][name].as_f64().unwrap() as f32;

@@ -32,7 +32,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use tch::{Kind, Reduction, Tensor};
 
 /// One transition, with states as indices (the replay buffer keeps
-/// indices, 14 bytes a transition, and asks the task for the one-hot
+/// indices, 16 bytes a transition with alignment, and asks the task for the one-hot
 /// features of a minibatch when it is drawn).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Transition {

@@ -70,16 +70,7 @@ pub fn run(a: &TrialArgs) -> Result<()> {
     let cache_line = plans.then(|| super::sweep::describe_stats(&choice, &cache.stats()));
     let n = g.capabilities.len();
     let finals = out.final_beliefs(n);
-    let last = capfarm_method::metrics::interval_range(
-        g.deploy.intervals - 1,
-        g.deploy.intervals,
-        out.returns.len(),
-    );
-    let mean_last = out.returns[last.clone()]
-        .iter()
-        .map(|&r| r as f64)
-        .sum::<f64>()
-        / last.len().max(1) as f64;
+    let mean_last = mean_return_last_interval(&g, &out);
     if a.json {
         let mut v = super::grid::config_json(&g, c.id);
         let o = v.as_object_mut().expect("object");
@@ -141,4 +132,32 @@ pub fn run(a: &TrialArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The mean return of the last learning interval, as the report reads it:
+/// the last share of the episodes, or for DQN (intervals of steps,
+/// docs/dqn.md) of the episodes that end in the last share of the steps
+/// (NaN where none does).
+fn mean_return_last_interval(g: &crate::grid::Grid, out: &capfarm_method::TrialOutput) -> f64 {
+    let k = g.deploy.intervals;
+    #[cfg(feature = "dqn")]
+    if matches!(g.algo, crate::grid::Algo::Dqn(_)) {
+        let returns: Vec<f64> = out.returns.iter().map(|&r| r as f64).collect();
+        let ends: Vec<u64> = out
+            .steps
+            .iter()
+            .scan(0u64, |t, &s| {
+                *t += s as u64;
+                Some(*t)
+            })
+            .collect();
+        let means = capfarm_dqn::trial::interval_means_by_steps(&returns, &ends, out.env_steps, k);
+        return means.last().map_or(f64::NAN, |&m| m as f64);
+    }
+    let last = capfarm_method::metrics::interval_range(k - 1, k, out.returns.len());
+    out.returns[last.clone()]
+        .iter()
+        .map(|&r| r as f64)
+        .sum::<f64>()
+        / last.len().max(1) as f64
 }
