@@ -215,3 +215,78 @@ fn zero_workers_is_refused() {
     assert!(matches!(err, PoolError::NoWorkers), "{err}");
     assert_eq!(err.to_string(), "--workers must be at least 1");
 }
+
+/// The pids of the live worker processes serving `prefix` (their command
+/// line names the service).
+fn workers_of(prefix: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let cmd = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+        let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+        let state = stat.rsplit(") ").next().unwrap_or("").chars().next();
+        if String::from_utf8_lossy(&cmd).contains(prefix) && !matches!(state, Some('Z' | 'T')) {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+#[test]
+fn a_hung_worker_charges_only_its_running_unit_and_the_retry_gets_longer() {
+    // One worker, two units in flight; each of its first two processes is
+    // stopped (SIGSTOP) right after a result, while it runs the next unit
+    // with one more queued behind it. The unit waiting behind the first
+    // stopped unit is the one running when the second is stopped: were it
+    // charged with both hangs it would fail; it is charged with one, its
+    // retry gets twice the limit, and every unit ends with its result.
+    // Units of tens of milliseconds: the stop lands mid-unit.
+    let case = Case::new(10_000, 13, 2);
+    let prefix = format!("capfarm-test-hang-{}", std::process::id());
+    let mut opts = pool_options(1);
+    opts.service_prefix = prefix.clone();
+    opts.hang_min = Duration::from_millis(300);
+    let mut pool = case.start(opts);
+    pool.wait_ready(Duration::from_secs(30)).unwrap();
+    let (tx, rx) = unbounded();
+    let watcher = std::thread::spawn(move || {
+        let mut events = Vec::new();
+        let (mut stops, mut armed) = (0, true);
+        for e in rx.iter() {
+            match &e {
+                PoolEvent::Done(..) if armed && stops < 2 => {
+                    for pid in workers_of(&prefix) {
+                        std::process::Command::new("kill")
+                            .args(["-STOP", &pid.to_string()])
+                            .status()
+                            .unwrap();
+                    }
+                    stops += 1;
+                    armed = false;
+                }
+                PoolEvent::WorkerDied { .. } => armed = true,
+                _ => {}
+            }
+            events.push(e);
+        }
+        events
+    });
+    let summary = pool
+        .run(case.units.clone(), &tx, &AtomicBool::new(false))
+        .unwrap();
+    drop(tx);
+    let events = watcher.join().unwrap();
+    let hung: Vec<&String> = events
+        .iter()
+        .filter_map(|e| match e {
+            PoolEvent::WorkerDied { status, .. } => Some(status),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(hung.len(), 2, "{hung:?}");
+    assert!(hung.iter().all(|s| s.contains("hung")), "{hung:?}");
+    check_all_equal(&events, &case.reference, case.units.len());
+    assert_eq!((summary.failed, summary.deaths), (0, 2), "{summary:?}");
+}

@@ -51,9 +51,11 @@ pub struct PoolOptions {
     /// killed and the units dropped.
     pub stop_grace: Duration,
     /// A worker holding units that delivers nothing for `hang_factor` ×
-    /// the slowest unit seen so far (and at least `hang_min`) is taken for
-    /// hung (stopped, deadlocked, swapping): killed, replaced, its units
-    /// re-run. No limit applies before the first unit has finished.
+    /// the slowest successful unit this pool has seen (and at least
+    /// `hang_min`) is taken for hung (stopped, deadlocked, swapping):
+    /// killed, replaced, its units re-run; the running unit's limit doubles
+    /// on each retry, and it fails after its third hang. No limit applies
+    /// before the first unit has succeeded.
     pub hang_factor: u32,
     /// The least time a busy worker may stay silent.
     pub hang_min: Duration,
@@ -131,6 +133,9 @@ pub struct WorkerPool {
     respawns_left: usize,
     node: CoordinatorNode,
     tables: TablePublisher,
+    /// The longest a busy worker took to deliver a successful result, over
+    /// every run of this pool (the base of the hang limit).
+    slowest: Option<Duration>,
 }
 
 /// Where iceoryx2 keeps its segments.
@@ -228,6 +233,7 @@ impl WorkerPool {
             respawns_left,
             node,
             tables,
+            slowest: None,
         };
         for index in 0..pool.opts.workers {
             pool.spawn(index)?;

@@ -7,19 +7,23 @@ use capfarm_shm::{FromWorker, ToWorker, UnitMsg};
 use crossbeam_channel::Sender;
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-/// A unit that was in flight on this many dying workers is failed.
+/// A unit that was running on this many workers that died is failed.
 const MAX_DEATHS_PER_UNIT: u32 = 2;
+/// A unit whose worker was killed as hung this many times is failed; each
+/// retry doubles its limit (a unit may be much longer than those seen).
+const MAX_HANGS_PER_UNIT: u32 = 3;
 
 struct RunState<'a> {
     queue: VecDeque<UnitMsg>,
+    /// Deaths (crashes) of workers while each unit was running.
     deaths: HashMap<u64, u32>,
+    /// Hang kills of workers while each unit was running.
+    hangs: HashMap<u64, u32>,
     events: &'a Sender<PoolEvent>,
     summary: RunSummary,
     last_death: String,
-    /// The longest a busy worker took to deliver a result so far.
-    slowest: Option<std::time::Duration>,
 }
 
 impl RunState<'_> {
@@ -42,10 +46,10 @@ impl WorkerPool {
         let mut st = RunState {
             queue: units.into(),
             deaths: HashMap::new(),
+            hangs: HashMap::new(),
             events,
             summary: RunSummary::default(),
             last_death: String::new(),
-            slowest: None,
         };
         let mut idle = 0u32;
         loop {
@@ -76,54 +80,26 @@ impl WorkerPool {
         }
         let mut any = false;
         for s in &mut self.slots {
-            while let Some(msg) = s.link.try_recv()? {
-                any = true;
-                let (unit, outcome) = match msg {
-                    FromWorker::Ready { .. } => {
-                        s.ready = true;
-                        continue;
-                    }
-                    FromWorker::Done { unit, payload } => (
-                        unit,
-                        wire::decode_result(&payload).map_err(|e| e.to_string()),
-                    ),
-                    FromWorker::Failed { unit, message } => (unit, Err(message)),
-                };
-                let Some(pos) = s.in_flight.iter().position(|u| u.unit == unit) else {
-                    continue;
-                };
-                let u = s.in_flight.remove(pos);
-                let took = s.last_progress.elapsed();
-                st.slowest = Some(st.slowest.map_or(took, |t| t.max(took)));
-                s.last_progress = Instant::now();
-                match outcome {
-                    Ok(out) => {
-                        st.summary.done += 1;
-                        st.emit(PoolEvent::Done(u, Box::new(out)))?;
-                    }
-                    Err(m) => {
-                        st.summary.failed += 1;
-                        st.emit(PoolEvent::Failed(u, format!("worker {}: {m}", s.index)))?;
-                    }
-                }
-            }
+            any |= drain(s, st, &mut self.slowest)?;
         }
         Ok(any)
     }
 
-    /// Tops every ready worker up to `max_in_flight`; true if it sent any.
+    /// Tops every ready worker up to `max_in_flight`, one unit per worker
+    /// per round (so that fewer units than `workers × max_in_flight` still
+    /// keep every worker busy); true if it sent any.
     fn hand_out(&mut self, st: &mut RunState<'_>) -> Result<bool, PoolError> {
         let mut any = false;
         let cap = self
             .opts
             .max_in_flight
             .clamp(1, capfarm_shm::UNIT_BUFFER - 1);
-        for s in self
-            .slots
-            .iter_mut()
-            .filter(|s| s.ready && !s.shutting_down)
-        {
-            while s.in_flight.len() < cap {
+        for level in 1..=cap {
+            for s in self
+                .slots
+                .iter_mut()
+                .filter(|s| s.ready && !s.shutting_down && s.in_flight.len() < level)
+            {
                 let Some(u) = st.queue.pop_front() else {
                     return Ok(any);
                 };
@@ -139,9 +115,11 @@ impl WorkerPool {
     }
 
     /// Finds dead (or never-ready) workers, re-queues their units, reports
-    /// the death and respawns.
+    /// the death and respawns. A worker runs its units in the order sent,
+    /// so the first in flight is the one that was running: only it is
+    /// charged with the death; the ones waiting behind it re-run free.
     fn check_deaths(&mut self, st: &mut RunState<'_>) -> Result<(), PoolError> {
-        let hang_limit = st.slowest.map(|t| {
+        let base = self.slowest.map(|t| {
             t.saturating_mul(self.opts.hang_factor)
                 .max(self.opts.hang_min)
         });
@@ -149,16 +127,32 @@ impl WorkerPool {
         while i < self.slots.len() {
             let s = &mut self.slots[i];
             let silent = s.last_progress.elapsed();
+            // The running unit's limit, doubled for each time it was
+            // already killed as hung.
+            let running = s.in_flight.first().map(|u| u.unit);
+            let hangs = running.map_or(0, |u| st.hangs.get(&u).copied().unwrap_or(0));
+            let limit = base.map(|b| b.saturating_mul(1 << hangs.min(16)));
+            let mut hung = false;
             let status = match s.exited() {
-                Some(status) => status.to_string(),
-                None if !s.in_flight.is_empty() && hang_limit.is_some_and(|l| silent > l) => {
+                Some(status) => {
+                    // What it sent before it ended still counts.
+                    drain(s, st, &mut self.slowest)?;
+                    status.to_string()
+                }
+                None if !s.in_flight.is_empty() && limit.is_some_and(|l| silent > l) => {
                     let _ = s.child.kill();
                     let _ = s.child.wait();
+                    hung = true;
                     format!(
-                        "hung: no result for {:.1} s, the limit is {:.1} s ({} × the slowest unit so far), killed",
+                        "hung: no result for {:.1} s, the limit is {:.1} s ({} × the slowest unit so far{}), killed",
                         silent.as_secs_f64(),
-                        hang_limit.unwrap_or_default().as_secs_f64(),
-                        self.opts.hang_factor
+                        limit.unwrap_or_default().as_secs_f64(),
+                        self.opts.hang_factor,
+                        if hangs > 0 {
+                            format!(", × {} for this unit's retry", 1u32 << hangs.min(16))
+                        } else {
+                            String::new()
+                        }
                     )
                 }
                 None if !s.ready && s.spawned.elapsed() > self.opts.start_timeout => {
@@ -181,17 +175,30 @@ impl WorkerPool {
                 status,
                 units,
             })?;
-            for u in s.in_flight.drain(..).rev() {
-                let n = {
-                    let n = st.deaths.entry(u.unit).or_insert(0);
-                    *n += 1;
-                    *n
+            let mut in_flight: Vec<UnitMsg> = s.in_flight.drain(..).collect();
+            let waiting = in_flight.split_off(in_flight.len().min(1));
+            for u in waiting.into_iter().rev() {
+                st.summary.requeued += 1;
+                st.queue.push_front(u);
+            }
+            if let Some(u) = in_flight.pop() {
+                let (map, most, what) = if hung {
+                    (&mut st.hangs, MAX_HANGS_PER_UNIT, "killed as hung")
+                } else {
+                    (
+                        &mut st.deaths,
+                        MAX_DEATHS_PER_UNIT,
+                        "running on workers that died",
+                    )
                 };
-                if n >= MAX_DEATHS_PER_UNIT {
+                let n = map.entry(u.unit).or_insert(0);
+                *n += 1;
+                if *n >= most {
+                    let n = *n;
                     st.summary.failed += 1;
                     st.emit(PoolEvent::Failed(
                         u,
-                        format!("unit {} was running on {n} workers that died", u.unit),
+                        format!("unit {} was {what} {n} times", u.unit),
                     ))?;
                 } else {
                     st.summary.requeued += 1;
@@ -219,9 +226,19 @@ impl WorkerPool {
         let deadline = Instant::now() + self.opts.stop_grace;
         let mut idle = 0;
         while Instant::now() < deadline {
-            let busy = self.collect(&mut st)?;
+            let mut busy = self.collect(&mut st)?;
+            // A worker that ended since: read what it sent before it did.
+            let ended: Vec<bool> = self
+                .slots
+                .iter_mut()
+                .map(|s| s.exited().is_some())
+                .collect();
+            if ended.contains(&true) {
+                busy |= self.collect(&mut st)?;
+            }
+            let mut ended = ended.into_iter();
             self.slots.retain_mut(|s| {
-                if s.exited().is_some() {
+                if ended.next().unwrap_or(false) {
                     st.summary.not_run += s.in_flight.len();
                     false
                 } else {
@@ -241,4 +258,48 @@ impl WorkerPool {
         self.slots.clear();
         Ok(st.summary)
     }
+}
+
+/// Reads every waiting message of worker `s`; true if there was any. A
+/// unit's time (since the worker's previous result, or since it got work)
+/// counts towards `slowest` only when it succeeded: a unit that fails at
+/// once says nothing about how long the others take.
+fn drain(
+    s: &mut super::slot::Slot,
+    st: &mut RunState<'_>,
+    slowest: &mut Option<Duration>,
+) -> Result<bool, PoolError> {
+    let mut any = false;
+    while let Some(msg) = s.link.try_recv()? {
+        any = true;
+        let (unit, outcome) = match msg {
+            FromWorker::Ready { .. } => {
+                s.ready = true;
+                continue;
+            }
+            FromWorker::Done { unit, payload } => (
+                unit,
+                wire::decode_result(&payload).map_err(|e| e.to_string()),
+            ),
+            FromWorker::Failed { unit, message } => (unit, Err(message)),
+        };
+        let Some(pos) = s.in_flight.iter().position(|u| u.unit == unit) else {
+            continue;
+        };
+        let u = s.in_flight.remove(pos);
+        let took = s.last_progress.elapsed();
+        s.last_progress = Instant::now();
+        match outcome {
+            Ok(out) => {
+                *slowest = Some(slowest.map_or(took, |t| t.max(took)));
+                st.summary.done += 1;
+                st.emit(PoolEvent::Done(u, Box::new(out)))?;
+            }
+            Err(m) => {
+                st.summary.failed += 1;
+                st.emit(PoolEvent::Failed(u, format!("worker {}: {m}", s.index)))?;
+            }
+        }
+    }
+    Ok(any)
 }
