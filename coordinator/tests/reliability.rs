@@ -345,6 +345,44 @@ fn a_signal_while_the_stages_are_computed_exits_130_and_removes_the_new_file() {
 }
 
 #[test]
+fn a_sweep_killed_during_its_stages_leaves_a_file_with_its_sources() {
+    // SIGKILL (no handler runs) while the stages are computed: the file
+    // stays, and already holds the grid's source files, so that it can be
+    // resumed from any directory (its provenance is never stored later).
+    let dir = scratch("rel-kill-stages");
+    let out = dir.join("k.h5");
+    let child = sweep(
+        NAV,
+        &["--set", "trials=1", "--set", "pretrain.episodes=3000000"],
+        &out,
+        &dir.join("st.zarr"),
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    let t = Instant::now();
+    while !out.exists() {
+        assert!(t.elapsed() < Duration::from_secs(60), "no results file");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    signal(child.id(), "-KILL");
+    let _ = child.wait_with_output();
+    let f = ResultsFile::open(&out).unwrap();
+    let p = f
+        .provenance()
+        .unwrap()
+        .expect("the provenance is in the file");
+    assert!(
+        p.file("grid")
+            .is_some_and(|g| g.text.contains("navigation_q")),
+        "{p:?}"
+    );
+    assert!(p.file("map").is_some(), "the map is stored");
+}
+
+#[test]
 fn too_many_workers_are_refused_with_a_reason() {
     let dir = scratch("rel-many");
     let out = dir.join("m.h5");

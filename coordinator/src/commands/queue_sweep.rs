@@ -33,7 +33,8 @@ fn digest(b: &[u8]) -> u64 {
     h.finish()
 }
 
-/// Runs a queue sweep of `grid` into `out`; `configs` holds cluster.toml.
+/// Runs a queue sweep of `grid` into `out`; `configs` holds cluster.toml;
+/// `prov`: the source files, stored in a new (or `--fresh`) file.
 pub fn run(
     grid: &Grid,
     out: &Path,
@@ -41,6 +42,7 @@ pub fn run(
     o: &RunOptions,
     url: &str,
     configs: &Path,
+    prov: &capfarm_results::Provenance,
 ) -> Result<()> {
     let started = Instant::now();
     let params = ClusterParams::load(&configs.join("cluster.toml")).map_err(|e| anyhow!("{e}"))?;
@@ -66,6 +68,12 @@ pub fn run(
         ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
     // Armed only once we hold the lock: a refused open touches nothing.
     let mut new_file = NewFileGuard::new(out, !existed);
+    if fresh || !existed {
+        store
+            .set_provenance(prov)
+            .map_err(|e| store_error(e, out))?;
+        store.checkpoint().map_err(|e| store_error(e, out))?;
+    }
     let pending = store.pending();
     let say = |m: String| {
         if !o.quiet {

@@ -136,8 +136,15 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     let max_array = slurm::probe().map_err(|e| anyhow!("{e}"))?;
     super::ensure_parent(&out)?;
     let existed = out.exists();
-    let rstore = ResultsStore::open(&out, &super::sweep::header(&grid), false)
+    let mut rstore = ResultsStore::open(&out, &super::sweep::header(&grid), false)
         .map_err(|e| store_error(e, &out))?;
+    if !existed {
+        // The source files, as a local sweep stores them (docs/results.md).
+        let prov = super::provenance::collect(&a.source.grid, &a.source.sets, &grid.resolved_toml)?;
+        rstore
+            .set_provenance(&prov)
+            .map_err(|e| store_error(e, &out))?;
+    }
     let chunks = rstore.chunk_layout();
     rstore.finish().map_err(|e| store_error(e, &out))?;
     let m = if dir.exists() {

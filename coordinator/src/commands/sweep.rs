@@ -99,11 +99,11 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         let workers = checks::workers(a.run.workers)?;
         return super::print(&super::dry_run::report(&grid, &out, &a.run.store, workers)?);
     }
+    let prov = super::provenance::collect(&a.source.grid, &a.source.sets, &grid.resolved_toml)?;
     if let Some(url) = &a.queue {
         let configs = a.source.grid.parent().unwrap_or(Path::new("."));
-        return super::queue_sweep::run(&grid, &out, a.fresh, &a.run, url, configs);
+        return super::queue_sweep::run(&grid, &out, a.fresh, &a.run, url, configs, &prov);
     }
-    let prov = super::provenance::collect(&a.source.grid, &a.source.sets, &grid.resolved_toml)?;
     execute(&grid, &out, a.fresh, &a.run, Some(&prov))
 }
 
@@ -257,6 +257,9 @@ fn execute(
         ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
     if let Some(p) = prov.filter(|_| fresh || !existed) {
         store.set_provenance(p).map_err(|e| store_error(e, out))?;
+        // Into the file now: a sweep killed during the stages leaves a file
+        // that holds its source files (it is never a new file again).
+        store.checkpoint().map_err(|e| store_error(e, out))?;
     }
     // Armed only once we hold the lock: a refused open touches nothing.
     let mut new_file = NewFileGuard::new(out, !existed);
@@ -444,7 +447,10 @@ fn execute(
     drop(attrs_tx);
     drop(tx);
     let Some(writer) = writer else {
-        // No pool started: no unit was written (the new file goes again).
+        // No pool started: no unit was written (the new file goes again),
+        // removed while this sweep still holds its lock.
+        drop(new_file);
+        drop(store);
         ran?;
         bail!("interrupted before any unit ran");
     };
