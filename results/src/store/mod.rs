@@ -762,14 +762,18 @@ impl ResultsStore {
         })?;
         fsync_dir(&parent_dir(&self.path))?;
         // Only now may the journal go: until the rename it was the only copy.
+        // The units are in the file: whatever the sync below says, the
+        // journal is empty from here on, and new units follow its header
+        // (not the old end, which would leave zeros a replay stops at).
+        self.attrs.clear();
         self.journal
             .set_len(journal::HEADER_LEN)
-            .and_then(|()| self.journal.sync_data())
             .map_err(StoreError::io("empty the journal", &self.journal_path))?;
         self.journal_len = journal::HEADER_LEN;
         self.journal_units = 0;
-        self.attrs.clear();
-        Ok(())
+        self.journal
+            .sync_data()
+            .map_err(StoreError::io("empty the journal", &self.journal_path))
     }
 
     fn merge_into_tmp(&self) -> Result<(), StoreError> {
