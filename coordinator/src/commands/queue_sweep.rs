@@ -63,12 +63,13 @@ pub fn run(
     super::ensure_parent(&o.store)?;
     let mut cache = ZarrCache::open(&o.store)?;
     super::ensure_parent(out)?;
-    let existed = out.exists();
     let mut store =
         ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
+    // Decided under the lock (another sweep may have made the file since).
+    let existed = !store.created();
     // Armed only once we hold the lock: a refused open touches nothing.
     let mut new_file = NewFileGuard::new(out, !existed);
-    if fresh || !existed {
+    if store.created() {
         store
             .set_provenance(prov)
             .map_err(|e| store_error(e, out))?;

@@ -135,10 +135,10 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     // Slurm must answer before anything is written.
     let max_array = slurm::probe().map_err(|e| anyhow!("{e}"))?;
     super::ensure_parent(&out)?;
-    let existed = out.exists();
     let mut rstore = ResultsStore::open(&out, &super::sweep::header(&grid), false)
         .map_err(|e| store_error(e, &out))?;
-    if !existed {
+    let existed = !rstore.created();
+    if rstore.created() {
         // The source files, as a local sweep stores them (docs/results.md).
         let prov = super::provenance::collect(&a.source.grid, &a.source.sets, &grid.resolved_toml)?;
         rstore

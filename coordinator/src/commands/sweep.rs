@@ -252,10 +252,11 @@ fn execute(
     } else {
         CacheStats::default()
     };
-    let existed = out.exists();
     let mut store =
         ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
-    if let Some(p) = prov.filter(|_| fresh || !existed) {
+    // Decided under the lock (another sweep may have made the file since).
+    let existed = !store.created();
+    if let Some(p) = prov.filter(|_| store.created()) {
         store.set_provenance(p).map_err(|e| store_error(e, out))?;
         // Into the file now: a sweep killed during the stages leaves a file
         // that holds its source files (it is never a new file again).

@@ -264,6 +264,8 @@ pub struct ResultsStore {
     buf: Vec<u8>,
     /// Root attributes set since the last checkpoint.
     attrs: Vec<(String, AttrValue)>,
+    /// Whether this open created the file (none was there, or `fresh`).
+    created: bool,
 }
 
 /// `<file><suffix>`, e.g. `runs/x.h5.journal`.
@@ -400,6 +402,13 @@ impl ResultsStore {
         fs::create_dir_all(&dir).map_err(StoreError::io("create the directory", &dir))?;
         let lock_path = sibling(&path, ".lock");
         let lock = take_lock(&lock_path, &path, !exists)?;
+        if !exists && fs::symlink_metadata(&path).is_ok() {
+            // Another sweep created the file (and let go of it) while this
+            // one waited for the lock: decide again, on what is there now,
+            // rather than rename a new file over its results.
+            drop(lock);
+            return Self::open(&path, header, fresh);
+        }
         let tmp = sibling(&path, ".tmp");
         let journal_path = sibling(&path, ".journal");
         match fs::remove_file(&tmp) {
@@ -506,6 +515,7 @@ impl ResultsStore {
             _lock: lock,
             buf: Vec::new(),
             attrs: Vec::new(),
+            created: !resume,
         };
         if store.journal_units > 0 {
             store.checkpoint()?;
@@ -516,6 +526,13 @@ impl ResultsStore {
     /// The results file's path.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Whether this open created the file (there was none, or `fresh`
+    /// replaced it), decided under the lock: a file another sweep created
+    /// while this one waited for the lock is resumed, not created.
+    pub fn created(&self) -> bool {
+        self.created
     }
 
     /// The sweep header the store was opened with.
