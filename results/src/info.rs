@@ -50,7 +50,9 @@ pub fn summary(path: &Path) -> Result<(ResultsFile, Summary), StoreError> {
         done,
         total: h.configs.len() * h.trials,
         bytes,
-        journal: Path::new(&j).exists(),
+        // A checkpoint leaves the journal as its bare header: units lie
+        // in it only when it is longer.
+        journal: std::fs::metadata(&j).is_ok_and(|m| m.len() > crate::store::journal::HEADER_LEN),
     };
     Ok((f, s))
 }

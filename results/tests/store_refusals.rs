@@ -244,3 +244,20 @@ fn leftovers_of_a_killed_checkpoint_are_cleaned() {
     assert!(side_files(&p).is_empty());
     assert_eq!(check_file(&p, &h), 1);
 }
+
+#[test]
+fn info_says_journal_only_while_units_lie_in_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("j.h5");
+    let h = header(2, 2, 40, "cccc3333");
+    let mut s = ResultsStore::open(&p, &h, false).unwrap();
+    s.write_unit(&unit(&h, 0, 0).rec()).unwrap();
+    s.checkpoint().unwrap();
+    // Merged: the journal is its bare header, nothing to resume from it.
+    let (_, sum) = capfarm_results::info::summary(&p).unwrap();
+    assert!(!sum.journal, "an emptied journal counts as unmerged units");
+    s.write_unit(&unit(&h, 1, 1).rec()).unwrap();
+    drop(s);
+    let (_, sum) = capfarm_results::info::summary(&p).unwrap();
+    assert!(sum.journal, "a unit in the journal is not reported");
+}

@@ -20,7 +20,7 @@
 
 mod attrs;
 mod error;
-mod journal;
+pub(crate) mod journal;
 mod layout;
 mod provenance;
 #[cfg(test)]
