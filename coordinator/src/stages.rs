@@ -24,6 +24,21 @@ pub const PRETRAIN_CODE_VERSION: u32 = 5;
 /// 2: the rounding fallback is never an unavailable action.
 pub const SAMPLING_CODE_VERSION: u32 = 2;
 
+/// The code versions of `grid`'s stages, as stored with its results
+/// (`code_versions`, docs/results.md): a file is continued only by the same.
+pub fn code_versions(grid: &Grid) -> String {
+    match &grid.algo {
+        Algo::Q { .. } => {
+            format!("pretrain v{PRETRAIN_CODE_VERSION}, sampling v{SAMPLING_CODE_VERSION}")
+        }
+        #[cfg(feature = "dqn")]
+        Algo::Dqn(_) => format!(
+            "dqn-pretrain v{}",
+            crate::dqn_stages::DQN_PRETRAIN_CODE_VERSION
+        ),
+    }
+}
+
 /// Cache keys of a grid's stages.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StageKeys {

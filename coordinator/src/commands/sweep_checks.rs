@@ -97,6 +97,30 @@ pub fn check_fresh(out: &Path, grid_hash: &str, fresh: bool) -> Result<()> {
     )
 }
 
+/// The root attribute naming the code versions of the stages a file's
+/// units were computed on ([`crate::stages::code_versions`]).
+pub const CODE_VERSIONS_ATTR: &str = "code_versions";
+
+/// Refuses to continue a results file whose units were computed by stages
+/// of other code versions: its finished units would mix with units of
+/// other tables, and "bit-identical on resume" would not hold. A file that
+/// names no versions (written before they were stored) is continued.
+pub fn check_code_versions(out: &Path, want: &str, fresh: bool) -> Result<()> {
+    if fresh || !out.exists() {
+        return Ok(());
+    }
+    let Ok(f) = capfarm_results::ResultsFile::open(out) else {
+        return Ok(());
+    };
+    match f.root_attribute(CODE_VERSIONS_ATTR) {
+        Some(capfarm_results::store::AttrValue::Str(had)) if had != want => bail!(
+            "{}: its units were computed with stage code {had}, this capfarm has {want}: resuming would mix results of two versions; finish it with the capfarm that started it, or move it away and run the sweep again",
+            out.display()
+        ),
+        _ => Ok(()),
+    }
+}
+
 /// The files a sweep creates for a new results file; removed again when
 /// the sweep fails before its workers start, so a corrected command is not
 /// refused as "another grid" (docs/reliability.md).
