@@ -308,25 +308,33 @@ fn a_stopped_worker_is_detected_replaced_and_its_units_rerun() {
 
 // ---- item 5: worker counts are bounded; shutdown leaves no process -----
 
+/// A sweep into `out` with a fresh store `store`, caught while it computes
+/// its stages (pre-training of a few seconds, before any pool): its results
+/// file exists, and 300 ms have passed since. Its stderr is piped.
+fn in_its_stages(out: &Path, store: &Path) -> std::process::Child {
+    const SLOW_STAGES: &[&str] = &["--set", "trials=1", "--set", "pretrain.episodes=3000000"];
+    let child = sweep(NAV, SLOW_STAGES, out, store)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while !out.exists() {
+        assert!(t.elapsed() < Duration::from_secs(60), "no results file");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    child
+}
+
 #[test]
 fn a_signal_while_the_stages_are_computed_exits_130_and_removes_the_new_file() {
     // Pre-training of a few seconds in a fresh store: the signal comes
     // while the coordinator computes the stages, before any pool.
-    const SLOW_STAGES: &[&str] = &["--set", "trials=1", "--set", "pretrain.episodes=3000000"];
     let dir = scratch("rel-signal-stages");
     for sig in ["-TERM", "-INT"] {
         let out = dir.join(format!("s{sig}.h5"));
-        let child = sweep(NAV, SLOW_STAGES, &out, &dir.join(format!("st{sig}.zarr")))
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let t = Instant::now();
-        while !out.exists() {
-            assert!(t.elapsed() < Duration::from_secs(60), "no results file");
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        std::thread::sleep(Duration::from_millis(300));
+        let child = in_its_stages(&out, &dir.join(format!("st{sig}.zarr")));
         assert!(children(child.id()).is_empty(), "no worker runs yet");
         signal(child.id(), sig);
         let o = child.wait_with_output().unwrap();
@@ -351,22 +359,7 @@ fn a_sweep_killed_during_its_stages_leaves_a_file_with_its_sources() {
     // resumed from any directory (its provenance is never stored later).
     let dir = scratch("rel-kill-stages");
     let out = dir.join("k.h5");
-    let child = sweep(
-        NAV,
-        &["--set", "trials=1", "--set", "pretrain.episodes=3000000"],
-        &out,
-        &dir.join("st.zarr"),
-    )
-    .stdout(Stdio::null())
-    .stderr(Stdio::null())
-    .spawn()
-    .unwrap();
-    let t = Instant::now();
-    while !out.exists() {
-        assert!(t.elapsed() < Duration::from_secs(60), "no results file");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    std::thread::sleep(Duration::from_millis(300));
+    let child = in_its_stages(&out, &dir.join("st.zarr"));
     signal(child.id(), "-KILL");
     let _ = child.wait_with_output();
     let f = ResultsFile::open(&out).unwrap();
