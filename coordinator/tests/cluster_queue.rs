@@ -14,7 +14,7 @@ use std::io::Read;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{CLUSTER_GRID as GRID, CLUSTER_SETS as SETS};
+use common::{CLUSTER_GRID as GRID, CLUSTER_SETS};
 
 fn sh(script: &str) -> std::process::Output {
     Command::new("bash")
@@ -153,12 +153,16 @@ fn wait_for(what: &str, secs: u64, mut cond: impl FnMut() -> bool) {
 
 #[test]
 fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
+    // Units of a few hundred milliseconds: long enough that both workers
+    // are seen holding one (the cluster grid's 6,000 episodes take ~25 ms,
+    // and a pool that keeps its workers busy ends the sweep in 0.3 s).
+    let sets = [CLUSTER_SETS, &["--set", "deploy.episodes=60000"]].concat();
     let dir = scratch("queue");
     let store = dir.join("policies.zarr");
     let reference = dir.join("ref.h5");
     let o = run(capfarm()
         .args(["sweep", GRID, "--workers", "2", "--quiet"])
-        .args(SETS)
+        .args(&sets)
         .arg("--out")
         .arg(&reference)
         .arg("--store")
@@ -192,7 +196,7 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
     let mut coord = Proc(
         capfarm()
             .args(["sweep", GRID])
-            .args(SETS)
+            .args(&sets)
             .arg("--queue")
             .arg(format!("redis://127.0.0.1:{port}/0"))
             .arg("--out")

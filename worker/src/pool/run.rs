@@ -135,8 +135,13 @@ impl WorkerPool {
             let mut hung = false;
             let status = match s.exited() {
                 Some(status) => {
-                    // What it sent before it ended still counts.
-                    drain(s, st, &mut self.slowest)?;
+                    // What it sent before it ended still counts (best
+                    // effort: the channel of a dead process may be gone).
+                    if let Err(e) = drain(s, st, &mut self.slowest) {
+                        if matches!(e, PoolError::EventsGone) {
+                            return Err(e);
+                        }
+                    }
                     status.to_string()
                 }
                 None if !s.in_flight.is_empty() && limit.is_some_and(|l| silent > l) => {
