@@ -133,6 +133,8 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
         if stop.load(Ordering::Relaxed) {
             break;
         }
+        // Workers started since the last batch attach while we wait here.
+        pool.serve_connections().map_err(|e| anyhow!(e))?;
         if last_done_check.elapsed() > Duration::from_millis(500) {
             last_done_check = Instant::now();
             if retry(&mut q, &stop, "checking the sweep", |q| q.is_done())? {

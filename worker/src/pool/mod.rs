@@ -258,6 +258,27 @@ impl WorkerPool {
         self.slots.iter().map(|s| (s.index, s.pid())).collect()
     }
 
+    /// Lets workers that are still starting attach to the tables (they get
+    /// them only when the publisher updates its connections) and takes
+    /// their `Ready`, outside [`WorkerPool::run`]: a caller that spends time
+    /// between runs (a queue worker waiting for units) calls it, or a
+    /// replacement started near the end of a run would give up attaching.
+    pub fn serve_connections(&mut self) -> Result<(), PoolError> {
+        if self.slots.iter().all(|s| s.ready) {
+            return Ok(());
+        }
+        self.tables.update_connections()?;
+        for s in self.slots.iter_mut().filter(|s| !s.ready) {
+            // A worker that is not ready holds no unit: `Ready` is all it sends.
+            while let Some(m) = s.link.try_recv()? {
+                if matches!(m, capfarm_shm::FromWorker::Ready { .. }) {
+                    s.ready = true;
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Waits until every worker is ready (attached); mostly for tests and
     /// measurements, [`WorkerPool::run`] does not need it.
     pub fn wait_ready(&mut self, timeout: Duration) -> Result<(), PoolError> {
