@@ -48,8 +48,7 @@ pub fn run(
     let params = ClusterParams::load(&configs.join("cluster.toml")).map_err(|e| anyhow!("{e}"))?;
     let out = &checks::real_out(out).map_err(BadInput::wrap)?;
     checks::check_fresh(out, &grid.hash, fresh).map_err(BadInput::wrap)?;
-    let versions = crate::stages::code_versions(grid);
-    checks::check_code_versions(out, &versions, fresh).map_err(BadInput::wrap)?;
+    checks::check_code_versions(out, grid, fresh).map_err(BadInput::wrap)?;
     // The queue carries one plan and one table block; a grid whose extra
     // axes need several (a `pretrain.*`, `task.*` or `deploy.tau` axis)
     // would run every unit on the first one's tables.
@@ -72,16 +71,7 @@ pub fn run(
     // Armed only once we hold the lock: a refused open touches nothing.
     let mut new_file = NewFileGuard::new(out, !existed);
     if store.created() {
-        store
-            .set_root_attributes(&[(
-                checks::CODE_VERSIONS_ATTR,
-                capfarm_results::store::AttrValue::Str(versions),
-            )])
-            .map_err(|e| store_error(e, out))?;
-        store
-            .set_provenance(prov)
-            .map_err(|e| store_error(e, out))?;
-        store.checkpoint().map_err(|e| store_error(e, out))?;
+        checks::stamp_new_file(&mut store, grid, Some(prov)).map_err(|e| store_error(e, out))?;
     }
     let pending = store.pending();
     let say = |m: String| {

@@ -139,16 +139,9 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
         .map_err(|e| store_error(e, &out))?;
     let existed = !rstore.created();
     if rstore.created() {
-        rstore
-            .set_root_attributes(&[(
-                checks::CODE_VERSIONS_ATTR,
-                capfarm_results::store::AttrValue::Str(crate::stages::code_versions(&grid)),
-            )])
-            .map_err(|e| store_error(e, &out))?;
         // The source files, as a local sweep stores them (docs/results.md).
         let prov = super::provenance::collect(&a.source.grid, &a.source.sets, &grid.resolved_toml)?;
-        rstore
-            .set_provenance(&prov)
+        checks::stamp_new_file(&mut rstore, &grid, Some(&prov))
             .map_err(|e| store_error(e, &out))?;
     }
     let chunks = rstore.chunk_layout();

@@ -238,8 +238,7 @@ fn execute(
     let n_workers = checks::workers(o.workers)?;
     let out = &checks::real_out(out).map_err(BadInput::wrap)?;
     checks::check_fresh(out, &grid.hash, fresh).map_err(BadInput::wrap)?;
-    let versions = crate::stages::code_versions(grid);
-    checks::check_code_versions(out, &versions, fresh).map_err(BadInput::wrap)?;
+    checks::check_code_versions(out, grid, fresh).map_err(BadInput::wrap)?;
     check_memory(grid, n_workers).map_err(BadInput::wrap)?;
     // A store that cannot be written is found before any output exists.
     ensure_parent(&o.store)?;
@@ -259,16 +258,7 @@ fn execute(
     // Decided under the lock (another sweep may have made the file since).
     let existed = !store.created();
     if store.created() {
-        // What the units will be computed with, and the source files: into
-        // the file now, so that a sweep killed during the stages leaves a
-        // file that has them (it is never a new file again).
-        store
-            .set_root_attributes(&[(checks::CODE_VERSIONS_ATTR, AttrValue::Str(versions))])
-            .map_err(|e| store_error(e, out))?;
-        if let Some(p) = prov {
-            store.set_provenance(p).map_err(|e| store_error(e, out))?;
-        }
-        store.checkpoint().map_err(|e| store_error(e, out))?;
+        checks::stamp_new_file(&mut store, grid, prov).map_err(|e| store_error(e, out))?;
     }
     // Armed only once we hold the lock: a refused open touches nothing.
     let mut new_file = NewFileGuard::new(out, !existed);

@@ -105,10 +105,11 @@ pub const CODE_VERSIONS_ATTR: &str = "code_versions";
 /// of other code versions: its finished units would mix with units of
 /// other tables, and "bit-identical on resume" would not hold. A file that
 /// names no versions (written before they were stored) is continued.
-pub fn check_code_versions(out: &Path, want: &str, fresh: bool) -> Result<()> {
+pub fn check_code_versions(out: &Path, grid: &crate::grid::Grid, fresh: bool) -> Result<()> {
     if fresh || !out.exists() {
         return Ok(());
     }
+    let want = crate::stages::code_versions(grid);
     let Ok(f) = capfarm_results::ResultsFile::open(out) else {
         return Ok(());
     };
@@ -119,6 +120,24 @@ pub fn check_code_versions(out: &Path, want: &str, fresh: bool) -> Result<()> {
         ),
         _ => Ok(()),
     }
+}
+
+/// Stores in a results file this sweep created, before anything else runs,
+/// the code versions of its stages ([`CODE_VERSIONS_ATTR`]) and, if given,
+/// its source files — in the file at once (a checkpoint), so that a sweep
+/// killed during its stages leaves a file that has them (it is never a new
+/// file again).
+pub fn stamp_new_file(
+    store: &mut capfarm_results::ResultsStore,
+    grid: &crate::grid::Grid,
+    prov: Option<&capfarm_results::Provenance>,
+) -> Result<(), capfarm_results::StoreError> {
+    let versions = capfarm_results::store::AttrValue::Str(crate::stages::code_versions(grid));
+    store.set_root_attributes(&[(CODE_VERSIONS_ATTR, versions)])?;
+    if let Some(p) = prov {
+        store.set_provenance(p)?;
+    }
+    store.checkpoint()
 }
 
 /// The files a sweep creates for a new results file; removed again when

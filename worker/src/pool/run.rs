@@ -131,7 +131,8 @@ impl WorkerPool {
             // already killed as hung.
             let running = s.in_flight.first().map(|u| u.unit);
             let hangs = running.map_or(0, |u| st.hangs.get(&u).copied().unwrap_or(0));
-            let limit = base.map(|b| b.saturating_mul(1 << hangs.min(16)));
+            let retry_factor = 1u32 << hangs.min(16);
+            let limit = base.map(|b| b.saturating_mul(retry_factor));
             let mut hung = false;
             let status = match s.exited() {
                 Some(status) => {
@@ -154,7 +155,7 @@ impl WorkerPool {
                         limit.unwrap_or_default().as_secs_f64(),
                         self.opts.hang_factor,
                         if hangs > 0 {
-                            format!(", × {} for this unit's retry", 1u32 << hangs.min(16))
+                            format!(", × {retry_factor} for this unit's retry")
                         } else {
                             String::new()
                         }
@@ -180,13 +181,15 @@ impl WorkerPool {
                 status,
                 units,
             })?;
-            let mut in_flight: Vec<UnitMsg> = s.in_flight.drain(..).collect();
-            let waiting = in_flight.split_off(in_flight.len().min(1));
-            for u in waiting.into_iter().rev() {
+            let mut in_flight = s.in_flight.drain(..);
+            let running = in_flight.next();
+            // The units queued behind it go back to the front, in order,
+            // uncharged; then the running one, charged.
+            for u in in_flight.rev() {
                 st.summary.requeued += 1;
                 st.queue.push_front(u);
             }
-            if let Some(u) = in_flight.pop() {
+            if let Some(u) = running {
                 let (map, most, what) = if hung {
                     (&mut st.hangs, MAX_HANGS_PER_UNIT, "killed as hung")
                 } else {
@@ -199,12 +202,9 @@ impl WorkerPool {
                 let n = map.entry(u.unit).or_insert(0);
                 *n += 1;
                 if *n >= most {
-                    let n = *n;
                     st.summary.failed += 1;
-                    st.emit(PoolEvent::Failed(
-                        u,
-                        format!("unit {} was {what} {n} times", u.unit),
-                    ))?;
+                    let message = format!("unit {} was {what} {n} times", u.unit);
+                    st.emit(PoolEvent::Failed(u, message))?;
                 } else {
                     st.summary.requeued += 1;
                     st.queue.push_front(u);
