@@ -62,6 +62,7 @@ pub fn stage(
     // memory behind: give it back before the tables are assembled.
     capfarm_worker::release_freed_memory();
     let header = WorkerHeader {
+        unit_code_version: capfarm_worker::UNIT_CODE_VERSION,
         plan: SweepPlan {
             task: part.task.clone(),
             dims: staged.dims,

@@ -24,19 +24,42 @@ pub const PRETRAIN_CODE_VERSION: u32 = 5;
 /// 2: the rounding fallback is never an unavailable action.
 pub const SAMPLING_CODE_VERSION: u32 = 2;
 
-/// The code versions of `grid`'s stages, as stored with its results
-/// (`code_versions`, docs/results.md): a file is continued only by the same.
+/// The code versions of `grid`'s stages and of the code that runs its
+/// units ([`capfarm_worker::UNIT_CODE_VERSION`]), as stored with its
+/// results (`code_versions`, docs/results.md): a file is continued only by
+/// the same (see [`versions_conflict`]).
 pub fn code_versions(grid: &Grid) -> String {
+    let unit = capfarm_worker::UNIT_CODE_VERSION;
     match &grid.algo {
-        Algo::Q { .. } => {
-            format!("pretrain v{PRETRAIN_CODE_VERSION}, sampling v{SAMPLING_CODE_VERSION}")
-        }
+        Algo::Q { .. } => format!(
+            "pretrain v{PRETRAIN_CODE_VERSION}, sampling v{SAMPLING_CODE_VERSION}, unit v{unit}"
+        ),
         #[cfg(feature = "dqn")]
         Algo::Dqn(_) => format!(
-            "dqn-pretrain v{}",
+            "dqn-pretrain v{}, unit v{unit}",
             crate::dqn_stages::DQN_PRETRAIN_CODE_VERSION
         ),
     }
+}
+
+/// The first part `had` and `want` (as [`code_versions`] writes them) both
+/// name with different versions, as `(had's, want's)`. A part `had` does
+/// not name is no conflict: a file written before that part was recorded
+/// is continued (its units cannot be checked).
+pub fn versions_conflict(had: &str, want: &str) -> Option<(String, String)> {
+    let parts = |s: &str| -> Vec<(String, String)> {
+        s.split(',')
+            .filter_map(|p| {
+                let (name, v) = p.trim().rsplit_once(' ')?;
+                Some((name.to_string(), v.to_string()))
+            })
+            .collect()
+    };
+    let want = parts(want);
+    parts(had).into_iter().find_map(|(name, v)| {
+        let (_, w) = want.iter().find(|(n, _)| *n == name)?;
+        (*w != v).then(|| (format!("{name} {v}"), format!("{name} {w}")))
+    })
 }
 
 /// Cache keys of a grid's stages.
@@ -461,6 +484,28 @@ mod tests {
             got, STAGES_FINGERPRINT,
             "the stages compute something else: bump PRETRAIN_CODE_VERSION or SAMPLING_CODE_VERSION (whichever changed) and record {:#018x}",
             got.2
+        );
+    }
+
+    #[test]
+    fn versions_conflict_on_a_part_both_name() {
+        let now = "pretrain v5, sampling v2, unit v1";
+        assert_eq!(versions_conflict(now, now), None);
+        // A file from before a part was recorded is continued.
+        assert_eq!(versions_conflict("pretrain v5, sampling v2", now), None);
+        assert_eq!(
+            versions_conflict("pretrain v5, sampling v2, unit v0", now),
+            Some(("unit v0".into(), "unit v1".into()))
+        );
+        assert_eq!(
+            versions_conflict("pretrain v4, sampling v1", now),
+            Some(("pretrain v4".into(), "pretrain v5".into()))
+        );
+        // Tabular and DQN files share only the unit part.
+        assert_eq!(versions_conflict("dqn-pretrain v4, unit v1", now), None);
+        assert_eq!(
+            versions_conflict("dqn-pretrain v4, unit v2", now),
+            Some(("unit v2".into(), "unit v1".into()))
         );
     }
 

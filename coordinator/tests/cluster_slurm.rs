@@ -289,6 +289,28 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
     // Nothing is left to submit.
     let o = ok(run(c.capfarm().arg("resume").arg(&out).arg("--slurm")));
     assert!(String::from_utf8_lossy(&o.stdout).contains("nothing to submit"));
+    // A file another capfarm build started is neither resumed nor
+    // submitted again (exit 2, one line, the file untouched).
+    let f = capfarm_results::ResultsFile::open(&out).unwrap();
+    let mut s = capfarm_results::ResultsStore::open(&out, f.header(), false).unwrap();
+    drop(f);
+    s.set_root_attributes(&[(
+        "code_versions",
+        capfarm_results::store::AttrValue::Str("pretrain v1, sampling v1".into()),
+    )])
+    .unwrap();
+    s.finish().unwrap();
+    let before = std::fs::read(&out).unwrap();
+    let o = run(c.capfarm().arg("resume").arg(&out).arg("--slurm"));
+    assert_one_line_error(&o, "computed with pretrain v1");
+    assert_eq!(o.status.code(), Some(2));
+    let o = run(&mut submit(&c, &out, &["--units-per-task", "3"]));
+    assert_one_line_error(&o, "computed with pretrain v1");
+    assert_eq!(
+        std::fs::read(&out).unwrap(),
+        before,
+        "the refused file changed"
+    );
 }
 
 #[test]

@@ -376,41 +376,59 @@ fn a_sweep_killed_during_its_stages_leaves_a_file_with_its_sources() {
 }
 
 #[test]
-fn a_file_of_other_stage_code_is_not_continued() {
+fn a_file_of_other_code_is_not_continued() {
     let (reference, store) = reference().clone();
     let f = ResultsFile::open(&reference).unwrap();
     let versions = match f.root_attribute("code_versions") {
         Some(capfarm_results::store::AttrValue::Str(v)) => v,
-        other => panic!("the stage code versions are stored: {other:?}"),
+        other => panic!("the code versions are stored: {other:?}"),
     };
-    assert!(versions.starts_with("pretrain v"), "{versions}");
-    // The same file as if an older capfarm had started it.
+    let (stages, unit) = versions.rsplit_once(", ").unwrap();
+    assert!(
+        stages.starts_with("pretrain v") && unit.starts_with("unit v"),
+        "{versions}"
+    );
     let dir = scratch("rel-code-versions");
-    let out = dir.join("old.h5");
-    std::fs::copy(&reference, &out).unwrap();
-    let mut s = capfarm_results::ResultsStore::open(&out, f.header(), false).unwrap();
-    s.set_root_attributes(&[(
-        "code_versions",
-        capfarm_results::store::AttrValue::Str("pretrain v1, sampling v1".into()),
-    )])
-    .unwrap();
-    s.finish().unwrap();
-    let before = std::fs::read(&out).unwrap();
-    let o = run(&mut sweep(NAV, SMALL, &out, &store));
-    assert_eq!(
-        o.status.code(),
-        Some(2),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    assert_one_line_error(&o, "stage code pretrain v1, sampling v1");
-    assert_eq!(
-        std::fs::read(&out).unwrap(),
-        before,
-        "the refused file changed"
-    );
+    // The same file as if another capfarm had started it.
+    let as_if = |name: &str, versions: &str| {
+        let out = dir.join(name);
+        std::fs::copy(&reference, &out).unwrap();
+        let mut s = capfarm_results::ResultsStore::open(&out, f.header(), false).unwrap();
+        s.set_root_attributes(&[(
+            "code_versions",
+            capfarm_results::store::AttrValue::Str(versions.into()),
+        )])
+        .unwrap();
+        s.finish().unwrap();
+        out
+    };
+    // Other stage code, or other unit code: refused, the file untouched.
+    for (name, versions, named) in [
+        (
+            "stages.h5",
+            "pretrain v1, sampling v1".to_string(),
+            "pretrain v1",
+        ),
+        ("unit.h5", format!("{stages}, unit v0"), "unit v0"),
+    ] {
+        let out = as_if(name, &versions);
+        let before = std::fs::read(&out).unwrap();
+        let o = run(&mut sweep(NAV, SMALL, &out, &store));
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert_one_line_error(&o, &format!("computed with {named}"));
+        assert_eq!(std::fs::read(&out).unwrap(), before, "{name} changed");
+        let o = run(capfarm().arg("resume").arg(&out).arg("--store").arg(&store));
+        assert_one_line_error(&o, "continuing would mix results of two versions");
+    }
+    // A file from before the unit code was recorded is continued.
+    let out = as_if("before.h5", stages);
     let o = run(capfarm().arg("resume").arg(&out).arg("--store").arg(&store));
-    assert_one_line_error(&o, "resuming would mix results of two versions");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 #[test]

@@ -83,13 +83,13 @@ pub enum WorkerError {
     /// Shared memory (iceoryx2): attaching, a channel.
     #[error(transparent)]
     Shm(#[from] capfarm_shm::ShmError),
-    /// The plan in the shared header does not decode.
-    #[error("worker {index}: the shared plan does not decode: {source}")]
+    /// The plan in the shared header is refused.
+    #[error("worker {index}: {source}")]
     Plan {
         /// The worker's slot.
         index: usize,
         /// Why.
-        source: serde_json::Error,
+        source: HeaderError,
     },
     /// The plan cannot run here (block length, task, shape).
     #[error("worker {index}: {source}")]
@@ -151,4 +151,20 @@ impl StatsError {
         let path = path.to_path_buf();
         move |source| StatsError::Io { what, path, source }
     }
+}
+
+/// Why a published header was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum HeaderError {
+    /// It is not a plan.
+    #[error("the sweep's plan does not decode: {0}")]
+    Decode(#[source] serde_json::Error),
+    /// It was made by another version of the unit code.
+    #[error("the sweep's plan is for unit code v{plan}, this worker runs v{worker}: run coordinator and workers of the same capfarm build")]
+    Version {
+        /// The plan's version.
+        plan: u32,
+        /// This worker's.
+        worker: u32,
+    },
 }

@@ -28,10 +28,10 @@ pub mod wire;
 
 pub use capfarm_planner::CacheStats;
 pub use capfarm_shm::UnitMsg;
-pub use error::{StatsError, UnitError, WorkerError};
+pub use error::{HeaderError, StatsError, UnitError, WorkerError};
 pub use plan::{
     run_unit, DqnPlan, PlanCacheChoice, SweepPlan, UnitRunner, WorkerHeader,
-    DEFAULT_LOCAL_CAPACITY, NO_DQN, PASSWORD_ENV,
+    DEFAULT_LOCAL_CAPACITY, NO_DQN, PASSWORD_ENV, UNIT_CODE_VERSION,
 };
 pub use run::worker_main;
 pub use slot_args::WorkerSlot;

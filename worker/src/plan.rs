@@ -175,11 +175,23 @@ impl PlanCacheChoice {
 /// coordinator to its worker processes (docs/reliability.md).
 pub const PASSWORD_ENV: &str = "CAPFARM_REDIS_PASSWORD";
 
+/// Bump when what a unit computes changes — the deployment (the method's
+/// trial, estimators, exploration, metrics, the DQN learner's trial) or a
+/// task's environment — and record the new output in the coordinator's
+/// unit fingerprint test, which fails until then. A results file records
+/// it (`code_versions`, docs/results.md) and is continued only by the same
+/// version; a worker refuses a plan of another version.
+pub const UNIT_CODE_VERSION: u32 = 1;
+
 /// What the coordinator publishes in the table segment's header: the plan
 /// plus how workers get motion plans. Decodes a bare [`SweepPlan`] too
 /// (cache: the default, no statistics).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WorkerHeader {
+    /// The [`UNIT_CODE_VERSION`] of the coordinator that made the plan (0:
+    /// a coordinator from before it was sent). A worker runs only its own.
+    #[serde(default)]
+    pub unit_code_version: u32,
     /// The sweep plan.
     #[serde(flatten)]
     pub plan: SweepPlan,
@@ -194,6 +206,39 @@ pub struct WorkerHeader {
     /// series encoded as its chunks (see `wire`); `None`: raw.
     #[serde(default)]
     pub chunks: Option<capfarm_chunk_codec::ChunkLayout>,
+}
+
+impl WorkerHeader {
+    /// The header of `plan` made by this build: the default plan cache, no
+    /// statistics, raw series.
+    pub fn new(plan: SweepPlan) -> WorkerHeader {
+        WorkerHeader {
+            unit_code_version: UNIT_CODE_VERSION,
+            plan,
+            plan_cache: PlanCacheChoice::default(),
+            stats_dir: None,
+            chunks: None,
+        }
+    }
+
+    /// What is published: the header as JSON.
+    pub fn to_json(&self) -> Vec<u8> {
+        serde_json::to_vec(self).expect("a header always encodes")
+    }
+
+    /// Decodes a published header; refuses one made by a coordinator whose
+    /// units compute something else ([`UNIT_CODE_VERSION`]): its results
+    /// would mix with those of this worker's code.
+    pub fn decode(bytes: &[u8]) -> Result<WorkerHeader, crate::HeaderError> {
+        let h: WorkerHeader = serde_json::from_slice(bytes).map_err(crate::HeaderError::Decode)?;
+        if h.unit_code_version != UNIT_CODE_VERSION {
+            return Err(crate::HeaderError::Version {
+                plan: h.unit_code_version,
+                worker: UNIT_CODE_VERSION,
+            });
+        }
+        Ok(h)
+    }
 }
 
 /// Runs units of one plan in one process: the plan cache is made once and
@@ -346,13 +391,40 @@ mod tests {
         assert!(!r.describe().contains("secret"), "{}", r.describe());
     }
 
-    #[test]
-    fn a_bare_plan_decodes_as_a_header_with_the_default_cache() {
-        let json = r#"{"task":{"task":"manipulation","params":{"max_steps":1,"max_empty_slots":4,
+    /// A plan as JSON, without the header's fields.
+    const BARE_PLAN: &str = r#"{"task":{"task":"manipulation","params":{"max_steps":1,"max_empty_slots":4,
             "human_improve_prob":0.9,"rewards":{"place":-1,"ask_swap_answered":-0.1,"swap":-2,
             "no_change":-10,"human_idle":-5,"goal":50},"actions":{}}},
             "dims":{"n_states":1,"n_actions":1,"n_caps":1},"specs":[]}"#;
-        let h: WorkerHeader = serde_json::from_str(json).unwrap();
+
+    #[test]
+    fn a_worker_runs_only_plans_of_its_own_unit_code() {
+        let plan: SweepPlan = serde_json::from_str(BARE_PLAN).unwrap();
+        let h = WorkerHeader::new(plan.clone());
+        assert_eq!(WorkerHeader::decode(&h.to_json()).unwrap(), h);
+        // A coordinator of other unit code, or one from before the version
+        // was sent (a bare plan).
+        for bytes in [
+            WorkerHeader {
+                unit_code_version: UNIT_CODE_VERSION + 1,
+                ..h.clone()
+            }
+            .to_json(),
+            serde_json::to_vec(&plan).unwrap(),
+        ] {
+            let e = WorkerHeader::decode(&bytes).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("this worker runs v{UNIT_CODE_VERSION}")),
+                "{e}"
+            );
+        }
+        let e = WorkerHeader::decode(b"{").unwrap_err().to_string();
+        assert!(e.contains("does not decode"), "{e}");
+    }
+
+    #[test]
+    fn a_bare_plan_decodes_as_a_header_with_the_default_cache() {
+        let h: WorkerHeader = serde_json::from_str(BARE_PLAN).unwrap();
         assert_eq!(
             (&h.plan_cache, &h.stats_dir, &h.chunks),
             (&PlanCacheChoice::Memory, &None, &None)

@@ -24,7 +24,7 @@ pub fn worker_main(slot: &WorkerSlot) -> Result<(), WorkerError> {
     crate::init_warnings();
     let unit_error = |source| WorkerError::Unit { index, source };
     let tables = TableSubscriber::attach(service, ATTACH_TIMEOUT)?;
-    let header: WorkerHeader = serde_json::from_slice(tables.header())
+    let header = WorkerHeader::decode(tables.header())
         .map_err(|source| WorkerError::Plan { index, source })?;
     let plan = &header.plan;
     // Checks the block's length against the plan (tables, DQN weights).

@@ -24,7 +24,7 @@ fn orchestration_overhead_per_unit() {
     let reference = reference(&plan, &block, &units);
     let compute = t.elapsed().as_secs_f64();
 
-    let json = serde_json::to_vec(&plan).unwrap();
+    let json = capfarm_worker::WorkerHeader::new(plan.clone()).to_json();
     let t = Instant::now();
     let mut pool = WorkerPool::start(pool_options(2), &json, &block).unwrap();
     let (tx, rx) = unbounded();

@@ -18,10 +18,8 @@ fn farm_glue_starts_and_runs_a_pool() {
     // Workers encode the series as the results file's chunks.
     let layout = capfarm_chunk_codec::ChunkLayout::new(2, 2, 1);
     let header = capfarm_worker::WorkerHeader {
-        plan: plan.clone(),
-        plan_cache: Default::default(),
-        stats_dir: None,
         chunks: Some(layout),
+        ..capfarm_worker::WorkerHeader::new(plan.clone())
     };
     // A failing fill is reported as is, and nothing starts.
     let err = farm::start_filled(common::pool_options(1), &header, |_| {

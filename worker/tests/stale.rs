@@ -42,7 +42,12 @@ fn child_pool_entry() {
     let block = random_tables(plan.dims, 2);
     let mut opts = pool_options(2);
     opts.sweep_id = id;
-    let mut pool = WorkerPool::start(opts, &serde_json::to_vec(&plan).unwrap(), &block).unwrap();
+    let mut pool = WorkerPool::start(
+        opts,
+        &capfarm_worker::WorkerHeader::new(plan.clone()).to_json(),
+        &block,
+    )
+    .unwrap();
     pool.wait_ready(Duration::from_secs(30)).unwrap();
     let pids = pool.worker_pids();
     assert_eq!(pids.len(), 2, "both workers are ready");
@@ -114,7 +119,12 @@ fn a_killed_pool_does_not_block_the_next() {
     let reference = reference(&plan, &block, &units);
     let mut opts = pool_options(2);
     opts.sweep_id = Some(id);
-    let mut pool = WorkerPool::start(opts, &serde_json::to_vec(&plan).unwrap(), &block).unwrap();
+    let mut pool = WorkerPool::start(
+        opts,
+        &capfarm_worker::WorkerHeader::new(plan.clone()).to_json(),
+        &block,
+    )
+    .unwrap();
     let (tx, rx) = unbounded();
     let summary = pool
         .run(units.clone(), &tx, &AtomicBool::new(false))

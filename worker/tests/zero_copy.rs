@@ -54,7 +54,7 @@ fn two_workers_share_one_copy_of_the_tables() {
     let block = random_tables(plan.dims, 9);
     let table_kib = (block.len() * 4 / 1024) as u64;
     assert!(table_kib >= 64 * 1024, "{table_kib} KiB");
-    let json = serde_json::to_vec(&plan).unwrap();
+    let json = capfarm_worker::WorkerHeader::new(plan.clone()).to_json();
     let mut opts = pool_options(2);
     opts.prefault = true;
     let mut pool = WorkerPool::start(opts, &json, &block).unwrap();

@@ -63,8 +63,7 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
     let mut q = Queue::connect(url, IO_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
     let att = q.attach(ATTACH_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
     let p = att.params.clone();
-    let header: WorkerHeader = serde_json::from_slice(&att.header)
-        .map_err(|e| anyhow!("{}: the sweep's plan does not decode: {e}", q.shown()))?;
+    let header = WorkerHeader::decode(&att.header).map_err(|e| anyhow!("{}: {e}", q.shown()))?;
     let me = consumer_name();
     errln!(
         "capfarm worker {me}: serving sweep {} from {} with {n} workers",

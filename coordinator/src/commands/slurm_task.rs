@@ -60,6 +60,15 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
     if todo.is_empty() {
         return Ok(());
     }
+    let grid = cluster_farm::grid_of(
+        &dir.join("manifest.json"),
+        &m.grid_toml,
+        &m.configs_dir,
+        &m.grid_hash,
+    )?;
+    // A task run by another capfarm build than the one that started the
+    // results file would mix units of two versions into it.
+    super::sweep_checks::check_code_versions(&m.out, &grid, false)?;
     sd.mark_running(&Running {
         task,
         job: env.job.clone(),
@@ -69,12 +78,6 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
         started_unix: capfarm_cluster::sweep_dir::now_unix(),
     })
     .map_err(|e| anyhow!("{e}"))?;
-    let grid = cluster_farm::grid_of(
-        &dir.join("manifest.json"),
-        &m.grid_toml,
-        &m.configs_dir,
-        &m.grid_hash,
-    )?;
     capfarm_worker::init_warnings();
     let stop = Arc::new(AtomicBool::new(false));
     // scancel and a requeue send SIGTERM: finished units are kept.

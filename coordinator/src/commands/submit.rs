@@ -10,6 +10,7 @@ use super::cluster_farm;
 use super::collect::{self, counts, merge};
 use super::sweep_checks::{self as checks, store_error};
 use super::GridSource;
+use crate::exit::BadInput;
 use crate::out::outln;
 use anyhow::{anyhow, bail, Result};
 use capfarm_cluster::params::ClusterParams;
@@ -135,6 +136,7 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     // Slurm must answer before anything is written.
     let max_array = slurm::probe().map_err(|e| anyhow!("{e}"))?;
     super::ensure_parent(&out)?;
+    checks::check_code_versions(&out, &grid, false).map_err(BadInput::wrap)?;
     let mut rstore = ResultsStore::open(&out, &super::sweep::header(&grid), false)
         .map_err(|e| store_error(e, &out))?;
     let existed = !rstore.created();
@@ -194,6 +196,13 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
 pub fn resume(out: &Path, configs: &Path, a: &SlurmResumeArgs) -> Result<()> {
     let out = absolute(&checks::real_out(out)?)?;
     let (dir, m) = collect::sweep_dir(&out)?;
+    let grid = cluster_farm::grid_of(
+        &dir.root().join("manifest.json"),
+        &m.grid_toml,
+        &m.configs_dir,
+        &m.grid_hash,
+    )?;
+    checks::check_code_versions(&out, &grid, false).map_err(BadInput::wrap)?;
     let params = params_of(if configs.join("cluster.toml").exists() {
         configs
     } else {

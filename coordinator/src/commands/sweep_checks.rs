@@ -101,10 +101,12 @@ pub fn check_fresh(out: &Path, grid_hash: &str, fresh: bool) -> Result<()> {
 /// units were computed on ([`crate::stages::code_versions`]).
 pub const CODE_VERSIONS_ATTR: &str = "code_versions";
 
-/// Refuses to continue a results file whose units were computed by stages
-/// of other code versions: its finished units would mix with units of
-/// other tables, and "bit-identical on resume" would not hold. A file that
-/// names no versions (written before they were stored) is continued.
+/// Refuses to continue a results file whose units were computed by other
+/// code ([`crate::stages::code_versions`]: the stages', or the code that
+/// runs a unit): its finished units would mix with units of other tables or
+/// another deployment, and "bit-identical on resume" would not hold. A file
+/// that names no versions, or not every part (written before they were
+/// stored), is continued.
 pub fn check_code_versions(out: &Path, grid: &crate::grid::Grid, fresh: bool) -> Result<()> {
     if fresh || !out.exists() {
         return Ok(());
@@ -113,12 +115,16 @@ pub fn check_code_versions(out: &Path, grid: &crate::grid::Grid, fresh: bool) ->
     let Ok(f) = capfarm_results::ResultsFile::open(out) else {
         return Ok(());
     };
-    match f.root_attribute(CODE_VERSIONS_ATTR) {
-        Some(capfarm_results::store::AttrValue::Str(had)) if had != want => bail!(
-            "{}: its units were computed with stage code {had}, this capfarm has {want}: resuming would mix results of two versions; finish it with the capfarm that started it, or move it away and run the sweep again",
+    let Some(capfarm_results::store::AttrValue::Str(had)) = f.root_attribute(CODE_VERSIONS_ATTR)
+    else {
+        return Ok(());
+    };
+    match crate::stages::versions_conflict(&had, &want) {
+        Some((had, want)) => bail!(
+            "{}: its units were computed with {had}, this capfarm has {want}: continuing would mix results of two versions; finish it with the capfarm that started it, or move it away and run the sweep again",
             out.display()
         ),
-        _ => Ok(()),
+        None => Ok(()),
     }
 }
 

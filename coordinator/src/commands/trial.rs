@@ -161,3 +161,103 @@ fn mean_return_last_interval(g: &crate::grid::Grid, out: &capfarm_method::TrialO
         .sum::<f64>()
         / last.len().max(1) as f64
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::grid::Grid;
+    use crate::stages;
+    use capfarm_method::seed::fnv1a;
+    use capfarm_worker::{PlanCacheChoice, SweepPlan, UnitRunner, UNIT_CODE_VERSION};
+    use std::path::Path;
+    use std::sync::Arc;
+
+    /// What units compute on small grids of every task model, pinned to
+    /// [`UNIT_CODE_VERSION`], which a results file records: a change in
+    /// the deployment (trial, estimators, exploration, metrics) or in a
+    /// task's environment fails here until the version is bumped and the
+    /// new fingerprint recorded, so that no file is continued by code that
+    /// computes its units otherwise. The DQN trial is versioned by the
+    /// same constant but not fingerprinted here: libtorch's kernels differ
+    /// by CPU, and DQN trajectories with them.
+    const UNITS_FINGERPRINT: (u32, u64) = (UNIT_CODE_VERSION, 0x3352_0689_c476_cee1);
+
+    #[test]
+    fn what_a_unit_computes_is_pinned_to_the_unit_code_version() {
+        // Every third configuration (every estimator, exploration and
+        // init appear), two trials each.
+        let cases: [(&str, &[&str]); 3] = [
+            (
+                "navigation_q.toml",
+                &[
+                    "pretrain.episodes=2000",
+                    "sampling.episodes=200",
+                    "deploy.episodes=40",
+                ],
+            ),
+            (
+                "manipulation_q.toml",
+                &[
+                    "pretrain.episodes=300",
+                    "sampling.episodes=30",
+                    "deploy.episodes=60",
+                ],
+            ),
+            (
+                "scavenger_q_wide.toml",
+                &[
+                    "pretrain.episodes=400",
+                    "sampling.episodes=40",
+                    "deploy.episodes=20",
+                ],
+            ),
+        ];
+        let dir = std::env::temp_dir().join(format!("capfarm-unit-print-{}", std::process::id()));
+        let mut bits = String::new();
+        for (grid, sets) in cases {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../configs")
+                .join(grid);
+            let g = Grid::load(&path, &sets).unwrap();
+            let mut store = crate::stage_store::ZarrCache::open(&dir.join(grid)).unwrap();
+            let cache = Arc::new(PlanCacheChoice::Memory.connect(g.task.name()).unwrap());
+            let prepared = stages::prepare_block(&g, &mut store, &cache).unwrap();
+            let plan = SweepPlan {
+                task: g.task.clone(),
+                dims: prepared.dims,
+                specs: g.configs.iter().map(|c| g.spec(c)).collect(),
+                dqn: prepared.dqn,
+            };
+            let runner = UnitRunner::new(&plan, cache).unwrap();
+            for c in g.configs.iter().step_by(3) {
+                for trial in 0..2 {
+                    let seed = g.unit_seed(c, trial);
+                    let o = runner.run_block(&prepared.block, c.id, seed).unwrap();
+                    let floats = [
+                        &o.returns,
+                        &o.beliefs,
+                        &o.accuracy,
+                        &o.precision,
+                        &o.recall,
+                        &o.hamming,
+                    ];
+                    for v in floats.into_iter().flatten() {
+                        bits.push_str(&format!("{:08x}", v.to_bits()));
+                    }
+                    for s in &o.steps {
+                        bits.push_str(&format!("{s:x},"));
+                    }
+                    let counts = [o.env_steps, o.estimator_updates, o.estimated_steps];
+                    bits.push_str(&format!("{counts:?}"));
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+        let got = (UNIT_CODE_VERSION, fnv1a(&bits));
+        assert_eq!(
+            got, UNITS_FINGERPRINT,
+            "units compute something else: bump capfarm_worker::UNIT_CODE_VERSION and record {:#018x}",
+            got.1
+        );
+    }
+}

@@ -33,7 +33,6 @@ pub fn start_filled(
     header: &WorkerHeader,
     fill: impl FnOnce(&mut [f32]) -> Result<(), FillError>,
 ) -> Result<WorkerPool, String> {
-    let json =
-        serde_json::to_vec(header).map_err(|e| format!("cannot encode the sweep plan: {e}"))?;
-    WorkerPool::start_with(opts, &json, header.plan.block_len(), fill).map_err(|e| e.to_string())
+    WorkerPool::start_with(opts, &header.to_json(), header.plan.block_len(), fill)
+        .map_err(|e| e.to_string())
 }

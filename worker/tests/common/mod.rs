@@ -244,7 +244,7 @@ impl Case {
 
     /// A pool of `opts` serving this sweep.
     pub fn start(&self, opts: PoolOptions) -> WorkerPool {
-        let json = serde_json::to_vec(&self.plan).unwrap();
+        let json = capfarm_worker::WorkerHeader::new(self.plan.clone()).to_json();
         WorkerPool::start(opts, &json, &self.block).unwrap()
     }
 }
