@@ -102,6 +102,14 @@ impl CapabilityEstimate {
             *p += *acc;
             *acc = 0.0;
         }
+        // A batch impossible under every combination (a step the tables
+        // give probability 0 everywhere) has no posterior (eq. 4.1): fail
+        // the unit in one line rather than carry NaN beliefs on.
+        assert!(
+            self.log_post.iter().any(|p| p.is_finite()),
+            "estimation: the last {} steps have probability 0 under every capability combination",
+            self.batch_len
+        );
         self.in_batch = 0;
         self.updates += 1;
         self.normalise();

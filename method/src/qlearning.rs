@@ -87,9 +87,14 @@ pub fn update_cell(cell: &mut f32, r: f32, next: f32, alpha: f32, gamma: f32) {
 }
 
 /// `log softmax(row/τ)` into `out` (eq. 2.16), with the max-subtraction
-/// trick so that any τ > 0 stays finite.
+/// trick so that any τ > 0 stays finite. A row of −∞ only (a state without
+/// an available action) has no action to choose: −∞ throughout, not NaN.
 pub fn log_softmax(row: &[f32], tau: f64, out: &mut [f64]) {
     let m = row.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+    if m == f64::NEG_INFINITY {
+        out.iter_mut().for_each(|o| *o = f64::NEG_INFINITY);
+        return;
+    }
     let mut sum = 0.0;
     for (o, &v) in out.iter_mut().zip(row) {
         *o = (v as f64 - m) / tau;
@@ -156,6 +161,20 @@ mod tests {
         log_softmax(&row, 1.0, &mut out);
         let z: f64 = row.iter().map(|&v| (v as f64).exp()).sum();
         assert!((out[0] - (1.0 - z.ln())).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_row_without_an_available_action_has_no_probability_not_nan() {
+        let mut out = [0.0; 3];
+        log_softmax(&[f32::NEG_INFINITY; 3], 0.01, &mut out);
+        assert_eq!(out, [f64::NEG_INFINITY; 3]);
+        // One available action takes all the probability.
+        log_softmax(
+            &[f32::NEG_INFINITY, -3.0, f32::NEG_INFINITY],
+            0.01,
+            &mut out,
+        );
+        assert_eq!(out, [f64::NEG_INFINITY, 0.0, f64::NEG_INFINITY]);
     }
 
     /// Eq. 2.12 on a flat table, as pre-training and a trial apply it.

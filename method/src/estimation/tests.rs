@@ -170,3 +170,26 @@ fn binary_estimates() {
         0b010
     );
 }
+
+#[test]
+#[should_panic(expected = "probability 0 under every capability combination")]
+fn a_step_impossible_under_every_combination_fails_loudly() {
+    // Before, the posterior became NaN for good and the unit went on.
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+    let dims = TableDims {
+        n_states: 2,
+        n_actions: 2,
+        n_caps: 1,
+    };
+    let tables = random_tables(&mut rng, dims, 1.0);
+    let t = tables.view();
+    let mut log_policy = t.log_policy.to_vec();
+    log_policy[..2].fill(f32::NEG_INFINITY); // state 0, action 0, both combinations
+    let q = t.q.to_vec();
+    let tables =
+        PolicyTables::from_parts(dims, &q, &log_policy, t.log_p_action, t.log_p_state).unwrap();
+    let mut e = CapabilityEstimate::new(Estimator::Policy, &[0.5, 0.5], 1);
+    e.observe(&tables.view(), 1, 1);
+    assert!(e.posterior().iter().all(|p| p.is_finite()));
+    e.observe(&tables.view(), 0, 0);
+}
