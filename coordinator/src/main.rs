@@ -103,7 +103,7 @@ struct WorkerArgs {
     #[arg(long, default_value_t = 0, requires = "slurm_task")]
     task_offset: usize,
     /// Pull units from a Redis Streams queue (docs/cluster.md).
-    #[arg(long, value_name = "redis://host:port/db")]
+    #[arg(long, value_name = "redis://host:port/db", value_parser = crate::commands::redis_url)]
     queue: Option<String>,
     /// With --queue: worker processes on this machine (default: one per core).
     #[arg(long, requires = "queue")]
@@ -142,7 +142,26 @@ fn man_page() -> anyhow::Result<String> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version print as clap prints them, and so does the
+        // help of a command given without one (exit 2).
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) if e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            let _ = e.print();
+            return ExitCode::from(2);
+        }
+        // A usage error is bad input: one line (exit 2).
+        Err(e) => {
+            let line = capfarm_worker::usage_error_line(&e);
+            return exit::finish(Err(exit::BadInput::wrap(anyhow::anyhow!(
+                "{line} (`--help` lists the options)"
+            ))));
+        }
+    };
     let result = match &cli.command {
         Command::Grid(a) => commands::grid::run(a),
         Command::Config(a) => commands::config::run(a),

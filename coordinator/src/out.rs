@@ -10,16 +10,24 @@ use std::io::Write;
 /// Writes one line to standard output.
 pub fn line(args: std::fmt::Arguments<'_>) -> std::io::Result<()> {
     let mut so = std::io::stdout().lock();
-    so.write_fmt(args)?;
-    so.write_all(b"\n")?;
-    so.flush()
+    so.write_fmt(args)
+        .and_then(|()| so.write_all(b"\n"))
+        .and_then(|()| so.flush())
+        .map_err(named)
 }
 
 /// Writes `text` as it is to standard output.
 pub fn text(text: &str) -> std::io::Result<()> {
     let mut so = std::io::stdout().lock();
-    so.write_all(text.as_bytes())?;
-    so.flush()
+    so.write_all(text.as_bytes())
+        .and_then(|()| so.flush())
+        .map_err(named)
+}
+
+/// A failed write says where it failed (a full disk behind `> file`), and
+/// keeps its kind (a broken pipe stays one: a quiet exit 0).
+fn named(e: std::io::Error) -> std::io::Error {
+    std::io::Error::new(e.kind(), format!("cannot write to standard output: {e}"))
 }
 
 /// `println!` for commands: returns from the enclosing function (which

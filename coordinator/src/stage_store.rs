@@ -27,7 +27,15 @@ pub struct ZarrCache {
 impl ZarrCache {
     /// Opens (or creates) the store at `path`.
     pub fn open(path: &Path) -> Result<ZarrCache> {
-        let store = PolicyStore::open(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let store = PolicyStore::open(path).map_err(|e| match e {
+            // A path that is no capfarm store (a file, another program's
+            // Zarr) was given where the store goes: bad input (exit 2).
+            capfarm_policy_store::StoreError::NotAStore { .. }
+            | capfarm_policy_store::StoreError::UnsupportedVersion { .. } => {
+                crate::exit::BadInput::wrap(anyhow::anyhow!("{e}"))
+            }
+            e => anyhow::anyhow!("{e}"),
+        })?;
         Ok(ZarrCache {
             store,
             saved: Vec::new(),

@@ -231,6 +231,27 @@ fn axis_grid_runs_end_to_end() {
         differs,
         "κ = 0.3 and κ = 0.5 gave the same numbers: the axis did nothing"
     );
+    // `compare` matches the plain file (κ fixed at 0.5) with the axis
+    // file's κ = 0.5 configurations: every difference is 0 (before, it
+    // found no shared configuration).
+    let o = run(capfarm()
+        .arg("compare")
+        .arg(&plain)
+        .arg(&out)
+        .args(["--format", "json"]));
+    let rows: Vec<serde_json::Value> = serde_json::from_str(&ok(&o)).unwrap();
+    assert!(!rows.is_empty());
+    let mut matched = std::collections::BTreeSet::new();
+    for r in &rows {
+        let id: usize = r["id_b"].as_str().unwrap().parse().unwrap();
+        assert!((8..16).contains(&id), "matched κ ≠ 0.5: {r}");
+        matched.insert(id);
+        assert!(
+            r["diff"].is_null() || r["diff"].as_f64() == Some(0.0),
+            "{r}"
+        );
+    }
+    assert_eq!(matched.len(), 8, "{matched:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -181,11 +181,37 @@ fn exit_codes_are_the_documented_ones() {
         vec!["resume", "runs/no-such-file.h5"],
         vec!["trial", NAV, "--config", "999"],
         vec!["trial", NAV, "--config", "0", "--trial", "99"],
+        // Usage errors are one line too (clap's several are joined).
+        vec!["sweep", NAV, "--workers", "-1"],
+        vec!["sweep"],
+        vec!["no-such-command"],
+        vec!["report", NAV, "--format", "xml"],
+        vec!["completions", "tcsh"],
+        vec!["sweep", NAV, "--plan-cache", "redis://"],
+        vec!["sweep", NAV, "--queue", "not-a-url"],
+        vec!["worker", "--queue", "redis://:secret@"],
     ];
     for args in bad_input {
         let (c, err) = code(capfarm().args(&args));
         assert_eq!(c, Some(2), "`capfarm {}`: {err}", args.join(" "));
         assert!(!err.contains("panicked"), "{err}");
+        assert_eq!(
+            err.lines().count(),
+            1,
+            "`capfarm {}`: {err}",
+            args.join(" ")
+        );
+        assert!(!err.contains("secret"), "a password in the message: {err}");
+    }
+    // A full disk behind standard output is named as such (exit 1).
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    for args in [vec!["grid", NAV], vec!["man"]] {
+        let (c, err) = code(capfarm().args(&args).stdout(full.try_clone().unwrap()));
+        assert_eq!(c, Some(1), "{err}");
+        assert!(err.contains("cannot write to standard output"), "{err}");
     }
     // 2 too: an option that does not fit the results file.
     let (file, dir) = results();

@@ -126,7 +126,28 @@ fn a_results_file_of_another_grid_is_refused_unchanged() {
     let mut c = sweep(&out, &store);
     c.args(["--set", "seed=7"]);
     let o = run(&mut c);
-    assert_one_line_error(&o, "--fresh");
+    assert_one_line_error(
+        &o,
+        "rerun with --fresh to replace it, or choose another --out",
+    );
+    assert_eq!(o.status.code(), Some(2), "bad input");
+    // A file that is no HDF5 file: bad input too, the file untouched.
+    let junk = dir.join("junk.h5");
+    std::fs::write(&junk, b"not hdf5").unwrap();
+    let o = run(&mut sweep(&junk, &store));
+    assert_one_line_error(
+        &o,
+        "is not an HDF5 file; capfarm left it untouched; choose another --out",
+    );
+    assert_eq!(o.status.code(), Some(2), "bad input");
+    assert_eq!(std::fs::read(&junk).unwrap(), b"not hdf5");
+    // A directory as --out, a file as --store: bad input.
+    let o = run(&mut sweep(&dir, &store));
+    assert_one_line_error(&o, "is a directory: give the results file's path");
+    assert_eq!(o.status.code(), Some(2), "bad input");
+    let o = run(&mut sweep(&dir.join("x.h5"), &junk));
+    assert_one_line_error(&o, "not a capfarm policy store");
+    assert_eq!(o.status.code(), Some(2), "bad input");
     assert_eq!(
         std::fs::read(&out).unwrap(),
         before,

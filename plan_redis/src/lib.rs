@@ -17,7 +17,7 @@ mod url;
 pub use error::{CacheError, ServerError};
 pub use server::PrivateRedis;
 pub use url::redact as redact_url;
-pub use url::{split_password, with_password};
+pub use url::{check as check_url, split_password, with_password};
 
 use capfarm_planner::{CacheSettings, PlanCache, Query, PLANNER_VERSION};
 

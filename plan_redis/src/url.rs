@@ -1,5 +1,16 @@
 //! Redis URLs without leaking the password.
 
+/// Checks that `url` parses as a Redis URL, without connecting; the error
+/// is one line naming the URL (password redacted) and the valid form.
+pub fn check(url: &str) -> Result<(), String> {
+    redis::Client::open(url).map(|_| ()).map_err(|e| {
+        format!(
+            "`{}` is not a Redis URL ({e}); expected redis://[user:password@]host:port/db",
+            redact(url)
+        )
+    })
+}
+
 /// The URL with its password (if any) replaced by `***`.
 pub fn redact(url: &str) -> String {
     match password_span(url) {

@@ -41,14 +41,8 @@ fn another_grid_is_refused_unless_fresh() {
     let e = ResultsStore::open(&p, &hb, false).unwrap_err();
     let m = one_line(&e);
     assert!(matches!(e, StoreError::GridMismatch { .. }), "{m}");
-    for needle in [
-        "--fresh",
-        "aaaa1111",
-        "bbbb2222",
-        "test_grid",
-        "other_grid",
-        "g.h5",
-    ] {
+    // What to do about it is the sweep's to say (`--fresh`, `--out`).
+    for needle in ["aaaa1111", "bbbb2222", "test_grid", "other_grid", "g.h5"] {
         assert!(m.contains(needle), "`{needle}` missing from: {m}");
     }
     assert_eq!(fs::read(&p).unwrap(), before, "refused file changed");

@@ -34,7 +34,7 @@ pub use plan::{
     DEFAULT_LOCAL_CAPACITY, NO_DQN, PASSWORD_ENV, UNIT_CODE_VERSION,
 };
 pub use run::worker_main;
-pub use slot_args::WorkerSlot;
+pub use slot_args::{usage_error_line, WorkerSlot};
 
 /// Sends warnings of the libraries (e.g. the plan cache's "lost Redis") to
 /// standard error, one line each; does nothing if a subscriber is set.

@@ -25,15 +25,10 @@ fn main() -> ExitCode {
             return ExitCode::SUCCESS;
         }
         Err(e) => {
-            // clap's message up to its usage hint, on one line.
-            let text = e.to_string();
-            let what = text.split("\n\n").next().unwrap_or_default();
-            let line: Vec<&str> = what.lines().map(str::trim).collect();
-            let line = line.join(" ");
             let _ = writeln!(
                 std::io::stderr(),
                 "capfarm-worker: {}",
-                line.trim_start_matches("error: ")
+                capfarm_worker::usage_error_line(&e)
             );
             return ExitCode::from(2);
         }

@@ -111,7 +111,9 @@ impl PlanCacheChoice {
         match s {
             "off" => Ok(PlanCacheChoice::Off),
             "memory" => Ok(PlanCacheChoice::Memory),
-            url if url.starts_with("redis://") => Ok(PlanCacheChoice::Redis(url.to_string())),
+            url if url.starts_with("redis://") => {
+                capfarm_plan_redis::check_url(url).map(|()| PlanCacheChoice::Redis(url.to_string()))
+            }
             other => Err(format!(
                 "--plan-cache `{}`: expected off, memory or redis://[user:password@]host:port/db",
                 capfarm_plan_redis::redact_url(other)

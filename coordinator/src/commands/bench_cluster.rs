@@ -20,7 +20,7 @@ pub struct ClusterBenchArgs {
     #[arg(long)]
     pub bench_slurm: bool,
     /// Also run the grid in pull mode on this Redis.
-    #[arg(long, value_name = "redis://host:port/db")]
+    #[arg(long, value_name = "redis://host:port/db", value_parser = crate::commands::redis_url)]
     pub bench_queue: Option<String>,
     /// Units per array task (Slurm) (cluster bench).
     #[arg(long, default_value_t = 16)]

@@ -66,3 +66,8 @@ pub fn ensure_parent(path: &std::path::Path) -> anyhow::Result<()> {
 pub fn print(text: &str) -> anyhow::Result<()> {
     Ok(crate::out::text(text)?)
 }
+
+/// A `--queue` URL that parses (checked before anything runs: exit 2).
+pub fn redis_url(url: &str) -> Result<String, String> {
+    capfarm_plan_redis::check_url(url).map(|()| url.to_string())
+}

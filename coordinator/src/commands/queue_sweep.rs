@@ -18,7 +18,6 @@ use crate::stage_store::ZarrCache;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_cluster::params::ClusterParams;
 use capfarm_cluster::queue::Queue;
-use capfarm_results::ResultsStore;
 use capfarm_worker::PlanCacheChoice;
 use std::collections::{HashMap, HashSet};
 use std::hash::{Hash, Hasher};
@@ -64,8 +63,7 @@ pub fn run(
     super::ensure_parent(&o.store)?;
     let mut cache = ZarrCache::open(&o.store)?;
     super::ensure_parent(out)?;
-    let mut store =
-        ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
+    let mut store = checks::open_out(out, &header(grid), fresh)?;
     // Decided under the lock (another sweep may have made the file since).
     let existed = !store.created();
     // Armed only once we hold the lock: a refused open touches nothing.

@@ -16,7 +16,6 @@ use anyhow::{anyhow, bail, Result};
 use capfarm_cluster::params::ClusterParams;
 use capfarm_cluster::slurm::{self, ScriptOptions};
 use capfarm_cluster::{JobRecord, Manifest, SweepDir};
-use capfarm_results::ResultsStore;
 use clap::Args;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -137,8 +136,7 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     let max_array = slurm::probe().map_err(|e| anyhow!("{e}"))?;
     super::ensure_parent(&out)?;
     checks::check_code_versions(&out, &grid, false).map_err(BadInput::wrap)?;
-    let mut rstore = ResultsStore::open(&out, &super::sweep::header(&grid), false)
-        .map_err(|e| store_error(e, &out))?;
+    let mut rstore = checks::open_out(&out, &super::sweep::header(&grid), false)?;
     let existed = !rstore.created();
     if rstore.created() {
         // The source files, as a local sweep stores them (docs/results.md).

@@ -67,7 +67,7 @@ pub struct SweepArgs {
     dry_run: bool,
     /// Pull mode: publish the units on this Redis and let `capfarm worker
     /// --queue URL` processes on any machines run them (docs/cluster.md).
-    #[arg(long, value_name = "redis://host:port/db")]
+    #[arg(long, value_name = "redis://host:port/db", value_parser = crate::commands::redis_url)]
     queue: Option<String>,
     #[command(flatten)]
     run: RunOptions,
@@ -253,8 +253,7 @@ fn execute(
     } else {
         CacheStats::default()
     };
-    let mut store =
-        ResultsStore::open(out, &header(grid), fresh).map_err(|e| store_error(e, out))?;
+    let mut store = checks::open_out(out, &header(grid), fresh)?;
     // Decided under the lock (another sweep may have made the file since).
     let existed = !store.created();
     if store.created() {

@@ -53,7 +53,17 @@ pub fn real_out(out: &Path) -> Result<PathBuf> {
         .map(|m| m.file_type().is_symlink())
         .unwrap_or(false)
     {
-        bail!("--out {}: too many levels of symbolic links", out.display());
+        return Err(BadInput::wrap(anyhow::anyhow!(
+            "--out {}: too many levels of symbolic links",
+            out.display()
+        )));
+    }
+    if path.is_dir() {
+        return Err(BadInput::wrap(anyhow::anyhow!(
+            "{} is a directory: give the results file's path, e.g. {}",
+            out.display(),
+            out.join("results.h5").display()
+        )));
     }
     // The directory may hold links too: resolve it once it exists.
     let name = path.file_name().map(|n| n.to_os_string());
@@ -220,6 +230,26 @@ const NEARLY_FULL: u64 = 64 << 20;
 
 /// A results-file error, worded for the user: a full disk says so and how
 /// to go on (docs/reliability.md); finished units stay in the journal.
+/// Opens (or creates) the results file `out` of a sweep. A file that is
+/// no results file or holds another grid is bad input (exit 2), with what
+/// the user can do; the rest is [`store_error`].
+pub fn open_out(
+    out: &Path,
+    header: &capfarm_results::SweepHeader,
+    fresh: bool,
+) -> Result<capfarm_results::ResultsStore> {
+    use capfarm_results::StoreError as E;
+    capfarm_results::ResultsStore::open(out, header, fresh).map_err(|e| match e {
+        E::NotHdf5 { .. } | E::NotCapfarm { .. } => BadInput::wrap(anyhow::anyhow!(
+            "{e}; choose another --out, or move it away"
+        )),
+        E::GridMismatch { .. } => BadInput::wrap(anyhow::anyhow!(
+            "{e}; rerun with --fresh to replace it, or choose another --out"
+        )),
+        e => store_error(e, out),
+    })
+}
+
 pub fn store_error(e: impl std::fmt::Display, out: &Path) -> anyhow::Error {
     let msg = e.to_string();
     let full = msg.contains("No space left")

@@ -107,9 +107,16 @@ pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, ReportError> {
         .into_iter()
         .filter(|m| b.metric_names().contains(m))
         .collect();
+    let (fa, fb) = (with_fixed_axes(a, b), with_fixed_axes(b, a));
     let mut rows = Vec::new();
-    for ca in &a.configs {
-        let Some(cb) = b.configs.iter().find(|cb| cb.meta.same_factors(&ca.meta)) else {
+    for (ca, ma) in a.configs.iter().zip(&fa) {
+        let Some(cb) = b
+            .configs
+            .iter()
+            .zip(&fb)
+            .find(|(_, mb)| mb.same_factors(ma))
+            .map(|(cb, _)| cb)
+        else {
             continue;
         };
         for m in &metrics {
@@ -131,13 +138,44 @@ pub fn compare(a: &Sweep, b: &Sweep) -> Result<Vec<CompareRow>, ReportError> {
         }
     }
     if rows.is_empty() {
+        let factors = crate::store::factor_names(fa.iter().chain(&fb));
         return Err(ReportError::Invalid(format!(
-            "{} and {} share no configuration (matched by task, algorithm, init_policy, true_capabilities, estimator, exploration)",
+            "{} and {} share no configuration (matched by {})",
             a.path.display(),
-            b.path.display()
+            b.path.display(),
+            factors.join(", ")
         )));
     }
     Ok(rows)
+}
+
+/// `s`'s configurations, each with the value its grid fixes for every
+/// extra axis (docs/grids.md) that only `other` sweeps: a file run at
+/// `deploy.kappa = 0.5` matches the `deploy.kappa=0.5` configurations of a
+/// file that sweeps it.
+fn with_fixed_axes(s: &Sweep, other: &Sweep) -> Vec<crate::store::ConfigMeta> {
+    let fixed: Vec<(String, String)> = toml::from_str::<toml::Value>(&s.header.grid_toml)
+        .map(|v| {
+            let mut out = Vec::new();
+            flatten("", &v, &mut out);
+            out
+        })
+        .unwrap_or_default();
+    let axes = crate::store::factor_names(other.configs.iter().map(|c| &c.meta));
+    s.configs
+        .iter()
+        .map(|c| {
+            let mut meta = c.meta.clone();
+            for key in &axes[crate::store::FACTORS.len()..] {
+                if meta.params.iter().all(|(k, _)| k != key) {
+                    if let Some((_, v)) = fixed.iter().find(|(k, _)| k == key) {
+                        meta.params.push((key.clone(), v.clone()));
+                    }
+                }
+            }
+            meta
+        })
+        .collect()
 }
 
 fn jn(v: Option<f64>) -> Value {

@@ -19,7 +19,7 @@ pub enum StoreError {
     },
     /// The path exists but is not an HDF5 file; it was left untouched.
     #[error(
-        "{} exists and is not an HDF5 file; capfarm left it untouched (choose another --out, or move it away)",
+        "{} exists and is not an HDF5 file; capfarm left it untouched",
         path.display()
     )]
     NotHdf5 {
@@ -28,7 +28,7 @@ pub enum StoreError {
     },
     /// The path is an HDF5 file but not a capfarm results file; it was left untouched.
     #[error(
-        "{} is an HDF5 file but not a capfarm results file ({what}); capfarm left it untouched (choose another --out, or move it away)",
+        "{} is an HDF5 file but not a capfarm results file ({what}); capfarm left it untouched",
         path.display()
     )]
     NotCapfarm {
@@ -39,7 +39,7 @@ pub enum StoreError {
     },
     /// The file holds the results of another grid (or another version of it).
     #[error(
-        "{} holds results of grid `{file_grid}` (hash {file_hash}), not of grid `{grid}` (hash {hash}); rerun with --fresh to replace it, or choose another --out",
+        "{} holds results of grid `{file_grid}` (hash {file_hash}), not of grid `{grid}` (hash {hash})",
         path.display()
     )]
     GridMismatch {
@@ -56,7 +56,7 @@ pub enum StoreError {
     },
     /// Another process holds the results file open for writing.
     #[error(
-        "{} is being written by another capfarm process (lock {} is held); wait for it to finish or choose another --out",
+        "{} is being written by another capfarm process (lock {} is held); wait for it to finish",
         path.display(), lock.display()
     )]
     Locked {
