@@ -63,8 +63,12 @@ enum Command {
         /// The shell.
         shell: clap_complete::Shell,
     },
-    /// The man page (roff) on standard output (`capfarm man | man -l -`).
-    Man,
+    /// The man page (roff) on standard output (`capfarm man | man -l -`);
+    /// with a command, that command's page (`capfarm man sweep`).
+    Man {
+        /// The command whose page to print (default: capfarm's own).
+        command: Option<String>,
+    },
 }
 
 #[derive(clap::Args)]
@@ -128,17 +132,41 @@ fn run_results(r: Result<(), capfarm_results::ReportError>) -> anyhow::Result<()
     })
 }
 
-/// The man page: clap's, with the exit codes as a section of their own.
-fn man_page() -> anyhow::Result<String> {
+/// The man page: clap's, with the exit codes as a section of their own;
+/// or the page of one command (`capfarm-sweep(1)`, as the main page's
+/// command list names it).
+fn man_page(command: Option<&str>) -> anyhow::Result<String> {
+    let cli = Cli::command();
+    let cmd = match command {
+        None => cli,
+        Some(name) => {
+            let visible = || cli.get_subcommands().filter(|c| !c.is_hide_set());
+            let Some(sub) = visible().find(|c| c.get_name() == name) else {
+                let names: Vec<&str> = visible().map(|c| c.get_name()).collect();
+                return Err(exit::BadInput::wrap(anyhow::anyhow!(
+                    "capfarm man {name}: no such command; one of {}",
+                    names.join(", ")
+                )));
+            };
+            sub.clone().name(format!("capfarm-{name}"))
+        }
+    };
     let mut page = Vec::new();
-    clap_mangen::Man::new(Cli::command()).render(&mut page)?;
+    clap_mangen::Man::new(cmd).render(&mut page)?;
     let mut page = String::from_utf8(page)?;
     page.push_str(".SH \"EXIT STATUS\"\n");
     for line in exit::HELP.lines().skip(1) {
         let (code, what) = line.trim().split_once(' ').unwrap_or((line, ""));
         page.push_str(&format!(".TP\n{code}\n{}\n", what.trim()));
     }
-    Ok(page)
+    // roff is ASCII: other characters (×, –, π) as groff's \[uXXXX].
+    Ok(page
+        .chars()
+        .map(|c| match c.is_ascii() {
+            true => c.to_string(),
+            false => format!("\\[u{:04X}]", c as u32),
+        })
+        .collect())
 }
 
 fn main() -> ExitCode {
@@ -205,7 +233,9 @@ fn main() -> ExitCode {
             clap_complete::generate(*shell, &mut Cli::command(), "capfarm", &mut script);
             out::text(&String::from_utf8_lossy(&script)).map_err(Into::into)
         }
-        Command::Man => man_page().and_then(|page| Ok(out::text(&page)?)),
+        Command::Man { command } => {
+            man_page(command.as_deref()).and_then(|page| Ok(out::text(&page)?))
+        }
     };
     exit::finish(result)
 }

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{capfarm, repo, run, scratch};
+use common::{assert_one_line_error, capfarm, repo, run, scratch};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
@@ -307,6 +307,20 @@ fn completions_and_the_man_page_generate() {
     for section in [".SH NAME", ".SH SYNOPSIS", "sweep", "EXIT STATUS"] {
         assert!(man.contains(section), "man page lacks `{section}`");
     }
+    assert!(man.is_ascii(), "roff is ASCII");
+    // The commands' pages the main page lists (capfarm-sweep(1), …).
+    let sweep = run(capfarm().args(["man", "sweep"]));
+    let sweep = String::from_utf8_lossy(&sweep.stdout);
+    for word in [
+        ".TH capfarm-sweep",
+        r"\-\-workers",
+        r"\-\-queue",
+        "EXIT STATUS",
+    ] {
+        assert!(sweep.contains(word), "capfarm man sweep lacks `{word}`");
+    }
+    let o = run(capfarm().args(["man", "no-such-command"]));
+    assert_one_line_error(&o, "one of grid, config");
 }
 
 #[test]
