@@ -103,11 +103,39 @@ fn attributes(grid: &Grid, what: Value) -> Map<String, Value> {
     m
 }
 
+/// A damaged entry (a flipped bit, a truncated chunk: the store's checks)
+/// is a miss: one warning line naming it, and the stage is computed again
+/// and saved over it — the same bits, as every stage is deterministic in
+/// its key; other errors stay errors.
+fn damaged_is_miss<T>(
+    r: std::result::Result<T, capfarm_policy_store::StoreError>,
+    miss: T,
+) -> Result<T> {
+    match r {
+        Err(capfarm_policy_store::StoreError::DamagedEntry {
+            kind,
+            key,
+            path,
+            reason,
+        }) => {
+            crate::out::errln!(
+                "warning: {}: damaged policy-store entry {kind}/{key} ({reason}): computing it again",
+                path.display()
+            );
+            Ok(miss)
+        }
+        r => r.map_err(|e| anyhow::anyhow!("{e}")),
+    }
+}
+
 impl StageCache for ZarrCache {
     fn has_q(&mut self, key: &str, d: TableDims) -> Result<bool> {
-        self.store
-            .has_f32("pretrain", key, "q", &q_shape(d))
-            .map_err(|e| anyhow::anyhow!("{e}"))
+        // Decoded here, not only when the tables are filled: a damaged
+        // entry is then still a miss.
+        damaged_is_miss(
+            self.store.verify_f32("pretrain", key, "q", &q_shape(d)),
+            false,
+        )
     }
 
     fn load_q_into(&mut self, key: &str, d: TableDims, out: &mut [f32]) -> Result<bool> {
@@ -133,9 +161,11 @@ impl StageCache for ZarrCache {
 
     fn load_weights_into(&mut self, key: &str, n_params: usize, out: &mut [f32]) -> Result<bool> {
         let policies = (out.len() / n_params.max(1)) as u64;
-        self.store
-            .load_f32_into(DQN_KIND, key, "weights", &[policies, n_params as u64], out)
-            .map_err(|e| anyhow::anyhow!("{e}"))
+        damaged_is_miss(
+            self.store
+                .load_f32_into(DQN_KIND, key, "weights", &[policies, n_params as u64], out),
+            false,
+        )
     }
 
     fn save_weights(
@@ -154,11 +184,7 @@ impl StageCache for ZarrCache {
     }
 
     fn load_counts(&mut self, key: &str, d: TableDims) -> Result<Option<SampleCounts>> {
-        let Some(mut stage) = self
-            .store
-            .load("sampling", key)
-            .map_err(|e| anyhow::anyhow!("{e}"))?
-        else {
+        let Some(mut stage) = damaged_is_miss(self.store.load("sampling", key), None)? else {
             return Ok(None);
         };
         let k = d.n_combinations() as u64;

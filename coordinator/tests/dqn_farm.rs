@@ -289,7 +289,8 @@ fn weights_are_stored_keyed_by_what_determines_them() {
             "{set} gives a new entry"
         );
     }
-    // A damaged weights chunk is one line naming the entry.
+    // A damaged weights chunk: one warning naming the entry, the weights
+    // trained again, the same unit (before, the trial stopped).
     std::fs::write(a_chunk(&stored[0].join("weights")), b"not zstd").unwrap();
     let mut c = capfarm();
     c.args([
@@ -297,11 +298,20 @@ fn weights_are_stored_keyed_by_what_determines_them() {
         "configs/navigation_dqn_small.toml",
         "--config",
         "1",
+        "--json",
     ])
     .args(TINY)
     .arg("--store")
     .arg(&store);
-    assert_one_line_error(&run(&mut c), "damaged policy-store entry");
+    let o = run(&mut c);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("damaged policy-store entry") && err.contains("computing it again"),
+        "{err}"
+    );
+    let again: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(again, first, "the weights trained again are the same");
 }
 
 #[test]

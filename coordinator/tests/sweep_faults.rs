@@ -179,13 +179,14 @@ fn a_q_chunk(store: &Path) -> PathBuf {
 }
 
 #[test]
-fn a_damaged_stage_store_is_one_line_and_damages_no_results() {
+fn a_damaged_stage_store_entry_is_computed_again_with_a_warning() {
     let (ref_out, store, took) = reference().clone();
     let want = bits(&ref_out);
     let dir = scratch("damaged-store");
     let bad = dir.join("bad.zarr");
     copy_dir(&store, &bad);
-    std::fs::write(a_q_chunk(&bad), b"not zstd").unwrap();
+    let chunk = a_q_chunk(&bad);
+    std::fs::write(&chunk, b"not zstd").unwrap();
     // A results file that a killed sweep left part-way.
     let out = dir.join("partial.h5");
     let partial = [0.4, 0.2, 0.1].into_iter().any(|fraction| {
@@ -197,12 +198,24 @@ fn a_damaged_stage_store_is_one_line_and_damages_no_results() {
         }
     });
     assert!(partial, "no kill left the sweep part-way");
-    // Resuming it with the damaged store: one line naming the entry.
+    // Resuming it with the damaged store: one warning naming the entry,
+    // the tables computed again, and the results bit-identical to the
+    // uninterrupted sweep (before, the sweep stopped: "delete it").
     let o = run(&mut sweep(&out, &bad));
-    assert_one_line_error(&o, "damaged policy-store entry");
-    // Nothing of the results was damaged: resuming with the good store
-    // ends bit-identical to the uninterrupted sweep.
-    let o = run(&mut sweep(&out, &store));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_same_bits(&out, &want, "after a failed resume with a damaged store");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let warnings: Vec<&str> = err.lines().filter(|l| l.contains("damaged")).collect();
+    assert_eq!(warnings.len(), 1, "{err}");
+    assert!(
+        warnings[0].starts_with("warning: ") && warnings[0].contains("computing it again"),
+        "{err}"
+    );
+    assert_same_bits(&out, &want, "resumed on a damaged store");
+    // The entry was saved again, whole: the next sweep finds it.
+    assert_ne!(std::fs::read(a_q_chunk(&bad)).unwrap(), b"not zstd");
+    let again = dir.join("again.h5");
+    let o = run(&mut sweep(&again, &bad));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && !err.contains("damaged"), "{err}");
+    assert_same_bits(&again, &want, "on the repaired store");
 }

@@ -641,6 +641,34 @@ impl PolicyStore {
         Ok(self.open_f32(kind, key, name, shape)?.is_some())
     }
 
+    /// [`Self::has_f32`], and every chunk decodes (one chunk in memory at a
+    /// time): a damaged entry is found here, where the caller can still
+    /// recompute it, rather than while loading it.
+    pub fn verify_f32(
+        &self,
+        kind: &str,
+        key: &str,
+        name: &str,
+        shape: &[u64],
+    ) -> Result<bool, StoreError> {
+        let Some(array) = self.open_f32(kind, key, name, shape)? else {
+            return Ok(false);
+        };
+        let grid = array.chunk_grid_shape().to_vec();
+        for i in 0..grid.iter().product::<u64>() {
+            let decoded = zarrs::array::unravel_index(i, &grid)
+                .ok_or_else(|| "bad chunk grid".to_string())
+                .and_then(|idx| {
+                    array
+                        .retrieve_chunk::<Vec<f32>>(&idx)
+                        .map(drop)
+                        .map_err(|e| e.to_string())
+                });
+            decoded.map_err(|e| self.damaged(kind, key, format!("array {name}: {e}")))?;
+        }
+        Ok(true)
+    }
+
     /// Reads float32 array `name` of entry `kind`/`key`, whose shape must
     /// be `shape`, straight into `out` (`out.len()` = the shape's product),
     /// one ~1 MiB chunk at a time: the array never exists twice in memory,

@@ -171,6 +171,22 @@ fn damaged(needle: &str, damage: impl Fn(&Path)) {
         "{msg}"
     );
     assert!(msg.contains(needle), "{msg} should mention {needle:?}");
+    // verify_f32 finds it too, before anything is loaded, in one of the
+    // float arrays (q or big).
+    let shape = [1, 60_000, 9];
+    let verdicts: Vec<_> = [("q", &[5u64, 300, 9][..]), ("big", &shape[..])]
+        .into_iter()
+        .map(|(name, shape)| store.verify_f32("pretrain", "d1", name, shape))
+        .collect();
+    assert!(
+        verdicts
+            .iter()
+            .any(|v| v.as_ref().is_err_and(|e| e.is_damaged_entry())),
+        "{verdicts:?}"
+    );
+    assert!(!store
+        .verify_f32("pretrain", "absent", "big", &shape)
+        .unwrap());
     // Other entries are unaffected; the store still opens; entries() works.
     assert_bit_exact(
         &small_stage("other"),
@@ -184,6 +200,7 @@ fn damaged(needle: &str, damage: impl Fn(&Path)) {
         .contains(&("pretrain".to_string(), "other".to_string())));
     // Saving again replaces the damaged entry.
     store.save(&stage).unwrap();
+    assert!(store.verify_f32("pretrain", "d1", "big", &shape).unwrap());
     assert_bit_exact(&stage, &store.load("pretrain", "d1").unwrap().unwrap());
     assert_bit_exact(
         &stage,
