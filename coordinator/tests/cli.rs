@@ -294,3 +294,38 @@ fn bad_input_gets_one_clear_line() {
     let o = run(capfarm().arg("report").arg(&not_h5));
     assert_one_line_error(&o, "notes.h5");
 }
+
+/// Runs `capfarm ARGS`, which must fail as bad input (exit 2) in one line
+/// naming `needle`.
+fn bad_input(args: &[&str], needle: &str) {
+    let o = run(capfarm().args(args));
+    assert_one_line_error(&o, needle);
+    assert_eq!(o.status.code(), Some(2), "{args:?}");
+}
+
+/// The grid name is the default results file `runs/<name>.h5`: a path, an
+/// empty or a hidden name is refused at load, naming `name`, the value and
+/// the valid characters.
+#[test]
+fn a_grid_name_is_one_plain_file_name() {
+    for name in ["../../escape", "", ".hidden", "a/b", "x y", "ü"] {
+        let set = format!("name={}", toml::Value::String(name.into()));
+        for cmd in ["grid", "sweep"] {
+            let mut args = vec![cmd, "configs/navigation_q.toml", "--set", &set];
+            if cmd == "sweep" {
+                args.push("--dry-run");
+            }
+            bad_input(
+                &args,
+                &format!("name = {}", toml::Value::String(name.into())),
+            );
+            bad_input(&args, "ASCII letters, digits, `_`, `-` and `.`");
+        }
+    }
+    ok(capfarm().args([
+        "grid",
+        "configs/navigation_q.toml",
+        "--set",
+        "name=nav-2.b_c",
+    ]));
+}

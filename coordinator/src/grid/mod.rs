@@ -413,6 +413,7 @@ impl Grid {
             }
         }
         let name: String = section(&table, "name", path)?;
+        check_name(&name).map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
         let algorithm: String = section(&table, "algorithm", path)?;
         if !ALGORITHMS.contains(&algorithm.as_str()) {
             bail!(
@@ -632,6 +633,24 @@ pub fn describe(params: &[(String, toml::Value)]) -> String {
         .map(|(k, v)| format!("{k}={}", axes::text(v)))
         .collect::<Vec<_>>()
         .join(", ")
+}
+
+/// A grid's `name` names its default results file, `runs/<name>.h5`: it
+/// must be one plain file name (no path, no hidden file).
+fn check_name(name: &str) -> Result<(), String> {
+    let valid = !name.is_empty()
+        && !name.starts_with('.')
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.'));
+    if valid {
+        Ok(())
+    } else {
+        Err(format!(
+            "name = {}: a grid name (the default results file is runs/<name>.h5) must be non-empty, of ASCII letters, digits, `_`, `-` and `.`, and not start with `.`",
+            toml::Value::String(name.to_string())
+        ))
+    }
 }
 
 fn validate_deploy(d: &DeployParams, n: usize) -> Result<(), String> {
