@@ -329,3 +329,45 @@ fn a_grid_name_is_one_plain_file_name() {
         "name=nav-2.b_c",
     ]));
 }
+
+/// A value of the wrong type or sign names its full key path and the
+/// valid type; a key of an included file is named as its full path too.
+#[test]
+fn type_errors_name_the_full_key() {
+    for (set, needle) in [
+        (
+            "deploy.episodes=-5",
+            "deploy.episodes: invalid value: integer `-5`, expected a non-negative integer",
+        ),
+        (
+            "trials=-1",
+            "trials: invalid value: integer `-1`, expected a non-negative integer",
+        ),
+        (
+            r#"deploy.thresholds=["a","b"]"#,
+            "deploy.thresholds[0]: invalid type: string \"a\", expected a number",
+        ),
+        (
+            "task.max_steps=-3",
+            "task.max_steps: invalid value: integer `-3`, expected an integer in 0..=4294967295",
+        ),
+    ] {
+        bad_input(&["grid", "configs/navigation_q.toml", "--set", set], needle);
+    }
+    // In an included file (as base/navigation.toml is for navigation_q).
+    let dir = scratch("cli-included-key");
+    std::fs::write(
+        dir.join("base.toml"),
+        format!(
+            "include = \"{}\"\n[task.rewards]\ngoal = \"fifty\"\n",
+            repo().join("configs/navigation_q.toml").display()
+        ),
+    )
+    .unwrap();
+    std::fs::write(dir.join("u6.toml"), "include = \"base.toml\"\n").unwrap();
+    let grid = dir.join("u6.toml");
+    bad_input(
+        &["grid", grid.to_str().unwrap()],
+        "task.rewards.goal: invalid type: string \"fifty\", expected a number",
+    );
+}

@@ -170,9 +170,43 @@ fn section<T: DeserializeOwned>(t: &Table, key: &str, file: &Path) -> Result<T> 
     let v = t
         .get(key)
         .with_context(|| format!("{}: missing `{key}`", file.display()))?;
-    v.clone().try_into().map_err(|e: toml::de::Error| {
-        anyhow::anyhow!("{}: in `{key}`: {}", file.display(), e.message().trim())
+    read_at(v.clone(), key).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))
+}
+
+/// Reads `v`, the grid's value at dotted `key`; an error names the full
+/// key path of the value at fault (`deploy.episodes`,
+/// `task.rewards.goal`, `deploy.thresholds[0]`) and the valid type in
+/// words.
+fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<T, String> {
+    serde_path_to_error::deserialize(v).map_err(|e| {
+        let path = e.path().to_string();
+        let at = if path == "." {
+            key.to_string()
+        } else {
+            format!("{key}.{path}")
+        };
+        format!("{at}: {}", in_words(e.inner().message().trim()))
     })
+}
+
+/// serde's Rust type names as the valid values they stand for.
+fn in_words(msg: &str) -> String {
+    let mut msg = msg.to_string();
+    for (rust, words) in [
+        ("expected usize", "expected a non-negative integer"),
+        ("expected u64", "expected a non-negative integer"),
+        ("expected u32", "expected an integer in 0..=4294967295"),
+        ("expected f64", "expected a number"),
+        ("expected f32", "expected a number"),
+        ("expected i64", "expected an integer"),
+        // `deploy.kappa_decay = { kind = "none", … }`.
+        ("there are no fields", "this kind has no other key"),
+    ] {
+        if let Some(rest) = msg.strip_suffix(rust) {
+            msg = format!("{rest}{words}");
+        }
+    }
+    msg
 }
 
 /// Parses a combination written as bits in capability order (`"10"`).
@@ -433,15 +467,13 @@ impl Grid {
                 TASKS.join(", ")
             ),
         };
-        let task_error =
-            |e: toml::de::Error| anyhow::anyhow!("{f}: in `task`: {}", e.message().trim());
+        let task_error = |e: String| anyhow::anyhow!("{f}: {e}");
         // The map file's text (navigation) is part of the grid's identity.
         let mut map_text = String::new();
         let task = match task_name.as_str() {
             "navigation" => {
-                let params: NavigationParams = toml::Value::Table(task_table)
-                    .try_into()
-                    .map_err(task_error)?;
+                let params: NavigationParams =
+                    read_at(toml::Value::Table(task_table), "task").map_err(task_error)?;
                 params.validate().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
                 let map_path = base_dir.join(&params.map);
                 map_text = std::fs::read_to_string(&map_path).with_context(|| {
@@ -455,16 +487,14 @@ impl Grid {
                 }
             }
             "manipulation" => {
-                let params: ManipulationParams = toml::Value::Table(task_table)
-                    .try_into()
-                    .map_err(task_error)?;
+                let params: ManipulationParams =
+                    read_at(toml::Value::Table(task_table), "task").map_err(task_error)?;
                 params.validate().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
                 TaskDef::Manipulation { params }
             }
             "scavenger" => {
-                let params: ScavengerParams = toml::Value::Table(task_table)
-                    .try_into()
-                    .map_err(task_error)?;
+                let params: ScavengerParams =
+                    read_at(toml::Value::Table(task_table), "task").map_err(task_error)?;
                 TaskDef::Scavenger { params }
             }
             other => bail!("{f}: unknown task `{other}` (valid: {})", TASKS.join(", ")),
@@ -766,6 +796,7 @@ fn blame_added(e: anyhow::Error, added: &[(&'static str, String)]) -> anyhow::Er
         if msg.contains(&format!("`{leaf}`"))
             || msg.contains(key.as_str())
             || msg.contains(&format!("in `{table}`"))
+            || msg.contains(&format!(": {table}: "))
         {
             return anyhow::anyhow!("{option} {key}: {msg}");
         }
