@@ -371,3 +371,36 @@ fn type_errors_name_the_full_key() {
         "task.rewards.goal: invalid type: string \"fifty\", expected a number",
     );
 }
+
+/// Every kind of `deploy.kappa_decay` refuses a key it does not have,
+/// `none` included (serde lets a unit variant of a tagged enum take any).
+#[test]
+fn kappa_decay_none_refuses_unknown_keys() {
+    for (grid, set, needle) in [
+        (
+            "configs/navigation_q.toml",
+            r#"deploy.kappa_decay={kind="none",bogus=0.5}"#,
+            "deploy.kappa_decay: unknown field `bogus`, this kind has no other key",
+        ),
+        (
+            "configs/scavenger_q.toml",
+            r#"deploy.kappa_decay={kind="none",rate=0.9}"#,
+            "deploy.kappa_decay: unknown field `rate`",
+        ),
+        (
+            "configs/navigation_q.toml",
+            r#"deploy.kappa_decay={kind="linear",end=0.0,rate=0.9}"#,
+            "unknown field `rate`",
+        ),
+    ] {
+        for cmd in ["grid", "config"] {
+            bad_input(&[cmd, grid, "--set", set], needle);
+        }
+    }
+    ok(capfarm().args([
+        "grid",
+        "configs/navigation_q.toml",
+        "--set",
+        r#"deploy.kappa_decay={kind="none"}"#,
+    ]));
+}

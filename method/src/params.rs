@@ -81,8 +81,13 @@ pub enum BeliefPolicy {
 }
 
 /// Optional decay of κ with the episode number (`decay(n)`, Algorithm 3).
+///
+/// Read through [`KappaDecayRepr`], whose `none` is a struct variant: serde
+/// lets a unit variant of a tagged enum take any other key silently
+/// (`{ kind = "none", rate = 0.9 }`), while every kind must refuse keys it
+/// does not have. Written as derived (`{ kind = "none" }`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(tag = "kind", rename_all = "snake_case", from = "KappaDecayRepr")]
 pub enum KappaDecay {
     /// κ stays constant.
     None,
@@ -96,6 +101,25 @@ pub enum KappaDecay {
         /// Factor per episode.
         rate: f64,
     },
+}
+
+/// How [`KappaDecay`] is read: the same kinds, each refusing unknown keys.
+#[derive(Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+enum KappaDecayRepr {
+    None {},
+    Linear { end: f64 },
+    Exponential { rate: f64 },
+}
+
+impl From<KappaDecayRepr> for KappaDecay {
+    fn from(r: KappaDecayRepr) -> Self {
+        match r {
+            KappaDecayRepr::None {} => KappaDecay::None,
+            KappaDecayRepr::Linear { end } => KappaDecay::Linear { end },
+            KappaDecayRepr::Exponential { rate } => KappaDecay::Exponential { rate },
+        }
+    }
 }
 
 impl KappaDecay {
@@ -374,5 +398,57 @@ impl DeployParams {
             1,
             self.episodes as u64,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn decay(s: &str) -> Result<KappaDecay, String> {
+        toml::from_str::<toml::Table>(&format!("d = {s}"))
+            .unwrap()
+            .remove("d")
+            .unwrap()
+            .try_into()
+            .map_err(|e: toml::de::Error| e.message().to_string())
+    }
+
+    /// Every kind refuses a key it does not have, `none` included; each is
+    /// written as it was before (`{"kind":"none"}`), so stage keys and
+    /// specs do not change.
+    #[test]
+    fn kappa_decay_refuses_unknown_keys_of_every_kind() {
+        assert_eq!(decay(r#"{ kind = "none" }"#), Ok(KappaDecay::None));
+        assert_eq!(
+            decay(r#"{ kind = "exponential", rate = 0.9 }"#),
+            Ok(KappaDecay::Exponential { rate: 0.9 })
+        );
+        for bad in [
+            r#"{ kind = "none", rate = 0.9 }"#,
+            r#"{ kind = "none", bogus = 0.5 }"#,
+            r#"{ kind = "linear", end = 0.0, rate = 0.9 }"#,
+        ] {
+            let e = decay(bad).unwrap_err();
+            assert!(e.contains("unknown field"), "{bad}: {e}");
+        }
+        assert!(decay(r#"{ kind = "cosine" }"#).is_err());
+        for (d, text) in [
+            (KappaDecay::None, r#"{ kind = "none" }"#),
+            (
+                KappaDecay::Linear { end: 0.5 },
+                r#"{ kind = "linear", end = 0.5 }"#,
+            ),
+        ] {
+            let want: toml::Value = decay_value(text);
+            assert_eq!(toml::Value::try_from(d).unwrap(), want);
+        }
+    }
+
+    fn decay_value(s: &str) -> toml::Value {
+        toml::from_str::<toml::Table>(&format!("d = {s}"))
+            .unwrap()
+            .remove("d")
+            .unwrap()
     }
 }
