@@ -407,9 +407,16 @@ fn bad_axes_are_one_line_errors() {
 fn a_pretrain_axis_runs_a_pool_per_value() {
     let dir = scratch("axes-pretrain");
     let out = dir.join("pre.h5");
+    // NAV_SMALL less its `--set pretrain.episodes`: a swept key is not set.
+    let small: Vec<&str> = NAV_SMALL
+        .chunks(2)
+        .filter(|kv| !kv[1].starts_with("pretrain.episodes="))
+        .flatten()
+        .copied()
+        .collect();
     let o = run(capfarm()
         .args(["sweep", "configs/navigation_q.toml", "--workers", "2"])
-        .args(NAV_SMALL)
+        .args(&small)
         .args(["--set", "grid.true_capabilities=[\"11\"]"])
         .args(["--set", "expect_configs=2"])
         .args(["--sweep", "pretrain.episodes=20000,24000"])
@@ -484,4 +491,86 @@ fn a_map_axis_resumes_without_its_configs() {
     assert_eq!(status.code(), Some(130), "the sweep was interrupted");
     std::fs::remove_dir_all(&configs).unwrap();
     resume_to(&out, &store, &bits(&reference));
+}
+
+/// Options that would drop one another are refused, naming the key: a
+/// `--set` of a swept key, a key swept twice, an empty value of a sweep.
+#[test]
+fn conflicting_sets_and_sweeps_are_refused() {
+    for (args, needle) in [
+        (
+            &[
+                "--sweep",
+                "deploy.kappa=0.3,0.5",
+                "--set",
+                "deploy.kappa=0.1",
+            ][..],
+            "--set deploy.kappa and --sweep deploy.kappa name the same key",
+        ),
+        (
+            &[
+                "--set",
+                "deploy.kappa=0.1",
+                "--sweep",
+                "deploy.kappa=0.3,0.5",
+            ][..],
+            "--set deploy.kappa and --sweep deploy.kappa name the same key",
+        ),
+        (
+            &[
+                "--sweep",
+                "deploy.kappa=0.3,0.5",
+                "--sweep",
+                "deploy.kappa=0.7",
+            ][..],
+            "--sweep deploy.kappa is given twice",
+        ),
+        (
+            &["--sweep", "deploy.kappa=0.3,,0.5"][..],
+            "--sweep deploy.kappa: value 2 of `0.3,,0.5` is empty",
+        ),
+        (
+            &["--sweep", "deploy.kappa=0.3,0.5,"][..],
+            "--sweep deploy.kappa: value 3 of `0.3,0.5,` is empty",
+        ),
+    ] {
+        for cmd in ["grid", "config", "sweep"] {
+            let o = run(capfarm()
+                .args([cmd, "configs/navigation_q.toml"])
+                .args(args)
+                .args(if cmd == "sweep" {
+                    &["--dry-run"][..]
+                } else {
+                    &[]
+                }));
+            assert_one_line_error(&o, needle);
+            assert_eq!(o.status.code(), Some(2));
+        }
+    }
+    // A key the file itself sweeps.
+    let dir = scratch("axes-set-of-file-axis");
+    std::fs::create_dir_all(dir.join("maps")).unwrap();
+    std::fs::copy(
+        repo().join("configs/maps/navigation.toml"),
+        dir.join("maps/navigation.toml"),
+    )
+    .unwrap();
+    let grid = dir.join("g.toml");
+    std::fs::write(
+        &grid,
+        format!(
+            "include = \"{}\"\nexpect_configs = 216\n[grid]\n\"deploy.kappa\" = [0.3, 0.5]\n",
+            repo().join("configs/navigation_q.toml").display()
+        ),
+    )
+    .unwrap();
+    ok(&run(capfarm().arg("grid").arg(&grid)));
+    let o = run(capfarm()
+        .arg("grid")
+        .arg(&grid)
+        .args(["--set", "deploy.kappa=0.1"]));
+    assert_one_line_error(
+        &o,
+        "--set deploy.kappa: the grid file sweeps `deploy.kappa`",
+    );
 }

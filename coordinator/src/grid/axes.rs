@@ -204,17 +204,24 @@ pub fn apply_sweeps(t: &mut Table, sweeps: &[String]) -> Result<Vec<String>> {
             );
         };
         let key = key.trim();
-        let values: Vec<Value> = raw
-            .split(',')
-            .map(str::trim)
-            .filter(|v| !v.is_empty())
-            .map(parse_value)
-            .collect();
-        if key.is_empty() || values.is_empty() {
+        if key.is_empty() || raw.trim().is_empty() {
             bail!(
                 "--sweep `{s}`: expected key=value,value,…, e.g. --sweep deploy.kappa=0.3,0.5,0.7"
             );
         }
+        if keys.iter().any(|k| k == key) {
+            bail!(
+                "--sweep {key} is given twice (only one would be used); give all its values in one --sweep {key}=v1,v2,…"
+            );
+        }
+        let raws: Vec<&str> = raw.split(',').map(str::trim).collect();
+        if let Some(i) = raws.iter().position(|v| v.is_empty()) {
+            bail!(
+                "--sweep {key}: value {} of `{raw}` is empty; give the values separated by single commas, e.g. --sweep {key}=v1,v2",
+                i + 1
+            );
+        }
+        let values: Vec<Value> = raws.into_iter().map(parse_value).collect();
         let n = values.len() as i64;
         let replaced = match t.get_mut("grid") {
             Some(Value::Table(g)) => g

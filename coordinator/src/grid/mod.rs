@@ -282,7 +282,22 @@ impl Grid {
             .collect();
         // A swept key goes into `[grid]`, not to its dotted place: the
         // file's own tables still tell which keys it leaves at default.
-        for key in axes::apply_sweeps(&mut table, sweeps)? {
+        let swept = axes::apply_sweeps(&mut table, sweeps)?;
+        // A swept key takes its axis's values: a `--set` of it would be
+        // dropped.
+        for set in sets {
+            let key = set.split_once('=').map_or(set.as_str(), |(k, _)| k).trim();
+            let file_axis = match table.get("grid") {
+                Some(toml::Value::Table(g)) => g.contains_key(key),
+                _ => false,
+            };
+            if swept.iter().any(|k| k == key) {
+                bail!("--set {key} and --sweep {key} name the same key (the --set would be ignored); drop one");
+            } else if file_axis && !axes::THESIS_AXES.contains(&key) {
+                bail!("--set {key}: the grid file sweeps `{key}` in `[grid]` (the --set would be ignored); give its values with --sweep {key}=v1,v2,…");
+            }
+        }
+        for key in swept {
             if axes::leaf(&table, &key).is_none() {
                 added.push(("--sweep", key));
             }
