@@ -574,3 +574,40 @@ fn conflicting_sets_and_sweeps_are_refused() {
         "--set deploy.kappa: the grid file sweeps `deploy.kappa`",
     );
 }
+
+/// A value listed twice on a thesis axis is refused as on an extra axis,
+/// before the configuration count is compared with `expect_configs`.
+#[test]
+fn thesis_axes_refuse_duplicate_values() {
+    for (set, count, needle) in [
+        (
+            r#"grid.init_policies=["11","11"]"#,
+            72,
+            "grid: init_policies: the value \"11\" appears twice",
+        ),
+        (
+            r#"grid.true_capabilities=["10","01","10"]"#,
+            81,
+            "grid: true_capabilities: the value \"10\" appears twice",
+        ),
+        (
+            r#"grid.estimators=["action","action"]"#,
+            72,
+            "grid: estimators: the value \"action\" appears twice",
+        ),
+        (
+            r#"grid.explorations=["rl","rlc","rl"]"#,
+            108,
+            "grid: explorations: the value \"rl\" appears twice",
+        ),
+    ] {
+        let expect = format!("expect_configs={count}");
+        for extra in [&[][..], &["--set", &expect][..]] {
+            let o = run(capfarm()
+                .args(["grid", "configs/navigation_q.toml", "--set", set])
+                .args(extra));
+            assert_one_line_error(&o, needle);
+            assert_eq!(o.status.code(), Some(2));
+        }
+    }
+}

@@ -734,6 +734,24 @@ fn validate_deploy(d: &DeployParams, n: usize) -> Result<(), String> {
 }
 
 fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
+    // A value listed twice would run its configurations twice.
+    for (name, values) in [
+        ("init_policies", &axes.init_policies),
+        ("true_capabilities", &axes.true_capabilities),
+        ("estimators", &axes.estimators),
+        ("explorations", &axes.explorations),
+    ] {
+        if let Some((_, v)) = values
+            .iter()
+            .enumerate()
+            .find(|(i, v)| values[..*i].contains(v))
+        {
+            return Err(format!(
+                "{name}: the value {} appears twice; list each value once",
+                toml::Value::String(v.clone())
+            ));
+        }
+    }
     let mut inits = Vec::new();
     for s in &axes.init_policies {
         let p = if s == "random" {
