@@ -404,3 +404,54 @@ fn kappa_decay_none_refuses_unknown_keys() {
         r#"deploy.kappa_decay={kind="none"}"#,
     ]));
 }
+
+/// `f32` parameters are echoed as written (not as their `f64` widening),
+/// and a `--set` number as typed (`1e-400` reads as 0).
+#[test]
+fn values_are_echoed_as_written() {
+    for (set, needle) in [
+        (
+            "pretrain.gamma=1.01",
+            "pretrain.gamma = 1.01: must be in [0, 1]",
+        ),
+        (
+            "deploy.gamma=-0.1",
+            "deploy.gamma = -0.1: must be in [0, 1]",
+        ),
+        (
+            "deploy.alpha=1e-400",
+            "deploy.alpha = 1e-400: must be in (0, 1]",
+        ),
+        (
+            "deploy.alpha=5e-324",
+            "deploy.alpha = 5e-324: must be in (0, 1]",
+        ),
+        (
+            "task.rewards.goal=1e7",
+            "task.rewards.goal = 1e7: must be in",
+        ),
+    ] {
+        bad_input(&["grid", "configs/navigation_q.toml", "--set", set], needle);
+    }
+    // A file's value, without --set.
+    let dir = scratch("cli-f32-echo");
+    std::fs::create_dir_all(dir.join("maps")).unwrap();
+    std::fs::copy(
+        repo().join("configs/maps/navigation.toml"),
+        dir.join("maps/navigation.toml"),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("g.toml"),
+        format!(
+            "include = \"{}\"\n[deploy]\ngamma = 1.01\n",
+            repo().join("configs/navigation_q.toml").display()
+        ),
+    )
+    .unwrap();
+    let grid = dir.join("g.toml");
+    bad_input(
+        &["grid", grid.to_str().unwrap()],
+        "deploy.gamma = 1.01: must be in [0, 1]",
+    );
+}

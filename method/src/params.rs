@@ -293,7 +293,7 @@ pub fn linear(start: f64, end: f64, n: usize, episodes: usize) -> f64 {
 // Declared valid ranges (docs/reliability.md), checked when a grid is loaded.
 // Each `validate` names the first value out of range, prefixed with its
 // section, in one line.
-use capfarm_tasks::ranges::{check, check_int, Range};
+use capfarm_tasks::ranges::{check, check_f32, check_int, Range};
 use capfarm_tasks::ParamError;
 
 /// Valid softmax temperatures: positive, and not so small or large that
@@ -310,8 +310,8 @@ impl PretrainParams {
     /// Checks every value against its declared range.
     pub fn validate(&self) -> Result<(), ParamError> {
         check_int("pretrain.episodes", self.episodes, 1, MAX_STAGE_EPISODES)?;
-        check("pretrain.alpha", self.alpha.into(), Range::LEARNING_RATE)?;
-        check("pretrain.gamma", self.gamma.into(), GAMMA)?;
+        check_f32("pretrain.alpha", self.alpha, Range::LEARNING_RATE)?;
+        check_f32("pretrain.gamma", self.gamma, GAMMA)?;
         check(
             "pretrain.epsilon_start",
             self.epsilon_start,
@@ -357,8 +357,8 @@ impl DeployParams {
             1,
             MAX_DEPLOY_EPISODES,
         )?;
-        check("deploy.alpha", self.alpha.into(), Range::LEARNING_RATE)?;
-        check("deploy.gamma", self.gamma.into(), GAMMA)?;
+        check_f32("deploy.alpha", self.alpha, Range::LEARNING_RATE)?;
+        check_f32("deploy.gamma", self.gamma, GAMMA)?;
         for (name, v) in [
             ("deploy.epsilon_start", self.epsilon_start),
             ("deploy.epsilon_end", self.epsilon_end),

@@ -90,6 +90,26 @@ pub fn check(name: &str, v: f64, r: Range) -> Result<(), ParamError> {
     }
 }
 
+/// `name = v` (an `f32` parameter) must lie in `r`; the error gives the
+/// value as the `f32` is written (`1.01`, not its `f64` widening
+/// `1.0099999904632568`).
+pub fn check_f32(name: &str, v: f32, r: Range) -> Result<(), ParamError> {
+    check(name, v.into(), r).map_err(|e| match e {
+        ParamError::OutOfRange { key, range, .. } => ParamError::OutOfRange {
+            key,
+            value: as_written(v),
+            range,
+        },
+        other => other,
+    })
+}
+
+/// The `f64` nearest to the shortest decimal that reads back as `v`: what
+/// `v` was written as.
+pub fn as_written(v: f32) -> f64 {
+    v.to_string().parse().unwrap_or(v.into())
+}
+
 /// `name = v` must be an integer in `lo..=hi`.
 pub fn check_int(name: &str, v: u64, lo: u64, hi: u64) -> Result<(), ParamError> {
     if (lo..=hi).contains(&v) {
@@ -121,5 +141,20 @@ mod tests {
         );
         assert!(check("r", f64::INFINITY, Range::REWARD).is_err());
         assert!(check_int("n", 0, 1, 10).is_err());
+        assert_eq!(
+            check_f32("pretrain.gamma", 1.01, Range::closed(0.0, 1.0))
+                .unwrap_err()
+                .to_string(),
+            "pretrain.gamma = 1.01: must be in [0, 1]"
+        );
+        assert_eq!(
+            check_f32("deploy.gamma", -0.1, Range::closed(0.0, 1.0))
+                .unwrap_err()
+                .to_string(),
+            "deploy.gamma = -0.1: must be in [0, 1]"
+        );
+        // The check itself reads the f32's own value.
+        assert!(check_f32("a", 1.0, Range::LEARNING_RATE).is_ok());
+        assert!(check_f32("a", f32::MIN_POSITIVE, Range::LEARNING_RATE).is_ok());
     }
 }

@@ -256,7 +256,9 @@ impl Grid {
         let load = || {
             let (table, added) = Self::resolve_added(path, sets, sweeps)?;
             let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-            Self::from_table(path, &base_dir, table).map_err(|e| blame_added(e, &added))
+            Self::from_table(path, &base_dir, table)
+                .map_err(|e| blame_added(e, &added))
+                .map_err(|e| as_typed(e, sets))
         };
         load().map_err(crate::exit::BadInput::wrap)
     }
@@ -835,6 +837,49 @@ fn blame_added(e: anyhow::Error, added: &[(&'static str, String)]) -> anyhow::Er
         }
     }
     e
+}
+
+/// An error that echoes a `--set` number as read (`deploy.alpha = 0` for
+/// `--set deploy.alpha=1e-400`, which is below the smallest float) gives
+/// it as typed instead.
+fn as_typed(e: anyhow::Error, sets: &[String]) -> anyhow::Error {
+    let mut msg = format!("{e:#}");
+    let mut changed = false;
+    let mut seen: Vec<&str> = Vec::new();
+    // The last `--set` of a key is the one in the grid.
+    for set in sets.iter().rev() {
+        let Some((key, raw)) = set.split_once('=') else {
+            continue;
+        };
+        let (key, raw) = (key.trim(), raw.trim());
+        if seen.contains(&key) {
+            continue;
+        }
+        seen.push(key);
+        if !matches!(
+            load::parse_value(raw),
+            toml::Value::Float(_) | toml::Value::Integer(_)
+        ) {
+            continue;
+        }
+        let head = format!("{key} = ");
+        let Some(at) = msg.find(&head).map(|i| i + head.len()) else {
+            continue;
+        };
+        // A number ends at the first `:`, `,` or space.
+        let end = msg[at..]
+            .find(|c: char| c == ':' || c == ',' || c.is_whitespace())
+            .map_or(msg.len(), |i| at + i);
+        if msg[at..end] != *raw {
+            msg.replace_range(at..end, raw);
+            changed = true;
+        }
+    }
+    if changed {
+        anyhow::anyhow!(msg)
+    } else {
+        e
+    }
 }
 
 #[cfg(test)]

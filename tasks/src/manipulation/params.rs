@@ -55,7 +55,7 @@ impl ManipulationParams {
     /// Checks every value against its declared range (one line naming the
     /// first that is out, `task.` prefixed).
     pub fn validate(&self) -> Result<(), ParamError> {
-        use crate::ranges::{check, check_int, Range};
+        use crate::ranges::{check, check_f32, check_int, Range};
         check_int("task.max_steps", self.max_steps.into(), 1, 1_000_000)?;
         check_int(
             "task.max_empty_slots",
@@ -77,7 +77,7 @@ impl ManipulationParams {
             ("human_idle", r.human_idle),
             ("goal", r.goal),
         ] {
-            check(&format!("task.rewards.{name}"), v.into(), Range::REWARD)?;
+            check_f32(&format!("task.rewards.{name}"), v, Range::REWARD)?;
         }
         Ok(())
     }

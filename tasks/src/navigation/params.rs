@@ -44,7 +44,7 @@ impl NavigationParams {
     /// Checks every value against its declared range (one line naming the
     /// first that is out, `task.` prefixed).
     pub fn validate(&self) -> Result<(), ParamError> {
-        use crate::ranges::{check, check_int, Range};
+        use crate::ranges::{check, check_f32, check_int, Range};
         check_int("task.max_steps", self.max_steps.into(), 1, 1_000_000)?;
         check(
             "task.door_open_prob",
@@ -66,7 +66,7 @@ impl NavigationParams {
         check("task.far_above", self.far_above, distance)?;
         let r = &self.rewards;
         for (name, v) in [("step", r.step), ("goal", r.goal), ("far", r.far)] {
-            check(&format!("task.rewards.{name}"), v.into(), Range::REWARD)?;
+            check_f32(&format!("task.rewards.{name}"), v, Range::REWARD)?;
         }
         Ok(())
     }

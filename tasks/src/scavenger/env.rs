@@ -148,9 +148,9 @@ impl ScavengerEnv {
             ("absent_inform", r.absent_inform),
             ("absent_reject", r.absent_reject),
         ] {
-            crate::ranges::check(
+            crate::ranges::check_f32(
                 &format!("task.rewards.{name}"),
-                v.into(),
+                v,
                 crate::ranges::Range::REWARD,
             )?;
         }
