@@ -455,3 +455,18 @@ fn values_are_echoed_as_written() {
         "deploy.gamma = 1.01: must be in [0, 1]",
     );
 }
+
+/// An empty grid file says what it lacks, with or without `--set`.
+#[test]
+fn an_empty_grid_file_is_missing_its_name() {
+    let dir = scratch("cli-empty-grid");
+    let grid = dir.join("empty.toml");
+    std::fs::write(&grid, "").unwrap();
+    let g = grid.to_str().unwrap();
+    bad_input(&["grid", g], "missing `name`");
+    bad_input(&["grid", g, "--set", "trials=2"], "missing `name`");
+    bad_input(
+        &["sweep", g, "--set", "trials=2", "--dry-run"],
+        "missing `name`",
+    );
+}

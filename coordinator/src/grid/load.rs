@@ -144,6 +144,9 @@ pub fn apply_overrides(t: &mut Table, sets: &[String]) -> Result<Vec<String>> {
                 break;
             }
             if !cur.contains_key(*part) {
+                if all.is_empty() {
+                    bail!("--set {key}: unknown key; the grid file has no keys");
+                }
                 bail!(
                     "--set {key}: unknown key; nearest valid keys: {}",
                     nearest(key, &all).join(", ")

@@ -278,6 +278,13 @@ impl Grid {
         sweeps: &[String],
     ) -> Result<(Table, Vec<(&'static str, String)>)> {
         let mut table = load::read_with_includes(path)?;
+        // `--set` cannot add a top-level key: say what the file lacks
+        // before naming the option.
+        for key in ["name", "algorithm", "seed", "trials", "task"] {
+            if !sets.is_empty() && !table.contains_key(key) {
+                bail!("{}: missing `{key}`", path.display());
+            }
+        }
         let mut added: Vec<(&'static str, String)> = apply_overrides(&mut table, sets)?
             .into_iter()
             .map(|k| ("--set", k))
