@@ -470,3 +470,18 @@ fn an_empty_grid_file_is_missing_its_name() {
         "missing `name`",
     );
 }
+
+/// A placement list of the wrong length is the one named (not the first
+/// of the others), with the number of rooms.
+#[test]
+fn a_placement_list_of_the_wrong_length_is_named() {
+    bad_input(
+        &[
+            "grid",
+            "configs/scavenger_q.toml",
+            "--set",
+            "task.placement.red_ball=[1,1,1]",
+        ],
+        "task.placement.red_ball: 3 weights, but the rooms are 6 (as the other lists have): each list must have 6",
+    );
+}

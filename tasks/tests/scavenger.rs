@@ -504,6 +504,23 @@ fn bad_parameters_are_rejected_with_the_key() {
     p.placement.speaker.pop();
     let err = ScavengerEnv::new(p).unwrap_err().to_string();
     assert!(err.contains("task.placement.speaker"), "{err}");
+    // The list whose length is wrong is named, whichever it is (the
+    // rooms are as many as the other lists have).
+    let mut p = params();
+    p.placement.red_ball = vec![1.0; 3];
+    let err = ScavengerEnv::new(p).unwrap_err().to_string();
+    assert_eq!(
+        err,
+        "task.placement.red_ball: 3 weights, but the rooms are 6 (as the other lists have): each list must have 6, one weight per room"
+    );
+    let mut p = params();
+    p.placement.red_ball = vec![1.0; 3];
+    p.placement.chickpeas = vec![1.0; 3];
+    let err = ScavengerEnv::new(p).unwrap_err().to_string();
+    assert!(
+        err.contains("red_ball has 3, chickpeas has 3, breadsticks has 6, speaker has 6"),
+        "{err}"
+    );
     let mut p = params();
     p.scan_miss_prob = 1.5;
     let err = ScavengerEnv::new(p).unwrap_err();

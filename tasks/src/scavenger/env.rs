@@ -77,6 +77,39 @@ enum Walk {
 /// The most rooms a map may have.
 const MAX_ROOMS: usize = 16;
 
+/// The number of rooms: the length of the four placement lists, which
+/// must agree. Where they do not, the lists of a length the others do not
+/// share are named (the rooms are as many as most lists have).
+fn placement_rooms(lists: &[&[f64]; 4]) -> Result<usize, ParamError> {
+    let lens = lists.map(|l| l.len());
+    if lens.iter().all(|&n| n == lens[0]) {
+        return Ok(lens[0]);
+    }
+    let count = |n: usize| lens.iter().filter(|&&m| m == n).count();
+    let most = lens.iter().copied().max_by_key(|&n| count(n)).unwrap_or(0);
+    if count(most) > lens.len() / 2 {
+        let (o, n) = lens
+            .iter()
+            .enumerate()
+            .find(|(_, &n)| n != most)
+            .expect("the lengths differ");
+        return Err(format!(
+            "task.placement.{}: {n} weights, but the rooms are {most} (as the other lists have): each list must have {most}, one weight per room",
+            OBJECT_NAMES[o]
+        )
+        .into());
+    }
+    Err(format!(
+        "task.placement: the lists must have one weight per room, as many each, but {}",
+        lens.iter()
+            .enumerate()
+            .map(|(o, n)| format!("{} has {n}", OBJECT_NAMES[o]))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )
+    .into())
+}
+
 /// The Scavenger Hunt as an [`Env`].
 ///
 /// State index (`docs/scavenger.md`), the thesis's state list (§5.4.2):
@@ -190,22 +223,16 @@ impl ScavengerEnv {
             return Err("task.max_steps must be at least 1".into());
         }
         let lists = params.placement.lists();
-        let n_rooms = lists[0].len();
+        let n_rooms = placement_rooms(&lists)?;
         if !(1..=MAX_ROOMS).contains(&n_rooms) {
             return Err(format!(
-                "task.placement.red_ball: {n_rooms} rooms; give one weight per room, 1 to {MAX_ROOMS} rooms"
-            ).into());
+                "task.placement: {n_rooms} rooms; give one weight per room, 1 to {MAX_ROOMS} rooms"
+            )
+            .into());
         }
         let mut cdf: [Vec<f64>; 4] = Default::default();
         for (o, w) in lists.iter().enumerate() {
             let key = format!("task.placement.{}", OBJECT_NAMES[o]);
-            if w.len() != n_rooms {
-                return Err(format!(
-                    "{key}: {} weights, but red_ball has {n_rooms} (one weight per room)",
-                    w.len()
-                )
-                .into());
-            }
             if w.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
                 return Err(format!("{key}: weights must be non-negative numbers").into());
             }
