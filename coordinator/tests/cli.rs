@@ -368,7 +368,35 @@ fn type_errors_name_the_full_key() {
     let grid = dir.join("u6.toml");
     bad_input(
         &["grid", grid.to_str().unwrap()],
-        "task.rewards.goal: invalid type: string \"fifty\", expected a number",
+        &format!(
+            "{}: task.rewards.goal: invalid type: string \"fifty\", expected a number (included by {})",
+            dir.join("base.toml").display(),
+            grid.display()
+        ),
+    );
+    // A value the grid file itself holds, or that --set gives, is the
+    // grid file's (task.max_steps is base/navigation.toml's otherwise).
+    std::fs::write(
+        &grid,
+        format!(
+            "include = \"{}\"\n[task]\nmax_steps = 0\n",
+            repo().join("configs/navigation_q.toml").display()
+        ),
+    )
+    .unwrap();
+    let o = run(capfarm().arg("grid").arg(&grid));
+    assert_one_line_error(&o, &format!("{}: task.max_steps = 0", grid.display()));
+    std::fs::write(
+        &grid,
+        format!(
+            "include = \"{}\"\n",
+            repo().join("configs/navigation_q.toml").display()
+        ),
+    )
+    .unwrap();
+    bad_input(
+        &["grid", grid.to_str().unwrap(), "--set", "task.max_steps=0"],
+        &format!("{}: task.max_steps = 0", grid.display()),
     );
 }
 

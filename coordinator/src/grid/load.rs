@@ -9,15 +9,23 @@
 //! must exist in the resolved grid and the value must have its type.
 
 use anyhow::{bail, Context, Result};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use toml::{Table, Value};
 
-/// Reads `path` and everything it includes, merged.
-pub fn read_with_includes(path: &Path) -> Result<Table> {
-    read_inner(path, &mut Vec::new())
+/// The file each dotted key path of a merged grid comes from (the last
+/// file that sets it: `path` itself or one of its includes).
+pub type Origins = BTreeMap<String, PathBuf>;
+
+/// Reads `path` and everything it includes, merged, with the file that
+/// sets each key.
+pub fn read_with_origins(path: &Path) -> Result<(Table, Origins)> {
+    let mut origins = Origins::new();
+    let table = read_inner(path, &mut Vec::new(), &mut origins)?;
+    Ok((table, origins))
 }
 
-fn read_inner(path: &Path, chain: &mut Vec<PathBuf>) -> Result<Table> {
+fn read_inner(path: &Path, chain: &mut Vec<PathBuf>, origins: &mut Origins) -> Result<Table> {
     let canonical = path
         .canonicalize()
         .with_context(|| format!("cannot read grid file `{}`", path.display()))?;
@@ -34,6 +42,7 @@ fn read_inner(path: &Path, chain: &mut Vec<PathBuf>) -> Result<Table> {
         .parse()
         .map_err(|e: toml::de::Error| toml_error(path, &text, &e))?;
     let Some(include) = table.remove("include") else {
+        record(origins, &table, path);
         return Ok(table);
     };
     let rels: Vec<String> = match include {
@@ -61,13 +70,22 @@ fn read_inner(path: &Path, chain: &mut Vec<PathBuf>) -> Result<Table> {
     chain.push(canonical);
     for rel in rels {
         let base_path = path.parent().unwrap_or(Path::new(".")).join(&rel);
-        let one = read_inner(&base_path, chain)
+        let one = read_inner(&base_path, chain, origins)
             .with_context(|| format!("{}: in `include = \"{rel}\"`", path.display()))?;
         merge(&mut base, one);
     }
     chain.pop();
+    // The file's own keys over its bases'.
+    record(origins, &table, path);
     merge(&mut base, table);
     Ok(base)
+}
+
+/// Records `path` as the origin of every key path of `table`.
+fn record(origins: &mut Origins, table: &Table, path: &Path) {
+    for k in key_paths(table) {
+        origins.insert(k, path.to_path_buf());
+    }
 }
 
 /// One line: file, line, column and the parser's message.
@@ -231,10 +249,19 @@ mod tests {
             "include = [\"a.toml\", \"b.toml\"]\nz = 3\n[t]\na = 3\n",
         )
         .unwrap();
-        let t = read_with_includes(&dir.join("g.toml")).unwrap();
+        let (t, origins) = read_with_origins(&dir.join("g.toml")).unwrap();
         assert_eq!(t, table("x = 1\ny = 2\nz = 3\n[t]\na = 3\nb = 2\n"));
+        for (key, file) in [
+            ("x", "a"),
+            ("y", "b"),
+            ("z", "g"),
+            ("t.a", "g"),
+            ("t.b", "b"),
+        ] {
+            assert_eq!(origins[key], dir.join(format!("{file}.toml")), "{key}");
+        }
         std::fs::write(dir.join("bad.toml"), "include = [1]\n").unwrap();
-        let e = read_with_includes(&dir.join("bad.toml"))
+        let e = read_with_origins(&dir.join("bad.toml"))
             .unwrap_err()
             .to_string();
         assert!(e.contains("array of them, found integer"), "{e}");

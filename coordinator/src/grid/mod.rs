@@ -231,6 +231,9 @@ pub fn combination_name(mask: u32, n: usize) -> String {
         .collect()
 }
 
+/// The keys options add to a grid file: `("--set", key)`, `("--sweep", key)`.
+type Added = Vec<(&'static str, String)>;
+
 /// One variant's grid, loaded (what [`Grid::from_table`] assembles).
 struct One {
     name: String,
@@ -254,10 +257,11 @@ impl Grid {
     /// (exit status 2).
     pub fn load_with(path: &Path, sets: &[String], sweeps: &[String]) -> Result<Grid> {
         let load = || {
-            let (table, added) = Self::resolve_added(path, sets, sweeps)?;
+            let (table, added, origins) = Self::resolve_added(path, sets, sweeps)?;
             let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
             Self::from_table(path, &base_dir, table)
                 .map_err(|e| blame_added(e, &added))
+                .map_err(|e| name_origin(e, path, &origins))
                 .map_err(|e| as_typed(e, sets))
         };
         load().map_err(crate::exit::BadInput::wrap)
@@ -271,13 +275,15 @@ impl Grid {
 
     /// The grid file after includes, `--set` and `--sweep`, unchecked, and
     /// the keys the options add to the file (`("--set", key)`, `("--sweep",
-    /// key)`: keys the file leaves at their default).
+    /// key)`: keys the file leaves at their default), and the file (of
+    /// `path` and its includes) that holds each single value the options
+    /// leave as it is.
     fn resolve_added(
         path: &Path,
         sets: &[String],
         sweeps: &[String],
-    ) -> Result<(Table, Vec<(&'static str, String)>)> {
-        let mut table = load::read_with_includes(path)?;
+    ) -> Result<(Table, Added, load::Origins)> {
+        let (mut table, mut origins) = load::read_with_origins(path)?;
         // `--set` cannot add a top-level key: say what the file lacks
         // before naming the option.
         for key in ["name", "algorithm", "seed", "trials", "task"] {
@@ -285,7 +291,7 @@ impl Grid {
                 bail!("{}: missing `{key}`", path.display());
             }
         }
-        let mut added: Vec<(&'static str, String)> = apply_overrides(&mut table, sets)?
+        let mut added: Added = apply_overrides(&mut table, sets)?
             .into_iter()
             .map(|k| ("--set", k))
             .collect();
@@ -311,7 +317,23 @@ impl Grid {
                 added.push(("--sweep", key));
             }
         }
-        Ok((table, added))
+        // Where a value comes from: not from a file if an option gives it
+        // (a `--set`, or an axis's values); tables are merged from several.
+        let given: Vec<&str> = sets
+            .iter()
+            .map(|set| set.split_once('=').map_or(set.as_str(), |(k, _)| k).trim())
+            .collect();
+        let axes_keys: Vec<String> = match table.get("grid") {
+            Some(toml::Value::Table(g)) => g.keys().cloned().collect(),
+            _ => Vec::new(),
+        };
+        origins.retain(|k, _| {
+            let under = |o: &str| k == o || k.starts_with(&format!("{o}."));
+            !given.iter().any(|o| under(o))
+                && !axes_keys.iter().any(|o| under(o))
+                && axes::leaf(&table, k).is_some_and(|v| !v.is_table())
+        });
+        Ok((table, added, origins))
     }
 
     /// Rebuilds a grid from its resolved TOML (as stored in a results file
@@ -844,6 +866,31 @@ fn blame_added(e: anyhow::Error, added: &[(&'static str, String)]) -> anyhow::Er
         }
     }
     e
+}
+
+/// An error about a value that an included file holds names that file
+/// (`base/navigation.toml: task.rewards.goal: …, included by grid.toml`)
+/// instead of the grid file given.
+fn name_origin(e: anyhow::Error, path: &Path, origins: &load::Origins) -> anyhow::Error {
+    let msg = format!("{e:#}");
+    let head = format!("{}: ", path.display());
+    let Some(rest) = msg.strip_prefix(&head) else {
+        return e;
+    };
+    // The key the line is about: `task.rewards.goal: …`,
+    // `deploy.thresholds[0]: …`, `deploy.gamma = 1.01: …`.
+    let key = rest
+        .split(|c: char| c == ':' || c == '[' || c.is_whitespace())
+        .next()
+        .unwrap_or("");
+    match origins.get(key) {
+        Some(file) if file != path => anyhow::anyhow!(
+            "{}: {rest} (included by {})",
+            file.display(),
+            path.display()
+        ),
+        _ => e,
+    }
 }
 
 /// An error that echoes a `--set` number as read (`deploy.alpha = 0` for
