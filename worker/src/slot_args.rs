@@ -34,6 +34,27 @@ impl WorkerSlot {
     }
 }
 
+/// A command-line error of `capfarm` or `capfarm-worker` as one line:
+/// clap's message up to its usage hint, its lines joined, without the
+/// `error: ` prefix (the caller prints its own), and the password of a URL
+/// that clap quotes as given (`invalid value '…'`) replaced by `***`.
+pub fn usage_error_line(e: &clap::Error) -> String {
+    let text = e.to_string();
+    let what = text.split("\n\n").next().unwrap_or_default();
+    let line: Vec<&str> = what.lines().map(str::trim).collect();
+    let line = line.join(" ");
+    let line = line.trim_start_matches("error: ");
+    match line.split_once('\'') {
+        Some((head, rest)) => match rest.split_once('\'') {
+            Some((value, tail)) => {
+                format!("{head}'{}'{tail}", capfarm_plan_redis::redact_url(value))
+            }
+            None => line.to_string(),
+        },
+        None => line.to_string(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -56,26 +77,5 @@ mod tests {
             let argv = std::iter::once("capfarm-worker".to_string()).chain(slot.to_args());
             assert_eq!(Cli::try_parse_from(argv).unwrap().slot, slot);
         }
-    }
-}
-
-/// A command-line error of `capfarm` or `capfarm-worker` as one line:
-/// clap's message up to its usage hint, its lines joined, without the
-/// `error: ` prefix (the caller prints its own), and the password of a URL
-/// that clap quotes as given (`invalid value '…'`) replaced by `***`.
-pub fn usage_error_line(e: &clap::Error) -> String {
-    let text = e.to_string();
-    let what = text.split("\n\n").next().unwrap_or_default();
-    let line: Vec<&str> = what.lines().map(str::trim).collect();
-    let line = line.join(" ");
-    let line = line.trim_start_matches("error: ");
-    match line.split_once('\'') {
-        Some((head, rest)) => match rest.split_once('\'') {
-            Some((value, tail)) => {
-                format!("{head}'{}'{tail}", capfarm_plan_redis::redact_url(value))
-            }
-            None => line.to_string(),
-        },
-        None => line.to_string(),
     }
 }
