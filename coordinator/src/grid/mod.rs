@@ -8,11 +8,13 @@
 //! order.
 
 mod axes;
+mod blame;
 mod dqn;
 mod load;
 
 pub use axes::{text as value_text, Axis};
 
+use blame::{as_typed, blame_added, name_origin, read_at, Added};
 #[cfg(feature = "dqn")]
 pub use dqn::DqnGrid;
 pub use load::{apply_overrides, nearest};
@@ -173,42 +175,6 @@ fn section<T: DeserializeOwned>(t: &Table, key: &str, file: &Path) -> Result<T> 
     read_at(v.clone(), key).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))
 }
 
-/// Reads `v`, the grid's value at dotted `key`; an error names the full
-/// key path of the value at fault (`deploy.episodes`,
-/// `task.rewards.goal`, `deploy.thresholds[0]`) and the valid type in
-/// words.
-fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<T, String> {
-    serde_path_to_error::deserialize(v).map_err(|e| {
-        let path = e.path().to_string();
-        let at = if path == "." {
-            key.to_string()
-        } else {
-            format!("{key}.{path}")
-        };
-        format!("{at}: {}", in_words(e.inner().message().trim()))
-    })
-}
-
-/// serde's Rust type names as the valid values they stand for.
-fn in_words(msg: &str) -> String {
-    let mut msg = msg.to_string();
-    for (rust, words) in [
-        ("expected usize", "expected a non-negative integer"),
-        ("expected u64", "expected a non-negative integer"),
-        ("expected u32", "expected an integer in 0..=4294967295"),
-        ("expected f64", "expected a number"),
-        ("expected f32", "expected a number"),
-        ("expected i64", "expected an integer"),
-        // `deploy.kappa_decay = { kind = "none", … }`.
-        ("there are no fields", "this kind has no other key"),
-    ] {
-        if let Some(rest) = msg.strip_suffix(rust) {
-            msg = format!("{rest}{words}");
-        }
-    }
-    msg
-}
-
 /// Parses a combination written as bits in capability order (`"10"`).
 pub fn parse_combination(s: &str, caps: &[String]) -> Result<u32, String> {
     if s.len() != caps.len() || !s.bytes().all(|b| b == b'0' || b == b'1') {
@@ -230,9 +196,6 @@ pub fn combination_name(mask: u32, n: usize) -> String {
         .map(|i| if mask & (1 << i) != 0 { '1' } else { '0' })
         .collect()
 }
-
-/// The keys options add to a grid file: `("--set", key)`, `("--sweep", key)`.
-type Added = Vec<(&'static str, String)>;
 
 /// One variant's grid, loaded (what [`Grid::from_table`] assembles).
 struct One {
@@ -832,108 +795,6 @@ fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
         return Err("the grid expands to no configuration (an axis is empty)".into());
     }
     Ok(out)
-}
-
-/// An error of the grid's own checks that concerns a key an option added
-/// (a key the file leaves at its default): says which option, and for an
-/// unknown key the nearest valid ones of its table, as for a key the file
-/// has.
-fn blame_added(e: anyhow::Error, added: &[(&'static str, String)]) -> anyhow::Error {
-    let msg = format!("{e:#}");
-    for (option, key) in added {
-        let (table, leaf) = key.rsplit_once('.').unwrap_or(("", key));
-        if msg.contains(&format!("unknown field `{leaf}`")) {
-            // serde names the valid fields: "expected one of `a`, `b`".
-            let valid: Vec<String> = msg
-                .split_once("expected")
-                .map_or("", |(_, rest)| rest)
-                .split('`')
-                .skip(1)
-                .step_by(2)
-                .map(|f| format!("{table}.{f}"))
-                .collect();
-            return anyhow::anyhow!(
-                "{option} {key}: unknown key; nearest valid keys: {}",
-                nearest(key, &valid).join(", ")
-            );
-        }
-        if msg.contains(&format!("`{leaf}`"))
-            || msg.contains(key.as_str())
-            || msg.contains(&format!("in `{table}`"))
-            || msg.contains(&format!(": {table}: "))
-        {
-            return anyhow::anyhow!("{option} {key}: {msg}");
-        }
-    }
-    e
-}
-
-/// An error about a value that an included file holds names that file
-/// (`base/navigation.toml: task.rewards.goal: …, included by grid.toml`)
-/// instead of the grid file given.
-fn name_origin(e: anyhow::Error, path: &Path, origins: &load::Origins) -> anyhow::Error {
-    let msg = format!("{e:#}");
-    let head = format!("{}: ", path.display());
-    let Some(rest) = msg.strip_prefix(&head) else {
-        return e;
-    };
-    // The key the line is about: `task.rewards.goal: …`,
-    // `deploy.thresholds[0]: …`, `deploy.gamma = 1.01: …`.
-    let key = rest
-        .split(|c: char| c == ':' || c == '[' || c.is_whitespace())
-        .next()
-        .unwrap_or("");
-    match origins.get(key) {
-        Some(file) if file != path => anyhow::anyhow!(
-            "{}: {rest} (included by {})",
-            file.display(),
-            path.display()
-        ),
-        _ => e,
-    }
-}
-
-/// An error that echoes a `--set` number as read (`deploy.alpha = 0` for
-/// `--set deploy.alpha=1e-400`, which is below the smallest float) gives
-/// it as typed instead.
-fn as_typed(e: anyhow::Error, sets: &[String]) -> anyhow::Error {
-    let mut msg = format!("{e:#}");
-    let mut changed = false;
-    let mut seen: Vec<&str> = Vec::new();
-    // The last `--set` of a key is the one in the grid.
-    for set in sets.iter().rev() {
-        let Some((key, raw)) = set.split_once('=') else {
-            continue;
-        };
-        let (key, raw) = (key.trim(), raw.trim());
-        if seen.contains(&key) {
-            continue;
-        }
-        seen.push(key);
-        if !matches!(
-            load::parse_value(raw),
-            toml::Value::Float(_) | toml::Value::Integer(_)
-        ) {
-            continue;
-        }
-        let head = format!("{key} = ");
-        let Some(at) = msg.find(&head).map(|i| i + head.len()) else {
-            continue;
-        };
-        // A number ends at the first `:`, `,` or space.
-        let end = msg[at..]
-            .find(|c: char| c == ':' || c == ',' || c.is_whitespace())
-            .map_or(msg.len(), |i| at + i);
-        if msg[at..end] != *raw {
-            msg.replace_range(at..end, raw);
-            changed = true;
-        }
-    }
-    if changed {
-        anyhow::anyhow!(msg)
-    } else {
-        e
-    }
 }
 
 #[cfg(test)]
