@@ -22,6 +22,11 @@ pub mod sweep_dir;
 
 pub use error::{ClusterError, Result};
 
+/// Whether process `pid` of this host exists (a zombie counts).
+pub fn process_alive(pid: u32) -> bool {
+    std::path::Path::new(&format!("/proc/{pid}")).exists()
+}
+
 /// This machine's host name (`/proc/sys/kernel/hostname`; `?` when
 /// unreadable): names a node in logs and tells apart the temporary files
 /// of processes on different nodes of a shared filesystem.

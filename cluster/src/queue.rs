@@ -30,6 +30,14 @@ use std::time::Duration;
 
 /// The key naming the sweep being served.
 pub const CURRENT: &str = "capfarm:queue:current";
+/// The coordinator's lease on the database (`host pid sweep`), set with a
+/// time to live and renewed while it serves: a second coordinator on the
+/// same database is refused while the lease is held.
+pub const LEASE: &str = "capfarm:queue:lease";
+/// How long a lease lives without renewal (a SIGKILLed coordinator's lease
+/// on another host lapses after this; on the same host its dead pid frees
+/// it at once).
+pub const LEASE_SECS: u64 = 30;
 /// The consumer group of workers.
 pub const GROUP: &str = "workers";
 const PIECE: usize = 32 << 20;
@@ -181,6 +189,60 @@ impl Queue {
 
     fn q<T: redis::FromRedisValue>(&mut self, c: &redis::Cmd) -> Result<T> {
         c.query(&mut self.con).map_err(|e| self.err(e))
+    }
+
+    /// Coordinator: who holds the database's lease (`host pid sweep`), if
+    /// a live coordinator does: a lease of a dead process on this host is
+    /// free.
+    pub fn lease_holder(&mut self) -> Result<Option<String>> {
+        let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
+        Ok(holder.filter(|h| {
+            let mut f = h.split(' ');
+            let (host, pid) = (f.next(), f.next().and_then(|p| p.parse::<u32>().ok()));
+            !(host == Some(crate::hostname().as_str())
+                && pid.is_some_and(|p| !crate::process_alive(p)))
+        }))
+    }
+
+    /// Coordinator: takes the lease as `owner` (`host pid sweep`) unless
+    /// another live coordinator holds it ([`Self::lease_holder`]); returns
+    /// that holder then.
+    pub fn take_lease(&mut self, owner: &str) -> Result<Option<String>> {
+        if let Some(h) = self.lease_holder()? {
+            if h != owner {
+                return Ok(Some(h));
+            }
+        }
+        self.q::<()>(
+            redis::cmd("SET")
+                .arg(LEASE)
+                .arg(owner)
+                .arg("EX")
+                .arg(LEASE_SECS),
+        )?;
+        Ok(None)
+    }
+
+    /// Coordinator: renews the lease `owner` holds; an error if another
+    /// coordinator took it (it lapsed: this one was stopped too long).
+    pub fn renew_lease(&mut self, owner: &str) -> Result<()> {
+        let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
+        match holder {
+            Some(h) if h != owner => Err(ClusterError::Queue {
+                url: self.shown.clone(),
+                what: format!("another coordinator ({h}) took this database's lease; this sweep stops (run it again on another database to go on)"),
+            }),
+            _ => self.q(redis::cmd("SET").arg(LEASE).arg(owner).arg("EX").arg(LEASE_SECS)),
+        }
+    }
+
+    /// Coordinator: gives the lease back (if `owner` still holds it).
+    pub fn release_lease(&mut self, owner: &str) -> Result<()> {
+        let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
+        if holder.as_deref() == Some(owner) {
+            self.q::<()>(redis::cmd("DEL").arg(LEASE))?;
+        }
+        Ok(())
     }
 
     /// Coordinator: makes sweep `sweep` the one served, with its plan,

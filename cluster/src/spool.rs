@@ -228,8 +228,7 @@ impl Spool {
                 .split_once(".cfr.")
                 .and_then(|(_, w)| w.split_once('.'))
                 .and_then(|(pid, h)| Some((pid.parse::<u32>().ok()?, h)));
-            let dead_here = writer
-                .is_some_and(|(pid, h)| h == host && !Path::new(&format!("/proc/{pid}")).exists());
+            let dead_here = writer.is_some_and(|(pid, h)| h == host && !crate::process_alive(pid));
             let stale = e
                 .metadata()
                 .and_then(|m| m.modified())

@@ -11,6 +11,7 @@ mod common;
 
 use common::*;
 use std::io::Read;
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -251,4 +252,89 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
     // B, cut off, is still trying to send; it is killed with its namespace.
     b.link(true);
     let _ = (&mut wa, &mut wb);
+}
+
+#[test]
+fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_resumably() {
+    let dir = scratch("queue-lease");
+    let store = dir.join("policies.zarr");
+    let port = free_port();
+    let _redis = Proc(
+        Command::new("redis-server")
+            .args([
+                "--port",
+                &port.to_string(),
+                "--save",
+                "",
+                "--appendonly",
+                "no",
+            ])
+            .args(["--bind", "127.0.0.1", "--dir"])
+            .arg(&dir)
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("redis-server runs"),
+    );
+    wait_for("redis", 10, || redis_cli(port, &["PING"]).contains("PONG"));
+    let url = format!("redis://127.0.0.1:{port}/0");
+    let coordinator = |out: &Path, extra: &[&str]| {
+        let mut c = capfarm();
+        c.args(["sweep", GRID])
+            .args(CLUSTER_SETS)
+            .args(extra)
+            .args(["--queue", &url, "--out"])
+            .arg(out)
+            .arg("--store")
+            .arg(&store);
+        c
+    };
+    // The first serves the database (no worker: its units wait).
+    let first = dir.join("first.h5");
+    let a = coordinator(&first, &[])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let a_pid = a.id().to_string();
+    wait_for("the first sweep's lease", 60, || {
+        redis_cli(port, &["GET", "capfarm:queue:lease"]).contains(&a.id().to_string())
+    });
+    // A second one (another grid) is refused: before, it took the queue
+    // over and the first waited for ever.
+    let second = dir.join("second.h5");
+    let mut b = coordinator(&second, &["--set", "seed=7"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while b.try_wait().unwrap().is_none() {
+        if t.elapsed() > Duration::from_secs(120) {
+            let _ = b.kill();
+            panic!("the second coordinator was not refused: it serves the database");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let o = b.wait_with_output().unwrap();
+    assert_one_line_error(&o, "another coordinator serves this database");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!second.exists(), "the refused sweep wrote a results file");
+    // Ctrl-C stops the first resumably (exit 130, its lease given back);
+    // before: "Interrupted system call", exit 1.
+    Command::new("kill")
+        .args(["-INT", &a.id().to_string()])
+        .status()
+        .unwrap();
+    let o = a.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted"), "{err}");
+    // Given back, or (a signal while it was publishing ends the process
+    // at once) held by a dead process of this host, which frees it.
+    let lease = redis_cli(port, &["GET", "capfarm:queue:lease"]);
+    assert!(
+        lease.trim().is_empty() || lease.contains(&format!(" {a_pid} ")),
+        "{lease}"
+    );
+    assert!(first.exists(), "the interrupted sweep's file is kept");
 }

@@ -17,7 +17,7 @@ use crate::out::errln;
 use crate::stage_store::ZarrCache;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_cluster::params::ClusterParams;
-use capfarm_cluster::queue::Queue;
+use capfarm_cluster::queue::{Queue, LEASE_SECS};
 use capfarm_worker::PlanCacheChoice;
 use std::collections::{HashMap, HashSet};
 use std::hash::{Hash, Hasher};
@@ -60,6 +60,23 @@ pub fn run(
     }
     // An unreachable Redis is one line before anything is written.
     let mut q = Queue::connect(url, Duration::from_secs(10)).map_err(|e| anyhow!("{e}"))?;
+    // One coordinator per database (docs/cluster.md): another one's live
+    // lease is refused before anything is written.
+    let sweep_id = format!("{}-{}", grid.name, &grid.hash[..grid.hash.len().min(12)]);
+    let owner = format!(
+        "{} {} {sweep_id}",
+        capfarm_cluster::hostname(),
+        std::process::id()
+    );
+    let busy = |q: &Queue, holder: &str| {
+        BadInput::wrap(anyhow!(
+            "{}: another coordinator serves this database ({holder}: host, pid, sweep); give this sweep another database (…/1, …/2) or wait for that one to finish (a killed one frees it within {LEASE_SECS} s)",
+            q.shown()
+        ))
+    };
+    if let Some(h) = q.lease_holder().map_err(|e| anyhow!("{e}"))? {
+        return Err(busy(&q, &h));
+    }
     super::ensure_parent(&o.store)?;
     let mut cache = ZarrCache::open(&o.store)?;
     super::ensure_parent(out)?;
@@ -110,9 +127,12 @@ pub fn run(
     staged.fill(&mut cache, &mut block)?;
     drop(staged);
     let json = serde_json::to_vec(&wh).context("encoding the sweep plan")?;
-    let sweep_id = format!("{}-{}", grid.name, &grid.hash[..grid.hash.len().min(12)]);
+    // Taken only now: the stages may take longer than a lease lives.
+    if let Some(h) = q.take_lease(&owner).map_err(settle)? {
+        return Err(busy(&q, &h));
+    }
     q.create(&sweep_id, &json, &block, &params.queue)
-        .map_err(|e| anyhow!("{e}"))?;
+        .map_err(settle)?;
     drop(block);
     capfarm_worker::release_freed_memory();
     let units: Vec<_> = pending
@@ -124,7 +144,7 @@ pub fn run(
             seed: grid.unit_seed(&grid.configs[c], t),
         })
         .collect();
-    q.publish(&units).map_err(|e| anyhow!("{e}"))?;
+    q.publish(&units).map_err(settle)?;
     // Workers may now send results: the file stays, a signal stops the
     // sweep resumably.
     interrupts.units_may_run();
@@ -147,9 +167,22 @@ pub fn run(
     let mut first: Option<f64> = None;
     let mut last_checkpoint = Instant::now();
     let mut last_dead = Instant::now();
+    let mut renewed = Instant::now();
+    // A signal cuts a Redis call short (its socket has a timeout, so it is
+    // not restarted): then a resumable stop at the top of the loop.
+    macro_rules! or_stop {
+        ($call:expr) => {
+            match $call.map_err(settle) {
+                Ok(v) => v,
+                Err(_) if stop.load(Ordering::Relaxed) => continue,
+                Err(e) => return Err(e),
+            }
+        };
+    }
     while !remaining.is_empty() {
         if stop.load(Ordering::Relaxed) {
             store.finish().map_err(|e| store_error(e, out))?;
+            let _ = q.release_lease(&owner);
             return Err(Interrupted(format!(
                 "interrupted; {} finished units are kept in {} (run the same sweep again to go on)",
                 written,
@@ -157,9 +190,11 @@ pub fn run(
             ))
             .into());
         }
-        let msgs = q
-            .read_results(&last, 512, params.queue.block_ms)
-            .map_err(|e| anyhow!("{e}"))?;
+        if renewed.elapsed() >= Duration::from_secs(LEASE_SECS / 6) {
+            or_stop!(q.renew_lease(&owner));
+            renewed = Instant::now();
+        }
+        let msgs = or_stop!(q.read_results(&last, 512, params.queue.block_ms));
         let mut batch = Vec::new();
         let mut acks = Vec::new();
         for m in msgs {
@@ -208,10 +243,10 @@ pub fn run(
             first.get_or_insert(started.elapsed().as_secs_f64());
         }
         // Only now are the units durable: acknowledge them.
-        q.ack(&acks).map_err(|e| anyhow!("{e}"))?;
+        or_stop!(q.ack(&acks));
         if last_dead.elapsed() >= Duration::from_secs(1) {
             last_dead = Instant::now();
-            for (id, u) in q.dead(&dead_last).map_err(|e| anyhow!("{e}"))? {
+            for (id, u) in or_stop!(q.dead(&dead_last)) {
                 dead_last = id;
                 dead += 1;
                 if remaining.remove(&u.unit) {
@@ -229,6 +264,7 @@ pub fn run(
     }
     store.finish().map_err(|e| store_error(e, out))?;
     q.finish().map_err(|e| anyhow!("{e}"))?;
+    q.release_lease(&owner).map_err(|e| anyhow!("{e}"))?;
     let secs = started.elapsed().as_secs_f64();
     say(format!(
         "{written} units written in {secs:.1} s (first result {:.1} s after start, {:.1} s after publishing); {dups} duplicate results checked and dropped; dead-letter stream: {dead} units",
@@ -246,4 +282,13 @@ pub fn run(
         );
     }
     Ok(())
+}
+
+/// A Redis error, once a signal that may have caused it (`EINTR`: the
+/// call was cut short) has been handled: its handler thread sets the stop
+/// flag, or while preparing ends the process with 130, a moment after the
+/// call returns.
+fn settle(e: capfarm_cluster::ClusterError) -> anyhow::Error {
+    std::thread::sleep(Duration::from_millis(100));
+    anyhow!("{e}")
 }
