@@ -486,9 +486,35 @@ fn cluster_commands_refuse_bad_input_in_one_line() {
     let dir = scratch("cluster-bad-input");
     let nothing = dir.join("none.h5");
     let o = run(capfarm().arg("collect").arg(&nothing));
-    assert_one_line_error(&o, "no sweep directory");
+    assert_one_line_error(&o, "no such results file");
+    assert_eq!(o.status.code(), Some(2), "bad input");
     let o = run(capfarm().arg("status").arg(&nothing));
     assert_one_line_error(&o, "capfarm submit");
+    assert_eq!(o.status.code(), Some(2), "bad input");
+    // A results file without a sweep directory beside it.
+    let alone = dir.join("alone.h5");
+    std::fs::write(&alone, b"x").unwrap();
+    for cmd in [&["status"][..], &["collect"], &["resume", "--slurm"]] {
+        let o = run(capfarm().arg(cmd[0]).arg(&alone).args(&cmd[1..]));
+        assert_one_line_error(&o, "no sweep directory");
+        assert_eq!(o.status.code(), Some(2), "{cmd:?}: bad input");
+    }
+    // sbatch options that would override the job script's own.
+    for extra in ["--array=0", "-a", "--no-requeue", "--output=x.log"] {
+        let o = run(capfarm()
+            .args(["submit", GRID, "--slurm", "--dry-run"])
+            .args(SETS)
+            .args(["--", extra]));
+        assert_one_line_error(&o, "capfarm's job script sets");
+        assert_eq!(o.status.code(), Some(2), "{extra}: bad input");
+    }
+    // --workers means nothing to a queue sweep (its workers are elsewhere).
+    let o = run(capfarm()
+        .args(["sweep", GRID, "--workers", "2"])
+        .args(SETS)
+        .args(["--queue", "redis://127.0.0.1:1/0"]));
+    assert_one_line_error(&o, "--workers has no effect with --queue");
+    assert_eq!(o.status.code(), Some(2));
     let o = run(capfarm()
         .args(["worker", "--slurm-task"])
         .arg(&dir)

@@ -4,6 +4,7 @@
 //! equal; and what is done, finished, running and missing
 //! (docs/cluster.md).
 
+use crate::exit::BadInput;
 use crate::out::outln;
 use anyhow::{anyhow, bail, Result};
 use capfarm_cluster::{Manifest, Spool, SweepDir};
@@ -27,17 +28,37 @@ pub struct StatusArgs {
 }
 
 /// The sweep directory of `out`, which must hold a manifest.
+/// Every way this fails is bad input (exit 2): no such file, no sweep
+/// directory beside it, or a directory of another grid.
 pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
     let dir = SweepDir::of(out);
+    if !out.exists() {
+        return Err(BadInput::wrap(anyhow!(
+            "{}: no such results file (a Slurm sweep's file is made by `capfarm submit GRID --slurm --out FILE`)",
+            out.display()
+        )));
+    }
     if !dir.exists() {
-        bail!(
+        return Err(BadInput::wrap(anyhow!(
             "{}: no sweep directory `{}` next to it; it is made by `capfarm submit GRID --slurm --out {}`",
             out.display(),
             dir.root().display(),
             out.display()
-        );
+        )));
     }
-    let m = dir.manifest().map_err(|e| anyhow!("{e}"))?;
+    let m = dir.manifest().map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
+    let header = capfarm_results::read_header(out).map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
+    if header.grid_hash != m.grid_hash {
+        return Err(BadInput::wrap(anyhow!(
+            "{}: holds grid {} ({}), the sweep directory `{}` grid {} ({}); they do not belong together",
+            out.display(),
+            header.grid,
+            header.grid_hash,
+            dir.root().display(),
+            m.grid,
+            m.grid_hash
+        )));
+    }
     Ok((dir, m))
 }
 

@@ -61,6 +61,12 @@ fn retry<T>(
 pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
     let n = super::sweep_checks::workers(workers)?;
     let mut q = Queue::connect(url, IO_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
+    errln!(
+        "capfarm worker: waiting up to {} s for a sweep on {} (`capfarm sweep GRID --queue {}` starts one)",
+        ATTACH_TIMEOUT.as_secs(),
+        q.shown(),
+        q.shown()
+    );
     let att = q.attach(ATTACH_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
     let p = att.params.clone();
     let header = WorkerHeader::decode(&att.header).map_err(|e| anyhow!("{}: {e}", q.shown()))?;

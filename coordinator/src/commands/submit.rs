@@ -43,8 +43,9 @@ pub struct SlurmOptions {
     /// is in it.
     #[arg(long)]
     wait: bool,
-    /// Extra sbatch options, after `--` (e.g. `-- --account=proj --mem=4G`).
-    #[arg(last = true)]
+    /// Extra sbatch options, after `--` (e.g. `-- --account=proj --mem=4G`);
+    /// not those capfarm sets itself (array, requeue, output, tasks).
+    #[arg(last = true, value_parser = extra_sbatch_option)]
     sbatch: Vec<String>,
 }
 
@@ -79,6 +80,30 @@ pub struct SlurmResumeArgs {
     pub slurm: bool,
     #[command(flatten)]
     opts: SlurmOptions,
+}
+
+/// An sbatch option after `--`, unless it would override one capfarm's
+/// script sets (on sbatch's command line it would win): `--array=0` ran
+/// one task of the sweep's and left the other units unrun.
+fn extra_sbatch_option(o: &str) -> Result<String, String> {
+    const OURS: [(&str, &str); 6] = [
+        ("--array", "-a"),
+        ("--requeue", ""),
+        ("--no-requeue", ""),
+        ("--output", "-o"),
+        ("--open-mode", ""),
+        ("--ntasks", "-n"),
+    ];
+    let name = o.split('=').next().unwrap_or(o);
+    let clash = OURS.iter().find(|(long, short)| {
+        name == *long || (!short.is_empty() && o.starts_with(short) && !o.starts_with("--"))
+    });
+    match clash {
+        Some((long, _)) => Err(format!(
+            "`{o}`: capfarm's job script sets {long} itself (one array task per unit block, requeued, one log per task); use capfarm's options (--units-per-task, --array-parallelism, --cpus-per-task) instead"
+        )),
+        None => Ok(o.to_string()),
+    }
 }
 
 fn absolute(p: &Path) -> Result<PathBuf> {

@@ -95,6 +95,11 @@ pub fn run(a: &SweepArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("runs/{}.h5", grid.name)));
+    if a.queue.is_some() && a.run.workers.is_some() {
+        return Err(BadInput::wrap(anyhow!(
+            "--workers has no effect with --queue: the workers are the `capfarm worker --queue URL [--workers N]` processes on each machine"
+        )));
+    }
     if a.dry_run {
         let workers = checks::workers(a.run.workers)?;
         return super::print(&super::dry_run::report(&grid, &out, &a.run.store, workers)?);
