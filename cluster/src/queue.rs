@@ -131,7 +131,11 @@ impl Queue {
         let shown = redact(url);
         let err = |e: redis::RedisError| ClusterError::Queue {
             url: shown.clone(),
-            what: format!("{e} (is redis-server running there? `redis-server --port N`)"),
+            what: if e.is_connection_refusal() || e.is_timeout() {
+                format!("{e} (is redis-server running there? `redis-server --port N`)")
+            } else {
+                e.to_string()
+            },
         };
         let client = redis::Client::open(url).map_err(err)?;
         let con = client

@@ -174,13 +174,13 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     let m = if dir.exists() {
         let m = dir.manifest().map_err(|e| anyhow!("{e}"))?;
         if m.grid_hash != grid.hash || m.units_per_task != per {
-            bail!(
+            return Err(BadInput::wrap(anyhow!(
                 "{}: a sweep of grid {} with {} units per task was submitted here before; resume it with `capfarm resume {} --slurm`, or choose another --out",
                 dir.root().display(),
                 m.grid,
                 m.units_per_task,
                 out.display()
-            );
+            )));
         }
         m
     } else {
