@@ -717,3 +717,27 @@ fn bad_input_is_one_clear_line() {
     );
     assert_eq!(std::fs::read_to_string(&blocker).unwrap(), "x");
 }
+
+#[test]
+fn rliable_rows_are_never_over_part_of_a_group() {
+    // An interrupted sweep whose first configuration has no trial done: the
+    // IQM of its group (`exploration=rl`, by exploration) would drop that
+    // configuration's stratum, so it is undefined, like the group's mean;
+    // a group without it keeps its value.
+    let dir = tempfile::tempdir().unwrap();
+    let h5 = dir.path().join("partial.h5");
+    let mut spec = SynthSpec::navigation(5, 20);
+    spec.undone_in_first = 5;
+    synth::write(&h5, &spec).unwrap();
+    let rows = run_report(&h5, Some("exploration"), &dir.path().join("r.json"));
+    let iqm = |group: &str| {
+        rows.iter()
+            .find(|r| r["statistic"] == "iqm" && r["config"] == group && r["metric"] == "return")
+            .unwrap_or_else(|| panic!("no IQM row of {group}"))
+            .clone()
+    };
+    let rl = iqm("exploration=rl");
+    assert!(rl["value"].is_null() && rl["ci_low"].is_null(), "{rl}");
+    let rlc = iqm("exploration=rlc");
+    assert!(rlc["value"].as_f64().is_some(), "{rlc}");
+}

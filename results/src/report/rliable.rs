@@ -85,13 +85,19 @@ pub fn iqm_rows(sweep: &Sweep, units: &[Unit], resamples: usize, seed: u64) -> V
                 .filter(|s| !s.is_empty())
                 .collect();
             let n = strata.iter().map(Vec::len).sum();
-            let ci = stratified_bootstrap(
-                &strata,
-                resamples,
-                row_seed(seed, &["iqm", &u.key, m]),
-                LEVEL,
-                pooled_iqm,
-            );
+            // Like a mean row, never over part of the unit's configurations
+            // (a configuration without a done trial would drop a stratum).
+            let ci = (strata.len() == u.configs.len())
+                .then(|| {
+                    stratified_bootstrap(
+                        &strata,
+                        resamples,
+                        row_seed(seed, &["iqm", &u.key, m]),
+                        LEVEL,
+                        pooled_iqm,
+                    )
+                })
+                .flatten();
             rows.push(RliableRow {
                 statistic: "iqm",
                 config: u.key.clone(),
@@ -186,17 +192,22 @@ pub fn poi_rows(
                     continue;
                 }
                 let half = xs.len();
-                let ci = stratified_bootstrap(
-                    &strata,
-                    resamples,
-                    row_seed(seed, &["poi", key, m, versus]),
-                    LEVEL,
-                    |s| {
-                        let x: Vec<&[f64]> = s[..half].iter().map(Vec::as_slice).collect();
-                        let y: Vec<&[f64]> = s[half..].iter().map(Vec::as_slice).collect();
-                        probability_of_improvement(&x, &y)
-                    },
-                );
+                // Over every pair or none (as the IQM rows).
+                let ci = (half == pairs.len())
+                    .then(|| {
+                        stratified_bootstrap(
+                            &strata,
+                            resamples,
+                            row_seed(seed, &["poi", key, m, versus]),
+                            LEVEL,
+                            |s| {
+                                let x: Vec<&[f64]> = s[..half].iter().map(Vec::as_slice).collect();
+                                let y: Vec<&[f64]> = s[half..].iter().map(Vec::as_slice).collect();
+                                probability_of_improvement(&x, &y)
+                            },
+                        )
+                    })
+                    .flatten();
                 rows.push(RliableRow {
                     statistic: "poi",
                     config: key.clone(),
