@@ -414,6 +414,23 @@ pub trait StageCache {
     ) -> Result<()>;
 }
 
+/// A thesis grid file with `sets` applied and a scratch stage store for it
+/// under `dir`: what the fingerprint tests (stages and units) run on.
+#[cfg(test)]
+pub(crate) fn small_grid(
+    grid: &str,
+    sets: &[&str],
+    dir: &std::path::Path,
+) -> (Grid, crate::stage_store::ZarrCache) {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../configs")
+        .join(grid);
+    let g = Grid::load(&path, &sets).unwrap();
+    let store = crate::stage_store::ZarrCache::open(&dir.join(grid)).unwrap();
+    (g, store)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -466,12 +483,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("capfarm-fingerprint-{}", std::process::id()));
         let mut bits = String::new();
         for (grid, sets) in cases {
-            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../configs")
-                .join(grid);
-            let g = Grid::load(&path, &sets).unwrap();
-            let mut store = crate::stage_store::ZarrCache::open(&dir.join(grid)).unwrap();
+            let (g, mut store) = small_grid(grid, sets, &dir);
             let t = prepare(&g, &mut store).unwrap();
             assert!(t.block.iter().all(|v| !v.is_nan()), "{grid}: a NaN table");
             for v in &t.block {

@@ -164,11 +164,9 @@ fn mean_return_last_interval(g: &crate::grid::Grid, out: &capfarm_method::TrialO
 
 #[cfg(test)]
 mod tests {
-    use crate::grid::Grid;
     use crate::stages;
     use capfarm_method::seed::fnv1a;
     use capfarm_worker::{PlanCacheChoice, SweepPlan, UnitRunner, UNIT_CODE_VERSION};
-    use std::path::Path;
     use std::sync::Arc;
 
     /// What units compute on small grids of every task model, pinned to
@@ -214,12 +212,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("capfarm-unit-print-{}", std::process::id()));
         let mut bits = String::new();
         for (grid, sets) in cases {
-            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../configs")
-                .join(grid);
-            let g = Grid::load(&path, &sets).unwrap();
-            let mut store = crate::stage_store::ZarrCache::open(&dir.join(grid)).unwrap();
+            let (g, mut store) = stages::small_grid(grid, sets, &dir);
             let cache = Arc::new(PlanCacheChoice::Memory.connect(g.task.name()).unwrap());
             let prepared = stages::prepare_block(&g, &mut store, &cache).unwrap();
             let plan = SweepPlan {
