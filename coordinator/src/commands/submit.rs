@@ -10,15 +10,17 @@ use super::cluster_farm;
 use super::collect::{self, counts, merge};
 use super::sweep_checks::{self as checks, store_error};
 use super::GridSource;
-use crate::exit::BadInput;
+use crate::exit::{BadInput, Interrupted};
 use crate::out::outln;
-use anyhow::{anyhow, bail, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use capfarm_cluster::params::ClusterParams;
 use capfarm_cluster::slurm::{self, ScriptOptions};
 use capfarm_cluster::{JobRecord, Manifest, SweepDir};
 use clap::Args;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Options of a Slurm submission (`submit` and `resume --slurm`).
@@ -357,8 +359,23 @@ fn wait(out: &Path, dir: &SweepDir, m: &Manifest, p: &ClusterParams) -> Result<(
     let started = Instant::now();
     let mut gone = 0;
     let mut first: Option<f64> = None;
+    // Ctrl-C or SIGTERM ends the wait between two merges (exit 130); the
+    // jobs are Slurm's and go on.
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing the signal handlers")?;
+    }
     loop {
         let merged = merge(out, m, &spool)?;
+        if stop.load(Ordering::SeqCst) {
+            return Err(Interrupted(format!(
+                "interrupted; the sweep's jobs go on in Slurm: `capfarm status {}` shows them, `capfarm collect {}` merges what they finish",
+                out.display(),
+                out.display()
+            ))
+            .into());
+        }
         let c = counts(out, m, &spool)?;
         if first.is_none() && c.done > 0 && merged.written > 0 {
             first = Some(started.elapsed().as_secs_f64());
@@ -394,6 +411,9 @@ fn wait(out: &Path, dir: &SweepDir, m: &Manifest, p: &ClusterParams) -> Result<(
                 out.display()
             );
         }
-        std::thread::sleep(Duration::from_secs_f64(p.slurm.poll_secs));
+        let poll = Instant::now();
+        while poll.elapsed().as_secs_f64() < p.slurm.poll_secs && !stop.load(Ordering::SeqCst) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
     }
 }
