@@ -358,6 +358,23 @@ fn thesis_grids_keep_their_ids() {
     assert!(checked >= 5, "{checked} grids checked");
 }
 
+/// `capfarm grid`, `config` and `sweep --dry-run` of navigation_q with `args`.
+fn refusals(args: &[&str]) -> Vec<std::process::Output> {
+    ["grid", "config", "sweep"]
+        .into_iter()
+        .map(|cmd| {
+            run(capfarm()
+                .args([cmd, "configs/navigation_q.toml"])
+                .args(args)
+                .args(if cmd == "sweep" {
+                    &["--dry-run"][..]
+                } else {
+                    &[]
+                }))
+        })
+        .collect()
+}
+
 #[test]
 fn bad_axes_are_one_line_errors() {
     for (args, needle) in [
@@ -386,15 +403,7 @@ fn bad_axes_are_one_line_errors() {
             "expands to 216",
         ),
     ] {
-        for cmd in ["grid", "config", "sweep"] {
-            let o = run(capfarm()
-                .args([cmd, "configs/navigation_q.toml"])
-                .args(args)
-                .args(if cmd == "sweep" {
-                    &["--dry-run"][..]
-                } else {
-                    &[]
-                }));
+        for o in refusals(args) {
             assert_one_line_error(&o, needle);
         }
     }
@@ -534,15 +543,7 @@ fn conflicting_sets_and_sweeps_are_refused() {
             "--sweep deploy.kappa: value 3 of `0.3,0.5,` is empty",
         ),
     ] {
-        for cmd in ["grid", "config", "sweep"] {
-            let o = run(capfarm()
-                .args([cmd, "configs/navigation_q.toml"])
-                .args(args)
-                .args(if cmd == "sweep" {
-                    &["--dry-run"][..]
-                } else {
-                    &[]
-                }));
+        for o in refusals(args) {
             assert_one_line_error(&o, needle);
             assert_eq!(o.status.code(), Some(2));
         }

@@ -125,6 +125,31 @@ fn holders(port: u16) -> String {
     redis_cli(port, &["XPENDING", &key, "workers"])
 }
 
+/// A throw-away redis-server on `port` bound to `binds` (only loopback
+/// addresses of this machine and our namespaces), up and answering.
+fn redis_server(port: u16, dir: &Path, binds: &[&str]) -> Proc {
+    let p = Proc(
+        Command::new("redis-server")
+            .args([
+                "--port",
+                &port.to_string(),
+                "--save",
+                "",
+                "--appendonly",
+                "no",
+            ])
+            .args(["--protected-mode", "no", "--bind"])
+            .args(binds)
+            .arg("--dir")
+            .arg(dir)
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("redis-server runs"),
+    );
+    wait_for("redis", 10, || redis_cli(port, &["PING"]).contains("PONG"));
+    p
+}
+
 fn worker(ns: Option<&Netns>, url: &str) -> Proc {
     let mut c = match ns {
         Some(n) => {
@@ -172,26 +197,7 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
 
     let (a, b) = (Netns::new(1), Netns::new(2));
     let port = free_port();
-    let _redis = Proc(
-        Command::new("redis-server")
-            .args([
-                "--port",
-                &port.to_string(),
-                "--save",
-                "",
-                "--appendonly",
-                "no",
-            ])
-            // Only loopback addresses of this machine and our namespaces.
-            .args(["--protected-mode", "no"])
-            .args(["--bind", "127.0.0.1", &a.host_ip, &b.host_ip])
-            .args(["--dir"])
-            .arg(&dir)
-            .stdout(Stdio::null())
-            .spawn()
-            .expect("redis-server runs"),
-    );
-    wait_for("redis", 10, || redis_cli(port, &["PING"]).contains("PONG"));
+    let _redis = redis_server(port, &dir, &["127.0.0.1", &a.host_ip, &b.host_ip]);
 
     let out = dir.join("queue.h5");
     let mut coord = Proc(
@@ -259,23 +265,7 @@ fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_
     let dir = scratch("queue-lease");
     let store = dir.join("policies.zarr");
     let port = free_port();
-    let _redis = Proc(
-        Command::new("redis-server")
-            .args([
-                "--port",
-                &port.to_string(),
-                "--save",
-                "",
-                "--appendonly",
-                "no",
-            ])
-            .args(["--bind", "127.0.0.1", "--dir"])
-            .arg(&dir)
-            .stdout(Stdio::null())
-            .spawn()
-            .expect("redis-server runs"),
-    );
-    wait_for("redis", 10, || redis_cli(port, &["PING"]).contains("PONG"));
+    let _redis = redis_server(port, &dir, &["127.0.0.1"]);
     let url = format!("redis://127.0.0.1:{port}/0");
     let coordinator = |out: &Path, extra: &[&str]| {
         let mut c = capfarm();

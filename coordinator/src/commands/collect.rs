@@ -48,18 +48,25 @@ pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
     }
     let m = dir.manifest().map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
     let header = capfarm_results::read_header(out).map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
+    belong_together(out, &header, &m)?;
+    Ok((dir, m))
+}
+
+/// A results file and a sweep directory's manifest of one grid (bad input
+/// otherwise: their units would not be the same units).
+fn belong_together(out: &Path, header: &capfarm_results::SweepHeader, m: &Manifest) -> Result<()> {
     if header.grid_hash != m.grid_hash {
         return Err(BadInput::wrap(anyhow!(
             "{}: holds grid {} ({}), the sweep directory `{}` grid {} ({}); they do not belong together",
             out.display(),
             header.grid,
             header.grid_hash,
-            dir.root().display(),
+            SweepDir::of(out).root().display(),
             m.grid,
             m.grid_hash
         )));
     }
-    Ok((dir, m))
+    Ok(())
 }
 
 /// Units of the results file that are done.
@@ -131,16 +138,7 @@ pub fn merge(out: &Path, m: &Manifest, spool: &Spool) -> Result<Merged> {
         return Ok(merged);
     }
     let header = capfarm_results::read_header(out).map_err(|e| anyhow!("{e}"))?;
-    if header.grid_hash != m.grid_hash {
-        bail!(
-            "{}: holds grid {} ({}), the sweep directory grid {} ({}); they do not belong together",
-            out.display(),
-            header.grid,
-            header.grid_hash,
-            m.grid,
-            m.grid_hash
-        );
-    }
+    belong_together(out, &header, m)?;
     let seeds: std::collections::HashMap<u64, u64> =
         m.units.iter().map(|u| (u.unit, u.seed)).collect();
     let mut store = ResultsStore::open(out, &header, false).map_err(|e| anyhow!("{e}"))?;
