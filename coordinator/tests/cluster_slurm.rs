@@ -315,14 +315,20 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
 
 #[test]
 fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
-    let (reference, _) = reference();
+    // Units of a few hundred milliseconds, so that the task frozen below is
+    // still mid-way (with 6,000 episodes its 12 units could all be done
+    // before the freeze, and no duplicate was made: 4 of 8 full runs).
+    let sets = [SETS, &["--set", "deploy.episodes=60000"]].concat();
+    let (reference, store) = local_sweep("slurm-node-fail-reference", &sets);
     let c = Cluster::start();
     let dir = scratch("slurm-node-fail");
     let out = dir.join("slurm.h5");
     // Two tasks, one per node (`--exclusive`, passed through to sbatch).
-    ok(run(&mut submit(
+    ok(run(&mut submit_sets(
         &c,
         &out,
+        &sets,
+        &store,
         &["--units-per-task", "12", "--", "--exclusive"],
     )));
     let on_node1 = || -> Option<u32> {
@@ -361,7 +367,7 @@ fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
         !Path::new(&format!("/proc/{task}")).exists()
     });
     let dups = collect_all(&c, &out, UNITS, 180);
-    assert_same_bits(&out, &bits(reference), "from the local sweep");
+    assert_same_bits(&out, &bits(&reference), "from the local sweep");
     assert!(dups > 0, "no duplicate copies were made (and checked)");
     // Each unit is in the file once, one copy kept.
     assert_eq!(count(&sweep_dir(&out).join("merged")), UNITS);
