@@ -198,6 +198,26 @@ fn a_damaged_stage_store_entry_is_computed_again_with_a_warning() {
         }
     });
     assert!(partial, "no kill left the sweep part-way");
+    // The dry run reads the entry as the sweep will: damaged, to compute
+    // (before, it said "cached" because the entry exists).
+    let dry = |store: &Path| {
+        let o = run(sweep(&out, store).arg("--dry-run"));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8_lossy(&o.stdout).into_owned();
+        text.lines()
+            .find(|l| l.starts_with("stages"))
+            .unwrap_or_else(|| panic!("no stages line: {text}"))
+            .to_string()
+    };
+    let line = dry(&bad);
+    assert!(
+        line.contains("pre-training damaged in the store") && line.contains("to compute again"),
+        "{line}"
+    );
+    assert!(
+        dry(&store).contains("pre-training cached"),
+        "the good store"
+    );
     // Resuming it with the damaged store: one warning naming the entry,
     // the tables computed again, and the results bit-identical to the
     // uninterrupted sweep (before, the sweep stopped: "delete it").
@@ -213,6 +233,10 @@ fn a_damaged_stage_store_entry_is_computed_again_with_a_warning() {
     assert_same_bits(&out, &want, "resumed on a damaged store");
     // The entry was saved again, whole: the next sweep finds it.
     assert_ne!(std::fs::read(a_q_chunk(&bad)).unwrap(), b"not zstd");
+    assert!(
+        dry(&bad).contains("pre-training cached"),
+        "the repaired store"
+    );
     let again = dir.join("again.h5");
     let o = run(&mut sweep(&again, &bad));
     let err = String::from_utf8_lossy(&o.stderr);

@@ -70,7 +70,7 @@ pub fn report(grid: &Grid, out: &Path, store: &Path, workers: usize) -> Result<S
     );
     let mut stage_secs = 0.0;
     let groups = stages::block_groups(grid);
-    let known = store_entries(store)?;
+    let known = StoreEntries::open(store)?;
     for group in &groups {
         let part = grid.at_variant(group[0]);
         let label = if grid.axes.is_empty() {
@@ -191,24 +191,50 @@ fn configurations(grid: &Grid, o: &mut String) {
     }
 }
 
-/// `(kind, key)` of every entry of the stage store; none when it does not
-/// exist (never created here).
-fn store_entries(store: &Path) -> Result<BTreeSet<(String, String)>> {
-    if !store.join("zarr.json").is_file() {
-        return Ok(BTreeSet::new());
+/// The stage store as the sweep will find it: none when it does not exist
+/// (never created here).
+struct StoreEntries(Option<capfarm_policy_store::PolicyStore>);
+
+/// What the sweep will find of one stage entry.
+enum Entry {
+    Cached,
+    Missing,
+    /// It exists but cannot be read whole: the sweep computes it again
+    /// (with a warning) and saves it over the damaged one.
+    Damaged(String),
+}
+
+impl StoreEntries {
+    fn open(store: &Path) -> Result<Self> {
+        if !store.join("zarr.json").is_file() {
+            return Ok(Self(None));
+        }
+        let s = capfarm_policy_store::PolicyStore::open(store).map_err(|e| anyhow!("{e}"))?;
+        Ok(Self(Some(s)))
     }
-    let s = capfarm_policy_store::PolicyStore::open(store).map_err(|e| anyhow!("{e}"))?;
-    Ok(s.entries()
-        .map_err(|e| anyhow!("{e}"))?
-        .into_iter()
-        .collect())
+
+    /// Read whole, as the sweep reads it (the thesis grids' stages are at
+    /// most a few MB): an entry that exists but is damaged is not cached.
+    fn entry(&self, kind: &str, key: &str) -> Result<Entry> {
+        let Some(store) = &self.0 else {
+            return Ok(Entry::Missing);
+        };
+        match store.load(kind, key) {
+            Ok(Some(_)) => Ok(Entry::Cached),
+            Ok(None) => Ok(Entry::Missing),
+            Err(capfarm_policy_store::StoreError::DamagedEntry { reason, .. }) => {
+                Ok(Entry::Damaged(reason))
+            }
+            Err(e) => Err(anyhow!("{e}")),
+        }
+    }
 }
 
 /// One line on the stages of a variant: cached or to compute, with the
 /// measured estimate of what is to compute (seconds, returned).
 fn stage_line(
     part: &Grid,
-    known: &BTreeSet<(String, String)>,
+    known: &StoreEntries,
     store: &Path,
     label: &str,
     o: &mut String,
@@ -224,9 +250,14 @@ fn stage_line(
     let Some((pretrain, sampling)) = part.algo.tabular() else {
         unreachable!("a tabular grid has stage keys")
     };
-    let has = |kind: &str, key: &str| known.contains(&(kind.to_string(), key.to_string()));
-    let pre_hit = has("pretrain", &keys.pretrain);
-    let samp_hit = sampling.episodes == 0 || has("sampling", &keys.sampling);
+    let pre = known.entry("pretrain", &keys.pretrain)?;
+    let samp = if sampling.episodes == 0 {
+        Entry::Cached
+    } else {
+        known.entry("sampling", &keys.sampling)?
+    };
+    let pre_hit = matches!(pre, Entry::Cached);
+    let samp_hit = matches!(samp, Entry::Cached);
     let cal = part
         .task
         .with_env(
@@ -239,22 +270,23 @@ fn stage_line(
             },
         )
         .map_err(|e| anyhow!(e))?;
-    let state = |hit: bool, key: &str, secs: f64| {
-        if hit {
-            format!("cached ({key})")
-        } else {
-            format!("to compute ({key}, about {})", human(secs))
-        }
+    let state = |entry: &Entry, key: &str, secs: f64| match entry {
+        Entry::Cached => format!("cached ({key})"),
+        Entry::Missing => format!("to compute ({key}, about {})", human(secs)),
+        Entry::Damaged(reason) => format!(
+            "damaged in the store ({reason}), to compute again ({key}, about {})",
+            human(secs)
+        ),
     };
     let _ = writeln!(
         o,
         "stages{label} in {}: pre-training {}, sampling {}",
         store.display(),
-        state(pre_hit, &keys.pretrain, cal.0),
+        state(&pre, &keys.pretrain, cal.0),
         if sampling.episodes == 0 {
             "none (sampling.episodes = 0)".to_string()
         } else {
-            state(samp_hit, &keys.sampling, cal.1)
+            state(&samp, &keys.sampling, cal.1)
         }
     );
     Ok(cal.0 + cal.1)
