@@ -31,7 +31,9 @@ use std::path::PathBuf;
 pub struct GridSource {
     /// The grid file (e.g. configs/navigation_q.toml).
     pub grid: PathBuf,
-    /// Override a value of the grid: `--set path.to.key=value` (repeatable).
+    /// Override a value of the grid: `--set path.to.key=value` (repeatable;
+    /// of two `--set`s of one key the later one holds, so a script can
+    /// override its own defaults).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// Sweep a value of the grid: `--sweep path.to.key=V1,V2,…`, an extra

@@ -303,5 +303,20 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("expected an integer"), "{err}");
+        // Of two `--set`s of one key the later holds (docs/grids.md), an
+        // added key's too, and it is added once.
+        let added = apply_overrides(
+            &mut t,
+            &[
+                "trials=4".into(),
+                "trials=5".into(),
+                "deploy.tau=0.2".into(),
+                "deploy.tau=0.1".into(),
+            ],
+        )
+        .unwrap();
+        assert_eq!(t["trials"].as_integer(), Some(5));
+        assert_eq!(t["deploy"]["tau"].as_float(), Some(0.1));
+        assert_eq!(added, ["deploy.tau"]);
     }
 }
