@@ -26,6 +26,7 @@ use crate::params::QueueParams;
 use crate::spool::UnitId;
 use redis::streams::{StreamAutoClaimReply, StreamId, StreamPendingCountReply, StreamReadReply};
 use redis::Value;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 /// The key naming the sweep being served.
@@ -392,16 +393,28 @@ impl Queue {
     }
 
     /// Worker: the sweep being served, once there is one (waits up to
-    /// `timeout`).
-    pub fn attach(&mut self, timeout: Duration) -> Result<Attached> {
+    /// `timeout`); `None` once `stop` is set while it waits (a signal,
+    /// which may also cut a Redis call short).
+    pub fn attach(&mut self, timeout: Duration, stop: &AtomicBool) -> Result<Option<Attached>> {
         let start = std::time::Instant::now();
         let sweep = loop {
-            let s: Option<String> = self.q(redis::cmd("GET").arg(CURRENT))?;
-            if let Some(s) = s {
-                self.prefix = format!("capfarm:q:{s}");
-                if !self.is_done()? {
-                    break s;
-                }
+            if stop.load(Ordering::Relaxed) {
+                return Ok(None);
+            }
+            let served = self
+                .q(redis::cmd("GET").arg(CURRENT))
+                .and_then(|s| match s {
+                    Some(s) => {
+                        self.prefix = format!("capfarm:q:{s}");
+                        Ok((!self.is_done()?).then_some(s))
+                    }
+                    None => Ok(None),
+                });
+            match served {
+                Ok(Some(s)) => break s,
+                Ok(None) => {}
+                Err(_) if stop.load(Ordering::Relaxed) => return Ok(None),
+                Err(e) => return Err(e),
             }
             if start.elapsed() > timeout {
                 return Err(ClusterError::Queue {
@@ -444,12 +457,12 @@ impl Queue {
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
             .collect();
-        Ok(Attached {
+        Ok(Some(Attached {
             sweep,
             header,
             tables,
             params: p,
-        })
+        }))
     }
 
     /// Whether the sweep is finished.

@@ -9,6 +9,7 @@ use capfarm_cluster::params::QueueParams;
 use capfarm_cluster::queue::Queue;
 use capfarm_cluster::UnitId;
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 struct Redis(Child, u16);
@@ -73,11 +74,18 @@ fn heartbeats_keep_units_reclaim_takes_silent_ones_and_acks_end_them() {
     coord.publish(&units).unwrap();
 
     let mut a = Queue::connect(&redis.url(), io).unwrap();
-    let att = a.attach(Duration::from_secs(5)).unwrap();
+    let no_stop = AtomicBool::new(false);
+    let att = a.attach(Duration::from_secs(5), &no_stop).unwrap().unwrap();
     assert_eq!(att.tables, vec![1.0, 2.5]);
     assert_eq!(att.params, params());
     let mut b = Queue::connect(&redis.url(), io).unwrap();
-    b.attach(Duration::from_secs(5)).unwrap();
+    b.attach(Duration::from_secs(5), &no_stop).unwrap().unwrap();
+    // Stopped (a signal), it attaches to nothing.
+    let stopped = AtomicBool::new(true);
+    assert!(b
+        .attach(Duration::from_secs(5), &stopped)
+        .unwrap()
+        .is_none());
 
     let got = a.read_new("a", 2, 50).unwrap();
     assert_eq!(got.len(), 2);

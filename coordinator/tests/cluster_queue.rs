@@ -328,3 +328,103 @@ fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_
     );
     assert!(first.exists(), "the interrupted sweep's file is kept");
 }
+
+/// Connections the redis-server holds (the asking redis-cli's included).
+fn clients(port: u16) -> usize {
+    redis_cli(port, &["CLIENT", "LIST"]).lines().count()
+}
+
+fn signal(sig: &str, pid: u32) {
+    let ok = Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success(), "kill {sig} {pid}");
+}
+
+fn exit_of(p: &mut Proc, secs: u64) -> std::process::ExitStatus {
+    let t = Instant::now();
+    loop {
+        if let Some(s) = p.0.try_wait().unwrap() {
+            return s;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(secs),
+            "pid {} did not exit",
+            p.0.id()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn a_signal_stops_a_queue_worker_waiting_or_serving_with_exit_130() {
+    let sets = [CLUSTER_SETS, &["--set", "deploy.episodes=60000"]].concat();
+    let dir = scratch("queue-worker-signal");
+    let store = dir.join("policies.zarr");
+    let reference = dir.join("ref.h5");
+    let o = run(capfarm()
+        .args(["sweep", GRID, "--workers", "2", "--quiet"])
+        .args(&sets)
+        .arg("--out")
+        .arg(&reference)
+        .arg("--store")
+        .arg(&store));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let port = free_port();
+    let _redis = redis_server(port, &dir, &["127.0.0.1"]);
+    let url = format!("redis://127.0.0.1:{port}/0");
+
+    // Waiting for a sweep: SIGTERM ends it at once, exit 130 and one line
+    // (before, it died by the signal, saying nothing).
+    let mut idle = worker(None, &url);
+    wait_for("the idle worker's connection", 30, || clients(port) >= 2);
+    signal("-TERM", idle.0.id());
+    let status = exit_of(&mut idle, 30);
+    let err = idle.stderr();
+    assert_eq!(status.code(), Some(130), "{err}");
+    let last = err.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("error: ")
+            && last.contains("stopped by a signal while waiting for a sweep"),
+        "{err}"
+    );
+
+    // Serving: Ctrl-C, and it finishes and sends the units it runs, then
+    // exit 130 (before, exit 0 as if the sweep were done); another worker
+    // finishes the sweep, equal to the local one.
+    let out = dir.join("queue.h5");
+    let mut coord = Proc(
+        capfarm()
+            .args(["sweep", GRID])
+            .args(&sets)
+            .args(["--queue", &url, "--out"])
+            .arg(&out)
+            .arg("--store")
+            .arg(&store)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let mut a = worker(None, &url);
+    let pa = a.0.id();
+    wait_for("worker A holding a unit", 60, || {
+        holders(port).contains(&format!("-{pa}\n"))
+    });
+    signal("-INT", pa);
+    let status = exit_of(&mut a, 60);
+    let err = a.stderr();
+    assert_eq!(status.code(), Some(130), "{err}");
+    let last = err.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("error: ") && last.contains("stopped by a signal after"),
+        "{err}"
+    );
+    let mut b = worker(None, &url);
+    let status = exit_of(&mut coord, 120);
+    let err = coord.stderr();
+    assert!(status.success(), "the queue sweep failed: {err}");
+    assert_same_bits(&out, &bits(&reference), "from the local sweep");
+    assert!(exit_of(&mut b, 30).success(), "{}", b.stderr());
+}

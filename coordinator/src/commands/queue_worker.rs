@@ -7,6 +7,7 @@
 //! and sends every result to the results stream (the coordinator XACKs).
 
 use super::cluster_farm;
+use crate::exit::Interrupted;
 use crate::farm::{self, PoolEvent, WorkerPool};
 use crate::out::errln;
 use anyhow::{anyhow, Result};
@@ -26,7 +27,9 @@ fn consumer_name() -> String {
 }
 
 /// Runs `op` until it succeeds, reconnecting after each failure (a
-/// partition, a restarted Redis); gives up only when `stop` is set.
+/// partition, a restarted Redis); once `stop` is set (a signal, which may
+/// itself cut a call short) it tries once more, then gives up: the
+/// worker's units go back to the queue.
 fn retry<T>(
     q: &mut Queue,
     stop: &AtomicBool,
@@ -34,6 +37,7 @@ fn retry<T>(
     mut op: impl FnMut(&mut Queue) -> capfarm_cluster::Result<T>,
 ) -> Result<T> {
     let mut said = false;
+    let mut after_stop = 0;
     loop {
         match op(q) {
             Ok(v) => {
@@ -44,7 +48,12 @@ fn retry<T>(
             }
             Err(e) => {
                 if stop.load(Ordering::Relaxed) {
-                    return Err(anyhow!("{e}"));
+                    after_stop += 1;
+                    if after_stop > 1 {
+                        return Err(Stopped.into());
+                    }
+                    let _ = q.reconnect(IO_TIMEOUT);
+                    continue;
                 }
                 if !said {
                     errln!("capfarm worker: {what}: {e}; retrying");
@@ -57,9 +66,22 @@ fn retry<T>(
     }
 }
 
-/// Runs a queue worker machine.
+/// A Redis call given up after a signal (the units go back to the queue).
+#[derive(Debug, thiserror::Error)]
+#[error("stopped by a signal")]
+struct Stopped;
+
+/// Runs a queue worker machine. Ctrl-C or SIGTERM: while it waits for a
+/// sweep, exit 130 at once; while it serves, it finishes the units it
+/// runs, sends their results and exits 130 (the units it held and had not
+/// started are reclaimed by other workers, docs/cluster.md).
 pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
     let n = super::sweep_checks::workers(workers)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .map_err(|e| anyhow!("installing the signal handlers: {e}"))?;
+    }
     let mut q = Queue::connect(url, IO_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
     errln!(
         "capfarm worker: waiting up to {} s for a sweep on {} (`capfarm sweep GRID --queue {}` starts one)",
@@ -67,7 +89,16 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
         q.shown(),
         q.shown()
     );
-    let att = q.attach(ATTACH_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
+    let Some(att) = q
+        .attach(ATTACH_TIMEOUT, &stop)
+        .map_err(|e| anyhow!("{e}"))?
+    else {
+        return Err(Interrupted(format!(
+            "capfarm worker: stopped by a signal while waiting for a sweep on {}; nothing was run",
+            q.shown()
+        ))
+        .into());
+    };
     let p = att.params.clone();
     let header = WorkerHeader::decode(&att.header).map_err(|e| anyhow!("{}: {e}", q.shown()))?;
     let me = consumer_name();
@@ -86,18 +117,16 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
     .map_err(|e| anyhow!(e))?;
     drop(tables);
 
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .map_err(|e| anyhow!("installing the signal handlers: {e}"))?;
-    }
     // The heartbeat thread: its own connection, the entries this machine
     // holds (running, or sent and not yet acknowledged).
+    // It beats until the worker ends: after a signal the units in flight
+    // are still finished and sent.
     let held: Arc<Mutex<Vec<String>>> = Arc::default();
+    let ended = Arc::new(AtomicBool::new(false));
     let hb = {
         let (held, stop, me, url, sweep) = (
             Arc::clone(&held),
-            Arc::clone(&stop),
+            Arc::clone(&ended),
             me.clone(),
             url.to_string(),
             att.sweep.clone(),
@@ -134,82 +163,96 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
     let (tx, rx) = crossbeam_channel::unbounded::<PoolEvent>();
     let mut done = 0usize;
     let mut last_done_check = Instant::now();
-    loop {
-        if stop.load(Ordering::Relaxed) {
-            break;
-        }
-        // Workers started since the last batch attach while we wait here.
-        pool.serve_connections().map_err(|e| anyhow!(e))?;
-        if last_done_check.elapsed() > Duration::from_millis(500) {
-            last_done_check = Instant::now();
-            if retry(&mut q, &stop, "checking the sweep", |q| q.is_done())? {
-                break;
+    let mut serve = || -> Result<()> {
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(());
             }
-        }
-        let mut batch: Vec<Delivery> = Vec::new();
-        for d in retry(&mut q, &stop, "reclaiming idle units", |q| {
-            q.reclaim(&me, reclaim_ms, n)
-        })? {
-            if d.deliveries > p.max_deliveries as usize {
-                errln!(
+            // Workers started since the last batch attach while we wait here.
+            pool.serve_connections().map_err(|e| anyhow!(e))?;
+            if last_done_check.elapsed() > Duration::from_millis(500) {
+                last_done_check = Instant::now();
+                if retry(&mut q, &stop, "checking the sweep", |q| q.is_done())? {
+                    return Ok(());
+                }
+            }
+            let mut batch: Vec<Delivery> = Vec::new();
+            for d in retry(&mut q, &stop, "reclaiming idle units", |q| {
+                q.reclaim(&me, reclaim_ms, n)
+            })? {
+                if d.deliveries > p.max_deliveries as usize {
+                    errln!(
                     "capfarm worker {me}: unit {} (config {}, trial {}) was delivered {} times: dead-lettered",
                     d.unit.unit, d.unit.config, d.unit.trial, d.deliveries
                 );
-                retry(&mut q, &stop, "dead-lettering", |q| q.dead_letter(&d))?;
-            } else {
-                errln!(
-                    "capfarm worker {me}: reclaimed unit {} (config {}, trial {}), delivery {}",
-                    d.unit.unit,
-                    d.unit.config,
-                    d.unit.trial,
-                    d.deliveries
-                );
-                batch.push(d);
-            }
-        }
-        if batch.len() < n {
-            let want = n - batch.len();
-            batch.extend(retry(&mut q, &stop, "reading units", |q| {
-                q.read_new(&me, want, p.block_ms)
-            })?);
-        }
-        if batch.is_empty() {
-            continue;
-        }
-        held.lock()
-            .expect("heartbeat list")
-            .extend(batch.iter().map(|d| d.entry.clone()));
-        let by_unit: HashMap<u64, Delivery> =
-            batch.iter().map(|d| (d.unit.unit, d.clone())).collect();
-        let msgs = batch.iter().map(|d| cluster_farm::msg(&d.unit)).collect();
-        let summary = pool.run(msgs, &tx, &stop).map_err(|e| anyhow!(e))?;
-        for ev in rx.try_iter() {
-            match &ev {
-                PoolEvent::Done(u, r) => {
-                    let d = &by_unit[&u.unit];
-                    let payload = cluster_farm::payload(r);
-                    retry(&mut q, &stop, "sending a result", |q| {
-                        q.send_result(&me, d, Ok(&payload))
-                    })?;
-                    done += 1;
-                }
-                PoolEvent::Failed(u, msg) => {
-                    let d = &by_unit[&u.unit];
-                    retry(&mut q, &stop, "sending a failure", |q| {
-                        q.send_result(&me, d, Err(msg))
-                    })?;
-                }
-                PoolEvent::WorkerDied { .. } => {
-                    errln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());
+                    retry(&mut q, &stop, "dead-lettering", |q| q.dead_letter(&d))?;
+                } else {
+                    errln!(
+                        "capfarm worker {me}: reclaimed unit {} (config {}, trial {}), delivery {}",
+                        d.unit.unit,
+                        d.unit.config,
+                        d.unit.trial,
+                        d.deliveries
+                    );
+                    batch.push(d);
                 }
             }
+            if batch.len() < n {
+                let want = n - batch.len();
+                batch.extend(retry(&mut q, &stop, "reading units", |q| {
+                    q.read_new(&me, want, p.block_ms)
+                })?);
+            }
+            if batch.is_empty() {
+                continue;
+            }
+            held.lock()
+                .expect("heartbeat list")
+                .extend(batch.iter().map(|d| d.entry.clone()));
+            let by_unit: HashMap<u64, Delivery> =
+                batch.iter().map(|d| (d.unit.unit, d.clone())).collect();
+            let msgs = batch.iter().map(|d| cluster_farm::msg(&d.unit)).collect();
+            let summary = pool.run(msgs, &tx, &stop).map_err(|e| anyhow!(e))?;
+            for ev in rx.try_iter() {
+                match &ev {
+                    PoolEvent::Done(u, r) => {
+                        let d = &by_unit[&u.unit];
+                        let payload = cluster_farm::payload(r);
+                        retry(&mut q, &stop, "sending a result", |q| {
+                            q.send_result(&me, d, Ok(&payload))
+                        })?;
+                        done += 1;
+                    }
+                    PoolEvent::Failed(u, msg) => {
+                        let d = &by_unit[&u.unit];
+                        retry(&mut q, &stop, "sending a failure", |q| {
+                            q.send_result(&me, d, Err(msg))
+                        })?;
+                    }
+                    PoolEvent::WorkerDied { .. } => {
+                        errln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());
+                    }
+                }
+            }
+            if summary.stopped {
+                return Ok(());
+            }
         }
-        if summary.stopped {
-            break;
-        }
-    }
-    stop.store(true, Ordering::Relaxed);
+    };
+    let served = serve();
+    ended.store(true, Ordering::Relaxed);
     drop(pool);
+    let signalled = stop.load(Ordering::Relaxed);
+    match served {
+        Err(e) if !e.is::<Stopped>() => return Err(e),
+        _ if signalled => {
+            return Err(Interrupted(format!(
+                "capfarm worker {me}: stopped by a signal after {done} units done and sent; the units it held and had not finished go back to the queue (another worker reclaims them)"
+            ))
+            .into())
+        }
+        r => r?,
+    }
     errln!("capfarm worker {me}: {done} units done");
     Ok(())
 }
