@@ -1,0 +1,364 @@
+//! One variant's grid file, read and checked: the top-level keys, the
+//! task and its parameters, the algorithm's stages, the deployment, the
+//! prior and the thesis axes of `[grid]`, expanded into configurations
+//! (the order: [`super`]'s docs). What the extra axes vary is already
+//! substituted ([`super::axes`]).
+
+use super::blame::read_at;
+use super::{
+    combination_name, dqn, nearest, parse_combination, section, Algo, Configuration, Grid, Variant,
+    ALGORITHMS, MAX_TRIALS, TASKS,
+};
+use anyhow::{bail, Context, Result};
+use capfarm_method::{
+    DeployParams, Estimator, Exploration, InitPolicy, PretrainParams, RandomCapabilities,
+    SamplingParams,
+};
+use capfarm_tasks::manipulation::ManipulationParams;
+use capfarm_tasks::navigation::{NavigationMap, NavigationParams};
+use capfarm_tasks::scavenger::ScavengerParams;
+use capfarm_tasks::TaskDef;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+use toml::Table;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Axes {
+    init_policies: Vec<String>,
+    true_capabilities: Vec<String>,
+    estimators: Vec<String>,
+    explorations: Vec<String>,
+}
+
+const TOP_KEYS: &[&str] = &[
+    "name",
+    "algorithm",
+    "seed",
+    "trials",
+    "expect_configs",
+    "task",
+    "dqn",
+    "pretrain",
+    "sampling",
+    "deploy",
+    "prior",
+    "grid",
+];
+
+/// One variant's grid, loaded (what [`Grid::from_table`] assembles).
+/// One variant's grid, loaded (what [`Grid::from_resolved`] assembles).
+pub(super) struct One {
+    pub(super) name: String,
+    pub(super) algorithm: String,
+    pub(super) trials: usize,
+    pub(super) capabilities: Vec<String>,
+    pub(super) variant: Variant,
+    pub(super) configs: Vec<Configuration>,
+    pub(super) map_text: String,
+}
+
+impl Grid {
+    /// One variant's grid file (no extra axes left, no `expect_configs`).
+    pub(super) fn load_one(path: &Path, base_dir: &Path, table: Table) -> Result<One> {
+        let f = path.display();
+        for k in table.keys() {
+            if !TOP_KEYS.contains(&k.as_str()) {
+                bail!(
+                    "{f}: unknown key `{k}`; nearest valid keys: {}",
+                    nearest(
+                        k,
+                        &TOP_KEYS.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+                    )
+                    .join(", ")
+                );
+            }
+        }
+        let name: String = section(&table, "name", path)?;
+        check_name(&name).map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+        let algorithm: String = section(&table, "algorithm", path)?;
+        if !ALGORITHMS.contains(&algorithm.as_str()) {
+            bail!(
+                "{f}: unknown algorithm `{algorithm}` (valid: {})",
+                ALGORITHMS.join(", ")
+            );
+        }
+        let seed: u64 = section(&table, "seed", path)?;
+        let trials: usize = section(&table, "trials", path)?;
+        capfarm_tasks::ranges::check_int("trials", trials as u64, 1, MAX_TRIALS)
+            .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+        let mut task_table: Table = section(&table, "task", path)?;
+        let task_name = match task_table.remove("name") {
+            Some(toml::Value::String(s)) => s,
+            _ => bail!(
+                "{f}: `task.name` must name the task (valid: {})",
+                TASKS.join(", ")
+            ),
+        };
+        let task_error = |e: String| anyhow::anyhow!("{f}: {e}");
+        // The map file's text (navigation) is part of the grid's identity.
+        let mut map_text = String::new();
+        let task = match task_name.as_str() {
+            "navigation" => {
+                let params: NavigationParams =
+                    read_at(toml::Value::Table(task_table), "task").map_err(task_error)?;
+                params.validate().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+                let map_path = base_dir.join(&params.map);
+                map_text = std::fs::read_to_string(&map_path).with_context(|| {
+                    format!("{f}: task.map: cannot read `{}`", map_path.display())
+                })?;
+                let map = NavigationMap::parse(&map_text)
+                    .map_err(|e| anyhow::anyhow!("{f}: task.map `{}`: {e}", params.map))?;
+                TaskDef::Navigation {
+                    params,
+                    map: Arc::new(map),
+                }
+            }
+            "manipulation" => {
+                let params: ManipulationParams =
+                    read_at(toml::Value::Table(task_table), "task").map_err(task_error)?;
+                params.validate().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+                TaskDef::Manipulation { params }
+            }
+            "scavenger" => {
+                let params: ScavengerParams =
+                    read_at(toml::Value::Table(task_table), "task").map_err(task_error)?;
+                TaskDef::Scavenger { params }
+            }
+            other => bail!("{f}: unknown task `{other}` (valid: {})", TASKS.join(", ")),
+        };
+        let shape = task.shape().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+        let capabilities: Vec<String> = shape.capabilities.iter().map(|s| s.to_string()).collect();
+        let n = capabilities.len();
+
+        if algorithm == "dqn" && task_name == "scavenger" {
+            // Its done rooms offer only the drives (`Env::legal_actions`),
+            // which DQN's update does not read.
+            bail!("{f}: the Scavenger Hunt has no DQN grid (thesis §5.4.8: Q-learning only); use algorithm = \"q\"");
+        }
+        let (algo, deploy) = if algorithm == "dqn" {
+            dqn::load(&table, path)?
+        } else {
+            if table.contains_key("dqn") {
+                bail!("{f}: `dqn` is a section of DQN grids; this grid has algorithm = \"{algorithm}\"");
+            }
+            let pretrain: PretrainParams = section(&table, "pretrain", path)?;
+            if !(pretrain.disabled_gap > 0.0 && pretrain.disabled_gap.is_finite()) {
+                bail!(
+                    "{f}: pretrain.disabled_gap = {}: must be positive and finite",
+                    pretrain.disabled_gap
+                );
+            }
+            let sampling: SamplingParams = section(&table, "sampling", path)?;
+            let deploy: DeployParams = section(&table, "deploy", path)?;
+            (Algo::Q { pretrain, sampling }, deploy)
+        };
+        validate_deploy(&deploy, n).map_err(|e| anyhow::anyhow!("{f}: deploy.{e}"))?;
+        // Declared ranges (docs/reliability.md). A DQN grid's own
+        // parameters are checked by its loader (grid/dqn.rs).
+        if let Some((pretrain, _)) = algo.tabular() {
+            pretrain
+                .validate()
+                .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+        }
+        deploy
+            .validate(n)
+            .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+
+        let prior_map: BTreeMap<String, f64> = section(&table, "prior", path)?;
+        let mut prior = vec![f64::NAN; 1 << n];
+        for (k, p) in &prior_map {
+            let mask = parse_combination(k, &capabilities)
+                .map_err(|e| anyhow::anyhow!("{f}: prior: {e}"))?;
+            if !(*p > 0.0 && p.is_finite()) {
+                bail!("{f}: prior.\"{k}\" = {p}: a prior weight must be positive and finite");
+            }
+            prior[mask as usize] = *p;
+        }
+        if let Some(m) = prior.iter().position(|p| p.is_nan()) {
+            bail!(
+                "{f}: prior: combination \"{}\" is missing (list all {} combinations)",
+                combination_name(m as u32, n),
+                1 << n
+            );
+        }
+        // The thesis's prior (0.8 and 3 × 0.06) sums to 0.98: the values
+        // are weights, normalised here (the posterior is the same).
+        let total: f64 = prior.iter().sum();
+        if !total.is_finite() {
+            bail!("{f}: prior: the weights sum to {total}; use weights whose sum is finite (e.g. probabilities)");
+        }
+        prior.iter_mut().for_each(|p| *p /= total);
+        // `π*(random)` may draw its collaborators from this prior.
+        let mut algo = algo;
+        match &mut algo {
+            Algo::Q { pretrain, .. }
+                if pretrain.random_capabilities == RandomCapabilities::Prior =>
+            {
+                pretrain.random_weights = prior.clone();
+            }
+            #[cfg(feature = "dqn")]
+            Algo::Dqn(d) if d.pretrain.random_capabilities == RandomCapabilities::Prior => {
+                d.pretrain.random_weights = prior.clone();
+            }
+            _ => {}
+        }
+
+        let axes: Axes = section(&table, "grid", path)?;
+        let configs =
+            expand(&axes, &capabilities).map_err(|e| anyhow::anyhow!("{f}: grid: {e}"))?;
+        if algorithm == "dqn" {
+            dqn::check_estimators(&configs).map_err(|e| anyhow::anyhow!("{f}: grid.{e}"))?;
+        }
+        if let Some((_, sampling)) = algo.tabular() {
+            // `sampling.episodes = 0` is "no sampling stage" (thesis §5.4.8:
+            // EST-Policy needs only π*); it is valid only where no
+            // estimator reads the sampled distributions.
+            let needs = configs.iter().any(|c| c.estimator != Estimator::Policy);
+            sampling
+                .validate(needs)
+                .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+        }
+        Ok(One {
+            name,
+            algorithm,
+            trials,
+            capabilities,
+            variant: Variant {
+                params: Vec::new(),
+                seed,
+                task,
+                algo,
+                deploy,
+                prior,
+            },
+            configs,
+            map_text,
+        })
+    }
+}
+
+/// A grid's `name` names its default results file, `runs/<name>.h5`: it
+/// must be one plain file name (no path, no hidden file).
+fn check_name(name: &str) -> Result<(), String> {
+    let valid = !name.is_empty()
+        && !name.starts_with('.')
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.'));
+    if valid {
+        Ok(())
+    } else {
+        Err(format!(
+            "name = {}: a grid name (the default results file is runs/<name>.h5) must be non-empty, of ASCII letters, digits, `_`, `-` and `.`, and not start with `.`",
+            toml::Value::String(name.to_string())
+        ))
+    }
+}
+
+fn validate_deploy(d: &DeployParams, n: usize) -> Result<(), String> {
+    if d.thresholds.len() != n {
+        return Err(format!(
+            "thresholds: {} given, the task has {n} capabilities",
+            d.thresholds.len()
+        ));
+    }
+    if d.batch_len == 0 {
+        return Err("batch_len must be at least 1".into());
+    }
+    if d.episodes == 0 {
+        return Err("episodes must be at least 1".into());
+    }
+    if d.intervals == 0 {
+        return Err("intervals must be at least 1".into());
+    }
+    if d.tau.is_nan() || d.tau <= 0.0 {
+        return Err(format!(
+            "tau = {}: the softmax temperature must be positive",
+            d.tau
+        ));
+    }
+    for (name, v) in [
+        ("epsilon_start", d.epsilon_start),
+        ("epsilon_end", d.epsilon_end),
+        ("kappa", d.kappa),
+        ("kappa_pre", d.kappa_pre),
+    ] {
+        if !(0.0..=1.0).contains(&v) {
+            return Err(format!("{name} = {v}: must be in [0, 1]"));
+        }
+    }
+    Ok(())
+}
+
+fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
+    // A value listed twice would run its configurations twice.
+    for (name, values) in [
+        ("init_policies", &axes.init_policies),
+        ("true_capabilities", &axes.true_capabilities),
+        ("estimators", &axes.estimators),
+        ("explorations", &axes.explorations),
+    ] {
+        if let Some((_, v)) = values
+            .iter()
+            .enumerate()
+            .find(|(i, v)| values[..*i].contains(v))
+        {
+            return Err(format!(
+                "{name}: the value {} appears twice; list each value once",
+                toml::Value::String(v.clone())
+            ));
+        }
+    }
+    let mut inits = Vec::new();
+    for s in &axes.init_policies {
+        let p = if s == "random" {
+            InitPolicy::Random
+        } else {
+            InitPolicy::Combination(
+                parse_combination(s, caps)
+                    .map_err(|e| format!("init_policies: {e} or \"random\""))?,
+            )
+        };
+        inits.push((s.clone(), p));
+    }
+    let truths = axes
+        .true_capabilities
+        .iter()
+        .map(|s| parse_combination(s, caps).map_err(|e| format!("true_capabilities: {e}")))
+        .collect::<Result<Vec<_>, _>>()?;
+    let ests = axes
+        .estimators
+        .iter()
+        .map(|s| Estimator::parse(s))
+        .collect::<Result<Vec<_>, _>>()?;
+    let expls = axes
+        .explorations
+        .iter()
+        .map(|s| Exploration::parse(s))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut out = Vec::new();
+    for (init_name, init_policy) in &inits {
+        for &t in &truths {
+            for &e in &ests {
+                for &x in &expls {
+                    out.push(Configuration {
+                        id: out.len(),
+                        init_name: init_name.clone(),
+                        init_policy: *init_policy,
+                        true_capabilities: t,
+                        estimator: e,
+                        exploration: x,
+                        variant: 0,
+                    });
+                }
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err("the grid expands to no configuration (an axis is empty)".into());
+    }
+    Ok(out)
+}
