@@ -319,12 +319,12 @@ fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(130), "{err}");
     assert!(err.contains("interrupted"), "{err}");
-    // Given back, or (a signal while it was publishing ends the process
-    // at once) held by a dead process of this host, which frees it.
+    // Given back, also by a signal while it was still publishing (which
+    // ends the process at once).
     let lease = redis_cli(port, &["GET", "capfarm:queue:lease"]);
     assert!(
-        lease.trim().is_empty() || lease.contains(&format!(" {a_pid} ")),
-        "{lease}"
+        lease.trim().is_empty(),
+        "the lease of {a_pid} is held: {lease}"
     );
     assert!(first.exists(), "the interrupted sweep's file is kept");
 }

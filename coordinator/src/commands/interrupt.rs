@@ -15,9 +15,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
+/// Undoes something the sweep holds (a queue lease) before the process
+/// ends on a signal.
+type Undo = Box<dyn FnOnce() + Send>;
+
 /// While preparing: the files to remove on a signal (empty for a file
-/// that existed) and the line to say. `None` once units may run.
-type Preparing = Option<(Vec<PathBuf>, String)>;
+/// that existed), the line to say and what to undo. `None` once units may
+/// run.
+type Preparing = Option<(Vec<PathBuf>, String, Vec<Undo>)>;
 
 /// The signal handling of one sweep; restores nothing on drop but stops
 /// its thread (the process is about to end).
@@ -39,16 +44,20 @@ impl Interrupts {
         let mut signals = Signals::new([SIGINT, SIGTERM])
             .map_err(|e| anyhow::anyhow!("installing the signal handlers: {e}"))?;
         let handle = signals.handle();
-        let preparing = Arc::new(Mutex::new(Some((remove, said))));
+        let preparing: Arc<Mutex<Preparing>> =
+            Arc::new(Mutex::new(Some((remove, said, Vec::new()))));
         let shared = Arc::clone(&preparing);
         let thread = std::thread::spawn(move || {
             for _ in signals.forever() {
                 stop.store(true, Ordering::SeqCst);
                 // Held until the process ends: `units_may_run` waits.
-                let guard = shared.lock().unwrap_or_else(|p| p.into_inner());
-                if let Some((remove, said)) = guard.as_ref() {
-                    for p in remove {
+                let mut guard = shared.lock().unwrap_or_else(|p| p.into_inner());
+                if let Some((remove, said, undo)) = guard.as_mut() {
+                    for p in remove.iter() {
                         let _ = std::fs::remove_file(p);
+                    }
+                    for u in undo.drain(..) {
+                        u();
                     }
                     errln!("error: {said}");
                     std::process::exit(130);
@@ -60,6 +69,19 @@ impl Interrupts {
             handle,
             thread: Some(thread),
         })
+    }
+
+    /// What a signal while preparing undoes before the process ends
+    /// (after the files are removed); nothing once units may run.
+    pub fn on_abort(&self, undo: impl FnOnce() + Send + 'static) {
+        if let Some((_, _, u)) = self
+            .preparing
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .as_mut()
+        {
+            u.push(Box::new(undo));
+        }
     }
 
     /// From now on a signal only sets the stop flag (units may be in the

@@ -131,6 +131,16 @@ pub fn run(
     if let Some(h) = q.take_lease(&owner).map_err(settle)? {
         return Err(busy(&q, &h));
     }
+    // A signal before the units are published gives the lease back too
+    // (before, it stayed for its 30 s on other hosts).
+    {
+        let (url, owner) = (url.to_string(), owner.clone());
+        interrupts.on_abort(move || {
+            if let Ok(mut q) = Queue::connect(&url, Duration::from_secs(2)) {
+                let _ = q.release_lease(&owner);
+            }
+        });
+    }
     q.create(&sweep_id, &json, &block, &params.queue)
         .map_err(settle)?;
     drop(block);
