@@ -30,8 +30,10 @@ use std::time::Instant;
 /// and clipping written out (`capfarm_dqn::adam`), other rounding; v3: dense
 /// nets keep `W` as `[out, in]` (`capfarm_dqn::net::dense_first`); v4: each
 /// distinct state of a minibatch forwarded once (`Learner::update`), other
-/// rounding.
-pub const DQN_PRETRAIN_CODE_VERSION: u32 = 4;
+/// rounding; v5: navigation's features are one one-hot per state value
+/// (`NavigationEnv::features`, 32 inputs; before, one one-hot of the state
+/// index, 300).
+pub const DQN_PRETRAIN_CODE_VERSION: u32 = 5;
 
 /// A DQN grid's stages, done: the plan's network part, the weights of the
 /// `K + 1` networks (`[K+1][n_params]`) and their Q-tables (`[K+1][S][A]`).

@@ -200,3 +200,34 @@ fn every_drive_follows_the_edges_with_every_door_state() {
         }
     }
 }
+
+#[test]
+fn features_are_one_hot_per_state_value() {
+    // §4.5.2, Fig. 4.8: the node, the distance status and each door's
+    // closed / open, one one-hot each (before: one one-hot of the whole
+    // state index, 300 inputs sharing nothing between door states).
+    let mut e = env();
+    let (nodes, doors) = (e.map().nodes().len(), e.map().n_doors());
+    assert_eq!((nodes, doors), (25, 2), "the shipped map");
+    assert_eq!(e.n_features(), 25 + 3 + 2 * 2);
+    let n = node(&e, "3");
+    let s = e.place(n, 0, 0b10);
+    assert_eq!(e.status(), DistanceStatus::Close);
+    let mut f = Vec::new();
+    e.features(s, &mut f);
+    assert_eq!(f, [n as u32, 25, 28, 28 + 2 + 1]);
+    // Every state: one node, one status, one value per door, in order;
+    // distinct states have distinct features.
+    let mut seen = std::collections::HashSet::new();
+    for s in 0..e.n_states() {
+        e.features(s, &mut f);
+        assert_eq!(f.len(), 2 + doors, "state {s}");
+        assert!((f[0] as usize) < nodes);
+        assert!((nodes..nodes + 3).contains(&(f[1] as usize)));
+        for d in 0..doors {
+            let at = nodes + 3 + 2 * d;
+            assert!((at..at + 2).contains(&(f[2 + d] as usize)), "state {s}");
+        }
+        assert!(seen.insert(f.clone()), "state {s}");
+    }
+}

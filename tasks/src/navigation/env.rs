@@ -247,6 +247,25 @@ impl Env for NavigationEnv {
         (self.map.nodes().len() * 3) << self.map.n_doors()
     }
 
+    /// One one-hot per state value (thesis §4.5.2, Fig. 4.8: values
+    /// without an order): the node, the distance status, and each door's
+    /// closed / open — what Stable-Baselines3 makes of a `MultiDiscrete`
+    /// observation, as manipulation's one-hot per slot (§5.3.2).
+    fn n_features(&self) -> usize {
+        self.map.nodes().len() + 3 + 2 * self.map.n_doors()
+    }
+    /// Features `node`, `nodes + status` and `nodes + 3 + 2·d + open_d`:
+    /// `2 + doors` active features per state.
+    fn features(&self, state: usize, out: &mut Vec<u32>) {
+        out.clear();
+        let n_doors = self.map.n_doors();
+        let nodes = self.map.nodes().len();
+        let (rest, open) = (state >> n_doors, state & ((1 << n_doors) - 1));
+        out.push((rest / 3) as u32);
+        out.push((nodes + rest % 3) as u32);
+        out.extend((0..n_doors).map(|d| (nodes + 3 + 2 * d + ((open >> d) & 1)) as u32));
+    }
+
     fn reset(&mut self, seed: Option<u64>) -> usize {
         crate::env::reseed(&mut self.rng, seed);
         self.open = 0;
