@@ -105,6 +105,16 @@ fn bad_dqn_parameters_are_one_line() {
             "deploy.steps = 0: must be an integer in 1..=",
         ),
         ("deploy.tau=0", "deploy.tau = 0"),
+        // A stage that would take no gradient step or never sync its
+        // target (before, accepted: its network stayed at its random start).
+        (
+            "dqn.learning_starts=48000",
+            "dqn.learning_starts = 48000, dqn.train_freq = 4: the first gradient step would be at step 48004, after the 48000 steps of deploy.steps",
+        ),
+        (
+            "dqn.target_update_interval=400000",
+            "dqn.target_update_interval = 400000: must be at most pretrain.steps = 300000",
+        ),
         (
             "grid.estimators=[\"action\"]",
             "`action` is not available with DQN",

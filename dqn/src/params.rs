@@ -122,6 +122,12 @@ impl DqnParams {
         check(&key("gamma"), self.gamma, Range::PROBABILITY)?;
         check_int(&key("batch_size"), self.batch_size as u64, 1, 1 << 20)?;
         check_int(&key("buffer_size"), self.buffer_size as u64, 1, 1 << 30)?;
+        check_int(
+            &key("learning_starts"),
+            self.learning_starts,
+            0,
+            MAX_INTERVAL,
+        )?;
         check_int(&key("train_freq"), self.train_freq, 1, MAX_INTERVAL)?;
         check_int(&key("gradient_steps"), self.gradient_steps as u64, 1, 1000)?;
         check_int(
@@ -138,6 +144,30 @@ impl DqnParams {
             ("exploration_fraction", self.exploration_fraction),
         ] {
             check(&key(k), v, Range::PROBABILITY)?;
+        }
+        Ok(())
+    }
+
+    /// Whether a stage of `steps` environment steps trains at all and
+    /// syncs its target at least once ([`crate::Learner::observe`]: a
+    /// gradient step at every multiple of `train_freq` above
+    /// `learning_starts`, a sync at every multiple of
+    /// `target_update_interval`); the error names the key and the budget.
+    /// Else the stage's network would stay at its random start, or learn
+    /// against a random target throughout, with nothing said.
+    pub fn check_budget(&self, section: &str, budget: &str, steps: u64) -> Result<(), ParamError> {
+        let first_update = (self.learning_starts / self.train_freq + 1) * self.train_freq;
+        if first_update > steps {
+            return Err(ParamError::Invalid(format!(
+                "{section}.learning_starts = {}, {section}.train_freq = {}: the first gradient step would be at step {first_update}, after the {steps} steps of {budget}; lower them",
+                self.learning_starts, self.train_freq
+            )));
+        }
+        if self.target_update_interval > steps {
+            return Err(ParamError::Invalid(format!(
+                "{section}.target_update_interval = {}: must be at most {budget} = {steps}, else the target network is never synced",
+                self.target_update_interval
+            )));
         }
         Ok(())
     }

@@ -173,6 +173,14 @@ pub fn load(table: &Table, path: &Path) -> Result<(Algo, DeployParams)> {
     check_int("pretrain.steps", pretrain.steps, 1, MAX_PRETRAIN_STEPS)
         .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
     let (deploy_steps, params) = deploy_params(table, &learner, path)?;
+    for (budget, steps) in [
+        ("pretrain.steps", pretrain.steps),
+        ("deploy.steps", deploy_steps),
+    ] {
+        learner
+            .check_budget("dqn", budget, steps)
+            .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+    }
     let grid = DqnGrid {
         learner,
         pretrain,
