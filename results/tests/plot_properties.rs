@@ -236,3 +236,209 @@ fn pdf_figures_are_vector_with_the_font_embedded() {
     assert!(text.contains("DejaVu"), "the font is DejaVu Sans");
     assert!(!text.contains("/Subtype /Image"), "no raster image");
 }
+
+/// Every `<tag …/>` element of an SVG: its attribute text.
+fn elements<'a>(svg: &'a str, tag: &str) -> Vec<&'a str> {
+    svg.split(&format!("<{tag} "))
+        .skip(1)
+        .map(|e| e.split("/>").next().unwrap())
+        .collect()
+}
+
+fn attr<'a>(el: &'a str, name: &str) -> Option<&'a str> {
+    el.split(&format!(" {name}=\""))
+        .nth(1)
+        .or_else(|| el.strip_prefix(&format!("{name}=\"")))
+        .and_then(|v| v.split('"').next())
+}
+
+fn vertices(el: &str) -> Vec<(f64, f64)> {
+    attr(el, "points")
+        .unwrap()
+        .split_whitespace()
+        .map(|p| {
+            let (x, y) = p.split_once(',').unwrap();
+            (x.parse().unwrap(), y.parse().unwrap())
+        })
+        .collect()
+}
+
+fn hex((r, g, b): (u8, u8, u8)) -> String {
+    format!("#{r:02X}{g:02X}{b:02X}")
+}
+
+/// The curve's strokes (polylines of its colour, 2 px: the legend's
+/// sample is 3 px), bands (polygons of its colour) and markers (circles).
+struct Drawn {
+    lines: Vec<Vec<(f64, f64)>>,
+    bands: Vec<Vec<(f64, f64)>>,
+    markers: Vec<(f64, f64)>,
+    bars: Vec<Vec<(f64, f64)>>,
+}
+
+fn drawn(svg: &str, color: (u8, u8, u8)) -> Drawn {
+    let c = hex(color);
+    let of = |e: &&str| [attr(e, "stroke"), attr(e, "fill")].contains(&Some(c.as_str()));
+    let polylines: Vec<&str> = elements(svg, "polyline").into_iter().filter(of).collect();
+    Drawn {
+        lines: polylines
+            .iter()
+            .filter(|e| attr(e, "stroke-width") == Some("2"))
+            .map(|e| vertices(e))
+            .collect(),
+        bars: polylines
+            .iter()
+            .filter(|e| attr(e, "stroke-width") == Some("3") && attr(e, "opacity") != Some("1"))
+            .map(|e| vertices(e))
+            .collect(),
+        bands: elements(svg, "polygon")
+            .into_iter()
+            .filter(of)
+            .map(vertices)
+            .collect(),
+        markers: elements(svg, "circle")
+            .into_iter()
+            .filter(of)
+            .map(|e| {
+                let v = |n| attr(e, n).unwrap().parse::<f64>().unwrap();
+                (v("cx"), v("cy"))
+            })
+            .collect(),
+    }
+}
+
+/// Whether a segment or polygon of `d` reaches across pixel column `px`
+/// (with a pixel's tolerance at each end).
+fn spans(d: &Drawn, px: f64) -> bool {
+    let across = |a: f64, b: f64| a.min(b) < px - 1.0 && a.max(b) > px + 1.0;
+    d.lines
+        .iter()
+        .any(|l| l.windows(2).any(|w| across(w[0].0, w[1].0)))
+        || d.bands.iter().any(|b| {
+            let (lo, hi) = b
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+                    (l.min(p.0), h.max(p.0))
+                });
+            across(lo, hi)
+        })
+}
+
+/// A curve with undefined intervals is drawn in pieces: a line and a band
+/// only between consecutive defined points, an isolated point as a marker
+/// (and its interval as an error bar), nothing across a gap
+/// (docs/reports.md, "Figures"). Before, the line and the band joined the
+/// neighbours of a gap straight across it (one polyline of 9 points, one
+/// polygon of 14 vertices, no marker).
+#[test]
+fn curves_are_split_at_undefined_intervals() {
+    // 0–3 defined; 4 none (n = 0); 5, 6 defined; 7 a mean without an
+    // interval (n = 1); 8 none; 9 defined, alone.
+    let none = Estimate::default();
+    let one = Estimate {
+        n: 1,
+        mean: Some(0.6),
+        ci_low: None,
+        ci_high: None,
+    };
+    let points: Vec<Estimate> = (0..10)
+        .map(|i| match i {
+            4 | 8 => none,
+            7 => one,
+            _ => est(0.2 + 0.05 * i as f64, 0.05),
+        })
+        .collect();
+    let color = (200, 0, 100);
+    for dash in [Dash::Solid, Dash::Dashed, Dash::Dotted] {
+        let mut fig = one_panel(0.1);
+        fig.panels[0].series = vec![Series {
+            label: "RLC".into(),
+            color: plotters::style::RGBColor(color.0, color.1, color.2),
+            dash,
+            x: (0..10).map(f64::from).collect(),
+            points: points.clone(),
+            note: None,
+        }];
+        let d = drawn(&panel::render_svg(&fig).unwrap(), color);
+        assert!(!d.lines.is_empty() && !d.bands.is_empty(), "{dash:?}");
+        // The pixel column of data x, from the first band's corners (x 0
+        // and 3).
+        let xs: Vec<f64> = d.bands[0].iter().map(|p| p.0).collect();
+        let (p0, p3) = (
+            xs.iter().copied().fold(f64::INFINITY, f64::min),
+            xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        );
+        let px = |x: f64| p0 + (p3 - p0) * x / 3.0;
+        for gap in [4.0, 8.0] {
+            assert!(!spans(&d, px(gap)), "{dash:?}: drawn across x = {gap}");
+        }
+        // Bands: 0–3 and 5–6; the lone interval of 9 as an error bar.
+        assert_eq!(
+            d.bands.iter().map(Vec::len).collect::<Vec<_>>(),
+            vec![8, 4],
+            "{dash:?}"
+        );
+        assert_eq!(d.bars.len(), 1, "{dash:?}");
+        assert!((d.bars[0][0].0 - px(9.0)).abs() <= 1.0, "{dash:?}");
+        // The lone mean of 9 as a marker.
+        assert_eq!(d.markers.len(), 1, "{dash:?}");
+        assert!((d.markers[0].0 - px(9.0)).abs() <= 1.0, "{dash:?}");
+        if dash == Dash::Solid {
+            // Lines: 0–3 and 5–7 (7 has a mean, no interval).
+            assert_eq!(d.lines.iter().map(Vec::len).collect::<Vec<_>>(), vec![4, 3]);
+        }
+    }
+}
+
+/// On a real file whose trials have fewer episodes than intervals
+/// (E = 15 < K = 20: intervals 0, 4, 8, 12, 16 hold no episode, docs/
+/// reports.md), the Return curve has no value there and is drawn as five
+/// separate pieces, none across an empty interval.
+#[test]
+fn a_file_with_fewer_episodes_than_intervals_draws_its_return_in_pieces() {
+    let dir = tempfile::tempdir().unwrap();
+    let h5 = dir.path().join("short.h5");
+    let mut spec = SynthSpec::navigation(3, 15);
+    spec.init_policies.truncate(1);
+    spec.estimators.truncate(1);
+    write(&h5, &spec).unwrap();
+    let sweep = load(&h5).unwrap();
+    let fig = figures(&sweep, false)
+        .unwrap()
+        .into_iter()
+        .find(|f| f.name.starts_with("return_steps"))
+        .unwrap();
+    let panel = fig
+        .panels
+        .iter()
+        .find(|p| p.y_label == "Return")
+        .unwrap()
+        .clone();
+    let rl = panel
+        .series
+        .iter()
+        .find(|s| s.label == "RL")
+        .unwrap()
+        .clone();
+    let empty: Vec<usize> = (0..20).filter(|i| rl.points[*i].mean.is_none()).collect();
+    assert_eq!(empty, vec![0, 4, 8, 12, 16]);
+    let one = Figure {
+        panels: vec![Panel {
+            series: vec![rl.clone()],
+            ..panel
+        }],
+        cols: 1,
+        ..fig
+    };
+    let color = (rl.color.0, rl.color.1, rl.color.2);
+    let d = drawn(&panel::render_svg(&one).unwrap(), color);
+    assert_eq!(d.lines.len(), 5, "{:?}", d.lines);
+    assert_eq!(d.bands.len(), 5);
+    assert!(d.lines.iter().all(|l| l.len() == 3));
+    // Between two pieces there is a gap of one interval's width.
+    let mut pieces: Vec<(f64, f64)> = d.lines.iter().map(|l| (l[0].0, l[l.len() - 1].0)).collect();
+    pieces.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for w in pieces.windows(2) {
+        assert!(w[1].0 > w[0].1 + 1.0, "{pieces:?}");
+    }
+}

@@ -364,6 +364,53 @@ fn x_bounds(p: &Panel) -> (f64, f64) {
     }
 }
 
+/// Radius (px) of the marker of an isolated defined point.
+pub const MARKER_R: u32 = 4;
+/// Opacity of the error bar drawn for an isolated point's interval.
+pub const ISOLATED_BAND_OPACITY: f64 = 0.4;
+
+/// The maximal runs of consecutive points at which `value` is defined
+/// (and finite), each point with its x: a curve's line (`value` = the
+/// mean) or band (the interval) is drawn run by run, never across a point
+/// without a value.
+pub fn runs<T: Copy + Finite>(
+    x: &[f64],
+    points: &[Estimate],
+    value: impl Fn(&Estimate) -> Option<T>,
+) -> Vec<Vec<(f64, T)>> {
+    let mut out: Vec<Vec<(f64, T)>> = Vec::new();
+    let mut open = false;
+    for (&x, e) in x.iter().zip(points) {
+        match value(e).filter(|v| x.is_finite() && v.finite()) {
+            Some(v) if open => out.last_mut().expect("an open run").push((x, v)),
+            Some(v) => {
+                out.push(vec![(x, v)]);
+                open = true;
+            }
+            None => open = false,
+        }
+    }
+    out
+}
+
+/// A value every part of which is finite.
+pub trait Finite {
+    /// Whether it is.
+    fn finite(&self) -> bool;
+}
+
+impl Finite for f64 {
+    fn finite(&self) -> bool {
+        self.is_finite()
+    }
+}
+
+impl Finite for (f64, f64) {
+    fn finite(&self) -> bool {
+        self.0.is_finite() && self.1.is_finite()
+    }
+}
+
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     p: &Panel,
@@ -396,40 +443,44 @@ fn draw_panel<DB: DrawingBackend>(
         .y_label_formatter(&|v| tick(*v, y1 - y0))
         .draw()?;
     for s in &p.series {
-        let band: Vec<(f64, f64, f64)> =
-            s.x.iter()
-                .zip(&s.points)
-                .filter_map(|(&x, e)| Some((x, e.ci_low?, e.ci_high?)))
-                .collect();
-        if band.len() >= 2 {
-            let mut poly: Vec<(f64, f64)> = band.iter().map(|&(x, lo, _)| (x, lo)).collect();
-            poly.extend(band.iter().rev().map(|&(x, _, hi)| (x, hi)));
-            chart.draw_series(std::iter::once(Polygon::new(
-                poly,
-                s.color.mix(0.18).filled(),
-            )))?;
+        // A band and a line only between consecutive defined points: an
+        // interval without a value (a DQN interval in which no episode
+        // ends, an empty episode range, a unit with no done trial) splits
+        // them (docs/reports.md, "Figures").
+        let fill = s.color.mix(0.18).filled();
+        for run in runs(&s.x, &s.points, |e| Some((e.ci_low?, e.ci_high?))) {
+            if let [(x, (lo, hi))] = run[..] {
+                // An isolated interval: its band as an error bar.
+                chart.draw_series(std::iter::once(PathElement::new(
+                    vec![(x, lo), (x, hi)],
+                    s.color.mix(ISOLATED_BAND_OPACITY).stroke_width(3),
+                )))?;
+                continue;
+            }
+            let mut poly: Vec<(f64, f64)> = run.iter().map(|&(x, (lo, _))| (x, lo)).collect();
+            poly.extend(run.iter().rev().map(|&(x, (_, hi))| (x, hi)));
+            chart.draw_series(std::iter::once(Polygon::new(poly, fill)))?;
         }
-        let line: Vec<(f64, f64)> =
-            s.x.iter()
-                .zip(&s.points)
-                .filter_map(|(&x, e)| Some((x, e.mean?)))
-                .collect();
         let color = s.color;
-        match s.dash.pattern() {
-            None => {
-                chart.draw_series(LineSeries::new(line.clone(), color.stroke_width(2)))?;
+        for line in runs(&s.x, &s.points, |e| e.mean) {
+            if let [pt] = line[..] {
+                // An isolated point: a marker, so it is not lost.
+                chart.draw_series(std::iter::once(Circle::new(pt, MARKER_R, color.filled())))?;
+                continue;
             }
-            Some((on, off)) => {
-                chart.draw_series(DashedLineSeries::new(
-                    line.clone(),
-                    on,
-                    off,
-                    color.stroke_width(2),
-                ))?;
+            match s.dash.pattern() {
+                None => {
+                    chart.draw_series(LineSeries::new(line, color.stroke_width(2)))?;
+                }
+                Some((on, off)) => {
+                    chart.draw_series(DashedLineSeries::new(
+                        line,
+                        on,
+                        off,
+                        color.stroke_width(2),
+                    ))?;
+                }
             }
-        }
-        if line.len() == 1 {
-            chart.draw_series(line.iter().map(|&pt| Circle::new(pt, 3, color.filled())))?;
         }
     }
     Ok(())
@@ -450,7 +501,40 @@ pub(crate) fn tick(v: f64, range: f64) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::tick;
+    use super::{runs, tick};
+    use crate::stats::Estimate;
+
+    /// A point without a value ends a run, and so does a NaN mean or x
+    /// (an estimate never holds one, but a caller's series might).
+    #[test]
+    fn runs_split_at_points_without_a_finite_value() {
+        let at = |m: Option<f64>| Estimate {
+            n: 2,
+            mean: m,
+            ci_low: None,
+            ci_high: None,
+        };
+        let points = [
+            at(Some(1.0)),
+            at(Some(2.0)),
+            at(None),
+            at(Some(f64::NAN)),
+            at(Some(3.0)),
+            at(Some(4.0)),
+            at(Some(5.0)),
+        ];
+        let x = [0.0, 1.0, 2.0, 3.0, 4.0, f64::NAN, 6.0];
+        let r = runs(&x, &points, |e| e.mean);
+        assert_eq!(
+            r,
+            vec![
+                vec![(0.0, 1.0), (1.0, 2.0)],
+                vec![(4.0, 3.0)],
+                vec![(6.0, 5.0)]
+            ]
+        );
+        assert!(runs(&x, &points, |e| Some((e.ci_low?, e.ci_high?))).is_empty());
+    }
 
     /// Ticks a tenth of the range apart read differently, whatever the
     /// range; wide ranges get no needless decimals.
