@@ -94,6 +94,9 @@ impl ReportArgs {
                 details: self.details,
             },
         );
+        if let Some(note) = report::format::kept_apart_note(&r) {
+            eprintln!("note: {note}");
+        }
         let text = match self.format {
             ReportFormat::Md => report::format::render(&r, Format::Md),
             ReportFormat::Csv => report::format::render(&r, Format::Csv),

@@ -137,6 +137,9 @@ fn summary(o: &mut String, r: &Report) {
         r.intervals,
         escape(&how)
     );
+    if let Some(note) = format::kept_apart_note(r) {
+        let _ = writeln!(o, "<p class=\"note\">{}</p>", escape(&note));
+    }
     if !r.incomplete.is_empty() {
         let _ = writeln!(
             o,

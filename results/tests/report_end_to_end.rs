@@ -741,3 +741,112 @@ fn rliable_rows_are_never_over_part_of_a_group() {
     let rlc = iqm("exploration=rlc");
     assert!(rlc["value"].as_f64().is_some(), "{rlc}");
 }
+
+/// `--by` keeps the file's swept extra axes that it does not name apart
+/// (one group per value, the axis in the key and the CSV/JSON column), as
+/// `capfarm plot` draws one figure per value: the grouped row and the
+/// figure's curve of the same unit are the same numbers, computed here
+/// from the `return` dataset. Before, `--by estimator,init_policy,
+/// exploration` pooled κ = 0.3 and κ = 0.7 (8 configurations a row, the
+/// mean of the two variants' returns, 10 apart) while the figures split
+/// them (docs/reports.md, "Units").
+#[test]
+fn grouped_report_keeps_a_swept_axis_apart_as_the_figures_do() {
+    let dir = tempfile::tempdir().unwrap();
+    let h5 = dir.path().join("axis.h5");
+    let mut spec = SynthSpec::navigation(3, 40);
+    spec.init_policies.truncate(1);
+    spec.estimators.truncate(1);
+    spec.axes = vec![("deploy.kappa".into(), vec!["0.3".into(), "0.7".into()])];
+    synth::write(&h5, &spec).unwrap();
+    let rows = run_report(
+        &h5,
+        Some("estimator,init_policy,exploration"),
+        &dir.path().join("r.json"),
+    );
+    let sweep = load(&h5).unwrap();
+    let file = ResultsFile::open(&h5).unwrap();
+    let figures = capfarm_results::plot::figures(&sweep, false).unwrap();
+    let (e, k) = (40, 20);
+    let last = (k - 1) * e / k..e;
+    let mut means = Vec::new();
+    for kappa in ["0.3", "0.7"] {
+        for expl in ["rl", "rlc", "rlc_policy"] {
+            let key =
+                format!("estimator=action,init_policy=11,exploration={expl},deploy.kappa={kappa}");
+            let row = find(&rows, &key, "return", &Value::from("final"));
+            assert_eq!(row["configs"], 4, "{row}");
+            // Per trial, the mean over the four true combinations of the
+            // final interval's mean return; then the t interval.
+            let members: Vec<&ConfigMeta> = sweep
+                .configs
+                .iter()
+                .map(|c| &c.meta)
+                .filter(|m| {
+                    m.exploration == expl && m.params == [("deploy.kappa".into(), kappa.into())]
+                })
+                .collect();
+            assert_eq!(members.len(), 4);
+            let per_trial: Vec<f64> = (0..3)
+                .map(|t| {
+                    members
+                        .iter()
+                        .map(|m| {
+                            let r = file.series_block(m.id, "return", t..t + 1, 0..e).unwrap();
+                            r[last.clone()].iter().map(|&x| x as f64).sum::<f64>()
+                                / last.len() as f64
+                        })
+                        .sum::<f64>()
+                        / 4.0
+                })
+                .collect();
+            let (n, mean, ci) = t_ci(&per_trial);
+            check(row, n, mean, ci);
+            means.push(mean);
+            // The figure of this κ draws the same unit: the same numbers.
+            let fig = figures
+                .iter()
+                .find(|f| f.name == format!("return_steps_action_deploy.kappa={kappa}"))
+                .unwrap();
+            let label = capfarm_results::report::factor::pretty("exploration", expl);
+            let s = fig.panels[0]
+                .series
+                .iter()
+                .find(|s| s.label == label)
+                .unwrap();
+            let p = s.points[k - 1];
+            assert!(
+                (p.mean.unwrap() - mean).abs() < 1e-9,
+                "{key}: {p:?} vs {mean}"
+            );
+            let (lo, hi) = ci.unwrap();
+            assert!(
+                (p.ci_low.unwrap() - lo).abs() < 1e-9 && (p.ci_high.unwrap() - hi).abs() < 1e-9
+            );
+        }
+    }
+    // κ = 0.7's returns are about 10 above κ = 0.3's (the synthetic
+    // variant offset, the noise aside): pooled, every row would be the
+    // mean of the two.
+    for j in 0..3 {
+        let d = means[3 + j] - means[j];
+        assert!(d > 5.0 && d < 15.0, "{means:?}");
+    }
+    // No row over both values.
+    assert!(rows
+        .iter()
+        .filter(|r| r["statistic"] == "mean")
+        .all(|r| r["config"].as_str().unwrap().contains(",deploy.kappa=")));
+    // The Markdown says what it kept apart; naming the axis needs no note.
+    let md = dir.path().join("r.md");
+    report(&h5, Some("exploration"), Some(md.clone())).unwrap();
+    let text = std::fs::read_to_string(&md).unwrap();
+    assert!(
+        text.contains("Not averaged over: the swept axis deploy.kappa not named in --by"),
+        "{text}"
+    );
+    assert!(text.contains("exploration=rl,deploy.kappa=0.3"), "{text}");
+    report(&h5, Some("deploy.kappa"), Some(md.clone())).unwrap();
+    let text = std::fs::read_to_string(&md).unwrap();
+    assert!(!text.contains("Not averaged over"), "{text}");
+}

@@ -263,6 +263,23 @@ pub fn summary_table(r: &Report) -> SummaryTable {
     SummaryTable { head, rows }
 }
 
+/// The line that says which swept axes a grouped report kept apart
+/// ([`super::grouping`]), where it kept any.
+pub fn kept_apart_note(r: &Report) -> Option<String> {
+    if r.kept_apart.is_empty() {
+        return None;
+    }
+    let (noun, pron) = if r.kept_apart.len() == 1 {
+        ("axis", "its")
+    } else {
+        ("axes", "their")
+    };
+    Some(format!(
+        "Not averaged over: the swept {noun} {} not named in --by; each of {pron} values is a group of its own (a report, like a figure, never averages over a swept parameter; docs/reports.md).",
+        r.kept_apart.join(", ")
+    ))
+}
+
 fn markdown(r: &Report) -> String {
     let mut s = String::new();
     let k = r.intervals;
@@ -279,6 +296,9 @@ fn markdown(r: &Report) -> String {
         s,
         "{how}. `‡` = the interval reached past the metric's bounds [0, 1] and was clipped to them (docs/reports.md); `—` = undefined (n < 2).\n"
     );
+    if let Some(note) = kept_apart_note(r) {
+        let _ = writeln!(s, "{note}\n");
+    }
     if r.incomplete.is_empty() {
         let _ = writeln!(s, "All trials done.\n");
     } else {

@@ -57,8 +57,13 @@ pub struct Report {
     pub intervals: usize,
     /// Markdown: the per-interval tables and rliable statistics too.
     pub details: bool,
-    /// The grouping (`None`: per configuration).
+    /// The grouping (`None`: per configuration): the `--by` factors, then
+    /// [`kept_apart`](Self::kept_apart).
     pub by: Option<Vec<String>>,
+    /// The file's extra axes that `--by` did not name, added to the
+    /// grouping so that no row averages over a swept parameter (see
+    /// [`grouping`]); empty without `--by`.
+    pub kept_apart: Vec<String>,
     /// The file's factors (the fixed ones, then its extra axes).
     pub factors: Vec<String>,
     /// The units.
@@ -76,9 +81,34 @@ pub struct Report {
     pub bootstrap: (usize, u64),
 }
 
+/// The factors a report groups by for `--by by`: `by`, then every extra
+/// axis of the file (docs/grids.md) that `by` does not name, and those
+/// axes. A report, like a figure ([`crate::plot::slices`]), never averages
+/// over a swept parameter: the thesis's tables give per-configuration
+/// means, and a grouped row that pooled the values of a swept κ would
+/// change with the sweep without saying so (docs/reports.md, "Units").
+pub fn grouping(sweep: &Sweep, by: &[String]) -> (Vec<String>, Vec<String>) {
+    let kept: Vec<String> = sweep
+        .header
+        .factors()
+        .into_iter()
+        .filter(|f| !FACTORS.contains(&f.as_str()) && !by.contains(f))
+        .collect();
+    let mut all = by.to_vec();
+    all.extend(kept.iter().cloned());
+    (all, kept)
+}
+
 /// Build a report of `sweep`.
 pub fn build(sweep: &Sweep, opts: &Options) -> Report {
-    let units = table::units(sweep, opts.by.as_deref());
+    let (by, kept_apart) = match opts.by.as_deref() {
+        Some(b) => {
+            let (all, kept) = grouping(sweep, b);
+            (Some(all), kept)
+        }
+        None => (None, Vec::new()),
+    };
+    let units = table::units(sweep, by.as_deref());
     let keep_metric = |m: &str| {
         opts.metrics
             .as_ref()
@@ -98,7 +128,7 @@ pub fn build(sweep: &Sweep, opts: &Options) -> Report {
     let mut poi_ties = 0;
     if opts.bootstrap > 0 && keep_interval(Interval::Final) {
         rl = rliable::iqm_rows(sweep, &units, opts.bootstrap, opts.seed);
-        let (poi, ties) = rliable::poi_rows(sweep, opts.by.as_deref(), opts.bootstrap, opts.seed);
+        let (poi, ties) = rliable::poi_rows(sweep, by.as_deref(), opts.bootstrap, opts.seed);
         rl.extend(poi);
         rl.retain(|r| keep_metric(&r.metric));
         poi_ties = ties;
@@ -114,7 +144,8 @@ pub fn build(sweep: &Sweep, opts: &Options) -> Report {
         grid: sweep.header.grid.clone(),
         intervals: sweep.intervals,
         details: opts.details,
-        by: opts.by.clone(),
+        by,
+        kept_apart,
         factors: sweep.header.factors(),
         incomplete: sweep
             .configs

@@ -28,6 +28,11 @@ pub struct SynthSpec {
     pub undone_in_first: usize,
     /// Seed of the noise.
     pub seed: u64,
+    /// Extra axes (docs/grids.md): `(dotted key, values)`, varying slower
+    /// than the thesis axes (`id = variant × thesis configurations +
+    /// thesis id`); variant `v` adds `10 v` to every return. Empty for
+    /// the thesis grids.
+    pub axes: Vec<(String, Vec<String>)>,
 }
 
 impl SynthSpec {
@@ -45,6 +50,7 @@ impl SynthSpec {
             explorations: s(&["rl", "rlc", "rlc_policy"]),
             undone_in_first: 0,
             seed: 1,
+            axes: Vec::new(),
         }
     }
 }
@@ -62,6 +68,37 @@ fn noise(seed: u64, a: u64, b: u64) -> f32 {
 fn configs(spec: &SynthSpec) -> Vec<ConfigMeta> {
     let n = spec.capabilities.len();
     let mut out = Vec::new();
+    for params in variants(spec) {
+        thesis_configs(spec, n, &params, &mut out);
+    }
+    out
+}
+
+/// Every combination of the extra axes' values, the last axis fastest
+/// (one empty combination without axes).
+fn variants(spec: &SynthSpec) -> Vec<Vec<(String, String)>> {
+    let mut out: Vec<Vec<(String, String)>> = vec![Vec::new()];
+    for (key, values) in &spec.axes {
+        out = out
+            .into_iter()
+            .flat_map(|p| {
+                values.iter().map(move |v| {
+                    let mut p = p.clone();
+                    p.push((key.clone(), v.clone()));
+                    p
+                })
+            })
+            .collect();
+    }
+    out
+}
+
+fn thesis_configs(
+    spec: &SynthSpec,
+    n: usize,
+    params: &[(String, String)],
+    out: &mut Vec<ConfigMeta>,
+) {
     for init in &spec.init_policies {
         for mask in (0..1u32 << n).rev() {
             let bits: Vec<u8> = (0..n).map(|i| ((mask >> (n - 1 - i)) & 1) as u8).collect();
@@ -75,13 +112,12 @@ fn configs(spec: &SynthSpec) -> Vec<ConfigMeta> {
                         true_capabilities: bits.clone(),
                         estimator: est.clone(),
                         exploration: expl.clone(),
-                        params: Vec::new(),
+                        params: params.to_vec(),
                     });
                 }
             }
         }
     }
-    out
 }
 
 /// Write a synthetic results file at `path` (replacing a capfarm results
@@ -101,7 +137,9 @@ pub fn write(path: &Path, spec: &SynthSpec) -> Result<(), StoreError> {
     let mut store = ResultsStore::open(path, &header, true)?;
     let n = spec.capabilities.len();
     let (t, e, k) = (spec.trials, spec.episodes, spec.intervals);
+    let per_variant = header.configs.len() / variants(spec).len();
     for c in &header.configs {
+        let variant = (c.id / per_variant) as f32;
         let id = c.id as u64;
         let q = spec
             .explorations
@@ -123,7 +161,7 @@ pub fn write(path: &Path, spec: &SynthSpec) -> Result<(), StoreError> {
                 let p = ep as f32 / e as f32;
                 let kk = (-p * speed * 4.0).exp();
                 let z = noise(spec.seed, id * 1_000_003 + tr as u64, ep as u64);
-                ret[ep] = 30.0 - 180.0 * kk + 15.0 * z;
+                ret[ep] = 30.0 - 180.0 * kk + 15.0 * z + 10.0 * variant;
                 steps[ep] = (20.0 + 150.0 * kk + 8.0 * z).max(1.0) as u32;
                 for (ci, &b) in c.true_capabilities.iter().enumerate() {
                     let prior = 0.86f32;
