@@ -422,6 +422,9 @@ fn a_file_with_fewer_episodes_than_intervals_draws_its_return_in_pieces() {
         .clone();
     let empty: Vec<usize> = (0..20).filter(|i| rl.points[*i].mean.is_none()).collect();
     assert_eq!(empty, vec![0, 4, 8, 12, 16]);
+    // Every trial is done: no "n=…" in the caption (it said "RL n=0/3",
+    // the n of the empty intervals, as if no trial were done).
+    assert_eq!(rl.note, None);
     let one = Figure {
         panels: vec![Panel {
             series: vec![rl.clone()],
@@ -441,4 +444,20 @@ fn a_file_with_fewer_episodes_than_intervals_draws_its_return_in_pieces() {
     for w in pieces.windows(2) {
         assert!(w[1].0 > w[0].1 + 1.0, "{pieces:?}");
     }
+    // With a trial of the unit's first configuration not done, the
+    // caption counts the trials at the intervals with a value.
+    spec.undone_in_first = 1;
+    write(&h5, &spec).unwrap();
+    let sweep = load(&h5).unwrap();
+    let fig = figures(&sweep, false)
+        .unwrap()
+        .into_iter()
+        .find(|f| f.name.starts_with("return_steps"))
+        .unwrap();
+    let notes: Vec<Option<String>> = fig.panels[0]
+        .series
+        .iter()
+        .map(|s| s.note.clone())
+        .collect();
+    assert_eq!(notes, vec![Some("RL n=2/3".to_string()), None, None]);
 }

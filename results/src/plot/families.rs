@@ -93,7 +93,15 @@ type Look = (RGBColor, Dash);
 
 fn series(sweep: &Sweep, unit: &Unit, metric: &str, label: String, look: Look) -> Series {
     let points = unit_curve(sweep, unit, metric);
-    let min_n = points.iter().map(|p| p.n).min().unwrap_or(0);
+    // n over the points that have a value: an interval without one (no
+    // episode in it, E < K or a DQN interval) is a gap in the line, not a
+    // missing trial; "n=0/3" for a complete unit said trials were missing.
+    let min_n = points
+        .iter()
+        .filter(|p| p.mean.is_some())
+        .map(|p| p.n)
+        .min()
+        .unwrap_or(0);
     let note = (min_n < unit.trials || !unit.complete)
         .then(|| format!("{label} n={min_n}/{}", unit.trials));
     Series {
