@@ -188,6 +188,8 @@ fn bands_thinner_than_the_line_are_noted() {
         .contains("narrower than the line"));
     let wide = one_panel(0.1);
     assert!(panel::narrow_bands(&wide).is_empty());
+    assert!(panel::undefined_bands(&wide).is_empty());
+    assert!(panel::notes(&wide).is_empty());
     assert!(!panel::render_svg(&wide)
         .unwrap()
         .contains("narrower than the line"));
@@ -359,7 +361,12 @@ fn curves_are_split_at_undefined_intervals() {
             points: points.clone(),
             note: None,
         }];
-        let d = drawn(&panel::render_svg(&fig).unwrap(), color);
+        let svg = panel::render_svg(&fig).unwrap();
+        // x = 7 has a mean and no interval (n = 1): the figure says so,
+        // as no band there is not a narrow band.
+        assert_eq!(panel::undefined_bands(&fig), vec![0]);
+        assert!(svg.contains("No 95 % CI band where n = 1 (undefined) in panels (a)."));
+        let d = drawn(&svg, color);
         assert!(!d.lines.is_empty() && !d.bands.is_empty(), "{dash:?}");
         // The pixel column of data x, from the first band's corners (x 0
         // and 3).

@@ -163,14 +163,53 @@ pub fn narrow_bands(fig: &Figure) -> Vec<usize> {
         .collect()
 }
 
+/// Panels with a point whose mean is drawn but whose 95 % interval is
+/// undefined (n = 1: one trial says nothing about the spread): their
+/// letters, for the figure's note — no band there is not a narrow one.
+pub fn undefined_bands(fig: &Figure) -> Vec<usize> {
+    fig.panels
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| {
+            p.series.iter().flat_map(|s| &s.points).any(|e| {
+                e.mean.is_some_and(f64::is_finite) && (e.ci_low.is_none() || e.ci_high.is_none())
+            })
+        })
+        .map(|(i, _)| i)
+        .collect()
+}
+
+/// The lines under the panels: bands thinner than the line, intervals
+/// undefined.
+pub fn notes(fig: &Figure) -> Vec<String> {
+    let which = |v: Vec<usize>| -> String {
+        v.iter()
+            .map(|&i| format!("({})", letter(i)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let mut out = Vec::new();
+    let narrow = narrow_bands(fig);
+    if !narrow.is_empty() {
+        out.push(format!(
+            "95 % CI bands in panels {} are narrower than the line drawn over them.",
+            which(narrow)
+        ));
+    }
+    let undefined = undefined_bands(fig);
+    if !undefined.is_empty() {
+        out.push(format!(
+            "No 95 % CI band where n = 1 (undefined) in panels {}.",
+            which(undefined)
+        ));
+    }
+    out
+}
+
 fn canvas(fig: &Figure) -> (u32, u32, usize, usize) {
     let cols = fig.cols.max(1);
     let rows = fig.panels.len().div_ceil(cols).max(1);
-    let note = if narrow_bands(fig).is_empty() {
-        0
-    } else {
-        NOTE_H
-    };
+    let note = NOTE_H * notes(fig).len() as u32;
     (
         PANEL_W * cols as u32,
         PANEL_H * rows as u32 + TITLE_H + LEGEND_H + note,
@@ -243,7 +282,6 @@ fn draw<DB: DrawingBackend>(
     .map_err(s)?;
     let (legend_area, rest) = rest.split_vertically(LEGEND_H);
     draw_legend(&legend_area, fig, width).map_err(s)?;
-    let narrow = narrow_bands(fig);
     let body_h = PANEL_H * rows as u32;
     let (body, note_area) = rest.split_vertically(body_h);
     let ranges = y_ranges(fig);
@@ -251,15 +289,11 @@ fn draw<DB: DrawingBackend>(
     for ((panel, area), range) in fig.panels.iter().zip(areas.iter()).zip(ranges) {
         draw_panel(area, panel, range).map_err(s)?;
     }
-    if !narrow.is_empty() {
-        let which: Vec<String> = narrow.iter().map(|&i| format!("({})", letter(i))).collect();
+    for (j, note) in notes(fig).into_iter().enumerate() {
         note_area
             .draw(&Text::new(
-                format!(
-                    "95 % CI bands in panels {} are narrower than the line drawn over them.",
-                    which.join(", ")
-                ),
-                ((width / 2) as i32, (NOTE_H / 2) as i32),
+                note,
+                ((width / 2) as i32, (NOTE_H * j as u32 + NOTE_H / 2) as i32),
                 (FAMILY, FONT_TICK)
                     .into_font()
                     .color(&RGBColor(60, 60, 60))
