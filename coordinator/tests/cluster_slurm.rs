@@ -485,6 +485,120 @@ fn a_grid_with_two_table_blocks_runs_each_unit_on_its_own_blocks_tables() {
     assert_same_bits(&out, &bits(&reference), "from the local sweep (collected)");
 }
 
+/// Runs `cmd` (a `--wait` of held jobs) until it says that it waits, sends
+/// it `sig`, and returns its output once it has ended.
+fn signalled_wait(cmd: &mut Command, sig: &str) -> Output {
+    use std::io::BufRead;
+    let mut child = spawn(cmd);
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        let mut all = Vec::new();
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line.clone());
+            all.extend_from_slice(line.as_bytes());
+            all.push(b'\n');
+        }
+        all
+    });
+    let t = Instant::now();
+    loop {
+        match rx.recv_timeout(Duration::from_secs(1)) {
+            Ok(line) if line.contains(": waiting, merging") => break,
+            Ok(_) | Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                let _ = child.wait();
+                let mut err = String::new();
+                std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+                panic!("capfarm ended before it waited: {err}");
+            }
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(180),
+            "capfarm did not start waiting"
+        );
+    }
+    let killed = Command::new("kill")
+        .args([sig, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success(), "kill {sig} failed");
+    let mut stderr = Vec::new();
+    std::io::Read::read_to_end(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+    let status = child.wait().unwrap();
+    Output {
+        status,
+        stdout: reader.join().unwrap(),
+        stderr,
+    }
+}
+
+/// Ctrl-C (SIGINT) or SIGTERM ends `submit --wait` and `resume --slurm
+/// --wait`: exit 130 and one line saying that the jobs go on in Slurm and
+/// naming `status` and `collect`; the jobs are still in Slurm's queue. They
+/// are held (`sbatch --hold` after `--`), so that they are still pending
+/// when the signal comes, and cancelled at the end: the queue is empty
+/// before the cluster stops.
+#[test]
+fn a_signal_ends_the_wait_and_the_jobs_go_on_in_slurm() {
+    let c = Cluster::start();
+    let out = scratch("slurm-signal").join("slurm.h5");
+    let mut resume = c.capfarm();
+    resume
+        .arg("resume")
+        .arg(&out)
+        .args(["--slurm", "--wait", "--", "--hold"]);
+    let cases = [
+        (
+            submit(
+                &c,
+                &out,
+                &["--units-per-task", "3", "--wait", "--", "--hold"],
+            ),
+            "-TERM",
+            1,
+        ),
+        (resume, "-INT", 2),
+    ];
+    for (mut cmd, sig, jobs_now) in cases {
+        let o = signalled_wait(&mut cmd, sig);
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(text.contains("24 units to run in 8 tasks"), "{sig}: {text}");
+        assert_one_line_error(&o, "interrupted; the sweep's jobs go on in Slurm");
+        let err = String::from_utf8_lossy(&o.stderr);
+        for named in ["capfarm status", "capfarm collect"] {
+            assert!(err.contains(named), "{sig}: `{named}` not named: {err}");
+        }
+        assert_eq!(o.status.code(), Some(130), "{sig}: {err}");
+        let ids = jobs(&out);
+        assert_eq!(ids.len(), jobs_now, "{sig}: jobs recorded");
+        let listed = c.slurm("squeue", &["-h", "-o", "%A %T", "-j", &ids.join(",")]);
+        for id in &ids {
+            assert!(
+                listed
+                    .lines()
+                    .any(|l| l.starts_with(&format!("{id} PENDING"))),
+                "{sig}: job {id} is not pending in Slurm any more: {listed}"
+            );
+        }
+        let s = ok(run(c.capfarm().arg("status").arg(&out)));
+        let st = String::from_utf8_lossy(&s.stdout);
+        assert!(st.contains("24 missing"), "{sig}: {st}");
+    }
+    assert_eq!(finished(&out), 0, "a held task ran");
+    // Nothing is left for the next test: every job cancelled and gone.
+    c.slurm(
+        "scancel",
+        &jobs(&out).iter().map(String::as_str).collect::<Vec<_>>(),
+    );
+    wait_for("an empty Slurm queue", &out, 60, || {
+        c.slurm("squeue", &["-h"]).trim().is_empty()
+    });
+}
+
 // ---- bad input: one line, nothing written (no cluster needed) -------------
 
 #[test]

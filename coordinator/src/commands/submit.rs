@@ -282,10 +282,22 @@ fn submit_missing(
         );
         return Ok(());
     }
-    let jobs = submit_tasks(dir, m, &tasks, missing.len(), o, kind, max_array);
-    jobs?;
-    if o.wait && !o.dry_run {
-        wait(out, dir, m, params)?;
+    // With --wait, Ctrl-C or SIGTERM is handled from before the first
+    // sbatch on: it ends the wait once the jobs are submitted (exit 130),
+    // never the process between two sbatch calls or before the wait.
+    let stop = if o.wait && !o.dry_run {
+        let stop = Arc::new(AtomicBool::new(false));
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            signal_hook::flag::register(sig, Arc::clone(&stop))
+                .context("installing the signal handlers")?;
+        }
+        Some(stop)
+    } else {
+        None
+    };
+    submit_tasks(dir, m, &tasks, missing.len(), o, kind, max_array)?;
+    if let Some(stop) = stop {
+        wait(out, dir, m, params, kind, &stop)?;
     }
     Ok(())
 }
@@ -354,18 +366,26 @@ fn submit_tasks(
 /// `--wait`: merges results as they arrive until every unit is in the
 /// file; gives up (units left for `capfarm resume --slurm`) once Slurm has
 /// listed none of the sweep's jobs for a while.
-fn wait(out: &Path, dir: &SweepDir, m: &Manifest, p: &ClusterParams) -> Result<()> {
+/// `stop` (set by Ctrl-C or SIGTERM) ends the wait between two merges
+/// (exit 130); the jobs are Slurm's and go on.
+fn wait(
+    out: &Path,
+    dir: &SweepDir,
+    m: &Manifest,
+    p: &ClusterParams,
+    kind: &str,
+    stop: &AtomicBool,
+) -> Result<()> {
     let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
     let started = Instant::now();
     let mut gone = 0;
     let mut first: Option<f64> = None;
-    // Ctrl-C or SIGTERM ends the wait between two merges (exit 130); the
-    // jobs are Slurm's and go on.
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("installing the signal handlers")?;
-    }
+    outln!(
+        "capfarm {kind} {}: waiting, merging finished units into {} every {} s (Ctrl-C ends the wait; the jobs go on in Slurm)",
+        m.grid,
+        out.display(),
+        p.slurm.poll_secs
+    );
     loop {
         let merged = merge(out, m, &spool)?;
         if stop.load(Ordering::SeqCst) {
