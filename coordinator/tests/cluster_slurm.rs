@@ -599,6 +599,79 @@ fn a_signal_ends_the_wait_and_the_jobs_go_on_in_slurm() {
     });
 }
 
+/// A submit that sbatch refuses (an unknown partition) is one line with
+/// sbatch's error, and takes back what it created: a new results file and
+/// sweep directory are removed, a results file or sweep directory that was
+/// there before is kept as it was (docs/cluster.md).
+#[test]
+fn a_refused_sbatch_removes_only_what_the_submit_created() {
+    let c = Cluster::start();
+    let dir = scratch("slurm-refused");
+    let nope = ["--units-per-task", "3", "--", "--partition", "nope"];
+    // Nothing was there: nothing is left.
+    let out = dir.join("new.h5");
+    let o = run(&mut submit(&c, &out, &nope));
+    assert_one_line_error(&o, "invalid partition specified: nope");
+    assert_one_line_error(&o, "nothing was submitted");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(!out.exists(), "the new results file is left");
+    assert!(!sweep_dir(&out).exists(), "the new sweep directory is left");
+    // A sweep with a job (held, so nothing runs) and a copy of its results
+    // file without a sweep directory.
+    let held = dir.join("held.h5");
+    ok(run(&mut submit(
+        &c,
+        &held,
+        &["--units-per-task", "3", "--", "--hold"],
+    )));
+    let copy = dir.join("copy.h5");
+    std::fs::copy(&held, &copy).unwrap();
+    let bytes = std::fs::read(&held).unwrap();
+    let o = run(&mut submit(&c, &copy, &nope));
+    assert_one_line_error(&o, "invalid partition specified: nope");
+    assert_eq!(
+        std::fs::read(&copy).unwrap(),
+        bytes,
+        "the existing file changed"
+    );
+    assert!(
+        !sweep_dir(&copy).exists(),
+        "the new sweep directory is left"
+    );
+    let files = || {
+        let mut f: Vec<String> = std::fs::read_dir(sweep_dir(&held))
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        f.sort();
+        f
+    };
+    let (before, jobs_before) = (files(), jobs(&held));
+    let o = run(&mut submit(&c, &held, &nope));
+    assert_one_line_error(&o, "invalid partition specified: nope");
+    assert!(
+        !String::from_utf8_lossy(&o.stderr).contains("removed"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(
+        std::fs::read(&held).unwrap(),
+        bytes,
+        "the existing file changed"
+    );
+    assert_eq!(files(), before, "the sweep directory's files changed");
+    assert_eq!(jobs(&held), jobs_before);
+    // Nothing is left for the next test: every job cancelled and gone.
+    c.slurm(
+        "scancel",
+        &jobs(&held).iter().map(String::as_str).collect::<Vec<_>>(),
+    );
+    wait_for("an empty Slurm queue", &held, 60, || {
+        c.slurm("squeue", &["-h"]).trim().is_empty()
+    });
+}
+
 // ---- bad input: one line, nothing written (no cluster needed) -------------
 
 #[test]

@@ -163,6 +163,7 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     let max_array = slurm::probe().map_err(|e| anyhow!("{e}"))?;
     super::ensure_parent(&out)?;
     checks::check_code_versions(&out, &grid, false).map_err(BadInput::wrap)?;
+    let dir_existed = dir.root().exists();
     let mut rstore = checks::open_out(&out, &super::sweep::header(&grid), false)?;
     let existed = !rstore.created();
     if rstore.created() {
@@ -199,22 +200,62 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
             units,
         }
     };
-    let started = Instant::now();
-    cluster_farm::prepare_stages(&grid, &m.store)?;
-    outln!(
-        "capfarm submit {}: stages ready in {} ({:.1} s){}",
-        grid.name,
-        m.store.display(),
-        started.elapsed().as_secs_f64(),
-        if existed {
-            "; the results file existed: only its missing units are submitted"
-        } else {
-            ""
-        }
+    let submitted = (|| {
+        let started = Instant::now();
+        cluster_farm::prepare_stages(&grid, &m.store)?;
+        outln!(
+            "capfarm submit {}: stages ready in {} ({:.1} s){}",
+            grid.name,
+            m.store.display(),
+            started.elapsed().as_secs_f64(),
+            if existed {
+                "; the results file existed: only its missing units are submitted"
+            } else {
+                ""
+            }
+        );
+        dir.create().map_err(|e| anyhow!("{e}"))?;
+        dir.save_manifest(&m).map_err(|e| anyhow!("{e}"))?;
+        submit_missing(&out, &dir, &m, &a.slurm_opts, &params, "submit", max_array)
+    })();
+    submitted.map_err(|e| undo_unsubmitted(e, &out, existed, &dir, dir_existed))
+}
+
+/// A submit that failed before Slurm took any of its jobs (sbatch refused
+/// the first, a stage failed) removes the results file and the sweep
+/// directory if it created them: no unit can be in them. What existed
+/// before is kept, and so is everything once a job was submitted.
+fn undo_unsubmitted(
+    e: anyhow::Error,
+    out: &Path,
+    file_existed: bool,
+    dir: &SweepDir,
+    dir_existed: bool,
+) -> anyhow::Error {
+    if !dir.jobs().is_ok_and(|j| j.is_empty()) {
+        return e;
+    }
+    let mut removed = Vec::new();
+    if !file_existed && out.exists() {
+        // Dropped armed: removes the file, its journal and its lock.
+        drop(checks::NewFileGuard::new(out, true));
+        removed.push(out.display().to_string());
+    }
+    if !dir_existed && std::fs::remove_dir_all(dir.root()).is_ok() {
+        removed.push(dir.root().display().to_string());
+    }
+    if removed.is_empty() {
+        return e;
+    }
+    let line = anyhow!(
+        "{e:#}; nothing was submitted, and this submit's new {} removed",
+        removed.join(" and ")
     );
-    dir.create().map_err(|e| anyhow!("{e}"))?;
-    dir.save_manifest(&m).map_err(|e| anyhow!("{e}"))?;
-    submit_missing(&out, &dir, &m, &a.slurm_opts, &params, "submit", max_array)
+    if e.downcast_ref::<BadInput>().is_some() {
+        BadInput::wrap(line)
+    } else {
+        line
+    }
 }
 
 /// Runs `capfarm resume OUT.h5 --slurm`.
@@ -336,7 +377,11 @@ fn submit_tasks(
             .join(format!("job-{kind}-{offset}-{}.sh", std::process::id()));
         capfarm_cluster::sweep_dir::write_atomic(&path, script.as_bytes())
             .map_err(|e| anyhow!("{e}"))?;
-        let job = slurm::sbatch(&path, &o.sbatch).map_err(|e| anyhow!("{e}"))?;
+        let job = slurm::sbatch(&path, &o.sbatch).map_err(|e| {
+            // The script of a job Slurm did not take is not kept.
+            let _ = std::fs::remove_file(&path);
+            anyhow!("{e}")
+        })?;
         let units: usize = idx
             .iter()
             .map(|&i| m.task_units(offset + i).len())
