@@ -218,6 +218,67 @@ pub fn sbatch(script: &Path, extra: &[String]) -> Result<String> {
     Ok(id)
 }
 
+/// A partition's node with the most CPUs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LargestNode {
+    /// The partition(s) asked about, as Slurm names them (the default
+    /// partition's name when none was given).
+    pub partition: String,
+    /// The node's name.
+    pub node: String,
+    /// Its CPUs (Slurm's count).
+    pub cpus: usize,
+}
+
+/// The node with the most CPUs in `partitions` (comma-separated, as
+/// sbatch takes them; the default partition when `None`), from `sinfo -a
+/// -h -N -o '%P %N %c'`; `None` when sinfo cannot be asked or does not
+/// list the partition (sbatch then says what is wrong).
+pub fn largest_node(partitions: Option<&str>) -> Option<LargestNode> {
+    let out = run(
+        Command::new("sinfo").args(["-a", "-h", "-N", "-o", "%P %N %c"]),
+        "sinfo",
+    )
+    .ok()?;
+    largest_in(&out, partitions)
+}
+
+/// [`largest_node`] of sinfo's output (`%P %N %c` lines: the default
+/// partition's name ends in `*`).
+pub fn largest_in(sinfo: &str, partitions: Option<&str>) -> Option<LargestNode> {
+    let rows: Vec<(&str, bool, &str, usize)> = sinfo
+        .lines()
+        .filter_map(|l| {
+            let mut f = l.split_whitespace();
+            let (p, node, cpus) = (f.next()?, f.next()?, f.next()?);
+            let cpus = cpus.trim_end_matches('+').parse().ok()?;
+            let default = p.ends_with('*');
+            Some((p.trim_end_matches('*'), default, node, cpus))
+        })
+        .collect();
+    let wanted: Vec<String> = match partitions {
+        Some(p) => p.split(',').map(|s| s.trim().to_string()).collect(),
+        None => {
+            let d = rows.iter().find(|r| r.1)?.0.to_string();
+            vec![d]
+        }
+    };
+    if wanted
+        .iter()
+        .any(|w| !rows.iter().any(|r| r.0 == w.as_str()))
+    {
+        return None;
+    }
+    rows.iter()
+        .filter(|r| wanted.iter().any(|w| w.as_str() == r.0))
+        .max_by_key(|r| r.3)
+        .map(|r| LargestNode {
+            partition: wanted.join(","),
+            node: r.2.to_string(),
+            cpus: r.3,
+        })
+}
+
 /// Which of `job_ids` Slurm still lists (pending or running); `None` when
 /// squeue cannot be asked (never taken as "done": only results count).
 pub fn jobs_listed(job_ids: &[String]) -> Option<usize> {
@@ -316,6 +377,22 @@ mod tests {
             split_jobs(&[3, 1500], 1001),
             vec![(0, vec![3]), (1001, vec![499])]
         );
+    }
+
+    #[test]
+    fn the_largest_node_is_found_in_the_partitions_asked() {
+        let sinfo = "cpu* n1 8\ncpu* n2 16\ngpu g1 64\ngpu n2 16\n";
+        let big = |p| largest_in(sinfo, p).map(|n| (n.partition, n.node, n.cpus));
+        assert_eq!(big(None), Some(("cpu".into(), "n2".into(), 16)));
+        assert_eq!(big(Some("gpu")), Some(("gpu".into(), "g1".into(), 64)));
+        assert_eq!(
+            big(Some("cpu,gpu")),
+            Some(("cpu,gpu".into(), "g1".into(), 64))
+        );
+        // A partition sinfo does not list is left to sbatch to refuse.
+        assert_eq!(big(Some("nope")), None);
+        assert_eq!(big(Some("cpu,nope")), None);
+        assert_eq!(largest_in("", None), None);
     }
 
     #[test]

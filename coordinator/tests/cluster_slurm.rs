@@ -616,6 +616,24 @@ fn a_refused_sbatch_removes_only_what_the_submit_created() {
     assert_eq!(o.status.code(), Some(1));
     assert!(!out.exists(), "the new results file is left");
     assert!(!sweep_dir(&out).exists(), "the new sweep directory is left");
+    // More CPUs per task than any node has (2; sbatch itself takes 5, more
+    // than the partition's 4, and it pends for ever): exit 2 before
+    // anything is written, for the default partition or one named.
+    let cpus = |n: &'static str| ["--units-per-task", "3", "--cpus-per-task", n];
+    for args in [
+        &cpus("3")[..],
+        &cpus("5"),
+        &[&cpus("64")[..], &["--", "-p", "test"]].concat(),
+        &[&cpus("5")[..], &["--partition", "test"]].concat(),
+    ] {
+        let o = run(&mut submit(&c, &out, args));
+        assert_one_line_error(&o, "the largest node of partition test has 2 CPUs");
+        assert_eq!(o.status.code(), Some(2), "{args:?}: bad input");
+        assert!(
+            !out.exists() && !sweep_dir(&out).exists(),
+            "{args:?}: files written"
+        );
+    }
     // A sweep with a job (held, so nothing runs) and a copy of its results
     // file without a sweep directory.
     let held = dir.join("held.h5");
@@ -624,6 +642,13 @@ fn a_refused_sbatch_removes_only_what_the_submit_created() {
         &held,
         &["--units-per-task", "3", "--", "--hold"],
     )));
+    let o = run(c
+        .capfarm()
+        .arg("resume")
+        .arg(&held)
+        .args(["--slurm", "--cpus-per-task", "5"]));
+    assert_one_line_error(&o, "has 2 CPUs (node");
+    assert_eq!(o.status.code(), Some(2), "resume: bad input");
     let copy = dir.join("copy.h5");
     std::fs::copy(&held, &copy).unwrap();
     let bytes = std::fs::read(&held).unwrap();
@@ -693,7 +718,7 @@ fn cluster_commands_refuse_bad_input_in_one_line() {
         assert_eq!(o.status.code(), Some(2), "{cmd:?}: bad input");
     }
     // sbatch options that would override the job script's own.
-    for extra in ["--array=0", "-a", "--no-requeue", "--output=x.log"] {
+    for extra in ["--array=0", "-a", "--no-requeue", "--output=x.log", "-c4"] {
         let o = run(capfarm()
             .args(["submit", GRID, "--slurm", "--dry-run"])
             .args(SETS)

@@ -88,8 +88,9 @@ pub struct SlurmResumeArgs {
 /// script sets (on sbatch's command line it would win): `--array=0` ran
 /// one task of the sweep's and left the other units unrun.
 fn extra_sbatch_option(o: &str) -> Result<String, String> {
-    const OURS: [(&str, &str); 6] = [
+    const OURS: [(&str, &str); 7] = [
         ("--array", "-a"),
+        ("--cpus-per-task", "-c"),
         ("--requeue", ""),
         ("--no-requeue", ""),
         ("--output", "-o"),
@@ -105,6 +106,48 @@ fn extra_sbatch_option(o: &str) -> Result<String, String> {
             "`{o}`: capfarm's job script sets {long} itself (one array task per unit block, requeued, one log per task); use capfarm's options (--units-per-task, --array-parallelism, --cpus-per-task) instead"
         )),
         None => Ok(o.to_string()),
+    }
+}
+
+/// The partition(s) the jobs go to, as sbatch decides: an option after
+/// `--` (its command line) over `SBATCH_PARTITION` over `--partition` (a
+/// line of the script); `None`: the cluster's default partition.
+fn partition_of(o: &SlurmOptions) -> Option<String> {
+    let mut last = None;
+    let mut it = o.sbatch.iter();
+    while let Some(a) = it.next() {
+        if let Some(v) = a.strip_prefix("--partition=") {
+            last = Some(v.to_string());
+        } else if a == "--partition" || a == "-p" {
+            last = it.next().cloned();
+        } else if let Some(v) = a.strip_prefix("-p").filter(|_| !a.starts_with("--")) {
+            last = Some(v.to_string());
+        }
+    }
+    last.or_else(|| std::env::var("SBATCH_PARTITION").ok())
+        .or_else(|| o.partition.clone())
+}
+
+/// `--cpus-per-task` above every node of the partition is refused (exit 2)
+/// before anything is written. sbatch refuses it itself only up to the
+/// partition's total: on the test cluster (2 nodes of 2 CPUs) 3 and 4 were
+/// refused, 5 was taken and pended for ever (reason PartitionConfig). Where
+/// sinfo cannot be asked or does not list the partition, sbatch decides.
+fn check_cpus(o: &SlurmOptions) -> Result<()> {
+    let want = o.cpus_per_task as usize;
+    if want <= 1 {
+        return Ok(());
+    }
+    let part = partition_of(o);
+    match slurm::largest_node(part.as_deref()) {
+        Some(n) if n.cpus < want => Err(BadInput::wrap(anyhow!(
+            "--cpus-per-task {want}: the largest node of partition {} has {} CPUs ({}), so the tasks would never start; give at most {}",
+            n.partition,
+            n.cpus,
+            n.node,
+            n.cpus
+        ))),
+        _ => Ok(()),
     }
 }
 
@@ -161,6 +204,7 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     }
     // Slurm must answer before anything is written.
     let max_array = slurm::probe().map_err(|e| anyhow!("{e}"))?;
+    check_cpus(&a.slurm_opts)?;
     super::ensure_parent(&out)?;
     checks::check_code_versions(&out, &grid, false).map_err(BadInput::wrap)?;
     let dir_existed = dir.root().exists();
@@ -277,7 +321,9 @@ pub fn resume(out: &Path, configs: &Path, a: &SlurmResumeArgs) -> Result<()> {
     let max_array = if a.opts.dry_run {
         1001
     } else {
-        slurm::probe().map_err(|e| anyhow!("{e}"))?
+        let max = slurm::probe().map_err(|e| anyhow!("{e}"))?;
+        check_cpus(&a.opts)?;
+        max
     };
     if !a.opts.dry_run {
         // Whatever finished is merged first: only the rest is submitted.
