@@ -726,6 +726,30 @@ fn cluster_commands_refuse_bad_input_in_one_line() {
         assert_one_line_error(&o, "capfarm's job script sets");
         assert_eq!(o.status.code(), Some(2), "{extra}: bad input");
     }
+    // Numeric options out of their range are refused at parse, naming it.
+    for (opt, value, range) in [
+        ("--array-parallelism", "0", "from 1 to 4000000"),
+        ("--array-parallelism", "4000001", "from 1 to 4000000"),
+        ("--array-parallelism", "-1", "from 1 to 4000000"),
+        ("--array-parallelism", "x", "from 1 to 4000000"),
+        ("--cpus-per-task", "0", "from 1 to 4096"),
+        ("--cpus-per-task", "-2", "from 1 to 4096"),
+        ("--units-per-task", "0", "from 1 to 1000000"),
+        ("--units-per-task", "1.5", "from 1 to 1000000"),
+    ] {
+        let o = run(capfarm()
+            .args(["submit", GRID, "--slurm", "--dry-run"])
+            .args(SETS)
+            .args([opt, value]));
+        assert_one_line_error(&o, range);
+        assert_eq!(o.status.code(), Some(2), "{opt} {value}: bad input");
+    }
+    let o = run(capfarm()
+        .arg("resume")
+        .arg(&alone)
+        .args(["--slurm", "--array-parallelism", "0"]));
+    assert_one_line_error(&o, "from 1 to 4000000");
+    assert_eq!(o.status.code(), Some(2), "resume: bad input");
     // --workers means nothing to a queue sweep (its workers are elsewhere).
     let o = run(capfarm()
         .args(["sweep", GRID, "--workers", "2"])

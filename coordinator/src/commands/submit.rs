@@ -29,14 +29,15 @@ pub struct SlurmOptions {
     /// `--partition` of the jobs.
     #[arg(long)]
     partition: Option<String>,
-    /// At most this many array tasks at once (`--array=…%K`; 0: no limit).
-    #[arg(long, default_value_t = 0)]
-    array_parallelism: usize,
+    /// At most this many tasks of each array job at once (`--array=…%K`;
+    /// without it, no limit).
+    #[arg(long, value_name = "K", allow_negative_numbers = true, value_parser = array_parallelism)]
+    array_parallelism: Option<u32>,
     /// `--time` of each task (Slurm's format, e.g. `2:00:00`).
     #[arg(long)]
     time: Option<String>,
     /// CPUs per array task: one worker process each.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    #[arg(long, value_name = "N", default_value_t = 1, allow_negative_numbers = true, value_parser = cpus_per_task)]
     cpus_per_task: u16,
     /// Print the sbatch scripts instead of submitting them (writes nothing).
     #[arg(long)]
@@ -61,7 +62,7 @@ pub struct SubmitArgs {
     #[arg(long, required = true)]
     slurm: bool,
     /// Units per array task (each task is a small local farm).
-    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    #[arg(long, value_name = "N", default_value_t = 16, allow_negative_numbers = true, value_parser = units_per_task)]
     units_per_task: u32,
     /// The results file (default `runs/<grid>.h5`), on a filesystem every
     /// node shares.
@@ -82,6 +83,29 @@ pub struct SlurmResumeArgs {
     pub slurm: bool,
     #[command(flatten)]
     opts: SlurmOptions,
+}
+
+/// A whole number from `lo` to `hi` (the message states the range for any
+/// other text: `0`, `-1`, `x`, `1e3`).
+fn whole(s: &str, lo: u32, hi: u32) -> Result<u32, String> {
+    match s.parse::<u32>() {
+        Ok(n) if (lo..=hi).contains(&n) => Ok(n),
+        _ => Err(format!("expected a whole number from {lo} to {hi}")),
+    }
+}
+
+/// `--array-parallelism`: Slurm's largest MaxArraySize is 4,000,001, so a
+/// larger `%K` would limit nothing.
+fn array_parallelism(s: &str) -> Result<u32, String> {
+    whole(s, 1, 4_000_000)
+}
+
+fn cpus_per_task(s: &str) -> Result<u16, String> {
+    whole(s, 1, 4096).map(|n| n as u16)
+}
+
+fn units_per_task(s: &str) -> Result<u32, String> {
+    whole(s, 1, 1_000_000)
 }
 
 /// An sbatch option after `--`, unless it would override one capfarm's
@@ -405,7 +429,7 @@ fn submit_tasks(
         partition: o.partition.clone(),
         time: o.time.clone(),
         cpus_per_task: o.cpus_per_task as usize,
-        array_parallelism: o.array_parallelism,
+        array_parallelism: o.array_parallelism.map_or(0, |k| k as usize),
     };
     for (offset, idx) in slurm::split_jobs(tasks, max_array) {
         let array = slurm::array_spec(&idx);
