@@ -797,3 +797,24 @@ fn cluster_commands_refuse_bad_input_in_one_line() {
     assert_one_line_error(&o, "SLURM_CONF=");
     assert!(!dir.join("s.h5").exists(), "a results file was written");
 }
+
+/// A sweep of more tasks than MaxArraySize (1001 in a dry run) is split
+/// into array jobs, and each job's line counts the units it runs (before,
+/// every job's line counted the whole sweep).
+#[test]
+fn each_array_job_counts_its_own_units() {
+    let o = ok(run(capfarm()
+        .args(["submit", GRID, "--slurm", "--dry-run"])
+        .args(SETS)
+        .args(["--set", "trials=100", "--units-per-task", "1"])));
+    let text = String::from_utf8_lossy(&o.stdout);
+    for line in [
+        "# 1001 units to run in 1001 tasks (≤ 1 units each; array job 1 of 2, 1200 units in all)",
+        "# 199 units to run in 199 tasks (≤ 1 units each; array job 2 of 2, 1200 units in all)",
+        "#SBATCH --array=0-1000\n",
+        "#SBATCH --array=0-198\n",
+        "--task-offset 1001\n",
+    ] {
+        assert!(text.contains(line), "`{line}` not in the dry run");
+    }
+}

@@ -216,15 +216,8 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
             units,
         };
         let tasks: Vec<usize> = (0..m.tasks()).collect();
-        return submit_tasks(
-            &dir,
-            &m,
-            &tasks,
-            m.units.len(),
-            &a.slurm_opts,
-            "submit",
-            1001,
-        );
+        let all: BTreeSet<u64> = m.units.iter().map(|u| u.unit).collect();
+        return submit_tasks(&dir, &m, &tasks, &all, &a.slurm_opts, "submit", 1001);
     }
     // Slurm must answer before anything is written.
     let max_array = slurm::probe().map_err(|e| anyhow!("{e}"))?;
@@ -406,18 +399,20 @@ fn submit_missing(
     } else {
         None
     };
-    submit_tasks(dir, m, &tasks, missing.len(), o, kind, max_array)?;
+    submit_tasks(dir, m, &tasks, &missing, o, kind, max_array)?;
     if let Some(stop) = stop {
         wait(out, dir, m, params, kind, &stop)?;
     }
     Ok(())
 }
 
+/// Submits `tasks` (those holding the `missing` units) as one array job
+/// per MaxArraySize indices; each job's line counts the units it runs.
 fn submit_tasks(
     dir: &SweepDir,
     m: &Manifest,
     tasks: &[usize],
-    missing: usize,
+    missing: &BTreeSet<u64>,
     o: &SlurmOptions,
     kind: &str,
     max_array: usize,
@@ -431,13 +426,33 @@ fn submit_tasks(
         cpus_per_task: o.cpus_per_task as usize,
         array_parallelism: o.array_parallelism.map_or(0, |k| k as usize),
     };
-    for (offset, idx) in slurm::split_jobs(tasks, max_array) {
+    let jobs = slurm::split_jobs(tasks, max_array);
+    let n_jobs = jobs.len();
+    for (j, (offset, idx)) in jobs.into_iter().enumerate() {
         let array = slurm::array_spec(&idx);
         let script = slurm::script(&exe, dir.root(), offset, &array, &so);
+        // The missing units this job's tasks run (a resumed task skips the
+        // others).
+        let units = idx
+            .iter()
+            .flat_map(|&i| m.task_units(offset + i))
+            .filter(|u| missing.contains(&u.unit))
+            .count();
+        let of_all = if n_jobs > 1 {
+            format!(
+                "; array job {} of {n_jobs}, {} units in all",
+                j + 1,
+                missing.len()
+            )
+        } else {
+            String::new()
+        };
         if o.dry_run {
             let extra: Vec<String> = o.sbatch.iter().map(|s| slurm::shell_quote(s)).collect();
             outln!(
-                "# sbatch --parsable {} <<'EOF'\n{script}EOF",
+                "# {units} units to run in {} tasks (≤ {} units each{of_all})\n# sbatch --parsable {} <<'EOF'\n{script}EOF",
+                idx.len(),
+                m.units_per_task,
                 extra.join(" ")
             );
             continue;
@@ -452,11 +467,6 @@ fn submit_tasks(
             let _ = std::fs::remove_file(&path);
             anyhow!("{e}")
         })?;
-        let units: usize = idx
-            .iter()
-            .map(|&i| m.task_units(offset + i).len())
-            .sum::<usize>()
-            .min(missing);
         dir.record_job(&JobRecord {
             job_id: job.clone(),
             array: array.clone(),
@@ -468,7 +478,7 @@ fn submit_tasks(
         })
         .map_err(|e| anyhow!("{e}"))?;
         outln!(
-            "capfarm {kind} {}: {missing} units to run in {} tasks (≤ {} units each), submitted job {job} (--array={array}) → {}",
+            "capfarm {kind} {}: {units} units to run in {} tasks (≤ {} units each{of_all}), submitted job {job} (--array={array}) → {}",
             m.grid,
             idx.len(),
             m.units_per_task,
