@@ -697,6 +697,47 @@ fn a_refused_sbatch_removes_only_what_the_submit_created() {
     });
 }
 
+/// Ctrl-C while `submit` prepares the stages (a pre-training of minutes,
+/// before any sbatch): exit 130 at once with one line, and the results
+/// file and sweep directory it created are removed, as a local sweep does
+/// (before, the process died by the signal and left the new file).
+#[test]
+fn a_signal_while_the_stages_are_prepared_takes_back_what_submit_created() {
+    let c = Cluster::start();
+    let dir = scratch("slurm-signal-stages");
+    let out = dir.join("new.h5");
+    // A fresh store and a long pre-training: the stages take minutes.
+    let sets = [SETS, &["--set", "pretrain.episodes=50000000"]].concat();
+    let mut child = spawn(&mut submit_sets(
+        &c,
+        &out,
+        &sets,
+        &dir.join("policies.zarr"),
+        &["--units-per-task", "3"],
+    ));
+    wait_for("the new results file", &out, 120, || out.exists());
+    // The file is made, then stamped; the handlers follow at once.
+    std::thread::sleep(Duration::from_millis(500));
+    let killed = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let mut err = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{err}");
+    let last = err.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("error: ")
+            && last.contains("interrupted while the stages were prepared; nothing was submitted"),
+        "{err}"
+    );
+    assert!(!out.exists(), "the new results file is left");
+    assert!(!sweep_dir(&out).exists(), "the new sweep directory is left");
+    assert!(jobs(&out).is_empty());
+}
+
 // ---- bad input: one line, nothing written (no cluster needed) -------------
 
 #[test]

@@ -235,6 +235,35 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     }
     let chunks = rstore.chunk_layout();
     rstore.finish().map_err(|e| store_error(e, &out))?;
+    // Ctrl-C or SIGTERM while the stages are prepared (a pre-training of
+    // minutes): exit 130 at once, and what this submit created goes again,
+    // as for a local sweep (docs/reliability.md); from the first sbatch on
+    // a signal only sets `stop` (it ends a --wait).
+    let stop = Arc::new(AtomicBool::new(false));
+    let created_files = {
+        let mut g = checks::NewFileGuard::new(&out, !existed);
+        let files = g.files();
+        g.disarm();
+        files
+    };
+    let interrupts = super::interrupt::Interrupts::install(
+        Arc::clone(&stop),
+        created_files,
+        format!(
+            "interrupted while the stages were prepared; nothing was submitted, and {}",
+            if existed {
+                format!("{} is kept as it was", out.display())
+            } else {
+                format!("{} is removed again", out.display())
+            }
+        ),
+    )?;
+    if !dir_existed {
+        let root = dir.root().to_path_buf();
+        interrupts.on_abort(move || {
+            let _ = std::fs::remove_dir_all(root);
+        });
+    }
     let m = if dir.exists() {
         let m = dir.manifest().map_err(|e| anyhow!("{e}"))?;
         if m.grid_hash != grid.hash || m.units_per_task != per {
@@ -277,7 +306,17 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
         );
         dir.create().map_err(|e| anyhow!("{e}"))?;
         dir.save_manifest(&m).map_err(|e| anyhow!("{e}"))?;
-        submit_missing(&out, &dir, &m, &a.slurm_opts, &params, "submit", max_array)
+        interrupts.units_may_run();
+        submit_missing(
+            &out,
+            &dir,
+            &m,
+            &a.slurm_opts,
+            &params,
+            "submit",
+            max_array,
+            Some(&stop),
+        )
     })();
     submitted.map_err(|e| undo_unsubmitted(e, &out, existed, &dir, dir_existed))
 }
@@ -348,9 +387,13 @@ pub fn resume(out: &Path, configs: &Path, a: &SlurmResumeArgs) -> Result<()> {
         spool.clean_tmp().map_err(|e| anyhow!("{e}"))?;
         merge(&out, &m, &spool)?;
     }
-    submit_missing(&out, &dir, &m, &a.opts, &params, "resume", max_array)
+    submit_missing(&out, &dir, &m, &a.opts, &params, "resume", max_array, None)
 }
 
+/// Submits the tasks of the missing units (and waits, with --wait).
+/// `stop`: the flag the signal handlers already set, if they are
+/// installed.
+#[allow(clippy::too_many_arguments)]
 fn submit_missing(
     out: &Path,
     dir: &SweepDir,
@@ -359,6 +402,7 @@ fn submit_missing(
     params: &ClusterParams,
     kind: &str,
     max_array: usize,
+    stop: Option<&Arc<AtomicBool>>,
 ) -> Result<()> {
     let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
     let c = counts(out, m, &spool)?;
@@ -389,15 +433,17 @@ fn submit_missing(
     // With --wait, Ctrl-C or SIGTERM is handled from before the first
     // sbatch on: it ends the wait once the jobs are submitted (exit 130),
     // never the process between two sbatch calls or before the wait.
-    let stop = if o.wait && !o.dry_run {
-        let stop = Arc::new(AtomicBool::new(false));
-        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            signal_hook::flag::register(sig, Arc::clone(&stop))
-                .context("installing the signal handlers")?;
+    let stop = match stop {
+        _ if !o.wait || o.dry_run => None,
+        Some(stop) => Some(Arc::clone(stop)),
+        None => {
+            let stop = Arc::new(AtomicBool::new(false));
+            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                signal_hook::flag::register(sig, Arc::clone(&stop))
+                    .context("installing the signal handlers")?;
+            }
+            Some(stop)
         }
-        Some(stop)
-    } else {
-        None
     };
     submit_tasks(dir, m, &tasks, &missing, o, kind, max_array)?;
     if let Some(stop) = stop {
