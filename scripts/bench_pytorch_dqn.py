@@ -2,8 +2,10 @@
 """The plain-PyTorch reference of `capfarm bench dqn`: one DQN update of
 Stable-Baselines3's `DQN.train` (online forward, target forward, TD target,
 smooth-L1 loss, backward, clip_grad_norm_, Adam step) at batch 2048, on the
-thesis's two networks, with SB3's input preprocessing (one-hot of the state
-index for navigation, one-hot per slot for manipulation, as dense floats).
+thesis's two networks, with SB3's input preprocessing of a MultiDiscrete
+observation (one one-hot per state value, as dense floats: navigation's
+node, distance status and two doors, 25 + 3 + 2 + 2 = 32 inputs;
+manipulation's six slots of four values, 24 inputs; docs/dqn.md).
 
     /opt/capfarm-torch/bin/python scripts/bench_pytorch_dqn.py [--threads 1] [--json]
 
@@ -32,20 +34,25 @@ def mlp(inputs, hidden, outputs):
     return nn.Sequential(*layers)
 
 
-def encode(states, slots, values):
-    """SB3's preprocess_obs: Discrete -> one-hot, MultiDiscrete -> one-hot per component."""
-    if slots == 1:
-        return F.one_hot(states, values).float()
-    digits = [(states // values**i) % values for i in range(slots)]
-    return torch.cat([F.one_hot(d, values).float() for d in digits], dim=1)
+def encode(states, radices):
+    """SB3's preprocess_obs of a MultiDiscrete observation: one one-hot per
+    component (the state index in mixed radix, lowest component first)."""
+    parts = []
+    for r in radices:
+        parts.append(F.one_hot(states % r, r).float())
+        states = states // r
+    return torch.cat(parts, dim=1)
 
 
-def bench(name, inputs, slots, values, hidden, actions, gamma, batch, seconds, bf16):
+def bench(name, radices, hidden, actions, gamma, batch, seconds, bf16):
     torch.manual_seed(0)
+    inputs = sum(radices)
     q, q_target = mlp(inputs, hidden, actions), mlp(inputs, hidden, actions)
     q_target.load_state_dict(q.state_dict())
     opt = torch.optim.Adam(q.parameters(), lr=1e-3)
-    n_states = values**slots
+    n_states = 1
+    for r in radices:
+        n_states *= r
     g = torch.Generator().manual_seed(0)
     size = 100_000
     obs = torch.randint(0, n_states, (size,), generator=g)
@@ -56,8 +63,8 @@ def bench(name, inputs, slots, values, hidden, actions, gamma, batch, seconds, b
 
     def update():
         i = torch.randint(0, size, (batch,), generator=g)
-        o = encode(obs[i], slots, values)
-        n = encode(nxt[i], slots, values)
+        o = encode(obs[i], radices)
+        n = encode(nxt[i], radices)
         a, r, d = act[i], rew[i], done[i]
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
             with torch.no_grad():
@@ -91,14 +98,13 @@ def main():
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--batch", type=int, default=2048)
     ap.add_argument("--seconds", type=float, default=6.0, help="per net and precision")
-    ap.add_argument("--nav-states", type=int, default=300, help="|S| of the navigation map")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     nets = {
-        # (inputs, slots, values, hidden, actions, gamma)
-        "navigation": (a.nav_states, 1, a.nav_states, [64, 64, 64], 9, 0.99),
-        "manipulation": (24, 6, 4, [1024, 1024], 9, 0.7),
+        # (radices of the state values, hidden, actions, gamma)
+        "navigation": ([2, 2, 3, 25], [64, 64, 64], 9, 0.99),
+        "manipulation": ([4] * 6, [1024, 1024], 9, 0.7),
     }
     out = {"torch": torch.__version__, "threads": a.threads, "batch": a.batch}
     for precision in ["fp32", "bf16"]:
