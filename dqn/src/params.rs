@@ -219,9 +219,6 @@ pub struct DqnDeployParams {
     /// The online learner (the pre-training's lr and γ; ε 0.8 → 0 over
     /// `exploration_fraction` of the trial's steps).
     pub learner: DqnParams,
-    /// Softmax temperature τ of `π*` (eq. 2.16): 1e-4 navigation, 0.01
-    /// manipulation.
-    pub tau: f64,
     /// Batch length `l` of Algorithm 2 (4).
     pub batch_len: usize,
     /// κ of Algorithm 3 (0.5).

@@ -206,7 +206,6 @@ fn spec(steps: u64) -> DqnTrialSpec {
                 exploration_fraction: 0.85,
                 ..learner_params()
             },
-            tau: 0.1,
             batch_len: 4,
             kappa: 0.5,
             kappa_pre: 0.5,
@@ -218,10 +217,9 @@ fn spec(steps: u64) -> DqnTrialSpec {
     }
 }
 
-#[test]
-fn a_trial_is_bit_identical_given_its_seed() {
-    // Pre-train the 2^1 + 1 networks briefly, build the tables from their
-    // Q-tables exactly as for tabular Q, then deploy.
+/// The 2^1 + 1 networks pre-trained briefly, and the tables built from
+/// their Q-tables exactly as for tabular Q.
+fn deployed() -> (Vec<Vec<f32>>, capfarm_method::PolicyTables) {
     let p = learner_params();
     let env = chain(0);
     let shape = NetShape::of(&env, &p.hidden);
@@ -241,6 +239,12 @@ fn a_trial_is_bit_identical_given_its_seed() {
         n_caps: 1,
     };
     let tables = build_tables(dims, &q, &counts, 1.0, 0.1);
+    (nets, tables)
+}
+
+#[test]
+fn a_trial_is_bit_identical_given_its_seed() {
+    let (nets, tables) = deployed();
     let s = spec(1200);
     let run = |seed| run_trial(&mut chain(0), &nets[2], &tables.view(), &s, seed);
     let (a, b, c) = (run(9), run(9), run(10));
@@ -264,6 +268,32 @@ fn a_trial_is_bit_identical_given_its_seed() {
     assert_eq!(a.accuracy.len(), 4);
     assert_eq!(a.beliefs.len(), a.returns.len());
     assert!(a.estimator_updates > 0);
+}
+
+/// Algorithm 2, line 4: an exploratory step is not evidence. With ε = 1
+/// throughout every step explores and the belief stays at the prior; with
+/// ε = 0 every step is estimated.
+#[test]
+fn exploratory_steps_are_kept_out_of_the_estimate() {
+    let (nets, tables) = deployed();
+    let with_epsilon = |eps: f64| {
+        let mut s = spec(400);
+        s.exploration = Exploration::Rl;
+        s.deploy.learner.exploration_initial_eps = eps;
+        s.deploy.learner.exploration_final_eps = eps;
+        run_trial(&mut chain(0), &nets[2], &tables.view(), &s, 5)
+    };
+    let explored = with_epsilon(1.0);
+    assert_eq!(explored.env_steps, 400);
+    assert_eq!(explored.estimated_steps, 0);
+    assert_eq!(explored.estimator_updates, 0);
+    assert!(
+        explored.beliefs.iter().all(|&b| b == 0.5),
+        "moved from the prior"
+    );
+    let greedy = with_epsilon(0.0);
+    assert_eq!(greedy.estimated_steps, greedy.env_steps);
+    assert!(greedy.estimator_updates > 0);
 }
 
 #[test]

@@ -81,7 +81,6 @@ pub fn trial_spec(spec: &TrialSpec, learner: DqnParams, steps: u64) -> DqnTrialS
         deploy: capfarm_dqn::DqnDeployParams {
             steps,
             learner,
-            tau: d.tau,
             batch_len: d.batch_len,
             kappa: d.kappa,
             kappa_pre: d.kappa_pre,

@@ -215,7 +215,6 @@ fn measure<E: Env>(
         deploy: DqnDeployParams {
             steps: deploy_steps,
             learner: c.learner.clone(),
-            tau: c.tau,
             batch_len: 4,
             kappa: 0.5,
             kappa_pre: 0.5,
