@@ -11,7 +11,7 @@ mod common;
 
 use common::*;
 use std::io::Read;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -177,13 +177,13 @@ fn wait_for(what: &str, secs: u64, mut cond: impl FnMut() -> bool) {
     }
 }
 
-#[test]
-fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
-    // Units of a few hundred milliseconds: long enough that both workers
-    // are seen holding one (the cluster grid's 6,000 episodes take ~25 ms,
-    // and a pool that keeps its workers busy ends the sweep in 0.3 s).
+/// The cluster grid with units of a few hundred milliseconds (60,000
+/// episodes), swept locally into `<scratch>/ref.h5`: its sets, the scratch
+/// directory, the store (whose stages the queue sweep reuses) and the
+/// reference file.
+fn long_units_reference(name: &str) -> (Vec<&'static str>, PathBuf, PathBuf, PathBuf) {
     let sets = [CLUSTER_SETS, &["--set", "deploy.episodes=60000"]].concat();
-    let dir = scratch("queue");
+    let dir = scratch(name);
     let store = dir.join("policies.zarr");
     let reference = dir.join("ref.h5");
     let o = run(capfarm()
@@ -194,6 +194,15 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
         .arg("--store")
         .arg(&store));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (sets, dir, store, reference)
+}
+
+#[test]
+fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
+    // Units of a few hundred milliseconds: long enough that both workers
+    // are seen holding one (the cluster grid's 6,000 episodes take ~25 ms,
+    // and a pool that keeps its workers busy ends the sweep in 0.3 s).
+    let (sets, dir, store, reference) = long_units_reference("queue");
 
     let (a, b) = (Netns::new(1), Netns::new(2));
     let port = free_port();
@@ -359,18 +368,7 @@ fn exit_of(p: &mut Proc, secs: u64) -> std::process::ExitStatus {
 
 #[test]
 fn a_signal_stops_a_queue_worker_waiting_or_serving_with_exit_130() {
-    let sets = [CLUSTER_SETS, &["--set", "deploy.episodes=60000"]].concat();
-    let dir = scratch("queue-worker-signal");
-    let store = dir.join("policies.zarr");
-    let reference = dir.join("ref.h5");
-    let o = run(capfarm()
-        .args(["sweep", GRID, "--workers", "2", "--quiet"])
-        .args(&sets)
-        .arg("--out")
-        .arg(&reference)
-        .arg("--store")
-        .arg(&store));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (sets, dir, store, reference) = long_units_reference("queue-worker-signal");
     let port = free_port();
     let _redis = redis_server(port, &dir, &["127.0.0.1"]);
     let url = format!("redis://127.0.0.1:{port}/0");

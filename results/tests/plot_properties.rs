@@ -397,6 +397,17 @@ fn curves_are_split_at_undefined_intervals() {
     }
 }
 
+/// The Return/Steps figure of a synthetic file written from `spec`.
+fn return_steps_figure(h5: &std::path::Path, spec: &SynthSpec) -> Figure {
+    write(h5, spec).unwrap();
+    let sweep = load(h5).unwrap();
+    figures(&sweep, false)
+        .unwrap()
+        .into_iter()
+        .find(|f| f.name.starts_with("return_steps"))
+        .unwrap()
+}
+
 /// On a real file whose trials have fewer episodes than intervals
 /// (E = 15 < K = 20: intervals 0, 4, 8, 12, 16 hold no episode, docs/
 /// reports.md), the Return curve has no value there and is drawn as five
@@ -408,13 +419,7 @@ fn a_file_with_fewer_episodes_than_intervals_draws_its_return_in_pieces() {
     let mut spec = SynthSpec::navigation(3, 15);
     spec.init_policies.truncate(1);
     spec.estimators.truncate(1);
-    write(&h5, &spec).unwrap();
-    let sweep = load(&h5).unwrap();
-    let fig = figures(&sweep, false)
-        .unwrap()
-        .into_iter()
-        .find(|f| f.name.starts_with("return_steps"))
-        .unwrap();
+    let fig = return_steps_figure(&h5, &spec);
     let panel = fig
         .panels
         .iter()
@@ -454,13 +459,7 @@ fn a_file_with_fewer_episodes_than_intervals_draws_its_return_in_pieces() {
     // With a trial of the unit's first configuration not done, the
     // caption counts the trials at the intervals with a value.
     spec.undone_in_first = 1;
-    write(&h5, &spec).unwrap();
-    let sweep = load(&h5).unwrap();
-    let fig = figures(&sweep, false)
-        .unwrap()
-        .into_iter()
-        .find(|f| f.name.starts_with("return_steps"))
-        .unwrap();
+    let fig = return_steps_figure(&h5, &spec);
     let notes: Vec<Option<String>> = fig.panels[0]
         .series
         .iter()
