@@ -415,11 +415,19 @@ impl PolicyStore {
                             })
                         });
                         if entries.next().is_some() {
-                            return Err(not_store(
-                                "the directory is not empty and has no zarr.json (not a Zarr v3 store)".into(),
-                            ));
+                            // Another opener may have renamed its zarr.json in
+                            // since we read (and begun to save): then it is a
+                            // store after all.
+                            match read_json(&meta) {
+                                Ok(Ok(doc)) => Self::check_root(&root, &doc)?,
+                                Ok(Err(reason)) => return Err(not_store(reason)),
+                                Err(_) => return Err(not_store(
+                                    "the directory is not empty and has no zarr.json (not a Zarr v3 store)".into(),
+                                )),
+                            }
+                        } else {
+                            write_json_atomic(&meta, &root_document())?;
                         }
-                        write_json_atomic(&meta, &root_document())?;
                     }
                     Err(e) => {
                         return Err(StoreError::Io {
