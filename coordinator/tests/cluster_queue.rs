@@ -197,6 +197,24 @@ fn long_units_reference(name: &str) -> (Vec<&'static str>, PathBuf, PathBuf, Pat
     (sets, dir, store, reference)
 }
 
+/// `capfarm sweep GRID --queue URL` of the cluster grid with `sets`,
+/// running (standard error piped, for [`Proc::stderr`]).
+fn queue_sweep(sets: &[&str], url: &str, out: &Path, store: &Path) -> Proc {
+    Proc(
+        capfarm()
+            .args(["sweep", GRID])
+            .args(sets)
+            .args(["--queue", url, "--out"])
+            .arg(out)
+            .arg("--store")
+            .arg(store)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    )
+}
+
 #[test]
 fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
     // Units of a few hundred milliseconds: long enough that both workers
@@ -209,21 +227,7 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
     let _redis = redis_server(port, &dir, &["127.0.0.1", &a.host_ip, &b.host_ip]);
 
     let out = dir.join("queue.h5");
-    let mut coord = Proc(
-        capfarm()
-            .args(["sweep", GRID])
-            .args(&sets)
-            .arg("--queue")
-            .arg(format!("redis://127.0.0.1:{port}/0"))
-            .arg("--out")
-            .arg(&out)
-            .arg("--store")
-            .arg(&store)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
-    );
+    let mut coord = queue_sweep(&sets, &format!("redis://127.0.0.1:{port}/0"), &out, &store);
     let mut wa = worker(Some(&a), &format!("redis://{}:{port}/0", a.host_ip));
     let mut wb = worker(Some(&b), &format!("redis://{}:{port}/0", b.host_ip));
     let (pa, pb) = (wa.0.id(), wb.0.id());
@@ -392,19 +396,7 @@ fn a_signal_stops_a_queue_worker_waiting_or_serving_with_exit_130() {
     // exit 130 (before, exit 0 as if the sweep were done); another worker
     // finishes the sweep, equal to the local one.
     let out = dir.join("queue.h5");
-    let mut coord = Proc(
-        capfarm()
-            .args(["sweep", GRID])
-            .args(&sets)
-            .args(["--queue", &url, "--out"])
-            .arg(&out)
-            .arg("--store")
-            .arg(&store)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
-    );
+    let mut coord = queue_sweep(&sets, &url, &out, &store);
     let mut a = worker(None, &url);
     let pa = a.0.id();
     wait_for("worker A holding a unit", 60, || {

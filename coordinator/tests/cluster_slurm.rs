@@ -78,6 +78,18 @@ impl Cluster {
         String::from_utf8_lossy(&o.stdout).into_owned()
     }
 
+    /// Nothing is left for the next test: every job of the sweep of `out`
+    /// cancelled, and Slurm's queue empty.
+    fn cancel_all(&self, out: &Path) {
+        self.slurm(
+            "scancel",
+            &jobs(out).iter().map(String::as_str).collect::<Vec<_>>(),
+        );
+        wait_for("an empty Slurm queue", out, 60, || {
+            self.slurm("squeue", &["-h"]).trim().is_empty()
+        });
+    }
+
     /// Requeued tasks are held ~2 minutes by Slurm: let them start now.
     fn release(&self, job: &str) {
         self.slurm(
@@ -589,14 +601,7 @@ fn a_signal_ends_the_wait_and_the_jobs_go_on_in_slurm() {
         assert!(st.contains("24 missing"), "{sig}: {st}");
     }
     assert_eq!(finished(&out), 0, "a held task ran");
-    // Nothing is left for the next test: every job cancelled and gone.
-    c.slurm(
-        "scancel",
-        &jobs(&out).iter().map(String::as_str).collect::<Vec<_>>(),
-    );
-    wait_for("an empty Slurm queue", &out, 60, || {
-        c.slurm("squeue", &["-h"]).trim().is_empty()
-    });
+    c.cancel_all(&out);
 }
 
 /// A submit that sbatch refuses (an unknown partition) is one line with
@@ -687,14 +692,7 @@ fn a_refused_sbatch_removes_only_what_the_submit_created() {
     );
     assert_eq!(files(), before, "the sweep directory's files changed");
     assert_eq!(jobs(&held), jobs_before);
-    // Nothing is left for the next test: every job cancelled and gone.
-    c.slurm(
-        "scancel",
-        &jobs(&held).iter().map(String::as_str).collect::<Vec<_>>(),
-    );
-    wait_for("an empty Slurm queue", &held, 60, || {
-        c.slurm("squeue", &["-h"]).trim().is_empty()
-    });
+    c.cancel_all(&held);
 }
 
 /// Ctrl-C while `submit` prepares the stages (a pre-training of minutes,

@@ -10,10 +10,20 @@
 use crate::out::errln;
 use signal_hook::consts::{SIGINT, SIGTERM};
 use signal_hook::iterator::{Handle, Signals};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
+
+/// The end of the line a signal while preparing says about the results
+/// file `out`: kept (it `existed`) or removed again.
+pub fn kept_or_removed(out: &Path, existed: bool) -> String {
+    if existed {
+        format!("{} is kept as it was", out.display())
+    } else {
+        format!("{} is removed again", out.display())
+    }
+}
 
 /// Undoes something the sweep holds (a queue lease) before the process
 /// ends on a signal.

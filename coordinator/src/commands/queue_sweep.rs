@@ -7,7 +7,7 @@
 //! it is durable in the file. Units delivered too often arrive on the
 //! dead-letter stream and are reported as failed.
 
-use super::interrupt::Interrupts;
+use super::interrupt::{kept_or_removed, Interrupts};
 use super::sweep::{header, RunOptions};
 use super::sweep_checks::{self as checks, store_error, NewFileGuard};
 use crate::exit::{BadInput, Interrupted};
@@ -108,11 +108,7 @@ pub fn run(
         new_file.files(),
         format!(
             "interrupted before any unit was published; {}",
-            if existed {
-                format!("{} is kept as it was", out.display())
-            } else {
-                format!("{} is removed again", out.display())
-            }
+            kept_or_removed(out, existed)
         ),
     )?;
     let (plan_cache, plans) = farm_setup::plan_cache(grid, &PlanCacheChoice::Memory)?;

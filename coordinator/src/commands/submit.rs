@@ -8,6 +8,7 @@
 
 use super::cluster_farm;
 use super::collect::{self, counts, merge};
+use super::interrupt::{kept_or_removed, Interrupts};
 use super::sweep_checks::{self as checks, store_error};
 use super::GridSource;
 use crate::exit::{BadInput, Interrupted};
@@ -240,22 +241,16 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     // as for a local sweep (docs/reliability.md); from the first sbatch on
     // a signal only sets `stop` (it ends a --wait).
     let stop = Arc::new(AtomicBool::new(false));
-    let created_files = {
-        let mut g = checks::NewFileGuard::new(&out, !existed);
-        let files = g.files();
-        g.disarm();
-        files
-    };
-    let interrupts = super::interrupt::Interrupts::install(
+    let interrupts = Interrupts::install(
         Arc::clone(&stop),
-        created_files,
+        if existed {
+            Vec::new()
+        } else {
+            checks::with_journal_and_lock(&out)
+        },
         format!(
             "interrupted while the stages were prepared; nothing was submitted, and {}",
-            if existed {
-                format!("{} is kept as it was", out.display())
-            } else {
-                format!("{} is removed again", out.display())
-            }
+            kept_or_removed(&out, existed)
         ),
     )?;
     if !dir_existed {
@@ -337,8 +332,9 @@ fn undo_unsubmitted(
     }
     let mut removed = Vec::new();
     if !file_existed && out.exists() {
-        // Dropped armed: removes the file, its journal and its lock.
-        drop(checks::NewFileGuard::new(out, true));
+        for p in checks::with_journal_and_lock(out) {
+            let _ = std::fs::remove_file(p);
+        }
         removed.push(out.display().to_string());
     }
     if !dir_existed && std::fs::remove_dir_all(dir.root()).is_ok() {

@@ -164,16 +164,22 @@ pub struct NewFileGuard {
     armed: bool,
 }
 
+/// The results file `out`, its journal and its lock: what a new file that
+/// holds no unit leaves behind.
+pub fn with_journal_and_lock(out: &Path) -> Vec<PathBuf> {
+    let sib = |ext: &str| {
+        let mut s = out.as_os_str().to_owned();
+        s.push(ext);
+        PathBuf::from(s)
+    };
+    vec![out.to_path_buf(), sib(".journal"), sib(".lock")]
+}
+
 impl NewFileGuard {
     /// Armed when this sweep created `out` (it must hold its lock).
     pub fn new(out: &Path, created: bool) -> NewFileGuard {
-        let sib = |ext: &str| {
-            let mut s = out.as_os_str().to_owned();
-            s.push(ext);
-            PathBuf::from(s)
-        };
         NewFileGuard {
-            paths: vec![out.to_path_buf(), sib(".journal"), sib(".lock")],
+            paths: with_journal_and_lock(out),
             armed: created,
         }
     }

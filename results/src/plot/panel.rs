@@ -412,19 +412,19 @@ pub fn runs<T: Copy + Finite>(
     points: &[Estimate],
     value: impl Fn(&Estimate) -> Option<T>,
 ) -> Vec<Vec<(f64, T)>> {
-    let mut out: Vec<Vec<(f64, T)>> = Vec::new();
-    let mut open = false;
-    for (&x, e) in x.iter().zip(points) {
-        match value(e).filter(|v| x.is_finite() && v.finite()) {
-            Some(v) if open => out.last_mut().expect("an open run").push((x, v)),
-            Some(v) => {
-                out.push(vec![(x, v)]);
-                open = true;
-            }
-            None => open = false,
-        }
-    }
-    out
+    let at: Vec<Option<(f64, T)>> = x
+        .iter()
+        .zip(points)
+        .map(|(&x, e)| {
+            value(e)
+                .filter(|v| x.is_finite() && v.finite())
+                .map(|v| (x, v))
+        })
+        .collect();
+    at.split(Option::is_none)
+        .filter(|run| !run.is_empty())
+        .map(|run| run.iter().flatten().copied().collect())
+        .collect()
 }
 
 /// A value every part of which is finite.
