@@ -545,6 +545,17 @@ mod tests {
         // With uniform collaborators the prior is a deployment parameter.
         let uniform_other = scav(&["pretrain.random_capabilities=uniform", "prior.1111=0.7"]);
         assert_eq!(uniform_other.pretrain, uniform.pretrain);
+        // The low-prior navigation grid (thesis §5.2.5) deploys with its own
+        // prior but pre-trains with navigation_q's (`[pretrain.prior]`):
+        // the same pre-trained tables, a stage key of its own without it.
+        let nav = keys_of("navigation_q.toml", &[]);
+        let low = keys_of("navigation_q_lowprior.toml", &[]);
+        assert_eq!(low.pretrain, nav.pretrain);
+        let low_own = keys_of(
+            "navigation_q_lowprior.toml",
+            &["pretrain.prior.00=0.7", "pretrain.prior.11=0.1"],
+        );
+        assert_ne!(low_own.pretrain, nav.pretrain);
         // Deployment parameters do not touch the stages.
         assert_eq!(keys(&["deploy.kappa=0.4"]), base);
         assert_eq!(keys(&[]), base);

@@ -161,14 +161,16 @@ pub struct PretrainParams {
     pub disabled_gap: f32,
     /// How the simulated human of `π*(random)` draws its capabilities at
     /// the start of each episode (thesis §4.5.2): `uniform` over the 2^n
-    /// combinations, or from the grid's `[prior]` (`prior`: the thesis
+    /// combinations, or from a prior (`prior`: `[pretrain.prior]`, else the
+    /// grid's `[prior]`; the thesis
     /// states the prior in every pre-training paragraph, §5.2.2, §5.3.6,
     /// §5.4.8; docs/scavenger.md).
     #[serde(default, skip_serializing_if = "RandomCapabilities::is_uniform")]
     pub random_capabilities: RandomCapabilities,
     /// With `random_capabilities = "prior"`: the normalised prior weights
-    /// by combination mask, filled in by the grid loader from `[prior]`
-    /// (not read from the grid file; part of the stage key).
+    /// by combination mask, filled in by the grid loader from
+    /// `[pretrain.prior]` or `[prior]` (not read from the grid file; part of
+    /// the stage key).
     #[serde(skip_deserializing, skip_serializing_if = "Vec::is_empty")]
     pub random_weights: Vec<f64>,
     /// The fraction of the final episodes over which the Q iterates are

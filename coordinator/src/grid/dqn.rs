@@ -41,7 +41,8 @@ pub struct DqnPretrain {
     /// Env steps per pre-trained network.
     pub steps: u64,
     /// The collaborators of `π*(random)`: `"uniform"` over the combinations
-    /// (the default) or `"prior"` (drawn from `[prior]`), as for
+    /// (the default) or `"prior"` (drawn from `[pretrain.prior]`, else
+    /// `[prior]`), as for
     /// Q-learning (docs/method.md, docs/dqn.md).
     #[serde(default, skip_serializing_if = "RandomCapabilities::is_uniform")]
     pub random_capabilities: RandomCapabilities,

@@ -465,6 +465,41 @@ mod tests {
             .join(grid)
     }
 
+    /// `[pretrain.prior]` is checked like `[prior]`, names its own key, and
+    /// is read only where π*(random) draws its collaborators from a prior.
+    #[test]
+    fn the_pre_training_prior_is_checked_and_needs_prior_collaborators() {
+        let low = path("navigation_q_lowprior.toml");
+        let err = |sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            match Grid::load(&low, &sets) {
+                Ok(_) => panic!("{sets:?} was accepted"),
+                Err(e) => format!("{e:#}"),
+            }
+        };
+        let e = err(&["pretrain.random_capabilities=uniform"]);
+        assert!(
+            e.contains("pretrain.prior is read only with pretrain.random_capabilities = \"prior\""),
+            "{e}"
+        );
+        let e = err(&["pretrain.prior.01=0.0"]);
+        assert!(
+            e.contains("pretrain.prior.\"01\" = 0: a prior weight must be positive"),
+            "{e}"
+        );
+        let e = err(&["pretrain.prior.12=0.5"]);
+        assert!(
+            e.contains("pretrain.prior: `12` is not a capability combination"),
+            "{e}"
+        );
+        // The deployment keeps its own prior, the pre-training its own.
+        let g = Grid::load(&low, &[]).unwrap();
+        let (pretrain, _) = g.variants[0].algo.tabular().expect("a tabular grid");
+        let w = &pretrain.random_weights;
+        assert!((w[0b11] - 0.8 / 0.98).abs() < 1e-12, "{w:?}");
+        assert!((g.variants[0].prior[0b00] - 0.7 / 1.0).abs() < 1e-12);
+    }
+
     /// A grid without extra axes is hashed as before they existed: the
     /// resolved file as read (untouched) and its map, so results files of
     /// earlier sweeps still resume.

@@ -62,8 +62,9 @@ pub(super) struct One {
 
 impl Grid {
     /// One variant's grid file (no extra axes left, no `expect_configs`).
-    pub(super) fn load_one(path: &Path, base_dir: &Path, table: Table) -> Result<One> {
+    pub(super) fn load_one(path: &Path, base_dir: &Path, mut table: Table) -> Result<One> {
         let f = path.display();
+        let pretrain_prior = take_pretrain_prior(&mut table, path)?;
         for k in table.keys() {
             if !TOP_KEYS.contains(&k.as_str()) {
                 bail!(
@@ -168,42 +169,31 @@ impl Grid {
             .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
 
         let prior_map: BTreeMap<String, f64> = section(&table, "prior", path)?;
-        let mut prior = vec![f64::NAN; 1 << n];
-        for (k, p) in &prior_map {
-            let mask = parse_combination(k, &capabilities)
-                .map_err(|e| anyhow::anyhow!("{f}: prior: {e}"))?;
-            if !(*p > 0.0 && p.is_finite()) {
-                bail!("{f}: prior.\"{k}\" = {p}: a prior weight must be positive and finite");
-            }
-            prior[mask as usize] = *p;
-        }
-        if let Some(m) = prior.iter().position(|p| p.is_nan()) {
-            bail!(
-                "{f}: prior: combination \"{}\" is missing (list all {} combinations)",
-                combination_name(m as u32, n),
-                1 << n
-            );
-        }
-        // The thesis's prior (0.8 and 3 × 0.06) sums to 0.98: the values
-        // are weights, normalised here (the posterior is the same).
-        let total: f64 = prior.iter().sum();
-        if !total.is_finite() {
-            bail!("{f}: prior: the weights sum to {total}; use weights whose sum is finite (e.g. probabilities)");
-        }
-        prior.iter_mut().for_each(|p| *p /= total);
-        // `π*(random)` may draw its collaborators from this prior.
+        let prior = prior_weights(&prior_map, &capabilities, "prior")
+            .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+        // `π*(random)` may draw its collaborators from a prior: the
+        // pre-training's own `[pretrain.prior]`, else the grid's `[prior]`.
         let mut algo = algo;
-        match &mut algo {
-            Algo::Q { pretrain, .. }
-                if pretrain.random_capabilities == RandomCapabilities::Prior =>
-            {
-                pretrain.random_weights = prior.clone();
+        let (collaborators, weights) = match &mut algo {
+            Algo::Q { pretrain, .. } => {
+                (pretrain.random_capabilities, &mut pretrain.random_weights)
             }
             #[cfg(feature = "dqn")]
-            Algo::Dqn(d) if d.pretrain.random_capabilities == RandomCapabilities::Prior => {
-                d.pretrain.random_weights = prior.clone();
+            Algo::Dqn(d) => (
+                d.pretrain.random_capabilities,
+                &mut d.pretrain.random_weights,
+            ),
+        };
+        match (collaborators, pretrain_prior) {
+            (RandomCapabilities::Prior, Some(own)) => {
+                *weights = prior_weights(&own, &capabilities, "pretrain.prior")
+                    .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
             }
-            _ => {}
+            (RandomCapabilities::Prior, None) => *weights = prior.clone(),
+            (RandomCapabilities::Uniform, Some(_)) => bail!(
+                "{f}: pretrain.prior is read only with pretrain.random_capabilities = \"prior\" (this grid has \"uniform\"); set it to \"prior\" or remove pretrain.prior"
+            ),
+            (RandomCapabilities::Uniform, None) => {}
         }
 
         let axes: Axes = section(&table, "grid", path)?;
@@ -361,4 +351,57 @@ fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
         return Err("the grid expands to no configuration (an axis is empty)".into());
     }
     Ok(out)
+}
+
+/// Takes `[pretrain.prior]` out of the grid table (the pre-training
+/// parameters have no such field: the loader turns it into
+/// `random_weights`).
+fn take_pretrain_prior(table: &mut Table, path: &Path) -> Result<Option<BTreeMap<String, f64>>> {
+    let Some(toml::Value::Table(pretrain)) = table.get_mut("pretrain") else {
+        return Ok(None);
+    };
+    match pretrain.remove("prior") {
+        None => Ok(None),
+        Some(v) => read_at(v, "pretrain.prior")
+            .map(Some)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display())),
+    }
+}
+
+/// A prior table (`[prior]` or `[pretrain.prior]`, named `key` in errors):
+/// one positive, finite weight per combination, all `2^n` listed,
+/// normalised to sum to 1 and indexed by combination mask.
+fn prior_weights(
+    map: &BTreeMap<String, f64>,
+    capabilities: &[String],
+    key: &str,
+) -> Result<Vec<f64>, String> {
+    let n = capabilities.len();
+    let mut prior = vec![f64::NAN; 1 << n];
+    for (k, p) in map {
+        let mask = parse_combination(k, capabilities).map_err(|e| format!("{key}: {e}"))?;
+        if !(*p > 0.0 && p.is_finite()) {
+            return Err(format!(
+                "{key}.\"{k}\" = {p}: a prior weight must be positive and finite"
+            ));
+        }
+        prior[mask as usize] = *p;
+    }
+    if let Some(m) = prior.iter().position(|p| p.is_nan()) {
+        return Err(format!(
+            "{key}: combination \"{}\" is missing (list all {} combinations)",
+            combination_name(m as u32, n),
+            1 << n
+        ));
+    }
+    // The thesis's prior (0.8 and 3 × 0.06) sums to 0.98: the values are
+    // weights, normalised here (the posterior is the same).
+    let total: f64 = prior.iter().sum();
+    if !total.is_finite() {
+        return Err(format!(
+            "{key}: the weights sum to {total}; use weights whose sum is finite (e.g. probabilities)"
+        ));
+    }
+    prior.iter_mut().for_each(|p| *p /= total);
+    Ok(prior)
 }
