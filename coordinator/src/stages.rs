@@ -462,10 +462,17 @@ mod tests {
 
     #[test]
     fn what_the_stages_compute_is_pinned_to_their_code_versions() {
+        // navigation_q with the collaborators it had when the fingerprint
+        // was recorded (the grid's choice is not the code's; manipulation_q
+        // pins the "prior" path).
         let cases: [(&str, &[&str]); 3] = [
             (
                 "navigation_q.toml",
-                &["pretrain.episodes=2000", "sampling.episodes=200"],
+                &[
+                    "pretrain.episodes=2000",
+                    "sampling.episodes=200",
+                    "pretrain.random_capabilities=uniform",
+                ],
             ),
             (
                 "manipulation_q.toml",

@@ -183,6 +183,8 @@ mod tests {
     fn what_a_unit_computes_is_pinned_to_the_unit_code_version() {
         // Every third configuration (every estimator, exploration and
         // init appear), two trials each.
+        // navigation_q with the collaborators it had when the fingerprint
+        // was recorded (a grid's choice, not the code's).
         let cases: [(&str, &[&str]); 3] = [
             (
                 "navigation_q.toml",
@@ -190,6 +192,7 @@ mod tests {
                     "pretrain.episodes=2000",
                     "sampling.episodes=200",
                     "deploy.episodes=40",
+                    "pretrain.random_capabilities=uniform",
                 ],
             ),
             (
