@@ -26,7 +26,7 @@
 use crate::adam::{clip_grad_norm, Adam};
 use crate::net::{forward, to_flat, to_tensors};
 use crate::params::{DqnParams, NetShape};
-use capfarm_tasks::Env;
+use capfarm_tasks::{Env, Step};
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use tch::{Kind, Reduction, Tensor};
@@ -46,6 +46,22 @@ pub struct Transition {
     pub next_obs: u32,
     /// `s'` is terminal: no bootstrap.
     pub terminated: bool,
+}
+
+impl Transition {
+    /// What is stored of `step`, taken with `action` in state `obs`.
+    /// `terminated` is the step's own: a cut by the step limit
+    /// (`truncated`) is stored as not terminal, so its target bootstraps
+    /// from the real next state (SB3's `handle_timeout_termination`).
+    pub fn of(obs: usize, action: usize, step: &Step) -> Self {
+        Transition {
+            obs: obs as u32,
+            action: action as u8,
+            reward: step.reward,
+            next_obs: step.obs as u32,
+            terminated: step.terminated,
+        }
+    }
 }
 
 /// SB3's `ReplayBuffer`: a ring of `capacity` transitions.

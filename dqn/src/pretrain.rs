@@ -105,16 +105,7 @@ pub fn pretrain_with<E: Env>(
                 argmax(&q)
             };
             let st = env.step(a);
-            learner.observe(
-                env,
-                Transition {
-                    obs: s as u32,
-                    action: a as u8,
-                    reward: st.reward,
-                    next_obs: st.obs as u32,
-                    terminated: st.terminated,
-                },
-            );
+            learner.observe(env, Transition::of(s, a, &st));
             taken += 1;
             s = st.obs;
             if st.terminated || st.truncated || taken == steps {

@@ -103,16 +103,7 @@ pub fn run_trial<E: Env>(
             let step = env.step(a);
             // DQN (SB3's order): store, sync the target, train when due; no
             // bootstrap from a terminal state.
-            learner.observe(
-                env,
-                Transition {
-                    obs: s as u32,
-                    action: a as u8,
-                    reward: step.reward,
-                    next_obs: step.obs as u32,
-                    terminated: step.terminated,
-                },
-            );
+            learner.observe(env, Transition::of(s, a, &step));
             if !explored {
                 out.estimated_steps += 1;
                 if estimate.observe(tables, s, a) && p.belief == BeliefPolicy::Deterministic {

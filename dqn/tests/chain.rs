@@ -105,6 +105,43 @@ fn greedy_return(q: &[f32], caps: u32) -> f32 {
     }
 }
 
+/// A cut by the step limit is stored as not terminal (its target
+/// bootstraps from the real next state, SB3's `handle_timeout_termination`);
+/// reaching the goal is stored as terminal.
+#[test]
+fn a_time_limit_cut_is_stored_as_not_terminal() {
+    let mut env = chain(0);
+    let s0 = env.reset(None);
+    let (mut s, mut stored) = (s0, Vec::new());
+    loop {
+        let st = env.step(0); // left, at the wall: never the goal
+        stored.push((Transition::of(s, 0, &st), st.truncated));
+        s = st.obs;
+        if st.terminated || st.truncated {
+            break;
+        }
+    }
+    assert_eq!(stored.len(), LIMIT as usize);
+    let (last, truncated) = stored.last().unwrap();
+    assert!(*truncated, "the walk ends by the step limit");
+    assert!(
+        !last.terminated,
+        "a truncated step is not terminal: {last:?}"
+    );
+    assert_eq!((last.obs, last.action, last.next_obs), (0, 0, 0));
+    let mut s = env.reset(None);
+    let last = loop {
+        let st = env.step(1);
+        let t = Transition::of(s, 1, &st);
+        s = st.obs;
+        if st.terminated || st.truncated {
+            break t;
+        }
+    };
+    assert!(last.terminated && last.reward == 1.0, "{last:?}");
+    assert_eq!(last.next_obs as usize, N - 1);
+}
+
 #[test]
 fn dqn_finds_the_optimal_return_on_a_chain() {
     let p = learner_params();
