@@ -262,10 +262,11 @@ mod tests {
     #[test]
     fn randoms_collaborators_are_part_of_the_pretraining_key() {
         let uniform = key_of(&["pretrain.random_capabilities=uniform"]);
-        // The default, so the keys of existing stores stay valid.
-        assert_eq!(key_of(&[]), uniform);
         let prior = key_of(&["pretrain.random_capabilities=prior"]);
         assert_ne!(prior, uniform);
+        // The grid's own (manipulation_dqn: the prior, docs/dqn.md).
+        assert_eq!(key_of(&[]), prior);
+
         let other = key_of(&["pretrain.random_capabilities=prior", "prior.11=0.5"]);
         assert_ne!(other, prior, "another prior, other collaborators");
         // With uniform collaborators the prior is a deployment parameter.
