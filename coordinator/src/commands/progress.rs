@@ -77,16 +77,9 @@ impl Progress {
             self.last_line = Instant::now();
             let secs = self.started.elapsed().as_secs_f64();
             let left = self.todo.saturating_sub(self.done + self.failed);
-            let eta = if self.done > 0 {
-                secs / self.done as f64 * left as f64
-            } else {
-                f64::NAN
-            };
             errln!(
-                "progress: {}/{} units, {}, ETA {eta:.0} s",
-                self.done,
-                self.todo,
-                self.rate()
+                "{}",
+                plain_line(self.done, self.todo, left, secs, &self.rate())
             );
         }
     }
@@ -97,6 +90,17 @@ impl Progress {
             b.finish_and_clear();
         }
     }
+}
+
+/// The plain progress line: `done` of `todo` units after `secs`, `left`
+/// still to run. Before the first unit ends there is no rate and no ETA to
+/// give (units are running), so the line says so.
+fn plain_line(done: usize, todo: usize, left: usize, secs: f64, rate: &str) -> String {
+    if done == 0 {
+        return format!("progress: 0/{todo} units, the first still running ({secs:.0} s)");
+    }
+    let eta = secs / done as f64 * left as f64;
+    format!("progress: {done}/{todo} units, {rate}, ETA {eta:.0} s")
 }
 
 /// An env-step rate for people: `21.3 M env steps/s` for the tabular
@@ -112,7 +116,19 @@ pub fn rate_text(steps_per_sec: f64) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::rate_text;
+    use super::{plain_line, rate_text};
+
+    #[test]
+    fn the_plain_line_gives_an_eta_once_a_unit_is_done() {
+        assert_eq!(
+            plain_line(0, 108, 108, 10.2, "0 env steps/s"),
+            "progress: 0/108 units, the first still running (10 s)"
+        );
+        assert_eq!(
+            plain_line(27, 108, 81, 30.0, "3210 env steps/s"),
+            "progress: 27/108 units, 3210 env steps/s, ETA 90 s"
+        );
+    }
 
     #[test]
     fn rates_read_in_millions_or_in_steps() {
