@@ -266,7 +266,6 @@ mod tests {
         assert_ne!(prior, uniform);
         // The grid's own (manipulation_dqn: the prior, docs/dqn.md).
         assert_eq!(key_of(&[]), prior);
-
         let other = key_of(&["pretrain.random_capabilities=prior", "prior.11=0.5"]);
         assert_ne!(other, prior, "another prior, other collaborators");
         // With uniform collaborators the prior is a deployment parameter.

@@ -4,6 +4,7 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::time::Duration;
 
 use serde_json::{json, Value};
 use zarrs::filesystem::FilesystemStore;
@@ -140,13 +141,7 @@ impl PolicyStore {
             return;
         };
         for e in rd.flatten() {
-            let old = e
-                .metadata()
-                .and_then(|m| m.modified())
-                .ok()
-                .and_then(|t| t.elapsed().ok())
-                .is_some_and(|age| age > STALE_STAGING);
-            if old {
+            if older_than(&e, STALE_STAGING) {
                 let _ = fs::remove_dir_all(e.path()).or_else(|_| fs::remove_file(e.path()));
             }
         }
@@ -176,13 +171,7 @@ impl PolicyStore {
                     continue;
                 };
                 let pid = rest.split('-').next().and_then(|p| p.parse::<u32>().ok());
-                let old = e
-                    .metadata()
-                    .and_then(|m| m.modified())
-                    .ok()
-                    .and_then(|t| t.elapsed().ok())
-                    .is_some_and(|age| age > TMP_JSON_STALE);
-                let dead = old
+                let dead = older_than(&e, TMP_JSON_STALE)
                     && pid.is_some_and(|pid| {
                         pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists()
                     });
@@ -235,4 +224,14 @@ fn list_dirs(dir: &Path) -> Result<Vec<String>, StoreError> {
         }
     }
     Ok(out)
+}
+
+/// Whether the directory entry was last modified more than `age` ago (an
+/// entry whose time cannot be read is not).
+fn older_than(e: &fs::DirEntry, age: Duration) -> bool {
+    e.metadata()
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| t.elapsed().ok())
+        .is_some_and(|elapsed| elapsed > age)
 }

@@ -56,10 +56,6 @@ pub enum Part {
     Overhead,
 }
 
-/// Nodes of the memory benchmark's map (2 of them doors).
-const MEMORY_NODES: usize = 140_000;
-const MIB: f64 = 1024.0 * 1024.0;
-
 /// Runs `capfarm bench farm` on `grid` (with `sets` applied to every sweep).
 pub fn run(grid: &Path, sets: &[String], json_out: bool, a: &FarmArgs) -> Result<()> {
     let parts: Vec<Part> = if a.only.is_empty() {

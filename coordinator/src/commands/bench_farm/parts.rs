@@ -2,7 +2,7 @@
 //! [`super`]): `full`, `speedup`, `memory`, `overhead`.
 
 use super::child::Sweep;
-use super::{figure, Bench, Figure, MEMORY_NODES, MIB};
+use super::{figure, Bench, Figure};
 use crate::grid::Grid;
 use crate::stage_store::ZarrCache;
 use crate::stages;
@@ -11,6 +11,10 @@ use capfarm_method::tables::TableDims;
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// Nodes of the memory benchmark's map (2 of them doors).
+const MEMORY_NODES: usize = 140_000;
+const MIB: f64 = 1024.0 * 1024.0;
 
 impl Bench {
     /// A store holding the stages of the benchmark grid: the one `full`
