@@ -584,22 +584,22 @@ fn thesis_axes_refuse_duplicate_values() {
         (
             r#"grid.init_policies=["11","11"]"#,
             72,
-            "grid: init_policies: the value \"11\" appears twice",
+            "--set grid.init_policies: the value \"11\" appears twice",
         ),
         (
             r#"grid.true_capabilities=["10","01","10"]"#,
             81,
-            "grid: true_capabilities: the value \"10\" appears twice",
+            "--set grid.true_capabilities: the value \"10\" appears twice",
         ),
         (
             r#"grid.estimators=["action","action"]"#,
             72,
-            "grid: estimators: the value \"action\" appears twice",
+            "--set grid.estimators: the value \"action\" appears twice",
         ),
         (
             r#"grid.explorations=["rl","rlc","rl"]"#,
             108,
-            "grid: explorations: the value \"rl\" appears twice",
+            "--set grid.explorations: the value \"rl\" appears twice",
         ),
     ] {
         let expect = format!("expect_configs={count}");

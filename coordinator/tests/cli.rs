@@ -61,7 +61,7 @@ fn a_key_the_file_leaves_at_its_default_can_be_set_and_swept() {
         ),
         (
             ["--set", "pretrain.iterate_average=2"],
-            "--set pretrain.iterate_average: configs/navigation_q.toml: pretrain.iterate_average = 2: must be in [0, 1]",
+            "--set pretrain.iterate_average = 2: must be in [0, 1]",
         ),
     ] {
         let o = run(capfarm()
@@ -330,26 +330,37 @@ fn a_grid_name_is_one_plain_file_name() {
     ]));
 }
 
-/// A value of the wrong type or sign names its full key path and the
-/// valid type; a key of an included file is named as its full path too.
+/// A value of the wrong type names its full key path and the valid type,
+/// a negative count the range of the key's own check (or, where every
+/// count is valid, "non-negative"); a key of an included file is named as
+/// its full path too.
 #[test]
 fn type_errors_name_the_full_key() {
     for (set, needle) in [
         (
             "deploy.episodes=-5",
-            "deploy.episodes: invalid value: integer `-5`, expected a non-negative integer",
+            "--set deploy.episodes = -5: must be an integer in 1..=100000000",
         ),
         (
             "trials=-1",
-            "trials: invalid value: integer `-1`, expected a non-negative integer",
+            "--set trials = -1: must be an integer in 1..=1000000",
         ),
         (
+            "deploy.intervals=-1",
+            "--set deploy.intervals = -1: must be an integer in 1..=15000 (deploy.episodes)",
+        ),
+        (
+            "sampling.episodes=-1",
+            "--set sampling.episodes = -1: must be an integer in 0..=10000000000",
+        ),
+        ("seed=-1", "--set seed = -1: must be a non-negative integer"),
+        (
             r#"deploy.thresholds=["a","b"]"#,
-            "deploy.thresholds[0]: invalid type: string \"a\", expected a number",
+            "--set deploy.thresholds[0]: invalid type: string \"a\", expected a number",
         ),
         (
             "task.max_steps=-3",
-            "task.max_steps: invalid value: integer `-3`, expected an integer in 0..=4294967295",
+            "--set task.max_steps = -3: must be an integer in 1..=1000000",
         ),
     ] {
         bad_input(&["grid", "configs/navigation_q.toml", "--set", set], needle);
@@ -374,8 +385,9 @@ fn type_errors_name_the_full_key() {
             grid.display()
         ),
     );
-    // A value the grid file itself holds, or that --set gives, is the
-    // grid file's (task.max_steps is base/navigation.toml's otherwise).
+    // A value the grid file itself holds is the grid file's
+    // (task.max_steps is base/navigation.toml's otherwise); one that
+    // --set gives is the option's.
     std::fs::write(
         &grid,
         format!(
@@ -396,8 +408,49 @@ fn type_errors_name_the_full_key() {
     .unwrap();
     bad_input(
         &["grid", grid.to_str().unwrap(), "--set", "task.max_steps=0"],
-        &format!("{}: task.max_steps = 0", grid.display()),
+        "error: --set task.max_steps = 0: must be an integer in 1..=1000000",
     );
+}
+
+/// A value that `--set` or `--sweep` gives is named by the option, not by
+/// the grid file, which holds another value; a value of the file that
+/// conflicts with one an option gives is the file's.
+#[test]
+fn an_error_in_a_value_an_option_gives_names_the_option() {
+    for (args, needle) in [
+        (
+            &["--set", "deploy.alpha=2"][..],
+            "error: --set deploy.alpha = 2: must be in (0, 1]",
+        ),
+        (
+            &["--sweep", "deploy.alpha=0.1,2"][..],
+            "error: --sweep deploy.alpha = 2: must be in (0, 1]",
+        ),
+        (
+            &["--set", "deploy.thresholds=[1.5,0.5]"][..],
+            "error: --set deploy.thresholds[0] = 1.5: must be in [0, 1]",
+        ),
+        (
+            &["--set", r#"pretrain.prior={"11"=-1,"10"=1,"01"=1,"00"=1}"#][..],
+            "error: --set pretrain.prior: pretrain.prior.\"11\" = -1: a prior weight must be positive and finite",
+        ),
+        (
+            &["--set", "pretrain.disabled_gap=nan"][..],
+            "error: --set pretrain.disabled_gap = nan: must be in (0, 1000000]",
+        ),
+        (
+            &["--set", "grid.true_capabilities=[]"][..],
+            "error: --set grid.true_capabilities: the axis is empty",
+        ),
+        (
+            &["--set", "deploy.episodes=10"][..],
+            "error: configs/navigation_q.toml: deploy.intervals = 20: must be an integer in 1..=10 (deploy.episodes)",
+        ),
+    ] {
+        let mut all = vec!["grid", "configs/navigation_q.toml"];
+        all.extend_from_slice(args);
+        bad_input(&all, needle);
+    }
 }
 
 /// Every kind of `deploy.kappa_decay` refuses a key it does not have,

@@ -104,6 +104,23 @@ fn bad_dqn_parameters_are_one_line() {
             "deploy.steps=0",
             "deploy.steps = 0: must be an integer in 1..=",
         ),
+        (
+            "deploy.steps=-5",
+            "--set deploy.steps = -5: must be an integer in 1..=",
+        ),
+        (
+            "dqn.batch_size=-1",
+            "--set dqn.batch_size = -1: must be an integer in 1..=1048576",
+        ),
+        // An interval is a share of the deployment's steps.
+        (
+            "deploy.intervals=-1",
+            "--set deploy.intervals = -1: must be an integer in 1..=48000 (deploy.steps)",
+        ),
+        (
+            "deploy.intervals=48001",
+            "--set deploy.intervals = 48001: must be an integer in 1..=48000 (deploy.steps)",
+        ),
         ("deploy.tau=0", "deploy.tau = 0"),
         // A stage that would take no gradient step or never sync its
         // target (before, accepted: its network stayed at its random start).

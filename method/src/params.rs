@@ -295,7 +295,7 @@ pub fn linear(start: f64, end: f64, n: usize, episodes: usize) -> f64 {
 // Declared valid ranges (docs/reliability.md), checked when a grid is loaded.
 // Each `validate` names the first value out of range, prefixed with its
 // section, in one line.
-use capfarm_tasks::ranges::{check, check_f32, check_int, Range};
+use capfarm_tasks::ranges::{check, check_f32, check_int, Range, MAX_REWARD};
 use capfarm_tasks::ParamError;
 
 /// Valid softmax temperatures: positive, and not so small or large that
@@ -324,6 +324,12 @@ impl PretrainParams {
             "pretrain.iterate_average",
             self.iterate_average,
             Range::PROBABILITY,
+        )?;
+        // A gap in Q-values: on the scale of a reward.
+        check_f32(
+            "pretrain.disabled_gap",
+            self.disabled_gap,
+            Range::open_closed(0.0, MAX_REWARD),
         )
     }
 }
@@ -400,6 +406,7 @@ impl DeployParams {
             1,
             self.episodes as u64,
         )
+        .map_err(|e| format!("{e} (deploy.episodes)").into())
     }
 }
 

@@ -4,17 +4,72 @@
 //! a `--set` number as typed.
 
 use super::load::{self, nearest};
+use capfarm_tasks::ParamError;
 use serde::de::DeserializeOwned;
 use std::path::Path;
+use toml::Table;
 
 /// The keys options add to a grid file: `("--set", key)`, `("--sweep", key)`.
 pub(super) type Added = Vec<(&'static str, String)>;
+
+/// Why a grid value could not be read as its key's type.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum ReadError {
+    /// A negative integer where the key takes a count (an unsigned
+    /// type whose largest value TOML can write is `max`).
+    Negative {
+        /// The full key path, e.g. `deploy.episodes`.
+        at: String,
+        /// The value given.
+        value: i64,
+        /// The type's largest value.
+        max: u64,
+    },
+    /// Anything else, one line with the full key path and the valid type
+    /// in words.
+    Other(String),
+}
+
+impl std::fmt::Display for ReadError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ReadError::Negative { at, value, max } if *max == i64::MAX as u64 => {
+                write!(f, "{at} = {value}: must be a non-negative integer")
+            }
+            ReadError::Negative { at, value, max } => {
+                write!(f, "{at} = {value}: must be an integer in 0..={max}")
+            }
+            ReadError::Other(line) => f.write_str(line),
+        }
+    }
+}
+
+/// An error of a value of grid file `.0` whose cause a later step reads:
+/// [`ReadError`] or [`ParamError`]. Prints as `file: error`.
+#[derive(Debug)]
+pub(crate) struct InFile<E>(pub String, pub E);
+
+impl<E: std::fmt::Display> std::fmt::Display for InFile<E> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.0, self.1)
+    }
+}
+
+impl<E: std::fmt::Debug + std::fmt::Display> std::error::Error for InFile<E> {}
+
+/// `e` as an error of grid file `path` (`file: e`), its cause kept.
+pub(crate) fn in_file<E>(path: &Path) -> impl FnOnce(E) -> anyhow::Error + '_
+where
+    E: std::fmt::Debug + std::fmt::Display + Send + Sync + 'static,
+{
+    move |e| anyhow::Error::new(InFile(path.display().to_string(), e))
+}
 
 /// Reads `v`, the grid's value at dotted `key`; an error names the full
 /// key path of the value at fault (`deploy.episodes`,
 /// `task.rewards.goal`, `deploy.thresholds[0]`) and the valid type in
 /// words.
-pub(super) fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<T, String> {
+pub(crate) fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<T, ReadError> {
     serde_path_to_error::deserialize(v).map_err(|e| {
         let path = e.path().to_string();
         let at = if path == "." {
@@ -22,8 +77,32 @@ pub(super) fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<
         } else {
             format!("{key}.{path}")
         };
-        format!("{at}: {}", in_words(e.inner().message().trim()))
+        let msg = e.inner().message().trim();
+        match negative(msg) {
+            Some((value, max)) => ReadError::Negative { at, value, max },
+            None => ReadError::Other(format!("{at}: {}", in_words(msg))),
+        }
     })
+}
+
+/// serde's "invalid value: integer `-5`, expected usize": the value and
+/// the largest value of the unsigned type.
+fn negative(msg: &str) -> Option<(i64, u64)> {
+    let (value, ty) = msg
+        .strip_prefix("invalid value: integer `")?
+        .split_once("`, expected ")?;
+    let max = match ty {
+        "usize" | "u64" => i64::MAX as u64,
+        "u32" => u32::MAX.into(),
+        "u16" => u16::MAX.into(),
+        "u8" => u8::MAX.into(),
+        _ => return None,
+    };
+    value
+        .parse()
+        .ok()
+        .filter(|v: &i64| *v < 0)
+        .map(|v| (v, max))
 }
 
 /// serde's Rust type names as the valid values they stand for.
@@ -46,11 +125,71 @@ fn in_words(msg: &str) -> String {
     msg
 }
 
-/// An error of the grid's own checks that concerns a key an option added
-/// (a key the file leaves at its default): says which option, and for an
-/// unknown key the nearest valid ones of its table, as for a key the file
-/// has.
-pub(super) fn blame_added(e: anyhow::Error, added: &[(&'static str, String)]) -> anyhow::Error {
+/// A negative integer where a key takes a count gets the range the key's
+/// own check declares: `load` loads grid table `t` with the key at `v`
+/// (0, then the type's largest value), and where that is refused by
+/// the key's own check (a [`ParamError`] `key = v: must be …`) the line
+/// gives what it says (`deploy.episodes = -5: must be an integer in
+/// 1..=100000000`). A key whose every non-negative value is valid, or
+/// whose check another error hides, keeps its type's range.
+pub(super) fn count_range(
+    e: anyhow::Error,
+    t: &Table,
+    load: impl Fn(Table) -> Option<anyhow::Error>,
+) -> anyhow::Error {
+    let Some(InFile(file, ReadError::Negative { at, value, max })) = e
+        .chain()
+        .find_map(|c| c.downcast_ref::<InFile<ReadError>>())
+    else {
+        return e;
+    };
+    for v in [0, i64::try_from(*max).unwrap_or(i64::MAX)] {
+        let Some(refused) = with_integer(t, at, v).and_then(&load) else {
+            continue;
+        };
+        let head = format!("{at} = {v}: must be ");
+        let valid = refused.chain().find_map(|c| {
+            let InFile(_, check) = c.downcast_ref::<InFile<ParamError>>()?;
+            check.to_string().strip_prefix(&head).map(str::to_string)
+        });
+        if let Some(valid) = valid {
+            return anyhow::anyhow!("{file}: {at} = {value}: must be {valid}");
+        }
+    }
+    e
+}
+
+/// `t` with the integer at dotted `key` set to `v`; `None` where `key`
+/// names no integer of `t`.
+fn with_integer(t: &Table, key: &str, v: i64) -> Option<Table> {
+    let mut t = t.clone();
+    let (tables, leaf) = key.rsplit_once('.').map_or(("", key), |(p, l)| (p, l));
+    let mut cur = &mut t;
+    for part in tables.split('.').filter(|p| !p.is_empty()) {
+        cur = cur.get_mut(part)?.as_table_mut()?;
+    }
+    match cur.get_mut(leaf)? {
+        x @ toml::Value::Integer(_) => *x = toml::Value::Integer(v),
+        _ => return None,
+    }
+    Some(t)
+}
+
+/// An error about a value an option gives (`--set deploy.alpha=2`, a
+/// value of `--sweep deploy.alpha=0.1,2`) names the option, not the grid
+/// file, which holds another value or none: `--set deploy.alpha = 2: must
+/// be in (0, 1]`; an error about a part of it names both (`--set
+/// pretrain.prior: pretrain.prior."11" = -1: …`). Of a key the file
+/// leaves at its default, an error that names the key less plainly (serde's
+/// "unknown field", a check of its table) names the option too, and for
+/// an unknown key the nearest valid ones of its table, as for a key the
+/// file has.
+pub(super) fn blame_options(
+    e: anyhow::Error,
+    path: &Path,
+    given: &[(&'static str, String)],
+    added: &[(&'static str, String)],
+) -> anyhow::Error {
     let msg = format!("{e:#}");
     for (option, key) in added {
         let (table, leaf) = key.rsplit_once('.').unwrap_or(("", key));
@@ -69,6 +208,21 @@ pub(super) fn blame_added(e: anyhow::Error, added: &[(&'static str, String)]) ->
                 nearest(key, &valid).join(", ")
             );
         }
+    }
+    if let Some(rest) = msg.strip_prefix(&format!("{}: ", path.display())) {
+        let at = leading_key(rest);
+        for (option, key) in given {
+            if at == key {
+                // `deploy.alpha = 2: …` or `deploy.alpha: …`.
+                return anyhow::anyhow!("{option} {rest}");
+            }
+            if at.starts_with(&format!("{key}.")) {
+                return anyhow::anyhow!("{option} {key}: {rest}");
+            }
+        }
+    }
+    for (option, key) in added {
+        let (table, leaf) = key.rsplit_once('.').unwrap_or(("", key));
         if msg.contains(&format!("`{leaf}`"))
             || msg.contains(key.as_str())
             || msg.contains(&format!("in `{table}`"))
@@ -80,6 +234,16 @@ pub(super) fn blame_added(e: anyhow::Error, added: &[(&'static str, String)]) ->
     e
 }
 
+/// The key an error line (after its file) is about: `task.rewards.goal`
+/// of `task.rewards.goal: …`, `deploy.thresholds` of
+/// `deploy.thresholds[0] = 1.5: …`, `deploy.gamma` of `deploy.gamma =
+/// 1.01: …`.
+fn leading_key(rest: &str) -> &str {
+    rest.split(|c: char| c == ':' || c == '[' || c.is_whitespace())
+        .next()
+        .unwrap_or("")
+}
+
 /// An error about a value that an included file holds names that file
 /// (`base/navigation.toml: task.rewards.goal: …, included by grid.toml`)
 /// instead of the grid file given.
@@ -89,13 +253,7 @@ pub(super) fn name_origin(e: anyhow::Error, path: &Path, origins: &load::Origins
     let Some(rest) = msg.strip_prefix(&head) else {
         return e;
     };
-    // The key the line is about: `task.rewards.goal: …`,
-    // `deploy.thresholds[0]: …`, `deploy.gamma = 1.01: …`.
-    let key = rest
-        .split(|c: char| c == ':' || c == '[' || c.is_whitespace())
-        .next()
-        .unwrap_or("");
-    match origins.get(key) {
+    match origins.get(leading_key(rest)) {
         Some(file) if file != path => anyhow::anyhow!(
             "{}: {rest} (included by {})",
             file.display(),

@@ -19,11 +19,13 @@
 // Without the `dqn` feature only the refusal is used.
 #![cfg_attr(not(feature = "dqn"), allow(dead_code, unused_imports))]
 
+use super::blame::in_file;
 use super::{Algo, Configuration};
 use anyhow::Result;
 use capfarm_method::{DeployParams, Estimator, RandomCapabilities};
 #[cfg(feature = "dqn")]
 use capfarm_tasks::ranges::check_int;
+use capfarm_tasks::ParamError;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use toml::Table;
@@ -92,12 +94,11 @@ fn deploy_params(
     let steps = match deploy.remove("steps") {
         Some(Value::Integer(n)) if n >= 0 => n as u64,
         Some(v) => {
-            anyhow::bail!("{f}: deploy.steps = {v}: expected an integer in 1..={MAX_DEPLOY_STEPS}")
+            anyhow::bail!("{f}: deploy.steps = {v}: must be an integer in 1..={MAX_DEPLOY_STEPS}")
         }
         None => anyhow::bail!("{f}: in `deploy`: missing field `steps`"),
     };
-    check_int("deploy.steps", steps, 1, MAX_DEPLOY_STEPS)
-        .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+    check_int("deploy.steps", steps, 1, MAX_DEPLOY_STEPS).map_err(in_file(path))?;
     for (k, v) in [
         ("episodes", Value::Integer(steps as i64)),
         ("alpha", Value::Float(learner.learning_rate)),
@@ -119,11 +120,13 @@ fn deploy_params(
         "deploy",
         path,
     )?;
-    if params.intervals as u64 > steps {
-        anyhow::bail!(
-            "{f}: deploy.intervals = {}: must be in 1..={steps} (deploy.steps)",
+    // Each interval needs at least one step.
+    if !(1..=steps).contains(&(params.intervals as u64)) {
+        let e = format!(
+            "deploy.intervals = {}: must be an integer in 1..={steps} (deploy.steps)",
             params.intervals
         );
+        return Err(in_file(path)(ParamError::from(e)));
     }
     Ok((steps, params))
 }
@@ -167,12 +170,9 @@ pub fn load(table: &Table, path: &Path) -> Result<(Algo, DeployParams)> {
         );
     }
     let learner: capfarm_dqn::DqnParams = section(table, "dqn", path)?;
-    learner
-        .validate("dqn")
-        .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+    learner.validate("dqn").map_err(in_file(path))?;
     let pretrain: DqnPretrain = section(table, "pretrain", path)?;
-    check_int("pretrain.steps", pretrain.steps, 1, MAX_PRETRAIN_STEPS)
-        .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+    check_int("pretrain.steps", pretrain.steps, 1, MAX_PRETRAIN_STEPS).map_err(in_file(path))?;
     let (deploy_steps, params) = deploy_params(table, &learner, path)?;
     for (budget, steps) in [
         ("pretrain.steps", pretrain.steps),
@@ -180,7 +180,7 @@ pub fn load(table: &Table, path: &Path) -> Result<(Algo, DeployParams)> {
     ] {
         learner
             .check_budget("dqn", budget, steps)
-            .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+            .map_err(in_file(path))?;
     }
     let grid = DqnGrid {
         learner,

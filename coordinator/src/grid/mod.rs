@@ -15,7 +15,7 @@ mod variant;
 
 pub use axes::{text as value_text, Axis};
 
-use blame::{as_typed, blame_added, name_origin, read_at, Added};
+use blame::{as_typed, blame_options, count_range, in_file, name_origin, read_at, Added};
 #[cfg(feature = "dqn")]
 pub use dqn::DqnGrid;
 pub use load::{apply_overrides, nearest};
@@ -142,7 +142,7 @@ pub(super) fn section<T: DeserializeOwned>(t: &Table, key: &str, file: &Path) ->
     let v = t
         .get(key)
         .with_context(|| format!("{}: missing `{key}`", file.display()))?;
-    read_at(v.clone(), key).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))
+    read_at(v.clone(), key).map_err(in_file(file))
 }
 
 /// Parses a combination written as bits in capability order (`"10"`).
@@ -181,8 +181,18 @@ impl Grid {
         let load = || {
             let (table, added, origins) = Self::resolve_added(path, sets, sweeps)?;
             let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+            let given: Added = sets
+                .iter()
+                .map(|s| ("--set", s.split_once('=').map_or(s.as_str(), |(k, _)| k)))
+                .chain(
+                    sweeps
+                        .iter()
+                        .map(|s| ("--sweep", s.split_once('=').map_or(s.as_str(), |(k, _)| k))),
+                )
+                .map(|(option, key)| (option, key.trim().to_string()))
+                .collect();
             Self::from_table(path, &base_dir, table)
-                .map_err(|e| blame_added(e, &added))
+                .map_err(|e| blame_options(e, path, &given, &added))
                 .map_err(|e| name_origin(e, path, &origins))
                 .map_err(|e| as_typed(e, sets))
         };
@@ -291,7 +301,8 @@ impl Grid {
             for (k, v) in &combo {
                 axes::set(&mut t, k, v.clone());
             }
-            let mut one = Self::load_one(path, base_dir, t)?;
+            let mut one = Self::load_one(path, base_dir, t.clone())
+                .map_err(|e| count_range(e, &t, |t| Self::load_one(path, base_dir, t).err()))?;
             one.variant.params = combo;
             ones.push(one);
         }

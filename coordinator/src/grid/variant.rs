@@ -4,7 +4,7 @@
 //! (the order: [`super`]'s docs). What the extra axes vary is already
 //! substituted ([`super::axes`]).
 
-use super::blame::read_at;
+use super::blame::{in_file, read_at};
 use super::{
     combination_name, dqn, nearest, parse_combination, section, Algo, Configuration, Grid, Variant,
     ALGORITHMS, MAX_TRIALS, TASKS,
@@ -89,7 +89,7 @@ impl Grid {
         let seed: u64 = section(&table, "seed", path)?;
         let trials: usize = section(&table, "trials", path)?;
         capfarm_tasks::ranges::check_int("trials", trials as u64, 1, MAX_TRIALS)
-            .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+            .map_err(in_file(path))?;
         let mut task_table: Table = section(&table, "task", path)?;
         let task_name = match task_table.remove("name") {
             Some(toml::Value::String(s)) => s,
@@ -98,14 +98,13 @@ impl Grid {
                 TASKS.join(", ")
             ),
         };
-        let task_error = |e: String| anyhow::anyhow!("{f}: {e}");
         // The map file's text (navigation) is part of the grid's identity.
         let mut map_text = String::new();
         let task = match task_name.as_str() {
             "navigation" => {
                 let params: NavigationParams =
-                    read_at(toml::Value::Table(task_table), "task").map_err(task_error)?;
-                params.validate().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+                    read_at(toml::Value::Table(task_table), "task").map_err(in_file(path))?;
+                params.validate().map_err(in_file(path))?;
                 let map_path = base_dir.join(&params.map);
                 map_text = std::fs::read_to_string(&map_path).with_context(|| {
                     format!("{f}: task.map: cannot read `{}`", map_path.display())
@@ -119,18 +118,18 @@ impl Grid {
             }
             "manipulation" => {
                 let params: ManipulationParams =
-                    read_at(toml::Value::Table(task_table), "task").map_err(task_error)?;
-                params.validate().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+                    read_at(toml::Value::Table(task_table), "task").map_err(in_file(path))?;
+                params.validate().map_err(in_file(path))?;
                 TaskDef::Manipulation { params }
             }
             "scavenger" => {
                 let params: ScavengerParams =
-                    read_at(toml::Value::Table(task_table), "task").map_err(task_error)?;
+                    read_at(toml::Value::Table(task_table), "task").map_err(in_file(path))?;
                 TaskDef::Scavenger { params }
             }
             other => bail!("{f}: unknown task `{other}` (valid: {})", TASKS.join(", ")),
         };
-        let shape = task.shape().map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+        let shape = task.shape().map_err(in_file(path))?;
         let capabilities: Vec<String> = shape.capabilities.iter().map(|s| s.to_string()).collect();
         let n = capabilities.len();
 
@@ -146,27 +145,16 @@ impl Grid {
                 bail!("{f}: `dqn` is a section of DQN grids; this grid has algorithm = \"{algorithm}\"");
             }
             let pretrain: PretrainParams = section(&table, "pretrain", path)?;
-            if !(pretrain.disabled_gap > 0.0 && pretrain.disabled_gap.is_finite()) {
-                bail!(
-                    "{f}: pretrain.disabled_gap = {}: must be positive and finite",
-                    pretrain.disabled_gap
-                );
-            }
             let sampling: SamplingParams = section(&table, "sampling", path)?;
             let deploy: DeployParams = section(&table, "deploy", path)?;
             (Algo::Q { pretrain, sampling }, deploy)
         };
-        validate_deploy(&deploy, n).map_err(|e| anyhow::anyhow!("{f}: deploy.{e}"))?;
         // Declared ranges (docs/reliability.md). A DQN grid's own
         // parameters are checked by its loader (grid/dqn.rs).
         if let Some((pretrain, _)) = algo.tabular() {
-            pretrain
-                .validate()
-                .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+            pretrain.validate().map_err(in_file(path))?;
         }
-        deploy
-            .validate(n)
-            .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+        deploy.validate(n).map_err(in_file(path))?;
 
         let prior_map: BTreeMap<String, f64> = section(&table, "prior", path)?;
         let prior = prior_weights(&prior_map, &capabilities, "prior")
@@ -197,8 +185,7 @@ impl Grid {
         }
 
         let axes: Axes = section(&table, "grid", path)?;
-        let configs =
-            expand(&axes, &capabilities).map_err(|e| anyhow::anyhow!("{f}: grid: {e}"))?;
+        let configs = expand(&axes, &capabilities).map_err(|e| anyhow::anyhow!("{f}: grid.{e}"))?;
         if algorithm == "dqn" {
             dqn::check_estimators(&configs).map_err(|e| anyhow::anyhow!("{f}: grid.{e}"))?;
         }
@@ -207,9 +194,7 @@ impl Grid {
             // EST-Policy needs only π*); it is valid only where no
             // estimator reads the sampled distributions.
             let needs = configs.iter().any(|c| c.estimator != Estimator::Policy);
-            sampling
-                .validate(needs)
-                .map_err(|e| anyhow::anyhow!("{f}: {e}"))?;
+            sampling.validate(needs).map_err(in_file(path))?;
         }
         Ok(One {
             name,
@@ -246,41 +231,6 @@ fn check_name(name: &str) -> Result<(), String> {
             toml::Value::String(name.to_string())
         ))
     }
-}
-
-fn validate_deploy(d: &DeployParams, n: usize) -> Result<(), String> {
-    if d.thresholds.len() != n {
-        return Err(format!(
-            "thresholds: {} given, the task has {n} capabilities",
-            d.thresholds.len()
-        ));
-    }
-    if d.batch_len == 0 {
-        return Err("batch_len must be at least 1".into());
-    }
-    if d.episodes == 0 {
-        return Err("episodes must be at least 1".into());
-    }
-    if d.intervals == 0 {
-        return Err("intervals must be at least 1".into());
-    }
-    if d.tau.is_nan() || d.tau <= 0.0 {
-        return Err(format!(
-            "tau = {}: the softmax temperature must be positive",
-            d.tau
-        ));
-    }
-    for (name, v) in [
-        ("epsilon_start", d.epsilon_start),
-        ("epsilon_end", d.epsilon_end),
-        ("kappa", d.kappa),
-        ("kappa_pre", d.kappa_pre),
-    ] {
-        if !(0.0..=1.0).contains(&v) {
-            return Err(format!("{name} = {v}: must be in [0, 1]"));
-        }
-    }
-    Ok(())
 }
 
 fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
@@ -322,12 +272,12 @@ fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
     let ests = axes
         .estimators
         .iter()
-        .map(|s| Estimator::parse(s))
+        .map(|s| Estimator::parse(s).map_err(|e| format!("estimators: {e}")))
         .collect::<Result<Vec<_>, _>>()?;
     let expls = axes
         .explorations
         .iter()
-        .map(|s| Exploration::parse(s))
+        .map(|s| Exploration::parse(s).map_err(|e| format!("explorations: {e}")))
         .collect::<Result<Vec<_>, _>>()?;
     let mut out = Vec::new();
     for (init_name, init_policy) in &inits {
@@ -348,7 +298,18 @@ fn expand(axes: &Axes, caps: &[String]) -> Result<Vec<Configuration>, String> {
         }
     }
     if out.is_empty() {
-        return Err("the grid expands to no configuration (an axis is empty)".into());
+        let empty = [
+            ("init_policies", inits.is_empty()),
+            ("true_capabilities", truths.is_empty()),
+            ("estimators", ests.is_empty()),
+            ("explorations", expls.is_empty()),
+        ]
+        .into_iter()
+        .find_map(|(name, empty)| empty.then_some(name))
+        .expect("a product of non-empty axes is not empty");
+        return Err(format!(
+            "{empty}: the axis is empty, so the grid expands to no configuration; list one value or more"
+        ));
     }
     Ok(out)
 }
@@ -364,7 +325,7 @@ fn take_pretrain_prior(table: &mut Table, path: &Path) -> Result<Option<BTreeMap
         None => Ok(None),
         Some(v) => read_at(v, "pretrain.prior")
             .map(Some)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display())),
+            .map_err(in_file(path)),
     }
 }
 

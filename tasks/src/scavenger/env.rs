@@ -219,9 +219,7 @@ impl ScavengerEnv {
                 params.search_gap, params.d_max
             ).into());
         }
-        if params.max_steps == 0 {
-            return Err("task.max_steps must be at least 1".into());
-        }
+        crate::ranges::check_int("task.max_steps", params.max_steps.into(), 1, 1_000_000)?;
         let lists = params.placement.lists();
         let n_rooms = placement_rooms(&lists)?;
         if !(1..=MAX_ROOMS).contains(&n_rooms) {
