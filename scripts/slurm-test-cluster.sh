@@ -13,6 +13,9 @@
 #
 # State lives in ${CAPFARM_SLURM_DIR:-target/slurm-test} (config, pids, logs,
 # the controller's state). `start` begins with an empty state (no jobs).
+# CAPFARM_SLURM_MAX_ARRAY=N at `start` sets the cluster's MaxArraySize
+# (Slurm's default 1001), so that a small sweep needs several array jobs; a
+# running cluster with another MaxArraySize is stopped and started afresh.
 # Every daemon runs with CAPFARM_SLURM_CLUSTER=<dir> in its environment and
 # every job with SLURM_CONF=<dir>/slurm.conf: `stop` ends exactly the
 # processes that carry one of them, by pid, and no other.
@@ -92,6 +95,7 @@ MessageTimeout=5
 KillWait=5
 MinJobAge=300
 InactiveLimit=0
+MaxArraySize=$max_array
 NodeName=node1 NodeHostname=localhost NodeAddr=127.0.0.1 Port=$(free_port) CPUs=2 State=UNKNOWN
 NodeName=node2 NodeHostname=localhost NodeAddr=127.0.0.1 Port=$(free_port) CPUs=2 State=UNKNOWN
 PartitionName=test Nodes=node1,node2 Default=YES MaxTime=INFINITE State=UP
@@ -175,7 +179,11 @@ case "${1:-}" in
     ;;
   start)
     install
-    if alive "$dir/slurmctld.pid"; then echo "export SLURM_CONF=$conf"; exit 0; fi
+    max_array="${CAPFARM_SLURM_MAX_ARRAY:-1001}"
+    [[ "$max_array" =~ ^[1-9][0-9]*$ ]] || { echo "CAPFARM_SLURM_MAX_ARRAY=$max_array: expected a positive integer" >&2; exit 2; }
+    if alive "$dir/slurmctld.pid" && grep -qxF "MaxArraySize=$max_array" "$conf" 2>/dev/null; then
+      echo "export SLURM_CONF=$conf"; exit 0
+    fi
     stop_all
     rm -rf "$dir/state" "$dir/spool" "$dir"/*.log "$dir/jobcomp.txt"
     write_conf

@@ -29,13 +29,19 @@ struct Cluster {
 
 impl Cluster {
     fn start() -> Cluster {
+        Self::start_with(None)
+    }
+
+    /// A cluster whose MaxArraySize is `max_array` (Slurm's 1001 if none).
+    fn start_with(max_array: Option<usize>) -> Cluster {
         static TURN: Mutex<()> = Mutex::new(());
         let turn = TURN.lock().unwrap_or_else(|p| p.into_inner());
-        let o = Command::new("bash")
-            .arg(script())
-            .arg("start")
-            .output()
-            .unwrap();
+        let mut start = Command::new("bash");
+        start.arg(script()).arg("start");
+        if let Some(n) = max_array {
+            start.env("CAPFARM_SLURM_MAX_ARRAY", n.to_string());
+        }
+        let o = start.output().unwrap();
         let text = String::from_utf8_lossy(&o.stdout);
         assert!(
             o.status.success(),
@@ -468,6 +474,65 @@ fn a_stopped_cluster_restarted_then_resume_runs_only_the_missing_units() {
         ran, missing,
         "the resumed tasks ran other units than the missing ones"
     );
+}
+
+/// More tasks than the cluster's MaxArraySize (5 here: 8 tasks) run as
+/// several array jobs on a real Slurm, the second offset by the first's
+/// indices; a resume of a sweep whose jobs were cancelled before they ran
+/// splits the missing tasks the same way, and every unit is written once,
+/// bit-identical to the local sweep.
+#[test]
+fn more_tasks_than_max_array_size_run_as_several_array_jobs() {
+    let (reference, _) = reference();
+    let c = Cluster::start_with(Some(5));
+    let out = scratch("slurm-split").join("slurm.h5");
+    let o = ok(run(&mut submit(
+        &c,
+        &out,
+        &["--units-per-task", "3", "--", "--hold"],
+    )));
+    let text = String::from_utf8_lossy(&o.stdout);
+    for line in [
+        "15 units to run in 5 tasks (≤ 3 units each; array job 1 of 2, 24 units in all)",
+        "(--array=0-4)",
+        "9 units to run in 3 tasks (≤ 3 units each; array job 2 of 2, 24 units in all)",
+        "(--array=0-2)",
+    ] {
+        assert!(text.contains(line), "`{line}` not in: {text}");
+    }
+    assert_eq!(jobs(&out).len(), 2, "{text}");
+    // Cancelled while held: nothing ran.
+    c.cancel_all(&out);
+    assert_eq!(finished(&out), 0);
+    let o = ok(run(c.capfarm().arg("resume").arg(&out).args([
+        "--slurm",
+        "--cpus-per-task",
+        "2",
+        "--wait",
+    ])));
+    let text = String::from_utf8_lossy(&o.stdout);
+    for line in [
+        "array job 1 of 2, 24 units in all",
+        "array job 2 of 2, 24 units in all",
+        "all 24 units done",
+    ] {
+        assert!(text.contains(line), "`{line}` not in: {text}");
+    }
+    assert_eq!(jobs(&out).len(), 4, "two jobs submitted, two resumed");
+    assert_same_bits(&out, &bits(reference), "from the local sweep");
+    // Each of the 8 tasks ran its own 3 units, once.
+    let ran: usize = logs(&out)
+        .lines()
+        .filter_map(|l| {
+            l.split(" units, ")
+                .nth(1)?
+                .split(' ')
+                .next()?
+                .parse::<usize>()
+                .ok()
+        })
+        .sum();
+    assert_eq!(ran, UNITS, "logs:\n{}", logs(&out));
 }
 
 /// A `deploy.tau` axis needs a table block per value (the log-policies are
