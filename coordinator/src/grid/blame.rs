@@ -1,7 +1,7 @@
 //! How a grid file's errors name their source: the full key path of a
-//! value at fault and its valid type in words, the option (`--set`,
-//! `--sweep`) that added a key, the included file that holds a value, and
-//! a `--set` number as typed.
+//! value at fault and its valid type in words, the range a negative count's
+//! own check declares, the option (`--set`, `--sweep`) that gives a value,
+//! the included file that holds a value, and a `--set` number as typed.
 
 use super::load::{self, nearest};
 use capfarm_tasks::ParamError;
@@ -14,7 +14,7 @@ pub(super) type Added = Vec<(&'static str, String)>;
 
 /// Why a grid value could not be read as its key's type.
 #[derive(Debug, Clone, PartialEq)]
-pub(crate) enum ReadError {
+pub(super) enum ReadError {
     /// A negative integer where the key takes a count (an unsigned
     /// type whose largest value TOML can write is `max`).
     Negative {
@@ -47,7 +47,7 @@ impl std::fmt::Display for ReadError {
 /// An error of a value of grid file `.0` whose cause a later step reads:
 /// [`ReadError`] or [`ParamError`]. Prints as `file: error`.
 #[derive(Debug)]
-pub(crate) struct InFile<E>(pub String, pub E);
+pub(super) struct InFile<E>(pub String, pub E);
 
 impl<E: std::fmt::Display> std::fmt::Display for InFile<E> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -58,7 +58,7 @@ impl<E: std::fmt::Display> std::fmt::Display for InFile<E> {
 impl<E: std::fmt::Debug + std::fmt::Display> std::error::Error for InFile<E> {}
 
 /// `e` as an error of grid file `path` (`file: e`), its cause kept.
-pub(crate) fn in_file<E>(path: &Path) -> impl FnOnce(E) -> anyhow::Error + '_
+pub(super) fn in_file<E>(path: &Path) -> impl FnOnce(E) -> anyhow::Error + '_
 where
     E: std::fmt::Debug + std::fmt::Display + Send + Sync + 'static,
 {
@@ -69,7 +69,7 @@ where
 /// key path of the value at fault (`deploy.episodes`,
 /// `task.rewards.goal`, `deploy.thresholds[0]`) and the valid type in
 /// words.
-pub(crate) fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<T, ReadError> {
+pub(super) fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<T, ReadError> {
     serde_path_to_error::deserialize(v).map_err(|e| {
         let path = e.path().to_string();
         let at = if path == "." {
