@@ -362,6 +362,16 @@ fn type_errors_name_the_full_key() {
             "task.max_steps=-3",
             "--set task.max_steps = -3: must be an integer in 1..=1000000",
         ),
+        // A key that takes one of a few names lists them (serde said
+        // "invalid type: unit variant, expected string only").
+        (
+            "pretrain.actions=1",
+            "--set pretrain.actions: expected `all` or `enabled`",
+        ),
+        (
+            "deploy.kappa_decay={kind=3}",
+            "deploy.kappa_decay.kind: expected one of `none`, `linear`, `exponential`",
+        ),
     ] {
         bad_input(&["grid", "configs/navigation_q.toml", "--set", set], needle);
     }

@@ -70,7 +70,7 @@ where
 /// `task.rewards.goal`, `deploy.thresholds[0]`) and the valid type in
 /// words.
 pub(super) fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<T, ReadError> {
-    serde_path_to_error::deserialize(v).map_err(|e| {
+    serde_path_to_error::deserialize(v.clone()).map_err(|e| {
         let path = e.path().to_string();
         let at = if path == "." {
             key.to_string()
@@ -78,11 +78,45 @@ pub(super) fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<
             format!("{key}.{path}")
         };
         let msg = e.inner().message().trim();
+        if msg == "invalid type: unit variant, expected string only"
+            || msg.ends_with("expected variant identifier")
+        {
+            // A number, boolean or array where a key takes one of a few
+            // names: serde names them for a string that is none of them.
+            if let Some(names) = variant_names::<T>(&v, e.path()) {
+                return ReadError::Other(format!("{at}: expected {names}"));
+            }
+        }
         match negative(msg) {
             Some((value, max)) => ReadError::Negative { at, value, max },
             None => ReadError::Other(format!("{at}: {}", in_words(msg))),
         }
     })
+}
+
+/// The names an enum key at `path` of `v` takes (`` `all` or `enabled` ``,
+/// `` one of `none`, `linear`, `exponential` ``): serde's answer for an
+/// empty string there.
+fn variant_names<T: DeserializeOwned>(
+    v: &toml::Value,
+    path: &serde_path_to_error::Path,
+) -> Option<String> {
+    use serde_path_to_error::Segment;
+    let mut probe = v.clone();
+    let mut cur = &mut probe;
+    for seg in path.iter() {
+        cur = match seg {
+            Segment::Map { key } => cur.as_table_mut()?.get_mut(key)?,
+            Segment::Seq { index } => cur.as_array_mut()?.get_mut(*index)?,
+            _ => return None,
+        };
+    }
+    *cur = toml::Value::String(String::new());
+    let e = serde_path_to_error::deserialize::<_, T>(probe).err()?;
+    e.inner()
+        .message()
+        .strip_prefix("unknown variant ``, expected ")
+        .map(str::to_string)
 }
 
 /// serde's "invalid value: integer `-5`, expected usize": the value and
