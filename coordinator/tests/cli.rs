@@ -449,6 +449,19 @@ fn an_error_in_a_value_an_option_gives_names_the_option() {
             "error: --set pretrain.disabled_gap = nan: must be in (0, 1000000]",
         ),
         (
+            &["--set", "task.name=cooking"][..],
+            "error: --set task.name = \"cooking\": unknown task (valid: navigation, manipulation, scavenger)",
+        ),
+        (
+            &["--set", "algorithm=ppo"][..],
+            "error: --set algorithm = \"ppo\": unknown algorithm (valid: q, dqn)",
+        ),
+        // A key of the file that takes one of a few names: its names.
+        (
+            &["--set", "deploy.belief=3"][..],
+            "error: --set deploy.belief: expected `deterministic` or `stochastic`",
+        ),
+        (
             &["--set", "grid.true_capabilities=[]"][..],
             "error: --set grid.true_capabilities: the axis is empty",
         ),

@@ -197,6 +197,9 @@ fn coerce(key: &str, old: &Value, new: Value) -> Result<Value> {
     Ok(match (old, new) {
         (Value::Float(_), Value::Integer(i)) => Value::Float(i as f64),
         (o, n) if std::mem::discriminant(o) == std::mem::discriminant(&n) => n,
+        // A string may be one of a few names (`deploy.belief`): the grid's
+        // reading of the value names them.
+        (Value::String(_), n) => n,
         (o, n) => bail!(
             "--set {key}: expected {}, got {} `{n}`",
             with_article(o.type_str()),

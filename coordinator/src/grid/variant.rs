@@ -82,7 +82,8 @@ impl Grid {
         let algorithm: String = section(&table, "algorithm", path)?;
         if !ALGORITHMS.contains(&algorithm.as_str()) {
             bail!(
-                "{f}: unknown algorithm `{algorithm}` (valid: {})",
+                "{f}: algorithm = {}: unknown algorithm (valid: {})",
+                toml::Value::String(algorithm.clone()),
                 ALGORITHMS.join(", ")
             );
         }
@@ -93,8 +94,9 @@ impl Grid {
         let mut task_table: Table = section(&table, "task", path)?;
         let task_name = match task_table.remove("name") {
             Some(toml::Value::String(s)) => s,
-            _ => bail!(
-                "{f}: `task.name` must name the task (valid: {})",
+            other => bail!(
+                "{f}: task.name{}: must name the task (valid: {})",
+                other.map_or(String::new(), |v| format!(" = {v}")),
                 TASKS.join(", ")
             ),
         };
@@ -127,7 +129,11 @@ impl Grid {
                     read_at(toml::Value::Table(task_table), "task").map_err(in_file(path))?;
                 TaskDef::Scavenger { params }
             }
-            other => bail!("{f}: unknown task `{other}` (valid: {})", TASKS.join(", ")),
+            other => bail!(
+                "{f}: task.name = {}: unknown task (valid: {})",
+                toml::Value::String(other.into()),
+                TASKS.join(", ")
+            ),
         };
         let shape = task.shape().map_err(in_file(path))?;
         let capabilities: Vec<String> = shape.capabilities.iter().map(|s| s.to_string()).collect();
