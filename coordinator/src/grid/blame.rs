@@ -69,7 +69,7 @@ where
 /// key path of the value at fault (`deploy.episodes`,
 /// `task.rewards.goal`, `deploy.thresholds[0]`) and the valid type in
 /// words.
-pub(super) fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<T, ReadError> {
+pub(super) fn read_at<T: DeserializeOwned>(v: &toml::Value, key: &str) -> Result<T, ReadError> {
     serde_path_to_error::deserialize(v.clone()).map_err(|e| {
         let path = e.path().to_string();
         let at = if path == "." {
@@ -83,7 +83,7 @@ pub(super) fn read_at<T: DeserializeOwned>(v: toml::Value, key: &str) -> Result<
         {
             // A number, boolean or array where a key takes one of a few
             // names: serde names them for a string that is none of them.
-            if let Some(names) = variant_names::<T>(&v, e.path()) {
+            if let Some(names) = variant_names::<T>(v, e.path()) {
                 return ReadError::Other(format!("{at}: expected {names}"));
             }
         }

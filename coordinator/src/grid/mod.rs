@@ -142,7 +142,13 @@ pub(super) fn section<T: DeserializeOwned>(t: &Table, key: &str, file: &Path) ->
     let v = t
         .get(key)
         .with_context(|| format!("{}: missing `{key}`", file.display()))?;
-    read_at(v.clone(), key).map_err(in_file(file))
+    read_at(v, key).map_err(in_file(file))
+}
+
+/// The key of a `--set` / `--sweep` argument (`deploy.kappa` of
+/// `deploy.kappa=0.5`).
+fn option_key(arg: &str) -> &str {
+    arg.split_once('=').map_or(arg, |(k, _)| k).trim()
 }
 
 /// Parses a combination written as bits in capability order (`"10"`).
@@ -183,13 +189,12 @@ impl Grid {
             let base_dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
             let given: Added = sets
                 .iter()
-                .map(|s| ("--set", s.split_once('=').map_or(s.as_str(), |(k, _)| k)))
+                .map(|s| ("--set", option_key(s).to_string()))
                 .chain(
                     sweeps
                         .iter()
-                        .map(|s| ("--sweep", s.split_once('=').map_or(s.as_str(), |(k, _)| k))),
+                        .map(|s| ("--sweep", option_key(s).to_string())),
                 )
-                .map(|(option, key)| (option, key.trim().to_string()))
                 .collect();
             Self::from_table(path, &base_dir, table)
                 .map_err(|e| blame_options(e, path, &given, &added))
@@ -233,7 +238,7 @@ impl Grid {
         // A swept key takes its axis's values: a `--set` of it would be
         // dropped.
         for set in sets {
-            let key = set.split_once('=').map_or(set.as_str(), |(k, _)| k).trim();
+            let key = option_key(set);
             let file_axis = match table.get("grid") {
                 Some(toml::Value::Table(g)) => g.contains_key(key),
                 _ => false,
@@ -251,10 +256,7 @@ impl Grid {
         }
         // Where a value comes from: not from a file if an option gives it
         // (a `--set`, or an axis's values); tables are merged from several.
-        let given: Vec<&str> = sets
-            .iter()
-            .map(|set| set.split_once('=').map_or(set.as_str(), |(k, _)| k).trim())
-            .collect();
+        let given: Vec<&str> = sets.iter().map(|set| option_key(set)).collect();
         let axes_keys: Vec<String> = match table.get("grid") {
             Some(toml::Value::Table(g)) => g.keys().cloned().collect(),
             _ => Vec::new(),

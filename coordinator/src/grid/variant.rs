@@ -105,7 +105,7 @@ impl Grid {
         let task = match task_name.as_str() {
             "navigation" => {
                 let params: NavigationParams =
-                    read_at(toml::Value::Table(task_table), "task").map_err(in_file(path))?;
+                    read_at(&toml::Value::Table(task_table), "task").map_err(in_file(path))?;
                 params.validate().map_err(in_file(path))?;
                 let map_path = base_dir.join(&params.map);
                 map_text = std::fs::read_to_string(&map_path).with_context(|| {
@@ -120,13 +120,13 @@ impl Grid {
             }
             "manipulation" => {
                 let params: ManipulationParams =
-                    read_at(toml::Value::Table(task_table), "task").map_err(in_file(path))?;
+                    read_at(&toml::Value::Table(task_table), "task").map_err(in_file(path))?;
                 params.validate().map_err(in_file(path))?;
                 TaskDef::Manipulation { params }
             }
             "scavenger" => {
                 let params: ScavengerParams =
-                    read_at(toml::Value::Table(task_table), "task").map_err(in_file(path))?;
+                    read_at(&toml::Value::Table(task_table), "task").map_err(in_file(path))?;
                 TaskDef::Scavenger { params }
             }
             other => bail!(
@@ -329,7 +329,7 @@ fn take_pretrain_prior(table: &mut Table, path: &Path) -> Result<Option<BTreeMap
     };
     match pretrain.remove("prior") {
         None => Ok(None),
-        Some(v) => read_at(v, "pretrain.prior")
+        Some(v) => read_at(&v, "pretrain.prior")
             .map(Some)
             .map_err(in_file(path)),
     }
