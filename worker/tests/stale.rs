@@ -1,6 +1,8 @@
 //! Shared memory left by a SIGKILLed pool (the coordinator's process group
 //! and its workers' groups, all at once) does not block the next pool, even one that
-//! uses the very same service names, and is removed.
+//! uses the very same service names, and is removed: also a segment that a
+//! kill left half-created (a file of size zero, on which iceoryx2 0.10's
+//! own clean-up waits without end; capfarm-shm's `stale` module).
 
 mod common;
 
@@ -9,7 +11,9 @@ use common::*;
 use crossbeam_channel::unbounded;
 use std::collections::BTreeSet;
 use std::io::{BufRead, BufReader};
+use std::os::unix::fs::PermissionsExt;
 use std::os::unix::process::CommandExt;
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -112,6 +116,22 @@ fn a_killed_pool_does_not_block_the_next() {
         "SIGKILL leaves the shared memory behind, yet these went: {gone:?}"
     );
 
+    // A process killed between creating a segment's file and sizing it
+    // leaves the file at size zero, write-only: make one of the dead
+    // pool's connections so.
+    let half = left
+        .iter()
+        .find(|n| n.ends_with(".connection"))
+        .expect("the pool had connections");
+    let half = Path::new("/dev/shm").join(half);
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&half)
+        .unwrap()
+        .set_len(0)
+        .unwrap();
+    std::fs::set_permissions(&half, std::fs::Permissions::from_mode(0o200)).unwrap();
+
     // The next pool, same names: starts, runs, and the stale files go.
     let plan = small_plan(3);
     let block = random_tables(plan.dims, 4);
@@ -125,6 +145,8 @@ fn a_killed_pool_does_not_block_the_next() {
         &block,
     )
     .unwrap();
+    pool.wait_ready(Duration::from_secs(30))
+        .expect("the workers get ready despite the half-created segment");
     let (tx, rx) = unbounded();
     let summary = pool
         .run(units.clone(), &tx, &AtomicBool::new(false))

@@ -19,7 +19,9 @@ mod slot;
 pub use error::{FillError, PoolError};
 
 use crate::wire::UnitResult;
-use capfarm_shm::{cleanup_dead_nodes, new_sweep_id, CoordinatorNode, TablePublisher, UnitMsg};
+use capfarm_shm::{
+    cleanup_dead_nodes, new_sweep_id, CoordinatorNode, TablePublisher, UnitMsg, SHM_DIR,
+};
 use slot::Slot;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -138,8 +140,6 @@ pub struct WorkerPool {
     slowest: Option<Duration>,
 }
 
-/// Where iceoryx2 keeps its segments.
-const SHM_DIR: &str = "/dev/shm";
 /// Shared memory of one worker's channels (measured: two ~330 KB result
 /// segments per worker slot, plus the unit channel), rounded up.
 const SHM_PER_WORKER: u64 = 1 << 20;
