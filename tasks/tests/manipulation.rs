@@ -392,9 +392,32 @@ fn bad_params_are_one_line_errors() {
         .unwrap_err()
         .to_string()
         .contains("c_fly"));
-    let mut p = params();
-    p.human_improve_prob = 1.5;
-    assert!(ManipulationEnv::new(p, Arc::new(PlanCache::in_process(0))).is_err());
+    // What the parameters' own check refuses, the environment refuses in
+    // its words (one owner of every range: `ManipulationParams::validate`).
+    type Bad = fn(&mut ManipulationParams);
+    let cases: [(Bad, &str); 3] = [
+        (
+            |p| p.human_improve_prob = 1.5,
+            "task.human_improve_prob = 1.5: must be in [0, 1]",
+        ),
+        (
+            |p| p.max_empty_slots = 7,
+            "task.max_empty_slots = 7: must be an integer in 0..=6",
+        ),
+        (
+            |p| p.max_steps = 0,
+            "task.max_steps = 0: must be an integer in 1..=1000000",
+        ),
+    ];
+    for (bad, line) in cases {
+        let mut p = params();
+        bad(&mut p);
+        let check = p.validate().unwrap_err().to_string();
+        let env = ManipulationEnv::new(p, Arc::new(PlanCache::in_process(0)))
+            .unwrap_err()
+            .to_string();
+        assert_eq!((env.as_str(), check.as_str()), (line, line));
+    }
 }
 
 #[test]

@@ -172,6 +172,39 @@ fn action_table_must_cover_nine_actions() {
     assert!(err.contains("unknown capability `c_teleport`"), "{err}");
 }
 
+/// The environment refuses what the parameters' own check refuses, in its
+/// words (one owner of every range: `NavigationParams::validate`).
+#[test]
+fn the_environment_refuses_what_validate_refuses() {
+    type Bad = fn(&mut NavigationParams);
+    let cases: [(Bad, &str); 4] = [
+        (
+            |p| p.close_below = 2.0,
+            "task.close_below = 2: must be below far_above = 1.5",
+        ),
+        (
+            |p| p.far_above = f64::NAN,
+            "task.far_above = NaN: must be in",
+        ),
+        (
+            |p| p.distance_noise_sigma = -1.0,
+            "task.distance_noise_sigma",
+        ),
+        (
+            |p| p.max_steps = 0,
+            "task.max_steps = 0: must be an integer",
+        ),
+    ];
+    for (bad, line) in cases {
+        let (mut params, map) = shipped();
+        bad(&mut params);
+        let check = params.validate().unwrap_err().to_string();
+        let env = NavigationEnv::new(map, params).unwrap_err().to_string();
+        assert_eq!(env, check);
+        assert!(check.starts_with(line), "{check}");
+    }
+}
+
 #[test]
 fn every_drive_follows_the_edges_with_every_door_state() {
     // Reference: walk the waypoint graph edge by edge, stopping at a

@@ -553,6 +553,17 @@ fn bad_parameters_are_rejected_with_the_key() {
         let err = ScavengerEnv::new(p).unwrap_err().to_string();
         assert!(err.contains("task.search_gap"), "{err}");
     }
+    // Every refusal above is the parameters' own check, word for word
+    // (one owner of every range: `ScavengerParams::validate`), so a grid
+    // refuses it when it loads.
+    let mut p = params();
+    p.follow_gap = -1.0;
+    let check = p.validate().unwrap_err().to_string();
+    assert_eq!(
+        check,
+        "task.follow_gap = -1: must be a non-negative distance (m)"
+    );
+    assert_eq!(ScavengerEnv::new(p).unwrap_err().to_string(), check);
 }
 
 #[test]

@@ -127,6 +127,7 @@ impl Grid {
             "scavenger" => {
                 let params: ScavengerParams =
                     read_at(&toml::Value::Table(task_table), "task").map_err(in_file(path))?;
+                params.validate().map_err(in_file(path))?;
                 TaskDef::Scavenger { params }
             }
             other => bail!(

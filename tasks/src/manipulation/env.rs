@@ -75,29 +75,13 @@ impl ManipulationEnv {
     /// cover exactly the nine actions, names an unknown capability, or a
     /// number is out of range.
     pub fn new(params: ManipulationParams, cache: Arc<PlanCache>) -> Result<Self, ParamError> {
+        params.validate()?;
         let collab = Collaboration::new(
             "manipulation",
             &params.actions,
             &ACTION_NAMES,
             &CAPABILITY_NAMES,
         )?;
-        if params.max_empty_slots as usize > SLOTS {
-            return Err(format!(
-                "task.max_empty_slots = {} exceeds the {SLOTS} slots",
-                params.max_empty_slots
-            )
-            .into());
-        }
-        if !(0.0..=1.0).contains(&params.human_improve_prob) {
-            return Err(format!(
-                "task.human_improve_prob = {} is not a probability",
-                params.human_improve_prob
-            )
-            .into());
-        }
-        if params.max_steps == 0 {
-            return Err("task.max_steps must be at least 1".into());
-        }
         Ok(ManipulationEnv {
             rewards: params.rewards.clone(),
             p: params,

@@ -62,11 +62,13 @@ pub struct NavigationEnv {
 
 impl NavigationEnv {
     /// Builds the task; fails when the action table does not cover exactly
-    /// the nine actions or names an unknown capability.
+    /// the nine actions or names an unknown capability, the map has too
+    /// many nodes, or [`NavigationParams::validate`] refuses a value.
     pub fn new(
         map: impl Into<Arc<NavigationMap>>,
         params: NavigationParams,
     ) -> Result<Self, ParamError> {
+        params.validate()?;
         let map: Arc<NavigationMap> = map.into();
         let collab = Collaboration::new(
             "navigation",
@@ -74,15 +76,6 @@ impl NavigationEnv {
             &ACTION_NAMES,
             &CAPABILITY_NAMES,
         )?;
-        if params.close_below >= params.far_above
-            || params.close_below.is_nan()
-            || params.far_above.is_nan()
-        {
-            return Err("task: close_below must be smaller than far_above".into());
-        }
-        if !(params.distance_noise_sigma.is_finite() && params.distance_noise_sigma >= 0.0) {
-            return Err("task.distance_noise_sigma must be a non-negative number".into());
-        }
         let status_cdf: Arc<[(f64, f64)]> = (0..=MAX_TABLED_DISTANCE)
             .map(|d| status_probabilities(d, &params))
             .collect();

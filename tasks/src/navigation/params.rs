@@ -41,8 +41,9 @@ pub struct NavigationParams {
 }
 
 impl NavigationParams {
-    /// Checks every value against its declared range (one line naming the
-    /// first that is out, `task.` prefixed).
+    /// Checks every value against its declared range, and `close_below`
+    /// against `far_above` (one line naming the first that is out, `task.`
+    /// prefixed).
     pub fn validate(&self) -> Result<(), ParamError> {
         use crate::ranges::{check, check_f32, check_int, Range};
         check_int("task.max_steps", self.max_steps.into(), 1, 1_000_000)?;
@@ -64,6 +65,13 @@ impl NavigationParams {
         )?;
         check("task.close_below", self.close_below, distance)?;
         check("task.far_above", self.far_above, distance)?;
+        if self.close_below >= self.far_above {
+            return Err(format!(
+                "task.close_below = {}: must be below far_above = {}",
+                self.close_below, self.far_above
+            )
+            .into());
+        }
         let r = &self.rewards;
         for (name, v) in [("step", r.step), ("goal", r.goal), ("far", r.far)] {
             check_f32(&format!("task.rewards.{name}"), v, Range::REWARD)?;

@@ -74,42 +74,6 @@ enum Walk {
     Search,
 }
 
-/// The most rooms a map may have.
-const MAX_ROOMS: usize = 16;
-
-/// The number of rooms: the length of the four placement lists, which
-/// must agree. Where they do not, the lists of a length the others do not
-/// share are named (the rooms are as many as most lists have).
-fn placement_rooms(lists: &[&[f64]; 4]) -> Result<usize, ParamError> {
-    let lens = lists.map(|l| l.len());
-    if lens.iter().all(|&n| n == lens[0]) {
-        return Ok(lens[0]);
-    }
-    let count = |n: usize| lens.iter().filter(|&&m| m == n).count();
-    let most = lens.iter().copied().max_by_key(|&n| count(n)).unwrap_or(0);
-    if count(most) > lens.len() / 2 {
-        let (o, n) = lens
-            .iter()
-            .enumerate()
-            .find(|(_, &n)| n != most)
-            .expect("the lengths differ");
-        return Err(format!(
-            "task.placement.{}: {n} weights, but the rooms are {most} (as the other lists have): each list must have {most}, one weight per room",
-            OBJECT_NAMES[o]
-        )
-        .into());
-    }
-    Err(format!(
-        "task.placement: the lists must have one weight per room, as many each, but {}",
-        lens.iter()
-            .enumerate()
-            .map(|(o, n)| format!("{} has {n}", OBJECT_NAMES[o]))
-            .collect::<Vec<_>>()
-            .join(", ")
-    )
-    .into())
-}
-
 /// The Scavenger Hunt as an [`Env`].
 ///
 /// State index (`docs/scavenger.md`), the thesis's state list (§5.4.2):
@@ -142,10 +106,8 @@ pub struct ScavengerEnv {
 
 impl ScavengerEnv {
     /// Builds the task; fails (naming the key) on an action table that does
-    /// not list exactly the six actions, an unknown capability, a
-    /// probability outside [0, 1], a reward that is not finite (or beyond
-    /// ±10^6), or a placement that is not one
-    /// non-negative weight per room with a positive sum.
+    /// not list exactly the six actions, an unknown capability, or a value
+    /// [`ScavengerParams::validate`] refuses.
     pub fn new(params: ScavengerParams) -> Result<Self, ParamError> {
         let collab = Collaboration::new(
             "scavenger",
@@ -153,94 +115,12 @@ impl ScavengerEnv {
             &ACTION_NAMES,
             &CAPABILITY_NAMES,
         )?;
-        for (name, v) in [
-            ("slow_walk_prob", params.slow_walk_prob),
-            ("enter_miss_prob", params.enter_miss_prob),
-            ("scan_miss_prob", params.scan_miss_prob),
-            ("speaker_observe_prob", params.speaker_observe_prob),
-            ("scan_false_positive_prob", params.scan_false_positive_prob),
-            ("answer_error_prob", params.answer_error_prob),
-            ("decoy_prob", params.decoy_prob),
-        ] {
-            crate::ranges::check(
-                &format!("task.{name}"),
-                v,
-                crate::ranges::Range::PROBABILITY,
-            )?;
-        }
-        let r = &params.rewards;
-        for (name, v) in [
-            ("drive_slow_near", r.drive_slow_near),
-            ("drive_fast_near", r.drive_fast_near),
-            ("drive_slow_far", r.drive_slow_far),
-            ("drive_fast_far", r.drive_fast_far),
-            ("located_accept", r.located_accept),
-            ("located_inform", r.located_inform),
-            ("located_reject", r.located_reject),
-            ("absent_accept", r.absent_accept),
-            ("absent_inform", r.absent_inform),
-            ("absent_reject", r.absent_reject),
-        ] {
-            crate::ranges::check_f32(
-                &format!("task.rewards.{name}"),
-                v,
-                crate::ranges::Range::REWARD,
-            )?;
-        }
-        for (name, v) in [
-            ("follow_gap", params.follow_gap),
-            ("point_gap", params.point_gap),
-            ("search_gap", params.search_gap),
-            ("slow_step_gap", params.slow_step_gap),
-            ("slow_person_gap", params.slow_person_gap),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(
-                    format!("task.{name} = {v}: must be a non-negative distance (m)").into(),
-                );
-            }
-        }
-        if !(params.d_max.is_finite() && params.d_max >= params.follow_gap) {
-            return Err(format!(
-                "task.d_max = {}: must be at least follow_gap = {}",
-                params.d_max, params.follow_gap
-            )
-            .into());
-        }
-        if !(params.point_gap > params.follow_gap && params.point_gap <= params.d_max) {
-            return Err(format!(
-                "task.point_gap = {}: must be above follow_gap = {} and at most d_max = {} (the person stands apart, within d_max)",
-                params.point_gap, params.follow_gap, params.d_max
-            ).into());
-        }
-        if params.search_gap <= params.d_max {
-            return Err(format!(
-                "task.search_gap = {}: must be above d_max = {} (the person looked round the room, far from the robot)",
-                params.search_gap, params.d_max
-            ).into());
-        }
-        crate::ranges::check_int("task.max_steps", params.max_steps.into(), 1, 1_000_000)?;
+        params.validate()?;
         let lists = params.placement.lists();
-        let n_rooms = placement_rooms(&lists)?;
-        if !(1..=MAX_ROOMS).contains(&n_rooms) {
-            return Err(format!(
-                "task.placement: {n_rooms} rooms; give one weight per room, 1 to {MAX_ROOMS} rooms"
-            )
-            .into());
-        }
+        let n_rooms = lists[0].len();
         let mut cdf: [Vec<f64>; 4] = Default::default();
         for (o, w) in lists.iter().enumerate() {
-            let key = format!("task.placement.{}", OBJECT_NAMES[o]);
-            if w.iter().any(|x| !(x.is_finite() && *x >= 0.0)) {
-                return Err(format!("{key}: weights must be non-negative numbers").into());
-            }
             let total: f64 = w.iter().sum();
-            if total <= 0.0 {
-                return Err(format!(
-                    "{key}: the weights sum to 0; the object must fit in some room"
-                )
-                .into());
-            }
             let mut c = 0.0;
             cdf[o] = w
                 .iter()
