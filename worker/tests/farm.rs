@@ -6,7 +6,7 @@ mod common;
 
 use capfarm_worker::pool::{PoolError, PoolEvent, RunSummary, WorkerPool};
 use common::*;
-use crossbeam_channel::unbounded;
+use crossbeam_channel::{bounded, unbounded};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -151,7 +151,13 @@ fn the_stop_flag_stops_cleanly() {
     let mut pool = case.start(pool_options(2));
     let pids = pool.worker_pids();
     let stop = Arc::new(AtomicBool::new(false));
-    let (tx, rx) = unbounded();
+    // A rendezvous channel: the pool cannot get past its third event before
+    // the watcher has set the flag, however late the watcher runs (with an
+    // unbounded channel a starved watcher let the run finish every unit
+    // first, and `stopped` was false: seen on a loaded machine). After the
+    // flag, only the units in flight (≤ 2 per worker) can still finish.
+    let (tx, rx) = bounded(0);
+    assert!(units.len() > 3 + 2 * 2, "too few units to see a stop");
     let flag = stop.clone();
     let watcher = std::thread::spawn(move || {
         let mut events = Vec::new();
