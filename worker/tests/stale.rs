@@ -2,7 +2,7 @@
 //! and its workers' groups, all at once) does not block the next pool, even one that
 //! uses the very same service names, and is removed: also a segment that a
 //! kill left half-created (a file of size zero, on which iceoryx2 0.10's
-//! own clean-up waits without end; capfarm-shm's `stale` module).
+//! own clean-up waits without end; shm/src/stale.rs).
 
 mod common;
 
