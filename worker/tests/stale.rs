@@ -67,10 +67,10 @@ fn child_pool_entry() {
     std::thread::sleep(Duration::from_secs(120));
 }
 
-#[test]
-fn a_killed_pool_does_not_block_the_next() {
-    let _turn = TURNS.lock().unwrap_or_else(|e| e.into_inner());
-    let id = format!("stale-{}", std::process::id());
+/// Starts a pool in a child process under sweep id `id`, SIGKILLs the
+/// coordinator's process group and its workers' (each has its own), all at
+/// once, and returns the shared-memory files it left.
+fn killed_pool(id: &str) -> BTreeSet<String> {
     let before = shm_files();
     let mut child = Command::new(std::env::current_exe().unwrap())
         .args([
@@ -80,7 +80,7 @@ fn a_killed_pool_does_not_block_the_next() {
             "--test-threads",
             "1",
         ])
-        .env(CHILD_ENV, &id)
+        .env(CHILD_ENV, id)
         .stdout(Stdio::piped())
         .process_group(0)
         .spawn()
@@ -98,8 +98,6 @@ fn a_killed_pool_does_not_block_the_next() {
     let during = shm_files();
     let left: BTreeSet<_> = during.difference(&before).cloned().collect();
     assert!(!left.is_empty(), "the child pool made shared memory");
-    // The coordinator's process group and its workers' (each has its own),
-    // all at once.
     let mut targets = vec![format!("-{pgid}")];
     targets.extend(workers.iter().map(|w| format!("-{w}")));
     Command::new("kill")
@@ -115,10 +113,13 @@ fn a_killed_pool_does_not_block_the_next() {
         gone.is_empty(),
         "SIGKILL leaves the shared memory behind, yet these went: {gone:?}"
     );
+    left
+}
 
-    // A process killed between creating a segment's file and sizing it
-    // leaves the file at size zero, write-only: make one of the dead
-    // pool's connections so.
+/// A process killed between creating a segment's file and sizing it
+/// leaves the file at size zero, write-only: makes one of the dead pool's
+/// connections (among `left`) so, and returns its path.
+fn half_create(left: &BTreeSet<String>) -> std::path::PathBuf {
     let half = left
         .iter()
         .find(|n| n.ends_with(".connection"))
@@ -131,14 +132,18 @@ fn a_killed_pool_does_not_block_the_next() {
         .set_len(0)
         .unwrap();
     std::fs::set_permissions(&half, std::fs::Permissions::from_mode(0o200)).unwrap();
+    half
+}
 
-    // The next pool, same names: starts, runs, and the stale files go.
+/// Starts a pool of two workers (under `sweep_id`, or a fresh one), which
+/// must get ready, runs a small plan on it and checks every result.
+fn run_a_pool(sweep_id: Option<String>) {
     let plan = small_plan(3);
     let block = random_tables(plan.dims, 4);
     let units = units(&plan, 1);
     let reference = reference(&plan, &block, &units);
     let mut opts = pool_options(2);
-    opts.sweep_id = Some(id);
+    opts.sweep_id = sweep_id;
     let mut pool = WorkerPool::start(
         opts,
         &capfarm_worker::WorkerHeader::new(plan.clone()).to_json(),
@@ -157,7 +162,51 @@ fn a_killed_pool_does_not_block_the_next() {
             assert_eq!(bits(&out.output), bits(&reference[u.unit as usize]));
         }
     }
-    drop(pool);
+}
+
+#[test]
+fn a_killed_pool_does_not_block_the_next() {
+    let _turn = TURNS.lock().unwrap_or_else(|e| e.into_inner());
+    let id = format!("stale-{}", std::process::id());
+    let left = killed_pool(&id);
+    half_create(&left);
+
+    // The next pool, same names: starts, runs, and the stale files go.
+    run_a_pool(Some(id));
+    let remaining: Vec<_> = shm_files().intersection(&left).cloned().collect();
+    assert!(
+        remaining.is_empty(),
+        "stale shared memory remains: {remaining:?}"
+    );
+}
+
+/// A half-created segment of a dead pool that a live process still holds
+/// open (as its creator would, mid-creation) is not removed, and iceoryx2's
+/// clean-up of the dead pool waits on it; the workers of the next pool
+/// must not: they run none of iceoryx2's automatic dead-node clean-ups
+/// (with them on, every worker hung in creating its node). The next
+/// pool's own clean-up gives up after its 10 s bound; once the file is let
+/// go, the clean-up at the pool's end removes it and the rest.
+#[test]
+fn a_held_half_created_segment_does_not_stop_the_workers() {
+    let _turn = TURNS.lock().unwrap_or_else(|e| e.into_inner());
+    let left = killed_pool(&format!("stale-held-{}", std::process::id()));
+    let half = half_create(&left);
+    let holder = std::fs::OpenOptions::new().write(true).open(&half).unwrap();
+    run_a_pool(None);
+    assert!(half.exists(), "a segment held open is not removed");
+    drop(holder);
+    // One more pool: its clean-ups (at its start and end) remove what the
+    // dead pool left, the let-go segment included. (The clean-up that gave
+    // up is still at work on another thread, and opens the segment every
+    // millisecond until it is gone: a look for holders may catch it, so
+    // look again a few times.)
+    run_a_pool(None);
+    let t = std::time::Instant::now();
+    while !shm_files().is_disjoint(&left) && t.elapsed() < Duration::from_secs(10) {
+        capfarm_shm::cleanup_dead_nodes().unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+    }
     let remaining: Vec<_> = shm_files().intersection(&left).cloned().collect();
     assert!(
         remaining.is_empty(),
