@@ -91,28 +91,22 @@ pub fn remove_abandoned_segments() -> Vec<String> {
     let Ok(dir) = std::fs::read_dir(SHM_DIR) else {
         return Vec::new();
     };
-    let empty: Vec<_> = dir
+    let empty: Vec<(String, std::path::PathBuf)> = dir
         .filter_map(|e| e.ok())
-        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-        .map(|e| e.path())
-        .filter(|p| is_empty_file(p))
+        .map(|e| (e.file_name().to_string_lossy().into_owned(), e.path()))
+        .filter(|(name, path)| name.starts_with(&prefix) && is_empty_file(path))
         .collect();
     if empty.is_empty() {
         return Vec::new();
     }
     let held = open_files();
-    let mut removed = Vec::new();
-    for path in empty {
-        if !held.contains(&path) && is_empty_file(&path) && std::fs::remove_file(&path).is_ok() {
-            removed.push(
-                path.file_name()
-                    .unwrap_or_default()
-                    .to_string_lossy()
-                    .into(),
-            );
-        }
-    }
-    removed
+    empty
+        .into_iter()
+        .filter(|(_, path)| {
+            !held.contains(path) && is_empty_file(path) && std::fs::remove_file(path).is_ok()
+        })
+        .map(|(name, _)| name)
+        .collect()
 }
 
 fn is_empty_file(path: &Path) -> bool {

@@ -25,7 +25,7 @@ const CHILD_ENV: &str = "CAPFARM_STALE_CHILD";
 static TURNS: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn shm_files() -> BTreeSet<String> {
-    std::fs::read_dir("/dev/shm")
+    std::fs::read_dir(capfarm_shm::SHM_DIR)
         .unwrap()
         .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
         .filter(|n| n.starts_with("iox2"))
@@ -124,7 +124,7 @@ fn half_create(left: &BTreeSet<String>) -> std::path::PathBuf {
         .iter()
         .find(|n| n.ends_with(".connection"))
         .expect("the pool had connections");
-    let half = Path::new("/dev/shm").join(half);
+    let half = Path::new(capfarm_shm::SHM_DIR).join(half);
     std::fs::OpenOptions::new()
         .write(true)
         .open(&half)

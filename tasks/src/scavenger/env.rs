@@ -109,13 +109,13 @@ impl ScavengerEnv {
     /// not list exactly the six actions, an unknown capability, or a value
     /// [`ScavengerParams::validate`] refuses.
     pub fn new(params: ScavengerParams) -> Result<Self, ParamError> {
+        params.validate()?;
         let collab = Collaboration::new(
             "scavenger",
             &params.actions,
             &ACTION_NAMES,
             &CAPABILITY_NAMES,
         )?;
-        params.validate()?;
         let lists = params.placement.lists();
         let n_rooms = lists[0].len();
         let mut cdf: [Vec<f64>; 4] = Default::default();
