@@ -22,6 +22,9 @@ echo "redis for tests: $CAPFARM_TEST_REDIS_URL" >&2
 # The tabular build (`make sweep`: no DQN feature) must compile too; the
 # tests below all run with the feature on.
 cargo check --all-targets
+# The API documentation builds without a warning (a broken or ambiguous
+# intra-doc link fails here, not on a reader).
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --quiet
 # The test profile is optimised (opt-level 2, no LTO: see Cargo.toml), so
 # the long-running end-to-end tests are fast without a release build.
 cargo test --workspace --features capfarm/dqn "$@"

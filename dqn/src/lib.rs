@@ -8,7 +8,7 @@
 //! * [`adam`] — clipping and Adam (torch's defaults) on owned tensors;
 //! * [`learn`] — the learner, top to bottom: replay buffer, ε schedule, TD
 //!   target, Huber loss, Adam, clipping, target sync;
-//! * [`pretrain`] — pre-training of one policy and the Q-table of every
+//! * [`mod@pretrain`] — pre-training of one policy and the Q-table of every
 //!   state in one batched forward pass;
 //! * [`trial`] — one deployment trial with capability estimation and
 //!   capability-guided exploration (the method crate's).

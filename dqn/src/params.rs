@@ -149,7 +149,7 @@ impl DqnParams {
     }
 
     /// Whether a stage of `steps` environment steps trains at all and
-    /// syncs its target at least once ([`crate::Learner::observe`]: a
+    /// syncs its target at least once ([`crate::learn::Learner::observe`]: a
     /// gradient step at every multiple of `train_freq` above
     /// `learning_starts`, a sync at every multiple of
     /// `target_update_interval`); the error names the key and the budget.

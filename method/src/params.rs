@@ -82,7 +82,7 @@ pub enum BeliefPolicy {
 
 /// Optional decay of κ with the episode number (`decay(n)`, Algorithm 3).
 ///
-/// Read through [`KappaDecayRepr`], whose `none` is a struct variant: serde
+/// Read through `KappaDecayRepr` (private), whose `none` is a struct variant: serde
 /// lets a unit variant of a tagged enum take any other key silently
 /// (`{ kind = "none", rate = 0.9 }`), while every kind must refuse keys it
 /// does not have. Written as derived (`{ kind = "none" }`).

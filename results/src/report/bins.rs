@@ -1,6 +1,6 @@
 //! Which episodes of a trial make up each of the file's `K` learning
 //! intervals, for the reduction of the per-episode datasets (`return`,
-//! `steps`, `belief`) in [`super::load`] (docs/reports.md, "Reading the
+//! `steps`, `belief`) in [`mod@super::load`] (docs/reports.md, "Reading the
 //! file"):
 //!
 //! * Q-learning: by episode. Interval `i` of a trial with `E` episodes
