@@ -8,6 +8,7 @@
 mod common;
 
 use capfarm_results::ResultsFile;
+use capfarm_shm::SHM_DIR;
 use common::*;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -531,7 +532,7 @@ fn the_redis_password_stays_out_of_output_and_shared_memory() {
     // every shared-memory segment it leaves.
     let url = format!("redis://:s3cr%2Fet-pw@127.0.0.1:{port}/0");
     let out = dir.join("p.h5");
-    let before: Vec<_> = std::fs::read_dir("/dev/shm")
+    let before: Vec<_> = std::fs::read_dir(SHM_DIR)
         .unwrap()
         .flatten()
         .map(|e| e.path())
@@ -546,7 +547,7 @@ fn the_redis_password_stays_out_of_output_and_shared_memory() {
     signal(child.id(), "-KILL");
     let o = child.wait_with_output().unwrap();
     let mut leaked = Vec::new();
-    for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+    for e in std::fs::read_dir(SHM_DIR).unwrap().flatten() {
         if before.contains(&e.path()) {
             continue;
         }
