@@ -23,6 +23,7 @@ mod files;
 mod header;
 pub(crate) mod journal;
 mod layout;
+mod merge;
 mod open;
 mod provenance;
 mod read;

@@ -10,7 +10,7 @@ use super::files::{fsync_dir, fsync_file, parent_dir};
 #[cfg(doc)] // for doc links
 use super::ConfigMeta;
 use super::{
-    attrs, journal, layout, provenance, AttrValue, EncodedSeries, Provenance, ResultsStore,
+    attrs, journal, layout, merge, provenance, AttrValue, EncodedSeries, Provenance, ResultsStore,
     StoreError,
 };
 
@@ -269,7 +269,7 @@ impl ResultsStore {
         fs::copy(&self.path, tmp).map_err(StoreError::io("copy the results file to", tmp))?;
         let f =
             layout::h5_file(tmp, hdf5::OpenMode::ReadWrite).map_err(StoreError::h5("open", tmp))?;
-        let mut merger = layout::Merger::new(&f, &self.header);
+        let mut merger = merge::Merger::new(&f, &self.header);
         journal::read(&self.journal_path, |rec| {
             let u = &rec.unit;
             if rec.n_caps != self.n_caps || self.check(u).is_err() {
