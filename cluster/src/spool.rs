@@ -34,6 +34,14 @@ pub struct UnitId {
     pub seed: u64,
 }
 
+impl UnitId {
+    /// The id of trial `trial` of configuration `config` in a grid of
+    /// `trials` trials: `config × trials + trial`, the results file's order.
+    pub fn number(config: usize, trial: usize, trials: usize) -> u64 {
+        (config * trials + trial) as u64
+    }
+}
+
 /// One result file read back.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SpoolResult {

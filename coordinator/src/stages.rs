@@ -140,6 +140,31 @@ pub fn block_groups(grid: &Grid) -> Vec<Vec<usize>> {
     groups
 }
 
+/// `units` split by table block: each group of [`block_groups`] with its
+/// units (in their order; `config` gives a unit's configuration id),
+/// groups without units left out. A sweep, and a cluster node, runs one
+/// pool per block, one after the other (docs/grids.md).
+pub fn by_block<T>(
+    grid: &Grid,
+    units: impl IntoIterator<Item = T>,
+    config: impl Fn(&T) -> usize,
+) -> Vec<(Vec<usize>, Vec<T>)> {
+    let mut out: Vec<(Vec<usize>, Vec<T>)> = block_groups(grid)
+        .into_iter()
+        .map(|g| (g, Vec::new()))
+        .collect();
+    for u in units {
+        let v = grid.configs[config(&u)].variant;
+        let g = out
+            .iter_mut()
+            .find(|(g, _)| g.contains(&v))
+            .expect("every variant has a group");
+        g.1.push(u);
+    }
+    out.retain(|(_, us)| !us.is_empty());
+    out
+}
+
 /// The stages run (or found cached), before the deployment tables are
 /// assembled: [`Staged::fill`] writes them into any block, e.g. straight
 /// into shared memory, so that a sweep never holds a second copy.
@@ -446,6 +471,59 @@ mod tests {
 
     fn keys(sets: &[&str]) -> StageKeys {
         keys_of("manipulation_q.toml", sets)
+    }
+
+    /// Every unit goes to the block of its variant's tables, in the order
+    /// given; blocks without units are left out; a unit's id is
+    /// `config × trials + trial` with the configuration's seed.
+    #[test]
+    fn units_go_to_their_table_block_in_order() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/navigation_q.toml");
+        // κ does not change the tables, the pre-training length does:
+        // 4 variants in 2 blocks.
+        let sweeps = [
+            "deploy.kappa=0.3,0.7".to_string(),
+            "pretrain.episodes=1000,2000".to_string(),
+        ];
+        let g = Grid::load_with(&path, &["trials=2".into()], &sweeps).unwrap();
+        let groups = block_groups(&g);
+        assert_eq!(groups.len(), 2, "{groups:?}");
+        let units: Vec<_> = (0..g.configs.len())
+            .rev()
+            .flat_map(|c| (0..g.trials).map(move |t| (c, t)))
+            .map(|(c, t)| g.unit(c, t))
+            .collect();
+        for u in &units {
+            let c = u.config as usize;
+            assert_eq!(u.unit, (c * g.trials + u.trial as usize) as u64);
+            assert_eq!(u.seed, g.unit_seed(&g.configs[c], u.trial as usize));
+        }
+        let blocks = by_block(&g, units.iter().copied(), |u| u.config as usize);
+        assert_eq!(
+            blocks.iter().map(|(g, _)| g.clone()).collect::<Vec<_>>(),
+            groups
+        );
+        let mut seen = 0;
+        for (group, us) in &blocks {
+            assert!(us
+                .iter()
+                .all(|u| group.contains(&g.configs[u.config as usize].variant)));
+            let at: Vec<_> = us
+                .iter()
+                .map(|u| units.iter().position(|v| v == u).unwrap())
+                .collect();
+            assert!(at.windows(2).all(|w| w[0] < w[1]), "order kept: {at:?}");
+            seen += us.len();
+        }
+        assert_eq!(seen, units.len());
+        // Units of one block only: the other is left out.
+        let first: Vec<_> = units
+            .iter()
+            .filter(|u| groups[1].contains(&g.configs[u.config as usize].variant))
+            .collect();
+        let blocks = by_block(&g, first, |u| u.config as usize);
+        assert_eq!(blocks.len(), 1);
+        assert_eq!(blocks[0].0, groups[1]);
     }
 
     /// What the stages compute on small grids of every task model (enabled

@@ -668,8 +668,11 @@ fn a_full_disk_says_no_space_and_how_to_resume() {
     let mnt = dir.join("mnt");
     std::fs::create_dir_all(&mnt).unwrap();
     let out = mnt.join("full.h5");
+    // 1 MiB: the new file (about 500 KiB) and its first checkpoint fit,
+    // the units do not (the journal fills up once units are written); a
+    // disk too full for the new file itself is the next test's.
     let script = format!(
-        "set -e; mount -t tmpfs -o size=600k tmpfs {}; \
+        "set -e; mount -t tmpfs -o size=1m tmpfs {}; \
          {} sweep {NAV} --workers 2 --quiet {} --out {} --store {} 2>&1 >/dev/null | tail -1; exit ${{PIPESTATUS[0]}}",
         mnt.display(),
         env!("CARGO_BIN_EXE_capfarm"),
@@ -679,10 +682,47 @@ fn a_full_disk_says_no_space_and_how_to_resume() {
     );
     let o = in_namespace(&script);
     let msg = String::from_utf8_lossy(&o.stdout);
-    assert!(!o.status.success(), "the sweep fitted in 600 KiB: {msg}");
+    assert!(!o.status.success(), "the sweep fitted in 1 MiB: {msg}");
     assert!(msg.contains("no space left"), "{msg}");
     assert!(msg.contains("capfarm resume"), "{msg}");
     assert!(!msg.contains("panicked"), "{msg}");
+}
+
+/// A disk too full for a new results file, or for the checkpoint that
+/// stamps it with the grid's code versions and sources: one line that says
+/// so and to run the command again (there is nothing to resume), and no
+/// file left behind, so that a corrected command is not refused as another
+/// grid. (Before, the stamp's failure left the new file, its journal and
+/// its lock, and both failures advised `capfarm resume`.)
+#[test]
+fn a_disk_too_full_for_a_new_file_leaves_nothing_behind() {
+    let (_, store) = reference().clone();
+    let dir = scratch("rel-newfull");
+    let mnt = dir.join("mnt");
+    std::fs::create_dir_all(&mnt).unwrap();
+    let out = mnt.join("new.h5");
+    // 256 KiB: the new file does not fit; 640 KiB: it does (about 500 KiB
+    // for navigation_q's 108 configurations), its copy for the checkpoint
+    // does not.
+    for size in ["256k", "640k"] {
+        let script = format!(
+            "mount -t tmpfs -o size={size} tmpfs {mnt}; \
+             {bin} sweep {NAV} --workers 2 --quiet {sets} --out {out} --store {store}; rc=$?; \
+             echo \"left: $(ls -A {mnt} | tr '\\n' ' ')\"; exit $rc",
+            mnt = mnt.display(),
+            bin = env!("CARGO_BIN_EXE_capfarm"),
+            sets = TINY.join(" "),
+            out = out.display(),
+            store = store.display()
+        );
+        let o = in_namespace(&script);
+        assert_one_line_error(&o, "no space left");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("run the command again"), "{size}: {err}");
+        assert!(!err.contains("capfarm resume"), "{size}: {err}");
+        let left = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(left.trim_end(), "left:", "{size}: {err}");
+    }
 }
 
 // ---- item 11: litter of killed runs is cleared ---------------------------

@@ -4,7 +4,7 @@
 //! into this node's shared memory, one worker process per core, as a local
 //! sweep does (docs/farm.md, docs/cluster.md).
 
-use crate::farm::{self, PoolEvent, UnitMsg, WorkerPool};
+use crate::farm::{self, WorkerPool};
 use crate::farm_setup::{self, WorkerSide};
 use crate::grid::Grid;
 use crate::stage_store::ZarrCache;
@@ -33,35 +33,8 @@ pub fn grid_of(origin: &Path, toml: &str, configs: &Path, hash: &str) -> Result<
 pub fn all_units(grid: &Grid) -> Vec<UnitId> {
     grid.configs
         .iter()
-        .flat_map(|c| {
-            (0..grid.trials).map(move |t| UnitId {
-                unit: (c.id * grid.trials + t) as u64,
-                config: c.id as u32,
-                trial: t as u32,
-                seed: grid.unit_seed(c, t),
-            })
-        })
+        .flat_map(|c| (0..grid.trials).map(move |t| grid.unit(c.id, t)))
         .collect()
-}
-
-/// The pool's unit message of `u`.
-pub fn msg(u: &UnitId) -> UnitMsg {
-    UnitMsg {
-        unit: u.unit,
-        config: u.config,
-        trial: u.trial,
-        seed: u.seed,
-    }
-}
-
-/// The cluster id of a pool's unit message.
-pub fn id(u: &UnitMsg) -> UnitId {
-    UnitId {
-        unit: u.unit,
-        config: u.config,
-        trial: u.trial,
-        seed: u.seed,
-    }
 }
 
 /// Runs (or finds cached) the stages of `grid` in `store`, every table
@@ -78,27 +51,6 @@ pub fn prepare_stages(grid: &Grid, store: &Path) -> Result<()> {
         capfarm_worker::release_freed_memory();
     }
     Ok(())
-}
-
-/// `units` split by table block: each group of [`stages::block_groups`]
-/// with its units (in their order), groups without units left out. A node
-/// runs one pool per block, one after the other, as a local sweep does
-/// (docs/grids.md).
-pub fn by_block<'a>(grid: &Grid, units: &[&'a UnitId]) -> Vec<(Vec<usize>, Vec<&'a UnitId>)> {
-    let mut out: Vec<(Vec<usize>, Vec<&UnitId>)> = stages::block_groups(grid)
-        .into_iter()
-        .map(|g| (g, Vec::new()))
-        .collect();
-    for &u in units {
-        let v = grid.configs[u.config as usize].variant;
-        let g = out
-            .iter_mut()
-            .find(|(g, _)| g.contains(&v))
-            .expect("every variant has a group");
-        g.1.push(u);
-    }
-    out.retain(|(_, us)| !us.is_empty());
-    out
 }
 
 /// Starts `workers` worker processes on this node with the tables of the
@@ -133,19 +85,4 @@ pub fn start(
 /// The payload a pool's `Done` carries, re-encoded as a worker sent it.
 pub fn payload(r: &capfarm_worker::wire::UnitResult) -> Vec<u8> {
     capfarm_worker::wire::encode_result(&r.output, r.series.as_ref())
-}
-
-/// A pool event in one line (deaths), for the task's log.
-pub fn describe_death(ev: &PoolEvent) -> Option<String> {
-    match ev {
-        PoolEvent::WorkerDied {
-            index,
-            pid,
-            status,
-            units,
-        } => Some(format!(
-            "worker {index} (pid {pid}) died ({status}); its units {units:?} go to another worker"
-        )),
-        _ => None,
-    }
 }

@@ -78,7 +78,7 @@ pub fn done_in_file(out: &Path) -> Result<HashSet<u64>> {
         let flags = f.done(c.id).map_err(|e| anyhow!("{e}"))?;
         for (t, &d) in flags.iter().enumerate() {
             if d != 0 {
-                done.insert((c.id * h.trials + t) as u64);
+                done.insert(capfarm_cluster::UnitId::number(c.id, t, h.trials));
             }
         }
     }

@@ -21,6 +21,7 @@ pub mod slurm_task;
 pub mod submit;
 pub mod sweep;
 pub mod sweep_checks;
+mod sweep_writer;
 pub mod trial;
 
 use clap::Args;

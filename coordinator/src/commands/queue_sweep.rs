@@ -8,8 +8,8 @@
 //! dead-letter stream and are reported as failed.
 
 use super::interrupt::{kept_or_removed, Interrupts};
-use super::sweep::{header, RunOptions};
-use super::sweep_checks::{self as checks, store_error, NewFileGuard};
+use super::sweep::RunOptions;
+use super::sweep_checks::{self as checks, store_error};
 use crate::exit::{BadInput, Interrupted};
 use crate::farm_setup::{self, WorkerSide};
 use crate::grid::Grid;
@@ -80,14 +80,11 @@ pub fn run(
     super::ensure_parent(&o.store)?;
     let mut cache = ZarrCache::open(&o.store)?;
     super::ensure_parent(out)?;
-    let mut store = checks::open_out(out, &header(grid), fresh)?;
-    // Decided under the lock (another sweep may have made the file since).
-    let existed = !store.created();
-    // Armed only once we hold the lock: a refused open touches nothing.
-    let mut new_file = NewFileGuard::new(out, !existed);
-    if store.created() {
-        checks::stamp_new_file(&mut store, grid, Some(prov)).map_err(|e| store_error(e, out))?;
-    }
+    let checks::RunFile {
+        mut new_file,
+        mut store,
+        existed,
+    } = checks::open_run(out, grid, fresh, Some(prov))?;
     let pending = store.pending();
     let say = |m: String| {
         if !o.quiet {
@@ -141,15 +138,7 @@ pub fn run(
         .map_err(settle)?;
     drop(block);
     capfarm_worker::release_freed_memory();
-    let units: Vec<_> = pending
-        .iter()
-        .map(|&(c, t)| capfarm_cluster::UnitId {
-            unit: (c * grid.trials + t) as u64,
-            config: c as u32,
-            trial: t as u32,
-            seed: grid.unit_seed(&grid.configs[c], t),
-        })
-        .collect();
+    let units: Vec<_> = pending.iter().map(|&(c, t)| grid.unit(c, t)).collect();
     q.publish(&units).map_err(settle)?;
     // Workers may now send results: the file stays, a signal stops the
     // sweep resumably.

@@ -9,6 +9,7 @@
 use super::cluster_farm;
 use crate::exit::Interrupted;
 use crate::farm::{self, PoolEvent, WorkerPool};
+use crate::farm_setup;
 use crate::out::errln;
 use anyhow::{anyhow, Result};
 use capfarm_cluster::queue::{Delivery, Queue};
@@ -211,7 +212,10 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
                 .extend(batch.iter().map(|d| d.entry.clone()));
             let by_unit: HashMap<u64, Delivery> =
                 batch.iter().map(|d| (d.unit.unit, d.clone())).collect();
-            let msgs = batch.iter().map(|d| cluster_farm::msg(&d.unit)).collect();
+            let msgs = batch
+                .iter()
+                .map(|d| farm_setup::unit_msg(&d.unit))
+                .collect();
             let summary = pool.run(msgs, &tx, &stop).map_err(|e| anyhow!(e))?;
             for ev in rx.try_iter() {
                 match &ev {
@@ -230,7 +234,7 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
                         })?;
                     }
                     PoolEvent::WorkerDied { .. } => {
-                        errln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());
+                        errln!("{}", farm::describe_death(&ev).unwrap_or_default());
                     }
                 }
             }

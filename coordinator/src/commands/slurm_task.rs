@@ -7,8 +7,10 @@
 //! skipped; a killed run's partial files never count.
 
 use super::cluster_farm;
-use crate::farm::PoolEvent;
+use crate::farm::{self, PoolEvent};
+use crate::farm_setup;
 use crate::out::errln;
+use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_cluster::slurm::TaskEnv;
 use capfarm_cluster::{Running, SweepDir};
@@ -95,7 +97,7 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
             match &ev {
                 PoolEvent::Done(u, r) => {
                     spool
-                        .write(&cluster_farm::id(u), &cluster_farm::payload(r), &tag)
+                        .write(&farm_setup::unit_id(u), &cluster_farm::payload(r), &tag)
                         .map_err(|e| anyhow!("{e}"))?;
                 }
                 PoolEvent::Failed(u, msg) => {
@@ -106,7 +108,7 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
                         .map_err(|e| anyhow!("{e}"))?;
                 }
                 PoolEvent::WorkerDied { .. } => {
-                    errln!("{}", cluster_farm::describe_death(&ev).unwrap_or_default());
+                    errln!("{}", farm::describe_death(&ev).unwrap_or_default());
                 }
             }
         }
@@ -116,7 +118,7 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
     // have one; docs/grids.md).
     let run_blocks = || -> Result<capfarm_worker::pool::RunSummary> {
         let mut total = capfarm_worker::pool::RunSummary::default();
-        for (group, units) in cluster_farm::by_block(&grid, &todo) {
+        for (group, units) in stages::by_block(&grid, todo.iter().copied(), |u| u.config as usize) {
             if total.stopped || stop.load(std::sync::atomic::Ordering::SeqCst) {
                 total.stopped = true;
                 total.not_run += units.len();
@@ -124,12 +126,10 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
             }
             let mut pool =
                 cluster_farm::start(&grid, &group, &m.store, m.chunks, workers.min(units.len()))?;
-            let msgs = units.iter().map(|u| cluster_farm::msg(u)).collect();
+            let msgs = units.iter().map(|u| farm_setup::unit_msg(u)).collect();
             let s = pool.run(msgs, &tx, &stop).map_err(|e| anyhow!(e))?;
             drop(pool);
-            total.done += s.done;
-            total.not_run += s.not_run;
-            total.stopped |= s.stopped;
+            total.add(&s);
         }
         Ok(total)
     };

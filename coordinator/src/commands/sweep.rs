@@ -2,16 +2,17 @@
 //! processes into one HDF5 file, resumably.
 //!
 //! Threads: the pool runs on this (the IPC) thread; results travel over a
-//! crossbeam channel to the writer thread, the file's single writer, which
+//! crossbeam channel to the writer thread (`sweep_writer.rs`), the file's single writer, which
 //! journals each unit as it arrives and checkpoints the HDF5 file every
 //! `--checkpoint-secs` and at the end (docs/results.md).
 
 use super::interrupt::Interrupts;
 use super::progress::{rate_text, Progress};
-use super::sweep_checks::{self as checks, store_error, NewFileGuard};
+use super::sweep_checks::{self as checks, store_error};
+use super::sweep_writer::write_results;
 use super::GridSource;
 use crate::exit::{BadInput, Interrupted};
-use crate::farm::{self, PoolEvent, UnitMsg};
+use crate::farm::{self, PoolEvent};
 use crate::farm_setup::{self, WorkerSide};
 use crate::grid::{combination_name, value_text, Grid};
 use crate::out::errln;
@@ -19,7 +20,7 @@ use crate::stage_store::ZarrCache;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_results::store::AttrValue;
-use capfarm_results::{ConfigMeta, EncodedUnit, ResultsFile, ResultsStore, SweepHeader};
+use capfarm_results::{ConfigMeta, ResultsFile, SweepHeader};
 use capfarm_worker::{stats, CacheStats, PlanCacheChoice};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -258,14 +259,11 @@ fn execute(
     } else {
         CacheStats::default()
     };
-    let mut store = checks::open_out(out, &header(grid), fresh)?;
-    // Decided under the lock (another sweep may have made the file since).
-    let existed = !store.created();
-    if store.created() {
-        checks::stamp_new_file(&mut store, grid, prov).map_err(|e| store_error(e, out))?;
-    }
-    // Armed only once we hold the lock: a refused open touches nothing.
-    let mut new_file = NewFileGuard::new(out, !existed);
+    let checks::RunFile {
+        mut new_file,
+        store,
+        existed,
+    } = checks::open_run(out, grid, fresh, prov)?;
     let pending = store.pending();
     let total = grid.configs.len() * grid.trials;
     let say = |msg: String| {
@@ -311,24 +309,12 @@ fn execute(
     // The password never enters shared memory (docs/reliability.md).
     let (workers_cache, password) = o.plan_cache.without_password();
     let specs: Vec<_> = grid.configs.iter().map(|c| grid.spec(c)).collect();
-    let unit_of = |(c, t): (usize, usize)| UnitMsg {
-        unit: (c * grid.trials + t) as u64,
-        config: c as u32,
-        trial: t as u32,
-        seed: grid.unit_seed(&grid.configs[c], t),
-    };
     // One pool per shared block: the variants of the extra axes that need
     // the same tables share it (docs/grids.md); the thesis grids have one.
-    let groups = stages::block_groups(grid);
-    let mut group_units: Vec<Vec<UnitMsg>> = vec![Vec::new(); groups.len()];
-    for &(c, t) in &pending {
-        let v = grid.configs[c].variant;
-        let g = groups
-            .iter()
-            .position(|g| g.contains(&v))
-            .expect("every variant has a group");
-        group_units[g].push(unit_of((c, t)));
-    }
+    let units = pending
+        .iter()
+        .map(|&(c, t)| farm_setup::unit_msg(&grid.unit(c, t)));
+    let blocks = stages::by_block(grid, units, |u| u.config as usize);
 
     let (tx, rx) = crossbeam_channel::bounded::<PoolEvent>(256);
     let mut progress = Some(Progress::new(pending.len(), total - pending.len(), o.quiet));
@@ -341,10 +327,7 @@ fn execute(
     let mut writer = None;
     let mut summary = capfarm_worker::pool::RunSummary::default();
     let run = || -> Result<()> {
-        for (group, units) in groups.iter().zip(group_units) {
-            if units.is_empty() {
-                continue;
-            }
+        for (group, units) in blocks {
             if summary.stopped || stop.load(std::sync::atomic::Ordering::SeqCst) {
                 summary.stopped = true;
                 summary.not_run += units.len();
@@ -375,40 +358,13 @@ fn execute(
             // From the first pool on, Ctrl-C stops the sweep resumably.
             interrupts.units_may_run();
             let is_dqn = worker_header.plan.dqn.is_some();
-            say(format!(
-                "stages{}: {} {}, sampling {} ({stage_secs:.1} s){}",
-                if grid.axes.is_empty() {
-                    String::new()
-                } else {
-                    format!(" for {}", grid.describe_variants(group))
-                },
-                if is_dqn {
-                    "DQN pre-training"
-                } else {
-                    "pre-training"
-                },
-                if pretrain_cached {
-                    "cached"
-                } else {
-                    "computed"
-                },
-                if is_dqn {
-                    "none (EST-Policy only)"
-                } else if sampling_cached {
-                    "cached"
-                } else {
-                    "computed"
-                },
-                cache
-                    .saved
-                    .drain(..)
-                    .map(|(k, s): (String, _)| format!(
-                        "; {k} stored {} of {} bytes raw ({:.0} % saved)",
-                        s.stored_bytes,
-                        s.raw_bytes,
-                        s.percent_saved()
-                    ))
-                    .collect::<String>()
+            say(describe_stages(
+                grid,
+                &group,
+                is_dqn,
+                [pretrain_cached, sampling_cached],
+                stage_secs,
+                &mut cache,
             ));
             if let Some((store, rx, attrs_rx)) = store.take() {
                 // Units may now be written: the file stays.
@@ -422,12 +378,7 @@ fn execute(
             }
             let s = pool.run(units, &tx, &stop).map_err(|e| anyhow!(e))?;
             drop(pool);
-            summary.done += s.done;
-            summary.failed += s.failed;
-            summary.deaths += s.deaths;
-            summary.requeued += s.requeued;
-            summary.not_run += s.not_run;
-            summary.stopped |= s.stopped;
+            summary.add(&s);
         }
         Ok(())
     };
@@ -503,6 +454,49 @@ fn execute(
     Ok(())
 }
 
+/// The line saying how a block's stages came about: pre-training and
+/// sampling cached or computed, in how long, and what the store saved on
+/// the tables it has just written (taken from `cache`).
+fn describe_stages(
+    grid: &Grid,
+    group: &[usize],
+    is_dqn: bool,
+    [pretrain_cached, sampling_cached]: [bool; 2],
+    secs: f64,
+    cache: &mut ZarrCache,
+) -> String {
+    let how = |cached| if cached { "cached" } else { "computed" };
+    format!(
+        "stages{}: {} {}, sampling {} ({secs:.1} s){}",
+        if grid.axes.is_empty() {
+            String::new()
+        } else {
+            format!(" for {}", grid.describe_variants(group))
+        },
+        if is_dqn {
+            "DQN pre-training"
+        } else {
+            "pre-training"
+        },
+        how(pretrain_cached),
+        if is_dqn {
+            "none (EST-Policy only)"
+        } else {
+            how(sampling_cached)
+        },
+        cache
+            .saved
+            .drain(..)
+            .map(|(k, s): (String, _)| format!(
+                "; {k} stored {} of {} bytes raw ({:.0} % saved)",
+                s.stored_bytes,
+                s.raw_bytes,
+                s.percent_saved()
+            ))
+            .collect::<String>()
+    )
+}
+
 /// Refuses, before anything is allocated, a grid whose bookkeeping and
 /// per-worker series would not fit in the available memory
 /// (docs/reliability.md: `trials = 1000000000` used to abort on allocation).
@@ -522,101 +516,4 @@ fn check_memory(grid: &Grid, workers: usize) -> Result<()> {
         workers as u64,
         per_worker,
     )
-}
-
-/// A checkpoint also happens once the journal holds this much: the merge
-/// (which compresses) then runs while workers compute, instead of all of it
-/// after the last unit.
-const CHECKPOINT_BYTES: u64 = 48 << 20;
-
-struct Written {
-    units: usize,
-    env_steps: u64,
-    failures: Vec<String>,
-}
-
-/// The writer thread: the results file's single writer. Once the events
-/// end, the root attributes from `attrs` (if any are sent) go into the
-/// final checkpoint.
-fn write_results(
-    mut store: ResultsStore,
-    rx: crossbeam_channel::Receiver<PoolEvent>,
-    attrs: crossbeam_channel::Receiver<Vec<(&'static str, AttrValue)>>,
-    mut progress: Progress,
-    checkpoint_every: Duration,
-) -> Result<Written> {
-    let mut w = Written {
-        units: 0,
-        env_steps: 0,
-        failures: Vec::new(),
-    };
-    let mut last_checkpoint = Instant::now();
-    // Units are journaled in batches: whatever is already waiting in the
-    // channel (up to `BATCH` events) goes in with one fdatasync, so the
-    // writer keeps up with many small units.
-    const BATCH: usize = 512;
-    let mut batch = Vec::new();
-    loop {
-        let mut next = match rx.recv_timeout(Duration::from_millis(500)) {
-            Ok(ev) => Some(ev),
-            Err(crossbeam_channel::RecvTimeoutError::Timeout) => None,
-            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
-        };
-        let mut taken = 0;
-        while let Some(ev) = next {
-            taken += 1;
-            match ev {
-                PoolEvent::Done(u, out) => batch.push((u, out)),
-                PoolEvent::Failed(u, msg) => {
-                    w.failures
-                        .push(format!("config {} trial {}: {msg}", u.config, u.trial));
-                    progress.unit_failed();
-                }
-                PoolEvent::WorkerDied {
-                    index,
-                    pid,
-                    status,
-                    units,
-                } => {
-                    progress.note(format!("worker {index} (pid {pid}) died ({status}); its units {units:?} go to another worker"));
-                }
-            }
-            next = if taken < BATCH {
-                rx.try_recv().ok()
-            } else {
-                None
-            };
-        }
-        if !batch.is_empty() {
-            let mut env_steps = Vec::with_capacity(batch.len());
-            let units: Vec<EncodedUnit> = batch
-                .drain(..)
-                .map(|(u, r)| {
-                    env_steps.push(r.output.env_steps);
-                    farm_setup::encoded_unit(u.config, u.trial, *r).ok_or_else(|| {
-                        anyhow!("a worker sent unit {} without its encoded series", u.unit)
-                    })
-                })
-                .collect::<Result<_>>()?;
-            store.write_encoded(&units).map_err(|e| anyhow!("{e}"))?;
-            for steps in env_steps {
-                w.units += 1;
-                w.env_steps += steps;
-                progress.unit_done(steps);
-            }
-        }
-        progress.tick();
-        if last_checkpoint.elapsed() >= checkpoint_every
-            || store.journal_bytes() >= CHECKPOINT_BYTES
-        {
-            store.checkpoint().map_err(|e| anyhow!("{e}"))?;
-            last_checkpoint = Instant::now();
-        }
-    }
-    progress.finish();
-    if let Ok(a) = attrs.recv() {
-        store.set_root_attributes(&a).map_err(|e| anyhow!("{e}"))?;
-    }
-    store.finish().map_err(|e| anyhow!("{e}"))?;
-    Ok(w)
 }

@@ -234,8 +234,6 @@ pub fn free_bytes(path: &Path) -> Option<u64> {
 /// Below this many free bytes a write error is taken for a full disk.
 const NEARLY_FULL: u64 = 64 << 20;
 
-/// A results-file error, worded for the user: a full disk says so and how
-/// to go on (docs/reliability.md); finished units stay in the journal.
 /// Opens (or creates) the results file `out` of a sweep. A file that is
 /// no results file or holds another grid is bad input (exit 2), with what
 /// the user can do; the rest is [`store_error`].
@@ -245,6 +243,7 @@ pub fn open_out(
     fresh: bool,
 ) -> Result<capfarm_results::ResultsStore> {
     use capfarm_results::StoreError as E;
+    let existed = std::fs::symlink_metadata(out).is_ok();
     capfarm_results::ResultsStore::open(out, header, fresh).map_err(|e| match e {
         E::NotHdf5 { .. } | E::NotCapfarm { .. } => BadInput::wrap(anyhow::anyhow!(
             "{e}; choose another --out, or move it away"
@@ -252,25 +251,81 @@ pub fn open_out(
         E::GridMismatch { .. } => BadInput::wrap(anyhow::anyhow!(
             "{e}; rerun with --fresh to replace it, or choose another --out"
         )),
-        e => store_error(e, out),
+        e if existed => store_error(e, out),
+        e => new_file_error(e, out),
     })
 }
 
+/// A results file open for a run, under its lock.
+pub struct RunFile {
+    /// Armed when this run created the file: removes it again (with its
+    /// journal and lock) unless disarmed once units may be written.
+    /// Declared first, so that it is dropped while `store` holds the lock.
+    pub new_file: NewFileGuard,
+    /// The file's single writer.
+    pub store: capfarm_results::ResultsStore,
+    /// Whether the file was there before this run (decided under the lock:
+    /// another sweep may have made it since the checks).
+    pub existed: bool,
+}
+
+/// Opens (or creates, [`open_out`]) the results file `out` of a run of
+/// `grid`; a new one is stamped ([`stamp_new_file`]) with the guard armed,
+/// so that a failed stamp leaves no file behind.
+pub fn open_run(
+    out: &Path,
+    grid: &crate::grid::Grid,
+    fresh: bool,
+    prov: Option<&capfarm_results::Provenance>,
+) -> Result<RunFile> {
+    let mut store = open_out(out, &super::sweep::header(grid), fresh)?;
+    let existed = !store.created();
+    // Armed only once we hold the lock: a refused open touches nothing.
+    let new_file = NewFileGuard::new(out, !existed);
+    if !existed {
+        stamp_new_file(&mut store, grid, prov).map_err(|e| new_file_error(e, out))?;
+    }
+    Ok(RunFile {
+        new_file,
+        store,
+        existed,
+    })
+}
+
+/// A results-file error, worded for the user: a full disk says so and how
+/// to go on (docs/reliability.md); finished units stay in the journal.
 pub fn store_error(e: impl std::fmt::Display, out: &Path) -> anyhow::Error {
+    worded(e, out, true)
+}
+
+/// [`store_error`] for a results file this run was creating, before any
+/// unit could be in it: the file goes again ([`NewFileGuard`]), so the way
+/// on is to run the same command again, not `capfarm resume`.
+pub fn new_file_error(e: impl std::fmt::Display, out: &Path) -> anyhow::Error {
+    worded(e, out, false)
+}
+
+fn worded(e: impl std::fmt::Display, out: &Path, units_kept: bool) -> anyhow::Error {
     let msg = e.to_string();
     let full = msg.contains("No space left")
         || msg.contains("os error 28")
         || free_bytes(out).is_some_and(|b| b < NEARLY_FULL);
-    if full {
-        let free = free_bytes(out).map_or(String::new(), |b| format!(" ({b} bytes free)"));
-        anyhow::anyhow!(
-            "no space left on the device of {}{free}: {msg}; finished units are kept; free some space, then run `capfarm resume {}`",
-            out.display(),
+    if !full {
+        return anyhow::anyhow!("{msg}");
+    }
+    let free = free_bytes(out).map_or(String::new(), |b| format!(" ({b} bytes free)"));
+    let on = if units_kept {
+        format!(
+            "finished units are kept; free some space, then run `capfarm resume {}`",
             out.display()
         )
     } else {
-        anyhow::anyhow!("{msg}")
-    }
+        "nothing was written; free some space, then run the command again".to_string()
+    };
+    anyhow::anyhow!(
+        "no space left on the device of {}{free}: {msg}; {on}",
+        out.display()
+    )
 }
 
 /// Bytes of RAM available now (`MemAvailable`), if the kernel says.

@@ -36,3 +36,19 @@ pub fn start_filled(
     WorkerPool::start_with(opts, &header.to_json(), header.plan.block_len(), fill)
         .map_err(|e| e.to_string())
 }
+
+/// A worker's death in one line (`None` for the other events), for the
+/// progress display and a cluster task's log.
+pub fn describe_death(ev: &PoolEvent) -> Option<String> {
+    match ev {
+        PoolEvent::WorkerDied {
+            index,
+            pid,
+            status,
+            units,
+        } => Some(format!(
+            "worker {index} (pid {pid}) died ({status}); its units {units:?} go to another worker"
+        )),
+        _ => None,
+    }
+}

@@ -431,6 +431,16 @@ impl Grid {
         capfarm_method::seed::unit_seed(seed, &self.config_key(c), trial as u64)
     }
 
+    /// Unit (configuration id `config`, trial): its id and seed.
+    pub fn unit(&self, config: usize, trial: usize) -> capfarm_cluster::UnitId {
+        capfarm_cluster::UnitId {
+            unit: capfarm_cluster::UnitId::number(config, trial, self.trials),
+            config: config as u32,
+            trial: trial as u32,
+            seed: self.unit_seed(&self.configs[config], trial),
+        }
+    }
+
     /// The trial spec of configuration `c` (with its variant's parameters).
     pub fn spec(&self, c: &Configuration) -> TrialSpec {
         let v = &self.variants[c.variant];

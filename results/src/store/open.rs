@@ -104,7 +104,11 @@ impl ResultsStore {
                         .map_err(StoreError::io("create the results file", &path))
                 });
             if let Err(e) = made {
+                // Nothing of this open is left (a full disk): no partial
+                // file, and no lock file (removed while we hold it, as
+                // `finish` does).
                 let _ = fs::remove_file(&tmp);
+                let _ = fs::remove_file(&lock_path);
                 return Err(e);
             }
             fsync_dir(&dir)?;

@@ -126,6 +126,18 @@ pub struct RunSummary {
     pub stopped: bool,
 }
 
+impl RunSummary {
+    /// Adds the counts of `other` (a later pool's run) to these.
+    pub fn add(&mut self, other: &RunSummary) {
+        self.done += other.done;
+        self.failed += other.failed;
+        self.deaths += other.deaths;
+        self.requeued += other.requeued;
+        self.not_run += other.not_run;
+        self.stopped |= other.stopped;
+    }
+}
+
 /// The worker pool (see the module docs).
 pub struct WorkerPool {
     opts: PoolOptions,
