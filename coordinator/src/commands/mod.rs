@@ -19,6 +19,7 @@ pub mod queue_sweep;
 pub mod queue_worker;
 pub mod slurm_task;
 pub mod submit;
+mod submit_options;
 pub mod sweep;
 pub mod sweep_checks;
 mod sweep_writer;
