@@ -1,0 +1,264 @@
+//! The Redis Streams work queue of pull mode (docs/cluster.md), for
+//! machines without Slurm. One sweep at a time per Redis database:
+//!
+//! | key | what |
+//! |---|---|
+//! | `capfarm:queue:current` | the id of the sweep being served |
+//! | `capfarm:q:<id>:header` | the workers' plan (JSON `WorkerHeader`) |
+//! | `capfarm:q:<id>:params` | `[queue]` of configs/cluster.toml (JSON) |
+//! | `capfarm:q:<id>:tables:<i>` | the table block, f32 LE, 32 MiB pieces |
+//! | `capfarm:q:<id>:units` | stream of units; consumer group `workers` |
+//! | `capfarm:q:<id>:results` | stream of results (read by the one writer) |
+//! | `capfarm:q:<id>:dead` | dead-letter stream: units delivered too often |
+//! | `capfarm:q:<id>:done` | set once the results file holds every unit |
+//!
+//! A worker reads with XREADGROUP, heartbeats the units it holds with
+//! XCLAIM … JUSTID (resets their idle time, does not count a delivery),
+//! reclaims units idle for `reclaim_heartbeats` heartbeats with XAUTOCLAIM
+//! (a SIGKILLed or cut-off worker's units), sends each result to the
+//! results stream and never XACKs: the coordinator XACKs a unit once its
+//! result is durable in the results file. XACK does not check who owns an
+//! entry, and a reclaimed unit may be finished twice: the writer
+//! deduplicates by unit id.
+
+use crate::error::{ClusterError, Result};
+use crate::params::QueueParams;
+use crate::spool::UnitId;
+use redis::streams::StreamId;
+
+mod coordinator;
+mod worker;
+use std::time::Duration;
+
+/// The key naming the sweep being served.
+pub const CURRENT: &str = "capfarm:queue:current";
+/// The coordinator's lease on the database (`host pid sweep`), set with a
+/// time to live and renewed while it serves: a second coordinator on the
+/// same database is refused while the lease is held.
+pub const LEASE: &str = "capfarm:queue:lease";
+/// How long a lease lives without renewal (a SIGKILLed coordinator's lease
+/// on another host lapses after this; on the same host its dead pid frees
+/// it at once).
+pub const LEASE_SECS: u64 = 30;
+/// The consumer group of workers.
+pub const GROUP: &str = "workers";
+const PIECE: usize = 32 << 20;
+
+/// A unit handed to a worker.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Delivery {
+    /// Its entry id in the units stream.
+    pub entry: String,
+    /// The unit.
+    pub unit: UnitId,
+    /// Times delivered so far (this delivery included).
+    pub deliveries: usize,
+}
+
+/// A worker's message on the results stream.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ResultMsg {
+    /// Its id in the results stream.
+    pub id: String,
+    /// The unit's entry id in the units stream (what is XACKed).
+    pub entry: String,
+    /// The unit.
+    pub unit: UnitId,
+    /// The worker's consumer name.
+    pub consumer: String,
+    /// `Ok(payload)`: the worker's encoded result; `Err(message)`: the unit
+    /// failed in a way that would repeat anywhere.
+    pub outcome: std::result::Result<Vec<u8>, String>,
+}
+
+/// What a worker needs of the sweep.
+#[derive(Debug, Clone)]
+pub struct Attached {
+    /// The sweep id.
+    pub sweep: String,
+    /// The plan (JSON).
+    pub header: Vec<u8>,
+    /// The table block.
+    pub tables: Vec<f32>,
+    /// The queue's parameters.
+    pub params: QueueParams,
+}
+
+/// A connection to the queue of one Redis database.
+pub struct Queue {
+    con: redis::Connection,
+    client: redis::Client,
+    shown: String,
+    prefix: String,
+}
+
+/// The URL with any password replaced by `***`.
+pub fn redact(url: &str) -> String {
+    match (url.find("://"), url.rfind('@')) {
+        (Some(s), Some(at)) if at > s => {
+            let creds = &url[s + 3..at];
+            match creds.find(':') {
+                Some(c) => format!("{}{}:***{}", &url[..s + 3], &creds[..c], &url[at..]),
+                None => url.to_string(),
+            }
+        }
+        _ => url.to_string(),
+    }
+}
+
+/// Appends a unit's fields to an `XADD` (read back by [`fields`]).
+fn unit_fields<'a>(c: &'a mut redis::Cmd, u: &UnitId) -> &'a mut redis::Cmd {
+    c.arg("unit")
+        .arg(u.unit)
+        .arg("config")
+        .arg(u.config)
+        .arg("trial")
+        .arg(u.trial)
+        .arg("seed")
+        .arg(u.seed)
+}
+
+fn fields(id: &StreamId) -> Option<UnitId> {
+    Some(UnitId {
+        unit: id.get("unit")?,
+        config: id.get("config")?,
+        trial: id.get("trial")?,
+        seed: id.get("seed")?,
+    })
+}
+
+impl Queue {
+    /// Connects (5 s to connect, `io_timeout` per reply).
+    pub fn connect(url: &str, io_timeout: Duration) -> Result<Queue> {
+        let shown = redact(url);
+        let err = |e: redis::RedisError| ClusterError::Queue {
+            url: shown.clone(),
+            what: if e.is_connection_refusal() || e.is_timeout() {
+                format!("{e} (is redis-server running there? `redis-server --port N`)")
+            } else {
+                e.to_string()
+            },
+        };
+        let client = redis::Client::open(url).map_err(err)?;
+        let con = client
+            .get_connection_with_timeout(Duration::from_secs(5))
+            .map_err(err)?;
+        con.set_read_timeout(Some(io_timeout)).map_err(err)?;
+        con.set_write_timeout(Some(io_timeout)).map_err(err)?;
+        Ok(Queue {
+            con,
+            client,
+            shown,
+            prefix: String::new(),
+        })
+    }
+
+    /// Connects again after an error (same URL and timeouts).
+    pub fn reconnect(&mut self, io_timeout: Duration) -> Result<()> {
+        let con = self
+            .client
+            .get_connection_with_timeout(Duration::from_secs(5))
+            .map_err(|e| self.err(e))?;
+        con.set_read_timeout(Some(io_timeout))
+            .map_err(|e| self.err(e))?;
+        con.set_write_timeout(Some(io_timeout))
+            .map_err(|e| self.err(e))?;
+        self.con = con;
+        Ok(())
+    }
+
+    /// Serves sweep `sweep` (the keys under `capfarm:q:<sweep>`).
+    pub fn set_prefix(&mut self, sweep: &str) {
+        self.prefix = format!("capfarm:q:{sweep}");
+    }
+
+    /// The sweep prefix in use.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    fn err(&self, e: redis::RedisError) -> ClusterError {
+        ClusterError::Queue {
+            url: self.shown.clone(),
+            what: e.to_string(),
+        }
+    }
+
+    fn key(&self, k: &str) -> String {
+        format!("{}:{k}", self.prefix)
+    }
+
+    /// The URL as shown (password redacted).
+    pub fn shown(&self) -> &str {
+        &self.shown
+    }
+
+    fn q<T: redis::FromRedisValue>(&mut self, c: &redis::Cmd) -> Result<T> {
+        c.query(&mut self.con).map_err(|e| self.err(e))
+    }
+
+    /// Coordinator: who holds the database's lease (`host pid sweep`), if
+    /// a live coordinator does: a lease of a dead process on this host is
+    /// free.
+    pub fn lease_holder(&mut self) -> Result<Option<String>> {
+        let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
+        Ok(holder.filter(|h| {
+            let mut f = h.split(' ');
+            let (host, pid) = (f.next(), f.next().and_then(|p| p.parse::<u32>().ok()));
+            !(host == Some(crate::hostname().as_str())
+                && pid.is_some_and(|p| !crate::process_alive(p)))
+        }))
+    }
+
+    /// Coordinator: takes the lease as `owner` (`host pid sweep`) unless
+    /// another live coordinator holds it ([`Self::lease_holder`]); returns
+    /// that holder then.
+    pub fn take_lease(&mut self, owner: &str) -> Result<Option<String>> {
+        if let Some(h) = self.lease_holder()? {
+            if h != owner {
+                return Ok(Some(h));
+            }
+        }
+        self.q::<()>(
+            redis::cmd("SET")
+                .arg(LEASE)
+                .arg(owner)
+                .arg("EX")
+                .arg(LEASE_SECS),
+        )?;
+        Ok(None)
+    }
+
+    /// Coordinator: renews the lease `owner` holds; an error if another
+    /// coordinator took it (it lapsed: this one was stopped too long).
+    pub fn renew_lease(&mut self, owner: &str) -> Result<()> {
+        let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
+        match holder {
+            Some(h) if h != owner => Err(ClusterError::Queue {
+                url: self.shown.clone(),
+                what: format!("another coordinator ({h}) took this database's lease; this sweep stops (run it again on another database to go on)"),
+            }),
+            _ => self.q(redis::cmd("SET").arg(LEASE).arg(owner).arg("EX").arg(LEASE_SECS)),
+        }
+    }
+
+    /// Coordinator: gives the lease back (if `owner` still holds it).
+    pub fn release_lease(&mut self, owner: &str) -> Result<()> {
+        let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
+        if holder.as_deref() == Some(owner) {
+            self.q::<()>(redis::cmd("DEL").arg(LEASE))?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn passwords_are_redacted() {
+        assert_eq!(redact("redis://u:secret@h:1/0"), "redis://u:***@h:1/0");
+        assert_eq!(redact("redis://h:1/0"), "redis://h:1/0");
+    }
+}

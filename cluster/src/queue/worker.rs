@@ -1,0 +1,227 @@
+//! A worker's side of the queue: attaching to the sweep served, reading and
+//! reclaiming units, heartbeats, results and dead letters.
+
+use super::{fields, unit_fields, Attached, Delivery, Queue, CURRENT, GROUP};
+use crate::error::{ClusterError, Result};
+use crate::params::QueueParams;
+use redis::streams::{StreamAutoClaimReply, StreamPendingCountReply, StreamReadReply};
+use redis::Value;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+impl Queue {
+    /// Worker: the sweep being served, once there is one (waits up to
+    /// `timeout`); `None` once `stop` is set while it waits (a signal,
+    /// which may also cut a Redis call short).
+    pub fn attach(&mut self, timeout: Duration, stop: &AtomicBool) -> Result<Option<Attached>> {
+        let start = std::time::Instant::now();
+        let sweep = loop {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(None);
+            }
+            let served = self
+                .q(redis::cmd("GET").arg(CURRENT))
+                .and_then(|s| match s {
+                    Some(s) => {
+                        self.prefix = format!("capfarm:q:{s}");
+                        Ok((!self.is_done()?).then_some(s))
+                    }
+                    None => Ok(None),
+                });
+            match served {
+                Ok(Some(s)) => break s,
+                Ok(None) => {}
+                Err(_) if stop.load(Ordering::Relaxed) => return Ok(None),
+                Err(e) => return Err(e),
+            }
+            if start.elapsed() > timeout {
+                return Err(ClusterError::Queue {
+                    url: self.shown.clone(),
+                    what: format!(
+                        "no sweep to serve after {} s (start one with `capfarm sweep GRID --queue {}`)",
+                        timeout.as_secs(),
+                        self.shown
+                    ),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        };
+        let header: Vec<u8> = self.q(redis::cmd("GET").arg(self.key("header")))?;
+        let params: String = self.q(redis::cmd("GET").arg(self.key("params")))?;
+        let pj: serde_json::Value =
+            serde_json::from_str(&params).map_err(|e| ClusterError::Queue {
+                url: self.shown.clone(),
+                what: format!("the sweep's parameters do not decode: {e}"),
+            })?;
+        let num = |k: &str| pj.get(k).and_then(|v| v.as_f64()).unwrap_or(0.0);
+        let p = QueueParams {
+            heartbeat_secs: num("heartbeat_secs"),
+            reclaim_heartbeats: num("reclaim_heartbeats") as u32,
+            max_deliveries: num("max_deliveries") as u32,
+            block_ms: num("block_ms") as u64,
+        };
+        let mut bytes = Vec::new();
+        for i in 0..num("pieces") as usize {
+            let piece: Vec<u8> = self.q(redis::cmd("GET").arg(self.key(&format!("tables:{i}"))))?;
+            bytes.extend_from_slice(&piece);
+        }
+        if bytes.len() != 4 * num("values") as usize {
+            return Err(ClusterError::Queue {
+                url: self.shown.clone(),
+                what: "the shared tables are incomplete".into(),
+            });
+        }
+        let tables = bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+            .collect();
+        Ok(Some(Attached {
+            sweep,
+            header,
+            tables,
+            params: p,
+        }))
+    }
+
+    /// Whether the sweep is finished.
+    pub fn is_done(&mut self) -> Result<bool> {
+        let v: Option<String> = self.q(redis::cmd("GET").arg(self.key("done")))?;
+        Ok(v.is_some())
+    }
+
+    fn deliveries(&mut self, entry: &str) -> Result<Option<(String, usize)>> {
+        let r: StreamPendingCountReply = self.q(redis::cmd("XPENDING")
+            .arg(self.key("units"))
+            .arg(GROUP)
+            .arg(entry)
+            .arg(entry)
+            .arg(1))?;
+        Ok(r.ids
+            .first()
+            .map(|p| (p.consumer.clone(), p.times_delivered)))
+    }
+
+    /// Worker: takes over up to `count` units idle longer than `min_idle_ms`
+    /// (their worker died or was cut off).
+    pub fn reclaim(
+        &mut self,
+        consumer: &str,
+        min_idle_ms: u64,
+        count: usize,
+    ) -> Result<Vec<Delivery>> {
+        let r: StreamAutoClaimReply = self.q(redis::cmd("XAUTOCLAIM")
+            .arg(self.key("units"))
+            .arg(GROUP)
+            .arg(consumer)
+            .arg(min_idle_ms)
+            .arg("0-0")
+            .arg("COUNT")
+            .arg(count))?;
+        let mut out = Vec::new();
+        for id in &r.claimed {
+            let Some(unit) = fields(id) else { continue };
+            let deliveries = self.deliveries(&id.id)?.map(|d| d.1).unwrap_or(1);
+            out.push(Delivery {
+                entry: id.id.clone(),
+                unit,
+                deliveries,
+            });
+        }
+        Ok(out)
+    }
+
+    /// Worker: up to `count` new units, waiting up to `block_ms`.
+    pub fn read_new(
+        &mut self,
+        consumer: &str,
+        count: usize,
+        block_ms: u64,
+    ) -> Result<Vec<Delivery>> {
+        let reply: Option<StreamReadReply> = self.q(redis::cmd("XREADGROUP")
+            .arg("GROUP")
+            .arg(GROUP)
+            .arg(consumer)
+            .arg("COUNT")
+            .arg(count)
+            .arg("BLOCK")
+            .arg(block_ms)
+            .arg("STREAMS")
+            .arg(self.key("units"))
+            .arg(">"))?;
+        Ok(reply
+            .map(|r| r.keys)
+            .unwrap_or_default()
+            .iter()
+            .flat_map(|k| k.ids.iter())
+            .filter_map(|id| {
+                fields(id).map(|unit| Delivery {
+                    entry: id.id.clone(),
+                    unit,
+                    deliveries: 1,
+                })
+            })
+            .collect())
+    }
+
+    /// Worker: resets the idle time of the units it still holds (XCLAIM …
+    /// JUSTID: no delivery counted); returns those still pending with it
+    /// (the others were acknowledged, or reclaimed by another worker).
+    pub fn heartbeat(&mut self, consumer: &str, entries: &[String]) -> Result<Vec<String>> {
+        let mut mine = Vec::new();
+        for e in entries {
+            if let Some((owner, _)) = self.deliveries(e)? {
+                if owner == consumer {
+                    mine.push(e.clone());
+                }
+            }
+        }
+        if !mine.is_empty() {
+            let _: Value = self.q(redis::cmd("XCLAIM")
+                .arg(self.key("units"))
+                .arg(GROUP)
+                .arg(consumer)
+                .arg(0)
+                .arg(&mine)
+                .arg("JUSTID"))?;
+        }
+        Ok(mine)
+    }
+
+    /// Worker: sends a unit's outcome to the results stream.
+    pub fn send_result(
+        &mut self,
+        consumer: &str,
+        d: &Delivery,
+        outcome: std::result::Result<&[u8], &str>,
+    ) -> Result<()> {
+        let u = &d.unit;
+        let mut c = redis::cmd("XADD");
+        unit_fields(c.arg(self.key("results")).arg("*"), u)
+            .arg("entry")
+            .arg(&d.entry)
+            .arg("consumer")
+            .arg(consumer);
+        match outcome {
+            Ok(p) => c.arg("payload").arg(p),
+            Err(m) => c.arg("failed").arg(m),
+        };
+        self.q::<Value>(&c).map(|_| ())
+    }
+
+    /// Worker: a unit delivered too often goes to the dead-letter stream
+    /// (and is acknowledged, so it is not handed out again).
+    pub fn dead_letter(&mut self, d: &Delivery) -> Result<()> {
+        let u = &d.unit;
+        self.q::<Value>(
+            unit_fields(redis::cmd("XADD").arg(self.key("dead")).arg("*"), u)
+                .arg("deliveries")
+                .arg(d.deliveries),
+        )?;
+        self.q::<()>(
+            redis::cmd("XACK")
+                .arg(self.key("units"))
+                .arg(GROUP)
+                .arg(&d.entry),
+        )
+    }
+}
