@@ -74,16 +74,24 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
     super::ensure_parent(&out)?;
     checks::check_code_versions(&out, &grid, false).map_err(BadInput::wrap)?;
     let dir_existed = dir.root().exists();
-    let mut rstore = checks::open_out(&out, &super::sweep::header(&grid), false)?;
-    let existed = !rstore.created();
-    if rstore.created() {
-        // The source files, as a local sweep stores them (docs/results.md).
-        let prov = super::provenance::collect(&a.source.grid, &a.source.sets, &grid.resolved_toml)?;
-        checks::stamp_new_file(&mut rstore, &grid, Some(&prov))
-            .map_err(|e| store_error(e, &out))?;
-    }
+    // A new file gets the source files, as a local sweep's does
+    // (docs/results.md), and goes again if it cannot be finished.
+    let prov = super::provenance::collect(&a.source.grid, &a.source.sets, &grid.resolved_toml)?;
+    let checks::RunFile {
+        mut new_file,
+        store: rstore,
+        existed,
+    } = checks::open_run(&out, &grid, false, Some(&prov))?;
     let chunks = rstore.chunk_layout();
-    rstore.finish().map_err(|e| store_error(e, &out))?;
+    rstore.finish().map_err(|e| {
+        if existed {
+            store_error(e, &out)
+        } else {
+            checks::new_file_error(e, &out)
+        }
+    })?;
+    // From here on the signal handlers and `undo_unsubmitted` remove it.
+    new_file.disarm();
     // Ctrl-C or SIGTERM while the stages are prepared (a pre-training of
     // minutes): exit 130 at once, and what this submit created goes again,
     // as for a local sweep (docs/reliability.md); from the first sbatch on
