@@ -725,6 +725,28 @@ fn a_disk_too_full_for_a_new_file_leaves_nothing_behind() {
     }
 }
 
+/// A read-only results directory on a small disk is one line naming the
+/// real error, not a full disk (the free space alone used to decide).
+#[test]
+fn a_read_only_results_directory_is_not_called_full() {
+    let (_, store) = reference().clone();
+    let dir = scratch("rel-ro");
+    let mnt = dir.join("mnt");
+    std::fs::create_dir_all(&mnt).unwrap();
+    let script = format!(
+        "set -e; mount -t tmpfs -o size=1m,ro tmpfs {mnt}; \
+         exec {bin} sweep {NAV} --workers 2 --quiet {sets} --out {mnt}/ro.h5 --store {store}",
+        mnt = mnt.display(),
+        bin = env!("CARGO_BIN_EXE_capfarm"),
+        sets = TINY.join(" "),
+        store = store.display()
+    );
+    let o = in_namespace(&script);
+    assert_one_line_error(&o, "Read-only file system");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("no space"), "{err}");
+}
+
 // ---- item 11: litter of killed runs is cleared ---------------------------
 
 #[test]

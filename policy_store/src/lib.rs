@@ -175,8 +175,10 @@ pub enum StoreError {
     #[error("invalid stage: {0}")]
     InvalidStage(String),
     /// A filesystem error.
-    #[error("{}: {source}", path.display())]
+    #[error("cannot {what} {} (Zarr store): {source}", path.display())]
     Io {
+        /// What failed (`create the directory`, `read the directory`, …).
+        what: &'static str,
         /// Where.
         path: PathBuf,
         /// The error.
@@ -199,8 +201,12 @@ impl StoreError {
     }
 }
 
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
+fn io_err<'a>(
+    what: &'static str,
+    path: &'a Path,
+) -> impl FnOnce(std::io::Error) -> StoreError + 'a {
     move |source| StoreError::Io {
+        what,
         path: path.to_path_buf(),
         source,
     }

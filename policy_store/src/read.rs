@@ -96,6 +96,7 @@ impl PolicyStore {
         match fs::symlink_metadata(&dir) {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),
             Err(e) => Err(StoreError::Io {
+                what: "look for",
                 path: dir,
                 source: e,
             }),

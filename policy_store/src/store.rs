@@ -42,11 +42,12 @@ impl PolicyStore {
         };
         match fs::metadata(&root) {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                fs::create_dir_all(&root).map_err(io_err(&root))?;
+                fs::create_dir_all(&root).map_err(io_err("create the directory", &root))?;
                 write_json_atomic(&root.join("zarr.json"), &root_document())?;
             }
             Err(e) => {
                 return Err(StoreError::Io {
+                    what: "open",
                     path: root,
                     source: e,
                 })
@@ -63,11 +64,13 @@ impl PolicyStore {
                             ));
                         }
                         // Empty but for another opener's zarr.json on its way in: ours too.
-                        let mut entries = fs::read_dir(&root).map_err(io_err(&root))?.filter(|e| {
-                            !e.as_ref().is_ok_and(|e| {
-                                e.file_name().to_string_lossy().starts_with(TMP_JSON_PREFIX)
-                            })
-                        });
+                        let mut entries = fs::read_dir(&root)
+                            .map_err(io_err("read the directory", &root))?
+                            .filter(|e| {
+                                !e.as_ref().is_ok_and(|e| {
+                                    e.file_name().to_string_lossy().starts_with(TMP_JSON_PREFIX)
+                                })
+                            });
                         if entries.next().is_some() {
                             // Another opener may have renamed its zarr.json in
                             // since we read (and begun to save): then it is a
@@ -85,6 +88,7 @@ impl PolicyStore {
                     }
                     Err(e) => {
                         return Err(StoreError::Io {
+                            what: "read",
                             path: meta,
                             source: e,
                         })
@@ -212,9 +216,13 @@ impl PolicyStore {
 /// Sub-directories whose names are valid store names (so not `.staging`).
 fn list_dirs(dir: &Path) -> Result<Vec<String>, StoreError> {
     let mut out = Vec::new();
-    for e in fs::read_dir(dir).map_err(io_err(dir))? {
-        let e = e.map_err(io_err(dir))?;
-        if !e.file_type().map_err(io_err(dir))?.is_dir() {
+    for e in fs::read_dir(dir).map_err(io_err("read the directory", dir))? {
+        let e = e.map_err(io_err("read the directory", dir))?;
+        if !e
+            .file_type()
+            .map_err(io_err("read the directory", dir))?
+            .is_dir()
+        {
             continue;
         }
         if let Some(name) = e.file_name().to_str() {

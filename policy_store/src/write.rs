@@ -51,6 +51,7 @@ pub(crate) fn write_json_atomic(path: &Path, value: &Value) -> Result<(), StoreE
     write().map_err(|e| {
         let _ = fs::remove_file(&tmp);
         StoreError::Io {
+            what: "write",
             path: path.to_path_buf(),
             source: e,
         }
@@ -87,7 +88,7 @@ impl PolicyStore {
         let (kind, key) = (stage.kind.as_str(), stage.key.as_str());
         let kind_dir = self.root.join(kind);
         if !kind_dir.join("zarr.json").is_file() {
-            fs::create_dir_all(&kind_dir).map_err(io_err(&kind_dir))?;
+            fs::create_dir_all(&kind_dir).map_err(io_err("create the directory", &kind_dir))?;
             write_json_atomic(&kind_dir.join("zarr.json"), &plain_group_document())?;
         }
         let staging = self.root.join(STAGING_DIR);
@@ -102,7 +103,7 @@ impl PolicyStore {
                 _ => break,
             }
         }
-        made.map_err(io_err(&tmp))?;
+        made.map_err(io_err("create the staging directory", &tmp))?;
         let result = self.save_into(stage, &tmp, &kind_dir);
         if tmp.exists() {
             let _ = fs::remove_dir_all(&tmp);
@@ -124,7 +125,7 @@ impl PolicyStore {
         for attempt in 0..3 {
             match fs::rename(tmp, &dest) {
                 Ok(()) => {
-                    sync_dir(kind_dir).map_err(io_err(kind_dir))?;
+                    sync_dir(kind_dir).map_err(io_err("sync the directory", kind_dir))?;
                     return Ok(size);
                 }
                 Err(e) if dest.exists() => {
@@ -141,6 +142,7 @@ impl PolicyStore {
                         }
                         Err(err) if err.is_damaged_entry() => {
                             return Err(StoreError::Io {
+                                what: "move the stage into",
                                 path: dest,
                                 source: e,
                             });
@@ -150,6 +152,7 @@ impl PolicyStore {
                 }
                 Err(e) => {
                     return Err(StoreError::Io {
+                        what: "move the stage into",
                         path: dest,
                         source: e,
                     })
@@ -157,6 +160,7 @@ impl PolicyStore {
             }
         }
         Err(StoreError::Io {
+            what: "move the stage into",
             path: dest,
             source: std::io::Error::other("could not move the entry into place"),
         })
@@ -246,12 +250,14 @@ fn write_entry(stage: &Stage, dir: &Path) -> Result<SavedSize, StoreError> {
     for a in &stage.arrays {
         let chunks = dir.join(&a.name).join("c");
         stored += match fs::metadata(&chunks) {
-            Ok(m) if m.is_dir() => walk_sizes_and_sync(&chunks).map_err(io_err(&chunks))?,
+            Ok(m) if m.is_dir() => {
+                walk_sizes_and_sync(&chunks).map_err(io_err("sync the chunks of", &chunks))?
+            }
             Ok(m) => m.len(),
             Err(_) => 0,
         };
     }
-    walk_sizes_and_sync(dir).map_err(io_err(dir))?;
+    walk_sizes_and_sync(dir).map_err(io_err("sync the stage", dir))?;
     Ok(SavedSize {
         raw_bytes: raw,
         stored_bytes: stored,

@@ -307,10 +307,7 @@ pub fn new_file_error(e: impl std::fmt::Display, out: &Path) -> anyhow::Error {
 
 fn worded(e: impl std::fmt::Display, out: &Path, units_kept: bool) -> anyhow::Error {
     let msg = e.to_string();
-    let full = msg.contains("No space left")
-        || msg.contains("os error 28")
-        || free_bytes(out).is_some_and(|b| b < NEARLY_FULL);
-    if !full {
+    if !is_full(&msg, out) {
         return anyhow::anyhow!("{msg}");
     }
     let free = free_bytes(out).map_or(String::new(), |b| format!(" ({b} bytes free)"));
@@ -326,6 +323,25 @@ fn worded(e: impl std::fmt::Display, out: &Path, units_kept: bool) -> anyhow::Er
         "no space left on the device of {}{free}: {msg}; {on}",
         out.display()
     )
+}
+
+/// Whether `msg`, an error of writing `out`, is a full disk: it says so
+/// (ENOSPC, EDQUOT), or it names no OS error at all and the disk is nearly
+/// full (libhdf5 does not always pass the errno on). An error naming
+/// another one (a read-only file system on a small disk) is not.
+fn is_full(msg: &str, out: &Path) -> bool {
+    const FULL: [&str; 5] = [
+        "No space left",
+        "os error 28",
+        "errno = 28",
+        "Disk quota exceeded",
+        "os error 122",
+    ];
+    if FULL.iter().any(|s| msg.contains(s)) {
+        return true;
+    }
+    let names_another = msg.contains("os error ") || msg.contains("errno = ");
+    !names_another && free_bytes(out).is_some_and(|b| b < NEARLY_FULL)
 }
 
 /// Bytes of RAM available now (`MemAvailable`), if the kernel says.
