@@ -2,9 +2,9 @@
 //! processes into one HDF5 file, resumably.
 //!
 //! Threads: the pool runs on this (the IPC) thread; results travel over a
-//! crossbeam channel to the writer thread (`sweep_writer.rs`), the file's single writer, which
-//! journals each unit as it arrives and checkpoints the HDF5 file every
-//! `--checkpoint-secs` and at the end (docs/results.md).
+//! crossbeam channel to the writer thread (`sweep_writer.rs`), the file's
+//! single writer, which journals each unit as it arrives and checkpoints
+//! the HDF5 file every `--checkpoint-secs` and at the end (docs/results.md).
 
 use super::interrupt::Interrupts;
 use super::progress::{rate_text, Progress};
