@@ -638,6 +638,29 @@ fn in_namespace(script: &str) -> std::process::Output {
         .expect("unshare runs (needs root)")
 }
 
+/// Runs `capfarm sweep` of `NAV` with `sets` into `out` on a tmpfs mounted
+/// at `mnt` with `options`, in a private mount namespace; `then` is shell
+/// appended to the sweep's command line.
+fn sweep_on_tmpfs(
+    mnt: &Path,
+    options: &str,
+    sets: &[&str],
+    out: &Path,
+    store: &Path,
+    then: &str,
+) -> std::process::Output {
+    std::fs::create_dir_all(mnt).unwrap();
+    in_namespace(&format!(
+        "mount -t tmpfs -o {options} tmpfs {mnt} || exit 99; \
+         {bin} sweep {NAV} --workers 2 --quiet {sets} --out {out} --store {store}{then}",
+        mnt = mnt.display(),
+        bin = env!("CARGO_BIN_EXE_capfarm"),
+        sets = sets.join(" "),
+        out = out.display(),
+        store = store.display()
+    ))
+}
+
 #[test]
 fn a_nearly_full_dev_shm_is_one_line_and_leaves_no_file() {
     let (_, store) = reference().clone();
@@ -664,23 +687,18 @@ fn a_nearly_full_dev_shm_is_one_line_and_leaves_no_file() {
 #[test]
 fn a_full_disk_says_no_space_and_how_to_resume() {
     let (_, store) = reference().clone();
-    let dir = scratch("rel-disk");
-    let mnt = dir.join("mnt");
-    std::fs::create_dir_all(&mnt).unwrap();
-    let out = mnt.join("full.h5");
+    let mnt = scratch("rel-disk").join("mnt");
     // 1 MiB: the new file (about 500 KiB) and its first checkpoint fit,
     // the units do not (the journal fills up once units are written); a
     // disk too full for the new file itself is the next test's.
-    let script = format!(
-        "set -e; mount -t tmpfs -o size=1m tmpfs {}; \
-         {} sweep {NAV} --workers 2 --quiet {} --out {} --store {} 2>&1 >/dev/null | tail -1; exit ${{PIPESTATUS[0]}}",
-        mnt.display(),
-        env!("CARGO_BIN_EXE_capfarm"),
-        SMALL.join(" "),
-        out.display(),
-        store.display()
+    let o = sweep_on_tmpfs(
+        &mnt,
+        "size=1m",
+        SMALL,
+        &mnt.join("full.h5"),
+        &store,
+        " 2>&1 >/dev/null | tail -1; exit ${PIPESTATUS[0]}",
     );
-    let o = in_namespace(&script);
     let msg = String::from_utf8_lossy(&o.stdout);
     assert!(!o.status.success(), "the sweep fitted in 1 MiB: {msg}");
     assert!(msg.contains("no space left"), "{msg}");
@@ -697,25 +715,23 @@ fn a_full_disk_says_no_space_and_how_to_resume() {
 #[test]
 fn a_disk_too_full_for_a_new_file_leaves_nothing_behind() {
     let (_, store) = reference().clone();
-    let dir = scratch("rel-newfull");
-    let mnt = dir.join("mnt");
-    std::fs::create_dir_all(&mnt).unwrap();
-    let out = mnt.join("new.h5");
+    let mnt = scratch("rel-newfull").join("mnt");
     // 256 KiB: the new file does not fit; 640 KiB: it does (about 500 KiB
     // for navigation_q's 108 configurations), its copy for the checkpoint
     // does not.
     for size in ["256k", "640k"] {
-        let script = format!(
-            "mount -t tmpfs -o size={size} tmpfs {mnt}; \
-             {bin} sweep {NAV} --workers 2 --quiet {sets} --out {out} --store {store}; rc=$?; \
-             echo \"left: $(ls -A {mnt} | tr '\\n' ' ')\"; exit $rc",
-            mnt = mnt.display(),
-            bin = env!("CARGO_BIN_EXE_capfarm"),
-            sets = TINY.join(" "),
-            out = out.display(),
-            store = store.display()
+        let list = format!(
+            "; rc=$?; echo \"left: $(ls -A {} | tr '\\n' ' ')\"; exit $rc",
+            mnt.display()
         );
-        let o = in_namespace(&script);
+        let o = sweep_on_tmpfs(
+            &mnt,
+            &format!("size={size}"),
+            TINY,
+            &mnt.join("new.h5"),
+            &store,
+            &list,
+        );
         assert_one_line_error(&o, "no space left");
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains("run the command again"), "{size}: {err}");
@@ -730,18 +746,8 @@ fn a_disk_too_full_for_a_new_file_leaves_nothing_behind() {
 #[test]
 fn a_read_only_results_directory_is_not_called_full() {
     let (_, store) = reference().clone();
-    let dir = scratch("rel-ro");
-    let mnt = dir.join("mnt");
-    std::fs::create_dir_all(&mnt).unwrap();
-    let script = format!(
-        "set -e; mount -t tmpfs -o size=1m,ro tmpfs {mnt}; \
-         exec {bin} sweep {NAV} --workers 2 --quiet {sets} --out {mnt}/ro.h5 --store {store}",
-        mnt = mnt.display(),
-        bin = env!("CARGO_BIN_EXE_capfarm"),
-        sets = TINY.join(" "),
-        store = store.display()
-    );
-    let o = in_namespace(&script);
+    let mnt = scratch("rel-ro").join("mnt");
+    let o = sweep_on_tmpfs(&mnt, "size=1m,ro", TINY, &mnt.join("ro.h5"), &store, "");
     assert_one_line_error(&o, "Read-only file system");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!err.contains("no space"), "{err}");

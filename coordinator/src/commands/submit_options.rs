@@ -123,7 +123,7 @@ fn extra_sbatch_option(o: &str) -> Result<String, String> {
 /// The partition(s) the jobs go to, as sbatch decides: an option after
 /// `--` (its command line) over `SBATCH_PARTITION` over `--partition` (a
 /// line of the script); `None`: the cluster's default partition.
-pub(super) fn partition_of(o: &SlurmOptions) -> Option<String> {
+fn partition_of(o: &SlurmOptions) -> Option<String> {
     let mut last = None;
     let mut it = o.sbatch.iter();
     while let Some(a) = it.next() {

@@ -143,7 +143,7 @@ pub fn check_code_versions(out: &Path, grid: &crate::grid::Grid, fresh: bool) ->
 /// its source files — in the file at once (a checkpoint), so that a sweep
 /// killed during its stages leaves a file that has them (it is never a new
 /// file again).
-pub fn stamp_new_file(
+fn stamp_new_file(
     store: &mut capfarm_results::ResultsStore,
     grid: &crate::grid::Grid,
     prov: Option<&capfarm_results::Provenance>,
@@ -237,7 +237,7 @@ const NEARLY_FULL: u64 = 64 << 20;
 /// Opens (or creates) the results file `out` of a sweep. A file that is
 /// no results file or holds another grid is bad input (exit 2), with what
 /// the user can do; the rest is [`store_error`].
-pub fn open_out(
+fn open_out(
     out: &Path,
     header: &capfarm_results::SweepHeader,
     fresh: bool,
