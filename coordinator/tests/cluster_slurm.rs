@@ -384,7 +384,17 @@ fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
     wait_for("the old run to end", &out, 60, || {
         !Path::new(&format!("/proc/{task}")).exists()
     });
-    let dups = collect_all(&c, &out, UNITS, 180);
+    let mut dups = collect_all(&c, &out, UNITS, 180);
+    // Every unit is in the file, but the requeued run may still be writing
+    // copies of units the old run wrote (CI saw 3 left in `done/`): once
+    // Slurm's queue is empty, the last of them are collected (and checked).
+    wait_for("an empty Slurm queue", &out, 120, || {
+        for j in jobs(&out) {
+            c.release(&j);
+        }
+        c.slurm("squeue", &["-h"]).trim().is_empty()
+    });
+    dups += collect_all(&c, &out, UNITS, 60);
     assert_same_bits(&out, &bits(&reference), "from the local sweep");
     assert!(dups > 0, "no duplicate copies were made (and checked)");
     // Each unit is in the file once, one copy kept.
