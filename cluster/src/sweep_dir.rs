@@ -228,9 +228,18 @@ impl SweepDir {
         write_atomic(&self.running_path(r.task), &bytes)
     }
 
-    /// Removes task `task`'s marker.
-    pub fn clear_running(&self, task: usize) {
-        let _ = fs::remove_file(self.running_path(task));
+    /// Removes the marker of run `r`, if it is still that run's: a run of
+    /// a requeued task that ends after its requeued run started (a node
+    /// that hung, then came back) leaves the new run's marker alone.
+    pub fn clear_running(&self, r: &Running) {
+        let p = self.running_path(r.task);
+        let ours = fs::read(&p)
+            .ok()
+            .and_then(|b| serde_json::from_slice::<Running>(&b).ok())
+            .is_some_and(|on_disk| on_disk == *r);
+        if ours {
+            let _ = fs::remove_file(p);
+        }
     }
 
     /// The markers of running tasks.
@@ -284,6 +293,31 @@ mod tests {
                 })
                 .collect(),
         }
+    }
+
+    #[test]
+    fn a_run_clears_only_its_own_running_marker() {
+        let root = std::env::temp_dir().join(format!("capfarm-running-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&root);
+        fs::create_dir_all(root.join("running")).unwrap();
+        let d = SweepDir::at(&root);
+        let run = |restart, pid| Running {
+            task: 3,
+            job: "7_3".into(),
+            restart,
+            host: "node1 (h)".into(),
+            pid,
+            started_unix: 100 + restart as u64,
+        };
+        let (old, requeued) = (run(0, 11), run(1, 12));
+        d.mark_running(&old).unwrap();
+        d.mark_running(&requeued).unwrap();
+        // The old run ends after the requeued one started: its marker stays.
+        d.clear_running(&old);
+        assert_eq!(d.running().unwrap(), vec![requeued.clone()]);
+        d.clear_running(&requeued);
+        assert!(d.running().unwrap().is_empty());
+        fs::remove_dir_all(&root).unwrap();
     }
 
     #[test]

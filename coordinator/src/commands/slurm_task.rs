@@ -71,15 +71,15 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
     // A task run by another capfarm build than the one that started the
     // results file would mix units of two versions into it.
     super::sweep_checks::check_code_versions(&m.out, &grid, false)?;
-    sd.mark_running(&Running {
+    let running = Running {
         task,
         job: env.job.clone(),
         restart: env.restart,
         host: format!("{} ({})", env.node, capfarm_cluster::hostname()),
         pid: std::process::id(),
         started_unix: capfarm_cluster::sweep_dir::now_unix(),
-    })
-    .map_err(|e| anyhow!("{e}"))?;
+    };
+    sd.mark_running(&running).map_err(|e| anyhow!("{e}"))?;
     capfarm_worker::init_warnings();
     let stop = Arc::new(AtomicBool::new(false));
     // scancel and a requeue send SIGTERM: finished units are kept.
@@ -139,7 +139,7 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
         .join()
         .map_err(|_| anyhow!("the result writer thread panicked"))??;
     // The task no longer runs, whatever the outcome.
-    sd.clear_running(task);
+    sd.clear_running(&running);
     let summary = summary?;
     if failed > 0 {
         bail!("task {task}: {failed} units failed (listed above)");
