@@ -307,6 +307,27 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
     // Nothing is left to submit.
     let o = ok(run(c.capfarm().arg("resume").arg(&out).arg("--slurm")));
     assert!(String::from_utf8_lossy(&o.stdout).contains("nothing to submit"));
+    // Submitting it again with another task size: one line, nothing changed.
+    let before = std::fs::read(&out).unwrap();
+    let o = run(&mut submit(&c, &out, &["--units-per-task", "4"]));
+    assert_one_line_error(&o, "with 3 units per task was submitted here before");
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        std::fs::read(&out).unwrap(),
+        before,
+        "the refused file changed"
+    );
+    // Its results file gone, the sweep directory is refused, not resumed
+    // into a new file (whose units merged before no task would run again).
+    let kept = dir.join("kept.h5");
+    std::fs::rename(&out, &kept).unwrap();
+    let o = run(&mut submit(&c, &out, &["--units-per-task", "3"]));
+    assert_one_line_error(&o, "is gone");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!out.exists(), "a new results file was made");
+    assert_eq!(count(&sweep_dir(&out).join("merged")), UNITS);
+    assert!(jobs(&out).len() == 1, "a job was submitted");
+    std::fs::rename(&kept, &out).unwrap();
     // A file another capfarm build started is neither resumed nor
     // submitted again (exit 2, one line, the file untouched).
     let f = capfarm_results::ResultsFile::open(&out).unwrap();

@@ -68,6 +68,7 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
         let all: BTreeSet<u64> = m.units.iter().map(|u| u.unit).collect();
         return submit_tasks(&dir, &m, &tasks, &all, &a.slurm_opts, "submit", 1001);
     }
+    let earlier = earlier_submission(&dir, &out, &grid, per)?;
     // Slurm must answer before anything is written.
     let max_array = slurm::probe().map_err(|e| anyhow!("{e}"))?;
     check_cpus(&a.slurm_opts)?;
@@ -115,17 +116,7 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
             let _ = std::fs::remove_dir_all(root);
         });
     }
-    let m = if dir.exists() {
-        let m = dir.manifest().map_err(|e| anyhow!("{e}"))?;
-        if m.grid_hash != grid.hash || m.units_per_task != per {
-            return Err(BadInput::wrap(anyhow!(
-                "{}: a sweep of grid {} with {} units per task was submitted here before; resume it with `capfarm resume {} --slurm`, or choose another --out",
-                dir.root().display(),
-                m.grid,
-                m.units_per_task,
-                out.display()
-            )));
-        }
+    let m = if let Some(m) = earlier {
         m
     } else {
         Manifest {
@@ -170,6 +161,40 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
         )
     })();
     submitted.map_err(|e| undo_unsubmitted(e, &out, existed, &dir, dir_existed))
+}
+
+/// The manifest of an earlier submission to `dir`, if there was one; it
+/// must be of this grid and `per` units per task, and its results file must
+/// still be there: units it had merged are skipped by every task (their
+/// copies in `merged/` count as done), so a new file would never get them.
+/// Nothing is written before this check.
+fn earlier_submission(
+    dir: &SweepDir,
+    out: &Path,
+    grid: &crate::grid::Grid,
+    per: usize,
+) -> Result<Option<Manifest>> {
+    if !dir.exists() {
+        return Ok(None);
+    }
+    if !out.exists() {
+        return Err(BadInput::wrap(anyhow!(
+            "{}: holds an earlier submission whose results file {} is gone (the units it had merged would never be run again); remove the directory to submit from the start, or choose another --out",
+            dir.root().display(),
+            out.display()
+        )));
+    }
+    let m = dir.manifest().map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
+    if m.grid_hash != grid.hash || m.units_per_task != per {
+        return Err(BadInput::wrap(anyhow!(
+            "{}: a sweep of grid {} with {} units per task was submitted here before; resume it with `capfarm resume {} --slurm`, or choose another --out",
+            dir.root().display(),
+            m.grid,
+            m.units_per_task,
+            out.display()
+        )));
+    }
+    Ok(Some(m))
 }
 
 /// A submit that failed before Slurm took any of its jobs (sbatch refused
