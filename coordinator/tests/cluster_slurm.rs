@@ -327,6 +327,11 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
     assert!(!out.exists(), "a new results file was made");
     assert_eq!(count(&sweep_dir(&out).join("merged")), UNITS);
     assert!(jobs(&out).len() == 1, "a job was submitted");
+    for cmd in [&["status"][..], &["collect"], &["resume", "--slurm"]] {
+        let o = run(c.capfarm().arg(cmd[0]).arg(&out).args(&cmd[1..]));
+        assert_one_line_error(&o, "remove the directory to submit from the start");
+        assert_eq!(o.status.code(), Some(2), "{cmd:?}");
+    }
     std::fs::rename(&kept, &out).unwrap();
     // A file another capfarm build started is neither resumed nor
     // submitted again (exit 2, one line, the file untouched).

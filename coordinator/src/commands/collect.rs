@@ -32,6 +32,13 @@ pub struct StatusArgs {
 /// directory beside it, or a directory of another grid.
 pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
     let dir = SweepDir::of(out);
+    if !out.exists() && dir.exists() {
+        return Err(BadInput::wrap(anyhow!(
+            "{}: no such results file, but the sweep directory `{}` of an earlier submission is there; the file cannot be made again from it: remove the directory to submit from the start",
+            out.display(),
+            dir.root().display()
+        )));
+    }
     if !out.exists() {
         return Err(BadInput::wrap(anyhow!(
             "{}: no such results file (a Slurm sweep's file is made by `capfarm submit GRID --slurm --out FILE`)",
