@@ -428,6 +428,39 @@ fn a_killed_slurmd_requeues_its_tasks_and_every_unit_is_written_once() {
     assert_eq!(count(&sweep_dir(&out).join("done")), 0);
 }
 
+/// A disk too small for a new results file: `submit` says so in one line,
+/// leaves nothing there and submits nothing, as a local sweep does
+/// (docs/reliability.md).
+#[test]
+fn a_disk_too_full_for_a_new_file_makes_submit_leave_nothing() {
+    let (_, store) = reference();
+    let c = Cluster::start();
+    let mnt = scratch("slurm-newfull").join("mnt");
+    std::fs::create_dir_all(&mnt).unwrap();
+    let sets: Vec<String> = SETS.iter().map(|a| format!("'{a}'")).collect();
+    // Measured: with 136 KiB the new file and the copy that stamps it fit.
+    for size in ["64k", "128k"] {
+        let o = in_namespace(&format!(
+            "mount -t tmpfs -o size={size} tmpfs {mnt} || exit 99; \
+             SLURM_CONF={conf} {bin} submit {GRID} --slurm {sets} --out {mnt}/new.h5 \
+             --store {store} --units-per-task 3; \
+             rc=$?; echo \"left: $(ls -A {mnt} | tr '\\n' ' ')\"; exit $rc",
+            mnt = mnt.display(),
+            conf = c.conf,
+            bin = env!("CARGO_BIN_EXE_capfarm"),
+            sets = sets.join(" "),
+            store = store.display(),
+        ));
+        assert_one_line_error(&o, "no space left");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("run the command again"), "{size}: {err}");
+        assert!(!err.contains("capfarm resume"), "{size}: {err}");
+        let left = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(left.trim_end(), "left:", "{size}: {err}");
+        assert_eq!(c.slurm("squeue", &["-h"]).trim(), "", "a job was submitted");
+    }
+}
+
 #[test]
 fn a_restarted_slurmctld_loses_nothing() {
     let (reference, _) = reference();

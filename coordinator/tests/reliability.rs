@@ -630,14 +630,6 @@ fn a_symlinked_out_writes_and_locks_its_target() {
 // ---- items 6 and 10: a full /dev/shm and a full disk, in a private mount
 // namespace with small tmpfs mounts -----------------------------------------
 
-fn in_namespace(script: &str) -> std::process::Output {
-    Command::new("unshare")
-        .args(["-m", "--propagation", "private", "bash", "-c", script])
-        .current_dir(repo())
-        .output()
-        .expect("unshare runs (needs root)")
-}
-
 /// Runs `capfarm sweep` of `NAV` with `sets` into `out` on a tmpfs mounted
 /// at `mnt` with `options`, in a private mount namespace; `then` is shell
 /// appended to the sweep's command line.

@@ -79,6 +79,16 @@ pub fn assert_one_line_error(out: &Output, needle: &str) {
     assert!(err.contains(needle), "`{needle}` not in: {err}");
 }
 
+/// Runs the bash `script` in a private mount namespace (its tmpfs mounts
+/// are seen by nothing else), from the repository root.
+pub fn in_namespace(script: &str) -> Output {
+    Command::new("unshare")
+        .args(["-m", "--propagation", "private", "bash", "-c", script])
+        .current_dir(repo())
+        .output()
+        .expect("unshare runs (needs root)")
+}
+
 /// The pids whose parent is `pid` (from /proc), e.g. a coordinator's workers.
 pub fn children(pid: u32) -> Vec<u32> {
     let mut out = Vec::new();
