@@ -45,7 +45,7 @@ enum Command {
     /// (internal) A worker process of a sweep.
     #[command(hide = true)]
     Worker(WorkerArgs),
-    /// Measure the deployment loop.
+    /// Benchmarks: the deployment loop, the farm, the plan cache, fault injection, the cluster paths.
     Bench(commands::bench::BenchArgs),
     /// Means and 95 % confidence intervals of a results file.
     Report(capfarm_results::cli::ReportArgs),
