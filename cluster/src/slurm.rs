@@ -5,6 +5,8 @@
 //! and the sweep directory are (docs/cluster.md).
 
 use crate::error::{ClusterError, Result};
+use crate::JobRecord;
+use std::collections::{BTreeSet, HashMap};
 use std::path::Path;
 use std::process::Command;
 
@@ -279,18 +281,49 @@ pub fn largest_in(sinfo: &str, partitions: Option<&str>) -> Option<LargestNode> 
         })
 }
 
-/// Which of `job_ids` Slurm still lists (pending or running); `None` when
+/// The array tasks of `jobs` (the sweep directory `root`'s) that Slurm
+/// still lists (pending, held or requeued included, or running), as the
+/// sweep's task indices (array index + the job's offset); `None` when
 /// squeue cannot be asked (never taken as "done": only results count).
-pub fn jobs_listed(job_ids: &[String]) -> Option<usize> {
-    if job_ids.is_empty() {
-        return Some(0);
+/// Jobs Slurm no longer knows (`Invalid job id specified`: they ended more
+/// than `MinJobAge` ago) list nothing, and a job id Slurm gave again to
+/// another job (a cluster whose state was lost) is not this sweep's: its
+/// script is not in `root`.
+pub fn tasks_listed(jobs: &[JobRecord], root: &Path) -> Option<BTreeSet<usize>> {
+    if jobs.is_empty() {
+        return Some(BTreeSet::new());
     }
-    let out = run(
-        Command::new("squeue").args(["-h", "-o", "%A", "-j", &job_ids.join(",")]),
-        "squeue",
-    )
-    .ok()?;
-    Some(out.lines().filter(|l| !l.trim().is_empty()).count())
+    let ids: Vec<&str> = jobs.iter().map(|j| j.job_id.as_str()).collect();
+    let out = Command::new("squeue")
+        .args(["-h", "-r", "-o", "%F %K %o", "-j", &ids.join(",")])
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        return err.contains("Invalid job id specified").then(BTreeSet::new);
+    }
+    Some(listed_tasks(
+        &String::from_utf8_lossy(&out.stdout),
+        jobs,
+        root,
+    ))
+}
+
+/// The task indices in squeue's `-r -o "%F %K %o"` lines (array job id,
+/// array index, batch script) of `jobs` whose script is in `root`.
+pub fn listed_tasks(squeue: &str, jobs: &[JobRecord], root: &Path) -> BTreeSet<usize> {
+    let offset: HashMap<&str, usize> = jobs.iter().map(|j| (j.job_id.as_str(), j.offset)).collect();
+    squeue
+        .lines()
+        .filter_map(|l| {
+            let mut f = l.splitn(3, ' ');
+            let (job, index, script) = (f.next()?, f.next()?, f.next()?);
+            if !Path::new(script.trim_end()).starts_with(root) {
+                return None;
+            }
+            Some(offset.get(job)? + index.parse::<usize>().ok()?)
+        })
+        .collect()
 }
 
 /// Releases requeued tasks of `job_id` that Slurm holds back (a requeued
@@ -352,6 +385,38 @@ impl TaskEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn listed_array_tasks_are_the_sweeps_tasks_of_its_jobs() {
+        let job = |id: &str, offset| JobRecord {
+            job_id: id.into(),
+            array: String::new(),
+            offset,
+            tasks: 0,
+            units: 0,
+            kind: "submit".into(),
+            submitted_unix: 0,
+        };
+        let jobs = [job("12", 0), job("15", 1001), job("16", 0)];
+        let root = Path::new("/runs/my sweep.h5.cluster");
+        // squeue -h -r -o "%F %K %o": one line per array task, pending ones
+        // too. Not this sweep's: another job (13), a line that is no array
+        // task (14), and job 16, whose id Slurm gave to another job.
+        let text = "12 3 /runs/my sweep.h5.cluster/job-submit-0-7.sh\n\
+                    12 4 /runs/my sweep.h5.cluster/job-submit-0-7.sh\n\
+                    15 0 /runs/my sweep.h5.cluster/job-resume-1001-9.sh\n\
+                    15 2 /runs/my sweep.h5.cluster/job-resume-1001-9.sh\n\
+                    13 1 /runs/my sweep.h5.cluster/job-submit-0-8.sh\n\
+                    14 N/A /runs/my sweep.h5.cluster/x.sh\n\
+                    16 0 /home/other/job.sh\n\n";
+        assert_eq!(
+            listed_tasks(text, &jobs, root)
+                .into_iter()
+                .collect::<Vec<_>>(),
+            [3, 4, 1001, 1003]
+        );
+        assert!(listed_tasks("", &jobs, root).is_empty());
+    }
 
     #[test]
     fn array_specs_compress_runs() {

@@ -570,6 +570,16 @@ fn more_tasks_than_max_array_size_run_as_several_array_jobs() {
         assert!(text.contains(line), "`{line}` not in: {text}");
     }
     assert_eq!(jobs(&out).len(), 2, "{text}");
+    // Held, the tasks are still Slurm's: a resume does not submit them
+    // again (their units would run twice).
+    let o = ok(run(c.capfarm().arg("resume").arg(&out).arg("--slurm")));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("8 tasks of this sweep are still queued or running in Slurm")
+            && text.contains("nothing to submit"),
+        "{text}"
+    );
+    assert_eq!(jobs(&out).len(), 2, "a job was submitted again: {text}");
     // Cancelled while held: nothing ran.
     c.cancel_all(&out);
     assert_eq!(finished(&out), 0);
@@ -706,13 +716,21 @@ fn a_signal_ends_the_wait_and_the_jobs_go_on_in_slurm() {
             ),
             "-TERM",
             1,
+            "24 units to run in 8 tasks",
         ),
-        (resume, "-INT", 2),
+        // The held tasks are still Slurm's: the resume submits nothing and
+        // waits for them.
+        (
+            resume,
+            "-INT",
+            1,
+            "8 tasks of this sweep are still queued or running in Slurm",
+        ),
     ];
-    for (mut cmd, sig, jobs_now) in cases {
+    for (mut cmd, sig, jobs_now, says) in cases {
         let o = signalled_wait(&mut cmd, sig);
         let text = String::from_utf8_lossy(&o.stdout);
-        assert!(text.contains("24 units to run in 8 tasks"), "{sig}: {text}");
+        assert!(text.contains(says), "{sig}: {text}");
         assert_one_line_error(&o, "interrupted; the sweep's jobs go on in Slurm");
         let err = String::from_utf8_lossy(&o.stderr);
         for named in ["capfarm status", "capfarm collect"] {
@@ -811,6 +829,9 @@ fn a_refused_sbatch_removes_only_what_the_submit_created() {
         f.sort();
         f
     };
+    // Its job cancelled, the submit of the missing units goes to sbatch
+    // (a held task would still be Slurm's, and not submitted again).
+    c.cancel_all(&held);
     let (before, jobs_before) = (files(), jobs(&held));
     let o = run(&mut submit(&c, &held, &nope));
     assert_one_line_error(&o, "invalid partition specified: nope");
@@ -826,7 +847,6 @@ fn a_refused_sbatch_removes_only_what_the_submit_created() {
     );
     assert_eq!(files(), before, "the sweep directory's files changed");
     assert_eq!(jobs(&held), jobs_before);
-    c.cancel_all(&held);
 }
 
 /// Ctrl-C while `submit` prepares the stages (a pre-training of minutes,

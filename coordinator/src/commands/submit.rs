@@ -4,7 +4,8 @@
 //! manifest into `<out>.cluster/` and submits one `sbatch --array=…%K
 //! --requeue` job per MaxArraySize indices, whose tasks run `capfarm worker
 //! --slurm-task`. Resume finds the units without results (never asking
-//! Slurm) and submits only their tasks (`--array=3,17,42`).
+//! Slurm what ran) and submits only their tasks (`--array=3,17,42`), less
+//! those Slurm's queue still holds.
 
 use super::cluster_farm;
 use super::collect::{self, counts, merge};
@@ -284,16 +285,39 @@ fn submit_missing(
     let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
     let c = counts(out, m, &spool)?;
     let missing: BTreeSet<u64> = c.missing.iter().copied().collect();
-    let tasks: Vec<usize> = m
+    let mut tasks: BTreeSet<usize> = m
         .units
         .iter()
         .enumerate()
         .filter(|(_, u)| missing.contains(&u.unit))
         .map(|(pos, _)| m.task_of(pos))
-        .collect::<BTreeSet<_>>()
-        .into_iter()
         .collect();
-    if tasks.is_empty() {
+    // Tasks Slurm still has (pending, held, requeued or running) will run:
+    // submitting them again would run their units twice.
+    let jobs = dir.jobs().map_err(|e| anyhow!("{e}"))?;
+    let mut still = 0;
+    if !o.dry_run && !jobs.is_empty() {
+        let listed = match slurm::tasks_listed(&jobs, dir.root()) {
+            Some(listed) => listed,
+            None => {
+                outln!(
+                    "{}: squeue did not answer; tasks Slurm may still hold are submitted again (their units' copies are checked equal)",
+                    out.display()
+                );
+                BTreeSet::new()
+            }
+        };
+        still = tasks.intersection(&listed).count();
+        tasks.retain(|t| !listed.contains(t));
+        if still > 0 {
+            outln!(
+                "{}: {still} tasks of this sweep are still queued or running in Slurm and are not submitted again (`capfarm status {}` lists its jobs; `scancel` a job to have its tasks submitted anew)",
+                out.display(),
+                out.display()
+            );
+        }
+    }
+    if tasks.is_empty() && (still == 0 || !o.wait) {
         outln!(
             "{}: nothing to submit: {} of {} units have results{}",
             out.display(),
@@ -307,6 +331,14 @@ fn submit_missing(
         );
         return Ok(());
     }
+    let tasks: Vec<usize> = tasks.into_iter().collect();
+    // The missing units of the tasks submitted now.
+    let to_run: BTreeSet<u64> = tasks
+        .iter()
+        .flat_map(|&t| m.task_units(t))
+        .map(|u| u.unit)
+        .filter(|u| missing.contains(u))
+        .collect();
     // With --wait, Ctrl-C or SIGTERM is handled from before the first
     // sbatch on: it ends the wait once the jobs are submitted (exit 130),
     // never the process between two sbatch calls or before the wait.
@@ -322,7 +354,10 @@ fn submit_missing(
             Some(stop)
         }
     };
-    submit_tasks(dir, m, &tasks, &missing, o, kind, max_array)?;
+    if !tasks.is_empty() {
+        submit_tasks(dir, m, &tasks, &to_run, o, kind, max_array)?;
+    }
+    // With --wait, also on tasks only Slurm's queue still holds.
     if let Some(stop) = stop {
         wait(out, dir, m, params, kind, &stop)?;
     }
@@ -460,14 +495,9 @@ fn wait(
             );
             return Ok(());
         }
-        let ids: Vec<String> = dir
-            .jobs()
-            .map_err(|e| anyhow!("{e}"))?
-            .into_iter()
-            .map(|j| j.job_id)
-            .collect();
-        match slurm::jobs_listed(&ids) {
-            Some(0) => gone += 1,
+        let jobs = dir.jobs().map_err(|e| anyhow!("{e}"))?;
+        match slurm::tasks_listed(&jobs, dir.root()) {
+            Some(t) if t.is_empty() => gone += 1,
             _ => gone = 0,
         }
         if gone >= p.slurm.gone_polls {
