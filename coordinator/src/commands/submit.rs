@@ -485,7 +485,7 @@ fn wait(
         }
         if c.missing.is_empty() && c.finished == 0 {
             outln!(
-                "{}: all {} units done ({:.1} s after submitting{})",
+                "{}: all {} units done ({:.1} s after the wait began{})",
                 out.display(),
                 c.total,
                 started.elapsed().as_secs_f64(),
