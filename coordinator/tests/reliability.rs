@@ -724,12 +724,7 @@ fn a_disk_too_full_for_a_new_file_leaves_nothing_behind() {
             &store,
             &list,
         );
-        assert_one_line_error(&o, "no space left");
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains("run the command again"), "{size}: {err}");
-        assert!(!err.contains("capfarm resume"), "{size}: {err}");
-        let left = String::from_utf8_lossy(&o.stdout);
-        assert_eq!(left.trim_end(), "left:", "{size}: {err}");
+        assert_nothing_written_for_space(&o, size);
     }
 }
 

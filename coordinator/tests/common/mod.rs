@@ -89,6 +89,19 @@ pub fn in_namespace(script: &str) -> Output {
         .expect("unshare runs (needs root)")
 }
 
+/// Asserts a command refused for a disk too full for its new results file:
+/// one line saying so and to run it again (not to resume a file that holds
+/// nothing), and nothing left on the disk: its script printed `left:` and
+/// the names in the mount after it (none).
+pub fn assert_nothing_written_for_space(o: &Output, size: &str) {
+    assert_one_line_error(o, "no space left");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("run the command again"), "{size}: {err}");
+    assert!(!err.contains("capfarm resume"), "{size}: {err}");
+    let left = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(left.trim_end(), "left:", "{size}: {err}");
+}
+
 /// The pids whose parent is `pid` (from /proc), e.g. a coordinator's workers.
 pub fn children(pid: u32) -> Vec<u32> {
     let mut out = Vec::new();
