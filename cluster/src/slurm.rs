@@ -294,19 +294,14 @@ pub fn tasks_listed(jobs: &[JobRecord], root: &Path) -> Option<BTreeSet<usize>> 
         return Some(BTreeSet::new());
     }
     let ids: Vec<&str> = jobs.iter().map(|j| j.job_id.as_str()).collect();
-    let out = Command::new("squeue")
-        .args(["-h", "-r", "-o", "%F %K %o", "-j", &ids.join(",")])
-        .output()
-        .ok()?;
-    if !out.status.success() {
-        let err = String::from_utf8_lossy(&out.stderr);
-        return err.contains("Invalid job id specified").then(BTreeSet::new);
+    match run(
+        Command::new("squeue").args(["-h", "-r", "-o", "%F %K %o", "-j", &ids.join(",")]),
+        "squeue",
+    ) {
+        Ok(text) => Some(listed_tasks(&text, jobs, root)),
+        Err(e) if e.to_string().contains("Invalid job id specified") => Some(BTreeSet::new()),
+        Err(_) => None,
     }
-    Some(listed_tasks(
-        &String::from_utf8_lossy(&out.stdout),
-        jobs,
-        root,
-    ))
 }
 
 /// The task indices in squeue's `-r -o "%F %K %o"` lines (array job id,

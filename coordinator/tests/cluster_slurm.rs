@@ -436,21 +436,23 @@ fn a_disk_too_full_for_a_new_file_makes_submit_leave_nothing() {
     let (_, store) = reference();
     let c = Cluster::start();
     let mnt = scratch("slurm-newfull").join("mnt");
-    std::fs::create_dir_all(&mnt).unwrap();
     let sets: Vec<String> = SETS.iter().map(|a| format!("'{a}'")).collect();
     // Measured: with 136 KiB the new file and the copy that stamps it fit.
     for size in ["64k", "128k"] {
-        let o = in_namespace(&format!(
-            "mount -t tmpfs -o size={size} tmpfs {mnt} || exit 99; \
-             SLURM_CONF={conf} {bin} submit {GRID} --slurm {sets} --out {mnt}/new.h5 \
-             --store {store} --units-per-task 3; \
-             rc=$?; echo \"left: $(ls -A {mnt} | tr '\\n' ' ')\"; exit $rc",
-            mnt = mnt.display(),
-            conf = c.conf,
-            bin = env!("CARGO_BIN_EXE_capfarm"),
-            sets = sets.join(" "),
-            store = store.display(),
-        ));
+        let o = on_tmpfs(
+            &mnt,
+            &format!("size={size}"),
+            &format!(
+                "SLURM_CONF={conf} {bin} submit {GRID} --slurm {sets} --out {out} \
+                 --store {store} --units-per-task 3{then}",
+                conf = c.conf,
+                bin = env!("CARGO_BIN_EXE_capfarm"),
+                sets = sets.join(" "),
+                out = mnt.join("new.h5").display(),
+                store = store.display(),
+                then = then_list(&mnt),
+            ),
+        );
         assert_nothing_written_for_space(&o, size);
         assert_eq!(c.slurm("squeue", &["-h"]).trim(), "", "a job was submitted");
     }

@@ -641,16 +641,17 @@ fn sweep_on_tmpfs(
     store: &Path,
     then: &str,
 ) -> std::process::Output {
-    std::fs::create_dir_all(mnt).unwrap();
-    in_namespace(&format!(
-        "mount -t tmpfs -o {options} tmpfs {mnt} || exit 99; \
-         {bin} sweep {NAV} --workers 2 --quiet {sets} --out {out} --store {store}{then}",
-        mnt = mnt.display(),
-        bin = env!("CARGO_BIN_EXE_capfarm"),
-        sets = sets.join(" "),
-        out = out.display(),
-        store = store.display()
-    ))
+    on_tmpfs(
+        mnt,
+        options,
+        &format!(
+            "{bin} sweep {NAV} --workers 2 --quiet {sets} --out {out} --store {store}{then}",
+            bin = env!("CARGO_BIN_EXE_capfarm"),
+            sets = sets.join(" "),
+            out = out.display(),
+            store = store.display()
+        ),
+    )
 }
 
 #[test]
@@ -712,17 +713,13 @@ fn a_disk_too_full_for_a_new_file_leaves_nothing_behind() {
     // for navigation_q's 108 configurations), its copy for the checkpoint
     // does not.
     for size in ["256k", "640k"] {
-        let list = format!(
-            "; rc=$?; echo \"left: $(ls -A {} | tr '\\n' ' ')\"; exit $rc",
-            mnt.display()
-        );
         let o = sweep_on_tmpfs(
             &mnt,
             &format!("size={size}"),
             TINY,
             &mnt.join("new.h5"),
             &store,
-            &list,
+            &then_list(&mnt),
         );
         assert_nothing_written_for_space(&o, size);
     }

@@ -32,13 +32,7 @@ pub struct StatusArgs {
 /// directory beside it, or a directory of another grid.
 pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
     let dir = SweepDir::of(out);
-    if !out.exists() && dir.exists() {
-        return Err(BadInput::wrap(anyhow!(
-            "{}: no such results file, but the sweep directory `{}` of an earlier submission is there; the file cannot be made again from it: remove the directory to submit from the start",
-            out.display(),
-            dir.root().display()
-        )));
-    }
+    check_not_orphaned(out, &dir)?;
     if !out.exists() {
         return Err(BadInput::wrap(anyhow!(
             "{}: no such results file (a Slurm sweep's file is made by `capfarm submit GRID --slurm --out FILE`)",
@@ -57,6 +51,20 @@ pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
     let header = capfarm_results::read_header(out).map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
     belong_together(out, &header, &m)?;
     Ok((dir, m))
+}
+
+/// Refuses a sweep directory whose results file is gone (bad input): every
+/// task skips the units it had merged (their copies in `merged/` count as
+/// done), so a new file would never get them.
+pub fn check_not_orphaned(out: &Path, dir: &SweepDir) -> Result<()> {
+    if dir.exists() && !out.exists() {
+        return Err(BadInput::wrap(anyhow!(
+            "{}: the results file is gone, but the sweep directory `{}` of an earlier submission is there (the units it had merged would never be run again into a new file): remove the directory to submit from the start",
+            out.display(),
+            dir.root().display()
+        )));
+    }
+    Ok(())
 }
 
 /// A results file and a sweep directory's manifest of one grid (bad input

@@ -166,24 +166,17 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
 
 /// The manifest of an earlier submission to `dir`, if there was one; it
 /// must be of this grid and `per` units per task, and its results file must
-/// still be there: units it had merged are skipped by every task (their
-/// copies in `merged/` count as done), so a new file would never get them.
-/// Nothing is written before this check.
+/// still be there ([`collect::check_not_orphaned`]). Nothing is written
+/// before this check.
 fn earlier_submission(
     dir: &SweepDir,
     out: &Path,
     grid: &crate::grid::Grid,
     per: usize,
 ) -> Result<Option<Manifest>> {
+    collect::check_not_orphaned(out, dir)?;
     if !dir.exists() {
         return Ok(None);
-    }
-    if !out.exists() {
-        return Err(BadInput::wrap(anyhow!(
-            "{}: holds an earlier submission whose results file {} is gone (the units it had merged would never be run again); remove the directory to submit from the start, or choose another --out",
-            dir.root().display(),
-            out.display()
-        )));
     }
     let m = dir.manifest().map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
     if m.grid_hash != grid.hash || m.units_per_task != per {
@@ -307,8 +300,9 @@ fn submit_missing(
                 BTreeSet::new()
             }
         };
-        still = tasks.intersection(&listed).count();
+        let before = tasks.len();
         tasks.retain(|t| !listed.contains(t));
+        still = before - tasks.len();
         if still > 0 {
             outln!(
                 "{}: {still} tasks of this sweep are still queued or running in Slurm and are not submitted again (`capfarm status {}` lists its jobs; `scancel` a job to have its tasks submitted anew)",

@@ -89,10 +89,29 @@ pub fn in_namespace(script: &str) -> Output {
         .expect("unshare runs (needs root)")
 }
 
+/// Runs the bash `command` with a tmpfs mounted at `mnt` with `options`
+/// (e.g. `size=64k`), in a private mount namespace.
+pub fn on_tmpfs(mnt: &Path, options: &str, command: &str) -> Output {
+    std::fs::create_dir_all(mnt).unwrap();
+    in_namespace(&format!(
+        "mount -t tmpfs -o {options} tmpfs {} || exit 99; {command}",
+        mnt.display()
+    ))
+}
+
+/// Shell to append to a command run [`on_tmpfs`]: prints `left:` and what
+/// is left in `mnt`, and exits with the command's status.
+pub fn then_list(mnt: &Path) -> String {
+    format!(
+        "; rc=$?; echo \"left: $(ls -A {} | tr '\\n' ' ')\"; exit $rc",
+        mnt.display()
+    )
+}
+
 /// Asserts a command refused for a disk too full for its new results file:
 /// one line saying so and to run it again (not to resume a file that holds
 /// nothing), and nothing left on the disk: its script printed `left:` and
-/// the names in the mount after it (none).
+/// the names in the mount after it (none, [`then_list`]).
 pub fn assert_nothing_written_for_space(o: &Output, size: &str) {
     assert_one_line_error(o, "no space left");
     let err = String::from_utf8_lossy(&o.stderr);
