@@ -220,6 +220,12 @@ pub fn sbatch(script: &Path, extra: &[String]) -> Result<String> {
     Ok(id)
 }
 
+/// Cancels job `job_id` (`scancel`): a job Slurm took that the sweep
+/// directory could not record.
+pub fn scancel(job_id: &str) -> Result<()> {
+    run(Command::new("scancel").arg(job_id), "scancel").map(|_| ())
+}
+
 /// A partition's node with the most CPUs.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LargestNode {

@@ -197,15 +197,20 @@ impl Spool {
     }
 
     fn merged_copy(&self, unit: u64) -> Result<Option<PathBuf>> {
-        let p = self.root.join("merged").join(format!("u{unit:010}.cfr"));
+        let p = self.merged_path(unit);
         Ok(p.exists().then_some(p))
+    }
+
+    /// Where the merged copy of `unit` is kept: `merged/u<unit>.cfr`.
+    pub fn merged_path(&self, unit: u64) -> PathBuf {
+        self.root.join("merged").join(format!("u{unit:010}.cfr"))
     }
 
     /// After the results file holds `unit`: keeps one copy as
     /// `merged/u<unit>.cfr` (later duplicates are checked against it) and
     /// removes the others.
     pub fn retire(&self, unit: u64, copies: &[PathBuf]) -> Result<()> {
-        let keep = self.root.join("merged").join(format!("u{unit:010}.cfr"));
+        let keep = self.merged_path(unit);
         for (i, p) in copies.iter().enumerate() {
             if i == 0 && !keep.exists() {
                 fs::rename(p, &keep)

@@ -107,12 +107,30 @@ pub fn now_unix() -> u64 {
 
 /// Writes `bytes` to `path` atomically (temporary file, fsync, rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    atomically(path, "write", |tmp| {
+        fs::File::create(tmp).and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()))
+    })
+}
+
+/// Copies `from` to `to` atomically (temporary file, fsync, rename).
+pub fn copy_atomic(from: &Path, to: &Path) -> Result<()> {
+    atomically(to, "copy into", |tmp| {
+        fs::copy(from, tmp).and_then(|_| fs::File::open(tmp).and_then(|f| f.sync_all()))
+    })
+}
+
+/// Makes `path` whole or not at all: `fill` writes and fsyncs a temporary
+/// file beside it (`op` names that in the error), which is renamed over it.
+fn atomically(
+    path: &Path,
+    op: &'static str,
+    fill: impl FnOnce(&Path) -> std::io::Result<()>,
+) -> Result<()> {
     // Unique on a filesystem that several nodes share.
     let tmp = path.with_extension(format!("tmp.{}.{}", std::process::id(), crate::hostname()));
-    let r = fs::File::create(&tmp).and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()));
-    if let Err(e) = r {
+    if let Err(e) = fill(&tmp) {
         let _ = fs::remove_file(&tmp);
-        return Err(ClusterError::io("write", &tmp)(e));
+        return Err(ClusterError::io(op, &tmp)(e));
     }
     fs::rename(&tmp, path).map_err(ClusterError::io("rename into", path))?;
     if let Some(d) = path.parent() {
@@ -165,6 +183,24 @@ impl SweepDir {
     /// Task logs (`logs/%A_%a.out`).
     pub fn logs(&self) -> PathBuf {
         self.root.join("logs")
+    }
+
+    /// `origin.h5`: the results file as the sweep's first `capfarm submit`
+    /// found or made it, before any unit of `merged/` was merged into it.
+    /// With `merged/` and `done/` it gives the whole file back
+    /// (`capfarm collect --rebuild`, docs/cluster.md).
+    pub fn origin(&self) -> PathBuf {
+        self.root.join("origin.h5")
+    }
+
+    /// Keeps [`Self::origin`], a copy of the results file `out`, unless the
+    /// directory holds one.
+    pub fn keep_origin(&self, out: &Path) -> Result<()> {
+        let origin = self.origin();
+        if origin.exists() {
+            return Ok(());
+        }
+        copy_atomic(out, &origin)
     }
 
     /// Writes the manifest.

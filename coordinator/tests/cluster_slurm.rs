@@ -329,9 +329,50 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
     assert!(jobs(&out).len() == 1, "a job was submitted");
     for cmd in [&["status"][..], &["collect"], &["resume", "--slurm"]] {
         let o = run(c.capfarm().arg(cmd[0]).arg(&out).args(&cmd[1..]));
-        assert_one_line_error(&o, "remove the directory to submit from the start");
+        assert_one_line_error(&o, "--rebuild` makes it anew from the directory");
         assert_eq!(o.status.code(), Some(2), "{cmd:?}");
     }
+    // `collect --rebuild` makes it anew from the copy the first submit
+    // kept and the 24 units of `merged/`: the same bits.
+    let o = ok(run(c.capfarm().arg("collect").arg(&out).arg("--rebuild")));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("merged 24 units"), "{text}");
+    assert!(text.contains("24 of 24 units done, 0 missing"), "{text}");
+    assert_same_bits(&out, &bits(reference), "from the local sweep (rebuilt)");
+    // Refused while the file is there (nothing is overwritten).
+    let before = std::fs::read(&out).unwrap();
+    let o = run(c.capfarm().arg("collect").arg(&out).arg("--rebuild"));
+    assert_one_line_error(&o, "move a damaged file away first");
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        std::fs::read(&out).unwrap(),
+        before,
+        "--rebuild changed the file"
+    );
+    // A file put back from an older copy (here: the one from before any
+    // unit) gets the units it lacks from `merged/` by a plain collect,
+    // which also counts them as finished, not missing, before.
+    std::fs::copy(sweep_dir(&out).join("origin.h5"), &out).unwrap();
+    let s = ok(run(c.capfarm().arg("status").arg(&out)));
+    let st = String::from_utf8_lossy(&s.stdout);
+    assert!(
+        st.contains("24 units: 0 done, 24 finished (not collected)"),
+        "{st}"
+    );
+    let o = ok(run(c.capfarm().arg("collect").arg(&out)));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("merged 24 units"));
+    assert_same_bits(&out, &bits(reference), "from the local sweep (older copy)");
+    // Without the copy (a sweep directory of an older capfarm), one line.
+    std::fs::remove_file(&out).unwrap();
+    let origin = sweep_dir(&out).join("origin.h5");
+    std::fs::rename(&origin, dir.join("origin.h5")).unwrap();
+    let o = run(c.capfarm().arg("collect").arg(&out).arg("--rebuild"));
+    assert_one_line_error(&o, "cannot be rebuilt");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!out.exists(), "a results file was made");
+    let o = run(c.capfarm().arg("status").arg(&out));
+    assert_one_line_error(&o, ": remove the directory to submit from the start");
+    std::fs::rename(dir.join("origin.h5"), &origin).unwrap();
     std::fs::rename(&kept, &out).unwrap();
     // A file another capfarm build started is neither resumed nor
     // submitted again (exit 2, one line, the file untouched).
@@ -437,8 +478,15 @@ fn a_disk_too_full_for_a_new_file_makes_submit_leave_nothing() {
     let c = Cluster::start();
     let mnt = scratch("slurm-newfull").join("mnt");
     let sets: Vec<String> = SETS.iter().map(|a| format!("'{a}'")).collect();
-    // Measured: with 136 KiB the new file and the copy that stamps it fit.
-    for size in ["64k", "128k"] {
+    // Every size from one too small for the new file to one that holds
+    // the sweep directory too, 4 KiB apart: each step of submit (the new
+    // file, the copy that stamps it, `origin.h5`, the manifest, the job
+    // script, the job's record after sbatch took it) in turn is the one
+    // that finds the disk full. Each either submits, or says so in one
+    // line and leaves nothing: no file and no job.
+    let (mut refused, mut submitted) = (Vec::new(), Vec::new());
+    for kib in std::iter::once(64).chain((128..=192).step_by(4)) {
+        let size = format!("{kib}k");
         let o = on_tmpfs(
             &mnt,
             &format!("size={size}"),
@@ -453,9 +501,34 @@ fn a_disk_too_full_for_a_new_file_makes_submit_leave_nothing() {
                 then = then_list(&mnt),
             ),
         );
-        assert_nothing_written_for_space(&o, size);
-        assert_eq!(c.slurm("squeue", &["-h"]).trim(), "", "a job was submitted");
+        if o.status.success() {
+            // Its tasks find no sweep directory outside the namespace.
+            submitted.push(kib);
+            let ids = c.slurm("squeue", &["-h", "-o", "%F"]);
+            let ids: Vec<&str> = ids.split_whitespace().collect();
+            assert!(!ids.is_empty(), "{size}: submitted, but Slurm lists no job");
+            c.slurm("scancel", &ids);
+            wait_for("an empty Slurm queue", &mnt, 60, || {
+                c.slurm("squeue", &["-h"]).trim().is_empty()
+            });
+            continue;
+        }
+        refused.push(kib);
+        assert_nothing_written_for_space(&o, &size);
+        assert_eq!(
+            c.slurm("squeue", &["-h"]).trim(),
+            "",
+            "{size}: a job was left in Slurm"
+        );
     }
+    // Measured: refused up to 152 KiB (the file at 64–132, `origin.h5` at
+    // 136–140, the manifest, the script, the job's record at 152: the job
+    // is cancelled), submitted from 156 KiB.
+    assert!(
+        refused.contains(&64) && refused.contains(&128),
+        "{refused:?}"
+    );
+    assert_eq!(submitted.last(), Some(&192), "{submitted:?}");
 }
 
 #[test]

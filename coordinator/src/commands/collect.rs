@@ -18,6 +18,11 @@ use std::path::{Path, PathBuf};
 pub struct CollectArgs {
     /// The results file of a submitted sweep.
     pub file: PathBuf,
+    /// Make the results file anew when it is gone (deleted, or moved away
+    /// because it was damaged): from the copy the first submit kept in the
+    /// sweep directory and every unit result there.
+    #[arg(long)]
+    pub rebuild: bool,
 }
 
 /// Arguments of `capfarm status`.
@@ -58,13 +63,55 @@ pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
 /// done), so a new file would never get them.
 pub fn check_not_orphaned(out: &Path, dir: &SweepDir) -> Result<()> {
     if dir.exists() && !out.exists() {
+        let rebuild = if dir.origin().exists() {
+            format!(
+                "`capfarm collect {} --rebuild` makes it anew from the directory, or ",
+                out.display()
+            )
+        } else {
+            String::new()
+        };
         return Err(BadInput::wrap(anyhow!(
-            "{}: the results file is gone, but the sweep directory `{}` of an earlier submission is there (the units it had merged would never be run again into a new file): remove the directory to submit from the start",
+            "{}: the results file is gone, but the sweep directory `{}` of an earlier submission is there (the units it had merged would never be run again into a new file): {rebuild}remove the directory to submit from the start",
             out.display(),
             dir.root().display()
         )));
     }
     Ok(())
+}
+
+/// `capfarm collect --rebuild`: a results file that is gone made anew from
+/// the sweep directory's copy of it as first submitted
+/// ([`SweepDir::origin`]); the [`merge`] that follows puts every unit of
+/// `merged/` and `done/` back. Bad input when the file is there (a damaged
+/// file is moved away first: nothing is overwritten) or the directory has
+/// no copy (made by a capfarm before it kept one).
+fn rebuild(out: &Path) -> Result<()> {
+    let dir = SweepDir::of(out);
+    if out.exists() {
+        return Err(BadInput::wrap(anyhow!(
+            "{}: exists; --rebuild makes a results file that is gone anew (move a damaged file away first; units a file lacks are merged by `capfarm collect {}` alone)",
+            out.display(),
+            out.display()
+        )));
+    }
+    if !dir.exists() {
+        return Err(BadInput::wrap(anyhow!(
+            "{}: no sweep directory `{}` to rebuild it from (it is made by `capfarm submit GRID --slurm --out {}`)",
+            out.display(),
+            dir.root().display(),
+            out.display()
+        )));
+    }
+    let origin = dir.origin();
+    if !origin.exists() {
+        return Err(BadInput::wrap(anyhow!(
+            "{}: the sweep directory holds no copy of the results file as it was submitted (`{}`; a capfarm before 2026-12-25 kept none), so the file cannot be rebuilt: remove the directory to submit from the start",
+            out.display(),
+            origin.display()
+        )));
+    }
+    capfarm_cluster::sweep_dir::copy_atomic(&origin, out).map_err(|e| anyhow!("{e}"))
 }
 
 /// A results file and a sweep directory's manifest of one grid (bad input
@@ -82,6 +129,20 @@ fn belong_together(out: &Path, header: &capfarm_results::SweepHeader, m: &Manife
         )));
     }
     Ok(())
+}
+
+/// The unit results to merge into a file that holds `done`: every file of
+/// `done/`, and the merged copy of each unit of `merged/` the file lacks (a
+/// rebuilt file, or one put back from an older copy: every task skips
+/// the units of `merged/`, so nothing else would bring them back).
+fn to_merge(spool: &Spool, done: &HashSet<u64>) -> Result<capfarm_cluster::spool::Scan> {
+    let mut scan = spool.scan().map_err(|e| anyhow!("{e}"))?;
+    for unit in spool.merged().map_err(|e| anyhow!("{e}"))?.into_keys() {
+        if !done.contains(&unit) {
+            scan.entry(unit).or_default();
+        }
+    }
+    Ok(scan)
 }
 
 /// Units of the results file that are done.
@@ -116,7 +177,7 @@ pub struct Counts {
 /// Counts of `out`'s sweep.
 pub fn counts(out: &Path, m: &Manifest, spool: &Spool) -> Result<Counts> {
     let done = done_in_file(out)?;
-    let scan = spool.scan().map_err(|e| anyhow!("{e}"))?;
+    let scan = to_merge(spool, &done)?;
     let mut c = Counts {
         total: m.units.len(),
         ..Counts::default()
@@ -147,7 +208,7 @@ pub struct Merged {
 /// checked. Units are durable in the store's journal before their files
 /// are retired, so an interrupted merge loses nothing.
 pub fn merge(out: &Path, m: &Manifest, spool: &Spool) -> Result<Merged> {
-    let scan = spool.scan().map_err(|e| anyhow!("{e}"))?;
+    let scan = to_merge(spool, &done_in_file(out)?)?;
     let mut merged = Merged::default();
     if scan.is_empty() {
         return Ok(merged);
@@ -165,10 +226,15 @@ pub fn merge(out: &Path, m: &Manifest, spool: &Spool) -> Result<Merged> {
             let r = spool
                 .read_checked(*unit, copies)
                 .map_err(|e| anyhow!("{e}"))?;
+            // A unit of `merged/` alone has no copy in `done/`.
+            let source = copies
+                .first()
+                .cloned()
+                .unwrap_or_else(|| spool.merged_path(*unit));
             if seeds.get(unit) != Some(&r.id.seed) {
                 bail!(
                     "{}: unit {unit} (config {}, trial {}) has seed {}, this sweep gives it {:?}; the file belongs to another sweep",
-                    copies[0].display(),
+                    source.display(),
                     r.id.config,
                     r.id.trial,
                     r.id.seed,
@@ -180,12 +246,12 @@ pub fn merge(out: &Path, m: &Manifest, spool: &Spool) -> Result<Merged> {
                 merged.duplicates += copies.len();
                 continue;
             }
-            merged.duplicates += copies.len() - 1;
+            merged.duplicates += copies.len().saturating_sub(1);
             let res = capfarm_worker::wire::decode_result(&r.payload)
-                .map_err(|e| anyhow!("{}: {e}", copies[0].display()))?;
+                .map_err(|e| anyhow!("{}: {e}", source.display()))?;
             let encoded = crate::farm_setup::encoded_unit(r.id.config, r.id.trial, res);
             units.push(encoded.ok_or_else(|| {
-                anyhow!("{}: unit {unit} has no encoded series", copies[0].display())
+                anyhow!("{}: unit {unit} has no encoded series", source.display())
             })?);
         }
         store.write_encoded(&units).map_err(|e| anyhow!("{e}"))?;
@@ -200,6 +266,14 @@ pub fn merge(out: &Path, m: &Manifest, spool: &Spool) -> Result<Merged> {
 
 /// Runs `capfarm collect`.
 pub fn run(a: &CollectArgs) -> Result<()> {
+    if a.rebuild {
+        rebuild(&a.file)?;
+        outln!(
+            "{}: made anew from `{}`; merging the units of the sweep directory",
+            a.file.display(),
+            SweepDir::of(&a.file).origin().display()
+        );
+    }
     let (dir, m) = sweep_dir(&a.file)?;
     let spool = dir.spool().map_err(|e| anyhow!("{e}"))?;
     let merged = merge(&a.file, &m, &spool)?;

@@ -148,6 +148,9 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
             }
         );
         dir.create().map_err(|e| anyhow!("{e}"))?;
+        // Before the manifest: a sweep directory with a manifest has its
+        // copy of the file (what `collect --rebuild` starts from).
+        dir.keep_origin(&out).map_err(|e| anyhow!("{e}"))?;
         dir.save_manifest(&m).map_err(|e| anyhow!("{e}"))?;
         interrupts.units_may_run();
         submit_missing(
@@ -191,6 +194,19 @@ fn earlier_submission(
     Ok(Some(m))
 }
 
+/// A job Slurm took that the sweep directory could not record and
+/// `scancel` could not cancel: its tasks may run, so nothing is undone.
+#[derive(Debug)]
+struct Unrecorded(String);
+
+impl std::fmt::Display for Unrecorded {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Unrecorded {}
+
 /// A submit that failed before Slurm took any of its jobs (sbatch refused
 /// the first, a stage failed) removes the results file and the sweep
 /// directory if it created them: no unit can be in them. What existed
@@ -202,9 +218,12 @@ fn undo_unsubmitted(
     dir: &SweepDir,
     dir_existed: bool,
 ) -> anyhow::Error {
-    if !dir.jobs().is_ok_and(|j| j.is_empty()) {
+    if !dir.jobs().is_ok_and(|j| j.is_empty()) || e.downcast_ref::<Unrecorded>().is_some() {
         return e;
     }
+    // A full disk says how to go on, as for a local sweep's new file (the
+    // free space as it was when the write failed).
+    let worded = checks::new_file_error(format!("{e:#}"), out);
     let mut removed = Vec::new();
     if !file_existed && out.exists() {
         for p in checks::with_journal_and_lock(out) {
@@ -219,7 +238,7 @@ fn undo_unsubmitted(
         return e;
     }
     let line = anyhow!(
-        "{e:#}; nothing was submitted, and this submit's new {} removed",
+        "{worded:#}; nothing was submitted, and this submit's new {} removed",
         removed.join(" and ")
     );
     if e.downcast_ref::<BadInput>().is_some() {
@@ -419,7 +438,7 @@ fn submit_tasks(
             let _ = std::fs::remove_file(&path);
             anyhow!("{e}")
         })?;
-        dir.record_job(&JobRecord {
+        let recorded = dir.record_job(&JobRecord {
             job_id: job.clone(),
             array: array.clone(),
             offset,
@@ -427,8 +446,19 @@ fn submit_tasks(
             units,
             kind: kind.into(),
             submitted_unix: capfarm_cluster::sweep_dir::now_unix(),
-        })
-        .map_err(|e| anyhow!("{e}"))?;
+        });
+        if let Err(e) = recorded {
+            // A job the sweep directory does not list runs behind its back
+            // (no resume, status or wait knows it): it is cancelled.
+            let _ = std::fs::remove_file(&path);
+            return Err(match slurm::scancel(&job) {
+                Ok(()) => anyhow!("{e}; job {job} was cancelled"),
+                Err(c) => Unrecorded(format!(
+                    "{e}; Slurm runs job {job}, which this sweep does not list, and cancelling it failed ({c}): `scancel {job}`"
+                ))
+                .into(),
+            });
+        }
         outln!(
             "capfarm {kind} {}: {units} units to run in {} tasks (≤ {} units each{of_all}), submitted job {job} (--array={array}) → {}",
             m.grid,

@@ -117,8 +117,13 @@ pub fn assert_nothing_written_for_space(o: &Output, size: &str) {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("run the command again"), "{size}: {err}");
     assert!(!err.contains("capfarm resume"), "{size}: {err}");
+    // What the command printed before (a stage's progress), then the list.
     let left = String::from_utf8_lossy(&o.stdout);
-    assert_eq!(left.trim_end(), "left:", "{size}: {err}");
+    assert_eq!(
+        left.trim_end().lines().last(),
+        Some("left:"),
+        "{size}: {err}"
+    );
 }
 
 /// The pids whose parent is `pid` (from /proc), e.g. a coordinator's workers.
