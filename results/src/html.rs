@@ -8,7 +8,7 @@
 //! `data-figures-shown` attribute of `<body>`, which the browser test
 //! reads).
 
-use crate::plot::{self, panel};
+use crate::plot::{self, draw};
 use crate::report::{format, Report, Sweep};
 use crate::ReportError;
 use std::fmt::Write;
@@ -55,7 +55,7 @@ pub fn page(r: &Report, sweep: &Sweep) -> Result<String, ReportError> {
         use rayon::prelude::*;
         figures
             .par_iter()
-            .map(panel::render_svg)
+            .map(draw::render_svg)
             .collect::<Result<Vec<String>, ReportError>>()?
     };
     let mut o = String::new();

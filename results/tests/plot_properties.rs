@@ -6,6 +6,7 @@
 //! line; text readable at a paper's text width; PDF output with the font
 //! embedded.
 
+use capfarm_results::plot::draw;
 use capfarm_results::plot::panel::{self, Dash, Figure, Panel, Series};
 use capfarm_results::plot::{families, figures, plot_all, ImageFormat};
 use capfarm_results::report::load;
@@ -42,7 +43,7 @@ fn one_legend_per_figure_above_the_panels() {
     for f in figures(&sweep, false).unwrap() {
         let legend = panel::legend(&f);
         assert!(!legend.is_empty(), "{}", f.name);
-        let svg = panel::render_svg(&f).unwrap();
+        let svg = draw::render_svg(&f).unwrap();
         let t = texts(&svg);
         for (label, _, _) in &legend {
             let at: Vec<f64> = t
@@ -183,14 +184,14 @@ fn one_panel(half_width: f64) -> Figure {
 fn bands_thinner_than_the_line_are_noted() {
     let thin = one_panel(0.0005);
     assert_eq!(panel::narrow_bands(&thin), vec![0]);
-    assert!(panel::render_svg(&thin)
+    assert!(draw::render_svg(&thin)
         .unwrap()
         .contains("narrower than the line"));
     let wide = one_panel(0.1);
     assert!(panel::narrow_bands(&wide).is_empty());
     assert!(panel::undefined_bands(&wide).is_empty());
     assert!(panel::notes(&wide).is_empty());
-    assert!(!panel::render_svg(&wide)
+    assert!(!draw::render_svg(&wide)
         .unwrap()
         .contains("narrower than the line"));
 }
@@ -200,7 +201,7 @@ fn text_is_at_least_7_pt_at_a_papers_text_width() {
     let dir = tempfile::tempdir().unwrap();
     let sweep = sweep(dir.path());
     for f in figures(&sweep, false).unwrap() {
-        let svg = panel::render_svg(&f).unwrap();
+        let svg = draw::render_svg(&f).unwrap();
         let width: f64 = svg
             .split("width=\"")
             .nth(1)
@@ -361,7 +362,7 @@ fn curves_are_split_at_undefined_intervals() {
             points: points.clone(),
             note: None,
         }];
-        let svg = panel::render_svg(&fig).unwrap();
+        let svg = draw::render_svg(&fig).unwrap();
         // x = 7 has a mean and no interval (n = 1): the figure says so,
         // as no band there is not a narrow band.
         assert_eq!(panel::undefined_bands(&fig), vec![0]);
@@ -446,7 +447,7 @@ fn a_file_with_fewer_episodes_than_intervals_draws_its_return_in_pieces() {
         ..fig
     };
     let color = (rl.color.0, rl.color.1, rl.color.2);
-    let d = drawn(&panel::render_svg(&one).unwrap(), color);
+    let d = drawn(&draw::render_svg(&one).unwrap(), color);
     assert_eq!(d.lines.len(), 5, "{:?}", d.lines);
     assert_eq!(d.bands.len(), 5);
     assert!(d.lines.iter().all(|l| l.len() == 3));

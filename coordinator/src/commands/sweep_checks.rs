@@ -310,7 +310,8 @@ fn worded(e: impl std::fmt::Display, out: &Path, units_kept: bool) -> anyhow::Er
     if !is_full(&msg, out) {
         return anyhow::anyhow!("{msg}");
     }
-    let free = free_bytes(out).map_or(String::new(), |b| format!(" ({b} bytes free)"));
+    // What is free now, once the partial file is gone.
+    let free = free_bytes(out).map_or(String::new(), |b| format!(" ({b} bytes free now)"));
     let on = if units_kept {
         format!(
             "finished units are kept; free some space, then run `capfarm resume {}`",

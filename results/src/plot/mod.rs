@@ -3,6 +3,7 @@
 //! the embedded DejaVu Sans font (no system font needed).
 
 use crate::ReportError;
+pub mod draw;
 pub mod families;
 pub mod font;
 pub mod lowprior;
@@ -79,7 +80,7 @@ pub fn plot_all(
     jobs.par_iter()
         .map(|&(i, f)| {
             let path = dir.join(format!("{}.{}", figures[i].name, f.ext()));
-            panel::render(&figures[i], &path, f)?;
+            draw::render(&figures[i], &path, f)?;
             Ok(path)
         })
         .collect()

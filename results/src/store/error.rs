@@ -66,7 +66,7 @@ pub enum StoreError {
         lock: PathBuf,
     },
     /// The HDF5 library reported an error.
-    #[error("HDF5 error while trying to {op} {}: {source}", path.display())]
+    #[error("HDF5 error while trying to {op} {}: {}", path.display(), brief(&source.to_string()))]
     Hdf5 {
         /// What was being done.
         op: &'static str,
@@ -108,5 +108,49 @@ impl StoreError {
     ) -> impl FnOnce(hdf5::Error) -> Self {
         let path = path.into();
         move |source| StoreError::Hdf5 { op, path, source }
+    }
+}
+
+/// HDF5's message of a failed system call, without what only HDF5's
+/// developers read: libhdf5 writes `…: file write failed: time = …,
+/// filename = …, file descriptor = 4, errno = 28, error message = 'No
+/// space left on device', buf = 0x…, total write size = …`, which becomes
+/// `file write failed: No space left on device (os error 28)` (the wording
+/// of Rust's I/O errors, which `capfarm` recognises a full disk by).
+/// Any other message is kept whole.
+fn brief(msg: &str) -> String {
+    let field = |name: &str| -> Option<&str> {
+        let rest = &msg[msg.find(name)? + name.len()..];
+        Some(rest.split(',').next()?.trim().trim_matches('\''))
+    };
+    let (Some(cut), Some(errno), Some(text)) = (
+        msg.find(": time = "),
+        field("errno = "),
+        field("error message = "),
+    ) else {
+        return msg.to_string();
+    };
+    let what = msg[..cut].rsplit(": ").next().unwrap_or_default();
+    format!("{what}: {text} (os error {errno})")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::brief;
+
+    #[test]
+    fn a_failed_system_call_is_told_in_a_few_words() {
+        // As libhdf5 1.10 wrote it for a results file on a full tmpfs.
+        let full = "H5C_dest(): disable slist on flush dest failure failed: file write failed: \
+                    time = Fri Dec 25 00:40:12 2026 , filename = '/tmp/mnt/x.h5.tmp', file \
+                    descriptor = 4, errno = 28, error message = 'No space left on device', \
+                    buf = 0x561f2014d448, total write size = 2112, bytes this sub-write = 2112, \
+                    bytes actually written = 18446744073709551615, offset = 0";
+        assert_eq!(
+            brief(full),
+            "file write failed: No space left on device (os error 28)"
+        );
+        let other = "H5Fopen(): unable to open file: file signature not found";
+        assert_eq!(brief(other), other);
     }
 }
