@@ -40,6 +40,15 @@ pub enum ClusterError {
     /// Not inside what the command needs (e.g. an array task).
     #[error("{0}")]
     Env(String),
+    /// The Redis server cannot be reached (refused, dropped, timed out): a
+    /// restarted server or a partition, worth a retry on a new connection.
+    #[error("redis queue {url}: {what}")]
+    Unreachable {
+        /// The server's URL (without password).
+        url: String,
+        /// What failed.
+        what: String,
+    },
     /// The Redis queue failed.
     #[error("redis queue {url}: {what}")]
     Queue {
@@ -54,6 +63,11 @@ pub enum ClusterError {
 }
 
 impl ClusterError {
+    /// Whether this is [`ClusterError::Unreachable`].
+    pub fn is_unreachable(&self) -> bool {
+        matches!(self, ClusterError::Unreachable { .. })
+    }
+
     /// An I/O error constructor for `map_err`.
     pub fn io(op: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> ClusterError {
         let path = path.to_path_buf();

@@ -274,6 +274,35 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
 }
 
 #[test]
+fn a_redis_restarted_without_its_data_mid_sweep_loses_nothing() {
+    let (sets, dir, store, reference) = long_units_reference("queue-restart");
+    let port = free_port();
+    let redis = redis_server(port, &dir, &["127.0.0.1"]);
+    let url = format!("redis://127.0.0.1:{port}/0");
+    let out = dir.join("queue.h5");
+    let mut coord = queue_sweep(&sets, &url, &out, &store);
+    let mut w = worker(None, &url);
+    wait_for_units(&mut coord.0, &out);
+    // Killed mid-sweep; a new, empty server on the same port a second
+    // later (no persistence: the streams, the plan and the tables are gone).
+    drop(redis);
+    std::thread::sleep(Duration::from_secs(1));
+    let _redis = redis_server(port, &dir, &["127.0.0.1"]);
+    let status = exit_of(&mut coord, 120);
+    let err = coord.stderr();
+    assert!(status.success(), "the queue sweep failed: {err}");
+    assert!(err.contains("retrying every 0.5 s"), "{err}");
+    assert!(err.contains("published again"), "{err}");
+    assert!(err.contains("reachable again"), "{err}");
+    assert_same_bits(&out, &bits(&reference), "from the local sweep");
+    // The worker went on with the sweep published again and ended with it.
+    let ws = exit_of(&mut w, 30);
+    let w_err = w.stderr();
+    assert!(ws.success(), "{w_err}");
+    assert!(w_err.contains("reachable again"), "{w_err}");
+}
+
+#[test]
 fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_resumably() {
     let dir = scratch("queue-lease");
     let store = dir.join("policies.zarr");

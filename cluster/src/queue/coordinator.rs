@@ -58,6 +58,24 @@ impl Queue {
         self.q::<()>(redis::cmd("SET").arg(CURRENT).arg(sweep))
     }
 
+    /// Coordinator: whether Redis still holds sweep `sweep` as the one
+    /// served (its plan and its units' consumer group): not after a
+    /// restart without persistence, or a FLUSHDB.
+    pub fn serves(&mut self, sweep: &str) -> Result<bool> {
+        let current: Option<String> = self.q(redis::cmd("GET").arg(CURRENT))?;
+        if current.as_deref() != Some(sweep) {
+            return Ok(false);
+        }
+        let header: bool = self.q(redis::cmd("EXISTS").arg(self.key("header")))?;
+        let units: bool = self.q(redis::cmd("EXISTS").arg(self.key("units")))?;
+        if !(header && units) {
+            return Ok(false);
+        }
+        let groups: redis::streams::StreamInfoGroupsReply =
+            self.q(redis::cmd("XINFO").arg("GROUPS").arg(self.key("units")))?;
+        Ok(groups.groups.iter().any(|g| g.name == GROUP))
+    }
+
     /// Coordinator: adds units to the stream.
     pub fn publish(&mut self, units: &[UnitId]) -> Result<()> {
         let key = self.key("units");

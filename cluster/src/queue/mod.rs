@@ -178,9 +178,15 @@ impl Queue {
     }
 
     fn err(&self, e: redis::RedisError) -> ClusterError {
-        ClusterError::Queue {
-            url: self.shown.clone(),
-            what: e.to_string(),
+        let (url, what) = (self.shown.clone(), e.to_string());
+        if e.is_io_error()
+            || e.is_connection_dropped()
+            || e.is_connection_refusal()
+            || e.is_timeout()
+        {
+            ClusterError::Unreachable { url, what }
+        } else {
+            ClusterError::Queue { url, what }
         }
     }
 

@@ -109,17 +109,8 @@ pub fn run(
         ),
     )?;
     let (plan_cache, plans) = farm_setup::plan_cache(grid, &PlanCacheChoice::Memory)?;
-    let side = WorkerSide {
-        plan_cache,
-        stats_dir: None,
-        chunks: store.chunk_layout(),
-    };
-    let specs = grid.configs.iter().map(|c| grid.spec(c)).collect();
-    let (staged, wh) = farm_setup::stage(grid, specs, &mut cache, &plans, side)?;
-    let mut block = vec![0f32; wh.plan.block_len()];
-    staged.fill(&mut cache, &mut block)?;
-    drop(staged);
-    let json = serde_json::to_vec(&wh).context("encoding the sweep plan")?;
+    let chunks = store.chunk_layout();
+    let (json, block) = plan_and_tables(grid, &mut cache, &plans, &plan_cache, chunks)?;
     // Taken only now: the stages may take longer than a lease lives.
     if let Some(h) = q.take_lease(&owner).map_err(settle)? {
         return Err(busy(&q, &h));
@@ -163,14 +154,41 @@ pub fn run(
     let mut last_checkpoint = Instant::now();
     let mut last_dead = Instant::now();
     let mut renewed = Instant::now();
+    // The lease and the sweep are checked at once (after an outage).
+    let mut check_now = false;
+    // Results durable in the file, their units not yet acknowledged.
+    let mut to_ack = Vec::new();
+    // Since when Redis cannot be reached, if it cannot.
+    let mut outage: Option<Instant> = None;
     // A signal cuts a Redis call short (its socket has a timeout, so it is
-    // not restarted): then a resumable stop at the top of the loop.
+    // not restarted): then a resumable stop at the top of the loop. A
+    // Redis that cannot be reached (restarted, a partition) is tried again
+    // on a new connection every half second, said once, as the workers do;
+    // once it answers, the lease check below finds whether it still holds
+    // the sweep. Any other error ends the sweep.
     macro_rules! or_stop {
         ($call:expr) => {
-            match $call.map_err(settle) {
+            match $call.map_err(|e| {
+                std::thread::sleep(SETTLE);
+                e
+            }) {
                 Ok(v) => v,
                 Err(_) if stop.load(Ordering::Relaxed) => continue,
-                Err(e) => return Err(e),
+                Err(e) if e.is_unreachable() => {
+                    if outage.is_none() {
+                        errln!(
+                            "capfarm sweep: {e}; retrying every 0.5 s on a new connection (the {} units written are kept in {}; Ctrl-C stops resumably)",
+                            written,
+                            out.display()
+                        );
+                        outage = Some(Instant::now());
+                    }
+                    std::thread::sleep(Duration::from_millis(500));
+                    let _ = q.reconnect(Duration::from_secs(10));
+                    check_now = true;
+                    continue;
+                }
+                Err(e) => return Err(anyhow!("{e}")),
             }
         };
     }
@@ -185,13 +203,41 @@ pub fn run(
             ))
             .into());
         }
-        if renewed.elapsed() >= Duration::from_secs(LEASE_SECS / 6) {
+        if check_now || renewed.elapsed() >= Duration::from_secs(LEASE_SECS / 6) {
             or_stop!(q.renew_lease(&owner));
+            // Redis restarted without its data, or flushed: the sweep is
+            // published again (the units not in the file yet).
+            if !or_stop!(q.serves(&sweep_id)) {
+                let (json, block) = plan_and_tables(grid, &mut cache, &plans, &plan_cache, chunks)?;
+                or_stop!(q.create(&sweep_id, &json, &block, &params.queue));
+                drop(block);
+                let again: Vec<_> = units
+                    .iter()
+                    .filter(|u| remaining.contains(&u.unit))
+                    .copied()
+                    .collect();
+                or_stop!(q.publish(&again));
+                (last, dead_last) = ("0".to_string(), "0".to_string());
+                to_ack.clear();
+                errln!(
+                    "capfarm sweep: {} holds no sweep {sweep_id} any more (restarted without its data, or flushed): published again, {} units not in {} yet",
+                    q.shown(),
+                    again.len(),
+                    out.display()
+                );
+            }
+            if let Some(since) = outage.take() {
+                errln!(
+                    "capfarm sweep: {} reachable again after {:.1} s",
+                    q.shown(),
+                    since.elapsed().as_secs_f64()
+                );
+            }
             renewed = Instant::now();
+            check_now = false;
         }
         let msgs = or_stop!(q.read_results(&last, 512, params.queue.block_ms));
         let mut batch = Vec::new();
-        let mut acks = Vec::new();
         for m in msgs {
             last = m.id.clone();
             let u = m.unit;
@@ -228,7 +274,7 @@ pub fn run(
                     }
                 }
             }
-            acks.push(m);
+            to_ack.push(m);
         }
         if !batch.is_empty() {
             store
@@ -238,7 +284,8 @@ pub fn run(
             first.get_or_insert(started.elapsed().as_secs_f64());
         }
         // Only now are the units durable: acknowledge them.
-        or_stop!(q.ack(&acks));
+        or_stop!(q.ack(&to_ack));
+        to_ack.clear();
         if last_dead.elapsed() >= Duration::from_secs(1) {
             last_dead = Instant::now();
             for (id, u) in or_stop!(q.dead(&dead_last)) {
@@ -258,8 +305,20 @@ pub fn run(
         }
     }
     store.finish().map_err(|e| store_error(e, out))?;
-    q.finish().map_err(|e| anyhow!("{e}"))?;
-    q.release_lease(&owner).map_err(|e| anyhow!("{e}"))?;
+    // The workers end once they see the sweep done: said through an
+    // outage too (until a signal: the file is whole either way).
+    loop {
+        match q.finish() {
+            Ok(()) => break,
+            Err(e) if e.is_unreachable() && !stop.load(Ordering::Relaxed) => {
+                std::thread::sleep(Duration::from_millis(500));
+                let _ = q.reconnect(Duration::from_secs(10));
+            }
+            Err(_) if stop.load(Ordering::Relaxed) => break,
+            Err(e) => return Err(anyhow!("{e}")),
+        }
+    }
+    let _ = q.release_lease(&owner);
     let secs = started.elapsed().as_secs_f64();
     say(format!(
         "{written} units written in {secs:.1} s (first result {:.1} s after start, {:.1} s after publishing); {dups} duplicate results checked and dropped; dead-letter stream: {dead} units",
@@ -279,11 +338,38 @@ pub fn run(
     Ok(())
 }
 
-/// A Redis error, once a signal that may have caused it (`EINTR`: the
-/// call was cut short) has been handled: its handler thread sets the stop
-/// flag, or while preparing ends the process with 130, a moment after the
-/// call returns.
+/// How long a failed Redis call waits before its error is looked at: a
+/// signal that may have caused it (`EINTR`: the call was cut short) is
+/// handled by then (its handler thread sets the stop flag, or while
+/// preparing ends the process with 130, a moment after the call returns).
+const SETTLE: Duration = Duration::from_millis(100);
+
+/// A Redis error, once a signal that may have caused it is handled
+/// ([`SETTLE`]).
 fn settle(e: capfarm_cluster::ClusterError) -> anyhow::Error {
-    std::thread::sleep(Duration::from_millis(100));
+    std::thread::sleep(SETTLE);
     anyhow!("{e}")
+}
+
+/// The workers' plan (JSON) and the table block of `grid`: its stages run,
+/// or read from `cache` (the second time, after Redis lost the sweep,
+/// always read).
+fn plan_and_tables(
+    grid: &Grid,
+    cache: &mut ZarrCache,
+    plans: &Arc<capfarm_tasks::manipulation::PlanCache>,
+    plan_cache: &PlanCacheChoice,
+    chunks: capfarm_results::ChunkLayout,
+) -> Result<(Vec<u8>, Vec<f32>)> {
+    let side = WorkerSide {
+        plan_cache: plan_cache.clone(),
+        stats_dir: None,
+        chunks,
+    };
+    let specs = grid.configs.iter().map(|c| grid.spec(c)).collect();
+    let (staged, wh) = farm_setup::stage(grid, specs, cache, plans, side)?;
+    let mut block = vec![0f32; wh.plan.block_len()];
+    staged.fill(cache, &mut block)?;
+    let json = serde_json::to_vec(&wh).context("encoding the sweep plan")?;
+    Ok((json, block))
 }
