@@ -303,6 +303,42 @@ fn a_redis_restarted_without_its_data_mid_sweep_loses_nothing() {
 }
 
 #[test]
+fn a_worker_whose_coordinator_is_gone_serves_the_next_sweep() {
+    let (sets, dir, store, reference) = long_units_reference("queue-next");
+    let port = free_port();
+    let _redis = redis_server(port, &dir, &["127.0.0.1"]);
+    let url = format!("redis://127.0.0.1:{port}/0");
+    // Sweep A (another grid: one more episode, the same stages) is
+    // SIGKILLed once the worker has sent a result.
+    let a_sets = [&sets[..], &["--set", "deploy.episodes=60001"]].concat();
+    let a_out = dir.join("a.h5");
+    let mut a = queue_sweep(&a_sets, &url, &a_out, &store);
+    let mut w = worker(None, &url);
+    wait_for_units(&mut a.0, &a_out);
+    Command::new("kill")
+        .args(["-9", &a.0.id().to_string()])
+        .status()
+        .unwrap();
+    let _ = exit_of(&mut a, 10);
+    // Sweep B on the same database: the worker serves it (before, it
+    // waited for sweep A for ever) and ends with it.
+    let b_out = dir.join("b.h5");
+    let mut b = queue_sweep(&sets, &url, &b_out, &store);
+    let status = exit_of(&mut b, 120);
+    let err = b.stderr();
+    assert!(status.success(), "sweep B failed: {err}");
+    assert_same_bits(&b_out, &bits(&reference), "from the local sweep");
+    let ws = exit_of(&mut w, 30);
+    let w_err = w.stderr();
+    assert!(ws.success(), "{w_err}");
+    assert!(
+        w_err.contains("(the coordinator of sweep navigation_q-"),
+        "{w_err}"
+    );
+    assert_eq!(w_err.matches("serving sweep").count(), 2, "{w_err}");
+}
+
+#[test]
 fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_resumably() {
     let dir = scratch("queue-lease");
     let store = dir.join("policies.zarr");

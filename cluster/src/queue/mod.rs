@@ -71,6 +71,18 @@ pub struct ResultMsg {
     pub outcome: std::result::Result<Vec<u8>, String>,
 }
 
+/// Where the sweep a worker serves stands ([`Queue::state`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SweepState {
+    /// Still served: units may come.
+    Serving,
+    /// Every unit is in the results file.
+    Done,
+    /// The database serves another sweep now (its id): this one's
+    /// coordinator is gone and a new sweep was started.
+    Replaced(String),
+}
+
 /// What a worker needs of the sweep.
 #[derive(Debug, Clone)]
 pub struct Attached {

@@ -1,7 +1,7 @@
 //! A worker's side of the queue: attaching to the sweep served, reading and
 //! reclaiming units, heartbeats, results and dead letters.
 
-use super::{fields, unit_fields, Attached, Delivery, Queue, CURRENT, GROUP};
+use super::{fields, unit_fields, Attached, Delivery, Queue, SweepState, CURRENT, GROUP};
 use crate::error::{ClusterError, Result};
 use crate::params::QueueParams;
 use redis::streams::{StreamAutoClaimReply, StreamPendingCountReply, StreamReadReply};
@@ -87,6 +87,20 @@ impl Queue {
     pub fn is_done(&mut self) -> Result<bool> {
         let v: Option<String> = self.q(redis::cmd("GET").arg(self.key("done")))?;
         Ok(v.is_some())
+    }
+
+    /// Worker: where sweep `sweep` (the one attached) stands.
+    pub fn state(&mut self, sweep: &str) -> Result<SweepState> {
+        if self.is_done()? {
+            return Ok(SweepState::Done);
+        }
+        let current: Option<String> = self.q(redis::cmd("GET").arg(CURRENT))?;
+        Ok(match current {
+            Some(c) if c != sweep => SweepState::Replaced(c),
+            // None: a Redis restarted without its data, until the
+            // coordinator publishes the sweep again.
+            _ => SweepState::Serving,
+        })
     }
 
     fn deliveries(&mut self, entry: &str) -> Result<Option<(String, usize)>> {

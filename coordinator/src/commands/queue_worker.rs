@@ -12,7 +12,7 @@ use crate::farm::{self, PoolEvent, WorkerPool};
 use crate::farm_setup;
 use crate::out::errln;
 use anyhow::{anyhow, Result};
-use capfarm_cluster::queue::{Delivery, Queue};
+use capfarm_cluster::queue::{Attached, Delivery, Queue, SweepState};
 use capfarm_worker::WorkerHeader;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -72,10 +72,20 @@ fn retry<T>(
 #[error("stopped by a signal")]
 struct Stopped;
 
+/// How serving one sweep ended.
+enum Ending {
+    /// The sweep is done.
+    Done,
+    /// The database serves another sweep now (its id).
+    Replaced(String),
+}
+
 /// Runs a queue worker machine. Ctrl-C or SIGTERM: while it waits for a
 /// sweep, exit 130 at once; while it serves, it finishes the units it
 /// runs, sends their results and exits 130 (the units it held and had not
-/// started are reclaimed by other workers, docs/cluster.md).
+/// started are reclaimed by other workers, docs/cluster.md). It ends with
+/// the sweep it serves; a sweep another coordinator started on the
+/// database meanwhile (this one's coordinator gone) is served next.
 pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
     let n = super::sweep_checks::workers(workers)?;
     let stop = Arc::new(AtomicBool::new(false));
@@ -90,16 +100,36 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
         q.shown(),
         q.shown()
     );
-    let Some(att) = q
-        .attach(ATTACH_TIMEOUT, &stop)
-        .map_err(|e| anyhow!("{e}"))?
-    else {
-        return Err(Interrupted(format!(
-            "capfarm worker: stopped by a signal while waiting for a sweep on {}; nothing was run",
-            q.shown()
-        ))
-        .into());
-    };
+    loop {
+        let Some(att) = q
+            .attach(ATTACH_TIMEOUT, &stop)
+            .map_err(|e| anyhow!("{e}"))?
+        else {
+            return Err(Interrupted(format!(
+                "capfarm worker: stopped by a signal while waiting for a sweep on {}; nothing was run",
+                q.shown()
+            ))
+            .into());
+        };
+        let sweep = att.sweep.clone();
+        match serve(&mut q, att, n, url, &stop)? {
+            Ending::Done => return Ok(()),
+            Ending::Replaced(next) => errln!(
+                "capfarm worker: {} serves sweep {next} now (the coordinator of sweep {sweep} is gone): serving it",
+                q.shown()
+            ),
+        }
+    }
+}
+
+/// Serves the sweep `att` until it is done or another sweep replaces it.
+fn serve(
+    q: &mut Queue,
+    att: Attached,
+    n: usize,
+    url: &str,
+    stop: &Arc<AtomicBool>,
+) -> Result<Ending> {
     let p = att.params.clone();
     let header = WorkerHeader::decode(&att.header).map_err(|e| anyhow!("{}: {e}", q.shown()))?;
     let me = consumer_name();
@@ -164,21 +194,23 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
     let (tx, rx) = crossbeam_channel::unbounded::<PoolEvent>();
     let mut done = 0usize;
     let mut last_done_check = Instant::now();
-    let mut serve = || -> Result<()> {
+    let mut run_units = || -> Result<Ending> {
         loop {
             if stop.load(Ordering::Relaxed) {
-                return Ok(());
+                return Ok(Ending::Done);
             }
             // Workers started since the last batch attach while we wait here.
             pool.serve_connections().map_err(|e| anyhow!(e))?;
             if last_done_check.elapsed() > Duration::from_millis(500) {
                 last_done_check = Instant::now();
-                if retry(&mut q, &stop, "checking the sweep", |q| q.is_done())? {
-                    return Ok(());
+                match retry(q, stop, "checking the sweep", |q| q.state(&att.sweep))? {
+                    SweepState::Serving => {}
+                    SweepState::Done => return Ok(Ending::Done),
+                    SweepState::Replaced(next) => return Ok(Ending::Replaced(next)),
                 }
             }
             let mut batch: Vec<Delivery> = Vec::new();
-            for d in retry(&mut q, &stop, "reclaiming idle units", |q| {
+            for d in retry(q, stop, "reclaiming idle units", |q| {
                 q.reclaim(&me, reclaim_ms, n)
             })? {
                 if d.deliveries > p.max_deliveries as usize {
@@ -186,7 +218,7 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
                     "capfarm worker {me}: unit {} (config {}, trial {}) was delivered {} times: dead-lettered",
                     d.unit.unit, d.unit.config, d.unit.trial, d.deliveries
                 );
-                    retry(&mut q, &stop, "dead-lettering", |q| q.dead_letter(&d))?;
+                    retry(q, stop, "dead-lettering", |q| q.dead_letter(&d))?;
                 } else {
                     errln!(
                         "capfarm worker {me}: reclaimed unit {} (config {}, trial {}), delivery {}",
@@ -200,7 +232,7 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
             }
             if batch.len() < n {
                 let want = n - batch.len();
-                batch.extend(retry(&mut q, &stop, "reading units", |q| {
+                batch.extend(retry(q, stop, "reading units", |q| {
                     q.read_new(&me, want, p.block_ms)
                 })?);
             }
@@ -216,20 +248,20 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
                 .iter()
                 .map(|d| farm_setup::unit_msg(&d.unit))
                 .collect();
-            let summary = pool.run(msgs, &tx, &stop).map_err(|e| anyhow!(e))?;
+            let summary = pool.run(msgs, &tx, stop).map_err(|e| anyhow!(e))?;
             for ev in rx.try_iter() {
                 match &ev {
                     PoolEvent::Done(u, r) => {
                         let d = &by_unit[&u.unit];
                         let payload = cluster_farm::payload(r);
-                        retry(&mut q, &stop, "sending a result", |q| {
+                        retry(q, stop, "sending a result", |q| {
                             q.send_result(&me, d, Ok(&payload))
                         })?;
                         done += 1;
                     }
                     PoolEvent::Failed(u, msg) => {
                         let d = &by_unit[&u.unit];
-                        retry(&mut q, &stop, "sending a failure", |q| {
+                        retry(q, stop, "sending a failure", |q| {
                             q.send_result(&me, d, Err(msg))
                         })?;
                     }
@@ -239,15 +271,15 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
                 }
             }
             if summary.stopped {
-                return Ok(());
+                return Ok(Ending::Done);
             }
         }
     };
-    let served = serve();
+    let served = run_units();
     ended.store(true, Ordering::Relaxed);
     drop(pool);
     let signalled = stop.load(Ordering::Relaxed);
-    match served {
+    let ending = match served {
         Err(e) if !e.is::<Stopped>() => return Err(e),
         _ if signalled => {
             return Err(Interrupted(format!(
@@ -255,8 +287,12 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
             ))
             .into())
         }
-        r => r?,
-    }
-    errln!("capfarm worker {me}: {done} units done");
-    Ok(())
+        Err(e) => return Err(e),
+        Ok(ending) => ending,
+    };
+    errln!(
+        "capfarm worker {me}: {done} units done of sweep {}",
+        att.sweep
+    );
+    Ok(ending)
 }
