@@ -972,6 +972,16 @@ fn cluster_commands_refuse_bad_input_in_one_line() {
     let o = run(capfarm().arg("status").arg(&nothing));
     assert_one_line_error(&o, "capfarm submit");
     assert_eq!(o.status.code(), Some(2), "bad input");
+    // A directory, and `collect --rebuild` of a file without a sweep
+    // directory.
+    for cmd in [&["status"][..], &["collect"], &["collect", "--rebuild"]] {
+        let o = run(capfarm().arg(cmd[0]).arg(&dir).args(&cmd[1..]));
+        assert_one_line_error(&o, "is a directory, not a results file");
+        assert_eq!(o.status.code(), Some(2), "{cmd:?}: bad input");
+    }
+    let o = run(capfarm().args(["collect", "--rebuild"]).arg(&nothing));
+    assert_one_line_error(&o, "no sweep directory");
+    assert_eq!(o.status.code(), Some(2), "bad input");
     // A results file without a sweep directory beside it.
     let alone = dir.join("alone.h5");
     std::fs::write(&alone, b"x").unwrap();

@@ -36,6 +36,7 @@ pub struct StatusArgs {
 /// Every way this fails is bad input (exit 2): no such file, no sweep
 /// directory beside it, or a directory of another grid.
 pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
+    not_a_directory(out)?;
     let dir = SweepDir::of(out);
     check_not_orphaned(out, &dir)?;
     if !out.exists() {
@@ -56,6 +57,17 @@ pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
     let header = capfarm_results::read_header(out).map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
     belong_together(out, &header, &m)?;
     Ok((dir, m))
+}
+
+/// Bad input when `out` is a directory.
+fn not_a_directory(out: &Path) -> Result<()> {
+    if out.is_dir() {
+        return Err(BadInput::wrap(anyhow!(
+            "{}: is a directory, not a results file (give the file `submit --out` named)",
+            out.display()
+        )));
+    }
+    Ok(())
 }
 
 /// Refuses a sweep directory whose results file is gone (bad input): every
@@ -87,6 +99,7 @@ pub fn check_not_orphaned(out: &Path, dir: &SweepDir) -> Result<()> {
 /// file is moved away first: nothing is overwritten) or the directory has
 /// no copy (made by a capfarm before it kept one).
 fn rebuild(out: &Path) -> Result<()> {
+    not_a_directory(out)?;
     let dir = SweepDir::of(out);
     if out.exists() {
         return Err(BadInput::wrap(anyhow!(
