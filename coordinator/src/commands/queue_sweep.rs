@@ -160,6 +160,9 @@ pub fn run(
     let mut to_ack = Vec::new();
     // Since when Redis cannot be reached, if it cannot.
     let mut outage: Option<Instant> = None;
+    // Redis lost the sweep, and it is not published again yet (a publish
+    // cut short by another outage is done again whole).
+    let mut lost = false;
     // A signal cuts a Redis call short (its socket has a timeout, so it is
     // not restarted): then a resumable stop at the top of the loop. A
     // Redis that cannot be reached (restarted, a partition) is tried again
@@ -207,7 +210,8 @@ pub fn run(
             or_stop!(q.renew_lease(&owner));
             // Redis restarted without its data, or flushed: the sweep is
             // published again (the units not in the file yet).
-            if !or_stop!(q.serves(&sweep_id)) {
+            lost = lost || !or_stop!(q.serves(&sweep_id));
+            if lost {
                 let (json, block) = plan_and_tables(grid, &mut cache, &plans, &plan_cache, chunks)?;
                 or_stop!(q.create(&sweep_id, &json, &block, &params.queue));
                 drop(block);
@@ -217,6 +221,7 @@ pub fn run(
                     .copied()
                     .collect();
                 or_stop!(q.publish(&again));
+                lost = false;
                 (last, dead_last) = ("0".to_string(), "0".to_string());
                 to_ack.clear();
                 errln!(
