@@ -362,6 +362,11 @@ fn a_small_grid_on_two_slurm_nodes_is_bit_identical_to_a_local_sweep() {
     let o = ok(run(c.capfarm().arg("collect").arg(&out)));
     assert!(String::from_utf8_lossy(&o.stdout).contains("merged 24 units"));
     assert_same_bits(&out, &bits(reference), "from the local sweep (older copy)");
+    // A damaged file: the line says how to go on.
+    std::fs::write(&out, b"not an HDF5 file").unwrap();
+    let o = run(c.capfarm().arg("status").arg(&out));
+    assert_one_line_error(&o, "if it is damaged, move it away and `capfarm collect");
+    assert_eq!(o.status.code(), Some(2));
     // Without the copy (a sweep directory of an older capfarm), one line.
     std::fs::remove_file(&out).unwrap();
     let origin = sweep_dir(&out).join("origin.h5");

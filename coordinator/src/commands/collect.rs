@@ -54,7 +54,18 @@ pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
         )));
     }
     let m = dir.manifest().map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
-    let header = capfarm_results::read_header(out).map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
+    let header = capfarm_results::read_header(out).map_err(|e| {
+        // A damaged file: the sweep directory can make it anew.
+        let rebuild = if dir.origin().exists() {
+            format!(
+                "; if it is damaged, move it away and `capfarm collect {} --rebuild` makes it anew from the sweep directory",
+                out.display()
+            )
+        } else {
+            String::new()
+        };
+        BadInput::wrap(anyhow!("{e}{rebuild}"))
+    })?;
     belong_together(out, &header, &m)?;
     Ok((dir, m))
 }
