@@ -112,6 +112,11 @@ struct WorkerArgs {
     /// With --queue: worker processes on this machine (default: one per core).
     #[arg(long, requires = "queue")]
     workers: Option<usize>,
+    /// With --queue: how long to wait for a sweep to serve, and how long
+    /// the database may hold none while serving (Redis lost it and no
+    /// coordinator publishes it again) before the worker ends.
+    #[arg(long, value_name = "S", default_value_t = 600, requires = "queue", allow_negative_numbers = true, value_parser = crate::commands::queue_worker::wait_secs)]
+    wait_secs: u32,
 }
 
 /// A results file that cannot be read is bad input (exit 2), found before
@@ -201,7 +206,7 @@ fn main() -> ExitCode {
         Command::Status(a) => commands::collect::status(a),
         Command::Worker(a) => match (&a.slurm_task, &a.queue, &a.service, a.index) {
             (Some(dir), _, _, _) => commands::slurm_task::run(dir, a.task_offset),
-            (_, Some(url), _, _) => commands::queue_worker::run(url, a.workers),
+            (_, Some(url), _, _) => commands::queue_worker::run(url, a.workers, a.wait_secs),
             (_, _, Some(service), Some(index)) => {
                 capfarm_worker::worker_main(&capfarm_worker::WorkerSlot {
                     service: service.clone(),

@@ -339,6 +339,53 @@ fn a_worker_whose_coordinator_is_gone_serves_the_next_sweep() {
 }
 
 #[test]
+fn a_worker_ends_once_the_database_holds_its_sweep_no_more_for_wait_secs() {
+    let (sets, dir, store, _) = long_units_reference("queue-gone");
+    let port = free_port();
+    let _redis = redis_server(port, &dir, &["127.0.0.1"]);
+    let url = format!("redis://127.0.0.1:{port}/0");
+    let out = dir.join("gone.h5");
+    let mut coord = queue_sweep(&sets, &url, &out, &store);
+    let mut w = Proc(
+        capfarm()
+            .args([
+                "worker",
+                "--queue",
+                &url,
+                "--workers",
+                "1",
+                "--wait-secs",
+                "2",
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    wait_for_units(&mut coord.0, &out);
+    // The coordinator is gone and Redis lost the sweep (as a restart
+    // without persistence would): nothing will publish it again. Before,
+    // the worker retried for ever.
+    Command::new("kill")
+        .args(["-9", &coord.0.id().to_string()])
+        .status()
+        .unwrap();
+    redis_cli(port, &["FLUSHALL"]);
+    let status = exit_of(&mut w, 60);
+    let err = w.stderr();
+    assert_eq!(status.code(), Some(1), "{err}");
+    let last = err.lines().last().unwrap_or_default();
+    assert!(
+        last.contains("for 2 s (no coordinator serves the sweep any more?); this worker ends"),
+        "{err}"
+    );
+    // Out of range: one line.
+    let o = run(capfarm().args(["worker", "--queue", &url, "--wait-secs", "0"]));
+    assert_one_line_error(&o, "expected a whole number from 1 to 86400");
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
 fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_resumably() {
     let dir = scratch("queue-lease");
     let store = dir.join("policies.zarr");

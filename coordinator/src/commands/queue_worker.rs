@@ -11,7 +11,7 @@ use crate::exit::Interrupted;
 use crate::farm::{self, PoolEvent, WorkerPool};
 use crate::farm_setup;
 use crate::out::errln;
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, bail, Result};
 use capfarm_cluster::queue::{Attached, Delivery, Queue, SweepState};
 use capfarm_worker::WorkerHeader;
 use std::collections::HashMap;
@@ -20,8 +20,11 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 const IO_TIMEOUT: Duration = Duration::from_secs(10);
-/// How long a worker waits for a sweep to serve.
-const ATTACH_TIMEOUT: Duration = Duration::from_secs(600);
+
+/// `--wait-secs`: from a second to a day.
+pub fn wait_secs(s: &str) -> Result<u32, String> {
+    super::submit_options::whole(s, 1, 86_400)
+}
 
 fn consumer_name() -> String {
     format!("{}-{}", capfarm_cluster::hostname(), std::process::id())
@@ -30,15 +33,20 @@ fn consumer_name() -> String {
 /// Runs `op` until it succeeds, reconnecting after each failure (a
 /// partition, a restarted Redis); once `stop` is set (a signal, which may
 /// itself cut a call short) it tries once more, then gives up: the
-/// worker's units go back to the queue.
+/// worker's units go back to the queue. A Redis that answers but fails the
+/// call for `wait` (it holds the sweep no more: restarted without its data,
+/// and no coordinator publishes it again) ends the worker; one that cannot
+/// be reached is waited for.
 fn retry<T>(
     q: &mut Queue,
     stop: &AtomicBool,
+    wait: Duration,
     what: &str,
     mut op: impl FnMut(&mut Queue) -> capfarm_cluster::Result<T>,
 ) -> Result<T> {
     let mut said = false;
     let mut after_stop = 0;
+    let mut answered_since: Option<Instant> = None;
     loop {
         match op(q) {
             Ok(v) => {
@@ -55,6 +63,14 @@ fn retry<T>(
                     }
                     let _ = q.reconnect(IO_TIMEOUT);
                     continue;
+                }
+                if e.is_unreachable() {
+                    answered_since = None;
+                } else if answered_since.get_or_insert_with(Instant::now).elapsed() > wait {
+                    bail!(
+                        "capfarm worker: {what}: {e}, for {} s (no coordinator serves the sweep any more?); this worker ends",
+                        wait.as_secs()
+                    );
                 }
                 if !said {
                     errln!("capfarm worker: {what}: {e}; retrying");
@@ -86,7 +102,8 @@ enum Ending {
 /// started are reclaimed by other workers, docs/cluster.md). It ends with
 /// the sweep it serves; a sweep another coordinator started on the
 /// database meanwhile (this one's coordinator gone) is served next.
-pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
+pub fn run(url: &str, workers: Option<usize>, wait_secs: u32) -> Result<()> {
+    let wait = Duration::from_secs(wait_secs.into());
     let n = super::sweep_checks::workers(workers)?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -96,15 +113,12 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
     let mut q = Queue::connect(url, IO_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
     errln!(
         "capfarm worker: waiting up to {} s for a sweep on {} (`capfarm sweep GRID --queue {}` starts one)",
-        ATTACH_TIMEOUT.as_secs(),
+        wait.as_secs(),
         q.shown(),
         q.shown()
     );
     loop {
-        let Some(att) = q
-            .attach(ATTACH_TIMEOUT, &stop)
-            .map_err(|e| anyhow!("{e}"))?
-        else {
+        let Some(att) = q.attach(wait, &stop).map_err(|e| anyhow!("{e}"))? else {
             return Err(Interrupted(format!(
                 "capfarm worker: stopped by a signal while waiting for a sweep on {}; nothing was run",
                 q.shown()
@@ -112,7 +126,7 @@ pub fn run(url: &str, workers: Option<usize>) -> Result<()> {
             .into());
         };
         let sweep = att.sweep.clone();
-        match serve(&mut q, att, n, url, &stop)? {
+        match serve(&mut q, att, n, url, wait, &stop)? {
             Ending::Done => return Ok(()),
             Ending::Replaced(next) => errln!(
                 "capfarm worker: {} serves sweep {next} now (the coordinator of sweep {sweep} is gone): serving it",
@@ -128,6 +142,7 @@ fn serve(
     att: Attached,
     n: usize,
     url: &str,
+    wait: Duration,
     stop: &Arc<AtomicBool>,
 ) -> Result<Ending> {
     let p = att.params.clone();
@@ -203,14 +218,14 @@ fn serve(
             pool.serve_connections().map_err(|e| anyhow!(e))?;
             if last_done_check.elapsed() > Duration::from_millis(500) {
                 last_done_check = Instant::now();
-                match retry(q, stop, "checking the sweep", |q| q.state(&att.sweep))? {
+                match retry(q, stop, wait, "checking the sweep", |q| q.state(&att.sweep))? {
                     SweepState::Serving => {}
                     SweepState::Done => return Ok(Ending::Done),
                     SweepState::Replaced(next) => return Ok(Ending::Replaced(next)),
                 }
             }
             let mut batch: Vec<Delivery> = Vec::new();
-            for d in retry(q, stop, "reclaiming idle units", |q| {
+            for d in retry(q, stop, wait, "reclaiming idle units", |q| {
                 q.reclaim(&me, reclaim_ms, n)
             })? {
                 if d.deliveries > p.max_deliveries as usize {
@@ -218,7 +233,7 @@ fn serve(
                     "capfarm worker {me}: unit {} (config {}, trial {}) was delivered {} times: dead-lettered",
                     d.unit.unit, d.unit.config, d.unit.trial, d.deliveries
                 );
-                    retry(q, stop, "dead-lettering", |q| q.dead_letter(&d))?;
+                    retry(q, stop, wait, "dead-lettering", |q| q.dead_letter(&d))?;
                 } else {
                     errln!(
                         "capfarm worker {me}: reclaimed unit {} (config {}, trial {}), delivery {}",
@@ -232,7 +247,7 @@ fn serve(
             }
             if batch.len() < n {
                 let want = n - batch.len();
-                batch.extend(retry(q, stop, "reading units", |q| {
+                batch.extend(retry(q, stop, wait, "reading units", |q| {
                     q.read_new(&me, want, p.block_ms)
                 })?);
             }
@@ -254,14 +269,14 @@ fn serve(
                     PoolEvent::Done(u, r) => {
                         let d = &by_unit[&u.unit];
                         let payload = cluster_farm::payload(r);
-                        retry(q, stop, "sending a result", |q| {
+                        retry(q, stop, wait, "sending a result", |q| {
                             q.send_result(&me, d, Ok(&payload))
                         })?;
                         done += 1;
                     }
                     PoolEvent::Failed(u, msg) => {
                         let d = &by_unit[&u.unit];
-                        retry(q, stop, "sending a failure", |q| {
+                        retry(q, stop, wait, "sending a failure", |q| {
                             q.send_result(&me, d, Err(msg))
                         })?;
                     }

@@ -74,7 +74,7 @@ pub struct SlurmResumeArgs {
 
 /// A whole number from `lo` to `hi` (the message states the range for any
 /// other text: `0`, `-1`, `x`, `1e3`).
-fn whole(s: &str, lo: u32, hi: u32) -> Result<u32, String> {
+pub(super) fn whole(s: &str, lo: u32, hi: u32) -> Result<u32, String> {
     match s.parse::<u32>() {
         Ok(n) if (lo..=hi).contains(&n) => Ok(n),
         _ => Err(format!("expected a whole number from {lo} to {hi}")),
