@@ -150,6 +150,14 @@ fn redis_server(port: u16, dir: &Path, binds: &[&str]) -> Proc {
     p
 }
 
+/// A throw-away redis-server on a free port of 127.0.0.1: its port, the
+/// server and its URL (database 0).
+fn loopback_redis(dir: &Path) -> (u16, Proc, String) {
+    let port = free_port();
+    let server = redis_server(port, dir, &["127.0.0.1"]);
+    (port, server, format!("redis://127.0.0.1:{port}/0"))
+}
+
 fn worker(ns: Option<&Netns>, url: &str) -> Proc {
     let mut c = match ns {
         Some(n) => {
@@ -276,9 +284,7 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
 #[test]
 fn a_redis_restarted_without_its_data_mid_sweep_loses_nothing() {
     let (sets, dir, store, reference) = long_units_reference("queue-restart");
-    let port = free_port();
-    let redis = redis_server(port, &dir, &["127.0.0.1"]);
-    let url = format!("redis://127.0.0.1:{port}/0");
+    let (port, redis, url) = loopback_redis(&dir);
     let out = dir.join("queue.h5");
     let mut coord = queue_sweep(&sets, &url, &out, &store);
     let mut w = worker(None, &url);
@@ -305,9 +311,7 @@ fn a_redis_restarted_without_its_data_mid_sweep_loses_nothing() {
 #[test]
 fn a_worker_whose_coordinator_is_gone_serves_the_next_sweep() {
     let (sets, dir, store, reference) = long_units_reference("queue-next");
-    let port = free_port();
-    let _redis = redis_server(port, &dir, &["127.0.0.1"]);
-    let url = format!("redis://127.0.0.1:{port}/0");
+    let (_, _redis, url) = loopback_redis(&dir);
     // Sweep A (another grid: one more episode, the same stages) is
     // SIGKILLed once the worker has sent a result.
     let a_sets = [&sets[..], &["--set", "deploy.episodes=60001"]].concat();
@@ -341,9 +345,7 @@ fn a_worker_whose_coordinator_is_gone_serves_the_next_sweep() {
 #[test]
 fn a_worker_ends_once_the_database_holds_its_sweep_no_more_for_wait_secs() {
     let (sets, dir, store, _) = long_units_reference("queue-gone");
-    let port = free_port();
-    let _redis = redis_server(port, &dir, &["127.0.0.1"]);
-    let url = format!("redis://127.0.0.1:{port}/0");
+    let (port, _redis, url) = loopback_redis(&dir);
     let out = dir.join("gone.h5");
     let mut coord = queue_sweep(&sets, &url, &out, &store);
     let mut w = Proc(
@@ -389,9 +391,7 @@ fn a_worker_ends_once_the_database_holds_its_sweep_no_more_for_wait_secs() {
 fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_resumably() {
     let dir = scratch("queue-lease");
     let store = dir.join("policies.zarr");
-    let port = free_port();
-    let _redis = redis_server(port, &dir, &["127.0.0.1"]);
-    let url = format!("redis://127.0.0.1:{port}/0");
+    let (port, _redis, url) = loopback_redis(&dir);
     let coordinator = |out: &Path, extra: &[&str]| {
         let mut c = capfarm();
         c.args(["sweep", GRID])
@@ -485,9 +485,7 @@ fn exit_of(p: &mut Proc, secs: u64) -> std::process::ExitStatus {
 #[test]
 fn a_signal_stops_a_queue_worker_waiting_or_serving_with_exit_130() {
     let (sets, dir, store, reference) = long_units_reference("queue-worker-signal");
-    let port = free_port();
-    let _redis = redis_server(port, &dir, &["127.0.0.1"]);
-    let url = format!("redis://127.0.0.1:{port}/0");
+    let (port, _redis, url) = loopback_redis(&dir);
 
     // Waiting for a sweep: SIGTERM ends it at once, exit 130 and one line
     // (before, it died by the signal, saying nothing).
