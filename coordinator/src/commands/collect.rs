@@ -46,28 +46,39 @@ pub fn sweep_dir(out: &Path) -> Result<(SweepDir, Manifest)> {
         )));
     }
     if !dir.exists() {
-        return Err(BadInput::wrap(anyhow!(
-            "{}: no sweep directory `{}` next to it; it is made by `capfarm submit GRID --slurm --out {}`",
-            out.display(),
-            dir.root().display(),
-            out.display()
-        )));
+        return Err(no_sweep_dir(out, &dir));
     }
     let m = dir.manifest().map_err(|e| BadInput::wrap(anyhow!("{e}")))?;
     let header = capfarm_results::read_header(out).map_err(|e| {
         // A damaged file: the sweep directory can make it anew.
-        let rebuild = if dir.origin().exists() {
-            format!(
-                "; if it is damaged, move it away and `capfarm collect {} --rebuild` makes it anew from the sweep directory",
-                out.display()
-            )
-        } else {
-            String::new()
-        };
+        let rebuild = rebuild_hint(out, &dir)
+            .map(|h| format!("; if it is damaged, move it away and {h}"))
+            .unwrap_or_default();
         BadInput::wrap(anyhow!("{e}{rebuild}"))
     })?;
     belong_together(out, &header, &m)?;
     Ok((dir, m))
+}
+
+/// The line for a results file `out` without its sweep directory `dir`.
+fn no_sweep_dir(out: &Path, dir: &SweepDir) -> anyhow::Error {
+    BadInput::wrap(anyhow!(
+        "{}: no sweep directory `{}` next to it; it is made by `capfarm submit GRID --slurm --out {}`",
+        out.display(),
+        dir.root().display(),
+        out.display()
+    ))
+}
+
+/// How to make `out` anew, when its sweep directory `dir` can
+/// ([`SweepDir::origin`]).
+fn rebuild_hint(out: &Path, dir: &SweepDir) -> Option<String> {
+    dir.origin().exists().then(|| {
+        format!(
+            "`capfarm collect {} --rebuild` makes it anew from the directory",
+            out.display()
+        )
+    })
 }
 
 /// Bad input when `out` is a directory.
@@ -86,14 +97,9 @@ fn not_a_directory(out: &Path) -> Result<()> {
 /// done), so a new file would never get them.
 pub fn check_not_orphaned(out: &Path, dir: &SweepDir) -> Result<()> {
     if dir.exists() && !out.exists() {
-        let rebuild = if dir.origin().exists() {
-            format!(
-                "`capfarm collect {} --rebuild` makes it anew from the directory, or ",
-                out.display()
-            )
-        } else {
-            String::new()
-        };
+        let rebuild = rebuild_hint(out, dir)
+            .map(|h| format!("{h}, or "))
+            .unwrap_or_default();
         return Err(BadInput::wrap(anyhow!(
             "{}: the results file is gone, but the sweep directory `{}` of an earlier submission is there (the units it had merged would never be run again into a new file): {rebuild}remove the directory to submit from the start",
             out.display(),
@@ -120,12 +126,7 @@ fn rebuild(out: &Path) -> Result<()> {
         )));
     }
     if !dir.exists() {
-        return Err(BadInput::wrap(anyhow!(
-            "{}: no sweep directory `{}` to rebuild it from (it is made by `capfarm submit GRID --slurm --out {}`)",
-            out.display(),
-            dir.root().display(),
-            out.display()
-        )));
+        return Err(no_sweep_dir(out, &dir));
     }
     let origin = dir.origin();
     if !origin.exists() {

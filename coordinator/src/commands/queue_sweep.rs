@@ -171,10 +171,7 @@ pub fn run(
     // the sweep. Any other error ends the sweep.
     macro_rules! or_stop {
         ($call:expr) => {
-            match $call.map_err(|e| {
-                std::thread::sleep(SETTLE);
-                e
-            }) {
+            match $call.map_err(settled) {
                 Ok(v) => v,
                 Err(_) if stop.load(Ordering::Relaxed) => continue,
                 Err(e) if e.is_unreachable() => {
@@ -351,9 +348,15 @@ const SETTLE: Duration = Duration::from_millis(100);
 
 /// A Redis error, once a signal that may have caused it is handled
 /// ([`SETTLE`]).
-fn settle(e: capfarm_cluster::ClusterError) -> anyhow::Error {
+fn settled(e: capfarm_cluster::ClusterError) -> capfarm_cluster::ClusterError {
     std::thread::sleep(SETTLE);
-    anyhow!("{e}")
+    e
+}
+
+/// [`settled`], for the calls before any unit is published (an error ends
+/// the sweep).
+fn settle(e: capfarm_cluster::ClusterError) -> anyhow::Error {
+    anyhow!("{}", settled(e))
 }
 
 /// The workers' plan (JSON) and the table block of `grid`: its stages run,

@@ -196,16 +196,9 @@ fn earlier_submission(
 
 /// A job Slurm took that the sweep directory could not record and
 /// `scancel` could not cancel: its tasks may run, so nothing is undone.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
 struct Unrecorded(String);
-
-impl std::fmt::Display for Unrecorded {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for Unrecorded {}
 
 /// A submit that failed before Slurm took any of its jobs (sbatch refused
 /// the first, a stage failed) removes the results file and the sweep
