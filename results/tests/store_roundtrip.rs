@@ -3,7 +3,7 @@
 
 mod store_util;
 
-use capfarm_results::{read_header, ResultsFile, ResultsStore, StoreError};
+use capfarm_results::{read_header, EncodedUnit, ResultsFile, ResultsStore, StoreError};
 use store_util::*;
 
 #[test]
@@ -261,4 +261,62 @@ fn the_writer_can_move_to_a_writer_thread() {
     fn send<T: Send>() {}
     send::<ResultsStore>();
     send::<ResultsFile>();
+}
+
+#[test]
+fn a_late_copy_is_checked_against_the_file_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("check.h5");
+    // 20,000 episodes: two chunks of `return` and three of `belief`.
+    let h = header(1, 4, 20_000, "hash-check");
+    let mut s = ResultsStore::open(&p, &h, false).unwrap();
+    // Trial 3 of config 0 is a short unit (padding in its last chunks).
+    let (full, short) = (unit(&h, 0, 0), unit(&h, 0, 3));
+    assert!(short.returns.len() < h.episodes, "a short unit is exercised");
+    s.write_units(&[full.rec(), short.rec()]).unwrap();
+    s.finish().unwrap();
+    let f = ResultsFile::open(&p).unwrap();
+    let encoded = |u: &Unit| EncodedUnit {
+        config: u.config,
+        trial: u.trial,
+        series: f
+            .chunk_layout()
+            .encode(&u.returns, &u.steps, &u.beliefs)
+            .unwrap(),
+        accuracy: u.metrics[0].clone(),
+        precision: u.metrics[1].clone(),
+        recall: u.metrics[2].clone(),
+        hamming: u.metrics[3].clone(),
+    };
+    for u in [&full, &short] {
+        assert_eq!(f.differs_from(&encoded(u)).unwrap(), None, "trial {}", u.trial);
+    }
+    let changed = |what: &str, edit: &dyn Fn(&mut Unit)| {
+        let mut u = full.clone();
+        edit(&mut u);
+        (what.to_string(), f.differs_from(&encoded(&u)).unwrap())
+    };
+    let late_episode = h.episodes - 1; // in the second chunk
+    let cases = [
+        (changed("-0.0 as +0.0", &|u| u.returns[2] = 0.0), "return"),
+        (changed("a late return", &|u| u.returns[late_episode] += 1.0), "return"),
+        (changed("one step", &|u| u.steps[7] += 1), "steps"),
+        (changed("a late belief", &|u| *u.beliefs.last_mut().unwrap() = 0.5), "belief"),
+        (changed("recall", &|u| u.metrics[2][19] += 0.001), "recall"),
+        (changed("hamming", &|u| u.metrics[3][0] = -u.metrics[3][0] - 1.0), "hamming"),
+        (
+            changed("one episode fewer", &|u| {
+                u.returns.pop();
+                u.steps.pop();
+                u.beliefs.truncate(u.beliefs.len() - CAPS.len());
+            }),
+            "return",
+        ),
+    ];
+    for ((what, got), want) in cases {
+        assert_eq!(got, Some(want), "{what}");
+    }
+    // A unit the file does not hold differs too.
+    let absent = unit(&h, 0, 1);
+    assert!(f.differs_from(&encoded(&absent)).unwrap().is_some());
 }

@@ -5,9 +5,10 @@ use std::path::{Path, PathBuf};
 #[cfg(doc)] // for doc links
 use super::ResultsStore;
 use super::{
-    attrs, layout, provenance, AttrValue, ChunkLayout, Provenance, StoreError, SweepHeader,
-    DATASETS,
+    attrs, layout, provenance, AttrValue, ChunkLayout, EncodedUnit, Provenance, StoreError,
+    SweepHeader, DATASETS,
 };
+use capfarm_chunk_codec::decode_chunk;
 
 /// One dataset read back: its shape and its values, row-major.
 #[derive(Debug, Clone, PartialEq)]
@@ -172,6 +173,63 @@ impl ResultsFile {
                 })
             }
         }
+    }
+}
+
+impl ResultsFile {
+    /// Whether the file holds exactly unit `u` (same configuration and
+    /// trial, every value bit for bit, the series compared decoded, not as
+    /// compressed bytes): `None` if it does, else the first dataset (of
+    /// [`DATASETS`]) whose row differs. A late copy of a unit is checked
+    /// against the file with it when the first copy is gone (a queue
+    /// sweep's earlier run, docs/cluster.md).
+    pub fn differs_from(&self, u: &EncodedUnit) -> Result<Option<&'static str>, StoreError> {
+        let (c, t) = (u.config, u.trial);
+        let l = self.chunk_layout();
+        let decoded = |chunks: &[Vec<u8>], len: usize, keep: usize| -> Option<Vec<u32>> {
+            let mut v = Vec::with_capacity(chunks.len() * len);
+            for ch in chunks {
+                v.extend(decode_chunk(ch, len).ok()?);
+            }
+            (v.len() >= keep).then(|| v[..keep].to_vec())
+        };
+        let row = |name: &str, width: usize| -> Result<Vec<u32>, StoreError> {
+            let d = self.dataset_bits(c, name)?;
+            Ok(d.values
+                .get(t * width..(t + 1) * width)
+                .map(<[u32]>::to_vec)
+                .unwrap_or_default())
+        };
+        let (e, k) = (l.episodes, self.header.intervals);
+        let series = [
+            ("return", &u.series.returns, l.series_chunk, e),
+            ("steps", &u.series.steps, l.series_chunk, e),
+            ("belief", &u.series.beliefs, l.belief_chunk * l.n_caps, e * l.n_caps),
+        ];
+        for (name, chunks, len, width) in series {
+            if decoded(chunks, len, width) != Some(row(name, width)?) {
+                return Ok(Some(name));
+            }
+        }
+        let metrics = [
+            ("accuracy", &u.accuracy),
+            ("precision", &u.precision),
+            ("recall", &u.recall),
+            ("hamming", &u.hamming),
+        ];
+        for (name, values) in metrics {
+            let bits: Vec<u32> = values.iter().map(|v| v.to_bits()).collect();
+            if bits != row(name, k)? {
+                return Ok(Some(name));
+            }
+        }
+        if row("episodes", 1)? != [u.series.episodes as u32] {
+            return Ok(Some("episodes"));
+        }
+        if row("done", 1)? != [1] {
+            return Ok(Some("done"));
+        }
+        Ok(None)
     }
 }
 
