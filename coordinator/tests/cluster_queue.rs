@@ -528,3 +528,119 @@ fn a_signal_stops_a_queue_worker_waiting_or_serving_with_exit_130() {
     assert_same_bits(&out, &bits(&reference), "from the local sweep");
     assert!(exit_of(&mut b, 30).success(), "{}", b.stderr());
 }
+
+/// `capfarm:q:<the sweep served>:<k>`.
+fn sweep_key(port: u16, k: &str) -> String {
+    let sweep = redis_cli(port, &["GET", "capfarm:queue:current"]);
+    format!("capfarm:q:{}:{k}", sweep.trim())
+}
+
+fn xlen(port: u16, key: &str) -> usize {
+    redis_cli(port, &["XLEN", key]).trim().parse().unwrap_or(0)
+}
+
+/// Adds the first `count` entries of stream `from` to stream `to`, fields
+/// as they are (binary payloads included: copied inside Redis).
+fn copy_entries(port: u16, from: &str, to: &str, count: usize) {
+    let lua = "local e = redis.call('XRANGE', KEYS[1], '-', '+', 'COUNT', ARGV[1]) \
+               for _, x in ipairs(e) do redis.call('XADD', KEYS[2], '*', unpack(x[2])) end \
+               return #e";
+    let n = redis_cli(port, &["EVAL", lua, "2", from, to, &count.to_string()]);
+    assert_eq!(n.trim(), count.to_string(), "copied {n}");
+}
+
+/// Adds to stream `to` the first entry of `from` carrying the second
+/// entry's payload: a copy of one unit whose values are another's.
+fn add_swapped_payload(port: u16, from: &str, to: &str) {
+    let lua = "local e = redis.call('XRANGE', KEYS[1], '-', '+', 'COUNT', 2) \
+               local f, g = e[1][2], e[2][2] \
+               local p for j = 1, #g, 2 do if g[j] == 'payload' then p = g[j + 1] end end \
+               for i = 1, #f, 2 do if f[i] == 'payload' then f[i + 1] = p end end \
+               redis.call('XADD', KEYS[2], '*', unpack(f)) return 1";
+    let n = redis_cli(port, &["EVAL", lua, "2", from, to]);
+    assert_eq!(n.trim(), "1", "{n}");
+}
+
+#[test]
+fn a_late_copy_of_a_unit_an_earlier_run_wrote_is_checked_against_the_file() {
+    // Before, a result for a unit an earlier run of the sweep had written
+    // was dropped unchecked (only this run's copies were compared).
+    let dir = scratch("queue-late-copy");
+    let store = dir.join("policies.zarr");
+    let reference = dir.join("ref.h5");
+    let o = run(capfarm()
+        .args(["sweep", GRID, "--workers", "2", "--quiet"])
+        .args(CLUSTER_SETS)
+        .arg("--out")
+        .arg(&reference)
+        .arg("--store")
+        .arg(&store));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (units, half) = (24, 12);
+    let (port, _redis, url) = loopback_redis(&dir);
+    let saved = "capfarm:test:saved";
+    // The units stream's first entry: a new one once a run has published
+    // (an earlier run's stream may have as many entries).
+    let head = || {
+        redis_cli(
+            port,
+            &["XRANGE", &sweep_key(port, "units"), "-", "+", "COUNT", "1"],
+        )
+    };
+    let published = |n: usize, before: &str| {
+        wait_for("the units published", 60, || {
+            xlen(port, &sweep_key(port, "units")) == n && head() != before
+        })
+    };
+
+    // Run 1: every unit's result is kept aside (the coordinator stopped
+    // while a worker runs them all), then the first half is handed to the
+    // coordinator, which writes them and is interrupted.
+    let out = dir.join("queue.h5");
+    let mut first = queue_sweep(CLUSTER_SETS, &url, &out, &store);
+    published(units, "");
+    signal("-STOP", first.0.id());
+    let mut w = worker(None, &url);
+    let results = sweep_key(port, "results");
+    wait_for("every result sent", 60, || xlen(port, &results) == units);
+    let _ = w.0.kill();
+    let _ = w.0.wait();
+    redis_cli(port, &["RENAME", &results, saved]);
+    copy_entries(port, saved, &results, half);
+    signal("-CONT", first.0.id());
+    wait_for("the first half written", 60, || xlen(port, &results) == 0);
+    signal("-INT", first.0.id());
+    let status = exit_of(&mut first, 60);
+    assert_eq!(status.code(), Some(130), "{}", first.stderr());
+    let before = bits(&out);
+
+    // Run 2: a late copy of an earlier run's unit with another unit's
+    // values: refused, exit 1, the file as it was.
+    let before_second = head();
+    let mut second = queue_sweep(CLUSTER_SETS, &url, &out, &store);
+    published(units - half, &before_second);
+    add_swapped_payload(port, saved, &sweep_key(port, "results"));
+    let status = exit_of(&mut second, 60);
+    let err = second.stderr();
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("differs from the one an earlier run wrote"),
+        "{err}"
+    );
+    assert_same_bits(&out, &before, "after the refused copy");
+
+    // Run 3: every result of run 1 arrives: the second half is written,
+    // the first half's copies are checked equal to the file and dropped.
+    let before_third = head();
+    let mut third = queue_sweep(CLUSTER_SETS, &url, &out, &store);
+    published(units - half, &before_third);
+    copy_entries(port, saved, &sweep_key(port, "results"), units);
+    let status = exit_of(&mut third, 60);
+    let err = third.stderr();
+    assert!(status.success(), "{err}");
+    assert!(
+        err.contains(&format!("{half} duplicate results checked and dropped")),
+        "{err}"
+    );
+    assert_same_bits(&out, &bits(&reference), "from the local sweep");
+}

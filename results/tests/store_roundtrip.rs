@@ -272,7 +272,10 @@ fn a_late_copy_is_checked_against_the_file_bit_for_bit() {
     let mut s = ResultsStore::open(&p, &h, false).unwrap();
     // Trial 3 of config 0 is a short unit (padding in its last chunks).
     let (full, short) = (unit(&h, 0, 0), unit(&h, 0, 3));
-    assert!(short.returns.len() < h.episodes, "a short unit is exercised");
+    assert!(
+        short.returns.len() < h.episodes,
+        "a short unit is exercised"
+    );
     s.write_units(&[full.rec(), short.rec()]).unwrap();
     s.finish().unwrap();
     let f = ResultsFile::open(&p).unwrap();
@@ -289,7 +292,12 @@ fn a_late_copy_is_checked_against_the_file_bit_for_bit() {
         hamming: u.metrics[3].clone(),
     };
     for u in [&full, &short] {
-        assert_eq!(f.differs_from(&encoded(u)).unwrap(), None, "trial {}", u.trial);
+        assert_eq!(
+            f.differs_from(&encoded(u)).unwrap(),
+            None,
+            "trial {}",
+            u.trial
+        );
     }
     let changed = |what: &str, edit: &dyn Fn(&mut Unit)| {
         let mut u = full.clone();
@@ -299,11 +307,20 @@ fn a_late_copy_is_checked_against_the_file_bit_for_bit() {
     let late_episode = h.episodes - 1; // in the second chunk
     let cases = [
         (changed("-0.0 as +0.0", &|u| u.returns[2] = 0.0), "return"),
-        (changed("a late return", &|u| u.returns[late_episode] += 1.0), "return"),
+        (
+            changed("a late return", &|u| u.returns[late_episode] += 1.0),
+            "return",
+        ),
         (changed("one step", &|u| u.steps[7] += 1), "steps"),
-        (changed("a late belief", &|u| *u.beliefs.last_mut().unwrap() = 0.5), "belief"),
+        (
+            changed("a late belief", &|u| *u.beliefs.last_mut().unwrap() = 0.5),
+            "belief",
+        ),
         (changed("recall", &|u| u.metrics[2][19] += 0.001), "recall"),
-        (changed("hamming", &|u| u.metrics[3][0] = -u.metrics[3][0] - 1.0), "hamming"),
+        (
+            changed("hamming", &|u| u.metrics[3][0] = -u.metrics[3][0] - 1.0),
+            "hamming",
+        ),
         (
             changed("one episode fewer", &|u| {
                 u.returns.pop();

@@ -149,6 +149,11 @@ pub fn run(
     let mut digests: HashMap<u64, u64> = HashMap::new();
     let (mut last, mut dead_last) = ("0".to_string(), "0".to_string());
     let (mut written, mut dups, mut dead) = (0usize, 0usize, 0usize);
+    // Results of units already reported as failed, dropped.
+    let mut late_failed = 0usize;
+    // The file as an earlier run left it, opened for the first late copy
+    // of one of its units.
+    let mut earlier: Option<capfarm_results::ResultsFile> = None;
     let mut failures = Vec::new();
     let mut first: Option<f64> = None;
     let mut last_checkpoint = Instant::now();
@@ -251,6 +256,13 @@ pub fn run(
                 }
                 Ok(payload) => {
                     let d = digest(payload);
+                    let decoded = || {
+                        let r = capfarm_worker::wire::decode_result(payload)
+                            .map_err(|e| anyhow!("unit {} from {}: {e}", u.unit, m.consumer))?;
+                        farm_setup::encoded_unit(u.config, u.trial, r).ok_or_else(|| {
+                            anyhow!("unit {} from {} has no encoded series", u.unit, m.consumer)
+                        })
+                    };
                     if let Some(&prev) = digests.get(&u.unit) {
                         if prev != d {
                             bail!(
@@ -259,18 +271,33 @@ pub fn run(
                             );
                         }
                         dups += 1;
-                    } else if store.is_done(u.config as usize, u.trial as usize)
-                        || !remaining.contains(&u.unit)
-                    {
+                    } else if store.is_done(u.config as usize, u.trial as usize) {
+                        // Written by an earlier run of this sweep (every
+                        // copy this run wrote has a digest): a late copy
+                        // of it, checked against the file.
+                        let file = match &mut earlier {
+                            Some(f) => f,
+                            None => earlier.insert(
+                                capfarm_results::ResultsFile::open(out)
+                                    .map_err(|e| store_error(e, out))?,
+                            ),
+                        };
+                        let differs = file
+                            .differs_from(&decoded()?)
+                            .map_err(|e| store_error(e, out))?;
+                        if let Some(dataset) = differs {
+                            bail!(
+                                "unit {} (config {}, trial {}): the copy {} sent differs from the one an earlier run wrote in {} (`{dataset}`); results must not depend on the worker or the run, so this is a bug (the file is left as it is)",
+                                u.unit, u.config, u.trial, m.consumer, out.display()
+                            );
+                        }
                         dups += 1;
+                    } else if !remaining.contains(&u.unit) {
+                        // Reported as failed already (a failure or the
+                        // dead-letter stream came first).
+                        late_failed += 1;
                     } else {
-                        let r = capfarm_worker::wire::decode_result(payload)
-                            .map_err(|e| anyhow!("unit {} from {}: {e}", u.unit, m.consumer))?;
-                        let unit =
-                            farm_setup::encoded_unit(u.config, u.trial, r).ok_or_else(|| {
-                                anyhow!("unit {} from {} has no encoded series", u.unit, m.consumer)
-                            })?;
-                        batch.push(unit);
+                        batch.push(decoded()?);
                         digests.insert(u.unit, d);
                         remaining.remove(&u.unit);
                     }
@@ -323,9 +350,14 @@ pub fn run(
     let _ = q.release_lease(&owner);
     let secs = started.elapsed().as_secs_f64();
     say(format!(
-        "{written} units written in {secs:.1} s (first result {:.1} s after start, {:.1} s after publishing); {dups} duplicate results checked and dropped; dead-letter stream: {dead} units",
+        "{written} units written in {secs:.1} s (first result {:.1} s after start, {:.1} s after publishing); {dups} duplicate results checked and dropped{}; dead-letter stream: {dead} units",
         first.unwrap_or(0.0),
-        first.unwrap_or(0.0) - published
+        first.unwrap_or(0.0) - published,
+        if late_failed > 0 {
+            format!(", {late_failed} results of units reported failed dropped")
+        } else {
+            String::new()
+        }
     ));
     for f in &failures {
         errln!("failed: {f}");

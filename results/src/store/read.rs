@@ -204,7 +204,12 @@ impl ResultsFile {
         let series = [
             ("return", &u.series.returns, l.series_chunk, e),
             ("steps", &u.series.steps, l.series_chunk, e),
-            ("belief", &u.series.beliefs, l.belief_chunk * l.n_caps, e * l.n_caps),
+            (
+                "belief",
+                &u.series.beliefs,
+                l.belief_chunk * l.n_caps,
+                e * l.n_caps,
+            ),
         ];
         for (name, chunks, len, width) in series {
             if decoded(chunks, len, width) != Some(row(name, width)?) {
