@@ -92,8 +92,6 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
             checks::new_file_error(e, &out)
         }
     })?;
-    // From here on the signal handlers and `undo_unsubmitted` remove it.
-    new_file.disarm();
     // Ctrl-C or SIGTERM while the stages are prepared (a pre-training of
     // minutes): exit 130 at once, and what this submit created goes again,
     // as for a local sweep (docs/reliability.md); from the first sbatch on
@@ -117,6 +115,9 @@ pub fn run(a: &SubmitArgs) -> Result<()> {
             let _ = std::fs::remove_dir_all(root);
         });
     }
+    // From here on the signal handlers and `undo_unsubmitted` remove a new
+    // file (disarmed only now: a signal between the two would leave it).
+    new_file.disarm();
     let m = if let Some(m) = earlier {
         m
     } else {
