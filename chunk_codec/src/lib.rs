@@ -184,6 +184,16 @@ pub fn decode_chunk(bytes: &[u8], len: usize) -> Result<Vec<u32>, String> {
         .collect())
 }
 
+/// Decodes a series' chunks of `len` values each ([`decode_chunk`]), in
+/// order, into one run of values (padding included); for checks.
+pub fn decode_chunks(chunks: &[Vec<u8>], len: usize) -> Result<Vec<u32>, String> {
+    let mut values = Vec::with_capacity(chunks.len() * len);
+    for c in chunks {
+        values.extend(decode_chunk(c, len)?);
+    }
+    Ok(values)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -185,23 +185,23 @@ fn wait_for(what: &str, secs: u64, mut cond: impl FnMut() -> bool) {
     }
 }
 
-/// The cluster grid with units of a few hundred milliseconds (60,000
-/// episodes), swept locally into `<scratch>/ref.h5`: its sets, the scratch
-/// directory, the store (whose stages the queue sweep reuses) and the
-/// reference file.
-fn long_units_reference(name: &str) -> (Vec<&'static str>, PathBuf, PathBuf, PathBuf) {
-    let sets = [CLUSTER_SETS, &["--set", "deploy.episodes=60000"]].concat();
+/// The cluster grid with `sets` swept locally into `<scratch>/ref.h5`: the
+/// scratch directory, the store (whose stages the queue sweep reuses) and
+/// the reference file.
+fn local_reference(name: &str, sets: &[&str]) -> (PathBuf, PathBuf, PathBuf) {
     let dir = scratch(name);
     let store = dir.join("policies.zarr");
     let reference = dir.join("ref.h5");
-    let o = run(capfarm()
-        .args(["sweep", GRID, "--workers", "2", "--quiet"])
-        .args(&sets)
-        .arg("--out")
-        .arg(&reference)
-        .arg("--store")
-        .arg(&store));
+    let o = run(&mut sweep_command(GRID, 2, sets, &reference, &store));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (dir, store, reference)
+}
+
+/// [`local_reference`] of the cluster grid with units of a few hundred
+/// milliseconds (60,000 episodes), with its sets.
+fn long_units_reference(name: &str) -> (Vec<&'static str>, PathBuf, PathBuf, PathBuf) {
+    let sets = [CLUSTER_SETS, &["--set", "deploy.episodes=60000"]].concat();
+    let (dir, store, reference) = local_reference(name, &sets);
     (sets, dir, store, reference)
 }
 
@@ -565,17 +565,7 @@ fn add_swapped_payload(port: u16, from: &str, to: &str) {
 fn a_late_copy_of_a_unit_an_earlier_run_wrote_is_checked_against_the_file() {
     // Before, a result for a unit an earlier run of the sweep had written
     // was dropped unchecked (only this run's copies were compared).
-    let dir = scratch("queue-late-copy");
-    let store = dir.join("policies.zarr");
-    let reference = dir.join("ref.h5");
-    let o = run(capfarm()
-        .args(["sweep", GRID, "--workers", "2", "--quiet"])
-        .args(CLUSTER_SETS)
-        .arg("--out")
-        .arg(&reference)
-        .arg("--store")
-        .arg(&store));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (dir, store, reference) = local_reference("queue-late-copy", CLUSTER_SETS);
     let (units, half) = (24, 12);
     let (port, _redis, url) = loopback_redis(&dir);
     let saved = "capfarm:test:saved";

@@ -8,7 +8,7 @@ use super::{
     attrs, layout, provenance, AttrValue, ChunkLayout, EncodedUnit, Provenance, StoreError,
     SweepHeader, DATASETS,
 };
-use capfarm_chunk_codec::decode_chunk;
+use capfarm_chunk_codec::decode_chunks;
 
 /// One dataset read back: its shape and its values, row-major.
 #[derive(Debug, Clone, PartialEq)]
@@ -186,13 +186,45 @@ impl ResultsFile {
     pub fn differs_from(&self, u: &EncodedUnit) -> Result<Option<&'static str>, StoreError> {
         let (c, t) = (u.config, u.trial);
         let l = self.chunk_layout();
+        let (e, k) = (l.episodes, self.header.intervals);
         let decoded = |chunks: &[Vec<u8>], len: usize, keep: usize| -> Option<Vec<u32>> {
-            let mut v = Vec::with_capacity(chunks.len() * len);
-            for ch in chunks {
-                v.extend(decode_chunk(ch, len).ok()?);
-            }
-            (v.len() >= keep).then(|| v[..keep].to_vec())
+            let mut v = decode_chunks(chunks, len).ok()?;
+            (v.len() >= keep).then(|| {
+                v.truncate(keep);
+                v
+            })
         };
+        let f32_bits = |v: Vec<f32>| -> Vec<u32> { v.into_iter().map(f32::to_bits).collect() };
+        // The unit's rows of the episode series only (not every trial's).
+        let series = [
+            (
+                "return",
+                &u.series.returns,
+                l.series_chunk,
+                e,
+                f32_bits(self.series_block(c, "return", t..t + 1, 0..e)?),
+            ),
+            (
+                "steps",
+                &u.series.steps,
+                l.series_chunk,
+                e,
+                self.steps_block(c, t, 0..e)?,
+            ),
+            (
+                "belief",
+                &u.series.beliefs,
+                l.belief_chunk * l.n_caps,
+                e * l.n_caps,
+                f32_bits(self.series_block(c, "belief", t..t + 1, 0..e)?),
+            ),
+        ];
+        for (name, chunks, len, width, stored) in series {
+            if decoded(chunks, len, width) != Some(stored) {
+                return Ok(Some(name));
+            }
+        }
+        // The small datasets (a few values per trial) whole.
         let row = |name: &str, width: usize| -> Result<Vec<u32>, StoreError> {
             let d = self.dataset_bits(c, name)?;
             Ok(d.values
@@ -200,22 +232,6 @@ impl ResultsFile {
                 .map(<[u32]>::to_vec)
                 .unwrap_or_default())
         };
-        let (e, k) = (l.episodes, self.header.intervals);
-        let series = [
-            ("return", &u.series.returns, l.series_chunk, e),
-            ("steps", &u.series.steps, l.series_chunk, e),
-            (
-                "belief",
-                &u.series.beliefs,
-                l.belief_chunk * l.n_caps,
-                e * l.n_caps,
-            ),
-        ];
-        for (name, chunks, len, width) in series {
-            if decoded(chunks, len, width) != Some(row(name, width)?) {
-                return Ok(Some(name));
-            }
-        }
         let metrics = [
             ("accuracy", &u.accuracy),
             ("precision", &u.precision),
