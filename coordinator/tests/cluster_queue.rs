@@ -118,11 +118,15 @@ fn redis_cli(port: u16, args: &[&str]) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+/// `capfarm:q:<the sweep served>:<k>`.
+fn sweep_key(port: u16, k: &str) -> String {
+    let sweep = redis_cli(port, &["GET", "capfarm:queue:current"]);
+    format!("capfarm:q:{}:{k}", sweep.trim())
+}
+
 /// Consumers holding units (XPENDING's summary), as `name count` lines.
 fn holders(port: u16) -> String {
-    let key = redis_cli(port, &["GET", "capfarm:queue:current"]);
-    let key = format!("capfarm:q:{}:units", key.trim());
-    redis_cli(port, &["XPENDING", &key, "workers"])
+    redis_cli(port, &["XPENDING", &sweep_key(port, "units"), "workers"])
 }
 
 /// A throw-away redis-server on `port` bound to `binds` (only loopback
@@ -267,8 +271,7 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
     assert!(status.success(), "the queue sweep failed: {err}");
     assert!(err.contains("dead-letter stream: 0 units"), "{err}");
     assert_same_bits(&out, &bits(&reference), "from the local sweep");
-    let key = redis_cli(port, &["GET", "capfarm:queue:current"]);
-    let dead = redis_cli(port, &["XLEN", &format!("capfarm:q:{}:dead", key.trim())]);
+    let dead = redis_cli(port, &["XLEN", &sweep_key(port, "dead")]);
     assert_eq!(dead.trim(), "0", "dead-letter stream not empty");
     // C reclaimed the units A and B held.
     wait_for("worker C to exit", 30, || {
@@ -527,12 +530,6 @@ fn a_signal_stops_a_queue_worker_waiting_or_serving_with_exit_130() {
     assert!(status.success(), "the queue sweep failed: {err}");
     assert_same_bits(&out, &bits(&reference), "from the local sweep");
     assert!(exit_of(&mut b, 30).success(), "{}", b.stderr());
-}
-
-/// `capfarm:q:<the sweep served>:<k>`.
-fn sweep_key(port: u16, k: &str) -> String {
-    let sweep = redis_cli(port, &["GET", "capfarm:queue:current"]);
-    format!("capfarm:q:{}:{k}", sweep.trim())
 }
 
 fn xlen(port: u16, key: &str) -> usize {

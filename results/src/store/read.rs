@@ -187,12 +187,11 @@ impl ResultsFile {
         let (c, t) = (u.config, u.trial);
         let l = self.chunk_layout();
         let (e, k) = (l.episodes, self.header.intervals);
+        // Cut to the stored row's width (fewer values compare unequal).
         let decoded = |chunks: &[Vec<u8>], len: usize, keep: usize| -> Option<Vec<u32>> {
             let mut v = decode_chunks(chunks, len).ok()?;
-            (v.len() >= keep).then(|| {
-                v.truncate(keep);
-                v
-            })
+            v.truncate(keep);
+            Some(v)
         };
         let f32_bits = |v: Vec<f32>| -> Vec<u32> { v.into_iter().map(f32::to_bits).collect() };
         // The unit's rows of the episode series only (not every trial's).
