@@ -18,29 +18,10 @@ use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+pub use capfarm_unit::UnitId;
+
 const MAGIC: &[u8; 4] = b"CFS1";
 const HEAD: usize = 4 + 8 + 4 + 4 + 8 + 8;
-
-/// One unit's identity, as handed to a worker.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct UnitId {
-    /// Unit id (`config × trials + trial`).
-    pub unit: u64,
-    /// Configuration id.
-    pub config: u32,
-    /// Trial.
-    pub trial: u32,
-    /// The unit's seed (from sweep seed, configuration, trial).
-    pub seed: u64,
-}
-
-impl UnitId {
-    /// The id of trial `trial` of configuration `config` in a grid of
-    /// `trials` trials: `config × trials + trial`, the results file's order.
-    pub fn number(config: usize, trial: usize, trials: usize) -> u64 {
-        (config * trials + trial) as u64
-    }
-}
 
 /// One result file read back.
 #[derive(Debug, Clone, PartialEq, Eq)]

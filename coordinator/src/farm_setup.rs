@@ -5,12 +5,10 @@
 //! stores them. (`crate::farm` itself knows only the worker crate: the
 //! worker's tests compile it.)
 
-use crate::farm::UnitMsg;
 use crate::farm::{self, PoolOptions, WorkerHeader, WorkerPool};
 use crate::grid::Grid;
 use crate::stages::{self, StageCache, Staged};
 use anyhow::anyhow;
-use capfarm_cluster::UnitId;
 use capfarm_method::TrialSpec;
 use capfarm_results::{ChunkLayout, EncodedUnit};
 use capfarm_tasks::manipulation::PlanCache;
@@ -108,25 +106,4 @@ pub fn encoded_unit(config: u32, trial: u32, r: UnitResult) -> Option<EncodedUni
         recall: o.recall,
         hamming: o.hamming,
     })
-}
-
-/// The pool's message of a unit (the cluster's [`UnitId`]: the same four
-/// fields, serialisable, for the queue and the spool).
-pub fn unit_msg(u: &UnitId) -> UnitMsg {
-    UnitMsg {
-        unit: u.unit,
-        config: u.config,
-        trial: u.trial,
-        seed: u.seed,
-    }
-}
-
-/// The cluster's id of a pool's unit message.
-pub fn unit_id(u: &UnitMsg) -> UnitId {
-    UnitId {
-        unit: u.unit,
-        config: u.config,
-        trial: u.trial,
-        seed: u.seed,
-    }
 }

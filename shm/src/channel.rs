@@ -13,6 +13,7 @@
 
 use crate::service::{self, Shape};
 use crate::{node, Result, ShmError};
+use capfarm_unit::UnitId;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -26,25 +27,11 @@ pub const UNIT_BUFFER: usize = 8;
 /// Messages the coordinator's result buffer (per worker) holds.
 pub const RESULT_BUFFER: usize = 16;
 
-/// One unit of work: configuration `config`, trial `trial`, run with `seed`;
-/// `unit` is the coordinator's id for it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct UnitMsg {
-    /// The coordinator's id of the unit.
-    pub unit: u64,
-    /// Configuration index (into the plan's specs).
-    pub config: u32,
-    /// Trial index.
-    pub trial: u32,
-    /// The unit's seed.
-    pub seed: u64,
-}
-
 /// Coordinator → worker.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ToWorker {
     /// Run this unit and send its result.
-    Unit(UnitMsg),
+    Unit(UnitId),
     /// Finish and exit.
     Shutdown,
 }
@@ -91,7 +78,7 @@ impl From<ToWorker> for WireToWorker {
 impl WireToWorker {
     fn decode(&self) -> Option<ToWorker> {
         match self.kind {
-            KIND_UNIT => Some(ToWorker::Unit(UnitMsg {
+            KIND_UNIT => Some(ToWorker::Unit(UnitId {
                 unit: self.unit,
                 config: self.config,
                 trial: self.trial,
@@ -350,7 +337,7 @@ mod tests {
 
     #[test]
     fn messages_round_trip() {
-        let u = UnitMsg {
+        let u = UnitId {
             unit: 7,
             config: 3,
             trial: 29,

@@ -19,9 +19,9 @@ mod service;
 mod stale;
 mod tables;
 
+pub use capfarm_unit::UnitId;
 pub use channel::{
-    CoordinatorLink, CoordinatorNode, FromWorker, ToWorker, UnitMsg, WorkerLink, RESULT_BUFFER,
-    UNIT_BUFFER,
+    CoordinatorLink, CoordinatorNode, FromWorker, ToWorker, WorkerLink, RESULT_BUFFER, UNIT_BUFFER,
 };
 pub use error::ShmError;
 pub use names::{new_sweep_id, ServiceNames};

@@ -27,7 +27,7 @@ pub mod stats;
 pub mod wire;
 
 pub use capfarm_planner::CacheStats;
-pub use capfarm_shm::UnitMsg;
+pub use capfarm_shm::UnitId;
 pub use error::{HeaderError, StatsError, UnitError, WorkerError};
 pub use plan::{
     run_unit, DqnPlan, PlanCacheChoice, SweepPlan, UnitRunner, WorkerHeader,

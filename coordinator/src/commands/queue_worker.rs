@@ -9,7 +9,6 @@
 use super::cluster_farm;
 use crate::exit::Interrupted;
 use crate::farm::{self, PoolEvent, WorkerPool};
-use crate::farm_setup;
 use crate::out::errln;
 use anyhow::{anyhow, bail, Result};
 use capfarm_cluster::queue::{Attached, Delivery, Queue, SweepState};
@@ -259,11 +258,8 @@ fn serve(
                 .extend(batch.iter().map(|d| d.entry.clone()));
             let by_unit: HashMap<u64, Delivery> =
                 batch.iter().map(|d| (d.unit.unit, d.clone())).collect();
-            let msgs = batch
-                .iter()
-                .map(|d| farm_setup::unit_msg(&d.unit))
-                .collect();
-            let summary = pool.run(msgs, &tx, stop).map_err(|e| anyhow!(e))?;
+            let units = batch.iter().map(|d| d.unit).collect();
+            let summary = pool.run(units, &tx, stop).map_err(|e| anyhow!(e))?;
             for ev in rx.try_iter() {
                 match &ev {
                     PoolEvent::Done(u, r) => {

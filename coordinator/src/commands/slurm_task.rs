@@ -8,7 +8,6 @@
 
 use super::cluster_farm;
 use crate::farm::{self, PoolEvent};
-use crate::farm_setup;
 use crate::out::errln;
 use crate::stages;
 use anyhow::{anyhow, bail, Context, Result};
@@ -97,7 +96,7 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
             match &ev {
                 PoolEvent::Done(u, r) => {
                     spool
-                        .write(&farm_setup::unit_id(u), &cluster_farm::payload(r), &tag)
+                        .write(u, &cluster_farm::payload(r), &tag)
                         .map_err(|e| anyhow!("{e}"))?;
                 }
                 PoolEvent::Failed(u, msg) => {
@@ -126,8 +125,8 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
             }
             let mut pool =
                 cluster_farm::start(&grid, &group, &m.store, m.chunks, workers.min(units.len()))?;
-            let msgs = units.iter().map(|u| farm_setup::unit_msg(u)).collect();
-            let s = pool.run(msgs, &tx, &stop).map_err(|e| anyhow!(e))?;
+            let units = units.into_iter().copied().collect();
+            let s = pool.run(units, &tx, &stop).map_err(|e| anyhow!(e))?;
             drop(pool);
             total.add(&s);
         }

@@ -311,9 +311,7 @@ fn execute(
     let specs: Vec<_> = grid.configs.iter().map(|c| grid.spec(c)).collect();
     // One pool per shared block: the variants of the extra axes that need
     // the same tables share it (docs/grids.md); the thesis grids have one.
-    let units = pending
-        .iter()
-        .map(|&(c, t)| farm_setup::unit_msg(&grid.unit(c, t)));
+    let units = pending.iter().map(|&(c, t)| grid.unit(c, t));
     let blocks = stages::by_block(grid, units, |u| u.config as usize);
 
     let (tx, rx) = crossbeam_channel::bounded::<PoolEvent>(256);

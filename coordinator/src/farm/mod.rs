@@ -14,7 +14,7 @@
 //! model: `docs/farm.md`.
 
 pub use capfarm_worker::pool::{FillError, PoolEvent, PoolOptions, WorkerPool};
-pub use capfarm_worker::{UnitMsg, WorkerHeader};
+pub use capfarm_worker::WorkerHeader;
 
 /// Pool options whose workers are this executable's `worker` subcommand.
 pub fn options(workers: usize) -> Result<PoolOptions, String> {

@@ -20,7 +20,7 @@ pub use error::{FillError, PoolError};
 
 use crate::wire::UnitResult;
 use capfarm_shm::{
-    cleanup_dead_nodes, new_sweep_id, CoordinatorNode, TablePublisher, UnitMsg, SHM_DIR,
+    cleanup_dead_nodes, new_sweep_id, CoordinatorNode, TablePublisher, UnitId, SHM_DIR,
 };
 use slot::Slot;
 use std::path::PathBuf;
@@ -91,10 +91,10 @@ impl PoolOptions {
 #[derive(Debug, Clone, PartialEq)]
 pub enum PoolEvent {
     /// A unit finished (boxed: a result is large next to the other events).
-    Done(UnitMsg, Box<UnitResult>),
+    Done(UnitId, Box<UnitResult>),
     /// A unit failed in a way that would repeat anywhere (its message), or
     /// it killed two workers.
-    Failed(UnitMsg, String),
+    Failed(UnitId, String),
     /// Worker `index` (process `pid`) died; `units` were in flight on it
     /// and are re-queued (or failed, after their second death).
     WorkerDied {

@@ -3,7 +3,7 @@
 use super::{PoolError, PoolEvent, RunSummary, WorkerPool};
 use crate::run::idle_wait;
 use crate::wire;
-use capfarm_shm::{FromWorker, ToWorker, UnitMsg};
+use capfarm_shm::{FromWorker, ToWorker, UnitId};
 use crossbeam_channel::Sender;
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -16,7 +16,7 @@ const MAX_DEATHS_PER_UNIT: u32 = 2;
 const MAX_HANGS_PER_UNIT: u32 = 3;
 
 struct RunState<'a> {
-    queue: VecDeque<UnitMsg>,
+    queue: VecDeque<UnitId>,
     /// Deaths (crashes) of workers while each unit was running.
     deaths: HashMap<u64, u32>,
     /// Hang kills of workers while each unit was running.
@@ -39,7 +39,7 @@ impl WorkerPool {
     /// or the event receiver was dropped.
     pub fn run(
         &mut self,
-        units: Vec<UnitMsg>,
+        units: Vec<UnitId>,
         events: &Sender<PoolEvent>,
         stop: &AtomicBool,
     ) -> Result<RunSummary, PoolError> {

@@ -2,7 +2,7 @@
 
 use super::{PoolError, PoolOptions};
 use crate::WorkerSlot;
-use capfarm_shm::{CoordinatorLink, CoordinatorNode, ToWorker, UnitMsg};
+use capfarm_shm::{CoordinatorLink, CoordinatorNode, ToWorker, UnitId};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -14,7 +14,7 @@ pub(crate) struct Slot {
     pub child: Child,
     pub link: CoordinatorLink,
     pub ready: bool,
-    pub in_flight: Vec<UnitMsg>,
+    pub in_flight: Vec<UnitId>,
     pub spawned: Instant,
     /// Set once Shutdown was sent.
     pub shutting_down: bool,

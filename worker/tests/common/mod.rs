@@ -10,7 +10,7 @@ use capfarm_method::{TablesView, TrialOutput};
 use capfarm_tasks::navigation::{NavigationMap, NavigationParams, Rewards};
 use capfarm_tasks::TaskDef;
 use capfarm_worker::pool::{PoolOptions, WorkerPool};
-use capfarm_worker::{run_unit, SweepPlan, UnitMsg};
+use capfarm_worker::{run_unit, SweepPlan, UnitId};
 use std::collections::BTreeMap;
 
 /// The navigation task parameters of `configs/base/navigation.toml`, with a
@@ -180,12 +180,12 @@ pub fn random_tables(dims: TableDims, seed: u64) -> Vec<f32> {
 }
 
 /// `trials` units of every configuration, ids in order.
-pub fn units(plan: &SweepPlan, trials: u32) -> Vec<UnitMsg> {
+pub fn units(plan: &SweepPlan, trials: u32) -> Vec<UnitId> {
     let mut out = Vec::new();
     for config in 0..plan.specs.len() as u32 {
         for trial in 0..trials {
             let unit = out.len() as u64;
-            out.push(UnitMsg {
+            out.push(UnitId {
                 unit,
                 config,
                 trial,
@@ -197,7 +197,7 @@ pub fn units(plan: &SweepPlan, trials: u32) -> Vec<UnitMsg> {
 }
 
 /// The in-process result of every unit.
-pub fn reference(plan: &SweepPlan, block: &[f32], units: &[UnitMsg]) -> Vec<TrialOutput> {
+pub fn reference(plan: &SweepPlan, block: &[f32], units: &[UnitId]) -> Vec<TrialOutput> {
     let view = TablesView::new(plan.dims, block).expect("block fits");
     units
         .iter()
@@ -223,7 +223,7 @@ pub fn bits(o: &TrialOutput) -> Vec<u8> {
 pub struct Case {
     pub plan: SweepPlan,
     pub block: Vec<f32>,
-    pub units: Vec<UnitMsg>,
+    pub units: Vec<UnitId>,
     pub reference: Vec<TrialOutput>,
 }
 
