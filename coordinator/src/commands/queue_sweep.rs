@@ -152,7 +152,8 @@ pub fn run(
     // Results of units already reported as failed, dropped.
     let mut late_failed = 0usize;
     // The file as an earlier run left it, opened for the first late copy
-    // of one of its units.
+    // of one of its units and closed at the next checkpoint (which replaces
+    // the file: an open handle would keep the old version on disk).
     let mut earlier: Option<capfarm_results::ResultsFile> = None;
     let mut failures = Vec::new();
     let mut first: Option<f64> = None;
@@ -330,6 +331,7 @@ pub fn run(
         }
         if last_checkpoint.elapsed() >= Duration::from_secs(o.checkpoint_secs.max(1)) {
             store.checkpoint().map_err(|e| store_error(e, out))?;
+            earlier = None;
             last_checkpoint = Instant::now();
         }
     }
