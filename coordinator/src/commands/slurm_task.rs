@@ -43,7 +43,11 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
         .chain(in_file)
         .collect();
     let units = m.task_units(task);
-    let todo: Vec<_> = units.iter().filter(|u| !have.contains(&u.unit)).collect();
+    let todo: Vec<_> = units
+        .iter()
+        .filter(|u| !have.contains(&u.unit))
+        .copied()
+        .collect();
     let workers = env.cpus.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
@@ -125,7 +129,6 @@ pub fn run(dir: &Path, offset: usize) -> Result<()> {
             }
             let mut pool =
                 cluster_farm::start(&grid, &group, &m.store, m.chunks, workers.min(units.len()))?;
-            let units = units.into_iter().copied().collect();
             let s = pool.run(units, &tx, &stop).map_err(|e| anyhow!(e))?;
             drop(pool);
             total.add(&s);

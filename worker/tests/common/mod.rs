@@ -184,9 +184,8 @@ pub fn units(plan: &SweepPlan, trials: u32) -> Vec<UnitId> {
     let mut out = Vec::new();
     for config in 0..plan.specs.len() as u32 {
         for trial in 0..trials {
-            let unit = out.len() as u64;
             out.push(UnitId {
-                unit,
+                unit: UnitId::number(config as usize, trial as usize, trials as usize),
                 config,
                 trial,
                 seed: 0x5eed_0000 + 1000 * u64::from(config) + u64::from(trial),
