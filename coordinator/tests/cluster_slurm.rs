@@ -507,12 +507,22 @@ fn a_disk_too_full_for_a_new_file_makes_submit_leave_nothing() {
             ),
         );
         if o.status.success() {
-            // Its tasks find no sweep directory outside the namespace.
+            // Its tasks find no sweep directory outside the namespace and
+            // fail at once, so the job may have left the queue already;
+            // Slurm keeps its record for `scontrol` (MinJobAge).
             submitted.push(kib);
-            let ids = c.slurm("squeue", &["-h", "-o", "%F"]);
-            let ids: Vec<&str> = ids.split_whitespace().collect();
-            assert!(!ids.is_empty(), "{size}: submitted, but Slurm lists no job");
-            c.slurm("scancel", &ids);
+            let stdout = String::from_utf8_lossy(&o.stdout);
+            let id = stdout
+                .split("submitted job ")
+                .nth(1)
+                .and_then(|s| s.split_whitespace().next())
+                .unwrap_or_else(|| panic!("{size}: submitted, but no job id: {stdout}"));
+            let record = c.slurm("scontrol", &["show", "job", id]);
+            assert!(
+                record.contains(&format!("JobId={id} ")),
+                "{size}: submitted job {id}, but Slurm has no record of it: {record}"
+            );
+            c.slurm("scancel", &[id]);
             wait_for("an empty Slurm queue", &mnt, 60, || {
                 c.slurm("squeue", &["-h"]).trim().is_empty()
             });
