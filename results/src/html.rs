@@ -132,9 +132,8 @@ fn summary(o: &mut String, r: &Report) {
     };
     let _ = writeln!(
         o,
-        "<section id=\"summary\">\n<h2>Summary: final interval (x = {} of {})</h2>\n<p>{} mean [95 % CI]; n = trials done/total; ‡ = the interval was clipped to the metric's bounds [0, 1]; — = undefined (n &lt; 2). Every interval: <code>--format csv</code> or <code>json</code>.</p>",
-        r.intervals.saturating_sub(1),
-        r.intervals,
+        "<section id=\"summary\">\n<h2>Summary: {}</h2>\n<p>{} mean [95 % CI]; n = trials done/total; ‡ = the interval was clipped to the metric's bounds [0, 1]; — = undefined (n &lt; 2). Every interval: <code>--format csv</code> or <code>json</code>.</p>",
+        escape(&t.title(r.intervals)),
         escape(&how)
     );
     if let Some(note) = format::kept_apart_note(r) {

@@ -460,7 +460,7 @@ fn reading_block_size_does_not_change_the_numbers() {
 fn markdown_and_csv_render_and_mark_incomplete() {
     let (dir, h5) = fixture("fx.h5", false, 0.0);
     let md = dir.path().join("r.md");
-    let run_md = |details: bool| {
+    let run_md_at = |details: bool, interval: Option<&str>| {
         ReportArgs {
             file: h5.clone(),
             format: ReportFormat::Md,
@@ -468,7 +468,7 @@ fn markdown_and_csv_render_and_mark_incomplete() {
             bootstrap: 100,
             seed: 1,
             metric: None,
-            interval: None,
+            interval: interval.map(str::to_owned),
             details,
             out: Some(md.clone()),
         }
@@ -476,6 +476,7 @@ fn markdown_and_csv_render_and_mark_incomplete() {
         .unwrap();
         std::fs::read_to_string(&md).unwrap()
     };
+    let run_md = |details: bool| run_md_at(details, None);
     let short = run_md(false);
     assert!(
         short.contains("## Summary: final interval (x = 6 of 7)"),
@@ -490,6 +491,33 @@ fn markdown_and_csv_render_and_mark_incomplete() {
     assert!(text.contains("### accuracy") && text.contains("### belief_c_open"));
     assert!(text.contains("Interquartile mean") && text.contains("Probability of improvement"));
     assert!(text.lines().count() > short.lines().count());
+    // `--interval` without the final one: the summary shows the latest
+    // interval kept, the learning curves exactly the ones kept (before,
+    // both tables were empty: they showed only units with a final row).
+    let at = run_md_at(true, Some("0,3"));
+    assert!(at.contains("## Summary: interval x = 3 of 7"), "{at}");
+    assert!(at.contains("| unit | n | x=0 | x=3 |\n"), "{at}");
+    assert!(!at.contains("final (x="), "{at}");
+    // Unit rows of the summary and the learning curves (the rliable
+    // tables after them have rows of units too).
+    let unit_rows = |t: &str| {
+        t.lines()
+            .take_while(|l| !l.starts_with("## Interquartile"))
+            .filter(|l| l.starts_with("| 000"))
+            .count()
+    };
+    // 8 configurations, in the summary and in each metric's table.
+    let metrics = at.matches("\n### ").count();
+    assert!(metrics >= 5, "{at}");
+    assert_eq!(unit_rows(&at), 8 * (1 + metrics), "{at}");
+    // With it: the summary is the final interval, the curves x = 2 and it.
+    let fin = run_md_at(true, Some("2,final"));
+    assert!(
+        fin.contains("## Summary: final interval (x = 6 of 7)"),
+        "{fin}"
+    );
+    assert!(fin.contains("| unit | n | x=2 | final (x=6) |\n"), "{fin}");
+    assert_eq!(unit_rows(&fin), 8 * (1 + metrics), "{fin}");
     let csv = dir.path().join("r.csv");
     ReportArgs {
         file: h5,

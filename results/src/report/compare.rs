@@ -29,8 +29,19 @@ pub struct CompareRow {
     pub diff: Difference,
 }
 
-/// Every leaf of a TOML table as `a.b.c = value`, sorted.
+/// Every leaf of a TOML table as `a.b.c = value` (TOML text: a string
+/// in quotes), sorted.
 fn flatten(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>) {
+    flatten_with(prefix, v, out, &|v| v.to_string());
+}
+
+/// [`flatten`] with each leaf written by `text`.
+fn flatten_with(
+    prefix: &str,
+    v: &toml::Value,
+    out: &mut Vec<(String, String)>,
+    text: &dyn Fn(&toml::Value) -> String,
+) {
     match v {
         toml::Value::Table(t) => {
             for (k, x) in t {
@@ -39,10 +50,19 @@ fn flatten(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>) {
                 } else {
                     format!("{prefix}.{k}")
                 };
-                flatten(&key, x, out);
+                flatten_with(&key, x, out, text);
             }
         }
-        other => out.push((prefix.to_owned(), other.to_string())),
+        other => out.push((prefix.to_owned(), text(other))),
+    }
+}
+
+/// A value as a configuration's extra-axis parameter is stored
+/// (docs/results.md, `/configs/<id>` attributes): TOML text, a string without its quotes.
+fn factor_text(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
     }
 }
 
@@ -157,7 +177,7 @@ fn with_fixed_axes(s: &Sweep, other: &Sweep) -> Vec<crate::store::ConfigMeta> {
     let fixed: Vec<(String, String)> = toml::from_str::<toml::Value>(&s.header.grid_toml)
         .map(|v| {
             let mut out = Vec::new();
-            flatten("", &v, &mut out);
+            flatten_with("", &v, &mut out, &factor_text);
             out
         })
         .unwrap_or_default();

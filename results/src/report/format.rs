@@ -227,19 +227,46 @@ fn unit_label(u: &super::table::Unit) -> String {
     }
 }
 
-/// The summary table (the final interval, every metric a column) as
-/// text cells, shared by the Markdown and HTML reports.
+/// The interval the summary shows: the final one, or where `--interval`
+/// left it out, the latest one kept (`None`: no rows at all).
+pub fn summary_interval(r: &Report) -> Option<Interval> {
+    let latest = r.rows.iter().map(|x| x.interval).max_by_key(|i| match i {
+        Interval::Final => usize::MAX,
+        Interval::At(i) => *i,
+    })?;
+    Some(latest)
+}
+
+/// The summary table (one interval, [`summary_interval`]; every metric a
+/// column) as text cells, shared by the Markdown and HTML reports.
 #[derive(Clone, Debug)]
 pub struct SummaryTable {
+    /// The interval shown.
+    pub at: Interval,
     /// Column names: `unit`, `n`, then the metrics.
     pub head: Vec<String>,
-    /// One row per unit with a final-interval row: label, `n/trials`,
+    /// One row per unit with a row at that interval: label, `n/trials`,
     /// then `mean [lo, hi]` per metric (`‡`: clipped to the bounds).
     pub rows: Vec<Vec<String>>,
 }
 
+impl SummaryTable {
+    /// What the table shows, e.g. `final interval (x = 19 of 20)` or
+    /// `interval x = 9 of 20`.
+    pub fn title(&self, intervals: usize) -> String {
+        match self.at {
+            Interval::Final => format!(
+                "final interval (x = {} of {intervals})",
+                intervals.saturating_sub(1)
+            ),
+            Interval::At(i) => format!("interval x = {i} of {intervals}"),
+        }
+    }
+}
+
 /// The report's summary table.
 pub fn summary_table(r: &Report) -> SummaryTable {
+    let at = summary_interval(r).unwrap_or(Interval::Final);
     let metrics = metrics_of(r);
     let decs = decimals_of(r, &metrics);
     let index = index_of(r);
@@ -247,20 +274,20 @@ pub fn summary_table(r: &Report) -> SummaryTable {
     head.extend(metrics.iter().map(|m| m.to_string()));
     let mut rows = Vec::new();
     for u in &r.units {
-        let fin: Vec<Option<&&Row>> = metrics
+        let cells: Vec<Option<&&Row>> = metrics
             .iter()
-            .map(|m| index.get(&(u.key.as_str(), *m, Interval::Final)))
+            .map(|m| index.get(&(u.key.as_str(), *m, at)))
             .collect();
-        let Some(first) = fin.iter().flatten().next() else {
+        let Some(first) = cells.iter().flatten().next() else {
             continue;
         };
         let mut row = vec![unit_label(u), format!("{}/{}", first.est.n, first.trials)];
-        for (x, d) in fin.iter().zip(&decs) {
+        for (x, d) in cells.iter().zip(&decs) {
             row.push(x.map(|x| cell(&x.est, x.clipped, *d)).unwrap_or_default());
         }
         rows.push(row);
     }
-    SummaryTable { head, rows }
+    SummaryTable { at, head, rows }
 }
 
 /// The line that says which swept axes a grouped report kept apart
@@ -318,13 +345,13 @@ fn markdown(r: &Report) -> String {
     let decs = decimals_of(r, &metrics);
     let index = index_of(r);
     let label = |u: &super::table::Unit| unit_label(u);
-    // The summary: the final interval, every metric a column.
+    // The summary: one interval, every metric a column.
+    let table = summary_table(r);
     let _ = writeln!(
         s,
-        "## Summary: final interval (x = {} of {k})\n\nmean [95 % CI]; n = trials done/total.\n",
-        k - 1
+        "## Summary: {}\n\nmean [95 % CI]; n = trials done/total.\n",
+        table.title(k)
     );
-    let table = summary_table(r);
     let _ = writeln!(s, "| {} |", table.head.join(" | "));
     let _ = writeln!(s, "|{}", "---|".repeat(table.head.len()));
     for row in &table.rows {
@@ -338,30 +365,50 @@ fn markdown(r: &Report) -> String {
         );
         return s;
     }
-    let shown = md_intervals(k);
+    // The columns: a few intervals of every quarter and the final one;
+    // where `--interval` chose, exactly the intervals it kept.
+    let kept: Vec<usize> = (0..k)
+        .filter(|&i| r.rows.iter().any(|x| x.interval == Interval::At(i)))
+        .collect();
+    let with_final = r.rows.iter().any(|x| x.interval == Interval::Final);
+    let shown: Vec<usize> = if kept.len() == k {
+        md_intervals(k)
+    } else {
+        kept.into_iter()
+            .filter(|&i| !(with_final && i + 1 == k))
+            .collect()
+    };
+    let mut columns: Vec<Interval> = shown.iter().map(|&i| Interval::At(i)).collect();
+    if with_final {
+        columns.push(Interval::Final);
+    }
     let _ = writeln!(s, "## Learning curves\n\nmean [95 % CI] at interval x of {k} (x = 0 is the first {} % of episodes).\n", 100.0 / k as f64);
     for (m, dec) in metrics.iter().zip(&decs) {
         let _ = writeln!(s, "### {m}\n");
         let mut head = String::from("| unit | n |");
-        for i in &shown {
-            let _ = write!(head, " x={i} |");
+        for c in &columns {
+            let _ = match c {
+                Interval::At(i) => write!(head, " x={i} |"),
+                Interval::Final => write!(head, " final (x={}) |", k - 1),
+            };
         }
-        let _ = write!(head, " final (x={}) |", k - 1);
         let _ = writeln!(s, "{head}");
-        let _ = writeln!(s, "|{}", "---|".repeat(shown.len() + 3));
+        let _ = writeln!(s, "|{}", "---|".repeat(columns.len() + 2));
         for u in &r.units {
-            let find = |iv: Interval| index.get(&(u.key.as_str(), *m, iv));
-            let Some(fin) = find(Interval::Final) else {
+            let found: Vec<Option<&&Row>> = columns
+                .iter()
+                .map(|&iv| index.get(&(u.key.as_str(), *m, iv)))
+                .collect();
+            // n of the latest column the unit has.
+            let Some(last) = found.iter().rev().flatten().next() else {
                 continue;
             };
-            let _ = write!(s, "| {} | {}/{} |", label(u), fin.est.n, fin.trials);
-            for &i in &shown {
-                let c = find(Interval::At(i))
-                    .map(|x| cell(&x.est, x.clipped, *dec))
-                    .unwrap_or_default();
+            let _ = write!(s, "| {} | {}/{} |", label(u), last.est.n, last.trials);
+            for x in &found {
+                let c = x.map(|x| cell(&x.est, x.clipped, *dec)).unwrap_or_default();
                 let _ = write!(s, " {c} |");
             }
-            let _ = writeln!(s, " {} |", cell(&fin.est, fin.clipped, *dec));
+            s.push('\n');
         }
         s.push('\n');
     }

@@ -100,6 +100,14 @@ pub(crate) fn group_name(id: usize) -> String {
     format!("configs/{id:04}")
 }
 
+/// Group names of `/configs` in the order of their ids: padded to four
+/// digits only, so from id 10000 on a string sort would put `10000`
+/// between `1000` and `1001`. A name that is not a number goes last (it
+/// is refused when read).
+fn by_id(names: &mut [String]) {
+    names.sort_by_cached_key(|n| (n.parse::<usize>().unwrap_or(usize::MAX), n.clone()));
+}
+
 fn vlu(s: &str, what: &str) -> Result<VarLenUnicode, StoreError> {
     s.parse::<VarLenUnicode>()
         .map_err(|_| StoreError::BadHeader(format!("{what} contains a NUL character")))
@@ -413,7 +421,7 @@ pub(crate) fn read_info(f: &File, path: &Path, with_done: bool) -> Result<FileIn
     let mut names = configs_g
         .member_names()
         .map_err(|e| layout(format!("group /configs: {e}")))?;
-    names.sort();
+    by_id(&mut names);
     let mut configs = Vec::with_capacity(names.len());
     let mut done = BTreeMap::new();
     for name in names {
@@ -494,4 +502,19 @@ pub(crate) fn read_info(f: &File, path: &Path, with_done: bool) -> Result<FileIn
         store_id,
         done,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn configuration_groups_are_read_in_the_order_of_their_ids() {
+        let mut names: Vec<String> = ["1001", "10000", "0999", "1000", "0007", "x"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        by_id(&mut names);
+        assert_eq!(names, ["0007", "0999", "1000", "1001", "10000", "x"]);
+    }
 }
