@@ -132,3 +132,66 @@ fn heartbeats_keep_units_reclaim_takes_silent_ones_and_acks_end_them() {
     coord.finish().unwrap();
     assert!(a.is_done().unwrap());
 }
+
+#[test]
+fn of_two_coordinators_taking_the_lease_at_once_one_gets_it() {
+    // Before, the lease was a GET then a SET: two coordinators starting at
+    // once could both find it free and both serve the database.
+    let redis = Redis::start();
+    let io = Duration::from_secs(5);
+    let rounds = 300;
+    // Another host's coordinators (a pid of this host would be checked).
+    let owner = |name: &str| format!("elsewhere.invalid 1 {name}");
+    // The two takers and this thread, which frees the lease between rounds.
+    let barrier = std::sync::Arc::new(std::sync::Barrier::new(3));
+    let takers: Vec<_> = ["a", "b"]
+        .into_iter()
+        .map(|name| {
+            let (url, barrier, me) = (redis.url(), barrier.clone(), owner(name));
+            std::thread::spawn(move || {
+                let mut q = Queue::connect(&url, io).unwrap();
+                (0..rounds)
+                    .map(|_| {
+                        barrier.wait();
+                        let got = q.take_lease(&me).unwrap().is_none();
+                        barrier.wait(); // both have tried
+                        barrier.wait(); // the lease is free again
+                        got
+                    })
+                    .collect::<Vec<bool>>()
+            })
+        })
+        .collect();
+    let mut admin = Queue::connect(&redis.url(), io).unwrap();
+    for _ in 0..rounds {
+        barrier.wait();
+        barrier.wait();
+        for name in ["a", "b"] {
+            admin.release_lease(&owner(name)).unwrap();
+        }
+        assert_eq!(admin.lease_holder().unwrap(), None, "released");
+        barrier.wait();
+    }
+    let won: Vec<Vec<bool>> = takers.into_iter().map(|t| t.join().unwrap()).collect();
+    for r in 0..rounds {
+        let winners = won.iter().filter(|w| w[r]).count();
+        assert_eq!(
+            winners, 1,
+            "round {r}: {winners} coordinators took the lease"
+        );
+    }
+    // The holder renews; the other one's renewal is refused, its release
+    // leaves the lease alone.
+    let mut a = Queue::connect(&redis.url(), io).unwrap();
+    let mut b = Queue::connect(&redis.url(), io).unwrap();
+    assert_eq!(a.take_lease(&owner("a")).unwrap(), None);
+    assert_eq!(b.take_lease(&owner("b")).unwrap(), Some(owner("a")));
+    a.renew_lease(&owner("a")).unwrap();
+    let e = b.renew_lease(&owner("b")).unwrap_err().to_string();
+    assert!(
+        e.contains("another coordinator (elsewhere.invalid 1 a) took"),
+        "{e}"
+    );
+    b.release_lease(&owner("b")).unwrap();
+    assert_eq!(a.lease_holder().unwrap(), Some(owner("a")));
+}

@@ -44,6 +44,13 @@ pub const LEASE_SECS: u64 = 30;
 pub const GROUP: &str = "workers";
 const PIECE: usize = 32 << 20;
 
+/// A lease (`host pid sweep`) of a process on this host that is gone.
+fn lease_of_dead_process(lease: &str) -> bool {
+    let mut f = lease.split(' ');
+    let (host, pid) = (f.next(), f.next().and_then(|p| p.parse::<u32>().ok()));
+    host == Some(crate::hostname().as_str()) && pid.is_some_and(|p| !crate::process_alive(p))
+}
+
 /// A unit handed to a worker.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Delivery {
@@ -220,53 +227,65 @@ impl Queue {
     /// free.
     pub fn lease_holder(&mut self) -> Result<Option<String>> {
         let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
-        Ok(holder.filter(|h| {
-            let mut f = h.split(' ');
-            let (host, pid) = (f.next(), f.next().and_then(|p| p.parse::<u32>().ok()));
-            !(host == Some(crate::hostname().as_str())
-                && pid.is_some_and(|p| !crate::process_alive(p)))
-        }))
+        Ok(holder.filter(|h| !lease_of_dead_process(h)))
     }
 
     /// Coordinator: takes the lease as `owner` (`host pid sweep`) unless
     /// another live coordinator holds it ([`Self::lease_holder`]); returns
-    /// that holder then.
+    /// that holder then. Of two coordinators taking it at once, one gets
+    /// it: the change is a compare-and-set in Redis ([`Self::lease_swap`]).
     pub fn take_lease(&mut self, owner: &str) -> Result<Option<String>> {
-        if let Some(h) = self.lease_holder()? {
-            if h != owner {
-                return Ok(Some(h));
+        loop {
+            let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
+            let expected = match holder {
+                Some(h) if h != owner && !lease_of_dead_process(&h) => return Ok(Some(h)),
+                Some(h) => h,
+                None => owner.to_string(),
+            };
+            // Another coordinator changed it since the GET: look again.
+            if self.lease_swap(&expected, owner)?.is_none() {
+                return Ok(None);
             }
         }
-        self.q::<()>(
-            redis::cmd("SET")
-                .arg(LEASE)
-                .arg(owner)
-                .arg("EX")
-                .arg(LEASE_SECS),
-        )?;
-        Ok(None)
     }
 
-    /// Coordinator: renews the lease `owner` holds; an error if another
-    /// coordinator took it (it lapsed: this one was stopped too long).
+    /// Coordinator: renews the lease `owner` holds (or takes it again if it
+    /// lapsed and nobody took it); an error if another coordinator took it
+    /// (it lapsed: this one was stopped too long).
     pub fn renew_lease(&mut self, owner: &str) -> Result<()> {
-        let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
-        match holder {
-            Some(h) if h != owner => Err(ClusterError::Queue {
+        match self.lease_swap(owner, owner)? {
+            None => Ok(()),
+            Some(h) => Err(ClusterError::Queue {
                 url: self.shown.clone(),
                 what: format!("another coordinator ({h}) took this database's lease; this sweep stops (run it again on another database to go on)"),
             }),
-            _ => self.q(redis::cmd("SET").arg(LEASE).arg(owner).arg("EX").arg(LEASE_SECS)),
         }
     }
 
-    /// Coordinator: gives the lease back (if `owner` still holds it).
+    /// Sets the lease to `owner` for [`LEASE_SECS`] if it is free or held
+    /// by `expected`, in one step (a Lua script: Redis runs it atomically);
+    /// else leaves it and returns its holder. A GET then a SET let two
+    /// coordinators both take it.
+    fn lease_swap(&mut self, expected: &str, owner: &str) -> Result<Option<String>> {
+        const SWAP: &str = "local h = redis.call('GET', KEYS[1]) \
+            if h == false or h == ARGV[1] then \
+              redis.call('SET', KEYS[1], ARGV[2], 'EX', ARGV[3]) return false end \
+            return h";
+        self.q(redis::cmd("EVAL")
+            .arg(SWAP)
+            .arg(1)
+            .arg(LEASE)
+            .arg(expected)
+            .arg(owner)
+            .arg(LEASE_SECS))
+    }
+
+    /// Coordinator: gives the lease back (if `owner` still holds it; in one
+    /// step, so that a lease another coordinator has just taken stays).
     pub fn release_lease(&mut self, owner: &str) -> Result<()> {
-        let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
-        if holder.as_deref() == Some(owner) {
-            self.q::<()>(redis::cmd("DEL").arg(LEASE))?;
-        }
-        Ok(())
+        const RELEASE: &str = "if redis.call('GET', KEYS[1]) == ARGV[1] then \
+              redis.call('DEL', KEYS[1]) end return 1";
+        self.q::<()>(redis::cmd("EVAL").arg(RELEASE).arg(1).arg(LEASE).arg(owner))
     }
 }
 
