@@ -195,3 +195,41 @@ fn of_two_coordinators_taking_the_lease_at_once_one_gets_it() {
     b.release_lease(&owner("b")).unwrap();
     assert_eq!(a.lease_holder().unwrap(), Some(owner("a")));
 }
+
+#[test]
+fn reclaim_finds_a_silent_unit_behind_many_live_ones() {
+    // One XAUTOCLAIM looks at 10 × COUNT pending entries: before, a dead
+    // worker's unit behind more live ones than that was not reclaimed
+    // until enough of them were acknowledged.
+    let redis = Redis::start();
+    let io = Duration::from_secs(5);
+    let mut coord = Queue::connect(&redis.url(), io).unwrap();
+    coord.create("t", b"{}", &[1.0], &params()).unwrap();
+    let units: Vec<UnitId> = (0..25)
+        .map(|u| UnitId {
+            unit: u,
+            config: u as u32,
+            trial: 0,
+            seed: u,
+        })
+        .collect();
+    coord.publish(&units).unwrap();
+    let no_stop = AtomicBool::new(false);
+    let attach = || {
+        let mut q = Queue::connect(&redis.url(), io).unwrap();
+        q.attach(Duration::from_secs(5), &no_stop).unwrap().unwrap();
+        q
+    };
+    let (mut live, mut dead, mut other) = (attach(), attach(), attach());
+    let held = live.read_new("live", 24, 50).unwrap();
+    assert_eq!(held.len(), 24);
+    let silent = dead.read_new("dead", 1, 50).unwrap();
+    assert_eq!(silent[0].unit.unit, 24);
+    std::thread::sleep(Duration::from_millis(400));
+    let entries: Vec<String> = held.iter().map(|d| d.entry.clone()).collect();
+    assert_eq!(live.heartbeat("live", &entries).unwrap().len(), 24);
+    let re = other.reclaim("other", 300, 1).unwrap();
+    assert_eq!(re.len(), 1, "the silent unit was not reclaimed");
+    assert_eq!(re[0].unit.unit, 24);
+    assert_eq!(re[0].deliveries, 2);
+}

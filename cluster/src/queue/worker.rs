@@ -116,32 +116,44 @@ impl Queue {
     }
 
     /// Worker: takes over up to `count` units idle longer than `min_idle_ms`
-    /// (their worker died or was cut off).
+    /// (their worker died or was cut off), from the whole pending list: one
+    /// XAUTOCLAIM looks at no more than 10 × `count` pending entries, so it
+    /// is repeated from the cursor it returns until it has `count` or has
+    /// been through the list.
     pub fn reclaim(
         &mut self,
         consumer: &str,
         min_idle_ms: u64,
         count: usize,
     ) -> Result<Vec<Delivery>> {
-        let r: StreamAutoClaimReply = self.q(redis::cmd("XAUTOCLAIM")
-            .arg(self.key("units"))
-            .arg(GROUP)
-            .arg(consumer)
-            .arg(min_idle_ms)
-            .arg("0-0")
-            .arg("COUNT")
-            .arg(count))?;
         let mut out = Vec::new();
-        for id in &r.claimed {
-            let Some(unit) = fields(id) else { continue };
-            let deliveries = self.deliveries(&id.id)?.map(|d| d.1).unwrap_or(1);
-            out.push(Delivery {
-                entry: id.id.clone(),
-                unit,
-                deliveries,
-            });
+        if count == 0 {
+            return Ok(out);
         }
-        Ok(out)
+        let mut cursor = "0-0".to_string();
+        loop {
+            let r: StreamAutoClaimReply = self.q(redis::cmd("XAUTOCLAIM")
+                .arg(self.key("units"))
+                .arg(GROUP)
+                .arg(consumer)
+                .arg(min_idle_ms)
+                .arg(&cursor)
+                .arg("COUNT")
+                .arg(count - out.len()))?;
+            for id in &r.claimed {
+                let Some(unit) = fields(id) else { continue };
+                let deliveries = self.deliveries(&id.id)?.map(|d| d.1).unwrap_or(1);
+                out.push(Delivery {
+                    entry: id.id.clone(),
+                    unit,
+                    deliveries,
+                });
+            }
+            cursor = r.next_stream_id;
+            if out.len() >= count || cursor == "0-0" {
+                return Ok(out);
+            }
+        }
     }
 
     /// Worker: up to `count` new units, waiting up to `block_ms`.
