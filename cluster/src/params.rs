@@ -28,6 +28,11 @@ pub struct QueueParams {
     pub max_deliveries: u32,
     /// Milliseconds an idle read blocks.
     pub block_ms: u64,
+    /// Seconds a worker heartbeats a unit whose result it has sent while
+    /// the coordinator has not acknowledged it; after that the unit is
+    /// left to be reclaimed (its result may be lost: a Redis restored
+    /// from an older snapshot).
+    pub ack_wait_secs: f64,
 }
 
 /// The whole file.
@@ -85,7 +90,11 @@ impl ClusterParams {
             1.0,
             100.0,
         )?;
-        check(file, "queue.block_ms", q.block_ms as f64, 10.0, 10000.0)?;
+        // A blocking read must return before the connection's reply
+        // timeout, or every idle read would count as Redis unreachable.
+        let block_max = crate::queue::REPLY_TIMEOUT.as_millis() as f64 / 2.0;
+        check(file, "queue.block_ms", q.block_ms as f64, 10.0, block_max)?;
+        check(file, "queue.ack_wait_secs", q.ack_wait_secs, 1.0, 3600.0)?;
         Ok(p)
     }
 
@@ -115,6 +124,13 @@ mod tests {
         let e = ClusterParams::parse(&bad, &f).unwrap_err().to_string();
         assert!(
             e.contains("queue.max_deliveries = 0") && e.contains("1 ..= 100"),
+            "{e}"
+        );
+        // An idle read as long as the reply timeout would time out.
+        let long = text.replace("block_ms = 200", "block_ms = 10000");
+        let e = ClusterParams::parse(&long, &f).unwrap_err().to_string();
+        assert!(
+            e.contains("queue.block_ms = 10000") && e.contains("10 ..= 5000"),
             "{e}"
         );
         let unknown = text.replace("block_ms", "blok_ms");

@@ -54,6 +54,7 @@ fn params() -> QueueParams {
         reclaim_heartbeats: 3,
         max_deliveries: 2,
         block_ms: 50,
+        ack_wait_secs: 30.0,
     }
 }
 

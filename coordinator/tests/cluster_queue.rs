@@ -109,24 +109,24 @@ impl Proc {
     }
 }
 
-fn redis_cli(port: u16, args: &[&str]) -> String {
-    let o = Command::new("redis-cli")
-        .args(["-p", &port.to_string()])
-        .args(args)
-        .output()
-        .expect("redis-cli runs");
-    String::from_utf8_lossy(&o.stdout).into_owned()
+/// The test's redis-server on `port` of 127.0.0.1 (bound there in every
+/// test), for [`redis_cli`] and [`redis_cli_try`].
+fn at(port: u16) -> String {
+    format!("redis://127.0.0.1:{port}")
 }
 
 /// `capfarm:q:<the sweep served>:<k>`.
 fn sweep_key(port: u16, k: &str) -> String {
-    let sweep = redis_cli(port, &["GET", "capfarm:queue:current"]);
+    let sweep = redis_cli(&at(port), &["GET", "capfarm:queue:current"]);
     format!("capfarm:q:{}:{k}", sweep.trim())
 }
 
 /// Consumers holding units (XPENDING's summary), as `name count` lines.
 fn holders(port: u16) -> String {
-    redis_cli(port, &["XPENDING", &sweep_key(port, "units"), "workers"])
+    redis_cli(
+        &at(port),
+        &["XPENDING", &sweep_key(port, "units"), "workers"],
+    )
 }
 
 /// A throw-away redis-server on `port` bound to `binds` (only loopback
@@ -150,7 +150,9 @@ fn redis_server(port: u16, dir: &Path, binds: &[&str]) -> Proc {
             .spawn()
             .expect("redis-server runs"),
     );
-    wait_for("redis", 10, || redis_cli(port, &["PING"]).contains("PONG"));
+    wait_for("redis", 10, || {
+        redis_cli_try(&at(port), &["PING"]).is_ok_and(|r| r == "PONG")
+    });
     p
 }
 
@@ -212,9 +214,15 @@ fn long_units_reference(name: &str) -> (Vec<&'static str>, PathBuf, PathBuf, Pat
 /// `capfarm sweep GRID --queue URL` of the cluster grid with `sets`,
 /// running (standard error piped, for [`Proc::stderr`]).
 fn queue_sweep(sets: &[&str], url: &str, out: &Path, store: &Path) -> Proc {
+    queue_sweep_of(Path::new(GRID), sets, url, out, store)
+}
+
+/// [`queue_sweep`] of the grid file `grid` (its directory's cluster.toml).
+fn queue_sweep_of(grid: &Path, sets: &[&str], url: &str, out: &Path, store: &Path) -> Proc {
     Proc(
         capfarm()
-            .args(["sweep", GRID])
+            .arg("sweep")
+            .arg(grid)
             .args(sets)
             .args(["--queue", url, "--out"])
             .arg(out)
@@ -271,7 +279,7 @@ fn queue_workers_killed_and_cut_off_mid_unit_lose_nothing() {
     assert!(status.success(), "the queue sweep failed: {err}");
     assert!(err.contains("dead-letter stream: 0 units"), "{err}");
     assert_same_bits(&out, &bits(&reference), "from the local sweep");
-    let dead = redis_cli(port, &["XLEN", &sweep_key(port, "dead")]);
+    let dead = redis_cli(&at(port), &["XLEN", &sweep_key(port, "dead")]);
     assert_eq!(dead.trim(), "0", "dead-letter stream not empty");
     // C reclaimed the units A and B held.
     wait_for("worker C to exit", 30, || {
@@ -309,6 +317,102 @@ fn a_redis_restarted_without_its_data_mid_sweep_loses_nothing() {
     let w_err = w.stderr();
     assert!(ws.success(), "{w_err}");
     assert!(w_err.contains("reachable again"), "{w_err}");
+}
+
+#[test]
+fn a_redis_restored_from_an_older_snapshot_and_still_loading_it_loses_nothing() {
+    // Before: the coordinator ended (exit 1) on Redis's `LOADING` reply,
+    // and a result sent after the snapshot was lost for good, its unit
+    // heartbeated for ever by the worker that sent it: the sweep hung.
+    let (sets, dir, store, reference) = long_units_reference("queue-snapshot");
+    // The repository's configs, with the worker keeping a sent unit for
+    // 2 s instead of 30 without an acknowledgement.
+    let configs = dir.join("configs");
+    sh_ok(&format!(
+        "cp -r {}/configs {}",
+        repo().display(),
+        configs.display()
+    ));
+    let toml = configs.join("cluster.toml");
+    let text = std::fs::read_to_string(&toml).unwrap();
+    assert!(text.contains("ack_wait_secs = 30.0"), "{text}");
+    std::fs::write(
+        &toml,
+        text.replace("ack_wait_secs = 30.0", "ack_wait_secs = 2.0"),
+    )
+    .unwrap();
+    let grid = configs.join("navigation_q.toml");
+
+    let (port, redis, url) = loopback_redis(&dir);
+    let out = dir.join("queue.h5");
+    let mut coord = queue_sweep_of(&grid, &sets, &url, &out, &store);
+    wait_for("the units published", 60, || {
+        xlen(port, &sweep_key(port, "units")) == 24
+    });
+    // The coordinator stopped: it reads (and acknowledges) nothing while
+    // the worker runs and sends.
+    signal("-STOP", coord.0.id());
+    let mut w = worker(None, &url);
+    let results = sweep_key(port, "results");
+    wait_for("two results sent", 60, || xlen(port, &results) >= 2);
+    // A snapshot in which the worker holds a unit whose result it has not
+    // sent (delivered: pending; the coordinator acknowledges nothing).
+    let pending = || -> usize {
+        let summary = redis_cli(
+            &at(port),
+            &["XPENDING", &sweep_key(port, "units"), "workers"],
+        );
+        summary
+            .lines()
+            .next()
+            .unwrap_or("0")
+            .trim()
+            .parse()
+            .unwrap_or(0)
+    };
+    let saved = loop {
+        let before = xlen(port, &results);
+        redis_cli(&at(port), &["SAVE"]);
+        let held = pending();
+        let after = xlen(port, &results);
+        if before == after && held > after {
+            break after;
+        }
+    };
+    wait_for("a result sent after the snapshot", 60, || {
+        xlen(port, &results) > saved
+    });
+    // Killed, and back from the snapshot, loading it slowly (0.5 s a key).
+    drop(redis);
+    let _redis = Proc(
+        Command::new("redis-server")
+            .args(["--port", &port.to_string(), "--bind", "127.0.0.1"])
+            .args(["--save", "", "--appendonly", "no", "--dir"])
+            .arg(&dir)
+            .args(["--key-load-delay", "500000"])
+            .args(["--loading-process-events-interval-bytes", "1024"])
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("redis-server runs"),
+    );
+    wait_for("redis loading the snapshot", 10, || {
+        redis_cli_try(&at(port), &["PING"]).is_ok_and(|r| r.starts_with("LOADING"))
+    });
+    signal("-CONT", coord.0.id());
+    let status = exit_of(&mut coord, 120);
+    let err = coord.stderr();
+    assert!(status.success(), "the queue sweep failed: {err}");
+    assert!(err.contains("retrying every 0.5 s"), "{err}");
+    assert!(err.contains("reachable again"), "{err}");
+    assert_same_bits(&out, &bits(&reference), "from the local sweep");
+    let ws = exit_of(&mut w, 30);
+    let w_err = w.stderr();
+    assert!(ws.success(), "{w_err}");
+    assert!(
+        w_err.contains("is not acknowledged (lost by Redis?): left to be reclaimed"),
+        "{w_err}"
+    );
+    assert!(w_err.contains("reclaimed unit"), "{w_err}");
 }
 
 #[test]
@@ -375,7 +479,7 @@ fn a_worker_ends_once_the_database_holds_its_sweep_no_more_for_wait_secs() {
         .args(["-9", &coord.0.id().to_string()])
         .status()
         .unwrap();
-    redis_cli(port, &["FLUSHALL"]);
+    redis_cli(&at(port), &["FLUSHALL"]);
     let status = exit_of(&mut w, 60);
     let err = w.stderr();
     assert_eq!(status.code(), Some(1), "{err}");
@@ -415,7 +519,7 @@ fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_
         .unwrap();
     let a_pid = a.id().to_string();
     wait_for("the first sweep's lease", 60, || {
-        redis_cli(port, &["GET", "capfarm:queue:lease"]).contains(&a.id().to_string())
+        redis_cli(&at(port), &["GET", "capfarm:queue:lease"]).contains(&a.id().to_string())
     });
     // A second one (another grid) is refused: before, it took the queue
     // over and the first waited for ever.
@@ -449,7 +553,7 @@ fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_
     assert!(err.contains("interrupted"), "{err}");
     // Given back, also by a signal while it was still publishing (which
     // ends the process at once).
-    let lease = redis_cli(port, &["GET", "capfarm:queue:lease"]);
+    let lease = redis_cli(&at(port), &["GET", "capfarm:queue:lease"]);
     assert!(
         lease.trim().is_empty(),
         "the lease of {a_pid} is held: {lease}"
@@ -459,7 +563,7 @@ fn a_second_coordinator_on_one_database_is_refused_and_a_signal_stops_the_first_
 
 /// Connections the redis-server holds (the asking redis-cli's included).
 fn clients(port: u16) -> usize {
-    redis_cli(port, &["CLIENT", "LIST"]).lines().count()
+    redis_cli(&at(port), &["CLIENT", "LIST"]).lines().count()
 }
 
 fn signal(sig: &str, pid: u32) {
@@ -533,7 +637,10 @@ fn a_signal_stops_a_queue_worker_waiting_or_serving_with_exit_130() {
 }
 
 fn xlen(port: u16, key: &str) -> usize {
-    redis_cli(port, &["XLEN", key]).trim().parse().unwrap_or(0)
+    redis_cli(&at(port), &["XLEN", key])
+        .trim()
+        .parse()
+        .unwrap_or(0)
 }
 
 /// Adds the first `count` entries of stream `from` to stream `to`, fields
@@ -542,7 +649,7 @@ fn copy_entries(port: u16, from: &str, to: &str, count: usize) {
     let lua = "local e = redis.call('XRANGE', KEYS[1], '-', '+', 'COUNT', ARGV[1]) \
                for _, x in ipairs(e) do redis.call('XADD', KEYS[2], '*', unpack(x[2])) end \
                return #e";
-    let n = redis_cli(port, &["EVAL", lua, "2", from, to, &count.to_string()]);
+    let n = redis_cli(&at(port), &["EVAL", lua, "2", from, to, &count.to_string()]);
     assert_eq!(n.trim(), count.to_string(), "copied {n}");
 }
 
@@ -554,7 +661,7 @@ fn add_swapped_payload(port: u16, from: &str, to: &str) {
                local p for j = 1, #g, 2 do if g[j] == 'payload' then p = g[j + 1] end end \
                for i = 1, #f, 2 do if f[i] == 'payload' then f[i + 1] = p end end \
                redis.call('XADD', KEYS[2], '*', unpack(f)) return 1";
-    let n = redis_cli(port, &["EVAL", lua, "2", from, to]);
+    let n = redis_cli(&at(port), &["EVAL", lua, "2", from, to]);
     assert_eq!(n.trim(), "1", "{n}");
 }
 
@@ -570,7 +677,7 @@ fn a_late_copy_of_a_unit_an_earlier_run_wrote_is_checked_against_the_file() {
     // (an earlier run's stream may have as many entries).
     let head = || {
         redis_cli(
-            port,
+            &at(port),
             &["XRANGE", &sweep_key(port, "units"), "-", "+", "COUNT", "1"],
         )
     };
@@ -592,7 +699,7 @@ fn a_late_copy_of_a_unit_an_earlier_run_wrote_is_checked_against_the_file() {
     wait_for("every result sent", 60, || xlen(port, &results) == units);
     let _ = w.0.kill();
     let _ = w.0.wait();
-    redis_cli(port, &["RENAME", &results, saved]);
+    redis_cli(&at(port), &["RENAME", &results, saved]);
     copy_entries(port, saved, &results, half);
     signal("-CONT", first.0.id());
     wait_for("the first half written", 60, || xlen(port, &results) == 0);

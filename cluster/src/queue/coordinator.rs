@@ -38,6 +38,7 @@ impl Queue {
             "reclaim_heartbeats": p.reclaim_heartbeats,
             "max_deliveries": p.max_deliveries,
             "block_ms": p.block_ms,
+            "ack_wait_secs": p.ack_wait_secs,
             "pieces": bytes.len().div_ceil(PIECE),
             "values": tables.len(),
         });

@@ -40,6 +40,10 @@ pub const LEASE: &str = "capfarm:queue:lease";
 /// on another host lapses after this; on the same host its dead pid frees
 /// it at once).
 pub const LEASE_SECS: u64 = 30;
+/// How long the coordinator's and the workers' connections wait for a
+/// reply before the call fails as unreachable; an idle blocking read
+/// (`queue.block_ms`, at most half of this) returns well before it.
+pub const REPLY_TIMEOUT: Duration = Duration::from_secs(10);
 /// The consumer group of workers.
 pub const GROUP: &str = "workers";
 const PIECE: usize = 32 << 20;
@@ -109,6 +113,8 @@ pub struct Queue {
     client: redis::Client,
     shown: String,
     prefix: String,
+    /// Per reply, for [`Self::reconnect`] too.
+    io_timeout: Duration,
 }
 
 /// The URL with any password replaced by `***`.
@@ -169,11 +175,13 @@ impl Queue {
             client,
             shown,
             prefix: String::new(),
+            io_timeout,
         })
     }
 
     /// Connects again after an error (same URL and timeouts).
-    pub fn reconnect(&mut self, io_timeout: Duration) -> Result<()> {
+    pub fn reconnect(&mut self) -> Result<()> {
+        let io_timeout = self.io_timeout;
         let con = self
             .client
             .get_connection_with_timeout(Duration::from_secs(5))
@@ -198,10 +206,14 @@ impl Queue {
 
     fn err(&self, e: redis::RedisError) -> ClusterError {
         let (url, what) = (self.shown.clone(), e.to_string());
+        // A Redis loading its data after a restart answers `LOADING` until
+        // it is done: not there yet, as one that refuses connections.
+        let loading = e.kind() == redis::ErrorKind::Server(redis::ServerErrorKind::BusyLoading);
         if e.is_io_error()
             || e.is_connection_dropped()
             || e.is_connection_refusal()
             || e.is_timeout()
+            || loading
         {
             ClusterError::Unreachable { url, what }
         } else {

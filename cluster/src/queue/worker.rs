@@ -12,42 +12,61 @@ use std::time::Duration;
 impl Queue {
     /// Worker: the sweep being served, once there is one (waits up to
     /// `timeout`); `None` once `stop` is set while it waits (a signal,
-    /// which may also cut a Redis call short).
+    /// which may also cut a Redis call short). While it waits, a Redis that
+    /// cannot be reached (restarting, loading its data) is tried again on a
+    /// new connection, and a sweep whose keys are still being written (a
+    /// coordinator creating it) is looked at again.
     pub fn attach(&mut self, timeout: Duration, stop: &AtomicBool) -> Result<Option<Attached>> {
         let start = std::time::Instant::now();
-        let sweep = loop {
+        // Why the last look found no sweep to serve (`None`: none served).
+        let mut why: Option<String>;
+        loop {
             if stop.load(Ordering::Relaxed) {
                 return Ok(None);
             }
-            let served = self
-                .q(redis::cmd("GET").arg(CURRENT))
-                .and_then(|s| match s {
-                    Some(s) => {
-                        self.prefix = format!("capfarm:q:{s}");
-                        Ok((!self.is_done()?).then_some(s))
-                    }
-                    None => Ok(None),
-                });
-            match served {
-                Ok(Some(s)) => break s,
-                Ok(None) => {}
+            match self.try_attach() {
+                Ok(Ok(a)) => return Ok(Some(a)),
+                Ok(Err(not_yet)) => why = not_yet,
                 Err(_) if stop.load(Ordering::Relaxed) => return Ok(None),
+                Err(e) if e.is_unreachable() => {
+                    why = Some(e.to_string());
+                    let _ = self.reconnect();
+                }
                 Err(e) => return Err(e),
             }
             if start.elapsed() > timeout {
                 return Err(ClusterError::Queue {
                     url: self.shown.clone(),
-                    what: format!(
-                        "no sweep to serve after {} s (start one with `capfarm sweep GRID --queue {}`)",
-                        timeout.as_secs(),
-                        self.shown
-                    ),
+                    what: match why {
+                        None => format!(
+                            "no sweep to serve after {} s (start one with `capfarm sweep GRID --queue {}`)",
+                            timeout.as_secs(),
+                            self.shown
+                        ),
+                        Some(w) => format!("no sweep to serve after {} s: {w}", timeout.as_secs()),
+                    },
                 });
             }
             std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+
+    /// One look for the sweep served: it, or why not yet (`None`: no sweep
+    /// is served, or it is done).
+    fn try_attach(&mut self) -> Result<std::result::Result<Attached, Option<String>>> {
+        let Some(sweep) = self.q::<Option<String>>(redis::cmd("GET").arg(CURRENT))? else {
+            return Ok(Err(None));
         };
-        let header: Vec<u8> = self.q(redis::cmd("GET").arg(self.key("header")))?;
-        let params: String = self.q(redis::cmd("GET").arg(self.key("params")))?;
+        self.prefix = format!("capfarm:q:{sweep}");
+        if self.is_done()? {
+            return Ok(Err(None));
+        }
+        let incomplete = |what: &str| Ok(Err(Some(format!("sweep {sweep}: {what}"))));
+        let header: Option<Vec<u8>> = self.q(redis::cmd("GET").arg(self.key("header")))?;
+        let params: Option<String> = self.q(redis::cmd("GET").arg(self.key("params")))?;
+        let (Some(header), Some(params)) = (header, params) else {
+            return incomplete("its plan is not published (yet)");
+        };
         let pj: serde_json::Value =
             serde_json::from_str(&params).map_err(|e| ClusterError::Queue {
                 url: self.shown.clone(),
@@ -59,23 +78,22 @@ impl Queue {
             reclaim_heartbeats: num("reclaim_heartbeats") as u32,
             max_deliveries: num("max_deliveries") as u32,
             block_ms: num("block_ms") as u64,
+            ack_wait_secs: num("ack_wait_secs"),
         };
         let mut bytes = Vec::new();
         for i in 0..num("pieces") as usize {
-            let piece: Vec<u8> = self.q(redis::cmd("GET").arg(self.key(&format!("tables:{i}"))))?;
-            bytes.extend_from_slice(&piece);
+            let piece: Option<Vec<u8>> =
+                self.q(redis::cmd("GET").arg(self.key(&format!("tables:{i}"))))?;
+            bytes.extend_from_slice(&piece.unwrap_or_default());
         }
         if bytes.len() != 4 * num("values") as usize {
-            return Err(ClusterError::Queue {
-                url: self.shown.clone(),
-                what: "the shared tables are incomplete".into(),
-            });
+            return incomplete("its shared tables are incomplete");
         }
         let tables = bytes
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
             .collect();
-        Ok(Some(Attached {
+        Ok(Ok(Attached {
             sweep,
             header,
             tables,

@@ -17,7 +17,7 @@ use crate::out::errln;
 use crate::stage_store::ZarrCache;
 use anyhow::{anyhow, bail, Context, Result};
 use capfarm_cluster::params::ClusterParams;
-use capfarm_cluster::queue::{Queue, LEASE_SECS};
+use capfarm_cluster::queue::{Queue, LEASE_SECS, REPLY_TIMEOUT};
 use capfarm_worker::PlanCacheChoice;
 use std::collections::{HashMap, HashSet};
 use std::hash::{Hash, Hasher};
@@ -59,7 +59,7 @@ pub fn run(
         )));
     }
     // An unreachable Redis is one line before anything is written.
-    let mut q = Queue::connect(url, Duration::from_secs(10)).map_err(|e| anyhow!("{e}"))?;
+    let mut q = Queue::connect(url, REPLY_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
     // One coordinator per database (docs/cluster.md): another one's live
     // lease is refused before anything is written.
     let sweep_id = format!("{}-{}", grid.name, &grid.hash[..grid.hash.len().min(12)]);
@@ -190,7 +190,7 @@ pub fn run(
                         outage = Some(Instant::now());
                     }
                     std::thread::sleep(Duration::from_millis(500));
-                    let _ = q.reconnect(Duration::from_secs(10));
+                    let _ = q.reconnect();
                     check_now = true;
                     continue;
                 }
@@ -343,7 +343,7 @@ pub fn run(
             Ok(()) => break,
             Err(e) if e.is_unreachable() && !stop.load(Ordering::Relaxed) => {
                 std::thread::sleep(Duration::from_millis(500));
-                let _ = q.reconnect(Duration::from_secs(10));
+                let _ = q.reconnect();
             }
             Err(_) if stop.load(Ordering::Relaxed) => break,
             Err(e) => return Err(anyhow!("{e}")),

@@ -11,14 +11,12 @@ use crate::exit::Interrupted;
 use crate::farm::{self, PoolEvent, WorkerPool};
 use crate::out::errln;
 use anyhow::{anyhow, bail, Result};
-use capfarm_cluster::queue::{Attached, Delivery, Queue, SweepState};
+use capfarm_cluster::queue::{Attached, Delivery, Queue, SweepState, REPLY_TIMEOUT};
 use capfarm_worker::WorkerHeader;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-const IO_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// `--wait-secs`: from a second to a day.
 pub fn wait_secs(s: &str) -> Result<u32, String> {
@@ -60,7 +58,7 @@ fn retry<T>(
                     if after_stop > 1 {
                         return Err(Stopped.into());
                     }
-                    let _ = q.reconnect(IO_TIMEOUT);
+                    let _ = q.reconnect();
                     continue;
                 }
                 if e.is_unreachable() {
@@ -76,9 +74,25 @@ fn retry<T>(
                     said = true;
                 }
                 std::thread::sleep(Duration::from_millis(500));
-                let _ = q.reconnect(IO_TIMEOUT);
+                let _ = q.reconnect();
             }
         }
+    }
+}
+
+/// A unit this machine holds in the units stream: running, or its
+/// result sent (when) and not yet acknowledged.
+struct Held {
+    entry: String,
+    unit: u64,
+    sent: Option<Instant>,
+}
+
+/// Marks `entry`'s result sent (now).
+fn sent(held: &Mutex<Vec<Held>>, entry: &str) {
+    let mut held = held.lock().expect("heartbeat list");
+    if let Some(h) = held.iter_mut().find(|h| h.entry == entry) {
+        h.sent = Some(Instant::now());
     }
 }
 
@@ -109,7 +123,7 @@ pub fn run(url: &str, workers: Option<usize>, wait_secs: u32) -> Result<()> {
         signal_hook::flag::register(sig, Arc::clone(&stop))
             .map_err(|e| anyhow!("installing the signal handlers: {e}"))?;
     }
-    let mut q = Queue::connect(url, IO_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
+    let mut q = Queue::connect(url, REPLY_TIMEOUT).map_err(|e| anyhow!("{e}"))?;
     errln!(
         "capfarm worker: waiting up to {} s for a sweep on {} (`capfarm sweep GRID --queue {}` starts one)",
         wait.as_secs(),
@@ -163,10 +177,12 @@ fn serve(
     drop(tables);
 
     // The heartbeat thread: its own connection, the entries this machine
-    // holds (running, or sent and not yet acknowledged).
+    // holds (running, or sent and not yet acknowledged: those for at most
+    // `ack_wait_secs`, then they are left to be reclaimed, as a result
+    // Redis lost — restored from an older snapshot — would never be).
     // It beats until the worker ends: after a signal the units in flight
     // are still finished and sent.
-    let held: Arc<Mutex<Vec<String>>> = Arc::default();
+    let held: Arc<Mutex<Vec<Held>>> = Arc::default();
     let ended = Arc::new(AtomicBool::new(false));
     let hb = {
         let (held, stop, me, url, sweep) = (
@@ -177,16 +193,31 @@ fn serve(
             att.sweep.clone(),
         );
         let every = Duration::from_secs_f64(p.heartbeat_secs);
+        let ack_wait = Duration::from_secs_f64(p.ack_wait_secs);
         std::thread::spawn(move || {
             let mut q: Option<Queue> = None;
             while !stop.load(Ordering::Relaxed) {
                 std::thread::sleep(every);
-                let entries = held.lock().expect("heartbeat list").clone();
+                let entries: Vec<String> = {
+                    let mut held = held.lock().expect("heartbeat list");
+                    held.retain(|h| {
+                        let waited = h.sent.is_some_and(|t| t.elapsed() > ack_wait);
+                        if waited {
+                            errln!(
+                                "capfarm worker {me}: the result of unit {} was sent {:.0} s ago and is not acknowledged (lost by Redis?): left to be reclaimed and run again",
+                                h.unit,
+                                ack_wait.as_secs_f64()
+                            );
+                        }
+                        !waited
+                    });
+                    held.iter().map(|h| h.entry.clone()).collect()
+                };
                 if entries.is_empty() {
                     continue;
                 }
                 if q.is_none() {
-                    q = Queue::connect(&url, IO_TIMEOUT).ok().map(|mut c| {
+                    q = Queue::connect(&url, REPLY_TIMEOUT).ok().map(|mut c| {
                         c.set_prefix(&sweep);
                         c
                     });
@@ -196,7 +227,7 @@ fn serve(
                     Ok(mine) => held
                         .lock()
                         .expect("heartbeat list")
-                        .retain(|e| mine.contains(e) || !entries.contains(e)),
+                        .retain(|h| mine.contains(&h.entry) || !entries.contains(&h.entry)),
                     Err(_) => q = None,
                 }
             }
@@ -255,7 +286,11 @@ fn serve(
             }
             held.lock()
                 .expect("heartbeat list")
-                .extend(batch.iter().map(|d| d.entry.clone()));
+                .extend(batch.iter().map(|d| Held {
+                    entry: d.entry.clone(),
+                    unit: d.unit.unit,
+                    sent: None,
+                }));
             let by_unit: HashMap<u64, Delivery> =
                 batch.iter().map(|d| (d.unit.unit, d.clone())).collect();
             let units = batch.iter().map(|d| d.unit).collect();
@@ -268,6 +303,7 @@ fn serve(
                         retry(q, stop, wait, "sending a result", |q| {
                             q.send_result(&me, d, Ok(&payload))
                         })?;
+                        sent(&held, &d.entry);
                         done += 1;
                     }
                     PoolEvent::Failed(u, msg) => {
@@ -275,6 +311,7 @@ fn serve(
                         retry(q, stop, wait, "sending a failure", |q| {
                             q.send_result(&me, d, Err(msg))
                         })?;
+                        sent(&held, &d.entry);
                     }
                     PoolEvent::WorkerDied { .. } => {
                         errln!("{}", farm::describe_death(&ev).unwrap_or_default());

@@ -251,19 +251,25 @@ pub fn test_redis(db: u32) -> String {
     format!("{base}/{db}")
 }
 
-/// `redis-cli -u url args…`, which must succeed; its output, trimmed.
+/// `redis-cli -u url args…`, which must reach the server; its output,
+/// trimmed (an error reply is output too: redis-cli exits 0 with it).
 pub fn redis_cli(url: &str, args: &[&str]) -> String {
+    redis_cli_try(url, args).unwrap_or_else(|e| panic!("redis-cli {args:?}: {e}"))
+}
+
+/// [`redis_cli`], or what redis-cli said when it could not reach the
+/// server (one still starting, or gone).
+pub fn redis_cli_try(url: &str, args: &[&str]) -> Result<String, String> {
     let o = Command::new("redis-cli")
         .args(["-u", url])
         .args(args)
         .output()
         .expect("redis-cli runs");
-    assert!(
-        o.status.success(),
-        "redis-cli {args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).trim().to_string()
+    if o.status.success() {
+        Ok(String::from_utf8_lossy(&o.stdout).trim().to_string())
+    } else {
+        Err(String::from_utf8_lossy(&o.stderr).trim().to_string())
+    }
 }
 
 /// A TCP port free on this machine just now.
