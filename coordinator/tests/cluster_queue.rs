@@ -722,6 +722,13 @@ fn a_late_copy_of_a_unit_an_earlier_run_wrote_is_checked_against_the_file() {
         "{err}"
     );
     assert_same_bits(&out, &before, "after the refused copy");
+    // The failed coordinator gave its lease back (before, it stayed: for
+    // 30 s on another host).
+    let lease = redis_cli(&at(port), &["GET", "capfarm:queue:lease"]);
+    assert!(
+        lease.is_empty(),
+        "the failed coordinator's lease is held: {lease}"
+    );
 
     // Run 3: every result of run 1 arrives: the second half is written,
     // the first half's copies are checked equal to the file and dropped.

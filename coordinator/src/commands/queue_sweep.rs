@@ -26,6 +26,22 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// Gives the coordinator's lease back when dropped, on a connection of
+/// its own (the sweep's may be the one that failed); a lease another
+/// coordinator holds stays (`Queue::release_lease` compares).
+struct LeaseGuard {
+    url: String,
+    owner: String,
+}
+
+impl Drop for LeaseGuard {
+    fn drop(&mut self) {
+        if let Ok(mut q) = Queue::connect(&self.url, Duration::from_secs(2)) {
+            let _ = q.release_lease(&self.owner);
+        }
+    }
+}
+
 fn digest(b: &[u8]) -> u64 {
     let mut h = std::collections::hash_map::DefaultHasher::new();
     b.hash(&mut h);
@@ -115,15 +131,18 @@ pub fn run(
     if let Some(h) = q.take_lease(&owner).map_err(settle)? {
         return Err(busy(&q, &h));
     }
-    // A signal before the units are published gives the lease back too
-    // (before, it stayed for its 30 s on other hosts).
+    // Given back however this function ends (done, interrupted, an error:
+    // before, an error left it for its 30 s on other hosts).
+    let _lease = LeaseGuard {
+        url: url.to_string(),
+        owner: owner.clone(),
+    };
+    // A signal before the units are published ends the process at once,
+    // without the guard's drop: it gives the lease back too (before, it
+    // stayed for its 30 s on other hosts).
     {
         let (url, owner) = (url.to_string(), owner.clone());
-        interrupts.on_abort(move || {
-            if let Ok(mut q) = Queue::connect(&url, Duration::from_secs(2)) {
-                let _ = q.release_lease(&owner);
-            }
-        });
+        interrupts.on_abort(move || drop(LeaseGuard { url, owner }));
     }
     q.create(&sweep_id, &json, &block, &params.queue)
         .map_err(settle)?;
@@ -201,7 +220,6 @@ pub fn run(
     while !remaining.is_empty() {
         if stop.load(Ordering::Relaxed) {
             store.finish().map_err(|e| store_error(e, out))?;
-            let _ = q.release_lease(&owner);
             return Err(Interrupted(format!(
                 "interrupted; {} finished units are kept in {} (run the same sweep again to go on)",
                 written,
@@ -349,7 +367,6 @@ pub fn run(
             Err(e) => return Err(anyhow!("{e}")),
         }
     }
-    let _ = q.release_lease(&owner);
     let secs = started.elapsed().as_secs_f64();
     say(format!(
         "{written} units written in {secs:.1} s (first result {:.1} s after start, {:.1} s after publishing); {dups} duplicate results checked and dropped{}; dead-letter stream: {dead} units",
