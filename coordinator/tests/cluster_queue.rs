@@ -416,6 +416,43 @@ fn a_redis_restored_from_an_older_snapshot_and_still_loading_it_loses_nothing() 
 }
 
 #[test]
+fn a_dead_lettered_unit_whose_valid_result_comes_later_is_written() {
+    // Before, the result was dropped and the unit reported failed (exit 1).
+    let (dir, store, reference) = local_reference("queue-dead-then-valid", CLUSTER_SETS);
+    let units = 24;
+    let (port, _redis, url) = loopback_redis(&dir);
+    let out = dir.join("queue.h5");
+    let mut coord = queue_sweep(CLUSTER_SETS, &url, &out, &store);
+    wait_for("the units published", 60, || {
+        xlen(port, &sweep_key(port, "units")) == units
+    });
+    // Every result sent while the coordinator is stopped, then kept aside.
+    signal("-STOP", coord.0.id());
+    let mut w = worker(None, &url);
+    let results = sweep_key(port, "results");
+    wait_for("every result sent", 60, || xlen(port, &results) == units);
+    let saved = "capfarm:test:saved";
+    redis_cli(&at(port), &["RENAME", &results, saved]);
+    // The first unit on the dead-letter stream, as a worker puts it there
+    // after too many deliveries, read by the coordinator (it looks every
+    // second) before any result; then the results.
+    copy_entries(port, &sweep_key(port, "units"), &sweep_key(port, "dead"), 1);
+    signal("-CONT", coord.0.id());
+    std::thread::sleep(Duration::from_secs(3));
+    copy_entries(port, saved, &results, units);
+    let status = exit_of(&mut coord, 60);
+    let err = coord.stderr();
+    assert!(status.success(), "the queue sweep failed: {err}");
+    assert!(err.contains("dead-letter stream: 1 units"), "{err}");
+    assert!(
+        err.contains("1 units reported failed written from a valid result that came later"),
+        "{err}"
+    );
+    assert_same_bits(&out, &bits(&reference), "from the local sweep");
+    assert!(exit_of(&mut w, 30).success(), "{}", w.stderr());
+}
+
+#[test]
 fn a_worker_whose_coordinator_is_gone_serves_the_next_sweep() {
     let (sets, dir, store, reference) = long_units_reference("queue-next");
     let (_, _redis, url) = loopback_redis(&dir);

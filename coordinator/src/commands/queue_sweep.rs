@@ -168,13 +168,15 @@ pub fn run(
     let mut digests: HashMap<u64, u64> = HashMap::new();
     let (mut last, mut dead_last) = ("0".to_string(), "0".to_string());
     let (mut written, mut dups, mut dead) = (0usize, 0usize, 0usize);
-    // Results of units already reported as failed, dropped.
-    let mut late_failed = 0usize;
+    // Units reported failed (a worker's failure, the dead-letter stream)
+    // and then written from a valid result that came later.
+    let mut recovered = 0usize;
     // The file as an earlier run left it, opened for the first late copy
     // of one of its units and closed at the next checkpoint (which replaces
     // the file: an open handle would keep the old version on disk).
     let mut earlier: Option<capfarm_results::ResultsFile> = None;
-    let mut failures = Vec::new();
+    // Failed units (by unit number): their messages.
+    let mut failures: std::collections::BTreeMap<u64, String> = Default::default();
     let mut first: Option<f64> = None;
     let mut last_checkpoint = Instant::now();
     let mut last_dead = Instant::now();
@@ -270,7 +272,8 @@ pub fn run(
             match &m.outcome {
                 Err(msg) => {
                     if remaining.remove(&u.unit) {
-                        failures.push(format!("config {} trial {}: {msg}", u.config, u.trial));
+                        let m = format!("config {} trial {}: {msg}", u.config, u.trial);
+                        failures.insert(u.unit, m);
                     }
                 }
                 Ok(payload) => {
@@ -311,11 +314,14 @@ pub fn run(
                             );
                         }
                         dups += 1;
-                    } else if !remaining.contains(&u.unit) {
-                        // Reported as failed already (a failure or the
-                        // dead-letter stream came first).
-                        late_failed += 1;
                     } else {
+                        // Not in the file yet: a unit to do, or one reported
+                        // failed already (a failure or the dead-letter
+                        // stream came first), whose failure this valid
+                        // result withdraws (before, it was dropped).
+                        if failures.remove(&u.unit).is_some() {
+                            recovered += 1;
+                        }
                         batch.push(decoded()?);
                         digests.insert(u.unit, d);
                         remaining.remove(&u.unit);
@@ -340,7 +346,7 @@ pub fn run(
                 dead_last = id;
                 dead += 1;
                 if remaining.remove(&u.unit) {
-                    failures.push(format!(
+                    failures.insert(u.unit, format!(
                         "config {} trial {}: delivered more than {} times (dead-letter stream); each delivery's worker died or was cut off",
                         u.config, u.trial, params.queue.max_deliveries
                     ));
@@ -372,13 +378,13 @@ pub fn run(
         "{written} units written in {secs:.1} s (first result {:.1} s after start, {:.1} s after publishing); {dups} duplicate results checked and dropped{}; dead-letter stream: {dead} units",
         first.unwrap_or(0.0),
         first.unwrap_or(0.0) - published,
-        if late_failed > 0 {
-            format!(", {late_failed} results of units reported failed dropped")
+        if recovered > 0 {
+            format!(", {recovered} units reported failed written from a valid result that came later")
         } else {
             String::new()
         }
     ));
-    for f in &failures {
+    for f in failures.values() {
         errln!("failed: {f}");
     }
     if !failures.is_empty() {
