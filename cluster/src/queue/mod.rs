@@ -245,7 +245,7 @@ impl Queue {
     /// Coordinator: takes the lease as `owner` (`host pid sweep`) unless
     /// another live coordinator holds it ([`Self::lease_holder`]); returns
     /// that holder then. Of two coordinators taking it at once, one gets
-    /// it: the change is a compare-and-set in Redis ([`Self::lease_swap`]).
+    /// it: the change is a compare-and-set in Redis (one Lua script).
     pub fn take_lease(&mut self, owner: &str) -> Result<Option<String>> {
         loop {
             let holder: Option<String> = self.q(redis::cmd("GET").arg(LEASE))?;
