@@ -109,10 +109,10 @@ pub trait Env {
     }
     /// The actions available in `state`, as a bit mask over actions (bit
     /// `a` set: `a` may be taken). By default every action, in every state.
-    /// A task whose action set depends on the state (the Scavenger Hunt:
-    /// `accept` / `reject` only after an answer, §5.4.2) narrows it; the
-    /// method then never takes, explores or scores an unavailable action
-    /// (its pre-trained value is −∞, docs/method.md).
+    /// A task whose action set depends on the state (the Scavenger Hunt: a
+    /// done room offers only the two drives, docs/scavenger.md) narrows it;
+    /// the method then never takes, explores or scores an unavailable
+    /// action (its pre-trained value is −∞, docs/method.md).
     fn legal_actions(&self, state: usize) -> u32 {
         let _ = state;
         all_actions(self.n_actions())

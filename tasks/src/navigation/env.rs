@@ -150,10 +150,11 @@ impl NavigationEnv {
     /// noise is sampled through its effect: P(status | distance) is computed
     /// once from the normal CDF, and a uniform draw picks the status. No
     /// draw is made only where the probabilities are exactly 0 and 1 in
-    /// f64 (with σ = 0.05: distance 0); at every other distance a tail of
-    /// 1e-23 or less is left and the draw is made, though it practically
-    /// never changes the status. Skipping it would shift the random stream
-    /// and so change every result.
+    /// f64 (with σ = 0.05 and the thresholds 0.5 / 1.5: distance 0, and
+    /// every distance from 4 on, where P(not far) underflows to 0); at
+    /// distances 1 to 3 a tail of 1e-23 or less is left and the draw is
+    /// made, though it practically never changes the status. Skipping it
+    /// would shift the random stream and so change every result.
     #[inline]
     fn perceive(&mut self, distance: u32) -> DistanceStatus {
         let (p_close, p_not_far) = match self.status_cdf.get(distance as usize) {
