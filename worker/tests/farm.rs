@@ -296,3 +296,40 @@ fn a_hung_worker_charges_only_its_running_unit_and_the_retry_gets_longer() {
     check_all_equal(&events, &case.reference, case.units.len());
     assert_eq!((summary.failed, summary.deaths), (0, 2), "{summary:?}");
 }
+
+#[test]
+fn a_replacement_that_cannot_start_leaves_the_run_going_with_fewer() {
+    // The workers' executable is a copy, removed once they run: the
+    // respawn of a killed worker fails. Before, that ended the run with an
+    // error; now it goes on with the other worker.
+    let case = Case::new(80, 23, 6);
+    let exe = std::env::temp_dir().join(format!("capfarm-worker-copy-{}", std::process::id()));
+    std::fs::copy(env!("CARGO_BIN_EXE_capfarm-worker"), &exe).unwrap();
+    let mut opts = pool_options(2);
+    opts.exe = exe.clone();
+    let mut pool = case.start(opts);
+    pool.wait_ready(Duration::from_secs(30)).unwrap();
+    std::fs::remove_file(&exe).unwrap();
+    let victim = pool.worker_pids()[0].1;
+    let (tx, rx) = unbounded();
+    let watcher = std::thread::spawn(move || {
+        let mut events = Vec::new();
+        for e in rx.iter() {
+            if events.is_empty() {
+                std::process::Command::new("kill")
+                    .args(["-9", &victim.to_string()])
+                    .status()
+                    .unwrap();
+            }
+            events.push(e);
+        }
+        events
+    });
+    let summary = pool.run(case.units.clone(), &tx, &AtomicBool::new(false));
+    drop(tx);
+    let events = watcher.join().unwrap();
+    let summary = summary.expect("the run goes on with fewer workers");
+    assert_eq!(summary.deaths, 1, "{summary:?}");
+    check_all_equal(&events, &case.reference, case.units.len());
+    assert_eq!(pool.worker_pids().len(), 1, "no replacement");
+}

@@ -213,7 +213,14 @@ impl WorkerPool {
             let _ = capfarm_shm::cleanup_dead_nodes();
             if self.respawns_left > 0 {
                 self.respawns_left -= 1;
-                self.spawn(s.index)?;
+                // A replacement that cannot start (its executable gone, a
+                // fork refused under the memory pressure that may have
+                // killed the worker) leaves the run going on with fewer
+                // workers, as without respawns (before, it ended the run).
+                if let Err(e) = self.spawn(s.index) {
+                    st.last_death =
+                        format!("{}; its replacement did not start: {e}", st.last_death);
+                }
             }
         }
         Ok(())
