@@ -47,7 +47,7 @@ pub fn describe_death(ev: &PoolEvent) -> Option<String> {
             status,
             units,
         } => Some(format!(
-            "worker {index} (pid {pid}) died ({status}); its units {units:?} go to another worker"
+            "worker {index} (pid {pid}) died ({status}); its units {units:?} go back to the queue (the one it was running fails after its second crash or third hang)"
         )),
         _ => None,
     }
