@@ -186,8 +186,9 @@ pub const PASSWORD_ENV: &str = "CAPFARM_REDIS_PASSWORD";
 pub const UNIT_CODE_VERSION: u32 = 1;
 
 /// What the coordinator publishes in the table segment's header: the plan
-/// plus how workers get motion plans. Decodes a bare [`SweepPlan`] too
-/// (cache: the default, no statistics).
+/// plus how workers get motion plans. Serde reads a bare [`SweepPlan`] as
+/// one (cache: the default, no statistics, version 0), which
+/// [`WorkerHeader::decode`] then refuses as another unit code's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WorkerHeader {
     /// The [`UNIT_CODE_VERSION`] of the coordinator that made the plan (0:
