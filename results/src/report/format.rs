@@ -230,11 +230,10 @@ fn unit_label(u: &super::table::Unit) -> String {
 /// The interval the summary shows: the final one, or where `--interval`
 /// left it out, the latest one kept (`None`: no rows at all).
 pub fn summary_interval(r: &Report) -> Option<Interval> {
-    let latest = r.rows.iter().map(|x| x.interval).max_by_key(|i| match i {
+    r.rows.iter().map(|x| x.interval).max_by_key(|i| match i {
         Interval::Final => usize::MAX,
         Interval::At(i) => *i,
-    })?;
-    Some(latest)
+    })
 }
 
 /// The summary table (one interval, [`summary_interval`]; every metric a
@@ -367,10 +366,11 @@ fn markdown(r: &Report) -> String {
     }
     // The columns: a few intervals of every quarter and the final one;
     // where `--interval` chose, exactly the intervals it kept.
+    let present: std::collections::HashSet<Interval> = r.rows.iter().map(|x| x.interval).collect();
+    let with_final = present.contains(&Interval::Final);
     let kept: Vec<usize> = (0..k)
-        .filter(|&i| r.rows.iter().any(|x| x.interval == Interval::At(i)))
+        .filter(|&i| present.contains(&Interval::At(i)))
         .collect();
-    let with_final = r.rows.iter().any(|x| x.interval == Interval::Final);
     let shown: Vec<usize> = if kept.len() == k {
         md_intervals(k)
     } else {
